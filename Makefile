@@ -1,0 +1,46 @@
+# twip-codegen: the two commands a newcomer needs are `make demo` and `make test`.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+# Debian packages the tests need: the ARM cross-compiler, its C library, and QEMU.
+APT_PACKAGES := gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+
+.PHONY: setup tools derive check-generated test lint demo clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $@
+
+# Installs the cross-compiler and QEMU when missing (Debian/Ubuntu).
+tools:
+	@if ! dpkg -s $(APT_PACKAGES) >/dev/null 2>&1; then \
+	  echo "installing $(APT_PACKAGES)"; \
+	  $(SUDO) apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $(APT_PACKAGES) >/dev/null; \
+	fi
+
+# Regenerate everything under generated/ (SymPy derivation, CasADi code generation).
+derive: setup
+	$(PY) -m derive
+
+check-generated: setup
+	$(PY) -m derive --check
+
+test: setup tools
+	$(PY) -m pytest -q
+
+lint: setup
+	$(VENV)/bin/ruff check derive twip_codegen tests
+
+demo: setup
+	$(VENV)/bin/twip linearize --robot nxtway-gs
+	$(VENV)/bin/twip errata
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

@@ -1,0 +1,275 @@
+"""SymPy -> CasADi -> C, in double and float, with provenance headers.
+
+The derived SymPy expressions are translated node by node into CasADi SX (never re-typed).  The
+integrator and the closed-loop step are composed in CasADi from the translated functions.  Two
+precisions come from one source: ``double`` for simulation and ``float`` for microcontrollers, where
+every maths call is made single-precision (``sinf``, ``cosf``, ...) and every literal a ``float``.
+
+Matrices cross the C interface flattened row-major (``A[6][6]`` is ``A[36]``, ``A[i][j]`` at
+``6*i + j``).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import sympy as sp
+
+from . import smc
+from .eliminate import X, U, DIST, nonlinear_state_space
+from .linearize import linear_model
+from .symbols import PARAMETERS, omega
+
+__all__ = ["to_casadi", "build_functions", "generate_c", "CFunction"]
+
+
+def to_casadi(expr: sp.Expr, mapping: dict, cache: dict | None = None) -> ca.SX:
+    """Translate a SymPy expression into CasADi SX, node by node.
+
+    Parameters
+    ----------
+    expr : sympy.Expr
+    mapping : dict
+        SymPy symbol -> CasADi SX scalar.
+    cache : dict, optional
+        Shared between calls so that common subexpressions translate once.
+    """
+    cache = {} if cache is None else cache
+    if expr in cache:
+        return cache[expr]
+    if expr.is_Symbol:
+        if expr not in mapping:
+            raise KeyError(f"symbol {expr} has no CasADi counterpart")
+        out = mapping[expr]
+    elif expr.is_Integer or expr.is_Rational or expr.is_Float:
+        out = ca.SX(float(expr))
+    elif expr.is_Add:
+        args = [to_casadi(a, mapping, cache) for a in expr.args]
+        out = args[0]
+        for a in args[1:]:
+            out = out + a
+    elif expr.is_Mul:
+        args = [to_casadi(a, mapping, cache) for a in expr.args]
+        out = args[0]
+        for a in args[1:]:
+            out = out * a
+    elif expr.is_Pow:
+        base, power = expr.args
+        b = to_casadi(base, mapping, cache)
+        if power == -1:
+            out = 1 / b
+        elif power.is_Integer and power > 0:
+            out = b ** int(power) if power > 2 else (b * b if power == 2 else b)
+        elif power.is_Integer:
+            out = 1 / (b ** int(-power))
+        elif power == sp.Rational(1, 2):
+            out = ca.sqrt(b)
+        else:
+            out = b ** to_casadi(power, mapping, cache)
+    elif isinstance(expr, (sp.sin, sp.cos, sp.tan, sp.Abs)):
+        fn = {sp.sin: ca.sin, sp.cos: ca.cos, sp.tan: ca.tan, sp.Abs: ca.fabs}[expr.func]
+        out = fn(to_casadi(expr.args[0], mapping, cache))
+    elif isinstance(expr, (sp.Min, sp.Max)):
+        fn = ca.fmin if isinstance(expr, sp.Min) else ca.fmax
+        args = [to_casadi(a, mapping, cache) for a in expr.args]
+        out = args[0]
+        for a in args[1:]:
+            out = fn(out, a)
+    else:
+        raise TypeError(f"no CasADi translation for {type(expr).__name__}: {expr}")
+    cache[expr] = out
+    return out
+
+
+def _matrix(expr: sp.Matrix, mapping, cache) -> ca.SX:
+    return ca.vertcat(*[to_casadi(e, mapping, cache) for e in expr])
+
+
+def _row_major(m: ca.SX) -> ca.SX:
+    """Flatten a CasADi matrix row by row (CasADi itself is column-major)."""
+    return ca.reshape(m.T, m.numel(), 1)
+
+
+def _from_row_major(v: ca.SX, rows: int, cols: int) -> ca.SX:
+    return ca.reshape(v, cols, rows).T
+
+
+@dataclass(frozen=True)
+class CFunction:
+    """One generated function and what its inputs and outputs mean (for the docs)."""
+
+    function: ca.Function
+    doc: str
+    shapes: dict
+
+
+def build_functions(prefix: str = "twip_cas_") -> list[CFunction]:
+    """All generated functions, named ``prefix + name``, inputs and outputs named.
+
+    Returns
+    -------
+    list of CFunction
+        dynamics, dynamics_jacobian, linear_physics, linear_paper, smc_gains, smc_law,
+        rk4_step, rk4_linear_step.  The closed-loop step (controller, then plant) is composed
+        from smc_law and rk4_step in the readable wrapper, with its non-finite guard between.
+    """
+    x, u, d = ca.SX.sym("x", 6), ca.SX.sym("u", 2), ca.SX.sym("d", 3)
+    p = ca.SX.sym("p", len(PARAMETERS))
+    w = ca.SX.sym("omega")
+    dt = ca.SX.sym("dt")
+    mapping = {s: x[i] for i, s in enumerate(X)}
+    mapping.update({s: u[i] for i, s in enumerate(U)})
+    mapping.update({s: d[i] for i, s in enumerate(DIST)})
+    mapping.update({par.symbol: p[i] for i, par in enumerate(PARAMETERS)})
+    mapping[omega] = w
+    cache: dict = {}
+
+    xdot = _matrix(nonlinear_state_space("physics").rhs, mapping, cache)
+    dynamics = ca.Function(prefix + "dynamics", [x, u, d, p], [xdot],
+                           ["x", "u", "d", "p"], ["xdot"])
+    jac = ca.Function(prefix + "dynamics_jacobian", [x, u, d, p],
+                      [_row_major(ca.densify(ca.jacobian(xdot, x))),
+                       _row_major(ca.densify(ca.jacobian(xdot, u)))],
+                      ["x", "u", "d", "p"], ["dfdx", "dfdu"])
+
+    def linear(name, inputs, input_names):
+        lm = linear_model(name)
+        outs = [_row_major(_matrix_2d(M, mapping, cache)) for M in (lm.A, lm.B, lm.E)]
+        return ca.Function(prefix + "linear_" + name, inputs, outs, input_names, ["A", "B", "E"])
+
+    linear_physics = linear("physics", [p], ["p"])
+    linear_paper = linear("paper", [p, w], ["p", "omega"])
+
+    # Sliding-mode law (15)-(23), from the SymPy expressions of derive.smc.
+    Cs, As, Bs = smc.matrix_symbols("C", 2, 6), smc.matrix_symbols("A", 6, 6), smc.matrix_symbols("B", 6, 2)
+    Ks, Ms = smc.matrix_symbols("K", 2, 6), smc.matrix_symbols("M", 2, 2)
+    rho_s, delta_s, umax_s = sp.symbols("rho delta u_max", real=True)
+    xs = sp.Matrix(X)
+    C, A, B = ca.SX.sym("C", 12), ca.SX.sym("A", 36), ca.SX.sym("B", 12)
+    K, M = ca.SX.sym("K", 12), ca.SX.sym("M", 4)
+    E = ca.SX.sym("E", 18)
+    rho, delta, u_max = ca.SX.sym("rho"), ca.SX.sym("delta"), ca.SX.sym("u_max")
+    smap = dict(mapping)
+    for Msym, v in ((Cs, C), (As, A), (Bs, B), (Ks, K), (Ms, M)):
+        smap.update({s: v[i] for i, s in enumerate(Msym)})      # sympy Matrix iterates row-major
+    smap.update({rho_s: rho, delta_s: delta, umax_s: u_max})
+    scache: dict = {}
+    Kx, Mx, det = smc.gains(Cs, As, Bs)
+    smc_gains = ca.Function(prefix + "smc_gains", [C, A, B],
+                            [_matrix(Kx, smap, scache), _matrix(Mx, smap, scache),
+                             to_casadi(det, smap, scache)],
+                            ["C", "A", "B"], ["K", "M", "det_CB"])
+    u_law, sigma_law = smc.control_law(xs, Cs, Ks, Ms, rho_s, delta_s, umax_s)
+    smc_law = ca.Function(prefix + "smc_law", [x, C, K, M, rho, delta, u_max],
+                          [_matrix(u_law, smap, scache), _matrix(sigma_law, smap, scache)],
+                          ["x", "C", "K", "M", "rho", "delta", "u_max"], ["u", "sigma"])
+
+    def rk4(f, x0):
+        k1 = f(x0)
+        k2 = f(x0 + dt / 2 * k1)
+        k3 = f(x0 + dt / 2 * k2)
+        k4 = f(x0 + dt * k3)
+        return x0 + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    rk4_step = ca.Function(prefix + "rk4_step", [x, u, d, p, dt],
+                           [rk4(lambda z: dynamics(z, u, d, p), x)],
+                           ["x", "u", "d", "p", "dt"], ["x_next"])
+    Am, Bm, Em = (_from_row_major(A, 6, 6), _from_row_major(B, 6, 2), _from_row_major(E, 6, 3))
+    rk4_linear = ca.Function(prefix + "rk4_linear_step", [x, u, d, A, B, E, dt],
+                             [rk4(lambda z: ca.mtimes(Am, z) + ca.mtimes(Bm, u) + ca.mtimes(Em, d), x)],
+                             ["x", "u", "d", "A", "B", "E", "dt"], ["x_next"])
+    docs = {
+        "dynamics": "physics model, eq. (12): xdot = f(x) + g(x) u + h(x) d",
+        "dynamics_jacobian": "df/dx (6x6) and df/du (6x2) of the physics model",
+        "linear_physics": "A, B, E of the physics model linearised about upright, eq. (14)",
+        "linear_paper": "A, B, E of the paper form with omega, eq. (14) with (1a)-(14a) repaired",
+        "smc_gains": "K = (CB)^-1 C A, M = (CB)^-1 and det(CB), eq. (19)",
+        "smc_law": "eq. (23) with saturation: u = sat(-K x - M rho sigma/(|sigma|+delta)), sigma = C x",
+        "rk4_step": "one RK4 step of the physics model, input held (zero-order hold)",
+        "rk4_linear_step": "one RK4 step of x_dot = A x + B u + E d, input held",
+    }
+    out = []
+    for f in (dynamics, jac, linear_physics, linear_paper, smc_gains, smc_law, rk4_step, rk4_linear):
+        short = f.name()[len(prefix):]
+        shapes = {f.name_in(i): f.size1_in(i) * f.size2_in(i) for i in range(f.n_in())}
+        shapes.update({f.name_out(i): f.size1_out(i) * f.size2_out(i) for i in range(f.n_out())})
+        out.append(CFunction(f, docs[short], shapes))
+    return out
+
+
+def _matrix_2d(M: sp.Matrix, mapping, cache) -> ca.SX:
+    """A SymPy matrix as a CasADi matrix of the same shape."""
+    rows = [ca.horzcat(*[to_casadi(M[i, j], mapping, cache) for j in range(M.cols)])
+            for i in range(M.rows)]
+    return ca.vertcat(*rows)
+
+
+_MATH = ("sin", "cos", "tan", "sqrt", "fabs", "fmin", "fmax", "exp", "log", "pow", "floor",
+         "ceil", "fmod", "atan2", "asin", "acos", "atan", "sinh", "cosh", "tanh", "copysign")
+_LITERAL = re.compile(r"(?<![\w.])(\d+\.\d+(?:e[+-]?\d+)?)(?![\w.])")
+
+
+def to_single_precision(code: str) -> str:
+    """Make CasADi's float build single-precision throughout.
+
+    CasADi writes ``sin``, ``fabs``, ... and double literals even with ``casadi_real=float``; on a
+    Cortex-M4F each of those pulls in a software double routine.  This rewrites maths calls to their
+    ``f`` forms and gives every floating literal an ``f`` suffix.
+    """
+    code = re.sub(r"(?<![\w.])(" + "|".join(_MATH) + r")\(", r"\1f(", code)
+    return _LITERAL.sub(r"\1f", code)
+
+
+def strict_c(code: str) -> str:
+    """Make CasADi's C clean under ``-std=c99 -Wall -Wextra -pedantic -Werror``.
+
+    Unused ``iw``, ``w``, ``mem`` parameters are voided, and the maths helpers CasADi leaves with
+    external linkage become ``static`` (so two generated files never collide).
+    """
+    code = re.sub(r"^casadi_real (casadi_\w+)\(", r"static casadi_real \1(", code, flags=re.M)
+    lines = []
+    for line in code.splitlines():
+        lines.append(line)
+        m = re.match(r"^(?:static |CASADI_SYMBOL_EXPORT )[\w ]+?\b\w+\((.*)\)\s*\{$", line)
+        if m:
+            names = [a.split()[-1].lstrip("*") for a in m.group(1).split(",") if a.strip() != "void"]
+            unused = [n for n in names if n in ("iw", "w", "mem")]
+            if unused:
+                lines.append("  " + " ".join(f"(void){n};" for n in unused))
+    return "\n".join(lines) + "\n"
+
+
+def generate_c(functions: list[CFunction], directory: Path, basename: str, real: str,
+               header: str) -> list[Path]:
+    """Write ``basename.c`` and ``basename.h`` with CasADi, then post-process them.
+
+    Parameters
+    ----------
+    functions : list of CFunction
+    directory : Path
+    basename : str
+        File base name; also CasADi's prefix for internal symbols.
+    real : str
+        ``"double"`` or ``"float"``.
+    header : str
+        Provenance comment put first in each file.
+    """
+    directory.mkdir(parents=True, exist_ok=True)
+    gen = ca.CodeGenerator(basename + ".c", {"with_header": True, "casadi_real": real,
+                                             "casadi_int": "int", "with_mem": False})
+    for f in functions:
+        gen.add(f.function)
+    gen.generate(str(directory) + "/")
+    written = []
+    for suffix in (".c", ".h"):
+        path = directory / (basename + suffix)
+        code = path.read_text()
+        if real == "float":
+            code = to_single_precision(code)
+        code = strict_c(code)
+        path.write_text(header + code)
+        written.append(path)
+    return written

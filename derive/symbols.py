@@ -1,0 +1,92 @@
+"""The paper's symbols, each defined once with its unit.
+
+Robot parameters carry the key used in robot TOML files, the paper's symbol, the unit and what
+values are allowed.  This table is the single source: ``make derive`` writes it into
+``generated/manifest.json``, where the runtime package reads it (the runtime never imports SymPy
+or this module).
+
+State (eq. 13): ``x = [Xr, Xr_dot, theta_p, theta_p_dot, delta, delta_dot]``.
+Input: ``u = [V_L, V_R]``, motor armature voltages in V.
+Disturbance: ``d = [F_L, F_R, F_p]``, horizontal forces in N on the left wheel, the right wheel
+(the paper's f_ADJ, F_dRR terms of eq. 1) and the chassis at its centre of mass (f_pp, eq. 8).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy as sp
+
+__all__ = [
+    "Parameter", "PARAMETERS", "PARAMETER_SYMBOLS", "STATE", "INPUT", "DISTURBANCE",
+    "t", "omega", "alpha", "beta", "gamma", "Mwe",
+]
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One robot parameter.
+
+    Attributes
+    ----------
+    key : str
+        Name in robot TOML files and in the generated parameter vector ``p``.
+    symbol : sympy.Symbol
+        The paper's symbol (positive real).
+    unit : str
+        SI unit as written in messages and documents (``rad`` is dimensionless).
+    constraint : str
+        ``"positive"`` (> 0) or ``"nonnegative"`` (>= 0).
+    default : float or None
+        Value taken when a robot file leaves the key out; ``None`` means required.
+    description : str
+        What the parameter is, in words.
+    """
+
+    key: str
+    symbol: sp.Symbol
+    unit: str
+    constraint: str
+    default: float | None
+    description: str
+
+
+def _p(key, name, unit, constraint="positive", default=None, description=""):
+    return Parameter(key, sp.Symbol(name, positive=True), unit, constraint, default, description)
+
+
+# Order matters: it is the order of the parameter vector p of every generated function.
+PARAMETERS: tuple[Parameter, ...] = (
+    _p("gravity", "g", "m/s^2", description="gravitational acceleration"),
+    _p("body_mass", "Mp", "kg", description="chassis (pendulum) mass"),
+    _p("body_pitch_inertia", "Jp", "kg m^2", description="chassis pitch inertia about its centre of mass"),
+    _p("body_yaw_inertia", "Jpd", "kg m^2", description="chassis yaw inertia about the vertical axis"),
+    _p("com_distance", "l", "m", description="distance from the wheel axle to the chassis centre of mass"),
+    _p("wheel_mass", "Mw", "kg", description="mass of one wheel (the paper's Mr and Mw)"),
+    _p("wheel_inertia", "Jw", "kg m^2", description="inertia of one wheel about its axle"),
+    _p("wheel_radius", "r", "m", description="wheel radius"),
+    _p("track_width", "D", "m", description="distance between the two wheels"),
+    _p("torque_constant", "Km", "N m/A", description="motor torque constant"),
+    _p("back_emf_constant", "Ke", "V s/rad", description="motor back-EMF constant"),
+    _p("armature_resistance", "R", "Ohm", description="motor armature resistance"),
+    _p("gear_ratio", "n", "-", default=1.0, description="gear ratio, motor turns per wheel turn"),
+    _p("rotor_inertia", "Jm", "kg m^2", "nonnegative", 0.0, "motor rotor inertia (acts as n^2 Jm)"),
+    _p("motor_friction", "fm", "N m s/rad", "nonnegative", 0.0, "viscous friction between chassis and wheel"),
+    _p("floor_friction", "fw", "N m s/rad", "nonnegative", 0.0, "viscous friction between wheel and floor"),
+)
+
+PARAMETER_SYMBOLS = {p.key: p.symbol for p in PARAMETERS}
+
+# Time and the paper's closed-form helpers.
+t = sp.Symbol("t", real=True)
+omega = sp.Symbol("omega", real=True)          # x_L = omega * x_R in the paper's linear form
+alpha = sp.Symbol("alpha", real=True)          # (14a)
+beta = sp.Symbol("beta", positive=True)        # (13a)
+gamma = sp.Symbol("gamma", positive=True)      # (12a)
+Mwe = sp.Symbol("M_we", positive=True)         # effective wheel mass Mw + Jw/r^2 (a shorthand)
+
+# (name, unit) of the state, input and disturbance vectors.
+STATE = (("Xr", "m"), ("Xr_dot", "m/s"), ("theta_p", "rad"), ("theta_p_dot", "rad/s"),
+         ("delta", "rad"), ("delta_dot", "rad/s"))
+INPUT = (("V_L", "V"), ("V_R", "V"))
+DISTURBANCE = (("F_L", "N"), ("F_R", "N"), ("F_p", "N"))

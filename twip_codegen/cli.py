@@ -1,0 +1,151 @@
+"""The ``twip`` command line.
+
+Errors in what the user typed are one readable line on stderr and exit status 2, never a
+traceback.  Vectors are comma-separated and may start with a minus sign (``--x0 -0.1,0,0,0,0,0``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from .errors import TwipError, InputError
+from .generated import INPUT_NAMES, STATE_NAMES, generated_dir
+
+__all__ = ["main"]
+
+VECTOR_OPTIONS = ("--x0", "--x", "--u", "--d")
+
+
+def parse_vector(text: str, length: int, name: str) -> np.ndarray:
+    """``"a,b,c"`` -> float array of ``length`` entries, or :class:`InputError`."""
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise InputError(f"{name} must be {length} comma-separated numbers, got {text!r}") from None
+    if len(values) != length:
+        raise InputError(f"{name} must have {length} comma-separated numbers, got {len(values)}: {text!r}")
+    arr = np.array(values)
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{name} must be finite numbers, got {text!r}")
+    return arr
+
+
+def _join_negative_vectors(argv: list[str]) -> list[str]:
+    """``--x0 -0.1,0`` -> ``--x0=-0.1,0``, so argparse does not take the value for an option."""
+    out, i = [], 0
+    while i < len(argv):
+        if argv[i] in VECTOR_OPTIONS and i + 1 < len(argv):
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(argv[i])
+            i += 1
+    return out
+
+
+def _print_matrix(name: str, M: np.ndarray, rows, cols) -> None:
+    print(f"{name} =")
+    print("  " + " ".join(f"{c:>13}" for c in [""] + list(cols)))
+    for r, row in zip(rows, M):
+        print("  " + f"{r:>13} " + " ".join(f"{v:13.6g}" for v in row))
+
+
+def cmd_robots(args) -> int:
+    from .robot import load_robot, presets
+    for name in presets():
+        robot = load_robot(name)
+        print(f"{name:12s} {robot.description}")
+    return 0
+
+
+def cmd_linearize(args) -> int:
+    from .plant import Plant
+    plant = Plant(args.robot, model=args.model, omega=args.omega)
+    A, B = plant.linearize()
+    if args.json:
+        print(json.dumps({"model": args.model, "state": list(STATE_NAMES), "input": list(INPUT_NAMES),
+                          "A": A.tolist(), "B": B.tolist()}))
+        return 0
+    print(f"robot {plant.robot.name}, model {args.model}" + (f", omega {args.omega:g}"
+                                                            if args.model == "paper" else ""))
+    print("x_dot = A x + B u, x = [Xr m, Xr_dot m/s, theta_p rad, theta_p_dot rad/s, delta rad, "
+          "delta_dot rad/s], u = [V_L, V_R] V")
+    _print_matrix("A", A, STATE_NAMES, STATE_NAMES)
+    _print_matrix("B", B, STATE_NAMES, INPUT_NAMES)
+    return 0
+
+
+def cmd_rhs(args) -> int:
+    from .plant import Plant
+    x = parse_vector(args.x, 6, "--x")
+    u = parse_vector(args.u, 2, "--u")
+    d = parse_vector(args.d, 3, "--d") if args.d else np.zeros(3)
+    xdot = Plant(args.robot, model="physics").rhs(x, u, d)
+    if args.json:
+        print(json.dumps({"xdot": xdot.tolist()}))
+    else:
+        units = ("m/s", "m/s^2", "rad/s", "rad/s^2", "rad/s", "rad/s^2")
+        for name, value, unit in zip(STATE_NAMES, xdot, units):
+            print(f"d{name}/dt = {value:.12g} {unit}")
+    return 0
+
+
+def cmd_errata(args) -> int:
+    rows = json.loads((generated_dir() / "errata.json").read_text())
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    print(f"Errata: {len(rows)} places where the printed paper disagrees with the derivation "
+          f"(full evidence: generated/ERRATA.md)")
+    for r in rows:
+        print(f"- {r['where']:<26} {r['kind']:<16} printed {r['printed']}")
+        print(f"  {'':<26} {'':<16} derived {r['derived']}  ({r['cause']})")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="twip", description="Two-wheeled inverted pendulum toolkit.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    sub.add_parser("robots", help="list the robot presets").set_defaults(func=cmd_robots)
+
+    p = sub.add_parser("linearize", help="print A and B of the linear model")
+    p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
+    p.add_argument("--model", default="physics", choices=("physics", "paper"))
+    p.add_argument("--omega", type=float, default=1.0, help="paper form: x_L = omega x_R")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_linearize)
+
+    p = sub.add_parser("rhs", help="evaluate the compiled nonlinear dynamics x_dot = f(x, u, d)")
+    p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
+    p.add_argument("--x", required=True, help="state, 6 comma-separated numbers (SI units)")
+    p.add_argument("--u", required=True, help="voltages V_L,V_R in V")
+    p.add_argument("--d", help="disturbance forces F_L,F_R,F_p in N (default 0)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_rhs)
+
+    p = sub.add_parser("errata", help="where the printed paper disagrees with the derivation")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_errata)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(_join_negative_vectors(list(sys.argv[1:] if argv is None else argv)))
+    try:
+        return args.func(args)
+    except TwipError as err:
+        print(f"twip {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,19 @@
+"""Errors meant for people: each names the parameter, its value, its unit and what is allowed."""
+
+__all__ = ["TwipError", "RobotError", "InputError", "BuildError"]
+
+
+class TwipError(Exception):
+    """Base class of the toolkit's errors; the CLI prints the message and exits with status 2."""
+
+
+class RobotError(TwipError, ValueError):
+    """A robot file or parameter set is invalid."""
+
+
+class InputError(TwipError, ValueError):
+    """A value given by the user (vector, time step, controller setting) is invalid."""
+
+
+class BuildError(TwipError, RuntimeError):
+    """The generated C cannot be compiled or loaded."""

@@ -1,0 +1,130 @@
+"""Build and load the generated C as a shared library (ctypes).
+
+The generated sources are first checked against the hashes in ``generated/manifest.json`` (a hand
+edit is an error, not silently compiled).  The library is built on first use into a cache keyed by
+a hash of the sources and the compiler command (``$TWIP_CACHE``, default
+``~/.cache/twip-codegen``), written to a temporary name and renamed, so that a failed or concurrent
+build never leaves a half-written library.  No SymPy or CasADi is imported.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from .errors import BuildError
+from .generated import generated_dir, manifest
+
+__all__ = ["library", "library_path", "c_sources", "verify_generated", "as_double_ptr"]
+
+_CSRC = Path(__file__).resolve().parent / "csrc"
+CFLAGS = ["-O2", "-std=c99", "-fPIC", "-shared"]
+
+
+def c_sources() -> list[Path]:
+    """The C files compiled into the runtime library."""
+    c_dir = generated_dir() / "c"
+    return [c_dir / "twip_cas.c", c_dir / "twip.c", _CSRC / "runtime.c"]
+
+
+def verify_generated() -> None:
+    """Raise :class:`BuildError` if a generated file differs from its manifest hash."""
+    files = manifest()["files"]
+    root = generated_dir()
+    for name, digest in files.items():
+        path = root / name
+        if not path.is_file():
+            raise BuildError(f"{path} is missing; run `make derive`")
+        if hashlib.sha256(path.read_bytes()).hexdigest() != digest:
+            raise BuildError(f"{path} does not match generated/manifest.json (edited by hand?); "
+                             "run `make derive` to regenerate it")
+
+
+def _compiler() -> str:
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    if not cc:
+        raise BuildError("no C compiler found to build the generated code: install gcc "
+                         "(e.g. `apt-get install gcc`) or set CC")
+    return cc
+
+
+def library_path() -> Path:
+    """Where the library for the current sources lives (built or not)."""
+    cc = _compiler()
+    digest = hashlib.sha256()
+    for part in [cc, *CFLAGS]:
+        digest.update(part.encode() + b"\0")
+    for src in c_sources() + sorted((generated_dir() / "c").glob("*.h")):
+        digest.update(src.read_bytes() + b"\0")
+    cache = Path(os.environ.get("TWIP_CACHE", Path.home() / ".cache" / "twip-codegen"))
+    return cache / f"libtwip-{digest.hexdigest()[:20]}.so"
+
+
+def _build(target: Path) -> None:
+    cc = _compiler()
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=target.stem, suffix=".tmp")
+    os.close(fd)
+    cmd = [cc, *CFLAGS, "-I", str(generated_dir() / "c"), *map(str, c_sources()), "-lm", "-o", tmp]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise BuildError(f"compiling the generated C failed ({' '.join(cmd)}):\n{proc.stderr}")
+        os.replace(tmp, target)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+_D = ctypes.POINTER(ctypes.c_double)
+_I = ctypes.POINTER(ctypes.c_int)
+_SIGNATURES = {
+    "twip_rt_n_parameter": ([], ctypes.c_int),
+    "twip_rt_dynamics": ([ctypes.c_int, _D, _D, _D, _D, _D], None),
+    "twip_rt_jacobian": ([ctypes.c_int, _D, _D, _D, _D, _D, _D], None),
+    "twip_rt_linear": ([ctypes.c_int, _D, ctypes.c_double, _D, _D, _D], None),
+    "twip_rt_smc_gains": ([_D, _D, _D, _D, _D], ctypes.c_int),
+    "twip_rt_smc_control": ([ctypes.c_int, _D, _D, _D, _D, ctypes.c_double, ctypes.c_double,
+                             ctypes.c_double, _D, _D], ctypes.c_int),
+    "twip_rt_simulate": ([ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_double, ctypes.c_int,
+                          _D, ctypes.c_int, _D, _D, _D, ctypes.c_int,
+                          _D, _D, _D, _D, _D, _D, ctypes.c_int,
+                          _D, _D, ctypes.c_int, _D, _D, _D, _D, _I, _I], None),
+}
+
+
+@lru_cache(maxsize=None)
+def library() -> ctypes.CDLL:
+    """The compiled runtime library, built if needed, with argument types set."""
+    verify_generated()
+    path = library_path()
+    if not path.is_file():
+        _build(path)
+    try:
+        lib = ctypes.CDLL(str(path))
+    except OSError as err:
+        raise BuildError(f"cannot load {path}: {err}; delete it to rebuild") from None
+    for name, (args, res) in _SIGNATURES.items():
+        fn = getattr(lib, name)
+        fn.argtypes, fn.restype = args, res
+    n_par = len(manifest()["parameters"])
+    if lib.twip_rt_n_parameter() != n_par:
+        raise BuildError(f"{path} has {lib.twip_rt_n_parameter()} parameters, the manifest {n_par}")
+    return lib
+
+
+def as_double_ptr(a: np.ndarray | None):
+    """A ctypes pointer to a C-contiguous float64 array (``None`` stays a NULL pointer)."""
+    if a is None:
+        return None
+    if a.dtype != np.float64 or not a.flags.c_contiguous:
+        raise TypeError("internal: arrays passed to C must be C-contiguous float64")
+    return a.ctypes.data_as(_D)

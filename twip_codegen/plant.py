@@ -1,0 +1,133 @@
+"""Plant models over the compiled generated functions.
+
+State ``x = [Xr (m), Xr_dot (m/s), theta_p (rad), theta_p_dot (rad/s), delta (rad),
+delta_dot (rad/s)]`` (eq. 13), input ``u = [V_L, V_R]`` (V), disturbance ``d = [F_L, F_R, F_p]``
+(N: left wheel, right wheel, chassis).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import InputError
+from .generated import INPUT_NAMES, STATE_NAMES
+from .native import as_double_ptr, library
+from .robot import Robot, load_robot
+
+__all__ = ["Plant", "MODELS", "as_vector"]
+
+MODELS = ("physics", "physics-linear", "paper")
+
+
+def as_vector(value, length: int, name: str, unit: str = "") -> np.ndarray:
+    """A finite float vector of the given length, or :class:`InputError` naming ``name``."""
+    try:
+        arr = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be {length} numbers, got {value!r}") from None
+    if arr.size != length:
+        raise InputError(f"{name} must have {length} entries{f' ({unit})' if unit else ''}, "
+                         f"got {arr.size}: {value!r}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+def _batch(value, width: int, name: str) -> np.ndarray:
+    arr = np.ascontiguousarray(np.atleast_2d(np.asarray(value, dtype=float)))
+    if arr.ndim != 2 or arr.shape[1] != width:
+        raise InputError(f"{name} must have shape ({width},) or (N, {width}), got {np.shape(value)}")
+    return arr
+
+
+class Plant:
+    """A robot with a model.
+
+    Parameters
+    ----------
+    robot : Robot or str
+        A :class:`~twip_codegen.robot.Robot`, a preset name or a TOML path.
+    model : {"physics", "physics-linear", "paper"}
+        ``physics``: the nonlinear free-body model; ``physics-linear``: its exact linearisation
+        about upright; ``paper``: the paper's linear form (14) with (1a)-(14a) repaired.
+    omega : float
+        The paper form's wheel-coupling factor ``x_L = omega x_R`` (only for ``paper``).
+    """
+
+    def __init__(self, robot: Robot | str, model: str = "physics", omega: float = 1.0):
+        if model not in MODELS:
+            raise InputError(f"model must be one of {', '.join(MODELS)}, got {model!r}")
+        if not math.isfinite(omega):
+            raise InputError(f"omega must be finite, got {omega}")
+        self.robot = robot if isinstance(robot, Robot) else load_robot(robot)
+        self.model = model
+        self.omega = float(omega)
+        self._p = np.ascontiguousarray(self.robot.vector())
+        self._A, self._B, self._E = self._linear()
+
+    def __repr__(self) -> str:
+        return f"Plant({self.robot.name!r}, model={self.model!r})"
+
+    @property
+    def linear(self) -> bool:
+        """True for the linear models."""
+        return self.model != "physics"
+
+    @property
+    def parameter_vector(self) -> np.ndarray:
+        """The robot's parameters as the generated vector ``p``."""
+        return self._p.copy()
+
+    def _linear(self):
+        A, B, E = np.zeros((6, 6)), np.zeros((6, 2)), np.zeros((6, 3))
+        library().twip_rt_linear(int(self.model == "paper"), as_double_ptr(self._p), self.omega,
+                                 as_double_ptr(A), as_double_ptr(B), as_double_ptr(E))
+        return A, B, E
+
+    def linearize(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(A, B)`` about upright, shapes (6, 6) and (6, 2) (the design model of controllers)."""
+        return self._A.copy(), self._B.copy()
+
+    @property
+    def disturbance_matrix(self) -> np.ndarray:
+        """``E`` (6, 3) of the linear model, inputs ``[F_L, F_R, F_p]`` in N."""
+        return self._E.copy()
+
+    def to_statespace(self):
+        """The linear model as a python-control ``StateSpace`` with inputs ``[V_L, V_R]``."""
+        import control
+        return control.ss(self._A, self._B, np.eye(6), np.zeros((6, 2)),
+                          inputs=list(INPUT_NAMES), outputs=list(STATE_NAMES),
+                          states=list(STATE_NAMES), name=f"{self.robot.name}-{self.model}")
+
+    def rhs(self, x, u, d=None) -> np.ndarray:
+        """``x_dot`` for one state (6,) or a batch (N, 6); u (2,) or (N, 2); d (3,) or (N, 3)."""
+        xs, us = _batch(x, 6, "x"), _batch(u, 2, "u")
+        ds = _batch(np.zeros(3) if d is None else d, 3, "d")
+        n = max(len(xs), len(us), len(ds))
+        xs, us, ds = (np.ascontiguousarray(np.broadcast_to(a, (n, a.shape[1]))) for a in (xs, us, ds))
+        if self.linear:
+            out = xs @ self._A.T + us @ self._B.T + ds @ self._E.T
+        else:
+            out = np.zeros((n, 6))
+            p = np.ascontiguousarray(np.broadcast_to(self._p, (n, self._p.size)))
+            library().twip_rt_dynamics(n, as_double_ptr(p), as_double_ptr(xs), as_double_ptr(us),
+                                       as_double_ptr(ds), as_double_ptr(out))
+        return out[0] if np.ndim(x) == 1 and np.ndim(u) == 1 else out
+
+    def jacobian(self, x, u, d=None) -> tuple[np.ndarray, np.ndarray]:
+        """``(df/dx (6, 6), df/du (6, 2))`` at one point (from the generated Jacobian)."""
+        if self.linear:
+            return self._A.copy(), self._B.copy()
+        x, u = as_vector(x, 6, "x"), as_vector(u, 2, "u")
+        d = np.zeros(3) if d is None else as_vector(d, 3, "d")
+        dfdx, dfdu = np.zeros((6, 6)), np.zeros((6, 2))
+        library().twip_rt_jacobian(1, as_double_ptr(self._p), as_double_ptr(x), as_double_ptr(u),
+                                   as_double_ptr(d), as_double_ptr(dfdx), as_double_ptr(dfdu))
+        return dfdx, dfdu
+
+    def __call__(self, t, x, u, params=None):
+        """``f(t, x, u, params)``, the callback shape of ``control.nlsys``."""
+        return self.rhs(np.asarray(x, dtype=float), np.asarray(u, dtype=float))

@@ -1,0 +1,145 @@
+"""Robot parameter files (TOML, one flat table), validation and presets.
+
+Keys, units and allowed values come from the generated manifest (``derive/symbols.py``).
+Optional keys besides the parameters: ``name``, ``description``, ``source``, ``voltage_limit`` (V).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from .errors import RobotError
+from .generated import parameter_specs
+
+__all__ = ["Robot", "load_robot", "presets", "PRESET_DIR"]
+
+PRESET_DIR = Path(__file__).resolve().parent / "robots"
+_META = {"name": str, "description": str, "source": str, "voltage_limit": float}
+
+
+@dataclass(frozen=True)
+class Robot:
+    """A validated robot.
+
+    Attributes
+    ----------
+    name : str
+    parameters : dict
+        Every parameter key of the manifest -> value in SI units.
+    voltage_limit : float
+        Symmetric motor voltage limit in V (``inf`` when none is given).
+    description, source : str
+    """
+
+    name: str
+    parameters: dict
+    voltage_limit: float = math.inf
+    description: str = ""
+    source: str = ""
+    path: str = field(default="", compare=False)
+
+    def vector(self) -> np.ndarray:
+        """Parameters as the generated functions' vector ``p``, shape (n_parameters,)."""
+        return np.array([self.parameters[s["key"]] for s in parameter_specs()], dtype=float)
+
+    def scaled(self, factors: dict) -> "Robot":
+        """A copy with some parameters multiplied by factors, validated again."""
+        params = dict(self.parameters)
+        for key, factor in factors.items():
+            if key not in params:
+                raise RobotError(f"unknown parameter {key!r}; known: {', '.join(params)}")
+            params[key] = params[key] * factor
+        return replace(self, parameters=validate_parameters(params, self.name))
+
+
+def presets() -> dict[str, Path]:
+    """Preset name -> TOML file shipped with the package."""
+    return {p.stem: p for p in sorted(PRESET_DIR.glob("*.toml"))}
+
+
+def _allowed(spec) -> str:
+    return "> 0" if spec["constraint"] == "positive" else ">= 0"
+
+
+def validate_parameters(values: dict, where: str) -> dict:
+    """Check a parameter table; returns it complete (defaults filled in), as floats.
+
+    Raises
+    ------
+    RobotError
+        On a missing or unknown key, a non-number, a non-finite value or one out of range; the
+        message names the key, the value, the unit and what is allowed.
+    """
+    specs = {s["key"]: s for s in parameter_specs()}
+    unknown = sorted(set(values) - set(specs))
+    if unknown:
+        raise RobotError(f"{where}: unknown key {unknown[0]!r} (a typo?); known parameter keys: "
+                         f"{', '.join(specs)}, and {', '.join(_META)}")
+    out = {}
+    for key, spec in specs.items():
+        unit = spec["unit"]
+        if key not in values:
+            if spec["default"] is None:
+                raise RobotError(f"{where}: missing key {key!r} ({spec['description']}, in {unit}, "
+                                 f"must be {_allowed(spec)})")
+            out[key] = float(spec["default"])
+            continue
+        value = values[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise RobotError(f"{where}: {key} = {value!r} is not a number (in {unit}, must be "
+                             f"{_allowed(spec)})")
+        value = float(value)
+        if not math.isfinite(value):
+            raise RobotError(f"{where}: {key} = {value} {unit} is not finite (must be {_allowed(spec)})")
+        if spec["constraint"] == "positive" and value <= 0:
+            raise RobotError(f"{where}: {key} = {value:g} {unit} must be > 0 ({spec['description']})")
+        if spec["constraint"] == "nonnegative" and value < 0:
+            raise RobotError(f"{where}: {key} = {value:g} {unit} must be >= 0 ({spec['description']})")
+        out[key] = value
+    return out
+
+
+def robot_from_table(table: dict, where: str, path: str = "") -> Robot:
+    """Validate a parsed TOML table and build a :class:`Robot`."""
+    meta = {k: table[k] for k in _META if k in table}
+    params = {k: v for k, v in table.items() if k not in _META}
+    for key, kind in _META.items():
+        if key in meta and not isinstance(meta[key], (int, float) if kind is float else str):
+            raise RobotError(f"{where}: {key} = {meta[key]!r} must be a {kind.__name__}")
+    limit = float(meta.get("voltage_limit", math.inf))
+    if not limit > 0:
+        raise RobotError(f"{where}: voltage_limit = {limit:g} V must be > 0")
+    return Robot(name=str(meta.get("name", Path(path).stem if path else "robot")),
+                 parameters=validate_parameters(params, where), voltage_limit=limit,
+                 description=str(meta.get("description", "")), source=str(meta.get("source", "")),
+                 path=path)
+
+
+def load_robot(name_or_path: str | Path) -> Robot:
+    """Load a preset by name (see :func:`presets`) or a TOML file by path.
+
+    Raises
+    ------
+    RobotError
+        Unknown preset, unreadable file, not TOML, or invalid parameters.
+    """
+    text = str(name_or_path)
+    known = presets()
+    if text in known:
+        path = known[text]
+    else:
+        path = Path(text)
+        if not path.is_file():
+            raise RobotError(f"robot {text!r} is neither a preset ({', '.join(known)}) nor a file")
+    try:
+        table = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise RobotError(f"{path}: not a valid TOML file: {err}") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise RobotError(f"{path}: cannot be read: {err}") from None
+    return robot_from_table(table, str(path), str(path))
