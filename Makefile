@@ -33,6 +33,7 @@ check-generated: setup
 	$(PY) -m derive --check
 
 test: setup tools
+	$(VENV)/bin/ruff check derive twip_codegen tests
 	$(PY) -m pytest -q
 
 lint: setup

@@ -21,9 +21,9 @@ import jinja2
 import sympy
 
 from .codegen import build_functions, generate_c
-from .errata import errata_rows, REFERENCE_ROBOT
+from .errata import REFERENCE_ROBOT, errata_rows
 from .render import errata_markdown, model_markdown
-from .symbols import PARAMETERS, STATE, INPUT, DISTURBANCE
+from .symbols import DISTURBANCE, INPUT, PARAMETERS, STATE
 
 ROOT = Path(__file__).resolve().parent.parent
 GENERATED = ROOT / "generated"

@@ -19,7 +19,7 @@ import casadi as ca
 import sympy as sp
 
 from . import smc
-from .eliminate import X, U, DIST, nonlinear_state_space
+from .eliminate import DIST, U, X, nonlinear_state_space
 from .linearize import linear_model
 from .symbols import PARAMETERS, omega
 
@@ -146,7 +146,8 @@ def build_functions(prefix: str = "twip_cas_") -> list[CFunction]:
     # Sliding-mode law (15)-(23), from the SymPy expressions of derive.smc.
     Cs, As, Bs = smc.matrix_symbols("C", 2, 6), smc.matrix_symbols("A", 6, 6), smc.matrix_symbols("B", 6, 2)
     Ks, Ms = smc.matrix_symbols("K", 2, 6), smc.matrix_symbols("M", 2, 2)
-    rho_s, delta_s, umax_s = sp.symbols("rho delta u_max", real=True)
+    # Distinct names: the state already has a symbol called delta (yaw).
+    rho_s, delta_s, umax_s = sp.symbols("rho_smc delta_smc u_max", real=True)
     xs = sp.Matrix(X)
     C, A, B = ca.SX.sym("C", 12), ca.SX.sym("A", 36), ca.SX.sym("B", 12)
     K, M = ca.SX.sym("K", 12), ca.SX.sym("M", 4)

@@ -56,8 +56,8 @@ def reference_robot() -> dict:
 
 def expected_dimension(key: str) -> sp.Expr:
     """Dimension an entry of A or B must have: [xdot_i] / [x_j] or [xdot_i] / [u_j]."""
+    from .symbols import INPUT, STATE
     from .units import parse_unit
-    from .symbols import STATE, INPUT
     matrix, i, j = ENTRY_INDEX[key]
     rate = parse_unit(STATE[i][1]) / parse_unit("s")
     return rate / parse_unit((STATE if matrix == "A" else INPUT)[j][1])

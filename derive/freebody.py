@@ -21,7 +21,8 @@ from dataclasses import dataclass
 import sympy as sp
 
 from .assumptions import Assumptions
-from .symbols import PARAMETER_SYMBOLS as P, omega, t
+from .symbols import PARAMETER_SYMBOLS as P
+from .symbols import omega, t
 
 __all__ = ["Coordinates", "coordinates", "drivetrain_torque", "wheel_equations",
            "chassis_equations", "REACTIONS"]

@@ -14,8 +14,8 @@ from functools import lru_cache
 import sympy as sp
 
 from . import freebody as fb
-from .eliminate import X, U, DIST, nonlinear_state_space
-from .symbols import alpha, beta, gamma, omega, Mwe
+from .eliminate import DIST, U, X, nonlinear_state_space
+from .symbols import Mwe, alpha, beta, gamma, omega
 
 __all__ = ["LinearModel", "linear_model", "closed_form", "DEFINITIONS", "substitute_definitions"]
 

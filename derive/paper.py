@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import sympy as sp
 from sympy.parsing.sympy_parser import convert_xor, parse_expr, standard_transformations
 
-from .symbols import PARAMETER_SYMBOLS as P, alpha, beta, gamma, omega, Mwe
+from .symbols import PARAMETER_SYMBOLS as P
+from .symbols import Mwe, alpha, beta, gamma, omega
 
 __all__ = ["Printed", "PRINTED", "REPAIRED", "REPAIRS", "printed_expression", "PRINTED_GAINS"]
 
@@ -111,8 +112,10 @@ REPAIRED: dict[str, sp.Expr] = {
     "B22": _B2,
     "B41": -Km / (alpha * R * gamma) * (1 + l / (beta * r)),
     "B42": -Km / (alpha * R * gamma) * (1 + l / (beta * r)),
-    "B61": -(D * Km / (2 * Jpd * R)) * (1 / r + Mwe * (1 - omega) / (beta * alpha) * (1 / (Mp * r) + l / gamma)),
-    "B62": (D * Km / (2 * Jpd * R)) * (1 / r - Mwe * (1 - omega) / (beta * alpha) * (1 / (Mp * r) + l / gamma)),
+    "B61": -(D * Km / (2 * Jpd * R))
+    * (1 / r + Mwe * (1 - omega) / (beta * alpha) * (1 / (Mp * r) + l / gamma)),
+    "B62": (D * Km / (2 * Jpd * R))
+    * (1 / r - Mwe * (1 - omega) / (beta * alpha) * (1 / (Mp * r) + l / gamma)),
     "gamma": Jp + Mp * l**2,
     "beta": 1 + (1 + omega) * (Mw + Jw / r**2) / Mp,
     "alpha": 1 - Mp * l**2 / (beta * gamma),

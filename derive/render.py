@@ -8,8 +8,8 @@ from . import freebody as fb
 from .assumptions import MODELS
 from .eliminate import nonlinear_state_space
 from .errata import Row
-from .linearize import closed_form, linear_model, DEFINITIONS
-from .symbols import PARAMETERS, STATE, INPUT, DISTURBANCE, alpha, beta, gamma, Mwe
+from .linearize import DEFINITIONS, closed_form, linear_model
+from .symbols import DISTURBANCE, INPUT, PARAMETERS, STATE, Mwe, alpha, beta, gamma
 
 __all__ = ["model_markdown", "errata_markdown"]
 
@@ -49,7 +49,8 @@ def model_markdown(header: str) -> str:
         allowed = "> 0" if p.constraint == "positive" else ">= 0"
         if p.default is not None:
             allowed += f", default {p.default:g}"
-        out.append(f"| {i} | `{p.key}` | ${_latex(p.symbol)}$ | {p.unit} | {allowed} | {p.description} |")
+        out.append(f"| {i} | `{p.key}` | ${_latex(p.symbol)}$ | {p.unit} | {allowed} "
+                   f"| {p.description} |")
     out.append("")
     for name, model in MODELS.items():
         out.append(f"## Model `{name}`\n")
@@ -62,7 +63,8 @@ def model_markdown(header: str) -> str:
         out.append(_eq_block(list(zip(labels, eqs))))
         ss = nonlinear_state_space(name)
         out.append("After eliminating the reaction forces, eq. (12) in the form "
-                   r"$M(\theta_p)\,\ddot q = b(x, u, d)$, $\ddot q = [\ddot X_r, \ddot\theta_p, \ddot\delta]$:" "\n")
+                   r"$M(\theta_p)\,\ddot q = b(x, u, d)$, "
+                   r"$\ddot q = [\ddot X_r, \ddot\theta_p, \ddot\delta]$:" "\n")
         out.append("```math\nM = " + _latex(ss.mass_matrix) + "\n```\n")
         out.append("```math\nb = " + _latex(ss.forcing.applyfunc(sp.factor)) + "\n```\n")
         if name != "paper-independent":

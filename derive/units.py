@@ -11,7 +11,7 @@ import re
 
 import sympy as sp
 
-from .symbols import PARAMETERS, alpha, beta, gamma, omega, Mwe
+from .symbols import PARAMETERS, Mwe, alpha, beta, gamma, omega
 
 __all__ = ["DimensionError", "parse_unit", "dimension", "SYMBOL_DIMENSIONS", "BASE"]
 

@@ -12,7 +12,7 @@ import sys
 
 import numpy as np
 
-from .errors import TwipError, InputError
+from .errors import InputError, TwipError
 from .generated import INPUT_NAMES, STATE_NAMES, generated_dir
 
 __all__ = ["main"]

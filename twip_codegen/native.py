@@ -90,6 +90,7 @@ _SIGNATURES = {
     "twip_rt_n_parameter": ([], ctypes.c_int),
     "twip_rt_dynamics": ([ctypes.c_int, _D, _D, _D, _D, _D], None),
     "twip_rt_jacobian": ([ctypes.c_int, _D, _D, _D, _D, _D, _D], None),
+    "twip_rt_rk4_step": ([ctypes.c_int, _D, _D, _D, _D, ctypes.c_double, _D], None),
     "twip_rt_linear": ([ctypes.c_int, _D, ctypes.c_double, _D, _D, _D], None),
     "twip_rt_smc_gains": ([_D, _D, _D, _D, _D], ctypes.c_int),
     "twip_rt_smc_control": ([ctypes.c_int, _D, _D, _D, _D, ctypes.c_double, ctypes.c_double,

@@ -33,6 +33,16 @@ void twip_rt_jacobian(int n, const double *p, const double *x, const double *u, 
     }
 }
 
+void twip_rt_rk4_step(int n, const double *p, const double *x, const double *u, const double *d,
+                      double dt, double *x_next) {
+    int i;
+    twip_params prm;
+    for (i = 0; i < n; ++i) {
+        params_from(p + TWIP_N_PARAMETER * i, &prm);
+        twip_rk4_step(&prm, x + 6 * i, u + 2 * i, d + 3 * i, dt, x_next + 6 * i);
+    }
+}
+
 void twip_rt_linear(int paper, const double *p, double omega, double *A, double *B, double *E) {
     twip_params prm;
     params_from(p, &prm);
@@ -45,8 +55,7 @@ void twip_rt_linear(int paper, const double *p, double omega, double *A, double 
 
 int twip_rt_smc_gains(const double *C, const double *A, const double *B, double *K, double *M) {
     twip_smc c;
-    int status = twip_smc_init(&c, (const double (*)[6])C, (const double (*)[6])A,
-                               (const double (*)[2])B, 1.0, 1.0, INFINITY);
+    int status = twip_smc_init(&c, C, A, B, 1.0, 1.0, INFINITY);
     if (status == TWIP_OK) {
         memcpy(K, c.K, sizeof c.K);
         memcpy(M, c.M, sizeof c.M);
@@ -117,8 +126,7 @@ void twip_rt_simulate(int n_traj, int n_steps, int substeps, double dt, int line
             if (k == n_steps) break;
             for (s = 0; s < substeps; ++s) {
                 if (linear_plant) {
-                    twip_rk4_linear_step((const double (*)[6])Ai, (const double (*)[2])Bi,
-                                         (const double (*)[3])Ei, x, ui + 2 * k, di + 3 * k, h, next);
+                    twip_rk4_linear_step(Ai, Bi, Ei, x, ui + 2 * k, di + 3 * k, h, next);
                 } else {
                     twip_rk4_step(&prm, x, ui + 2 * k, di + 3 * k, h, next);
                 }

@@ -1,0 +1,80 @@
+"""The twip command line: output formats, and exit status 2 with one line on bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import twip_codegen as twip
+
+
+def twip_cli(*args):
+    env = dict(os.environ)
+    return subprocess.run([sys.executable, "-m", "twip_codegen.cli", *args], capture_output=True,
+                          text=True, env=env)
+
+
+def test_robots_lists_presets():
+    out = twip_cli("robots")
+    assert out.returncode == 0 and "nxtway-gs" in out.stdout
+
+
+@pytest.mark.parametrize("model", ["physics", "paper"])
+def test_linearize_json_matches_python_api(model):
+    out = twip_cli("linearize", "--robot", "nxtway-gs", "--model", model, "--json")
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert data["model"] == model and data["input"] == ["V_L", "V_R"]
+    assert data["state"] == ["Xr", "Xr_dot", "theta_p", "theta_p_dot", "delta", "delta_dot"]
+    A, B = twip.Plant("nxtway-gs", model).linearize()
+    np.testing.assert_array_equal(np.array(data["A"]), A)
+    np.testing.assert_array_equal(np.array(data["B"]), B)
+
+
+def test_linearize_paper_omega_changes_yaw_row():
+    one = json.loads(twip_cli("linearize", "--model", "paper", "--json").stdout)
+    half = json.loads(twip_cli("linearize", "--model", "paper", "--omega", "0.5", "--json").stdout)
+    assert one["A"][5][2] == 0 and half["A"][5][2] != 0
+
+
+def test_rhs_takes_negative_vectors_and_matches_api():
+    out = twip_cli("rhs", "--x", "-0.1,0.2,-0.05,0,0,0", "--u", "-1,2", "--d", "-0.5,0,0.1", "--json")
+    assert out.returncode == 0, out.stderr
+    want = twip.Plant("nxtway-gs").rhs([-0.1, 0.2, -0.05, 0, 0, 0], [-1, 2], [-0.5, 0, 0.1])
+    np.testing.assert_allclose(json.loads(out.stdout)["xdot"], want, rtol=1e-15)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["rhs", "--x", "0,0,0", "--u", "0,0"], ["--x", "6"]),
+    (["rhs", "--x", "0,0,a,0,0,0", "--u", "0,0"], ["--x", "numbers"]),
+    (["rhs", "--x", "0,0,0,0,0,0", "--u", "0,inf"], ["--u", "finite"]),
+    (["rhs", "--x", "0,0,0,0,0,0", "--u", "0,0", "--d", "1"], ["--d", "3"]),
+    (["linearize", "--robot", "nope"], ["nope", "preset"]),
+    (["linearize", "--omega", "nan"], ["omega"]),
+])
+def test_bad_input_exits_2_without_traceback(args, words):
+    out = twip_cli(*args)
+    assert out.returncode == 2
+    assert "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+    for word in words:
+        assert word in out.stderr
+
+
+def test_bad_robot_file_exits_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("body_mass = [")
+    out = twip_cli("linearize", "--robot", str(bad))
+    assert out.returncode == 2 and "TOML" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_errata_command_prints_every_row():
+    out = twip_cli("errata", "--json")
+    assert out.returncode == 0
+    rows = json.loads(out.stdout)
+    assert len(rows) >= 25 and {r["kind"] for r in rows} >= {"OCR", "sign"}
