@@ -1,0 +1,171 @@
+"""Closed-loop simulation inside the compiled code, batched.
+
+The controller is sampled every ``dt`` (zero-order hold); the plant takes ``substeps`` RK4 steps
+per period.  The whole loop over trajectories and steps runs in C (``csrc/runtime.c``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+from .native import as_double_ptr, library
+from .plant import Plant
+
+__all__ = ["Result", "simulate"]
+
+MAX_SAMPLES = 2e8   # doubles of output held in memory at once
+
+
+@dataclass
+class Result:
+    """Trajectories of a closed-loop simulation.
+
+    Attributes
+    ----------
+    t : ndarray (n+1,)
+        Sample times, s.
+    x : ndarray (n+1, 6) or (N, n+1, 6)
+        States ``[Xr, Xr_dot, theta_p, theta_p_dot, delta, delta_dot]``; NaN after a fall.
+    u : ndarray (n+1, 2) or (N, n+1, 2)
+        Voltages ``[V_L, V_R]`` applied from each sample to the next (the last is what the final
+        state would get).
+    sigma : ndarray like u
+        Sliding variable ``C x`` (zero for controllers without a surface).
+    fell : bool or ndarray (N,)
+        The robot reached ``|theta_p| >= pi/2``; its simulation stopped there.
+    fall_time : float or ndarray (N,)
+        When it fell (NaN if it did not), s.
+    status : int or ndarray (N,)
+        OR of the controller's statuses (1: a non-finite input was met and 0 V applied).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    sigma: np.ndarray
+    fell: np.ndarray
+    fall_time: np.ndarray
+    status: np.ndarray
+
+
+def _positive(value, name, unit):
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise InputError(f"{name} = {value} {unit} must be a positive finite number")
+    return float(value)
+
+
+def _disturbance(disturbance, t, n_traj):
+    """Sampled disturbance, shape (n_steps, 3) shared, or (N, n_steps, 3)."""
+    n = len(t) - 1
+    if disturbance is None:
+        return np.zeros((n, 3)), 0
+    if callable(disturbance):
+        values = np.array([np.asarray(disturbance(tk), dtype=float).reshape(3) for tk in t[:-1]])
+        return np.ascontiguousarray(values), 0
+    arr = np.asarray(disturbance, dtype=float)
+    if arr.shape == (n, 3):
+        return np.ascontiguousarray(arr), 0
+    if arr.shape == (n_traj, n, 3):
+        return np.ascontiguousarray(arr), 1
+    raise InputError(f"disturbance must be a function of t returning [F_L, F_R, F_p] in N, or an "
+                     f"array of shape ({n}, 3) or ({n_traj}, {n}, 3); got shape {arr.shape}")
+
+
+def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, substeps: int = 1,
+             disturbance=None, noise=None) -> Result:
+    """Simulate the closed loop.
+
+    Parameters
+    ----------
+    plant : Plant or sequence of Plant
+        One plant, or one per trajectory (same model), e.g. sampled robots.
+    controller : SlidingMode, LQR, Uncontrolled, or a sequence of them (one per trajectory)
+    x0 : array (6,) or (N, 6)
+        Initial states.
+    t_end : float
+        Duration, s (> 0).
+    dt : float
+        Control period, s (> 0); the plant integrates with ``dt / substeps``.
+    disturbance : callable, array (n, 3) or (N, n, 3), optional
+        ``[F_L, F_R, F_p]`` in N, held over each control period.
+    noise : array (N, n, 6), optional
+        Added to the state the controller measures.
+    """
+    t_end = _positive(t_end, "t_end", "s")
+    dt = _positive(dt, "dt", "s")
+    if not isinstance(substeps, int) or substeps < 1:
+        raise InputError(f"substeps = {substeps} must be a positive integer")
+    x0 = np.asarray(x0, dtype=float)
+    single = x0.ndim == 1
+    x0 = np.ascontiguousarray(np.atleast_2d(x0))
+    if x0.ndim != 2 or x0.shape[1] != 6:
+        raise InputError(f"x0 must have 6 entries [Xr, Xr_dot, theta_p, theta_p_dot, delta, delta_dot] "
+                         f"or shape (N, 6); got shape {x0.shape}")
+    if not np.all(np.isfinite(x0)):
+        raise InputError("x0 must be finite")
+    n_traj = len(x0)
+    n_steps = int(round(t_end / dt))
+    if n_steps < 1:
+        raise InputError(f"t_end = {t_end} s is shorter than one control period dt = {dt} s")
+    if n_traj * (n_steps + 1) * 10 > MAX_SAMPLES:
+        raise InputError(f"{n_traj} trajectories of {n_steps} steps would hold "
+                         f"{n_traj * (n_steps + 1) * 80 / 1e9:.1f} GB; simulate in smaller batches")
+    t = np.arange(n_steps + 1) * dt
+
+    plants = list(plant) if isinstance(plant, (list, tuple)) else [plant]
+    if len(plants) not in (1, n_traj) or not all(isinstance(p, Plant) for p in plants):
+        raise InputError(f"plant must be a Plant or {n_traj} of them, got {len(plants)}")
+    if len({p.model for p in plants}) != 1:
+        raise InputError("all plants of one simulation must use the same model")
+    linear = plants[0].linear
+    p_stride = int(len(plants) > 1)
+    params = np.ascontiguousarray([p.parameter_vector for p in plants])
+    if linear:
+        A = np.ascontiguousarray([p.linearize()[0] for p in plants])
+        B = np.ascontiguousarray([p.linearize()[1] for p in plants])
+        E = np.ascontiguousarray([p.disturbance_matrix for p in plants])
+    else:
+        A = B = E = None
+
+    controllers = list(controller) if isinstance(controller, (list, tuple)) else [controller]
+    if len(controllers) not in (1, n_traj):
+        raise InputError(f"controller must be one or {n_traj}, got {len(controllers)}")
+    laws = [c.law() for c in controllers]
+    c_stride = int(len(laws) > 1)
+    C = np.ascontiguousarray([law.C for law in laws])
+    K = np.ascontiguousarray([law.K for law in laws])
+    M = np.ascontiguousarray([law.M for law in laws])
+    rho = np.ascontiguousarray([law.rho for law in laws])
+    delta = np.ascontiguousarray([law.delta for law in laws])
+    u_max = np.ascontiguousarray([law.u_max for law in laws])
+
+    dist, d_stride = _disturbance(disturbance, t, n_traj)
+    if noise is not None:
+        noise = np.ascontiguousarray(noise, dtype=float)
+        if noise.shape != (n_traj, n_steps, 6):
+            raise InputError(f"noise must have shape ({n_traj}, {n_steps}, 6), got {noise.shape}")
+
+    x = np.empty((n_traj, n_steps + 1, 6))
+    u = np.empty((n_traj, n_steps + 1, 2))
+    sigma = np.empty((n_traj, n_steps + 1, 2))
+    status = np.zeros(n_traj, dtype=np.int32)
+    fell_step = np.zeros(n_traj, dtype=np.int32)
+    ip = ctypes.POINTER(ctypes.c_int)
+    library().twip_rt_simulate(
+        n_traj, n_steps, substeps, dt, int(linear), as_double_ptr(params), p_stride,
+        as_double_ptr(A), as_double_ptr(B), as_double_ptr(E), p_stride,
+        as_double_ptr(C), as_double_ptr(K), as_double_ptr(M), as_double_ptr(rho),
+        as_double_ptr(delta), as_double_ptr(u_max), c_stride,
+        as_double_ptr(x0), as_double_ptr(dist), d_stride, as_double_ptr(noise),
+        as_double_ptr(x), as_double_ptr(u), as_double_ptr(sigma),
+        status.ctypes.data_as(ip), fell_step.ctypes.data_as(ip))
+    fell = fell_step >= 0
+    fall_time = np.where(fell, fell_step * dt, np.nan)
+    if single:
+        return Result(t, x[0], u[0], sigma[0], bool(fell[0]), float(fall_time[0]), int(status[0]))
+    return Result(t, x, u, sigma, fell, fall_time, status)
