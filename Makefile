@@ -39,9 +39,9 @@ test: setup tools
 lint: setup
 	$(VENV)/bin/ruff check derive twip_codegen tests
 
+# The main job: the paper's comparison (Table II, figures, errata) on the default robot, into out/.
 demo: setup
-	$(VENV)/bin/twip linearize --robot nxtway-gs
-	$(VENV)/bin/twip errata
+	$(VENV)/bin/twip report --robot nxtway-gs --out out
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -108,6 +108,93 @@ def cmd_errata(args) -> int:
     return 0
 
 
+def load_surface(spec: str, plant):
+    """``designed``, ``paper`` or a TOML file with ``C`` (2x6) and optional ``rho``, ``delta``."""
+    import tomllib
+
+    from .control import PAPER_DELTA, PAPER_RHO, SlidingMode
+    if spec == "designed":
+        return SlidingMode.design(plant)
+    if spec == "paper":
+        return SlidingMode.paper(plant)
+    try:
+        with open(spec, "rb") as fh:
+            table = tomllib.load(fh)
+    except FileNotFoundError:
+        raise InputError(f"--surface {spec!r} is neither 'designed', 'paper' nor an existing file") from None
+    except tomllib.TOMLDecodeError as err:
+        raise InputError(f"surface file {spec}: not valid TOML: {err}") from None
+    if "C" not in table:
+        raise InputError(f"surface file {spec}: needs C = [[6 numbers], [6 numbers]] (2x6)")
+    try:
+        C = np.array(table["C"], dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"surface file {spec}: C must be 2 rows of 6 numbers") from None
+    if C.shape != (2, 6):
+        raise InputError(f"surface file {spec}: C must be 2x6, got shape {C.shape}")
+    return SlidingMode(plant, C, table.get("rho", abs(PAPER_RHO)), table.get("delta", abs(PAPER_DELTA)))
+
+
+def cmd_simulate(args) -> int:
+    from .control import LQR, Uncontrolled
+    from .metrics import response_metrics
+    from .plant import Plant
+    from .report import json_safe
+    from .simulate import simulate
+    x0 = parse_vector(args.x0, 6, "--x0")
+    plant = Plant(args.robot, model=args.model)
+    design = Plant(plant.robot, "physics-linear" if args.model == "physics" else args.model)
+    if args.controller == "smc":
+        ctrl = load_surface(args.surface, design)
+    elif args.controller == "lqr":
+        ctrl = LQR(design)
+    else:
+        ctrl = Uncontrolled()
+    res = simulate(plant, ctrl, x0, t_end=args.t_end, dt=args.dt)
+    metrics = response_metrics(res)
+    if args.csv:
+        header = "t," + ",".join(STATE_NAMES) + ",V_L,V_R,sigma_1,sigma_2"
+        table = np.column_stack([res.t, res.x, res.u, res.sigma])
+        tmp = args.csv + ".tmp"
+        np.savetxt(tmp, table, delimiter=",", header=header, comments="", fmt="%.10g")
+        import os
+        os.replace(tmp, args.csv)
+    if args.json:
+        summary = ctrl.summary()
+        controller = {"name": ctrl.name, "C": summary.get("C"), "rho": summary.get("rho"),
+                      "delta": summary.get("delta"), "K": summary.get("K"),
+                      "A": summary.get("A"), "B": summary.get("B"),
+                      "voltage_limit": summary.get("voltage_limit")}
+        print(json.dumps(json_safe({
+            "t": res.t, "x": res.x, "u": res.u, "sigma": res.sigma, "fell": res.fell,
+            "fall_time": res.fall_time, "metrics": metrics, "controller": controller,
+            "sliding": {"eigenvalues": list(getattr(ctrl, "eigenvalues", [])),
+                        "stable": bool(getattr(ctrl, "stable", False))}})))
+        return 0
+    print(f"robot {plant.robot.name}, plant {args.model}, controller {ctrl.name}, "
+          f"{args.t_end:g} s at dt = {args.dt:g} s")
+    if res.fell:
+        print(f"the robot fell at t = {res.fall_time:.3f} s")
+    for key, value in metrics.items():
+        print(f"  {key:24s} {value}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from pathlib import Path
+
+    from .report import table_text, write_report
+    from .robot import load_robot
+    x0 = parse_vector(args.x0, 6, "--x0")
+    for name, value in (("--t-end", args.t_end), ("--dt", args.dt)):
+        if not (np.isfinite(value) and value > 0):
+            raise InputError(f"{name} = {value} s must be a positive number")
+    data = write_report(load_robot(args.robot), Path(args.out), tuple(x0), args.t_end, args.dt)
+    print(table_text(data))
+    print(f"wrote {args.out}/report.md, report.json and figures")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="twip", description="Two-wheeled inverted pendulum toolkit.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -128,6 +215,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--d", help="disturbance forces F_L,F_R,F_p in N (default 0)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_rhs)
+
+    p = sub.add_parser("simulate", help="closed-loop simulation in the compiled code")
+    p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
+    p.add_argument("--model", default="physics", choices=("physics", "physics-linear", "paper"))
+    p.add_argument("--controller", default="smc", choices=("smc", "none", "lqr"))
+    p.add_argument("--surface", default="designed", help="designed, paper, or a TOML file with C")
+    p.add_argument("--x0", default="0,0.1,0,0,0,0", help="initial state, 6 numbers (SI units)")
+    p.add_argument("--t-end", type=float, default=10.0, help="duration, s")
+    p.add_argument("--dt", type=float, default=1e-3, help="control period, s")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--csv", help="write t, x, u, sigma as CSV to this file")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("report", help="the paper's Table II and figures for a robot")
+    p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--x0", default="0,0.1,0,0,0,0", help="initial state (default Xr_dot = 0.1 m/s)")
+    p.add_argument("--t-end", type=float, default=20.0, help="duration, s")
+    p.add_argument("--dt", type=float, default=1e-3, help="control period, s")
+    p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("errata", help="where the printed paper disagrees with the derivation")
     p.add_argument("--json", action="store_true")

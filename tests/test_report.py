@@ -1,0 +1,101 @@
+"""twip simulate and twip report: outputs, recomputability, bad input."""
+
+from __future__ import annotations
+
+import json
+import struct
+
+import numpy as np
+import pytest
+
+import twip_codegen as twip
+from twip_codegen.report import write_report
+
+from .test_cli import twip_cli
+
+
+def strict_json(text):
+    return json.loads(text, parse_constant=lambda name: pytest.fail(f"non-standard JSON {name}"))
+
+
+def test_simulate_json_lets_a_reader_recompute_every_control_value():
+    out = twip_cli("simulate", "--controller", "smc", "--surface", "designed",
+                   "--x0", "-0.05,0.1,0.02,0,0.1,0", "--t-end", "1", "--json")
+    assert out.returncode == 0, out.stderr
+    data = strict_json(out.stdout)
+    c = data["controller"]
+    A, B, C = np.array(c["A"]), np.array(c["B"]), np.array(c["C"])
+    x, u = np.array(data["x"]), np.array(data["u"])
+    CB = C @ B
+    for k in (0, 10, 500, 999):
+        s = C @ x[k]
+        switching = c["rho"] * s / (np.abs(s) + c["delta"])
+        want = -np.linalg.solve(CB, C @ A @ x[k]) - np.linalg.solve(CB, switching)
+        np.testing.assert_allclose(u[k], np.clip(want, -c["voltage_limit"], c["voltage_limit"]),
+                                   rtol=1e-9, atol=1e-9)
+    assert data["sliding"]["stable"] is True and data["fell"] is False
+    assert len(data["t"]) == len(data["x"]) == 1001
+
+
+def test_simulate_paper_surface_reports_unstable_sliding_and_fall():
+    data = strict_json(twip_cli("simulate", "--surface", "paper", "--t-end", "8", "--json").stdout)
+    assert data["sliding"]["stable"] is False and data["fell"] is True
+    assert data["metrics"]["angle_settling_time"] is None   # inf is not JSON: null
+
+
+def test_simulate_csv(tmp_path):
+    path = tmp_path / "run.csv"
+    out = twip_cli("simulate", "--controller", "lqr", "--t-end", "0.5", "--csv", str(path))
+    assert out.returncode == 0, out.stderr
+    table = np.loadtxt(path, delimiter=",", skiprows=1)
+    assert table.shape == (501, 1 + 6 + 2 + 2)
+    assert path.read_text().splitlines()[0].startswith("t,Xr,Xr_dot,theta_p")
+
+
+def test_surface_file(tmp_path):
+    ctrl = twip.SlidingMode.design(twip.Plant("nxtway-gs", "physics-linear"))
+    path = tmp_path / "surface.toml"
+    path.write_text(f"C = {ctrl.C.tolist()}\nrho = 0.2\ndelta = 0.5\n")
+    data = strict_json(twip_cli("simulate", "--surface", str(path), "--t-end", "1", "--json").stdout)
+    np.testing.assert_allclose(data["controller"]["C"], ctrl.C)
+    assert data["controller"]["rho"] == 0.2
+
+
+@pytest.mark.parametrize("args, words", [
+    (["simulate", "--dt", "0"], ["dt"]),
+    (["simulate", "--dt", "-0.001"], ["dt"]),
+    (["simulate", "--t-end", "0"], ["t_end"]),
+    (["simulate", "--x0", "0,0,0"], ["--x0", "6"]),
+    (["simulate", "--x0", "0,0,nan,0,0,0"], ["--x0", "finite"]),
+    (["simulate", "--robot", "nope"], ["nope"]),
+    (["simulate", "--surface", "missing.toml"], ["surface"]),
+    (["report", "--out", "x", "--dt", "0"], ["--dt"]),
+])
+def test_bad_input_exits_2(args, words):
+    out = twip_cli(*args)
+    assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
+    for word in words:
+        assert word in out.stderr
+
+
+def test_bad_surface_shape_exits_2(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text("C = [[1, 2, 3]]\n")
+    out = twip_cli("simulate", "--surface", str(path))
+    assert out.returncode == 2 and "2x6" in out.stderr
+
+
+def test_report_writes_table_figures_and_errata(tmp_path):
+    data = write_report(twip.load_robot("nxtway-gs"), tmp_path, t_end=12.0)
+    md = (tmp_path / "report.md").read_text()
+    assert "## Table II" in md and "| position |" in md and "Errata" in md and "8.70" in md
+    for name in ("position", "speed", "angle", "voltage", "sigma"):
+        png = (tmp_path / f"{name}.png").read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n"
+        width, height = struct.unpack(">II", png[16:24])
+        assert width > 500 and height > 300
+    strict_json((tmp_path / "report.json").read_text())
+    phys = data["results"]["physics"]
+    assert phys["uncontrolled"]["metrics"]["fell"] and phys["smc-paper"]["metrics"]["fell"]
+    assert not phys["smc-designed"]["metrics"]["fell"] and not phys["lqr"]["metrics"]["fell"]
+    assert not any(p.name.startswith("tmp") for p in tmp_path.iterdir())
