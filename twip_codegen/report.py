@@ -176,7 +176,8 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = 20.0, dt
               "- The paper's printed surface (Ca, Cb) has unstable sliding dynamics on this robot: "
               "eigenvalues " + ", ".join(f"{z.real:.3g}{z.imag:+.3g}j" for z in paper.eigenvalues)
               + "; its closed loop falls. The paper's 'uncontrolled' curves (speed oscillating forever, "
-              "angle settling at 0 s) describe a hanging pendulum, i.e. the printed A43 < 0 (see the errata).",
+              "angle settling at 0 s) describe a hanging pendulum, i.e. the printed A43 < 0 "
+              "(see the errata).",
               "- The designed surface places the sliding poles at " + ", ".join(
                   f"{z.real:.3g}{z.imag:+.3g}j" for z in smc.eigenvalues) + "; with the paper's |delta| "
               "and |rho| the slow tail is the reaching law's (rate rho/delta = 0.39 1/s near sigma = 0), "
