@@ -1,0 +1,93 @@
+"""Loading the compiled code: hash checks, clear errors, no SymPy at run time, interop."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+
+import control
+import numpy as np
+import pytest
+
+import twip_codegen as twip
+from twip_codegen import native
+from twip_codegen.generated import generated_dir, manifest
+from twip_codegen.simulate import simulate
+
+
+def test_runtime_imports_neither_sympy_nor_casadi():
+    code = ("import sys, twip_codegen as t\n"
+            "p = t.Plant('nxtway-gs'); c = t.SlidingMode.design(t.Plant('nxtway-gs', 'physics-linear'))\n"
+            "r = t.simulate(p, c, [0, 0.1, 0, 0, 0, 0], t_end=1.0)\n"
+            "assert not r.fell\n"
+            "bad = [m for m in ('sympy', 'casadi', 'derive') if m in sys.modules]\n"
+            "assert not bad, bad\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+
+
+def test_hand_edited_generated_file_is_refused(tmp_path, monkeypatch):
+    copy = tmp_path / "generated"
+    shutil.copytree(generated_dir(), copy)
+    path = copy / "c" / "twip.c"
+    path.write_text(path.read_text() + "\n/* edited */\n")
+    monkeypatch.setenv("TWIP_GENERATED", str(copy))
+    manifest.cache_clear()
+    try:
+        with pytest.raises(twip.BuildError, match="make derive"):
+            native.verify_generated()
+    finally:
+        manifest.cache_clear()
+
+
+def test_missing_compiler_is_a_clear_error(monkeypatch):
+    monkeypatch.delenv("CC", raising=False)
+    monkeypatch.setattr(native.shutil, "which", lambda name: None)
+    with pytest.raises(twip.BuildError, match="no C compiler"):
+        native.library_path()
+
+
+def test_library_is_cached_by_source_hash(tmp_path, monkeypatch):
+    monkeypatch.setenv("TWIP_CACHE", str(tmp_path))
+    path = native.library_path()
+    assert path.parent == tmp_path and not path.exists()
+    native._build(path)
+    assert path.is_file() and not list(tmp_path.glob("*.tmp"))
+    assert native.library_path() == path
+
+
+def test_statespace_and_nlsys_interop():
+    plant = twip.Plant("nxtway-gs", "physics")
+    sys_lin = plant.to_statespace()
+    A, B = plant.linearize()
+    np.testing.assert_array_equal(sys_lin.A, A)
+    np.testing.assert_array_equal(sys_lin.B, B)
+    assert sys_lin.input_labels == ["V_L", "V_R"]
+    nl = control.nlsys(plant, None, states=6, inputs=2, outputs=6)
+    x, u = np.array([0, 0.1, 0.05, 0, 0, 0]), np.array([0.5, -0.5])
+    np.testing.assert_array_equal(nl.dynamics(0.0, x, u), plant.rhs(x, u))
+
+
+def test_batch_of_robots_equals_single_runs():
+    nominal = twip.load_robot("nxtway-gs")
+    heavy = nominal.scaled({"body_mass": 1.3, "com_distance": 1.1})
+    plants = [twip.Plant(nominal), twip.Plant(heavy)]
+    ctrl = twip.SlidingMode.design(twip.Plant(nominal, "physics-linear"))
+    x0 = np.array([[0, 0.1, 0, 0, 0, 0]] * 2)
+    batch = simulate(plants, ctrl, x0, t_end=2.0)
+    for i, p in enumerate(plants):
+        np.testing.assert_array_equal(batch.x[i], simulate(p, ctrl, x0[i], t_end=2.0).x)
+    assert not np.array_equal(batch.x[0], batch.x[1])
+
+
+def test_non_finite_state_gives_zero_volts():
+    from twip_codegen.native import as_double_ptr, library
+    ctrl = twip.SlidingMode.design(twip.Plant("nxtway-gs", "physics-linear"))
+    law = ctrl.law()
+    x = np.array([0, 0.1, np.nan, 0, 0, 0])
+    u, sigma = np.ones(2), np.zeros(2)
+    status = library().twip_rt_smc_control(1, as_double_ptr(x), as_double_ptr(law.C), as_double_ptr(law.K),
+                                           as_double_ptr(law.M), law.rho, law.delta, law.u_max,
+                                           as_double_ptr(u), as_double_ptr(sigma))
+    assert status == 1 and np.all(u == 0)
