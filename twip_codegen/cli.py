@@ -195,6 +195,31 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from pathlib import Path
+
+    from .export import budget, export
+    from .plant import Plant
+    x0 = parse_vector(args.x0, 6, "--x0")
+    plant = Plant(args.robot, "physics-linear")
+    ctrl = load_surface(args.surface, plant)
+    if not ctrl.stable:
+        print(f"twip export: warning: the surface's sliding dynamics are unstable "
+              f"(eigenvalues {', '.join(f'{z:.3g}' for z in ctrl.eigenvalues)})", file=sys.stderr)
+    data = export(plant.robot, ctrl, Path(args.out), precision=args.precision, rate=args.rate,
+                  x0=x0, t_end=args.t_end, surface=args.surface)
+    print(f"wrote {args.out}/: {data['precision']} controller at {data['rate_hz']:g} Hz, "
+          f"{data['n_steps']} steps; try: make -C {args.out} run check")
+    if args.report:
+        figures = budget(Path(args.out))
+        data["budget"] = figures
+        (Path(args.out) / "manifest.json").write_text(json.dumps(data, indent=2) + "\n")
+        for part, f in figures.items():
+            print(f"{part:11s} .text {f['text']:6d} B  .data {f['data']:4d} B  .bss {f['bss']:4d} B  "
+                  f"stack <= {f['stack_upper_bound']:4d} B  {f['instructions_per_call']:8.1f} instructions/call")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="twip", description="Two-wheeled inverted pendulum toolkit.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -235,6 +260,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t-end", type=float, default=20.0, help="duration, s")
     p.add_argument("--dt", type=float, default=1e-3, help="control period, s")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("export", help="a firmware bundle for the QEMU mps2-an386 board (Cortex-M4F)")
+    p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
+    p.add_argument("--surface", default="designed", help="designed, paper, or a TOML file with C")
+    p.add_argument("--precision", default="float", choices=("float", "double"))
+    p.add_argument("--rate", type=float, default=1000.0, help="controller rate, Hz (multiple of 100)")
+    p.add_argument("--x0", default="0,0.1,0,0,0,0", help="initial state of the built-in plant")
+    p.add_argument("--t-end", type=float, default=10.0, help="duration of the built-in test, s")
+    p.add_argument("--out", required=True, help="folder to write (new or empty)")
+    p.add_argument("--report", action="store_true",
+                   help="measure code size, stack and instructions (needs the ARM toolchain and QEMU)")
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("errata", help="where the printed paper disagrees with the derivation")
     p.add_argument("--json", action="store_true")

@@ -1,0 +1,132 @@
+"""Firmware export, built and run on an emulated Cortex-M4F (QEMU mps2-an386) against the host."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+
+import twip_codegen as twip
+from twip_codegen.export import TOLERANCE, budget, export
+
+from .conftest import require_tool
+from .test_cli import twip_cli
+
+
+def tools():
+    for name in ("arm-none-eabi-gcc", "arm-none-eabi-ld", "arm-none-eabi-nm", "qemu-system-arm", "make"):
+        require_tool(name)
+
+
+@pytest.fixture(scope="module")
+def design():
+    return twip.Plant("nxtway-gs", "physics-linear")
+
+
+SCENARIO = dict(x0=(-0.05, 0.1, 0.02, 0.0, 0.1, -0.2), t_end=4.0, rate=1000.0)
+
+
+@pytest.fixture(scope="module", params=["double", "float"])
+def bundle(request, tmp_path_factory, design):
+    tools()
+    out = tmp_path_factory.mktemp(request.param) / "fw"
+    export(design.robot, twip.SlidingMode.design(design), out, precision=request.param, **SCENARIO)
+    return out, request.param
+
+
+def qemu_rows(out):
+    proc = subprocess.run(["make", "-s", "-C", str(out), "run"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.strip().splitlines()
+    assert lines[0] == "t,Xr,Xr_dot,theta_p,theta_p_dot,delta,delta_dot,V_L,V_R"
+    return np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
+
+
+def test_target_agrees_with_host_simulation(bundle, design):
+    out, precision = bundle
+    rows = qemu_rows(out)
+    # The host runtime, run here on its own: same robot, surface, rate and initial state.
+    plant = twip.Plant(design.robot, "physics")
+    res = twip.simulate(plant, twip.SlidingMode.design(design), np.array(SCENARIO["x0"]),
+                        t_end=SCENARIO["t_end"], dt=1 / SCENARIO["rate"])
+    host = np.column_stack([res.t, res.x, res.u])[::10]
+    assert rows.shape == host.shape == (401, 9)
+    scale = np.maximum(np.abs(host).max(axis=0), 1e-12)
+    worst = (np.abs(rows - host).max(axis=0) / scale).max()
+    print(f"{precision}: worst target-host error {worst:.2e} of the signal scale")
+    assert worst <= TOLERANCE[precision]
+
+
+def test_bundle_check_target_passes_and_fails_when_it_should(bundle):
+    out, _ = bundle
+    ok = subprocess.run(["make", "-s", "-C", str(out), "check"], capture_output=True, text=True, timeout=300)
+    assert ok.returncode == 0 and "PASS" in ok.stdout, ok.stdout + ok.stderr
+    # Perturb the expected values beyond the tolerance: check must fail.
+    expected = out / "expected.csv"
+    original = expected.read_text()
+    lines = original.splitlines()
+    cells = lines[100].split(",")
+    cells[3] = repr(float(cells[3]) + 0.01)
+    expected.write_text("\n".join(lines[:100] + [",".join(cells)] + lines[101:]) + "\n")
+    try:
+        bad = subprocess.run(["make", "-s", "-C", str(out), "check"], capture_output=True, text=True, timeout=300)
+        assert bad.returncode != 0 and "FAIL" in bad.stdout
+    finally:
+        expected.write_text(original)
+
+
+def test_budget_and_symbols(bundle):
+    out, precision = bundle
+    figures = budget(out)
+    for part in ("controller", "plant_step"):
+        f = figures[part]
+        assert f["text"] > 0 and f["bss"] == 0 and f["data"] == 0
+        assert f["stack_upper_bound"] > 0 and f["instructions_per_call"] > 0
+        heap = {"malloc", "free", "calloc", "realloc"}
+        assert not heap & set(f["undefined_symbols"])
+        if precision == "float":
+            assert not [s for s in f["undefined_symbols"] if s.startswith("__aeabi_d")], f["undefined_symbols"]
+    print(precision, json.dumps({k: {x: v[x] for x in ("text", "stack_upper_bound", "instructions_per_call")}
+                                 for k, v in figures.items()}))
+
+
+def test_manifest(bundle):
+    out, precision = bundle
+    data = json.loads((out / "manifest.json").read_text())
+    assert data["precision"] == precision and data["rate_hz"] == 1000.0
+    assert [s["name"] for s in data["state"]][2] == "theta_p" and data["tolerance"] == TOLERANCE[precision]
+    assert len(data["input_hash"]) == 64 and data["versions"]["casadi"] == "3.8.2"
+
+
+def test_cli_export_report(tmp_path):
+    tools()
+    out = tmp_path / "fw"
+    proc = twip_cli("export", "--out", str(out), "--t-end", "1", "--x0", "-0.02,0,0,0,0,0", "--report")
+    assert proc.returncode == 0, proc.stderr
+    assert "instructions/call" in proc.stdout
+    assert "budget" in json.loads((out / "manifest.json").read_text())
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--rate", "150"], ["--rate", "multiple of 100"]),
+    (["--rate", "0"], ["--rate"]),
+    (["--t-end", "-1"], ["--t-end"]),
+    (["--precision", "half"], ["precision"]),
+    (["--x0", "0,0,0"], ["--x0", "6"]),
+    (["--surface", "paper", "--t-end", "10"], ["falls"]),
+])
+def test_export_bad_input(tmp_path, args, words):
+    proc = twip_cli("export", "--out", str(tmp_path / "fw"), *args)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    for word in words:
+        assert word in proc.stderr
+    assert not (tmp_path / "fw").exists()
+
+
+def test_export_refuses_a_non_empty_folder(tmp_path):
+    (tmp_path / "keep.txt").write_text("mine")
+    proc = twip_cli("export", "--out", str(tmp_path))
+    assert proc.returncode == 2 and "not an empty folder" in proc.stderr
+    assert (tmp_path / "keep.txt").read_text() == "mine"

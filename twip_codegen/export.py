@@ -1,0 +1,216 @@
+"""Firmware export: a self-contained bundle for the QEMU mps2-an386 board (Cortex-M4F).
+
+The bundle holds the generated C of one precision, the robot and controller folded into const
+structs (``twip_config.h``), an example ``main.c`` running the controller in closed loop against
+the plant model, start-up code, a linker script, a Makefile (``all run check size measure``), the
+host's expected values (``expected.csv``, from :func:`twip_codegen.simulate` in double) with
+``check.py``, and ``manifest.json``.  Templates are files under ``templates/firmware``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+from string import Template
+
+import numpy as np
+
+from .errors import InputError, TwipError
+from .generated import STATE_NAMES, generated_dir, manifest
+from .plant import Plant
+from .robot import Robot
+from .simulate import simulate
+
+__all__ = ["export", "TOLERANCE", "budget"]
+
+TEMPLATES = Path(__file__).resolve().parent / "templates" / "firmware"
+# Host (double, x86-64) against target: double is the same IEEE arithmetic with another libm
+# (newlib's sin/cos may differ from glibc's by an ulp), so 1e-9 of each signal's scale; float
+# carries a unit round-off of 6e-8 through a stable closed loop for thousands of steps, which
+# measured here stays near 1e-5 of the scale: 1e-3 leaves a margin of about 100.
+TOLERANCE = {"double": 1e-9, "float": 1e-3}
+API = {"double": ("twip", "twip_cas"), "float": ("twip_f32", "twip_f32_cas")}
+ARM = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
+
+
+def _literal(value: float, precision: str) -> str:
+    if math.isinf(value):
+        return "INFINITY" if value > 0 else "-INFINITY"
+    text = repr(float(value))
+    if "e" not in text and "." not in text:
+        text += ".0"
+    return text + ("f" if precision == "float" else "")
+
+
+def _array(values, precision: str) -> str:
+    return ", ".join(_literal(v, precision) for v in np.asarray(values, float).reshape(-1))
+
+
+def _matrix(M, precision: str) -> str:
+    return "{" + ", ".join("{" + _array(row, precision) + "}" for row in np.asarray(M, float)) + "}"
+
+
+def _render(name: str, **values) -> str:
+    return Template((TEMPLATES / name).read_text()).substitute(**values)
+
+
+def export(robot: Robot, controller, out: Path, precision: str = "float", rate: float = 1000.0,
+           x0=(0.0, 0.1, 0.0, 0.0, 0.0, 0.0), t_end: float = 10.0, surface: str = "designed") -> dict:
+    """Write a firmware bundle into ``out``; returns its manifest.
+
+    Parameters
+    ----------
+    robot : Robot
+    controller : SlidingMode
+        Designed on the robot's linear model.
+    out : Path
+        Folder to create (must not exist or be empty); written atomically: a temporary folder
+        beside it is renamed at the end.
+    precision : {"float", "double"}
+    rate : float
+        Controller rate in Hz, a multiple of 100 (one CSV row every 10 ms), 100 to 100000.
+    x0 : sequence of 6 floats
+        Initial state of the built-in plant.
+    t_end : float
+        Duration, s.
+    """
+    if precision not in API:
+        raise InputError(f"--precision must be float or double, got {precision!r}")
+    if not (math.isfinite(rate) and 100 <= rate <= 100000 and abs(rate / 100 - round(rate / 100)) < 1e-9):
+        raise InputError(f"--rate = {rate:g} Hz must be a multiple of 100 Hz between 100 and 100000 "
+                         "(one CSV row every 10 ms)")
+    if not (math.isfinite(t_end) and 0 < t_end <= 600):
+        raise InputError(f"--t-end = {t_end:g} s must be in (0, 600]")
+    x0 = np.asarray(x0, float)
+    out = Path(out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise InputError(f"--out {out} exists and is not an empty folder")
+    dt = 1.0 / rate
+    n_steps = int(round(t_end * rate))
+    every = int(round(rate / 100))
+    api, cas = API[precision]
+    plant = Plant(robot, "physics")
+    law = controller.law()
+
+    res = simulate(plant, controller, x0, t_end=n_steps * dt, dt=dt)
+    if res.fell:
+        raise InputError(f"the host simulation falls at t = {res.fall_time:.3f} s with this surface "
+                         "and initial state; the bundle would only demonstrate a fall")
+    rows = np.column_stack([res.t, res.x, res.u])[::every]
+
+    fmt = ",".join(["%.17g" if precision == "double" else "%.9g"] * 9)
+    robot_init = ",\n".join(f"    {_literal(v, precision)}   /* {s['key']} [{s['unit']}] */"
+                            for v, s in zip(robot.vector(), manifest()["parameters"]))
+    controller_init = (f"    {_matrix(law.C, precision)},\n    {_matrix(law.K, precision)},\n"
+                       f"    {_matrix(law.M, precision)},\n    {_literal(law.rho, precision)}, "
+                       f"{_literal(law.delta, precision)}, {_literal(law.u_max, precision)}")
+    values = dict(robot=robot.name, surface=surface, precision=precision, rate=f"{rate:g}",
+                  dt=f"{dt:g}", dt_literal=_literal(dt, precision), n_steps=n_steps, t_end=f"{t_end:g}",
+                  print_every=every, api=api, cas=cas, real=precision, robot_init=robot_init,
+                  controller_init=controller_init, x0_init=_array(x0, precision), row_format=fmt)
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=out.name + ".", dir=out.parent))
+    try:
+        c_dir = generated_dir() / "c"
+        for name in (f"{api}.h", f"{api}.c", f"{cas}.h", f"{cas}.c"):
+            shutil.copyfile(c_dir / name, tmp / name)
+        for name in ("startup.c", "mps2-an386.ld", "check.py"):
+            shutil.copyfile(TEMPLATES / name, tmp / name)
+        for name in ("twip_config.h", "main.c", "Makefile"):
+            (tmp / name).write_text(_render(name, **values))
+        header = "t," + ",".join(STATE_NAMES) + ",V_L,V_R"
+        np.savetxt(tmp / "expected.csv", rows, delimiter=",", header=header, comments="", fmt="%.17g")
+        digest = hashlib.sha256()
+        for name in sorted(p.name for p in tmp.iterdir()):
+            digest.update(name.encode() + b"\0" + (tmp / name).read_bytes())
+        data = {
+            "input_hash": digest.hexdigest(), "generated_input_hash": manifest()["input_hash"],
+            "versions": manifest()["versions"], "robot": robot.name, "robot_parameters": robot.parameters,
+            "controller": {"surface": surface, "C": law.C.tolist(), "K": law.K.tolist(),
+                           "M": law.M.tolist(), "rho": law.rho, "delta": law.delta,
+                           "voltage_limit": law.u_max,
+                           "sliding_eigenvalues": [[z.real, z.imag] for z in controller.eigenvalues]},
+            "precision": precision, "rate_hz": rate, "dt": dt, "n_steps": n_steps, "t_end": t_end,
+            "x0": x0.tolist(),
+            "state": [dict(s) for s in manifest()["state"]], "input": [dict(s) for s in manifest()["input"]],
+            "csv_columns": header.split(","), "tolerance": TOLERANCE[precision],
+            "tolerance_meaning": "per column: max |target - host| / max |host|",
+            "board": "QEMU mps2-an386 (Cortex-M4F)",
+        }
+        (tmp / "manifest.json").write_text(json.dumps(data, indent=2) + "\n")
+        if out.exists():
+            out.rmdir()
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return data
+
+
+def _tool(name: str) -> str:
+    path = shutil.which(name)
+    if not path:
+        raise TwipError(f"{name} is not installed: `make tools` (or apt-get install gcc-arm-none-eabi "
+                        "libnewlib-arm-none-eabi qemu-system-arm) installs it")
+    return path
+
+
+def _run(cmd, cwd) -> str:
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise TwipError(f"{' '.join(map(str, cmd))} failed:\n{proc.stdout}{proc.stderr}")
+    return proc.stdout
+
+
+def budget(bundle: Path) -> dict:
+    """Code size, stack and instruction counts of the controller call and of the plant RK4 step.
+
+    Sizes: the objects are partially linked with ``--gc-sections`` keeping only what one entry
+    point (``*_smc_control`` or ``*_rk4_step``) reaches, then measured with ``arm-none-eabi-size``.
+    Stack: the sum of ``-fstack-usage`` frames of every function so kept, an upper bound of the
+    deepest call chain.  Instructions: ``make measure`` in QEMU with ``-icount shift=0``
+    (averaged over 1000 calls, loop overhead subtracted).
+    """
+    bundle = Path(bundle)
+    meta = json.loads((bundle / "manifest.json").read_text())
+    api, cas = API[meta["precision"]]
+    gcc, ld, size = _tool("arm-none-eabi-gcc"), _tool("arm-none-eabi-ld"), _tool("arm-none-eabi-size")
+    nm = _tool("arm-none-eabi-nm")
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        objects = []
+        for src in (f"{api}.c", f"{cas}.c"):
+            obj = tmp / (src[:-2] + ".o")
+            _run([gcc, *ARM, "-O2", "-std=c99", "-ffunction-sections", "-fdata-sections",
+                  "-fstack-usage", "-I", str(bundle), "-c", str(bundle / src), "-o", str(obj)], tmp)
+            objects.append(obj)
+        frames = {}
+        for su in tmp.glob("*.su"):
+            for line in su.read_text().splitlines():
+                where, nbytes, _kind = line.split("\t")
+                frames[where.rsplit(":", 1)[-1]] = int(nbytes)
+        out = {}
+        for part, entry in (("controller", f"{api}_smc_control"), ("plant_step", f"{api}_rk4_step")):
+            linked = tmp / f"{part}.o"
+            _run([ld, "-r", "--gc-sections", "-u", entry, "-e", entry, *map(str, objects), "-o", str(linked)], tmp)
+            text, data, bss = (int(v) for v in _run([size, str(linked)], tmp).splitlines()[1].split()[:3])
+            functions = [line.split()[-1] for line in _run([nm, "--defined-only", str(linked)], tmp).splitlines()
+                         if re.search(r" [tT] ", line)]
+            undefined = sorted(line.split()[-1] for line in _run([nm, "-u", str(linked)], tmp).splitlines()
+                               if line.strip())
+            out[part] = {"entry": entry, "text": text, "data": data, "bss": bss,
+                         "stack_upper_bound": sum(frames.get(f, 0) for f in functions),
+                         "functions": sorted(functions), "undefined_symbols": undefined}
+    measured = _run(["make", "-s", "measure"], bundle)
+    counts = dict(line.split(",") for line in measured.splitlines() if "," in line)
+    out["controller"]["instructions_per_call"] = float(counts["instructions_per_controller_call"])
+    out["plant_step"]["instructions_per_call"] = float(counts["instructions_per_rk4_step"])
+    return out
