@@ -17,7 +17,7 @@ from .generated import INPUT_NAMES, STATE_NAMES, generated_dir
 
 __all__ = ["main"]
 
-VECTOR_OPTIONS = ("--x0", "--x", "--u", "--d")
+VECTOR_OPTIONS = ("--x0", "--x", "--u", "--d", "--push", "--wheel-force", "--noise")
 
 
 def parse_vector(text: str, length: int, name: str) -> np.ndarray:
@@ -220,6 +220,46 @@ def cmd_export(args) -> int:
     return 0
 
 
+def cmd_robustness(args) -> int:
+    import os
+    from pathlib import Path
+
+    from .report import json_safe
+    from .robot import load_robot
+    from .robustness import Study, histograms, load_distributions, run_study, summary_table
+    robot = load_robot(args.robot)
+    if args.workers is not None and args.scheduler is not None:
+        raise InputError("give --workers (a local Dask cluster) or --scheduler (an existing one), not both")
+    study = Study(
+        samples=args.samples, spread=args.spread, seed=args.seed,
+        distributions=load_distributions(args.distribution) if args.distribution else {},
+        x0=tuple(parse_vector(args.x0, 6, "--x0")), t_end=args.t_end, rate=args.rate,
+        voltage_limit=args.voltage_limit if args.voltage_limit is not None else robot.voltage_limit,
+        push=tuple(parse_vector(args.push, 3, "--push")),
+        wheel_force=tuple(parse_vector(args.wheel_force, 3, "--wheel-force")) if args.wheel_force
+        else (0.0, 0.0, float("inf")),
+        noise=tuple(parse_vector(args.noise, 6, "--noise")), settle_within=args.settle_within,
+        smc_rho=args.rho, smc_delta=args.delta)
+    data = run_study(robot, study, workers=args.workers, scheduler=args.scheduler,
+                     progress=sys.stderr.isatty() and not args.json)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        for name, text in (("robustness.json", json.dumps(json_safe(data), indent=1) + "\n"),
+                           ("robustness.md", "# Robustness study\n\n" + summary_table(data) + "\n\n"
+                            "![settling time](settling_time.png)\n\n![peak tilt](peak_tilt.png)\n")):
+            (out / (name + ".tmp")).write_text(text)
+            os.replace(out / (name + ".tmp"), out / name)
+        histograms(data, out)
+    if args.json:
+        print(json.dumps(json_safe(data)))
+    else:
+        print(summary_table(data))
+        if args.out:
+            print(f"wrote {args.out}/robustness.md, robustness.json and histograms")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="twip", description="Two-wheeled inverted pendulum toolkit.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -272,6 +312,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--report", action="store_true",
                    help="measure code size, stack and instructions (needs the ARM toolchain and QEMU)")
     p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("robustness", help="Monte Carlo over parameters, disturbances, limits, rate, noise")
+    p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
+    p.add_argument("--samples", type=int, default=1000, help="number of sampled robots")
+    p.add_argument("--spread", type=float, default=0.1, help="each parameter scaled by 1 +- spread (uniform)")
+    p.add_argument("--distribution", help="TOML: [key] spread = s (uniform) or sigma = s (normal, relative)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, help="run on a local Dask cluster of this many workers")
+    p.add_argument("--scheduler", help="address of an existing Dask scheduler")
+    p.add_argument("--x0", default="0,0.1,0,0,0,0", help="initial state, SI units")
+    p.add_argument("--t-end", type=float, default=10.0, help="duration, s")
+    p.add_argument("--rate", type=float, default=1000.0, help="controller rate, Hz")
+    p.add_argument("--voltage-limit", type=float, help="V (default: the robot's)")
+    p.add_argument("--push", default="0,1,0.1", help="chassis force F [N], start [s], duration [s]")
+    p.add_argument("--wheel-force", help="force on both wheels F [N], start [s], duration [s]")
+    p.add_argument("--noise", default="0,0,0,0,0,0", help="sensor noise std of each state, SI units")
+    p.add_argument("--settle-within", type=float, default=10.0, help="s")
+    p.add_argument("--rho", type=float, default=0.171, help="designed SMC reaching gain")
+    p.add_argument("--delta", type=float, default=0.4376, help="designed SMC boundary layer")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--out", help="folder for robustness.md, robustness.json and histograms")
+    p.set_defaults(func=cmd_robustness)
 
     p = sub.add_parser("errata", help="where the printed paper disagrees with the derivation")
     p.add_argument("--json", action="store_true")

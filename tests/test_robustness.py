@@ -1,0 +1,108 @@
+"""Robustness study: reproducibility, Dask equality, disturbance inputs, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+import twip_codegen as twip
+from twip_codegen.report import json_safe
+from twip_codegen.robustness import Study, _disturbance, run_study
+
+from .test_cli import twip_cli
+
+SMALL = dict(samples=24, spread=0.05, seed=3, t_end=3.0, push=(0.5, 0.5, 0.1), noise=(0, 0, 1e-4, 1e-3, 0, 0))
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return twip.load_robot("nxtway-gs")
+
+
+def dump(data):
+    return json.dumps(json_safe(data), sort_keys=True)
+
+
+def test_same_seed_same_json_and_batching_does_not_matter(robot):
+    a = run_study(robot, Study(**SMALL), batch_size=5)
+    b = run_study(robot, Study(**SMALL), batch_size=24)
+    assert dump(a) == dump(b)
+    c = run_study(robot, Study(**{**SMALL, "seed": 4}))
+    assert dump(a) != dump(c)
+
+
+def test_in_process_equals_two_worker_dask_cluster(robot):
+    pytest.importorskip("dask.distributed")
+    local = run_study(robot, Study(**SMALL), batch_size=6)
+    distributed = run_study(robot, Study(**SMALL), workers=2, batch_size=6)
+    assert dump(local) == dump(distributed)
+
+
+def test_nominal_robot_outcomes(robot):
+    data = run_study(robot, Study(samples=4, spread=0.0, t_end=12.0))
+    s = data["summary"]
+    assert s["uncontrolled"]["stay_up"] == 0.0 and s["smc-paper"]["stay_up"] == 0.0
+    assert s["smc-designed"]["stay_up"] == 1.0 and s["lqr"]["stay_up"] == 1.0
+
+
+def test_a_larger_reaching_gain_makes_the_designed_smc_robust(robot):
+    base = dict(samples=40, spread=0.2, seed=1, t_end=6.0)
+    paper_gain = run_study(robot, Study(**base))["summary"]["smc-designed"]["stay_up"]
+    large_gain = run_study(robot, Study(**base, smc_rho=50.0, smc_delta=0.05))["summary"]["smc-designed"]["stay_up"]
+    assert paper_gain < 0.3 < 0.7 < large_gain
+
+
+def test_push_gives_the_linear_impulse_response():
+    plant = twip.Plant("nxtway-gs", "physics-linear")
+    A, E = plant.linearize()[0], plant.disturbance_matrix
+    study = Study(push=(2.0, 0.05, 0.002), t_end=0.3)
+    dt = 1e-4
+    t = np.arange(int(round(0.3 / dt)) + 1) * dt
+    d = _disturbance(study, t)
+    assert np.count_nonzero(d[:, 2]) == 20 and np.all(d[:, :2] == 0)
+    res = twip.simulate(plant, twip.Uncontrolled(), np.zeros(6), t_end=0.3, dt=dt, disturbance=d)
+    impulse = E @ np.array([0, 0, 2.0 * 0.002])          # N s: a short push is an impulse
+    for k in (1000, 2000, 3000):
+        tk = res.t[k] - (0.05 + 0.001)                    # from the middle of the push
+        np.testing.assert_allclose(res.x[k], scipy.linalg.expm(A * tk) @ impulse, rtol=2e-3, atol=1e-9)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--spread", "-0.1"], ["spread"]),
+    (["--spread", "1.5"], ["spread"]),
+    (["--samples", "0"], ["samples"]),
+    (["--rate", "0"], ["rate"]),
+    (["--noise", "0,0,-1,0,0,0"], ["noise"]),
+    (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], ["not both"]),
+])
+def test_bad_input_exits_2(args, words):
+    out = twip_cli("robustness", "--samples", "2", "--t-end", "0.5", *args) if "--samples" not in args else \
+        twip_cli("robustness", "--t-end", "0.5", *args)
+    assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
+    for word in words:
+        assert word in out.stderr
+
+
+def test_unknown_parameter_in_distribution_file(tmp_path):
+    path = tmp_path / "dist.toml"
+    path.write_text("[body_mas]\nspread = 0.2\n")
+    out = twip_cli("robustness", "--samples", "2", "--t-end", "0.5", "--distribution", str(path))
+    assert out.returncode == 2 and "body_mas" in out.stderr and "known" in out.stderr
+
+
+def test_cli_writes_summary_json_and_histograms(tmp_path):
+    path = tmp_path / "dist.toml"
+    path.write_text("[body_mass]\nsigma = 0.05\n[com_distance]\nspread = 0.1\n")
+    out = twip_cli("robustness", "--samples", "8", "--t-end", "2", "--distribution", str(path),
+                   "--push", "-1,0.5,0.1", "--out", str(tmp_path / "out"), "--json")
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert len(data["samples"]) == 8 and data["study"]["push"] == [-1.0, 0.5, 0.1]
+    factors = [s["factors"] for s in data["samples"]]
+    assert all(f["gravity"] == 1.0 for f in factors)
+    assert all(0.9 <= f["com_distance"] <= 1.1 for f in factors)
+    for name in ("robustness.md", "robustness.json", "settling_time.png", "peak_tilt.png"):
+        assert (tmp_path / "out" / name).is_file()

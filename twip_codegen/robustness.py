@@ -1,0 +1,324 @@
+"""Robustness study: sliding mode (designed and printed surface), LQR and no control under
+disturbances, parameter error, a voltage limit, a sampling rate and sensor noise.
+
+Every sample ``i`` draws its parameter factors and its sensor noise from
+``numpy.random.default_rng([seed, i])``, so a study is reproducible from its seed and identical,
+bit for bit, however its samples are split into batches or spread over Dask workers.
+Controllers are designed on the nominal robot; each sample's plant is the sampled robot.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .control import LQR, ControlLaw, SlidingMode, Uncontrolled
+from .errors import InputError
+from .metrics import settling_time, total_variation
+from .plant import Plant
+from .robot import Robot, validate_parameters
+from .simulate import simulate
+
+__all__ = ["Study", "run_study", "summarize", "CONTROLLERS", "load_distributions"]
+
+CONTROLLERS = ("uncontrolled", "smc-designed", "smc-paper", "lqr")
+# Not uncertain: a constant of nature, and a count.
+FIXED = ("gravity", "gear_ratio")
+
+
+@dataclass(frozen=True)
+class Study:
+    """What to simulate.
+
+    Attributes
+    ----------
+    samples : int
+        Number of sampled robots (> 0).
+    spread : float
+        Each uncertain parameter is scaled by a factor uniform in ``[1 - spread, 1 + spread]``
+        (0 <= spread < 1), unless ``distributions`` says otherwise for it.
+    distributions : dict
+        key -> ``{"spread": s}`` (uniform) or ``{"sigma": s}`` (normal relative std, clipped to +-3 s).
+    seed : int
+    x0 : tuple of 6 floats
+        Initial state, SI units.
+    t_end : float
+        Duration, s.
+    rate : float
+        Controller rate, Hz; the plant integrates RK4 at ``plant_dt`` or finer.
+    plant_dt : float
+        Largest plant step, s.
+    voltage_limit : float
+        Symmetric limit, V (inf for none).
+    push : tuple (force N, start s, duration s)
+        Horizontal force on the chassis; a step if duration is inf.
+    wheel_force : tuple (force N, start s, duration s)
+        Horizontal force on both wheels (e.g. friction).
+    noise : tuple of 6 floats
+        Standard deviation of the sensor noise on each measured state, SI units.
+    settle_within : float
+        A run "settles" if it stays up and position and angle settle within this time, s.
+    smc_rho, smc_delta : float
+        Reaching gain and boundary layer of the designed sliding-mode controller (default: the
+        magnitudes of the paper's; the printed surface always uses those).
+    """
+
+    samples: int = 1000
+    spread: float = 0.1
+    distributions: dict = field(default_factory=dict)
+    seed: int = 0
+    x0: tuple = (0.0, 0.1, 0.0, 0.0, 0.0, 0.0)
+    t_end: float = 10.0
+    rate: float = 1000.0
+    plant_dt: float = 1e-3
+    voltage_limit: float = 8.0
+    push: tuple = (0.0, 1.0, 0.1)
+    wheel_force: tuple = (0.0, 0.0, math.inf)
+    noise: tuple = (0.0,) * 6
+    settle_within: float = 10.0
+    smc_rho: float = 0.171
+    smc_delta: float = 0.4376
+
+    def validate(self, robot: Robot) -> None:
+        if not isinstance(self.samples, int) or self.samples < 1:
+            raise InputError(f"samples = {self.samples} must be a positive whole number")
+        if not (isinstance(self.spread, (int, float)) and 0 <= self.spread < 1):
+            raise InputError(f"spread = {self.spread} must be in [0, 1): a factor 1 +- spread scales each "
+                             "parameter, and at 1 or more a mass or length could be zero or negative")
+        unknown = sorted(set(self.distributions) - set(robot.parameters))
+        if unknown:
+            raise InputError(f"unknown parameter {unknown[0]!r} in the distributions; known: "
+                             f"{', '.join(robot.parameters)}")
+        for key, dist in self.distributions.items():
+            if set(dist) - {"spread", "sigma"} or len(dist) != 1:
+                raise InputError(f"distribution of {key}: give exactly one of spread (uniform) or sigma (normal)")
+            (kind, value), = dist.items()
+            limit = 1 if kind == "spread" else 1 / 3
+            if not (isinstance(value, (int, float)) and 0 <= value < limit):
+                raise InputError(f"distribution of {key}: {kind} = {value} must be in [0, {limit:.3g})")
+        for name, value in (("t_end", self.t_end), ("rate", self.rate), ("plant_dt", self.plant_dt),
+                            ("rho", self.smc_rho), ("delta", self.smc_delta),
+                            ("settle_within", self.settle_within), ("voltage_limit", self.voltage_limit)):
+            if not (value > 0) or math.isnan(value):
+                raise InputError(f"{name} = {value} must be positive")
+        if len(self.x0) != 6 or len(self.noise) != 6 or any(n < 0 for n in self.noise):
+            raise InputError("x0 needs 6 numbers and noise 6 non-negative standard deviations")
+        for name, (force, start, duration) in (("push", self.push), ("wheel force", self.wheel_force)):
+            if not (math.isfinite(force) and start >= 0 and duration > 0):
+                raise InputError(f"{name}: force must be finite, start >= 0 s and duration > 0 s")
+
+
+def load_distributions(path: str | Path) -> dict:
+    """A TOML file of tables ``[key] spread = s`` or ``[key] sigma = s``."""
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise InputError(f"distribution file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as err:
+        raise InputError(f"distribution file {path}: not valid TOML: {err}") from None
+    if not all(isinstance(v, dict) for v in data.values()):
+        raise InputError(f"distribution file {path}: each parameter must be a table, e.g. [body_mass] spread = 0.2")
+    return data
+
+
+def _factors(study: Study, keys: list[str], rng: np.random.Generator) -> np.ndarray:
+    out = np.ones(len(keys))
+    draws = rng.uniform(-1.0, 1.0, len(keys))
+    normals = rng.standard_normal(len(keys))
+    for j, key in enumerate(keys):
+        if key in FIXED:
+            continue
+        dist = study.distributions.get(key, {"spread": study.spread})
+        if "spread" in dist:
+            out[j] = 1 + dist["spread"] * draws[j]
+        else:
+            out[j] = 1 + dist["sigma"] * float(np.clip(normals[j], -3, 3))
+    return out
+
+
+def _disturbance(study: Study, t: np.ndarray) -> np.ndarray:
+    d = np.zeros((len(t) - 1, 3))
+    for (force, start, duration), columns in ((study.push, [2]), (study.wheel_force, [0, 1])):
+        on = (t[:-1] >= start) & (t[:-1] < start + duration)
+        d[np.ix_(on, columns)] = force
+    return d
+
+
+def _laws(robot: Robot, study: Study) -> dict[str, ControlLaw]:
+    design = Plant(robot, "physics-linear")
+    return {"uncontrolled": Uncontrolled().law(),
+            "smc-designed": SlidingMode.design(design, rho=study.smc_rho, delta=study.smc_delta,
+                                               u_max=study.voltage_limit).law(),
+            "smc-paper": SlidingMode.paper(design, u_max=study.voltage_limit).law(),
+            "lqr": LQR(design, u_max=study.voltage_limit).law()}
+
+
+class _Fixed:
+    """A controller given by its law (what crosses into a Dask worker)."""
+
+    def __init__(self, law: ControlLaw):
+        self._law = law
+
+    def law(self) -> ControlLaw:
+        return self._law
+
+
+def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> list[dict]:
+    """Simulate samples ``indices`` under every controller; one outcome dict per sample."""
+    keys = list(robot.parameters)
+    dt = 1.0 / study.rate
+    substeps = max(1, math.ceil(dt / study.plant_dt - 1e-9))
+    n_steps = int(round(study.t_end / dt))
+    t = np.arange(n_steps + 1) * dt
+    plants, noise, factors = [], [], []
+    for i in indices:
+        rng = np.random.default_rng([study.seed, i])
+        f = _factors(study, keys, rng)
+        factors.append(f)
+        params = validate_parameters({k: robot.parameters[k] * fk for k, fk in zip(keys, f)}, f"sample {i}")
+        plants.append(Plant(Robot(f"{robot.name}#{i}", params, robot.voltage_limit), "physics"))
+        noise.append(rng.standard_normal((n_steps, 6)) * np.asarray(study.noise))
+    noise = np.ascontiguousarray(noise) if any(study.noise) else None
+    x0 = np.tile(np.asarray(study.x0, float), (len(indices), 1))
+    dist = _disturbance(study, t)
+    outcomes = [{"sample": i, "factors": dict(zip(keys, f.tolist()))} for i, f in zip(indices, factors)]
+    for name, law in laws.items():
+        res = simulate(plants, _Fixed(law), x0, t_end=n_steps * dt, dt=dt, substeps=substeps,
+                       disturbance=dist, noise=noise)
+        for j, out in enumerate(outcomes):
+            x, u = res.x[j], res.u[j]
+            fell = bool(res.fell[j])
+            pos = math.inf if fell else settling_time(t, x[:, 0])
+            ang = math.inf if fell else settling_time(t, x[:, 2])
+            out[name] = {"fell": fell, "position_settling_time": pos, "angle_settling_time": ang,
+                         "settled": (not fell) and max(pos, ang) <= study.settle_within,
+                         "peak_tilt": float(np.nanmax(np.abs(x[:, 2]))),
+                         "control_effort": float(np.nansum((u[:-1] ** 2).sum(axis=1)) * dt),
+                         "total_variation": total_variation(u)}
+    return outcomes
+
+
+def _batches(n: int, size: int) -> list[list[int]]:
+    return [list(range(s, min(n, s + size))) for s in range(0, n, size)]
+
+
+def run_study(robot: Robot, study: Study, workers: int | None = None, scheduler: str | None = None,
+              batch_size: int = 50, progress: bool = False) -> dict:
+    """Run a study in-process, on a local Dask cluster (``workers``) or on a scheduler.
+
+    Returns ``{"study": ..., "samples": [outcome, ...] (in sample order), "summary": ...}``.
+    """
+    study.validate(robot)
+    if workers is not None and (not isinstance(workers, int) or workers < 1):
+        raise InputError(f"workers = {workers} must be a positive whole number")
+    laws = _laws(robot, study)
+    batches = _batches(study.samples, batch_size)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=study.samples, unit="robot", desc="robustness", leave=False)
+    results: list[dict] = []
+    if workers is None and scheduler is None:
+        for batch in batches:
+            results.extend(run_batch(robot, study, laws, batch))
+            if bar:
+                bar.update(len(batch))
+    else:
+        from dask.distributed import Client, LocalCluster, as_completed
+        cluster = None
+        if scheduler is None:
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
+        client = Client(cluster if cluster is not None else scheduler)
+        try:
+            futures = [client.submit(run_batch, robot, study, laws, b, pure=False) for b in batches]
+            by_first = {}
+            for future in as_completed(futures):
+                part = future.result()
+                by_first[part[0]["sample"]] = part
+                if bar:
+                    bar.update(len(part))
+            for b in batches:
+                results.extend(by_first[b[0]])
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    if bar:
+        bar.close()
+    return {"study": _study_dict(study), "robot": robot.name, "samples": results,
+            "summary": summarize(results, study)}
+
+
+def _study_dict(study: Study) -> dict:
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(study).items()}
+
+
+def summarize(results: list[dict], study: Study) -> dict:
+    """Per controller: fractions up and settled, and the distributions' quantiles."""
+    out = {}
+    for name in CONTROLLERS:
+        rows = [r[name] for r in results]
+        up = [not r["fell"] for r in rows]
+        settled = [r["angle_settling_time"] for r in rows if r["settled"]]
+        tilt = [r["peak_tilt"] for r in rows]
+
+        def q(values, p):
+            return float(np.quantile(values, p)) if values else None
+
+        out[name] = {
+            "stay_up": float(np.mean(up)), "settle_within": float(np.mean([r["settled"] for r in rows])),
+            "angle_settling_time_median": q(settled, 0.5), "angle_settling_time_p90": q(settled, 0.9),
+            "peak_tilt_median": q(tilt, 0.5), "peak_tilt_max": float(np.max(tilt)),
+            "control_effort_median": q([r["control_effort"] for r in rows], 0.5),
+            "total_variation_median": q([r["total_variation"] for r in rows], 0.5),
+        }
+    return out
+
+
+def summary_table(data: dict) -> str:
+    """The summary as a Markdown table."""
+    s = data["study"]
+    head = (f"{len(data['samples'])} robots around {data['robot']} (spread +-{s['spread']:.0%}), seed {s['seed']}, "
+            f"designed SMC rho {s['smc_rho']:g}, delta {s['smc_delta']:g}, "
+            f"{s['rate']:g} Hz control, {s['voltage_limit']:g} V limit, push {s['push'][0]:g} N at {s['push'][1]:g} s "
+            f"for {s['push'][2]:g} s, settle within {s['settle_within']:g} s\n")
+
+    def f(v, fmt="{:.3g}"):
+        return "-" if v is None else fmt.format(v)
+
+    lines = [head, "| controller | stay up | settle | angle settling median (s) | p90 (s) | peak tilt median (rad) "
+             "| max (rad) | effort median (V^2 s) | chattering median (V) |", "|---|---|---|---|---|---|---|---|---|"]
+    for name, m in data["summary"].items():
+        lines.append(f"| {name} | {m['stay_up']:.1%} | {m['settle_within']:.1%} | {f(m['angle_settling_time_median'])} "
+                     f"| {f(m['angle_settling_time_p90'])} | {f(m['peak_tilt_median'])} | {f(m['peak_tilt_max'])} "
+                     f"| {f(m['control_effort_median'])} | {f(m['total_variation_median'])} |")
+    return "\n".join(lines)
+
+
+def histograms(data: dict, out: Path) -> list[str]:
+    """PNG histograms of the angle settling time and of the peak tilt, per controller."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    files = []
+    for key, label, name in (("angle_settling_time", "angle settling time (s)", "settling_time.png"),
+                             ("peak_tilt", "peak |theta_p| (rad)", "peak_tilt.png")):
+        fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+        for ctrl in CONTROLLERS:
+            values = [r[ctrl][key] for r in data["samples"]
+                      if math.isfinite(r[ctrl][key]) and not r[ctrl]["fell"]]
+            if values:
+                ax.hist(values, bins=30, alpha=0.5, label=f"{ctrl} ({len(values)} up)")
+        ax.set_xlabel(label)
+        ax.set_ylabel("robots")
+        ax.set_title(f"{label}, robots that stayed up")
+        ax.legend(fontsize=8)
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+        files.append(name)
+    return files
