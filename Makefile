@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 APT_PACKAGES := gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: setup tools derive check-generated test lint demo clean
+.PHONY: setup tools derive check-generated test lint demo bench clean
 
 setup: $(STAMP)
 
@@ -42,6 +42,10 @@ lint: setup
 # The main job: the paper's comparison (Table II, figures, errata) on the default robot, into out/.
 demo: setup
 	$(VENV)/bin/twip report --robot nxtway-gs --out out
+
+# Speed against what users would write instead; writes bench/results.json and bench/results.md.
+bench: setup
+	$(PY) bench/run.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

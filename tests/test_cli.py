@@ -19,6 +19,17 @@ def twip_cli(*args):
                           text=True, env=env)
 
 
+def assert_usage_error(args, words=()):
+    """The CLI refused ``args``: exit status 2, one line on stderr naming ``words``, no traceback."""
+    out = twip_cli(*args)
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1, out.stderr
+    for word in words:
+        assert word in out.stderr
+    return out
+
+
 def test_robots_lists_presets():
     out = twip_cli("robots")
     assert out.returncode == 0 and "nxtway-gs" in out.stdout
@@ -58,19 +69,13 @@ def test_rhs_takes_negative_vectors_and_matches_api():
     (["linearize", "--omega", "nan"], ["omega"]),
 ])
 def test_bad_input_exits_2_without_traceback(args, words):
-    out = twip_cli(*args)
-    assert out.returncode == 2
-    assert "Traceback" not in out.stderr
-    assert len(out.stderr.strip().splitlines()) == 1
-    for word in words:
-        assert word in out.stderr
+    assert_usage_error(args, words)
 
 
 def test_bad_robot_file_exits_2(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("body_mass = [")
-    out = twip_cli("linearize", "--robot", str(bad))
-    assert out.returncode == 2 and "TOML" in out.stderr and "Traceback" not in out.stderr
+    assert_usage_error(["linearize", "--robot", str(bad)], ["TOML"])
 
 
 def test_errata_command_prints_every_row():

@@ -12,7 +12,7 @@ import twip_codegen as twip
 from twip_codegen.export import TOLERANCE, budget, export
 
 from .conftest import require_tool
-from .test_cli import twip_cli
+from .test_cli import assert_usage_error, twip_cli
 
 
 def tools():
@@ -118,15 +118,11 @@ def test_cli_export_report(tmp_path):
     (["--surface", "paper", "--t-end", "10"], ["falls"]),
 ])
 def test_export_bad_input(tmp_path, args, words):
-    proc = twip_cli("export", "--out", str(tmp_path / "fw"), *args)
-    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
-    for word in words:
-        assert word in proc.stderr
+    assert_usage_error(["export", "--out", str(tmp_path / "fw"), *args], words)
     assert not (tmp_path / "fw").exists()
 
 
 def test_export_refuses_a_non_empty_folder(tmp_path):
     (tmp_path / "keep.txt").write_text("mine")
-    proc = twip_cli("export", "--out", str(tmp_path))
-    assert proc.returncode == 2 and "not an empty folder" in proc.stderr
+    assert_usage_error(["export", "--out", str(tmp_path)], ["not an empty folder"])
     assert (tmp_path / "keep.txt").read_text() == "mine"

@@ -11,7 +11,7 @@ import pytest
 import twip_codegen as twip
 from twip_codegen.report import write_report
 
-from .test_cli import twip_cli
+from .test_cli import assert_usage_error, twip_cli
 
 
 def strict_json(text):
@@ -72,17 +72,13 @@ def test_surface_file(tmp_path):
     (["report", "--out", "x", "--dt", "0"], ["--dt"]),
 ])
 def test_bad_input_exits_2(args, words):
-    out = twip_cli(*args)
-    assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
-    for word in words:
-        assert word in out.stderr
+    assert_usage_error(args, words)
 
 
 def test_bad_surface_shape_exits_2(tmp_path):
     path = tmp_path / "s.toml"
     path.write_text("C = [[1, 2, 3]]\n")
-    out = twip_cli("simulate", "--surface", str(path))
-    assert out.returncode == 2 and "2x6" in out.stderr
+    assert_usage_error(["simulate", "--surface", str(path)], ["2x6"])
 
 
 def test_report_writes_table_figures_and_errata(tmp_path):

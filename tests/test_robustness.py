@@ -12,7 +12,7 @@ import twip_codegen as twip
 from twip_codegen.report import json_safe
 from twip_codegen.robustness import Study, _disturbance, run_study
 
-from .test_cli import twip_cli
+from .test_cli import assert_usage_error, twip_cli
 
 SMALL = dict(samples=24, spread=0.05, seed=3, t_end=3.0, push=(0.5, 0.5, 0.1), noise=(0, 0, 1e-4, 1e-3, 0, 0))
 
@@ -79,18 +79,15 @@ def test_push_gives_the_linear_impulse_response():
     (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], ["not both"]),
 ])
 def test_bad_input_exits_2(args, words):
-    out = twip_cli("robustness", "--samples", "2", "--t-end", "0.5", *args) if "--samples" not in args else \
-        twip_cli("robustness", "--t-end", "0.5", *args)
-    assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
-    for word in words:
-        assert word in out.stderr
+    defaults = ["--t-end", "0.5"] + ([] if "--samples" in args else ["--samples", "2"])
+    assert_usage_error(["robustness", *defaults, *args], words)
 
 
 def test_unknown_parameter_in_distribution_file(tmp_path):
     path = tmp_path / "dist.toml"
     path.write_text("[body_mas]\nspread = 0.2\n")
-    out = twip_cli("robustness", "--samples", "2", "--t-end", "0.5", "--distribution", str(path))
-    assert out.returncode == 2 and "body_mas" in out.stderr and "known" in out.stderr
+    assert_usage_error(["robustness", "--samples", "2", "--t-end", "0.5", "--distribution", str(path)],
+                       ["body_mas", "known"])
 
 
 def test_cli_writes_summary_json_and_histograms(tmp_path):

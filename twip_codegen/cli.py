@@ -203,11 +203,12 @@ def cmd_export(args) -> int:
     x0 = parse_vector(args.x0, 6, "--x0")
     plant = Plant(args.robot, "physics-linear")
     ctrl = load_surface(args.surface, plant)
-    if not ctrl.stable:
-        print(f"twip export: warning: the surface's sliding dynamics are unstable "
-              f"(eigenvalues {', '.join(f'{z:.3g}' for z in ctrl.eigenvalues)})", file=sys.stderr)
     data = export(plant.robot, ctrl, Path(args.out), precision=args.precision, rate=args.rate,
                   x0=x0, t_end=args.t_end, surface=args.surface)
+    if not ctrl.stable:
+        print(f"twip export: warning: the surface's sliding dynamics are unstable "
+              f"(eigenvalues {', '.join(f'{z:.3g}' for z in ctrl.eigenvalues)}); the robot stays up "
+              f"for the {args.t_end:g} s of the built-in test only", file=sys.stderr)
     print(f"wrote {args.out}/: {data['precision']} controller at {data['rate_hz']:g} Hz, "
           f"{data['n_steps']} steps; try: make -C {args.out} run check")
     if args.report:
@@ -260,8 +261,15 @@ def cmd_robustness(args) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (and exit status 2), like every other error."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="twip", description="Two-wheeled inverted pendulum toolkit.")
+    parser = _Parser(prog="twip", description="Two-wheeled inverted pendulum toolkit.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     sub.add_parser("robots", help="list the robot presets").set_defaults(func=cmd_robots)
