@@ -69,6 +69,14 @@ int main(void) {
 
     status = API(smc_init)(&c2, (const real *)Csing, (const real *)A, (const real *)B, 0.171f, 0.4376f, 8);
     CHECK(status == TWIP_ERR_SINGULAR, "singular CB is refused");
+    status = API(smc_init)(&c2, (const real *)C, (const real *)A, (const real *)B, 0.171f, 0, 8);
+    CHECK(status == TWIP_ERR_RANGE, "delta = 0 is refused");
+    status = API(smc_init)(&c2, (const real *)C, (const real *)A, (const real *)B, -0.171f, 0.4376f, 8);
+    CHECK(status == TWIP_ERR_RANGE, "rho < 0 (the paper's printed sign) is refused");
+    status = API(smc_init)(&c2, (const real *)C, (const real *)A, (const real *)B, 0.171f, 0.4376f, 0);
+    CHECK(status == TWIP_ERR_RANGE, "u_max = 0 is refused");
+    status = API(smc_init)(&c2, (const real *)C, (const real *)A, (const real *)B, 0, 1, INFINITY);
+    CHECK(status == TWIP_OK, "rho = 0 (linear feedback) and no voltage limit are allowed");
 
     for (i = 0; i < 100; ++i) {
         status = API(closed_loop_step)(&p, &c, x, d, 0.001f, next, u, sigma);
