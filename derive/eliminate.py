@@ -15,18 +15,13 @@ from . import freebody as fb
 from .assumptions import MODELS
 from .symbols import t
 
-__all__ = ["StateSpace", "state_symbols", "nonlinear_state_space"]
+__all__ = ["StateSpace", "nonlinear_state_space", "X", "U", "DIST"]
 
 # Plain symbols that stand for the state, input and disturbance in the state space.
 X = sp.symbols("X_r Xdot_r theta_p thetadot_p delta deltadot", real=True)
 U = (fb.V_L, fb.V_R)
 DIST = (fb.F_L, fb.F_R, fb.F_p)
 _ACCELERATIONS = sp.symbols("Xddot_r thetaddot_p deltaddot", real=True)
-
-
-def state_symbols():
-    """The symbols ``(x, u, d)`` used in every derived expression, as tuples."""
-    return X, U, DIST
 
 
 @dataclass(frozen=True)

@@ -7,8 +7,6 @@ have different dimensions, or where a function such as ``sin`` gets a dimensiona
 
 from __future__ import annotations
 
-import re
-
 import sympy as sp
 
 from .symbols import PARAMETERS, Mwe, alpha, beta, gamma, omega
@@ -106,8 +104,3 @@ def dimension(expr: sp.Expr, dims: dict[sp.Symbol, sp.Expr] | None = None) -> sp
         return sp.Integer(1)
     raise DimensionError(f"cannot take the dimension of {expr!r}")
 
-
-def format_dimension(dim: sp.Expr) -> str:
-    """Human-readable form of a dimension, e.g. ``m/(s**2*V)`` stays in base units: ``A*s/kg``."""
-    text = str(dim)
-    return re.sub(r"\*\*", "^", text)

@@ -34,6 +34,7 @@ def test_simulate_json_lets_a_reader_recompute_every_control_value():
         np.testing.assert_allclose(u[k], np.clip(want, -c["voltage_limit"], c["voltage_limit"]),
                                    rtol=1e-9, atol=1e-9)
     assert data["sliding"]["stable"] is True and data["fell"] is False
+    assert "reaching condition holds" in data["sliding"]["reaching"]
     assert len(data["t"]) == len(data["x"]) == 1001
 
 

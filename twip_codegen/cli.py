@@ -169,7 +169,8 @@ def cmd_simulate(args) -> int:
             "t": res.t, "x": res.x, "u": res.u, "sigma": res.sigma, "fell": res.fell,
             "fall_time": res.fall_time, "metrics": metrics, "controller": controller,
             "sliding": {"eigenvalues": list(getattr(ctrl, "eigenvalues", [])),
-                        "stable": bool(getattr(ctrl, "stable", False))}})))
+                        "stable": bool(getattr(ctrl, "stable", False)),
+                        "reaching": ctrl.reaching() if hasattr(ctrl, "reaching") else None}})))
         return 0
     print(f"robot {plant.robot.name}, plant {args.model}, controller {ctrl.name}, "
           f"{args.t_end:g} s at dt = {args.dt:g} s")
