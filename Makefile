@@ -33,11 +33,11 @@ check-generated: setup
 	$(PY) -m derive --check
 
 test: setup tools
-	$(VENV)/bin/ruff check derive twip_codegen tests
+	$(VENV)/bin/ruff check derive twip_codegen tests bench
 	$(PY) -m pytest -q
 
 lint: setup
-	$(VENV)/bin/ruff check derive twip_codegen tests
+	$(VENV)/bin/ruff check derive twip_codegen tests bench
 
 # The main job: the paper's comparison (Table II, figures, errata) on the default robot, into out/.
 demo: setup

@@ -116,7 +116,7 @@ def bench_single(quick: bool) -> dict:
         x = X0.copy()
         for _ in range(N_STEPS):
             u = numpy_law(x)
-            x = scipy.integrate.solve_ivp(lambda t, z: rhs(*z, *u, 0, 0, 0, *p), (0, DT), x).y[:, -1]
+            x = scipy.integrate.solve_ivp(lambda t, z, u=u: rhs(*z, *u, 0, 0, 0, *p), (0, DT), x).y[:, -1]
     out["sympy_lambdify_solve_ivp_s"] = repeat(lambdify_solve_ivp, 1 if quick else 3)
 
     # (b) python-control: the closed loop as one nlsys (continuous SMC), input_output_response.
@@ -128,6 +128,7 @@ def bench_single(quick: bool) -> dict:
 
     # (c) CasADi's own Functions: per step from Python, and mapaccum.
     import casadi as ca
+
     from derive.codegen import build_functions
     fs = {f.function.name(): f.function for f in build_functions("bench_")}
     smc_law, rk4 = fs["bench_smc_law"], fs["bench_rk4_step"]
@@ -218,7 +219,7 @@ def table(r: dict) -> str:
             f"| batch peak memory per worker | {b['peak_memory_per_worker_MB']:.0f} MB |",
             f"| ctypes call of one compiled function | {r['overhead']['ctypes_call_us']:.2f} us |",
             f"| `Plant.rhs` from Python (validation + call) | {r['overhead']['plant_rhs_python_us']:.2f} us |",
-            f"| plain C: closed-loop step / RK4 step / dynamics / SMC call | "
+            "| plain C: closed-loop step / RK4 step / dynamics / SMC call | "
             + " / ".join(f"{s['plain_c_ns_per_call'][k]['median']:.0f} ns"
                          for k in ("closed_loop_step_ns", "rk4_step_ns", "dynamics_ns", "smc_control_ns")) + " |",
             f"| `make derive` end to end | {d['make_derive_end_to_end_s']['median']:.1f} s "

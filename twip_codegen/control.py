@@ -21,7 +21,7 @@ from .errors import InputError
 from .native import as_double_ptr, library
 from .plant import Plant
 
-__all__ = ["ControlLaw", "SlidingMode", "LQR", "Uncontrolled", "sliding_eigenvalues",
+__all__ = ["ControlLaw", "SlidingMode", "LQR", "Uncontrolled", "sliding_eigenvalues", "COMPARISON",
            "PAPER_SURFACE", "PAPER_DELTA", "PAPER_RHO", "DEFAULT_POLES", "DEFAULT_YAW_POLE"]
 
 # Section III of the paper, as printed.
@@ -31,6 +31,8 @@ PAPER_DELTA, PAPER_RHO = -0.4376, -0.1710
 # Default sliding poles of the forward/pitch surface (1/s) and of the yaw surface.
 DEFAULT_POLES = (-3.13, -1.74 + 3.13j, -1.74 - 3.13j)
 DEFAULT_YAW_POLE = -2.0
+# The controllers of the paper's comparison and of the robustness study, in table order.
+COMPARISON = ("uncontrolled", "smc-designed", "smc-paper", "lqr")
 
 
 @dataclass(frozen=True)
@@ -43,6 +45,10 @@ class ControlLaw:
     rho: float = 0.0
     delta: float = 1.0
     u_max: float = math.inf
+
+    def law(self) -> "ControlLaw":
+        """A law is its own law: it can be passed to :func:`~twip_codegen.simulate` directly."""
+        return self
 
 
 def sliding_eigenvalues(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .control import LQR, SlidingMode, Uncontrolled
+from .control import COMPARISON, LQR, SlidingMode, Uncontrolled
 from .generated import generated_dir
 from .metrics import response_metrics
 from .plant import Plant
@@ -77,8 +77,13 @@ def _fmt(value) -> str:
     return f"{value:.2f}"
 
 
+def _settling_cell(metrics: dict, quantity: str) -> str:
+    """One cell of Table II: "fell", or the settling time in s."""
+    return "fell" if metrics["fell"] else _fmt(metrics[f"{quantity}_settling_time"])
+
+
 def _table(comparison: dict) -> list[str]:
-    names = ["uncontrolled", "smc-designed", "smc-paper", "lqr"]
+    names = COMPARISON
     header = "| settling time (s), 2 % band | " + " | ".join(
         f"{n} ({'nonlinear' if m == 'physics' else 'linear'})" for m in comparison for n in names)
     header += " | paper: uncontrolled | paper: SMC |"
@@ -87,8 +92,7 @@ def _table(comparison: dict) -> list[str]:
         cells = []
         for model in comparison:
             for n in names:
-                m = comparison[model][n]["metrics"]
-                cells.append("fell" if m["fell"] else _fmt(m[f"{quantity}_settling_time"]))
+                cells.append(_settling_cell(comparison[model][n]["metrics"], quantity))
         paper = PAPER_TABLE_II[quantity]
         lines.append(f"| {quantity} | " + " | ".join(cells) + f" | {_fmt(paper[0])} | {_fmt(paper[1])} |")
     return lines
@@ -197,16 +201,13 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = 20.0, dt
 
 def table_text(data: dict) -> str:
     """Table II as plain text for the terminal."""
-    names = ["uncontrolled", "smc-designed", "smc-paper", "lqr"]
+    names = COMPARISON
     lines = []
     for model, runs in data["results"].items():
         lines.append(f"{'nonlinear' if model == 'physics' else 'linear'} plant, settling time (s):")
         lines.append(f"  {'':10s}" + "".join(f"{n:>15s}" for n in names) + f"{'paper SMC':>12s}")
         for quantity, _, _ in QUANTITIES:
-            cells = []
-            for n in names:
-                m = runs[n]["metrics"]
-                cells.append("fell" if m["fell"] else _fmt(m[f"{quantity}_settling_time"]))
+            cells = [_settling_cell(runs[n]["metrics"], quantity) for n in names]
             lines.append(f"  {quantity:10s}" + "".join(f"{c:>15s}" for c in cells)
                          + f"{_fmt(PAPER_TABLE_II[quantity][1]):>12s}")
     return "\n".join(lines)

@@ -16,16 +16,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .control import LQR, ControlLaw, SlidingMode, Uncontrolled
+from .control import COMPARISON, LQR, ControlLaw, SlidingMode, Uncontrolled
 from .errors import InputError
-from .metrics import settling_time, total_variation
+from .metrics import control_effort, settling_time, total_variation
 from .plant import Plant
 from .robot import Robot, validate_parameters
 from .simulate import simulate
 
 __all__ = ["Study", "run_study", "summarize", "CONTROLLERS", "load_distributions"]
 
-CONTROLLERS = ("uncontrolled", "smc-designed", "smc-paper", "lqr")
+CONTROLLERS = COMPARISON
 # Not uncertain: a constant of nature, and a count.
 FIXED = ("gravity", "gear_ratio")
 
@@ -157,16 +157,6 @@ def _laws(robot: Robot, study: Study) -> dict[str, ControlLaw]:
             "lqr": LQR(design, u_max=study.voltage_limit).law()}
 
 
-class _Fixed:
-    """A controller given by its law (what crosses into a Dask worker)."""
-
-    def __init__(self, law: ControlLaw):
-        self._law = law
-
-    def law(self) -> ControlLaw:
-        return self._law
-
-
 def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> list[dict]:
     """Simulate samples ``indices`` under every controller; one outcome dict per sample."""
     keys = list(robot.parameters)
@@ -187,7 +177,7 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
     dist = _disturbance(study, t)
     outcomes = [{"sample": i, "factors": dict(zip(keys, f.tolist()))} for i, f in zip(indices, factors)]
     for name, law in laws.items():
-        res = simulate(plants, _Fixed(law), x0, t_end=n_steps * dt, dt=dt, substeps=substeps,
+        res = simulate(plants, law, x0, t_end=n_steps * dt, dt=dt, substeps=substeps,
                        disturbance=dist, noise=noise)
         for j, out in enumerate(outcomes):
             x, u = res.x[j], res.u[j]
@@ -197,7 +187,7 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
             out[name] = {"fell": fell, "position_settling_time": pos, "angle_settling_time": ang,
                          "settled": (not fell) and max(pos, ang) <= study.settle_within,
                          "peak_tilt": float(np.nanmax(np.abs(x[:, 2]))),
-                         "control_effort": float(np.nansum((u[:-1] ** 2).sum(axis=1)) * dt),
+                         "control_effort": control_effort(t, u),
                          "total_variation": total_variation(u)}
     return outcomes
 

@@ -126,9 +126,8 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
     p_stride = int(len(plants) > 1)
     params = np.ascontiguousarray([p.parameter_vector for p in plants])
     if linear:
-        A = np.ascontiguousarray([p.linearize()[0] for p in plants])
-        B = np.ascontiguousarray([p.linearize()[1] for p in plants])
-        E = np.ascontiguousarray([p.disturbance_matrix for p in plants])
+        models = [(*p.linearize(), p.disturbance_matrix) for p in plants]
+        A, B, E = (np.ascontiguousarray([m[i] for m in models]) for i in range(3))
     else:
         A = B = E = None
 
