@@ -35,7 +35,7 @@ def test_same_seed_same_json_and_batching_does_not_matter(robot):
 
 
 def test_in_process_equals_two_worker_dask_cluster(robot):
-    pytest.importorskip("dask.distributed")
+    import dask.distributed  # noqa: F401  (a pinned dependency: missing is a failure, not a skip)
     local = run_study(robot, Study(**SMALL), batch_size=6)
     distributed = run_study(robot, Study(**SMALL), workers=2, batch_size=6)
     assert dump(local) == dump(distributed)
