@@ -128,6 +128,13 @@ def _controllers_markdown() -> str:
            "One generated law per kind (`derive/laws.py`); each returns the voltage before the "
            "symmetric limit `|u_i| <= u_max`, which the C wrapper applies after checking that the "
            "value is finite. Integrators are forward Euler at the control period `dt`.\n",
+           "References (speed and turn-rate commands): every kind also has `twip_<kind>_control_ref` "
+           "(and `twip_control_ref`), which takes `twip_reference {x[6], u[2]}` and evaluates the law "
+           "on the error `e = x - x_ref`, then adds the feed-forward `u_ff` before the finiteness check "
+           "and the limit: `u = sat(u_ff + law(e))`; integral laws integrate the error. On the linear "
+           "model, with `A x_ref + B u_ff = d/dt x_ref`, the error obeys the regulator's own closed "
+           "loop. `twip_<kind>_control` is the same call with a zero reference. The runtime makes "
+           "`x_ref`, `u_ff` from `v_ref`, `w_ref` (`twip_codegen/reference.py`).\n",
            "| kind | law | constants | state |", "|---|---|---|---|"]
     for kind, law in enumerate(LAWS):
         constants = ", ".join(f"`{p.name}` {p.rows}x{p.cols} [{p.unit}]" for p in law.parameters) or "-"

@@ -139,7 +139,8 @@ class Simulation(ctypes.Structure):
                 ("A", _D), ("B", _D), ("E", _D), ("lin_stride", ctypes.c_int),
                 ("controller", ctypes.c_void_p), ("controller_stride", ctypes.c_int),
                 ("x0", _D), ("disturbance", _D), ("disturbance_stride", ctypes.c_int),
-                ("input_offset", _D), ("input_offset_stride", ctypes.c_int), ("noise", _D),
+                ("input_offset", _D), ("input_offset_stride", ctypes.c_int),
+                ("reference", _D), ("reference_stride", ctypes.c_int), ("noise", _D),
                 ("x_out", _D), ("u_out", _D), ("sigma_out", _D),
                 ("status_out", _I), ("fell_step", _I)]
 
@@ -184,6 +185,8 @@ _SIGNATURES = {
     "twip_rt_linear": ([ctypes.c_int, _D, ctypes.c_double, _D, _D, _D], None),
     "twip_rt_smc_gains": ([_D, _D, _D, _D, _D], ctypes.c_int),
     "twip_rt_control": ([ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, _D, _D, _D, _I], None),
+    "twip_rt_control_ref": ([ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, _D, _D, _D, _D, _I],
+                            None),
     "twip_rt_simulate": ([ctypes.POINTER(Simulation)], None),
 }
 
@@ -217,11 +220,12 @@ def as_double_ptr(a: np.ndarray | None):
     return a.ctypes.data_as(_D)
 
 
-def control_step(law, x, state=None):
+def control_step(law, x, state=None, reference=None):
     """One compiled control call of ``law`` (a ControlLaw) on states ``x`` (6,) or (N, 6).
 
     ``state`` is a ctypes array of ``ControllerState`` (one per row of ``x``) to continue from;
-    a fresh (reset) one is made if None.  Returns ``(u, sigma, status, state)`` with ``u``,
+    a fresh (reset) one is made if None.  ``reference`` (8,) or (N, 8), ``[x_ref (6), u_ff (2)]``
+    (:mod:`twip_codegen.reference`), calls ``twip_control_ref``; None is the zero reference.  Returns ``(u, sigma, status, state)`` with ``u``,
     ``sigma`` of shape (2,) or (N, 2) and ``status`` an int or (N,) int array.
     """
     x = np.asarray(x, dtype=float)
@@ -234,9 +238,16 @@ def control_step(law, x, state=None):
     c = law.to_struct()
     u, sigma = np.zeros((n, 2)), np.zeros((n, 2))
     status = np.zeros(n, dtype=np.int32)
-    library().twip_rt_control(n, ctypes.cast(ctypes.pointer(c), ctypes.c_void_p), 0,
-                              ctypes.cast(state, ctypes.c_void_p), as_double_ptr(xs), as_double_ptr(u),
-                              as_double_ptr(sigma), status.ctypes.data_as(_I))
+    if reference is None:
+        library().twip_rt_control(n, ctypes.cast(ctypes.pointer(c), ctypes.c_void_p), 0,
+                                  ctypes.cast(state, ctypes.c_void_p), as_double_ptr(xs), as_double_ptr(u),
+                                  as_double_ptr(sigma), status.ctypes.data_as(_I))
+    else:
+        ref = np.ascontiguousarray(np.broadcast_to(np.asarray(reference, dtype=float), (n, 8)))
+        library().twip_rt_control_ref(n, ctypes.cast(ctypes.pointer(c), ctypes.c_void_p), 0,
+                                      ctypes.cast(state, ctypes.c_void_p), as_double_ptr(xs),
+                                      as_double_ptr(ref), as_double_ptr(u), as_double_ptr(sigma),
+                                      status.ctypes.data_as(_I))
     if single:
         return u[0], sigma[0], int(status[0]), state
     return u, sigma, status, state

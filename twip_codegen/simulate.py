@@ -43,6 +43,9 @@ class Result:
     status : int or ndarray (N,)
         OR of the controller's statuses (1: a non-finite state or law value was met and 0 V
         applied).
+    reference : ndarray (n+1, 8) or (N, n+1, 8), or None
+        The controller's reference per sample, ``[x_ref (6), u_ff (2)]``
+        (:mod:`twip_codegen.reference`); None when it regulated to zero.
     """
 
     t: np.ndarray
@@ -52,6 +55,7 @@ class Result:
     fell: np.ndarray
     fall_time: np.ndarray
     status: np.ndarray
+    reference: np.ndarray | None = None
 
     def to_dict(self) -> dict:
         """Named arrays with units (pandas-free): see :func:`twip_codegen.interop.result_to_dict`."""
@@ -110,8 +114,39 @@ def _input_offset(offset, t, n_traj):
     return np.ascontiguousarray(arr), stride
 
 
+def _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj):
+    """Sampled reference (n+1, 8) shared or (N, n+1, 8), and its stride; (None, 0) for none."""
+    from . import reference as ref
+    n = len(t)
+    if reference is not None:
+        if v_ref is not None or yaw_rate_ref is not None:
+            raise InputError("give either reference (x_ref, u_ff per sample) or v_ref/yaw_rate_ref, not both")
+        arr = np.asarray(reference, dtype=float)
+        if arr.shape == (n, 8):
+            stride = 0
+        elif arr.shape == (n_traj, n, 8):
+            stride = 1
+        else:
+            raise InputError(f"reference must have shape ({n}, 8) or ({n_traj}, {n}, 8) "
+                             f"([x_ref (6), u_ff (2)] per sample); got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise InputError("reference must be finite")
+        return np.ascontiguousarray(arr), stride
+    if v_ref is None and yaw_rate_ref is None:
+        return None, 0
+    v = ref.command_samples(v_ref, t, "v_ref", "m/s")
+    w = ref.command_samples(yaw_rate_ref, t, "yaw_rate_ref", "rad/s")
+    # The feed-forward of each robot's planar linear model (the design model of the controllers).
+    gains = [ref.reference_gain(*Plant(p.robot, "physics-linear").linearize()) for p in plants]
+    rows = [ref.reference_arrays(g, v, w, dt) for g in gains]
+    if len(rows) == 1:
+        return np.ascontiguousarray(rows[0]), 0
+    return np.ascontiguousarray(rows), 1
+
+
 def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, substeps: int = 1,
-             disturbance=None, noise=None, input_offset=None) -> Result:
+             disturbance=None, noise=None, input_offset=None, v_ref=None, yaw_rate_ref=None,
+             reference=None) -> Result:
     """Simulate the closed loop.
 
     Parameters
@@ -134,6 +169,13 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
     input_offset : array (2,), (n, 2) or (N, n, 2), or callable, optional
         ``[V_L, V_R]`` in V added to the controller's (saturated) voltages before the plant: a
         matched disturbance (parameter error, battery sag).  A callable gets ``t`` in s.
+    v_ref, yaw_rate_ref : float, callable, or array (n+1,) or (n,), optional
+        Forward-speed [m/s] and yaw-rate [rad/s] commands (a constant, a function of ``t`` in s,
+        or a value per sample or per period): the controller acts on ``x - x_ref`` and adds the
+        feed-forward ``u_ff`` (:mod:`twip_codegen.reference`, from each robot's planar linear
+        model).  None (both): regulate to zero.
+    reference : array (n+1, 8) or (N, n+1, 8), optional
+        The reference rows ``[x_ref (6), u_ff (2)]`` per sample directly (instead of the commands).
     """
     n_steps = checks.control_steps(t_end, dt)          # t_end a whole number of periods dt
     t_end, dt = float(t_end), float(dt)
@@ -181,6 +223,9 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
 
     dist, d_stride = _disturbance(disturbance, t, n_traj)
     offset, o_stride = _input_offset(input_offset, t, n_traj)
+    ref_rows, r_stride = _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj)
+    if ref_rows is not None and r_stride == 1 and len(ref_rows) != n_traj:
+        ref_rows = np.ascontiguousarray(np.broadcast_to(ref_rows, (n_traj, *ref_rows.shape[1:])))
     if noise is not None:
         noise = np.ascontiguousarray(noise, dtype=float)
         if noise.shape != (n_traj, n_steps, 6):
@@ -198,12 +243,16 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
         A=as_double_ptr(A), B=as_double_ptr(B), E=as_double_ptr(E), lin_stride=p_stride,
         controller=ctypes.cast(ctrl_array, ctypes.c_void_p), controller_stride=c_stride,
         x0=as_double_ptr(x0), disturbance=as_double_ptr(dist), disturbance_stride=d_stride,
-        input_offset=as_double_ptr(offset), input_offset_stride=o_stride, noise=as_double_ptr(noise),
+        input_offset=as_double_ptr(offset), input_offset_stride=o_stride,
+        reference=as_double_ptr(ref_rows), reference_stride=r_stride, noise=as_double_ptr(noise),
         x_out=as_double_ptr(x), u_out=as_double_ptr(u), sigma_out=as_double_ptr(sigma),
         status_out=status.ctypes.data_as(ip), fell_step=fell_step.ctypes.data_as(ip))
     library().twip_rt_simulate(ctypes.byref(sim))
     fell = fell_step >= 0
     fall_time = np.where(fell, fell_step * dt, np.nan)
     if single:
-        return Result(t, x[0], u[0], sigma[0], bool(fell[0]), float(fall_time[0]), int(status[0]))
-    return Result(t, x, u, sigma, fell, fall_time, status)
+        return Result(t, x[0], u[0], sigma[0], bool(fell[0]), float(fall_time[0]), int(status[0]),
+                      None if ref_rows is None else (ref_rows if r_stride == 0 else ref_rows[0]))
+    if ref_rows is not None and r_stride == 0:
+        ref_rows = np.broadcast_to(ref_rows, (n_traj, *ref_rows.shape))
+    return Result(t, x, u, sigma, fell, fall_time, status, ref_rows)

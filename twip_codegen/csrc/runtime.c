@@ -47,6 +47,9 @@ static void restore_fp_mode(fp_mode m) {
 /* twip_params is TWIP_N_PARAMETER doubles in the order of the manifest. */
 typedef char twip_params_is_a_vector[(sizeof(twip_params) == TWIP_N_PARAMETER * sizeof(double)) ? 1 : -1];
 
+/* twip_reference is 8 doubles: x_ref[6], then u_ff[2] (one row of the reference array). */
+typedef char twip_reference_is_a_vector[(sizeof(twip_reference) == 8 * sizeof(double)) ? 1 : -1];
+
 static void params_from(const double *p, twip_params *out) { memcpy(out, p, sizeof *out); }
 
 /* Everything a batched closed-loop simulation takes (mirrored by native.Simulation). */
@@ -67,6 +70,8 @@ typedef struct {
     int disturbance_stride;
     const double *input_offset;        /* (n_traj or 1, n_steps, 2) [V] added after the saturation; NULL: none */
     int input_offset_stride;
+    const double *reference;           /* (n_traj or 1, n_steps + 1, 8) x_ref[6], u_ff[2] per sample; NULL: zero */
+    int reference_stride;
     const double *noise;               /* (n_traj, n_steps, 6) added to the measured state; NULL: none */
     double *x_out;                     /* (n_traj, n_steps + 1, 6) */
     double *u_out;                     /* (n_traj, n_steps + 1, 2) the controller's voltages */
@@ -96,6 +101,7 @@ int twip_rt_layout(int which, long *out, int n) {
         PUT(offsetof(twip_rt_simulation, controller_stride)); PUT(offsetof(twip_rt_simulation, x0));
         PUT(offsetof(twip_rt_simulation, disturbance)); PUT(offsetof(twip_rt_simulation, disturbance_stride));
         PUT(offsetof(twip_rt_simulation, input_offset)); PUT(offsetof(twip_rt_simulation, input_offset_stride));
+        PUT(offsetof(twip_rt_simulation, reference)); PUT(offsetof(twip_rt_simulation, reference_stride));
         PUT(offsetof(twip_rt_simulation, noise)); PUT(offsetof(twip_rt_simulation, x_out));
         PUT(offsetof(twip_rt_simulation, u_out)); PUT(offsetof(twip_rt_simulation, sigma_out));
         PUT(offsetof(twip_rt_simulation, status_out)); PUT(offsetof(twip_rt_simulation, fell_step));
@@ -173,9 +179,20 @@ void twip_rt_control(int n, const twip_controller *c, int c_stride, twip_control
     }
 }
 
+/* twip_rt_control with a reference row (x_ref[6], u_ff[2]) per state, ref (n, 8); NULL: zero. */
+void twip_rt_control_ref(int n, const twip_controller *c, int c_stride, twip_controller_state *s,
+                         const double *x, const double *ref, double *u, double *sigma, int *status) {
+    int i;
+    for (i = 0; i < n; ++i) {
+        status[i] = twip_control_ref(c + i * c_stride, s + i, x + 6 * i,
+                                     ref ? (const twip_reference *)(ref + 8 * i) : NULL,
+                                     u + 2 * i, sigma + 2 * i);
+    }
+}
+
 /* Closed loop for n_traj trajectories of n_steps control periods of dt seconds each.  Each
  * trajectory has its own controller state, reset at its start.  The controller runs at the start
- * of every period on x + noise; the plant takes `substeps` RK4 steps of dt/substeps with the
+ * of every period on x + noise; with the sample's reference (if any), and the plant takes `substeps` RK4 steps of dt/substeps with the
  * controller's u plus the period's input offset, and the period's disturbance, held.  A
  * trajectory whose |theta_p| reaches pi/2 has fallen: fell_step gets the period index, and its
  * remaining samples are NaN.  The last u and sigma are the control the final state would get. */
@@ -195,6 +212,8 @@ void twip_rt_simulate(const twip_rt_simulation *sim) {
         const double *di = sim->disturbance + (size_t)3 * n_steps * i * sim->disturbance_stride;
         const double *oi = sim->input_offset
             ? sim->input_offset + (size_t)2 * n_steps * i * sim->input_offset_stride : NULL;
+        const double *ri = sim->reference
+            ? sim->reference + (size_t)8 * (n_steps + 1) * i * sim->reference_stride : NULL;
         double *xi = sim->x_out + (size_t)6 * (n_steps + 1) * i;
         double *ui = sim->u_out + (size_t)2 * (n_steps + 1) * i;
         double *si = sim->sigma_out + (size_t)2 * (n_steps + 1) * i;
@@ -209,7 +228,9 @@ void twip_rt_simulate(const twip_rt_simulation *sim) {
                 meas[j] = x[j] + (sim->noise
                     ? sim->noise[((size_t)i * n_steps + (k < n_steps ? k : n_steps - 1)) * 6 + j] : 0.0);
             }
-            sim->status_out[i] |= twip_control(c, &state, meas, ui + 2 * k, si + 2 * k);
+            sim->status_out[i] |= twip_control_ref(c, &state, meas,
+                                                   ri ? (const twip_reference *)(ri + 8 * k) : NULL,
+                                                   ui + 2 * k, si + 2 * k);
             if (k == n_steps) break;
             applied[0] = ui[2 * k] + (oi ? oi[2 * k] : 0.0);
             applied[1] = ui[2 * k + 1] + (oi ? oi[2 * k + 1] : 0.0);
