@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
 import numpy as np
 
 from . import checks, files
 from .defaults import DEFAULT_BOUNDARY_LAYER, DEFAULT_REACHING_GAIN, DEFAULT_X0
+from .driving import TRACKING_AFTER
 from .errors import InputError, TwipError
 from .generated import INPUT_NAMES, STATE_NAMES, generated_dir
 
@@ -148,6 +150,41 @@ def parse_input_offset(text: str | None):
     return lambda t: volts if t >= start else zero
 
 
+V_REF_HELP = ("forward-speed command, m/s: a constant, or a schedule file (TOML arrays t, v, w or CSV rows "
+              "t,v,w; linear between points, a step is two rows at one time) that also sets the yaw rate")
+W_REF_HELP = "yaw-rate command, rad/s (> 0 turns left): a constant, or a schedule file (see --v-ref)"
+
+
+def parse_commands(v_text: str | None, w_text: str | None):
+    """``--v-ref`` and ``--yaw-rate-ref`` -> ``(v_ref, yaw_rate_ref, schedule path or None)``.
+
+    Each is a constant (m/s, rad/s) or a schedule file (TOML or CSV of time s, v m/s, w rad/s;
+    :func:`twip_codegen.reference.load_schedule`).  A file given to one option sets both commands
+    from its columns unless the other option is given too.  ``(None, None, None)`` if neither.
+    """
+    from .reference import load_schedule
+    values, schedule = {}, None
+    for key, text, option, unit in (("v", v_text, "--v-ref", "m/s"), ("w", w_text, "--yaw-rate-ref", "rad/s")):
+        if text is None:
+            continue
+        try:
+            number = float(text)
+        except ValueError:
+            number = None
+        if number is not None:
+            if not math.isfinite(number):
+                raise InputError(f"{option} = {text} must be a finite number in {unit}, or a schedule file")
+            values[key] = number
+            continue
+        loaded = load_schedule(text)
+        values[key] = loaded.column(key)
+        schedule = schedule or (text, loaded)
+    if schedule is not None:
+        for key in ("v", "w"):
+            values.setdefault(key, schedule[1].column(key))
+    return values.get("v"), values.get("w"), (schedule[0] if schedule else None)
+
+
 def load_surface(spec: str, plant, rate: float = 1000.0):
     """``designed``, ``paper``, ``robust`` or a surface file (see :mod:`twip_codegen.surface_file`)."""
     from .surface_file import load_surface as load
@@ -211,6 +248,7 @@ def _poles_text(poles) -> str:
 
 
 def cmd_simulate(args) -> int:
+    from .driving import tracking_metrics
     from .metrics import response_metrics
     from .plant import Plant
     from .simulate import simulate
@@ -223,9 +261,12 @@ def cmd_simulate(args) -> int:
     if not (np.isfinite(args.dt) and args.dt > 0):
         raise InputError(f"--dt = {args.dt} s must be a positive number")
     ctrl = _build_controller(args.controller, design, args.surface, args.dt)
+    v_ref, w_ref, schedule = parse_commands(args.v_ref, args.yaw_rate_ref)
+    after = checks.real(args.tracking_after, "--tracking-after", "s", minimum=0.0)
     res = simulate(plant, ctrl, x0, t_end=args.t_end, dt=args.dt,
-                   input_offset=parse_input_offset(args.input_offset))
+                   input_offset=parse_input_offset(args.input_offset), v_ref=v_ref, yaw_rate_ref=w_ref)
     metrics = response_metrics(res)
+    tracking = tracking_metrics(res, after) if res.reference is not None else None
     outcome = _outcome(res)
     if args.csv:
         header = "t," + ",".join(STATE_NAMES) + ",V_L,V_R,sigma_1,sigma_2"
@@ -248,6 +289,10 @@ def cmd_simulate(args) -> int:
             "fall_time": res.fall_time, "status": res.status, **outcome, "metrics": metrics,
             "final": {"Xr": res.x[-1, 0], "theta_p": res.x[-1, 2], "delta": res.x[-1, 4]},
             "controller": controller,
+            **({"reference": {"v_ref": args.v_ref, "yaw_rate_ref": args.yaw_rate_ref, "schedule": schedule,
+                              "x_ref": res.reference[:, :6], "u_ff": res.reference[:, 6:]},
+                "tracking": tracking} if tracking is not None else {}),
+            "lean": {"peak": float(np.nanmax(np.abs(res.x[:, 2]))), "final": res.x[-1, 2]},
             "sliding": {"eigenvalues": list(getattr(ctrl, "eigenvalues", [])),
                         "stable": bool(getattr(ctrl, "stable", False)),
                         "reaching": ctrl.reaching() if hasattr(ctrl, "reaching") else None}}))
@@ -264,6 +309,10 @@ def cmd_simulate(args) -> int:
               f"(status {outcome['controller_status']})")
     for key, value in metrics.items():
         print(f"  {key:24s} {value}")
+    if tracking is not None:
+        print(f"tracking from {after:g} s on:")
+        for key, value in tracking.items():
+            print(f"  {key:24s} {value}")
     return 0
 
 
@@ -438,13 +487,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", default="physics", choices=("physics", "physics-linear", "paper"))
     p.add_argument("--controller", default="smc", choices=controller_names(),
                    help=controller_help())
-    p.add_argument("--surface", default="designed",
-                   help="sliding surface of smc, ismc, sta: designed, paper, robust (designed now over "
-                        "+-20 %% at 1/dt), or a surface file")
+    p.add_argument("--surface", default="robust",
+                   help="sliding surface of smc, ismc, sta: robust (designed now over +-20 %% at 1/dt), "
+                        "designed (pole placement, the paper's reaching gain), paper, or a surface file")
     p.add_argument("--x0", default=X0_TEXT, help="initial state, 6 numbers (SI units)")
     p.add_argument("--t-end", type=float, default=10.0, help="duration, s")
     p.add_argument("--dt", type=float, default=1e-3, help="control period, s")
     p.add_argument("--input-offset", help=OFFSET_HELP)
+    p.add_argument("--v-ref", help=V_REF_HELP)
+    p.add_argument("--yaw-rate-ref", help=W_REF_HELP)
+    p.add_argument("--tracking-after", type=float, default=TRACKING_AFTER,
+                   help="s: the tracking errors of --json are measured from this time on")
     p.add_argument("--json", action="store_true")
     p.add_argument("--csv", help="write t, x, u, sigma as CSV to this file")
     p.add_argument("--mat", help="write the result, the design model (A, B, E) and the law to this MATLAB .mat file")

@@ -225,8 +225,9 @@ def control_step(law, x, state=None, reference=None):
 
     ``state`` is a ctypes array of ``ControllerState`` (one per row of ``x``) to continue from;
     a fresh (reset) one is made if None.  ``reference`` (8,) or (N, 8), ``[x_ref (6), u_ff (2)]``
-    (:mod:`twip_codegen.reference`), calls ``twip_control_ref``; None is the zero reference.  Returns ``(u, sigma, status, state)`` with ``u``,
-    ``sigma`` of shape (2,) or (N, 2) and ``status`` an int or (N,) int array.
+    (:mod:`twip_codegen.reference`), calls ``twip_control_ref``; None is the zero reference.
+    Returns ``(u, sigma, status, state)`` with ``u``, ``sigma`` of shape (2,) or (N, 2) and
+    ``status`` an int or (N,) int array.
     """
     x = np.asarray(x, dtype=float)
     single = x.ndim == 1

@@ -1,0 +1,165 @@
+"""Driving by speed and turn-rate commands: tracking measures, the figure-eight, the turn-rate limit.
+
+The figure-eight of ``twip report`` (:func:`figure_eight`): from rest, accelerate to the cruising
+speed ``v_c`` = 0.3 m/s in 2 s, drive straight 1 s, turn left at ``w_c`` = 1.0 rad/s for one full
+circle (radius ``v_c / w_c`` = 0.3 m), right for one full circle, straight 1 s, decelerate to rest
+in 2 s and stand 2 s.  The commands are linear between the schedule's points
+(:class:`~twip_codegen.reference.Schedule`); each turn ramps in and out over 0.5 s and holds so
+that its yaw-rate integral is exactly ``2 pi``.  The controllers are designed on the planar linear
+model (``physics-linear``); the plant is the 3-D one when the runtime has it.
+
+The turn-rate limit (:func:`turn_rate_limit`): accelerate to ``v_c`` in 2 s, ramp the yaw rate to
+``w`` in 1 s and hold it 4 s; bisection over ``w`` in ``[0, W_MAX]`` for the rate at which the
+robot falls (it assumes one threshold: up below, fallen above), all controllers in one batch.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .plant import MODELS, Plant
+from .reference import Schedule, reference_arrays, reference_gain
+from .simulate import simulate
+
+__all__ = ["CRUISE_SPEED", "TURN_RATE", "TRACKING_AFTER", "W_MAX", "BISECTION_STEPS",
+           "DRIVE_MODEL", "figure_eight", "tracking_metrics", "path_xy", "run_figure_eight",
+           "turn_rate_limit"]
+
+CRUISE_SPEED = 0.3        # m/s
+TURN_RATE = 1.0           # rad/s
+RAMP = 0.5                # s, turn-in and turn-out of each circle
+TRACKING_AFTER = 3.0      # s: the tracking errors of simulate --json are measured from here on
+W_MAX = 12.0              # rad/s, upper end of the turn-rate bisection
+BISECTION_STEPS = 7       # resolution W_MAX / 2**7 = 0.094 rad/s
+DRIVE_MODEL = "physics-3d" if "physics-3d" in MODELS else "physics"
+
+
+def figure_eight(v_c: float = CRUISE_SPEED, w_c: float = TURN_RATE, ramp: float = RAMP) -> Schedule:
+    """The figure-eight schedule (module docstring), points ``(t s, v m/s, w rad/s)``."""
+    hold = 2 * math.pi / w_c - ramp          # ramp in + hold + ramp out: integral w = 2 pi
+    t, v, w = [0.0, 2.0, 3.0], [0.0, v_c, v_c], [0.0, 0.0, 0.0]
+    for sign in (1.0, -1.0):
+        t0 = t[-1]
+        t += [t0 + ramp, t0 + ramp + hold, t0 + 2 * ramp + hold]
+        v += [v_c] * 3
+        w += [sign * w_c, sign * w_c, 0.0]
+    t0 = t[-1]
+    t += [t0 + 1.0, t0 + 3.0, t0 + 5.0]
+    v += [v_c, 0.0, 0.0]
+    w += [0.0, 0.0, 0.0]
+    return Schedule(np.array(t), np.array(v), np.array(w), source="figure-eight")
+
+
+def tracking_metrics(res, after: float = TRACKING_AFTER) -> dict:
+    """Speed and yaw-rate tracking of one run from ``after`` s on, peak lean and voltage.
+
+    Returns a dict: ``speed_error_rms``, ``speed_error_max`` (m/s, ``Xr_dot - v_ref``),
+    ``yaw_rate_error_rms``, ``yaw_rate_error_max`` (rad/s, ``delta_dot - w_ref``), each also
+    ``..._relative`` (over the largest command magnitude in the window; None for a zero command),
+    ``peak_lean`` (rad, max ``|theta_p|`` over the run), ``peak_lean_after`` (from ``after`` on),
+    ``peak_voltage`` (V, max ``|u|``), ``fell`` and ``after``.  The errors are None if it fell.
+    """
+    ref = res.reference if res.reference is not None else np.zeros((len(res.t), 8))
+    window = res.t >= after - 1e-9 * max(1.0, after)
+    def peak(values):
+        values = np.abs(values[np.isfinite(values)])
+        return float(values.max()) if values.size else None
+
+    out = {"after": after, "fell": bool(res.fell), "peak_lean": peak(res.x[:, 2]),
+           "peak_lean_after": peak(res.x[window, 2]), "peak_voltage": peak(res.u)}
+    for key, k in (("speed", 1), ("yaw_rate", 5)):
+        if res.fell or not window.any():
+            out.update({f"{key}_error_{m}": None for m in ("rms", "max", "rms_relative", "max_relative")})
+            continue
+        err = res.x[window, k] - ref[window, k]
+        scale = float(np.max(np.abs(ref[window, k])))
+        rms, peak = float(np.sqrt(np.mean(err ** 2))), float(np.max(np.abs(err)))
+        out[f"{key}_error_rms"], out[f"{key}_error_max"] = rms, peak
+        out[f"{key}_error_rms_relative"] = rms / scale if scale > 0 else None
+        out[f"{key}_error_max_relative"] = peak / scale if scale > 0 else None
+    return out
+
+
+def path_xy(t: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The path seen from above, (n+1, 2) in m: ``d/dt [X, Y] = Xr_dot [cos delta, sin delta]``
+    integrated by the trapezoid rule from the origin (heading 0 along +X)."""
+    rate = x[:, 1:2] * np.column_stack([np.cos(x[:, 4]), np.sin(x[:, 4])])
+    steps = 0.5 * (rate[1:] + rate[:-1]) * np.diff(t)[:, None]
+    return np.vstack([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
+
+
+def _drive_plant(robot) -> Plant:
+    return Plant(robot, DRIVE_MODEL)
+
+
+def run_figure_eight(robot, controllers: dict, dt: float = 1e-3, schedule: Schedule | None = None,
+                     model: str | None = None) -> dict:
+    """Every controller on the figure-eight (one batch); returns ``{name: {result, metrics}}``
+    and the schedule and model under ``"_schedule"``, ``"_model"``."""
+    schedule = schedule or figure_eight()
+    plant = Plant(robot, model) if model else _drive_plant(robot)
+    t_end = round(float(schedule.t[-1]) / dt) * dt
+    names = list(controllers)
+    n = len(names)
+    t = np.arange(int(round(t_end / dt)) + 1) * dt
+    res = simulate(plant, [controllers[k] for k in names], np.zeros((n, 6)), t_end=t_end, dt=dt,
+                   v_ref=schedule.at("v", t), yaw_rate_ref=schedule.at("w", t))
+    out = {}
+    for i, name in enumerate(names):
+        one = _pick(res, i)
+        out[name] = {"result": one, "metrics": tracking_metrics(one)}
+    return {"runs": out, "schedule": schedule, "model": plant.model, "t_end": t_end}
+
+
+def _pick(res, i):
+    from .simulate import Result
+    return Result(res.t, res.x[i], res.u[i], res.sigma[i], bool(res.fell[i]), float(res.fall_time[i]),
+                  int(res.status[i]), None if res.reference is None else res.reference[i])
+
+
+def turn_rate_limit(robot, controllers: dict, dt: float = 1e-3, v_c: float = CRUISE_SPEED,
+                    w_max: float = W_MAX, steps: int = BISECTION_STEPS, model: str | None = None) -> dict:
+    """Bisection for the yaw rate at which each controller falls at cruising speed ``v_c``.
+
+    Returns ``{name: {"up_at": w (highest tried that stayed up, rad/s), "falls_at": w (lowest
+    tried that fell, None if it never fell up to w_max)}}`` plus ``"_settings"``.
+    """
+    plant = Plant(robot, model) if model else _drive_plant(robot)
+    t_end = 7.0
+    n_steps = int(round(t_end / dt))
+    t = np.arange(n_steps + 1) * dt
+    v = np.clip(t / 2.0, 0.0, 1.0) * v_c
+    ramp = np.clip((t - 2.0) / 1.0, 0.0, 1.0)
+    gain = reference_gain(*Plant(robot, "physics-linear").linearize())
+    names = list(controllers)
+    lo, hi = np.zeros(len(names)), np.full(len(names), float(w_max))
+    # First both ends: one that falls at w = 0 falls without turning (falls_at 0, up_at None);
+    # one that stays up at w_max keeps falls_at = None.
+    fell_at_zero = _falls(plant, controllers, names, np.zeros(len(names)), v, ramp, gain, t_end, dt)
+    fell_at_max = _falls(plant, controllers, names, np.full(len(names), w_max), v, ramp, gain, t_end, dt)
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        fell = _falls(plant, controllers, names, mid, v, ramp, gain, t_end, dt)
+        hi = np.where(fell, mid, hi)
+        lo = np.where(fell, lo, mid)
+    out = {}
+    for i, name in enumerate(names):
+        if fell_at_zero[i]:
+            out[name] = {"up_at": None, "falls_at": 0.0}
+        elif fell_at_max[i]:
+            out[name] = {"up_at": float(lo[i]), "falls_at": float(hi[i])}
+        else:
+            out[name] = {"up_at": float(w_max), "falls_at": None}
+    out["_settings"] = {"cruise_speed": v_c, "w_max": w_max, "bisection_steps": steps, "t_end": t_end,
+                        "model": plant.model,
+                        "profile": "v ramps 0 -> v_c over 0-2 s, w ramps 0 -> w over 2-3 s, held to 7 s"}
+    return out
+
+
+def _falls(plant, controllers, names, w_values, v, ramp, gain, t_end, dt) -> np.ndarray:
+    refs = np.stack([reference_arrays(gain, v, w * ramp, dt) for w in w_values])
+    res = simulate(plant, [controllers[k] for k in names], np.zeros((len(names), 6)), t_end=t_end,
+                   dt=dt, reference=refs)
+    return np.asarray(res.fell, dtype=bool)
