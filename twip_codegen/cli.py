@@ -185,6 +185,25 @@ def parse_commands(v_text: str | None, w_text: str | None):
     return values.get("v"), values.get("w"), (schedule[0] if schedule else None)
 
 
+def report_schedule(v_text: str | None, w_text: str | None, t_end: float):
+    """The report's driving commands as a Schedule (None: the figure-eight); constants hold for t_end."""
+    from .reference import Schedule, load_schedule
+    if v_text is None and w_text is None:
+        return None
+    v, w, path = parse_commands(v_text, w_text)
+    if path is not None and v_text in (None, path) and w_text in (None, path):
+        return load_schedule(path)
+    times = np.array([0.0, float(t_end)])
+    if path is not None:
+        loaded = load_schedule(path)
+        times = np.unique(np.concatenate([loaded.t, times]))
+    def values(command):
+        if command is None:
+            return np.zeros(len(times))
+        return np.array([command(t) if callable(command) else command for t in times], dtype=float)
+    return Schedule(times, values(v), values(w), source="--v-ref/--yaw-rate-ref")
+
+
 def load_surface(spec: str, plant, rate: float = 1000.0):
     """``designed``, ``paper``, ``robust`` or a surface file (see :mod:`twip_codegen.surface_file`)."""
     from .surface_file import load_surface as load
@@ -327,8 +346,10 @@ def cmd_report(args) -> int:
                   "shorten --t-end or lengthen --dt")
     robot = load_robot(args.robot)
     files.output_folder(args.out, "--out", owned=report_files(), force=args.force)
+    schedule = report_schedule(args.v_ref, args.yaw_rate_ref, args.t_end)
     data = write_report(robot, Path(args.out), tuple(x0), args.t_end, args.dt,
-                        input_offset=parse_input_offset(args.input_offset), surface=args.surface)
+                        input_offset=parse_input_offset(args.input_offset), surface=args.surface,
+                        schedule=schedule)
     print(table_text(data))
     print(f"wrote {args.out}/report.md, report.json and figures")
     return 0
@@ -510,6 +531,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t-end", type=float, default=20.0, help="duration, s")
     p.add_argument("--dt", type=float, default=1e-3, help="control period, s")
     p.add_argument("--input-offset", help=OFFSET_HELP)
+    p.add_argument("--v-ref", help="driving scenario's speed command (default: the figure-eight); " + V_REF_HELP)
+    p.add_argument("--yaw-rate-ref", help="driving scenario's yaw-rate command; " + W_REF_HELP)
     p.add_argument("--force", action="store_true",
                    help="write into a non-empty folder that is not an earlier report (replaces only "
                         "the report's own files)")

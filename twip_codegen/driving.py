@@ -163,3 +163,111 @@ def _falls(plant, controllers, names, w_values, v, ramp, gain, t_end, dt) -> np.
     res = simulate(plant, [controllers[k] for k in names], np.zeros((len(names), 6)), t_end=t_end,
                    dt=dt, reference=refs)
     return np.asarray(res.fell, dtype=bool)
+
+
+def driving_files() -> list[str]:
+    """The figures :func:`driving_figures` writes."""
+    return ["drive_path.png", "drive_lean.png", "drive_voltage.png"]
+
+
+def driving_figures(drive: dict, out) -> list[str]:
+    """The path seen from above, the lean and the voltages of every controller on the schedule.
+
+    A controller that falls is drawn up to its fall, with a cross there; the lean panel is scaled
+    to the controllers that stay up.
+    """
+    from .extras import require
+    Figure = require("matplotlib.figure", "the report's figures").Figure
+    runs = drive["runs"]
+    colors = {name: f"C{i}" for i, name in enumerate(runs)}
+    styles = dict(zip(runs, ["-", "-", "--", "-", ":", "-.", (0, (5, 2)), (0, (3, 1, 1, 1))] * 2))
+    first = next(iter(runs.values()))["result"]
+    ref = first.reference
+    ref_xy = path_xy(first.t, ref[:, :6])
+    label = {n: n + (f" (falls at {r['result'].fall_time:.2f} s)" if r["result"].fell else "")
+             for n, r in runs.items()}
+
+    fig = Figure(figsize=(7.5, 6), layout="constrained")
+    ax = fig.subplots()
+    ax.plot(ref_xy[:, 0], ref_xy[:, 1], color="0.6", linewidth=5, alpha=0.5, label="commanded path")
+    for name, run in runs.items():
+        r = run["result"]
+        xy = path_xy(r.t, np.nan_to_num(r.x) if not r.fell else r.x)
+        ok = np.all(np.isfinite(xy), axis=1)
+        ax.plot(xy[ok, 0], xy[ok, 1], linestyle=styles[name], color=colors[name], label=label[name])
+        if r.fell and ok.any():
+            last = np.flatnonzero(ok)[-1]
+            ax.plot(xy[last, 0], xy[last, 1], "x", color=colors[name], markersize=10, mew=2)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("X (m)")
+    ax.set_ylabel("Y (m)")
+    ax.set_title(f"figure-eight seen from above, {drive['model']} plant (start at the origin, heading +X)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.savefig(out / "drive_path.png", dpi=110)
+
+    fig = Figure(figsize=(9, 4), layout="constrained")
+    ax = fig.subplots()
+    up = [n for n in runs if not runs[n]["result"].fell]
+    scale = max([float(np.max(np.abs(runs[n]["result"].x[:, 2]))) for n in up] or [0.1]) or 0.1
+    for name, run in runs.items():
+        r = run["result"]
+        ax.plot(r.t, r.x[:, 2], linestyle=styles[name], color=colors[name], label=label[name])
+    ax.set_ylim(-1.2 * scale, 1.2 * scale)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("theta_p (rad)")
+    ax.set_title("lean on the figure-eight (scaled to the controllers that stay up)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="upper right")
+    fig.savefig(out / "drive_lean.png", dpi=110)
+
+    fig = Figure(figsize=(9, 5.5), layout="constrained")
+    axes = fig.subplots(2, 1, sharex=True)
+    for j, ax in enumerate(axes):
+        for name in up:
+            r = runs[name]["result"]
+            ax.plot(r.t, r.u[:, j], linestyle=styles[name], color=colors[name], label=name, linewidth=1)
+        ax.set_ylabel(("V_L", "V_R")[j] + " (V)")
+        ax.grid(True, alpha=0.3)
+    axes[0].set_title("motor voltages on the figure-eight (controllers that stay up)")
+    axes[0].legend(fontsize=7, loc="upper right", ncol=2)
+    axes[1].set_xlabel("t (s)")
+    fig.savefig(out / "drive_voltage.png", dpi=110)
+    return driving_files()
+
+
+def driving_table(drive: dict, limits: dict) -> list[str]:
+    """Markdown rows: tracking errors, peak lean and voltage, and the turn rate each falls at."""
+    def num(value, fmt="{:.3g}"):
+        return "-" if value is None else fmt.format(value)
+
+    lines = ["| controller | speed error rms / max (m/s) | yaw-rate error rms / max (rad/s) "
+             "| peak lean (rad) | peak voltage (V) | turn rate: up at / falls at (rad/s) |",
+             "|---|---|---|---|---|---|"]
+    for name, run in drive["runs"].items():
+        m, lim = run["metrics"], limits[name]
+        if m["fell"]:
+            cells = [f"falls at {run['result'].fall_time:.2f} s", "-", "-", num(m["peak_voltage"])]
+        else:
+            cells = [f"{num(m['speed_error_rms'])} / {num(m['speed_error_max'])}",
+                     f"{num(m['yaw_rate_error_rms'])} / {num(m['yaw_rate_error_max'])}",
+                     num(m["peak_lean"]), num(m["peak_voltage"])]
+        if lim["up_at"] is None:
+            turn = "falls at w = 0 (without turning)"
+        elif lim["falls_at"] is None:
+            turn = f"{num(lim['up_at'])} / stays up (highest tried)"
+        else:
+            turn = f"{num(lim['up_at'])} / {num(lim['falls_at'])}"
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {turn} |")
+    return lines
+
+
+def driving_json(drive: dict, limits: dict) -> dict:
+    """The report.json entry of the driving scenario (every number the report prints)."""
+    s = drive["schedule"]
+    return {"model": drive["model"], "t_end": drive["t_end"], "cruise_speed": CRUISE_SPEED,
+            "turn_rate": TURN_RATE, "ramp": RAMP, "tracking_after": TRACKING_AFTER,
+            "schedule": {"t": s.t.tolist(), "v": s.v.tolist(), "w": s.w.tolist()},
+            "controllers": {name: {**run["metrics"], "fall_time": run["result"].fall_time}
+                            for name, run in drive["runs"].items()},
+            "turn_rate_limit": limits}

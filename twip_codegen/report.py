@@ -18,6 +18,7 @@ from .animation import animate
 from .comparison import BOX_SAMPLES, BOX_SPREAD, BRYSON, SCENARIO_SETTINGS, SCENARIOS
 from .controllers import comparison_rows
 from .defaults import DEFAULT_X0
+from .driving import driving_figures, driving_files, driving_json, driving_table, run_figure_eight, turn_rate_limit
 from .extras import require
 from .files import atomic_folder
 from .generated import generated_dir
@@ -45,7 +46,7 @@ SIGNALS = ("voltage", "sigma")
 def report_files() -> list[str]:
     """The names ``write_report`` writes (a folder holding only these is an earlier report)."""
     return ["report.md", "report.json", *(f"{q}.png" for q, _, _ in QUANTITIES),
-            *(f"{s}.png" for s in SIGNALS), "robustness.png", "robot.gif"]
+            *(f"{s}.png" for s in SIGNALS), "robustness.png", "robot.gif", *driving_files()]
 
 
 def report_memory(n_steps: int) -> float:
@@ -308,19 +309,43 @@ def _rates_table(rates: dict) -> list[str]:
     return lines
 
 
+def _driving_md(driving: dict, drive: dict, limits: dict, custom: bool) -> list[str]:
+    """The driving scenario's section of report.md (every number is one of ``driving``)."""
+    lim = limits["_settings"]
+    s = driving["schedule"]
+    what = ("the schedule given (points t, v, w: "
+            + "; ".join(f"{t:g} s, {v:g} m/s, {w:g} rad/s" for t, v, w in zip(s["t"], s["v"], s["w"])) + ")"
+            if custom else
+            f"from rest, accelerate to {driving['cruise_speed']:g} m/s, drive a figure-eight of two full "
+            f"circles at +-{driving['turn_rate']:g} rad/s (each turn ramps in and out over "
+            f"{driving['ramp']:g} s), stop and stand; {driving['t_end']:g} s in all (schedule points in "
+            "report.json)")
+    return [f"## Driving: speed and turn-rate commands on the {driving['model']} plant\n",
+            f"Commands: {what}. Linear between points; every controller acts on the error to the "
+            "reference state and adds the steady-state feed-forward of the planar linear model "
+            "(README, Commands). The controllers are designed on the planar linear model. Tracking "
+            f"errors from {driving['tracking_after']:g} s on (speed Xr_dot - v_ref, yaw rate "
+            "delta_dot - w_ref); peak lean and voltage over the whole run. Turn rate at which each "
+            f"falls: at {lim['cruise_speed']:g} m/s ({lim['profile']}), bisection over "
+            f"[0, {lim['w_max']:g}] rad/s in {lim['bisection_steps']} steps, assuming one threshold.\n",
+            *driving_table(drive, limits)]
+
+
 def _animated(runs: dict) -> str:
     """The run the animation shows: the robust sliding mode when the comparison has it."""
     return next((n for n in ("smc-robust", "smc-designed") if n in runs), next(iter(runs)))
 
 
 def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = 20.0, dt: float = 1e-3,
-                 input_offset=None, surface: str = "robust", box_samples: int = BOX_SAMPLES) -> dict:
+                 input_offset=None, surface: str = "robust", box_samples: int = BOX_SAMPLES,
+                 schedule=None) -> dict:
     """Write ``report.md``, ``report.json`` and the PNG figures into ``out``; returns the JSON data.
 
     Every number in ``report.md`` is one of ``report.json`` (a test checks it).  Everything is
     written into a temporary folder beside ``out`` first and moved into place at the end
     (:func:`~twip_codegen.files.atomic_folder`), so a failure or a signal leaves no half-written
-    report.  ``out``'s parent folder must exist.
+    report.  ``out``'s parent folder must exist.  ``schedule`` (a
+    :class:`~twip_codegen.reference.Schedule`) replaces the driving scenario's figure-eight.
     """
     from .comparison import run_box, run_rates, run_scenarios, verdict
     from .metrics import CHATTER_CUTOFF
@@ -336,6 +361,10 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = 20.0, dt
         extra["verdict"] = verdict(nominal, extra["scenarios"], extra["box"], extra["rates"])
         tuning, tuning_lines = _tuning(comparison, robot)
         figures = _figures(comparison, extra, tmp)
+        drive = run_figure_eight(robot, ctrls, dt, schedule)
+        limits = turn_rate_limit(robot, ctrls, dt)
+        figures += driving_figures(drive, tmp)
+        driving = driving_json(drive, limits)
         # The robust sliding mode on the nonlinear plant, side and top view.
         figures.append(animate(runs[_animated(runs)]["result"], robot, tmp / "robot.gif").name)
         data = {"robot": robot.name, "x0": [float(v) for v in x0], "t_end": t_end, "dt": dt,
@@ -347,7 +376,7 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = 20.0, dt
                 "paper_table_ii": PAPER_TABLE_II, "paper_text": PAPER_TEXT,
                 "paper_text_figures": PAPER_TEXT_FIGURES, "tuning": tuning,
                 "scenario_settings": SCENARIO_SETTINGS, "chatter_cutoff_hz": CHATTER_CUTOFF,
-                "box_spread": BOX_SPREAD, "results": {}, "comparison": extra}
+                "box_spread": BOX_SPREAD, "results": {}, "comparison": extra, "driving": driving}
         for model, model_runs in comparison.items():
             data["results"][model] = {}
             for name, run in model_runs.items():
@@ -383,6 +412,7 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = 20.0, dt
               f"cutoff {CHATTER_CUTOFF:g} Hz (a quarter of the rate when lower). The robust surface is "
               "designed again for each rate.\n",
               *_rates_table(extra["rates"]), "",
+              *_driving_md(driving, drive, limits, schedule is not None), "",
               "## How this compares with the paper\n",
               "- The paper gives no robot parameters, so its numbers cannot be reproduced on its own robot; "
               "these are for the robot above.",
