@@ -153,22 +153,41 @@ def _controllers_header(precision: str, design) -> str:
             f"{body}\n}};\nstatic const char *TWIP_TEST_NAMES[] = {{{names}}};\n")
 
 
-@pytest.mark.parametrize("precision", ["double", "float"])
-def test_every_controller_refuses_huge_infinite_and_nan_states(precision, design, tmp_path):
+def build_checks(precision: str, design, tmp_path, checks: tuple[str, ...]) -> dict:
+    """Compile the generated C of ``precision`` once (ASan, UBSan, -Werror) and link each of the
+    ``checks`` (tests/c/NAME.c, with controllers.h of the registered designs) against it; returns
+    ``{name: executable}``."""
     cc = require_tool("gcc")
     (tmp_path / "controllers.h").write_text(_controllers_header(precision, design))
     sources = ["twip_cas.c", "twip.c"] if precision == "double" else ["twip_f32_cas.c", "twip_f32.c"]
-    exe = tmp_path / "check"
-    cmd = [cc, "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-O1", "-g",
-           "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
-           *(["-DTWIP_TEST_F32"] if precision == "float" else []), "-I", str(tmp_path), "-I", str(C_DIR),
-           str(Path(__file__).parent / "c" / "check_nonfinite.c"), *[str(C_DIR / s) for s in sources],
-           "-lm", "-o", str(exe)]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr
-    run = subprocess.run([str(exe)], capture_output=True, text=True)
-    assert run.returncode == 0 and "all checks passed" in run.stdout, run.stdout + run.stderr
-    assert "5 controllers checked" in run.stdout
+    flags = ["-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-O1", "-g",
+             "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
+             *(["-DTWIP_TEST_F32"] if precision == "float" else []), "-I", str(tmp_path), "-I", str(C_DIR)]
+    objects = []
+    for src in sources:
+        obj = tmp_path / (src + ".o")
+        proc = subprocess.run([cc, *flags, "-c", str(C_DIR / src), "-o", str(obj)], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        objects.append(str(obj))
+    out = {}
+    for name in checks:
+        exe = tmp_path / name
+        proc = subprocess.run([cc, *flags, str(Path(__file__).parent / "c" / f"{name}.c"), *objects, "-lm",
+                               "-o", str(exe)], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        out[name] = exe
+    return out
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_every_controller_refuses_huge_infinite_and_nan_states(precision, design, tmp_path):
+    # Also the reference input of every controller (tests/c/check_reference.c, issue 15): built
+    # on the same objects, so that the sanitized build of the generated C is paid once.
+    exes = build_checks(precision, design, tmp_path, ("check_nonfinite", "check_reference"))
+    for exe in exes.values():
+        run = subprocess.run([str(exe)], capture_output=True, text=True)
+        assert run.returncode == 0 and "all checks passed" in run.stdout, run.stdout + run.stderr
+        assert "5 controllers checked" in run.stdout
 
 
 def test_huge_state_through_ctypes_is_an_error_not_full_voltage(design):

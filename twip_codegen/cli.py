@@ -273,6 +273,8 @@ def cmd_simulate(args) -> int:
     from .simulate import simulate
     x0 = parse_vector(args.x0, 6, "--x0")
     checks.control_steps(args.t_end, args.dt, "--t-end", "--dt")
+    v_ref, w_ref, schedule = parse_commands(args.v_ref, args.yaw_rate_ref)     # before the design
+    after = checks.real(args.tracking_after, "--tracking-after", "s", minimum=0.0)
     if args.csv:
         files.output_file(args.csv, "--csv")      # before the work, not after it
     plant = Plant(args.robot, model=args.model)
@@ -280,8 +282,6 @@ def cmd_simulate(args) -> int:
     if not (np.isfinite(args.dt) and args.dt > 0):
         raise InputError(f"--dt = {args.dt} s must be a positive number")
     ctrl = _build_controller(args.controller, design, args.surface, args.dt)
-    v_ref, w_ref, schedule = parse_commands(args.v_ref, args.yaw_rate_ref)
-    after = checks.real(args.tracking_after, "--tracking-after", "s", minimum=0.0)
     res = simulate(plant, ctrl, x0, t_end=args.t_end, dt=args.dt,
                    input_offset=parse_input_offset(args.input_offset), v_ref=v_ref, yaw_rate_ref=w_ref)
     metrics = response_metrics(res)
@@ -345,8 +345,8 @@ def cmd_report(args) -> int:
     checks.memory(report_memory(n_steps), f"twip report with {n_steps} steps per run",
                   "shorten --t-end or lengthen --dt")
     robot = load_robot(args.robot)
-    files.output_folder(args.out, "--out", owned=report_files(), force=args.force)
     schedule = report_schedule(args.v_ref, args.yaw_rate_ref, args.t_end)
+    files.output_folder(args.out, "--out", owned=report_files(), force=args.force)
     data = write_report(robot, Path(args.out), tuple(x0), args.t_end, args.dt,
                         input_offset=parse_input_offset(args.input_offset), surface=args.surface,
                         schedule=schedule)
