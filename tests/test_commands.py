@@ -191,3 +191,17 @@ def test_tracking_metrics_and_path_by_hand(design):
     radius = 0.2 / 0.5
     centre = np.array([0.0, radius])
     np.testing.assert_allclose(np.hypot(*(xy - centre).T), radius, rtol=1e-5)
+
+
+def test_controller_iosys_takes_the_reference_as_inputs(design):
+    from twip_codegen.interop import controller_iosys
+    ctrl = build("lqi", design)
+    with_ref, plain = controller_iosys(ctrl, DT, reference=True), controller_iosys(ctrl, DT)
+    assert with_ref.input_labels[6:] == [f"{s}_ref" for s in with_ref.input_labels[:6]] + ["V_L_ff", "V_R_ff"]
+    rng = np.random.default_rng(5)
+    x, ref = rng.normal(scale=0.02, size=6), rng.normal(scale=0.02, size=8)
+    z = np.zeros(with_ref.nstates)
+    z1 = with_ref.updfcn(0, z, np.r_[x, ref], {})
+    np.testing.assert_allclose(with_ref.output(0, z, np.r_[x, ref]), plain.output(0, z, x - ref[:6]) + ref[6:],
+                               rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(z1, plain.updfcn(0, z, x - ref[:6], {}), rtol=1e-12, atol=1e-15)

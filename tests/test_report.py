@@ -172,3 +172,43 @@ def test_the_verdict_is_computed_from_the_run(report):
     best = min(slowest, key=slowest.get)
     assert data["comparison"]["verdict"][0].split(": ", 1)[1].startswith(f"{best} settles")
     assert f"{slowest[best]:.2f} s" in data["comparison"]["verdict"][0]
+
+
+def test_driving_table_is_a_direct_simulation_of_the_same_schedule(report):
+    # The report's figure-eight row for two controllers, against simulate() of the same schedule
+    # with the tracking errors computed here from the trajectories.
+    from twip_codegen.driving import DRIVE_MODEL, figure_eight, path_xy
+    from twip_codegen.report import controllers_for
+    tmp_path, data = report
+    drive = data["driving"]
+    assert drive["model"] == DRIVE_MODEL and {"drive_path.png", "drive_lean.png", "drive_voltage.png"} <= {
+        p.name for p in tmp_path.iterdir()}
+    robot = twip.load_robot("nxtway-gs")
+    ctrls = controllers_for(twip.Plant(robot, "physics-linear"), "robust", 1e-3)
+    s = figure_eight()
+    np.testing.assert_allclose(drive["schedule"]["t"], s.t)
+    t = np.arange(round(s.t[-1] / 1e-3) + 1) * 1e-3
+    for name in ("smc-robust", "lqr"):
+        res = twip.simulate(twip.Plant(robot, DRIVE_MODEL), ctrls[name], np.zeros(6), t_end=t[-1],
+                            v_ref=s.at("v", t), yaw_rate_ref=s.at("w", t))
+        late = res.t >= drive["tracking_after"]
+        row = drive["controllers"][name]
+        assert not res.fell and not row["fell"]
+        assert row["speed_error_rms"] == pytest.approx(np.sqrt(np.mean((res.x[late, 1] - s.at("v", t)[late]) ** 2)),
+                                                       rel=1e-6)
+        assert row["yaw_rate_error_max"] == pytest.approx(np.max(np.abs(res.x[late, 5] - s.at("w", t)[late])),
+                                                          rel=1e-6)
+        assert row["peak_lean"] == pytest.approx(np.max(np.abs(res.x[:, 2])), rel=1e-9)
+        assert row["peak_voltage"] == pytest.approx(np.max(np.abs(res.u)), rel=1e-9)
+        # It drove the figure-eight: back near the crossing, and as far out as the circles.
+        xy = path_xy(res.t, res.x)
+        assert np.ptp(xy[:, 1]) == pytest.approx(4 * 0.3, rel=0.1)
+    # The turn-rate limit: each controller that falls stays up at up_at and falls at falls_at.
+    lim = drive["turn_rate_limit"]["lqr"]
+    assert lim["falls_at"] is not None and 0 < lim["up_at"] < lim["falls_at"]
+    t = np.arange(7001) * 1e-3
+    for w, falls in ((lim["up_at"], False), (lim["falls_at"], True)):
+        res = twip.simulate(twip.Plant(robot, DRIVE_MODEL), ctrls["lqr"], np.zeros(6), t_end=7.0,
+                            v_ref=0.3 * np.clip(t / 2, 0, 1), yaw_rate_ref=w * np.clip(t - 2, 0, 1))
+        assert res.fell == falls, (w, falls)
+    assert "## Driving" in (tmp_path / "report.md").read_text()

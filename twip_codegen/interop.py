@@ -38,7 +38,7 @@ UNITS = {"t": "s", "Xr": "m", "Xr_dot": "m/s", "theta_p": "rad", "theta_p_dot": 
          "F_L": "N", "F_R": "N", "F_p": "N"}
 
 
-def controller_iosys(controller, dt: float, name: str | None = None):
+def controller_iosys(controller, dt: float, name: str | None = None, reference: bool = False):
     """A controller as a sampled python-control I/O system ``u[k] = law(x[k], z[k])``.
 
     Parameters
@@ -51,6 +51,9 @@ def controller_iosys(controller, dt: float, name: str | None = None):
         integrators also integrates with its own ``law().dt``, which should be the same).
     name : str, optional
         System name (default: the controller's ``name``).
+    reference : bool
+        Also take the reference (``twip_control_ref``): 8 more inputs ``<state>_ref`` (x_ref, eq.
+        13's order) and ``V_L_ff``, ``V_R_ff`` (u_ff, V), see :mod:`twip_codegen.reference`.
 
     Returns
     -------
@@ -75,7 +78,8 @@ def controller_iosys(controller, dt: float, name: str | None = None):
         for i in range(n):
             state[0].z[i] = z[i]
         state[0].started = int(round(z[n])) if n else 0
-        u, _, _, state = control_step(law, np.asarray(x, dtype=float).reshape(6), state)
+        x = np.asarray(x, dtype=float).reshape(-1)
+        u, _, _, state = control_step(law, x[:6], state, reference=x[6:] if reference else None)
         return u, np.array([*state[0].z[:n], float(state[0].started)])
 
     def output(t, z, x, params):
@@ -84,7 +88,10 @@ def controller_iosys(controller, dt: float, name: str | None = None):
     def update(t, z, x, params):
         return step(z, x)[1]
 
-    kwargs = dict(inputs=list(STATE_NAMES), outputs=list(INPUT_NAMES), dt=float(dt),
+    inputs = list(STATE_NAMES)
+    if reference:
+        inputs += [f"{s}_ref" for s in STATE_NAMES] + [f"{u}_ff" for u in INPUT_NAMES]
+    kwargs = dict(inputs=inputs, outputs=list(INPUT_NAMES), dt=float(dt),
                   name=name or getattr(controller, "name", "controller"))
     if n == 0:
         return control.nlsys(None, output, **kwargs)
