@@ -24,7 +24,7 @@ from .codegen import build_functions, generate_c
 from .errata import errata_rows
 from .laws import LAWS
 from .render import errata_markdown, model_markdown
-from .symbols import DISTURBANCE, INPUT, PARAMETERS, STATE
+from .symbols import DISTURBANCE, INPUT, PARAMETERS, STATE, rule_terms
 
 ROOT = Path(__file__).resolve().parent.parent
 GENERATED = ROOT / "generated"
@@ -104,7 +104,8 @@ def generate(out: Path, log=print) -> None:
         "versions": {"sympy": sympy.__version__, "casadi": casadi.__version__},
         "parameters": [dict(key=p.key, symbol=str(p.symbol), unit=p.unit, constraint=p.constraint,
                             default=p.default, description=p.description, minimum=p.minimum,
-                            maximum=p.maximum) for p in PARAMETERS],
+                            maximum=p.maximum, default_rule=rule_terms(p) or None,
+                            rule_doc=p.rule_doc or None) for p in PARAMETERS],
         "state": [dict(name=n, unit=u) for n, u in STATE],
         "input": [dict(name=n, unit=u) for n, u in INPUT],
         "disturbance": [dict(name=n, unit=u) for n, u in DISTURBANCE],

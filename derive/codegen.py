@@ -19,6 +19,7 @@ import casadi as ca
 import sympy as sp
 
 from . import smc
+from .codegen3d import functions_3d
 from .eliminate import DIST, U, X, nonlinear_state_space
 from .laws import LAWS
 from .linearize import linear_model
@@ -115,7 +116,9 @@ def build_functions(prefix: str = "twip_cas_") -> list[CFunction]:
     list of CFunction
         dynamics, dynamics_jacobian, linear_physics, linear_paper, smc_gains, one
         ``<law>_law`` per entry of :data:`derive.laws.LAWS` (and ``<law>_start`` for a stateful
-        law that has one), rk4_step, rk4_linear_step.  The saturation and the non-finite guard
+        law that has one), rk4_step, rk4_linear_step, and those of
+        :func:`derive.codegen3d.functions_3d` (dynamics_3d, dynamics_jacobian_3d, rk4_step_3d,
+        energy, energy_3d).  The saturation and the non-finite guard
         before it are in the readable wrapper, which also composes the closed-loop step.
     """
     x, u, d = ca.SX.sym("x", 6), ca.SX.sym("u", 2), ca.SX.sym("d", 3)
@@ -191,6 +194,14 @@ def build_functions(prefix: str = "twip_cas_") -> list[CFunction]:
         shapes = {f.name_in(i): f.size1_in(i) * f.size2_in(i) for i in range(f.n_in())}
         shapes.update({f.name_out(i): f.size1_out(i) * f.size2_out(i) for i in range(f.n_out())})
         out.append(CFunction(f, docs[short], shapes))
+    # physics-3d and the energies (derive/codegen3d.py), in the same inputs.
+    def translate(e):
+        return _matrix(e if isinstance(e, sp.MatrixBase) else sp.Matrix([e]), mapping, cache)
+
+    for f, doc in functions_3d(prefix, x, u, d, p, dt, translate):
+        shapes = {f.name_in(i): f.size1_in(i) * f.size2_in(i) for i in range(f.n_in())}
+        shapes.update({f.name_out(i): f.size1_out(i) * f.size2_out(i) for i in range(f.n_out())})
+        out.append(CFunction(f, doc, shapes))
     return out
 
 

@@ -86,27 +86,21 @@ import sympy as sp
 
 from . import freebody as fb
 from .assumptions import MODELS
-from .eliminate import DIST, StateSpace, U, X, _to_symbols
+from .eliminate import DIST, StateSpace, U, X
 from .symbols import PARAMETERS, Parameter, t
 
 __all__ = [
     "MODEL_NAME", "PARAMETERS_3D", "SYMBOLS_3D", "Jpr", "Jwd", "default_inertias", "with_defaults",
-    "state_space_3d", "energy_expression", "energy", "planar_velocity", "numeric_rhs",
+    "state_space_3d", "energy_expression", "planar_energy_expression", "energy", "planar_velocity", "numeric_rhs",
     "report_terms",
 ]
 
 MODEL_NAME = "physics-3d"
 
-# The two inertias the 3-D model needs beyond the planar table.  They stay here, not in
-# derive.symbols.PARAMETERS (whose order is the generated C's parameter vector), until the
-# physics-3d model is generated into C; then they move into that table with these entries.
-PARAMETERS_3D: tuple[Parameter, ...] = (
-    Parameter("body_roll_inertia", sp.Symbol("Jpr", positive=True), "kg m^2", "positive", None,
-              "chassis roll inertia about the forward axis b1 through its centre of mass"),
-    Parameter("wheel_diametral_inertia", sp.Symbol("Jwd", positive=True), "kg m^2", "positive",
-              None, "inertia of one wheel about a diameter (through its centre)"),
-)
-"""Chassis and wheel inertias of the 3-D model (units, constraint; no default value: a rule).
+# The two inertias the 3-D model needs beyond the planar ones: the last two entries of
+# derive.symbols.PARAMETERS (the generated C's parameter vector), with their default rules.
+PARAMETERS_3D: tuple[Parameter, ...] = tuple(p for p in PARAMETERS if p.default_rule is not None)
+"""Chassis and wheel inertias of the 3-D model (units, ranges and default rules in derive.symbols).
 
 ``body_roll_inertia`` ``Jpr`` (kg m^2, > 0)
     About the axis ``b1`` through ``G`` (forward when upright).  ``body_pitch_inertia`` ``Jp`` is
@@ -127,6 +121,9 @@ Jwd = SYMBOLS_3D["wheel_diametral_inertia"]
 
 _PHYSICS = MODELS["physics"]
 _ACCEL = sp.symbols("Xddot_r thetaddot_p deltaddot", real=True)
+_TIME_SYMBOLS = {}
+for _q, _x, _xd, _xdd in zip((fb.Xr, fb.theta_p, fb.delta), X[0::2], X[1::2], _ACCEL):
+    _TIME_SYMBOLS.update({sp.diff(_q, t, 2): _xdd, sp.diff(_q, t): _xd, _q: _x})
 _SIDES = {"L": 1, "R": -1}      # +1: the wheel at O + D/2 h2 (left)
 
 
@@ -145,9 +142,8 @@ def default_inertias(params: dict) -> dict:
         ``body_roll_inertia = Mp ((2 l)^2 + D^2)/12`` (box of height ``2 l``, width ``D``) and
         ``wheel_diametral_inertia = Jw/2`` (thin disc), kg m^2.
     """
-    mass, l, width = params["body_mass"], params["com_distance"], params["track_width"]
-    return {"body_roll_inertia": mass * ((2 * l) ** 2 + width ** 2) / 12,
-            "wheel_diametral_inertia": params["wheel_inertia"] / 2}
+    values = {p.symbol: float(params[p.key]) for p in PARAMETERS if p.key in params}
+    return {p.key: float(p.default_rule.subs(values)) for p in PARAMETERS_3D}
 
 
 def with_defaults(params: dict) -> dict:
@@ -160,6 +156,8 @@ def with_defaults(params: dict) -> dict:
     """
     out = {}
     for p in PARAMETERS:
+        if p.default_rule is not None:
+            continue
         if p.key in params:
             out[p.key] = float(params[p.key])
         elif p.default is not None:
@@ -264,8 +262,17 @@ def _solve_linear(expr, unknown):
     return sp.cancel(b[0] / a[0])
 
 
+def _pythagoras(expr):
+    """``sin^2 + cos^2 = 1`` where it shortens ``expr`` (cheap, unlike ``trigsimp``)."""
+    s, c = sp.sin(X[2]), sp.cos(X[2])
+    other = sp.expand(sp.expand(expr).subs(s ** 2, 1 - c ** 2))
+    return other if sp.count_ops(other) < sp.count_ops(expr) else expr
+
+
 def _symbols(expr):
-    return sp.expand(_to_symbols(expr))
+    """Time functions and their derivatives -> state symbols, by structure (``xreplace``: the same
+    result as :func:`derive.eliminate._to_symbols`, without its slow ``subs``)."""
+    return sp.expand(expr.xreplace(_TIME_SYMBOLS))
 
 
 @lru_cache(maxsize=None)
@@ -299,11 +306,11 @@ def state_space_3d() -> StateSpace:
     if leftover:
         raise RuntimeError(f"the split {leftover} of the axle forces did not drop out")
     mass, forcing = sp.linear_eq_to_matrix(remaining, list(_ACCEL))
-    mass = mass.applyfunc(lambda e: sp.factor(sp.trigsimp(e)))
+    mass = mass.applyfunc(lambda e: sp.together(_pythagoras(e)))
     forcing = forcing.applyfunc(sp.expand)
     if mass[0, 2] != 0 or mass[1, 2] != 0 or mass[2, 0] != 0 or mass[2, 1] != 0:
         raise RuntimeError(f"physics-3d: the yaw row is coupled in the mass matrix: {mass}")
-    det = sp.factor(mass[0, 0] * mass[1, 1] - mass[0, 1] * mass[1, 0])
+    det = sp.together(sp.expand(mass[0, 0] * mass[1, 1] - mass[0, 1] * mass[1, 0]))
     forward = (mass[1, 1] * forcing[0] - mass[0, 1] * forcing[1]) / det
     pitch = (mass[0, 0] * forcing[1] - mass[1, 0] * forcing[0]) / det
     yaw = forcing[2] / mass[2, 2]
@@ -329,11 +336,26 @@ def energy_expression() -> sp.Expr:
         relative = w["spin"] - sp.diff(fb.theta_p, t)
         kinetic += (fb.Mw * w["v"].dot(w["v"]) + fb.Jw * w["spin"] ** 2 + Jwd * k["yaw_rate"] ** 2
                     + fb.n ** 2 * fb.Jm * relative ** 2) / 2
-    return sp.expand(_to_symbols(kinetic + fb.Mp * fb.g * fb.l * sp.cos(fb.theta_p)))
+    return _symbols(kinetic + fb.Mp * fb.g * fb.l * sp.cos(fb.theta_p))
 
 
-_ALL = tuple(p.symbol for p in PARAMETERS) + tuple(p.symbol for p in PARAMETERS_3D)
-_KEYS = tuple(p.key for p in PARAMETERS) + tuple(p.key for p in PARAMETERS_3D)
+@lru_cache(maxsize=None)
+def planar_energy_expression() -> sp.Expr:
+    """Total mechanical energy (J) of the planar ``physics`` model in the state symbols ``X``.
+
+    ``physics`` has the forward/pitch dynamics of this model at zero yaw rate and a decoupled
+    yaw with the constant inertia ``M_33`` of its mass matrix (:mod:`derive.eliminate`): its
+    energy is :func:`energy_expression` at ``delta_dot = 0`` plus ``M_33 delta_dot^2 / 2``.
+    Conserved by the passive robot of that model (``tests/test_independent_physics.py`` writes
+    the same energy by hand).
+    """
+    from .eliminate import nonlinear_state_space
+    yaw_inertia = nonlinear_state_space("physics").mass_matrix[2, 2]
+    return sp.expand(energy_expression().subs(X[5], 0) + yaw_inertia * X[5] ** 2 / 2)
+
+
+_ALL = tuple(p.symbol for p in PARAMETERS)
+_KEYS = tuple(p.key for p in PARAMETERS)
 
 
 def _vector(params: dict) -> list:

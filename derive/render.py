@@ -6,10 +6,10 @@ import sympy as sp
 
 from . import freebody as fb
 from .assumptions import MODELS
-from .eliminate import DIST, U, X, nonlinear_state_space
+from .eliminate import nonlinear_state_space
 from .errata import Row, reference_robot
 from .linearize import DEFINITIONS, OPERATING_POINT, closed_form, linear_model
-from .model3d import PARAMETERS_3D, default_inertias, report_terms, state_space_3d
+from .model3d import PARAMETERS_3D, report_terms, state_space_3d
 from .symbols import DISTURBANCE, INPUT, PARAMETER_SYMBOLS, PARAMETERS, STATE, Mwe, alpha, beta, gamma
 
 __all__ = ["model_markdown", "errata_markdown"]
@@ -87,12 +87,10 @@ def model_markdown(header: str) -> str:
 
 
 def _model_3d() -> list[str]:
-    """The section on ``physics-3d`` (derived and tested; not yet generated into C)."""
+    """The section on ``physics-3d`` (derived, tested, generated into C)."""
     ss, terms = state_space_3d(), report_terms()
-    preset = default_inertias({p.key: reference_robot()[p.symbol] for p in PARAMETERS})
-    rules = {"body_roll_inertia": r"$M_p ((2 l)^2 + D^2)/12$ (box of height $2l$, width $D$)",
-             "wheel_diametral_inertia": r"$J_w/2$ (thin disc)"}
-    out = ["## Model `physics-3d` (derived; not yet generated into C)\n",
+    preset = {p.key: reference_robot()[p.symbol] for p in PARAMETERS_3D}
+    out = ["## Model `physics-3d`\n",
            "The chassis and both wheels as rigid bodies in 3-D, the wheels rolling without slipping "
            "(nonholonomic), the drivetrain of `physics`. Newton-Euler in `derive/model3d.py`, "
            "checked against Kane's method in `derive/kane3d.py` (`tests/test_model3d.py`). "
@@ -100,24 +98,28 @@ def _model_3d() -> list[str]:
            "Franch and Agrawal, IEEE T-RO 21(3) (2005); what is taken from each, and the modelling "
            "choices to check when comparing, are in the docstring of `derive/model3d.py`. `Xr` is the distance "
            "travelled along the path; on the floor $\\dot x = \\dot X_r \\cos\\delta$, "
-           "$\\dot y = \\dot X_r \\sin\\delta$.\n",
-           "Two more inertias (not yet in the parameter vector `p`):\n",
+           "$\\dot y = \\dot X_r \\sin\\delta$ (by quadrature). Generated into C as "
+           "`twip_dynamics_3d`, `twip_dynamics_jacobian_3d`, `twip_rk4_step_3d` and "
+           "`twip_energy_3d` (double and float), with the same state, input and parameter vector "
+           "as `physics`.\n",
+           "It uses the last two entries of the parameter vector `p`, which robot files may omit "
+           "(the default rule then applies; the planar models ignore them):\n",
            "| key | symbol | unit | default rule | NXTway-GS |", "|---|---|---|---|---|"]
     for p in PARAMETERS_3D:
-        out.append(f"| `{p.key}` | ${_latex(p.symbol)}$ | {p.unit} | {rules[p.key]} "
-                   f"| {preset[p.key]:.5g} |")
+        out.append(f"| `{p.key}` | ${_latex(p.symbol)}$ | {p.unit} | ${_latex(p.default_rule)}$ "
+                   f"({p.rule_doc}) | {preset[p.key]:.5g} |")
     out.append("")
     out.append(r"$M(\theta_p)\,\ddot q = b(x, u, d)$, rows (8), (10) about the axle, (11):" "\n")
     out.append("```math\nM = " + _latex(ss.mass_matrix) + "\n```\n")
-    out.append("```math\nb = " + _latex(ss.forcing.applyfunc(sp.factor)) + "\n```\n")
-    out.append("New relative to `physics` (the velocity-quadratic terms in $\\dot\\delta$ of rows "
-               "(8), (10), (11), and the lean-dependent yaw inertia $M_{33}$):\n")
+    out.append("The forcing $b$ is that of `physics` plus the velocity-quadratic terms in "
+               "$\\dot\\delta$ below; $M$ differs from that of `physics` in the lean-dependent "
+               "yaw inertia $M_{33}$:\n")
     out.append("```math\n\\begin{aligned}\n" + "\\\\\n".join(
         f"{label} &= {_latex(terms[key])}" for label, key in (
             (r"b_1^{\text{new}}", "forward_new"), (r"b_2^{\text{new}}", "pitch_new"),
             (r"b_3^{\text{new}}", "yaw_new"), ("M_{33}", "yaw_inertia")))
         + "\n\\end{aligned}\n```\n")
-    out.append(_reduction_3d(ss))
+    out.append(_reduction_3d(ss, terms))
     return out
 
 
@@ -156,25 +158,33 @@ def errata_markdown(header: str, rows: tuple[Row, ...]) -> str:
     return "\n".join(out) + "\n"
 
 
-def _reduction_3d(ss) -> str:
-    """What ``physics-3d`` reduces to, as computed (``tests/test_model3d.py`` checks the same)."""
+def _reduction_3d(ss, terms) -> str:
+    """What ``physics-3d`` reduces to, as computed on ``M`` and ``b`` (cheap: polynomial
+    differences; ``tests/test_model3d.py`` checks the same on the accelerations)."""
     yaw, roll, wheel = (PARAMETER_SYMBOLS["body_yaw_inertia"], PARAMETERS_3D[0].symbol,
                         PARAMETERS_3D[1].symbol)
-    planar = nonlinear_state_space("physics").rhs
-    reduces = all(sp.cancel(ss.rhs[i].subs(X[5], 0) - planar[i]) == 0 for i in (1, 3))
-    lm = linear_model("physics")
-    forward_pitch = yaw_rows = True
-    for variables, matrix in ((X, lm.A), (U, lm.B), (DIST, lm.E)):
-        jac = ss.rhs.jacobian(sp.Matrix(variables)).subs(OPERATING_POINT)
-        forward_pitch &= (jac[:4, :] - matrix[:4, :]).applyfunc(sp.cancel).is_zero_matrix
-        yaw_rows &= ((jac[4:, :] - matrix[4:, :].subs(yaw, yaw + 2 * wheel)).applyfunc(
-            sp.cancel).is_zero_matrix and not jac.has(roll))
+    planar = nonlinear_state_space("physics")
+
+    def same(a, b):
+        return sp.expand(sp.together(a - b)) == 0
+
+    new = [terms["forward_new"], terms["pitch_new"], terms["yaw_new"]]
+    forcing = all(same(ss.forcing[i] - new[i], planar.forcing[i]) for i in range(3))
+    mass = all(same(ss.mass_matrix[i, j], planar.mass_matrix[i, j])
+               for i in range(3) for j in range(3) if (i, j) != (2, 2))
+    reduces = forcing and mass
+    # About upright b = 0 and every new term is quadratic in the velocities, so the linearisation
+    # is M(0)^-1 db/d(x, u, d): it equals physics' where M(0) does.
+    upright = ss.mass_matrix[2, 2].subs(OPERATING_POINT)
+    yaw_rows = same(upright, planar.mass_matrix[2, 2].subs(yaw, yaw + 2 * wheel)) and not upright.has(roll)
 
     def verdict(ok):
         return "holds" if ok else "DOES NOT HOLD"
 
-    return (r"Computed by `make derive`: with $\dot\delta = 0$ the forward and pitch rows equal "
-            f"those of `physics` ({verdict(reduces)}). Linearised about upright, rows 1-4 of A, B "
-            f"and E equal those of `physics` ({verdict(forward_pitch)}), and rows 5-6 those of "
-            f"`physics` with ${_latex(yaw)}$ replaced by ${_latex(yaw + 2 * wheel)}$, the wheels' "
-            f"own yaw inertia, with no ${_latex(roll)}$ ({verdict(yaw_rows)}).\n")
+    return (r"Computed by `make derive` on $M$ and $b$: the forcing is that of `physics` plus the "
+            "new terms, and the mass matrix that of `physics` but for $M_{33}$, so that with "
+            rf"$\dot\delta = 0$ the forward and pitch rows equal those of `physics` ({verdict(reduces)}). "
+            "Every new term is quadratic in the velocities, so linearised about upright rows 1-4 "
+            "of A, B and E equal those of `physics`, and rows 5-6 those of `physics` with "
+            f"${_latex(yaw)}$ replaced by ${_latex(yaw + 2 * wheel)}$, the wheels' own yaw inertia, "
+            f"with no ${_latex(roll)}$ ({verdict(reduces and yaw_rows)}).\n")

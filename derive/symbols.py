@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 __all__ = [
-    "Parameter", "PARAMETERS", "PARAMETER_SYMBOLS", "STATE", "INPUT", "DISTURBANCE",
+    "Parameter", "PARAMETERS", "PARAMETER_SYMBOLS", "rule_terms", "STATE", "INPUT", "DISTURBANCE",
     "t", "omega", "alpha", "beta", "gamma", "Mwe",
 ]
 
@@ -47,6 +47,13 @@ class Parameter:
         machine of tonnes; required, and finite, for the parameters of the vector ``p``.  Values
         outside it are refused by the runtime: they are typing mistakes far more often than
         robots, and far outside it the model overflows (``body_mass = 1e308`` kg gives NaN).
+    default_rule : sympy.Expr or None
+        For a key that robot files may leave out although it has no fixed default: its value as
+        an expression in the symbols of other (earlier) parameters.  This is the one source of
+        the rule: ``make derive`` writes it into the manifest as a sum of monomials
+        (:func:`rule_terms`), which the runtime's robot loader evaluates.
+    rule_doc : str
+        What the rule assumes, in words (for messages and MODEL.md).
     """
 
     key: str
@@ -57,18 +64,21 @@ class Parameter:
     description: str
     minimum: float = 0.0
     maximum: float = math.inf
+    default_rule: sp.Expr | None = None
+    rule_doc: str = ""
 
 
-def _p(key, name, unit, bounds, constraint="positive", default=None, description=""):
+def _p(key, name, unit, bounds, constraint="positive", default=None, description="", rule=None):
     low, high = bounds
     if not (0 <= low < high) or (constraint == "positive") != (low > 0):
         raise ValueError(f"{key}: bounds {bounds} do not fit the constraint {constraint}")
+    expr, doc = rule if rule is not None else (None, "")
     return Parameter(key, sp.Symbol(name, positive=True), unit, constraint, default, description,
-                     low, high)
+                     low, high, expr, doc)
 
 
 # Order matters: it is the order of the parameter vector p of every generated function.
-PARAMETERS: tuple[Parameter, ...] = (
+_PLANAR: tuple[Parameter, ...] = (
     _p("gravity", "g", "m/s^2", (0.1, 100.0), description="gravitational acceleration"),
     _p("body_mass", "Mp", "kg", (1e-3, 1e4), description="chassis (pendulum) mass"),
     _p("body_pitch_inertia", "Jp", "kg m^2", (1e-10, 1e4),
@@ -91,12 +101,37 @@ PARAMETERS: tuple[Parameter, ...] = (
     _p("floor_friction", "fw", "N m s/rad", (0.0, 1e3), "nonnegative", 0.0,
        "viscous friction between wheel and floor"),
 )
+_S = {p.key: p.symbol for p in _PLANAR}
+
+# The two inertias that only the 3-D model (physics-3d, derive/model3d.py) uses; appended so that
+# the planar models' entries keep their places.  Robot files may omit them: the default rules
+# below apply (sources and the NXTway-GS values in derive/model3d.py and derive/reference.py).
+PARAMETERS: tuple[Parameter, ...] = _PLANAR + (
+    _p("body_roll_inertia", "Jpr", "kg m^2", (1e-10, 1e4),
+       description="chassis roll inertia about the forward axis through its centre of mass",
+       rule=(_S["body_mass"] * ((2 * _S["com_distance"]) ** 2 + _S["track_width"] ** 2) / 12,
+             "a uniform box of height 2 com_distance and width track_width")),
+    _p("wheel_diametral_inertia", "Jwd", "kg m^2", (1e-12, 1e3),
+       description="inertia of one wheel about a diameter through its centre",
+       rule=(_S["wheel_inertia"] / 2, "a thin disc (perpendicular-axis theorem)")),
+)
 
 # Every parameter of the vector p has a finite physical range (the runtime refuses values outside).
 if any(not 0 <= p.minimum < p.maximum < math.inf for p in PARAMETERS):
     raise ValueError("every parameter of PARAMETERS needs finite bounds (minimum, maximum)")
 
 PARAMETER_SYMBOLS = {p.key: p.symbol for p in PARAMETERS}
+
+
+def rule_terms(p: Parameter) -> list:
+    """A parameter's default rule as ``[[coefficient, {key: power, ...}], ...]`` (a sum of
+    monomials in other parameters' keys), the form the manifest carries; ``[]`` for none."""
+    if p.default_rule is None:
+        return []
+    keys = {q.symbol: q.key for q in PARAMETERS}
+    poly = sp.Poly(sp.expand(p.default_rule), *sorted(p.default_rule.free_symbols, key=str))
+    return [[float(c), {keys[g]: int(e) for g, e in zip(poly.gens, powers) if e}]
+            for powers, c in sorted(poly.terms())]
 
 # Time and the paper's closed-form helpers.
 t = sp.Symbol("t", real=True)

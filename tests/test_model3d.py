@@ -19,8 +19,8 @@ from derive.symbols import PARAMETERS
 from derive.units import SYMBOL_DIMENSIONS, dimension, parse_unit
 
 Jpr, Jwd = model3d.Jpr, model3d.Jwd
-ALL = tuple(p.symbol for p in PARAMETERS) + (Jpr, Jwd)
-KEYS = tuple(p.key for p in PARAMETERS) + tuple(p.key for p in model3d.PARAMETERS_3D)
+ALL = tuple(p.symbol for p in PARAMETERS)          # the 3-D inertias are the last two
+KEYS = tuple(p.key for p in PARAMETERS)
 NXTWAY = {p.key: reference_robot()[p.symbol] for p in PARAMETERS}
 
 

@@ -16,6 +16,7 @@ from . import checks, files
 from .defaults import DEFAULT_BOUNDARY_LAYER, DEFAULT_REACHING_GAIN, DEFAULT_X0
 from .errors import InputError, TwipError
 from .generated import INPUT_NAMES, STATE_NAMES, generated_dir
+from .plant import MODELS as PLANT_MODELS
 
 __all__ = ["main"]
 
@@ -81,6 +82,8 @@ def cmd_robots(args) -> int:
     for name in presets():
         robot = load_robot(name)
         print(f"{name:12s} {robot.description}")
+        if robot.from_rule:
+            print(f"{'':12s} {robot.rule_note()}")
     return 0
 
 
@@ -210,6 +213,19 @@ def _poles_text(poles) -> str:
                      for z in np.asarray(poles, complex))
 
 
+def _lean_and_path(res, model: str) -> dict:
+    """``peak_lean`` (max |theta_p| over the run, rad, up to a fall) and, for ``physics-3d``,
+    ``path``: the axle midpoint on the floor, ``x``/``y`` in m from (0, 0) by quadrature of
+    ``Xr_dot`` along the heading ``delta`` (:func:`twip_codegen.animation.planar_path`)."""
+    from .animation import planar_path
+    ok = np.all(np.isfinite(res.x), axis=1)
+    out = {"peak_lean": float(np.max(np.abs(res.x[ok, 2]))) if ok.any() else None}
+    if model == "physics-3d":
+        px, py = planar_path(res.t[ok], res.x[ok])
+        out["path"] = {"x": px, "y": py, "unit": "m"}
+    return out
+
+
 def cmd_simulate(args) -> int:
     from .metrics import response_metrics
     from .plant import Plant
@@ -219,7 +235,7 @@ def cmd_simulate(args) -> int:
     if args.csv:
         files.output_file(args.csv, "--csv")      # before the work, not after it
     plant = Plant(args.robot, model=args.model)
-    design = Plant(plant.robot, "physics-linear" if args.model == "physics" else args.model)
+    design = Plant(plant.robot, "physics-linear" if not plant.linear else args.model)
     if not (np.isfinite(args.dt) and args.dt > 0):
         raise InputError(f"--dt = {args.dt} s must be a positive number")
     ctrl = _build_controller(args.controller, design, args.surface, args.dt)
@@ -247,6 +263,7 @@ def cmd_simulate(args) -> int:
             "t": res.t, "x": res.x, "u": res.u, "sigma": res.sigma, "fell": res.fell,
             "fall_time": res.fall_time, "status": res.status, **outcome, "metrics": metrics,
             "final": {"Xr": res.x[-1, 0], "theta_p": res.x[-1, 2], "delta": res.x[-1, 4]},
+            "model": args.model, **_lean_and_path(res, args.model),
             "controller": controller,
             "sliding": {"eigenvalues": list(getattr(ctrl, "eigenvalues", [])),
                         "stable": bool(getattr(ctrl, "stable", False)),
@@ -264,6 +281,10 @@ def cmd_simulate(args) -> int:
               f"(status {outcome['controller_status']})")
     for key, value in metrics.items():
         print(f"  {key:24s} {value}")
+    extra = _lean_and_path(res, args.model)
+    print(f"  {'peak_lean':24s} {extra['peak_lean']}")
+    if "path" in extra:
+        print(f"  {'floor position (m)':24s} x = {extra['path']['x'][-1]:.4g}, y = {extra['path']['y'][-1]:.4g}")
     return 0
 
 
@@ -435,7 +456,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("simulate", help="closed-loop simulation in the compiled code")
     p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
-    p.add_argument("--model", default="physics", choices=("physics", "physics-linear", "paper"))
+    p.add_argument("--model", default="physics", choices=PLANT_MODELS,
+                   help="plant: physics (planar), physics-linear, paper, physics-3d (turning couples "
+                        "into pitch); controllers are designed on physics-linear for the nonlinear ones")
     p.add_argument("--controller", default="smc", choices=controller_names(),
                    help=controller_help())
     p.add_argument("--surface", default="designed",

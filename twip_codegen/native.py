@@ -28,7 +28,7 @@ from .files import atomic_file
 from .generated import generated_dir, manifest, regenerate_hint
 
 __all__ = ["library", "library_path", "cache_dir", "c_sources", "verify_generated", "as_double_ptr",
-           "Simulation", "controller_types", "layout", "control_step"]
+           "Simulation", "PLANT_KINDS", "controller_types", "layout", "control_step"]
 
 _CSRC = Path(str(files(__package__) / "csrc"))
 CFLAGS = ["-O2", "-std=c99", "-fPIC", "-shared"]
@@ -130,11 +130,15 @@ _D = ctypes.POINTER(ctypes.c_double)
 _I = ctypes.POINTER(ctypes.c_int)
 
 
+PLANT_KINDS = {"physics": 0, "linear": 1, "physics-3d": 2}
+"""``enum twip_rt_plant`` of ``csrc/runtime.c``: the plant ``twip_rt_simulate`` integrates."""
+
+
 class Simulation(ctypes.Structure):
     """Mirror of ``twip_rt_simulation`` in ``csrc/runtime.c`` (same fields, same order)."""
 
     _fields_ = [("n_traj", ctypes.c_int), ("n_steps", ctypes.c_int), ("substeps", ctypes.c_int),
-                ("linear_plant", ctypes.c_int), ("dt", ctypes.c_double),
+                ("plant", ctypes.c_int), ("dt", ctypes.c_double),
                 ("p", _D), ("p_stride", ctypes.c_int),
                 ("A", _D), ("B", _D), ("E", _D), ("lin_stride", ctypes.c_int),
                 ("controller", ctypes.c_void_p), ("controller_stride", ctypes.c_int),
@@ -180,6 +184,9 @@ _SIGNATURES = {
     "twip_rt_layout": ([ctypes.c_int, ctypes.POINTER(ctypes.c_long), ctypes.c_int], ctypes.c_int),
     "twip_rt_dynamics": ([ctypes.c_int, _D, _D, _D, _D, _D], None),
     "twip_rt_jacobian": ([ctypes.c_int, _D, _D, _D, _D, _D, _D], None),
+    "twip_rt_dynamics_3d": ([ctypes.c_int, _D, _D, _D, _D, _D], None),
+    "twip_rt_jacobian_3d": ([ctypes.c_int, _D, _D, _D, _D, _D, _D, _D], None),
+    "twip_rt_energy": ([ctypes.c_int, ctypes.c_int, _D, _D, _D], None),
     "twip_rt_rk4_step": ([ctypes.c_int, _D, _D, _D, _D, ctypes.c_double, _D], None),
     "twip_rt_linear": ([ctypes.c_int, _D, ctypes.c_double, _D, _D, _D], None),
     "twip_rt_smc_gains": ([_D, _D, _D, _D, _D], ctypes.c_int),

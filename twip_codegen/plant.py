@@ -13,12 +13,13 @@ import numpy as np
 
 from .errors import InputError
 from .generated import INPUT_NAMES, STATE_NAMES
-from .native import as_double_ptr, library
+from .native import PLANT_KINDS, as_double_ptr, library
 from .robot import Robot, load_robot
 
-__all__ = ["Plant", "MODELS", "as_vector"]
+__all__ = ["Plant", "MODELS", "NONLINEAR", "as_vector"]
 
-MODELS = ("physics", "physics-linear", "paper")
+MODELS = ("physics", "physics-linear", "paper", "physics-3d")
+NONLINEAR = ("physics", "physics-3d")
 
 
 def as_vector(value, length: int, name: str, unit: str = "") -> np.ndarray:
@@ -49,9 +50,11 @@ class Plant:
     ----------
     robot : Robot or str
         A :class:`~twip_codegen.robot.Robot`, a preset name or a TOML path.
-    model : {"physics", "physics-linear", "paper"}
+    model : {"physics", "physics-linear", "paper", "physics-3d"}
         ``physics``: the nonlinear free-body model; ``physics-linear``: its exact linearisation
-        about upright; ``paper``: the paper's linear form (14) with (1a)-(14a) repaired.
+        about upright; ``paper``: the paper's linear form (14) with (1a)-(14a) repaired;
+        ``physics-3d``: the chassis and wheels in 3-D (turning couples into pitch; uses the
+        robot's ``body_roll_inertia`` and ``wheel_diametral_inertia``), same state and input.
     omega : float
         The paper form's wheel-coupling factor ``x_L = omega x_R`` (only for ``paper``).
     """
@@ -76,7 +79,12 @@ class Plant:
     @property
     def linear(self) -> bool:
         """True for the linear models."""
-        return self.model != "physics"
+        return self.model not in NONLINEAR
+
+    @property
+    def plant_kind(self) -> str:
+        """The plant the compiled simulation integrates: a key of ``native.PLANT_KINDS``."""
+        return "linear" if self.linear else self.model
 
     @property
     def parameter_vector(self) -> np.ndarray:
@@ -85,6 +93,13 @@ class Plant:
 
     def _linear(self):
         A, B, E = np.zeros((6, 6)), np.zeros((6, 2)), np.zeros((6, 3))
+        if self.model == "physics-3d":
+            # The generated Jacobian of the 3-D model about upright at rest (zero input).
+            zero = np.zeros(6)
+            library().twip_rt_jacobian_3d(1, as_double_ptr(self._p), as_double_ptr(zero),
+                                          as_double_ptr(np.zeros(2)), as_double_ptr(np.zeros(3)),
+                                          as_double_ptr(A), as_double_ptr(B), as_double_ptr(E))
+            return A, B, E
         library().twip_rt_linear(int(self.model == "paper"), as_double_ptr(self._p), self.omega,
                                  as_double_ptr(A), as_double_ptr(B), as_double_ptr(E))
         return A, B, E
@@ -138,8 +153,10 @@ class Plant:
         else:
             out = np.zeros((n, 6))
             p = np.ascontiguousarray(np.broadcast_to(self._p, (n, self._p.size)))
-            library().twip_rt_dynamics(n, as_double_ptr(p), as_double_ptr(xs), as_double_ptr(us),
-                                       as_double_ptr(ds), as_double_ptr(out))
+            dynamics = (library().twip_rt_dynamics_3d if self.model == "physics-3d"
+                        else library().twip_rt_dynamics)
+            dynamics(n, as_double_ptr(p), as_double_ptr(xs), as_double_ptr(us), as_double_ptr(ds),
+                     as_double_ptr(out))
         return out[0] if np.ndim(x) == 1 and np.ndim(u) == 1 else out
 
     def jacobian(self, x, u, d=None) -> tuple[np.ndarray, np.ndarray]:
@@ -149,9 +166,39 @@ class Plant:
         x, u = as_vector(x, 6, "x"), as_vector(u, 2, "u")
         d = np.zeros(3) if d is None else as_vector(d, 3, "d")
         dfdx, dfdu = np.zeros((6, 6)), np.zeros((6, 2))
+        if self.model == "physics-3d":
+            library().twip_rt_jacobian_3d(1, as_double_ptr(self._p), as_double_ptr(x), as_double_ptr(u),
+                                          as_double_ptr(d), as_double_ptr(dfdx), as_double_ptr(dfdu),
+                                          as_double_ptr(np.zeros((6, 3))))
+            return dfdx, dfdu
         library().twip_rt_jacobian(1, as_double_ptr(self._p), as_double_ptr(x), as_double_ptr(u),
                                    as_double_ptr(d), as_double_ptr(dfdx), as_double_ptr(dfdu))
         return dfdx, dfdu
+
+    def energy(self, x) -> np.ndarray | float:
+        """Total mechanical energy in J (kinetic + ``Mp g l cos theta_p``) of the nonlinear models.
+
+        Parameters
+        ----------
+        x : array_like, shape (6,) or (N, 6)
+            States ``[Xr, Xr_dot, theta_p, theta_p_dot, delta, delta_dot]`` (eq. 13).
+
+        Returns
+        -------
+        float or ndarray (N,)
+            From the generated ``twip_energy`` (``physics``) or ``twip_energy_3d``
+            (``physics-3d``); a passive robot (no motor constants, friction, input or
+            disturbance) keeps it.
+        """
+        if self.linear:
+            raise InputError(f"energy is defined for the models {', '.join(NONLINEAR)}, not {self.model}")
+        xs = _batch(x, 6, "x")
+        n = len(xs)
+        out = np.zeros(n)
+        p = np.ascontiguousarray(np.broadcast_to(self._p, (n, self._p.size)))
+        library().twip_rt_energy(PLANT_KINDS[self.model], n, as_double_ptr(p), as_double_ptr(xs),
+                                 as_double_ptr(out))
+        return float(out[0]) if np.ndim(x) == 1 else out
 
     def __call__(self, t, x, u, params=None):
         """``f(t, x, u, params)``, the callback shape of ``control.nlsys``."""

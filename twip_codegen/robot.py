@@ -2,6 +2,9 @@
 
 Keys, units and allowed values come from the generated manifest (``derive/symbols.py``).
 Optional keys besides the parameters: ``name``, ``description``, ``source``, ``voltage_limit`` (V).
+A parameter with a default rule in the manifest (``body_roll_inertia``, ``wheel_diametral_inertia``:
+the 3-D model's inertias) may be left out: its value then follows the rule from the other
+parameters, and :attr:`Robot.from_rule` names it.
 """
 
 from __future__ import annotations
@@ -36,6 +39,8 @@ class Robot:
     voltage_limit : float
         Symmetric motor voltage limit in V (``inf`` when none is given).
     description, source : str
+    from_rule : tuple of str
+        The parameters the robot file left out that took their manifest default rule.
     """
 
     name: str
@@ -44,6 +49,7 @@ class Robot:
     description: str = ""
     source: str = ""
     path: str = field(default="", compare=False)
+    from_rule: tuple = field(default=(), compare=False)
 
     def vector(self) -> np.ndarray:
         """Parameters as the generated functions' vector ``p``, shape (n_parameters,)."""
@@ -58,6 +64,14 @@ class Robot:
             params[key] = params[key] * factor
         return replace(self, parameters=validate_parameters(params, self.name))
 
+    def rule_note(self) -> str:
+        """``""`` or one line naming the parameters taken from their default rule."""
+        if not self.from_rule:
+            return ""
+        specs = {s["key"]: s for s in parameter_specs()}
+        return "; ".join(f"{key} = {self.parameters[key]:.5g} {specs[key]['unit']} by the default rule "
+                         f"({specs[key]['rule_doc']})" for key in self.from_rule)
+
 
 def presets() -> dict[str, Path]:
     """Preset name -> TOML file shipped with the package."""
@@ -66,6 +80,17 @@ def presets() -> dict[str, Path]:
 
 def _allowed(spec) -> str:
     return f"{spec['minimum']:g} to {spec['maximum']:g} {spec['unit']}"
+
+
+def rule_value(spec: dict, values: dict) -> float:
+    """A parameter's default rule (manifest ``default_rule``: a sum of monomials) at ``values``."""
+    return float(sum(coefficient * math.prod(values[key] ** power for key, power in powers.items())
+                     for coefficient, powers in spec["default_rule"]))
+
+
+def rule_defaulted(values: dict) -> tuple:
+    """The keys with a default rule that ``values`` (a robot table) leaves out."""
+    return tuple(s["key"] for s in parameter_specs() if s.get("default_rule") and s["key"] not in values)
 
 
 def validate_parameters(values: dict, where: str) -> dict:
@@ -85,8 +110,17 @@ def validate_parameters(values: dict, where: str) -> dict:
         raise RobotError(f"{where}: unknown key {unknown[0]!r} (a typo?); known parameter keys: "
                          f"{', '.join(specs)}, and {', '.join(_META)}")
     out = {}
-    for key, spec in specs.items():
+    # Parameters with a default rule last: the rule reads the others.
+    for key, spec in sorted(specs.items(), key=lambda item: bool(item[1].get("default_rule"))):
         unit = spec["unit"]
+        if key not in values and spec.get("default_rule"):
+            value = rule_value(spec, out)
+            if not (math.isfinite(value) and spec["minimum"] <= value <= spec["maximum"]):
+                raise RobotError(f"{where}: {key} is missing and its default rule "
+                                 f"({spec['rule_doc']}) gives {value:g} {unit}, outside the range "
+                                 f"allowed: {_allowed(spec)}; give {key} in the robot file")
+            out[key] = value
+            continue
         if key not in values:
             if spec["default"] is None:
                 raise RobotError(f"{where}: missing key {key!r} ({spec['description']}, "
@@ -112,7 +146,7 @@ def validate_parameters(values: dict, where: str) -> dict:
             raise RobotError(f"{where}: {key} = {value:g} {unit} is outside the physically meaningful "
                              f"range of the {spec['description']} (allowed: {_allowed(spec)})")
         out[key] = value
-    return out
+    return {key: out[key] for key in specs}
 
 
 def robot_from_table(table: dict, where: str, path: str = "") -> Robot:
@@ -129,7 +163,7 @@ def robot_from_table(table: dict, where: str, path: str = "") -> Robot:
     return Robot(name=str(meta.get("name", Path(path).stem if path else "robot")),
                  parameters=validate_parameters(params, where), voltage_limit=limit,
                  description=str(meta.get("description", "")), source=str(meta.get("source", "")),
-                 path=path)
+                 path=path, from_rule=rule_defaulted(params))
 
 
 def load_robot(name_or_path: str | Path) -> Robot:

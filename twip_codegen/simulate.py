@@ -13,7 +13,7 @@ import numpy as np
 
 from . import checks
 from .errors import InputError
-from .native import Simulation, as_double_ptr, library
+from .native import PLANT_KINDS, Simulation, as_double_ptr, library
 from .plant import Plant
 
 __all__ = ["Result", "simulate"]
@@ -193,7 +193,8 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
     fell_step = np.zeros(n_traj, dtype=np.int32)
     ip = ctypes.POINTER(ctypes.c_int)
     sim = Simulation(
-        n_traj=n_traj, n_steps=n_steps, substeps=substeps, linear_plant=int(linear), dt=dt,
+        n_traj=n_traj, n_steps=n_steps, substeps=substeps,
+        plant=PLANT_KINDS[plants[0].plant_kind], dt=dt,
         p=as_double_ptr(params), p_stride=p_stride,
         A=as_double_ptr(A), B=as_double_ptr(B), E=as_double_ptr(E), lin_stride=p_stride,
         controller=ctypes.cast(ctrl_array, ctypes.c_void_p), controller_stride=c_stride,

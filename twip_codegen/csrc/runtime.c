@@ -49,12 +49,19 @@ typedef char twip_params_is_a_vector[(sizeof(twip_params) == TWIP_N_PARAMETER * 
 
 static void params_from(const double *p, twip_params *out) { memcpy(out, p, sizeof *out); }
 
+/* The plant a simulation integrates (mirrored by native.PLANT_KINDS). */
+enum twip_rt_plant {
+    TWIP_RT_PLANT_PHYSICS = 0,         /* the physics model, twip_rk4_step_vector */
+    TWIP_RT_PLANT_LINEAR = 1,          /* x_dot = A x + B u + E d, twip_rk4_linear_step */
+    TWIP_RT_PLANT_PHYSICS_3D = 2       /* the physics-3d model, twip_rk4_step_3d_vector */
+};
+
 /* Everything a batched closed-loop simulation takes (mirrored by native.Simulation). */
 typedef struct {
     int n_traj;                        /* trajectories */
     int n_steps;                       /* control periods per trajectory */
     int substeps;                      /* RK4 steps of dt/substeps per period */
-    int linear_plant;                  /* 1: x_dot = A x + B u + E d; 0: the physics model */
+    int plant;                         /* enum twip_rt_plant */
     double dt;                         /* control period [s] */
     const double *p;                   /* (n_traj or 1, TWIP_N_PARAMETER) robot parameters */
     int p_stride;
@@ -88,7 +95,7 @@ int twip_rt_layout(int which, long *out, int n) {
     if (which == 0) {
         PUT(sizeof(twip_rt_simulation));
         PUT(offsetof(twip_rt_simulation, n_traj)); PUT(offsetof(twip_rt_simulation, n_steps));
-        PUT(offsetof(twip_rt_simulation, substeps)); PUT(offsetof(twip_rt_simulation, linear_plant));
+        PUT(offsetof(twip_rt_simulation, substeps)); PUT(offsetof(twip_rt_simulation, plant));
         PUT(offsetof(twip_rt_simulation, dt)); PUT(offsetof(twip_rt_simulation, p));
         PUT(offsetof(twip_rt_simulation, p_stride)); PUT(offsetof(twip_rt_simulation, A));
         PUT(offsetof(twip_rt_simulation, B)); PUT(offsetof(twip_rt_simulation, E));
@@ -132,6 +139,39 @@ void twip_rt_jacobian(int n, const double *p, const double *x, const double *u, 
         params_from(p + TWIP_N_PARAMETER * i, &prm);
         twip_dynamics_jacobian(&prm, x + 6 * i, u + 2 * i, d + 3 * i,
                                (double (*)[6])(dfdx + 36 * i), (double (*)[2])(dfdu + 12 * i));
+    }
+}
+
+void twip_rt_dynamics_3d(int n, const double *p, const double *x, const double *u, const double *d,
+                         double *xdot) {
+    int i;
+    twip_params prm;
+    for (i = 0; i < n; ++i) {
+        params_from(p + TWIP_N_PARAMETER * i, &prm);
+        twip_dynamics_3d(&prm, x + 6 * i, u + 2 * i, d + 3 * i, xdot + 6 * i);
+    }
+}
+
+void twip_rt_jacobian_3d(int n, const double *p, const double *x, const double *u, const double *d,
+                         double *dfdx, double *dfdu, double *dfdd) {
+    int i;
+    twip_params prm;
+    for (i = 0; i < n; ++i) {
+        params_from(p + TWIP_N_PARAMETER * i, &prm);
+        twip_dynamics_jacobian_3d(&prm, x + 6 * i, u + 2 * i, d + 3 * i, (double (*)[6])(dfdx + 36 * i),
+                                  (double (*)[2])(dfdu + 12 * i), (double (*)[3])(dfdd + 18 * i));
+    }
+}
+
+/* Energy [J] of n states x (n, 6), parameters p (n, TWIP_N_PARAMETER): model 0 physics,
+ * 2 physics-3d (enum twip_rt_plant). */
+void twip_rt_energy(int model, int n, const double *p, const double *x, double *energy) {
+    int i;
+    twip_params prm;
+    for (i = 0; i < n; ++i) {
+        params_from(p + TWIP_N_PARAMETER * i, &prm);
+        energy[i] = model == TWIP_RT_PLANT_PHYSICS_3D ? twip_energy_3d(&prm, x + 6 * i)
+                                                      : twip_energy(&prm, x + 6 * i);
     }
 }
 
@@ -214,9 +254,14 @@ void twip_rt_simulate(const twip_rt_simulation *sim) {
             applied[0] = ui[2 * k] + (oi ? oi[2 * k] : 0.0);
             applied[1] = ui[2 * k + 1] + (oi ? oi[2 * k + 1] : 0.0);
             for (s = 0; s < sim->substeps; ++s) {
-                if (sim->linear_plant) {
+                switch (sim->plant) {
+                case TWIP_RT_PLANT_LINEAR:
                     twip_rk4_linear_step(Ai, Bi, Ei, x, applied, di + 3 * k, h, next);
-                } else {
+                    break;
+                case TWIP_RT_PLANT_PHYSICS_3D:
+                    twip_rk4_step_3d_vector(p, x, applied, di + 3 * k, h, next);
+                    break;
+                default:
                     twip_rk4_step_vector(p, x, applied, di + 3 * k, h, next);
                 }
                 memcpy(x, next, sizeof x);
