@@ -174,7 +174,7 @@ def test_done_when_command_tracks_speed_and_yaw_rate_within_5_percent():
     assert tr["speed_error_max"] == pytest.approx(np.max(np.abs(x[late, 1] - 0.3)), rel=1e-9)
     assert tr["yaw_rate_error_rms"] == pytest.approx(np.sqrt(np.mean((x[late, 5] - 1.0) ** 2)), rel=1e-9)
     np.testing.assert_allclose(x_ref[:, 4], t, atol=1e-9)           # delta_ref = w t
-    assert data["lean"]["peak"] == pytest.approx(np.max(np.abs(x[:, 2]))) == tr["peak_lean"]
+    assert data["peak_lean"] == pytest.approx(np.max(np.abs(x[:, 2]))) == tr["peak_lean"]
 
 
 def test_tracking_metrics_and_path_by_hand(design):
