@@ -323,7 +323,7 @@ def _driving_md(driving: dict, drive: dict, limits: dict, custom: bool) -> list[
     return [f"## Driving: speed and turn-rate commands on the {driving['model']} plant\n",
             f"Commands: {what}. Linear between points; every controller acts on the error to the "
             "reference state and adds the steady-state feed-forward of the planar linear model "
-            "(README, Commands). The controllers are designed on the planar linear model. Tracking "
+            "(README, Driving). The controllers are designed on the planar linear model. Tracking "
             f"errors from {driving['tracking_after']:g} s on (speed Xr_dot - v_ref, yaw rate "
             "delta_dot - w_ref); peak lean and voltage over the whole run. Turn rate at which each "
             f"falls: at {lim['cruise_speed']:g} m/s ({lim['profile']}), bisection over "
