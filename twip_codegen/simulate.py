@@ -224,8 +224,6 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
     dist, d_stride = _disturbance(disturbance, t, n_traj)
     offset, o_stride = _input_offset(input_offset, t, n_traj)
     ref_rows, r_stride = _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj)
-    if ref_rows is not None and r_stride == 1 and len(ref_rows) != n_traj:
-        ref_rows = np.ascontiguousarray(np.broadcast_to(ref_rows, (n_traj, *ref_rows.shape[1:])))
     if noise is not None:
         noise = np.ascontiguousarray(noise, dtype=float)
         if noise.shape != (n_traj, n_steps, 6):
