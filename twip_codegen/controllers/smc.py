@@ -178,15 +178,17 @@ class SlidingMode:
 
 
 def _design_sources_hash() -> str:
-    """What a robust design depends on besides its arguments: the design code, the generated C it
-    simulates with, and the numerical libraries' versions."""
+    """What a robust design depends on besides its arguments: the runtime's sources, the generated
+    C it simulates with, and the numerical libraries' versions."""
     import importlib.metadata as md
 
     from ..generated import manifest
     here = Path(__file__).resolve().parent.parent
     h = hashlib.sha256()
-    for name in ("smc_design.py", "surface.py", "controllers/smc.py", "simulate.py", "plant.py"):
-        h.update((here / name).read_bytes())
+    for path in sorted(here.rglob("*.py")):            # the whole runtime package, conservatively
+        h.update(path.relative_to(here).as_posix().encode())
+        h.update(path.read_bytes())
+    h.update((here / "csrc" / "runtime.c").read_bytes())
     h.update(json.dumps(manifest()["files"], sort_keys=True).encode())
     for dist in ("numpy", "scipy", "control"):
         try:
