@@ -142,8 +142,19 @@ def default_inertias(params: dict) -> dict:
         ``body_roll_inertia = Mp ((2 l)^2 + D^2)/12`` (box of height ``2 l``, width ``D``) and
         ``wheel_diametral_inertia = Jw/2`` (thin disc), kg m^2.
     """
-    values = {p.symbol: float(params[p.key]) for p in PARAMETERS if p.key in params}
-    return {p.key: float(p.default_rule.subs(values)) for p in PARAMETERS_3D}
+    return {p.key: float(rule(*(params[key] for key in keys)))
+            for p, (rule, keys) in zip(PARAMETERS_3D, _rules())}
+
+
+@lru_cache(maxsize=None)
+def _rules():
+    """Each 3-D parameter's default rule as a plain function, and the keys it reads."""
+    out = []
+    for p in PARAMETERS_3D:
+        symbols = sorted(p.default_rule.free_symbols, key=str)
+        keys = [next(q.key for q in PARAMETERS if q.symbol == s) for s in symbols]
+        out.append((sp.lambdify(symbols, p.default_rule, "math"), keys))
+    return out
 
 
 def with_defaults(params: dict) -> dict:

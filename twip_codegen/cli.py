@@ -17,6 +17,7 @@ from .defaults import DEFAULT_BOUNDARY_LAYER, DEFAULT_REACHING_GAIN, DEFAULT_X0
 from .errors import InputError, TwipError
 from .generated import INPUT_NAMES, STATE_NAMES, generated_dir
 from .plant import MODELS as PLANT_MODELS
+from .plant import NONLINEAR as NONLINEAR_MODELS
 
 __all__ = ["main"]
 
@@ -318,7 +319,7 @@ def cmd_export(args) -> int:
         raise InputError(f"--rate = {args.rate:g} Hz must be a multiple of 100 Hz between 100 and 100000")
     ctrl = _build_controller(args.controller, plant, args.surface, 1.0 / args.rate)
     data = export(plant.robot, ctrl, Path(args.out), precision=args.precision, rate=args.rate,
-                  x0=x0, t_end=args.t_end, surface=args.surface)
+                  x0=x0, t_end=args.t_end, surface=args.surface, model=args.model)
     if not getattr(ctrl, "stable", True):
         print(f"twip export: warning: the controller's design dynamics are unstable "
               f"(eigenvalues {', '.join(f'{z:.3g}' for z in ctrl.eigenvalues)}); the robot stays up "
@@ -372,7 +373,7 @@ def cmd_robustness(args) -> int:
         noise=tuple(parse_vector(args.noise, 6, "--noise")), settle_within=args.settle_within,
         input_offset=_offset_tuple(args.input_offset),
         smc_reaching_gain=args.reaching_gain, smc_boundary_layer=args.boundary_layer,
-        surface=args.surface)
+        surface=args.surface, model=args.model)
     data = run_study(robot, study, workers=args.workers, scheduler=args.scheduler,
                      progress=sys.stderr.isatty() and not args.json)
     if args.out:
@@ -498,6 +499,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--x0", default=X0_TEXT, help="initial state of the built-in plant")
     p.add_argument("--t-end", type=float, default=10.0, help="duration of the built-in test, s")
     p.add_argument("--out", required=True, help="folder to write (new or empty)")
+    p.add_argument("--model", default="physics", choices=NONLINEAR_MODELS,
+                   help="the plant of the firmware's built-in closed loop (and of the host's reference run)")
     p.add_argument("--report", action="store_true",
                    help="measure code size, stack and instructions (needs the ARM toolchain and QEMU)")
     p.set_defaults(func=cmd_export)
@@ -526,6 +529,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--surface", default="robust",
                    help="the extra sliding-mode row: robust (designed now over the study's box, rate "
                         "and voltage limit) or a surface file")
+    p.add_argument("--model", default="physics", choices=NONLINEAR_MODELS,
+                   help="the sampled robots' plant (controllers are designed on physics-linear)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--out", help="folder for robustness.md, robustness.json and histograms")
     p.add_argument("--force", action="store_true",

@@ -39,6 +39,8 @@ TEMPLATES = Path(str(files(__package__) / "templates" / "firmware"))
 # measured here stays near 1e-5 of the scale: 1e-3 leaves a margin of about 100.
 TOLERANCE = {"double": 1e-9, "float": 1e-3}
 API = {"double": ("twip", "twip_cas"), "float": ("twip_f32", "twip_f32_cas")}
+# The firmware's plant step for each model it can run (suffix of the API's prefix).
+PLANT_STEP = {"physics": "_rk4_step", "physics-3d": "_rk4_step_3d"}
 ARM = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
 
 
@@ -79,7 +81,8 @@ def controller_initializer(law, precision: str) -> str:
 
 
 def export(robot: Robot, controller, out: Path, precision: str = "float", rate: float = 1000.0,
-           x0=(0.0, 0.1, 0.0, 0.0, 0.0, 0.0), t_end: float = 10.0, surface: str = "designed") -> dict:
+           x0=(0.0, 0.1, 0.0, 0.0, 0.0, 0.0), t_end: float = 10.0, surface: str = "designed",
+           model: str = "physics") -> dict:
     """Write a firmware bundle into ``out``; returns its manifest.
 
     Parameters
@@ -98,7 +101,12 @@ def export(robot: Robot, controller, out: Path, precision: str = "float", rate: 
         Initial state of the built-in plant.
     t_end : float
         Duration, s.
+    model : {"physics", "physics-3d"}
+        The plant the firmware's built-in closed loop integrates (``*_rk4_step`` or
+        ``*_rk4_step_3d``), and the host simulation it is checked against.
     """
+    if model not in PLANT_STEP:
+        raise InputError(f"--model must be one of {', '.join(PLANT_STEP)} for export, got {model!r}")
     if precision not in API:
         raise InputError(f"--precision must be float or double, got {precision!r}")
     if not (math.isfinite(rate) and 100 <= rate <= 100000 and abs(rate / 100 - round(rate / 100)) < 1e-9):
@@ -112,7 +120,7 @@ def export(robot: Robot, controller, out: Path, precision: str = "float", rate: 
     n_steps = checks.control_steps(t_end, dt, "--t-end", "1/--rate")
     every = int(round(rate / 100))
     api, cas = API[precision]
-    plant = Plant(robot, "physics")
+    plant = Plant(robot, model)
     law = controller.law()
 
     res = simulate(plant, controller, x0, t_end=n_steps * dt, dt=dt)
@@ -129,7 +137,8 @@ def export(robot: Robot, controller, out: Path, precision: str = "float", rate: 
                   kind=law.kind, controller=getattr(controller, "name", law.kind),
                   dt=f"{dt:g}", dt_literal=_literal(dt, precision), n_steps=n_steps, t_end=f"{t_end:g}",
                   print_every=every, api=api, cas=cas, real=precision, robot_init=robot_init,
-                  controller_init=controller_init, x0_init=_array(x0, precision), row_format=fmt)
+                  controller_init=controller_init, x0_init=_array(x0, precision), row_format=fmt,
+                  plant_step=api + PLANT_STEP[model])
 
     with atomic_folder(out) as tmp:      # built beside out, renamed into place at the end
         c_dir = generated_dir() / "c"
@@ -152,6 +161,7 @@ def export(robot: Robot, controller, out: Path, precision: str = "float", rate: 
                            **{k: np.asarray(v).tolist() for k, v in law.constants.items()},
                            "eigenvalues": [[complex(z).real, complex(z).imag]
                                            for z in getattr(controller, "eigenvalues", [])]},
+            "model": model, "plant_step": api + PLANT_STEP[model],
             "precision": precision, "rate_hz": rate, "dt": dt, "n_steps": n_steps, "t_end": t_end,
             "x0": x0.tolist(),
             "state": [dict(s) for s in manifest()["state"]], "input": [dict(s) for s in manifest()["input"]],
@@ -208,7 +218,8 @@ def budget(bundle: Path) -> dict:
                 frames[where.rsplit(":", 1)[-1]] = int(nbytes)
         out = {}
         kind = meta["controller"]["kind"]
-        for part, entry in (("controller", f"{api}_{kind}_control"), ("plant_step", f"{api}_rk4_step")):
+        plant_entry = meta.get("plant_step", f"{api}_rk4_step")
+        for part, entry in (("controller", f"{api}_{kind}_control"), ("plant_step", plant_entry)):
             linked = tmp / f"{part}.o"
             _run([ld, "-r", "--gc-sections", "-u", entry, "-e", entry, *map(str, objects), "-o", str(linked)], tmp)
             text, data, bss = (int(v) for v in _run([size, str(linked)], tmp).splitlines()[1].split()[:3])

@@ -88,6 +88,11 @@ def rule_value(spec: dict, values: dict) -> float:
                      for coefficient, powers in spec["default_rule"]))
 
 
+def rule_keys() -> tuple:
+    """The parameter keys that have a default rule (the 3-D model's inertias)."""
+    return tuple(s["key"] for s in parameter_specs() if s.get("default_rule"))
+
+
 def rule_defaulted(values: dict) -> tuple:
     """The keys with a default rule that ``values`` (a robot table) leaves out."""
     return tuple(s["key"] for s in parameter_specs() if s.get("default_rule") and s["key"] not in values)

@@ -24,8 +24,8 @@ from .errors import InputError
 from .extras import require
 from .files import read_text
 from .metrics import chattering, control_effort, settling_time
-from .plant import Plant
-from .robot import Robot, validate_parameters
+from .plant import NONLINEAR, Plant
+from .robot import Robot, rule_keys, validate_parameters
 from .simulate import simulate
 
 __all__ = ["Study", "run_study", "summarize", "CONTROLLERS", "load_distributions", "controller_rows",
@@ -94,6 +94,10 @@ class Study:
     surface : str
         The extra sliding-mode row: ``robust`` (row ``smc-robust``, designed by
         :meth:`SlidingMode.robust` over this study's box, rate, voltage limit and x0) or a surface file.
+    model : {"physics", "physics-3d"}
+        The sampled robots' plant; the controllers are designed on ``physics-linear`` of the
+        nominal robot either way.  The 3-D model's inertias are sampled after the planar
+        parameters, from a stream of their own, so a ``physics`` study draws what it always drew.
     """
 
     samples: int = 1000
@@ -113,8 +117,12 @@ class Study:
     smc_boundary_layer: float = DEFAULT_BOUNDARY_LAYER
     input_offset: tuple = (0.0, 0.0, 0.0)
     surface: str = "robust"
+    model: str = "physics"
 
     def validate(self, robot: Robot) -> None:
+        if self.model not in NONLINEAR:
+            raise InputError(f"model = {self.model!r}: the sampled robots' plant must be one of "
+                             f"{', '.join(NONLINEAR)}")
         checks.whole(self.samples, "samples", 1, 10**9)
         checks.whole(self.seed, "seed", 0, 2**63 - 1)
         checks.real(self.rate, "rate", "Hz", 1e-3, MAX_RATE)
@@ -243,12 +251,17 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
     n_steps = int(round(study.t_end / dt))
     t = np.arange(n_steps + 1) * dt
     plants, noise, factors = [], [], []
+    three_d = [k for k in keys if k in rule_keys()]
+    planar = [k for k in keys if k not in three_d]
+    keys = planar + three_d
     for i in indices:
         rng = np.random.default_rng([study.seed, i])
-        f = _factors(study, keys, rng)
+        f = np.concatenate([_factors(study, planar, rng),
+                            _factors(study, three_d, np.random.default_rng([study.seed, i, 3]))])
         factors.append(f)
         params = validate_parameters({k: robot.parameters[k] * fk for k, fk in zip(keys, f)}, f"sample {i}")
-        plants.append(Plant(Robot(f"{robot.name}#{i}", params, robot.voltage_limit), "physics"))
+        plants.append(Plant(Robot(f"{robot.name}#{i}", params, robot.voltage_limit),
+                            study.model))
         noise.append(rng.standard_normal((n_steps, 6)) * np.asarray(study.noise))
     noise = np.ascontiguousarray(noise) if any(study.noise) else None
     x0 = np.tile(np.asarray(study.x0, float), (len(indices), 1))
@@ -381,7 +394,8 @@ def summary_table(data: dict) -> str:
     s = data["study"]
     head = (f"{len(data['samples'])} robots around {data['robot']} (spread +-{s['spread']:.0%}), seed {s['seed']}, "
             f"designed SMC reaching gain {s['smc_reaching_gain']:g}, boundary layer {s['smc_boundary_layer']:g}, "
-            f"{s['rate']:g} Hz control, {s['voltage_limit']:g} V limit, push {s['push'][0]:g} N at {s['push'][1]:g} s "
+            f"{s['rate']:g} Hz control, {s['voltage_limit']:g} V limit, plant {s.get('model', 'physics')}, "
+            f"push {s['push'][0]:g} N at {s['push'][1]:g} s "
             f"for {s['push'][2]:g} s, settle within {s['settle_within']:g} s\n")
 
     def f(v, fmt="{:.3g}"):

@@ -44,7 +44,7 @@ static int measure(void) {
     memcpy(x, TWIP_X0, sizeof x);
     u[0] = 0; u[1] = 0;
     start = SYST_CVR;
-    for (i = 0; i < TWIP_CALLS; ++i) { x[0] = (twip_real)i; ${api}_rk4_step(&TWIP_ROBOT, x, u, d, TWIP_DT, next); sink += next[0]; }
+    for (i = 0; i < TWIP_CALLS; ++i) { x[0] = (twip_real)i; ${plant_step}(&TWIP_ROBOT, x, u, d, TWIP_DT, next); sink += next[0]; }
     step = elapsed(start);
     (void)sink;
     printf("instructions_per_controller_call,%.1f\n", (double)(ctrl - empty) * TWIP_INSTR_PER_TICK / TWIP_CALLS);
@@ -68,7 +68,7 @@ int main(void) {
     for (k = 0;; ++k) {
         int status = TWIP_CONTROL(&TWIP_CONTROLLER, &state, x, u, sigma);
         if (status != TWIP_OK) return 4;
-        if (k < TWIP_N_STEPS) ${api}_rk4_step(&TWIP_ROBOT, x, u, d, TWIP_DT, next);
+        if (k < TWIP_N_STEPS) ${plant_step}(&TWIP_ROBOT, x, u, d, TWIP_DT, next);
         if (k % TWIP_PRINT_EVERY == 0) print_row(k, x, u);
         if (k == TWIP_N_STEPS) break;
         memcpy(x, next, sizeof x);
