@@ -301,7 +301,8 @@ def cmd_report(args) -> int:
     robot = load_robot(args.robot)
     files.output_folder(args.out, "--out", owned=report_files(), force=args.force)
     data = write_report(robot, Path(args.out), tuple(x0), args.t_end, args.dt,
-                        input_offset=parse_input_offset(args.input_offset), surface=args.surface)
+                        input_offset=parse_input_offset(args.input_offset), surface=args.surface,
+                        model=args.model)
     print(table_text(data))
     print(f"wrote {args.out}/report.md, report.json and figures")
     return 0
@@ -486,6 +487,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "the report's own files)")
     p.add_argument("--surface", default="robust",
                    help="the extra sliding-mode column: robust (designed now) or a surface file")
+    p.add_argument("--model", default="physics", choices=NONLINEAR_MODELS,
+                   help="the nonlinear plant of Table II and the figures (default: the paper's planar "
+                        "comparison); the other plant is physics-linear")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("export", help="a firmware bundle for the QEMU mps2-an386 board (Cortex-M4F)")

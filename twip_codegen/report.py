@@ -18,11 +18,12 @@ from .animation import animate
 from .comparison import BOX_SAMPLES, BOX_SPREAD, BRYSON, SCENARIO_SETTINGS, SCENARIOS
 from .controllers import comparison_rows
 from .defaults import DEFAULT_X0
+from .errors import InputError
 from .extras import require
 from .files import atomic_folder
 from .generated import generated_dir
 from .metrics import response_metrics
-from .plant import Plant
+from .plant import NONLINEAR, Plant
 from .robot import Robot
 from .simulate import simulate
 
@@ -86,22 +87,32 @@ def controllers_for(plant: Plant, surface: str = "robust", dt: float = 1e-3) -> 
 
 
 def run_comparison(robot: Robot, x0=DEFAULT_X0, t_end: float = 20.0, dt: float = 1e-3,
-                   input_offset=None, surface: str = "robust") -> dict:
+                   input_offset=None, surface: str = "robust", model: str = "physics") -> dict:
     """Simulate every controller on both plants; returns results and metrics by plant and controller.
 
     ``input_offset``: volts added after each controller (see :func:`~twip_codegen.simulate`).
+    ``model``: the nonlinear plant, ``physics`` (the paper's comparison) or ``physics-3d``; the
+    other plant is ``physics-linear``, on which the controllers are designed.  The nonlinear
+    plant's runs come first (:func:`nonlinear_runs`).
     """
+    if model not in NONLINEAR:
+        raise InputError(f"model must be one of {', '.join(NONLINEAR)} for the comparison, got {model!r}")
     out = {}
     design = Plant(robot, "physics-linear")
     controllers = controllers_for(design, surface, dt)
-    for model in MODELS:
-        plant = Plant(robot, model)
+    for plant_model in (model, *MODELS[1:]):
+        plant = Plant(robot, plant_model)
         runs = {}
         for name, ctrl in controllers.items():
             res = simulate(plant, ctrl, np.asarray(x0, float), t_end=t_end, dt=dt, input_offset=input_offset)
             runs[name] = {"result": res, "metrics": response_metrics(res), "controller": ctrl}
-        out[model] = runs
+        out[plant_model] = runs
     return out
+
+
+def nonlinear_runs(comparison: dict) -> dict:
+    """The runs of :func:`run_comparison` on its nonlinear plant (the first)."""
+    return next(iter(comparison.values()))
 
 
 def _fmt(value) -> str:
@@ -118,9 +129,9 @@ def _settling_cell(metrics: dict, quantity: str) -> str:
 
 
 def _table(comparison: dict) -> list[str]:
-    names = list(comparison["physics"])
+    names = list(nonlinear_runs(comparison))
     header = "| settling time (s), 2 % band | " + " | ".join(
-        f"{n} ({'nonlinear' if m == 'physics' else 'linear'})" for m in comparison for n in names)
+        f"{n} ({'linear' if m == 'physics-linear' else 'nonlinear'})" for m in comparison for n in names)
     header += " | paper: uncontrolled | paper: SMC |"
     lines = [header, "|" + "---|" * (2 + len(names) * len(comparison) + 1)]
     for quantity, _, _ in QUANTITIES:
@@ -139,7 +150,7 @@ def _figures(comparison: dict, extra: dict, out: Path) -> list[str]:
     sigma; the box's stay-up/settled fractions and settling-time spread."""
     Figure = require("matplotlib.figure", "the report's figures").Figure
 
-    runs = comparison["physics"]
+    runs = nonlinear_runs(comparison)
     styles = dict(zip(runs, ["-", "-", "--", "-", ":", "-.", (0, (5, 2)), (0, (3, 1, 1, 1))]))
     colors = {name: f"C{i}" for i, name in enumerate(runs)}
     files = []
@@ -226,7 +237,7 @@ def _poles_text(poles) -> str:
 
 
 def _tuning(comparison: dict, robot: Robot) -> tuple[dict, list[str]]:
-    runs = comparison["physics"]
+    runs = nonlinear_runs(comparison)
     data, lines = {}, []
     for name, run in runs.items():
         ctrl, res = run["controller"], run["result"]
@@ -314,7 +325,8 @@ def _animated(runs: dict) -> str:
 
 
 def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = 20.0, dt: float = 1e-3,
-                 input_offset=None, surface: str = "robust", box_samples: int = BOX_SAMPLES) -> dict:
+                 input_offset=None, surface: str = "robust", box_samples: int = BOX_SAMPLES,
+                 model: str = "physics") -> dict:
     """Write ``report.md``, ``report.json`` and the PNG figures into ``out``; returns the JSON data.
 
     Every number in ``report.md`` is one of ``report.json`` (a test checks it).  Everything is
@@ -326,8 +338,8 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = 20.0, dt
     from .metrics import CHATTER_CUTOFF
     require("matplotlib.figure", "the report's figures")   # before the simulations, not after
     with atomic_folder(Path(out)) as tmp:
-        comparison = run_comparison(robot, x0, t_end, dt, input_offset, surface)
-        runs = comparison["physics"]
+        comparison = run_comparison(robot, x0, t_end, dt, input_offset, surface, model)
+        runs = nonlinear_runs(comparison)
         ctrls = {name: run["controller"] for name, run in runs.items()}
         extra = {"scenarios": run_scenarios(robot, ctrls, dt),
                  "box": run_box(robot, surface, samples=box_samples, rate=1.0 / dt),
@@ -338,7 +350,7 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = 20.0, dt
         figures = _figures(comparison, extra, tmp)
         # The robust sliding mode on the nonlinear plant, side and top view.
         figures.append(animate(runs[_animated(runs)]["result"], robot, tmp / "robot.gif").name)
-        data = {"robot": robot.name, "x0": [float(v) for v in x0], "t_end": t_end, "dt": dt,
+        data = {"robot": robot.name, "model": model, "x0": [float(v) for v in x0], "t_end": t_end, "dt": dt,
                 "voltage_limit": robot.voltage_limit, "band": 0.02, "tail_fraction_not_settled": 0.05,
                 "settling_convention": "first time after which |y - y_final| stays within 2 % of "
                                        "max |y - y_final|, y_final = 0 (the equilibrium every "
@@ -361,7 +373,9 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = 20.0, dt
         md = [f"# The paper's comparison on robot `{robot.name}`\n",
               f"Initial state x0 = {data['x0']} (the paper: 'for speed, the starting point has been "
               f"chosen at 0.1'), {t_end:g} s at a {dt:g} s control period, RK4, zero-order hold, "
-              f"voltage limit {robot.voltage_limit:g} V. Settling time: {data['settling_convention']}.\n",
+              f"voltage limit {robot.voltage_limit:g} V. Settling time: {data['settling_convention']}. "
+              f"Plants: {' and '.join(comparison)} (controllers designed on physics-linear); the "
+              "scenarios, the parameter box and the rates below are on physics.\n",
               "## Table II\n", *_table(comparison), "",
               f"Paper's text besides Table II: {PAPER_TEXT}.\n",
               f"## Controllers and their tuning rules (one voltage budget, {robot.voltage_limit:g} V)\n",
@@ -402,7 +416,7 @@ def table_text(data: dict) -> str:
     lines = []
     for model, runs in data["results"].items():
         names = list(runs)
-        lines.append(f"{'nonlinear' if model == 'physics' else 'linear'} plant, settling time (s):")
+        lines.append(f"{'linear' if model == 'physics-linear' else 'nonlinear'} plant ({model}), settling time (s):")
         lines.append(f"  {'':10s}" + "".join(f"{n:>15s}" for n in names) + f"{'paper SMC':>12s}")
         for quantity, _, _ in QUANTITIES:
             cells = [_settling_cell(runs[n]["metrics"], quantity) for n in names]
