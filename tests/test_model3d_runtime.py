@@ -240,3 +240,20 @@ def test_simulated_steady_turn_leans_by_the_moment_balance():
     assert lean == pytest.approx(expected, abs=1e-9)
     # The centrifugal moments matter at this tolerance.
     assert abs(predicted_lean(params, speed, 0.0, 0.0) - expected) > 1e-4
+
+
+def test_cli_simulate_on_the_3d_plant_reports_the_lean_and_the_floor_path(capsys):
+    import json
+
+    from twip_codegen.cli import main
+    assert main(["simulate", "--model", "physics-3d", "--controller", "lqr", "--x0",
+                 "0,0.2,0.05,0,0,3", "--t-end", "3", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    x, t = np.array(data["x"]), np.array(data["t"])
+    assert data["model"] == "physics-3d" and data["outcome"] == "up"
+    assert data["peak_lean"] == pytest.approx(np.max(np.abs(x[:, 2])), rel=1e-12)
+    # The floor path: x_dot = Xr_dot cos(delta), y_dot = Xr_dot sin(delta), by the trapezoidal rule.
+    vx, vy = x[:, 1] * np.cos(x[:, 4]), x[:, 1] * np.sin(x[:, 4])
+    trapezoid = [float(np.sum((v[1:] + v[:-1]) / 2 * np.diff(t))) for v in (vx, vy)]
+    assert [data["path"]["x"][-1], data["path"]["y"][-1]] == pytest.approx(trapezoid, rel=1e-9, abs=1e-12)
+    assert abs(data["path"]["y"][-1]) > 1e-4            # it turned: the path leaves the x axis
