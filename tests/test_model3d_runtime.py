@@ -257,3 +257,47 @@ def test_cli_simulate_on_the_3d_plant_reports_the_lean_and_the_floor_path(capsys
     trapezoid = [float(np.sum((v[1:] + v[:-1]) / 2 * np.diff(t))) for v in (vx, vy)]
     assert [data["path"]["x"][-1], data["path"]["y"][-1]] == pytest.approx(trapezoid, rel=1e-9, abs=1e-12)
     assert abs(data["path"]["y"][-1]) > 1e-4            # it turned: the path leaves the x axis
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_firmware_runs_the_3d_plant_under_qemu_like_the_host(precision, tmp_path):
+    # The exported bundle's closed loop integrates twip[_f32]_rk4_step_3d on the emulated
+    # Cortex-M4F; its rows must match the host's physics-3d run (not the planar one).
+    from twip_codegen.export import TOLERANCE, export
+
+    from .test_export import qemu_rows, tools
+    tools()
+    design = Plant(NXTWAY, "physics-linear")
+    ctrl = twip.LQR(design)
+    x0, t_end, rate = np.array([0.0, 0.2, 0.05, 0.0, 0.0, 3.0]), 3.0, 1000.0
+    out = tmp_path / "fw"
+    data = export(NXTWAY, ctrl, out, precision=precision, rate=rate, x0=x0, t_end=t_end,
+                  model="physics-3d")
+    assert data["model"] == "physics-3d" and data["plant_step"].endswith("_rk4_step_3d")
+    rows = qemu_rows(out)
+    hosts = {}
+    for model in ("physics-3d", "physics"):
+        res = twip.simulate(Plant(NXTWAY, model), ctrl, x0, t_end=t_end, dt=1 / rate)
+        hosts[model] = np.column_stack([res.t, res.x, res.u])[::10]
+
+    def worst(host):
+        return (np.abs(rows - host).max(axis=0) / np.maximum(np.abs(host).max(axis=0), 1e-12)).max()
+
+    assert worst(hosts["physics-3d"]) <= TOLERANCE[precision]
+    assert worst(hosts["physics"]) > max(TOLERANCE[precision], 100 * worst(hosts["physics-3d"]))
+
+
+def test_robustness_on_the_3d_plant_samples_the_same_robots_with_their_inertias():
+    from twip_codegen.robustness import Study, run_study
+    study = dict(samples=6, spread=0.1, seed=5, t_end=1.0, x0=(0.0, 0.1, 0.05, 0.0, 0.0, 2.0))
+    planar = run_study(NXTWAY, Study(**study))
+    three_d = run_study(NXTWAY, Study(**study, model="physics-3d"))
+    for a, b in zip(planar["samples"], three_d["samples"]):
+        # Same sampled robots (the 3-D inertias come from a stream of their own) ...
+        assert a["factors"] == b["factors"]
+        assert a["factors"]["body_roll_inertia"] != 1.0 and a["factors"]["wheel_diametral_inertia"] != 1.0
+        # ... on another plant: turning at 2 rad/s changes the pitch response.
+        assert a["lqr"]["peak_tilt"] != b["lqr"]["peak_tilt"]
+    assert three_d["study"]["model"] == "physics-3d"
+    with pytest.raises(twip.InputError, match="model = 'paper'.*physics, physics-3d"):
+        run_study(NXTWAY, Study(**study, model="paper"))
