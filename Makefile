@@ -34,9 +34,11 @@ derive: setup
 check-generated: setup
 	$(PY) -m derive --check
 
+# Tests run on every core (pytest-xdist); a file's tests stay on one worker, so its module fixtures
+# (the wheel install, the report) run once.
 test: setup tools
 	$(VENV)/bin/ruff check derive twip_codegen tests bench examples
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --dist loadfile
 
 lint: setup
 	$(VENV)/bin/ruff check derive twip_codegen tests bench examples
