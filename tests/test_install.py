@@ -124,7 +124,7 @@ def test_simulate_json_equals_the_checkout(installed):
 
 def test_report_from_outside_the_tree(installed):
     _, _, outside, env = installed
-    _ok(_run(["twip", "report", "--out", "r"], outside, env))
+    _ok(_run(["twip", "report", "--t-end", "2", "--out", "r"], outside, env))     # packaging, not the study
     report = (outside / "r" / "report.md").read_text()
     assert "np.float64" not in report and "Initial state x0 = [0.0, 0.1, 0.0, 0.0, 0.0, 0.0]" in report
     for name in ("report.json", "position.png", "robot.gif"):

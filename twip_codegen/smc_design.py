@@ -309,12 +309,12 @@ def _mismatch_ratio(C, K, Ab, Bb, params, x, gains) -> np.ndarray:
     largest value also through the compiled nonlinear dynamics, keeping the larger of the two.
     """
     u = -x @ K.T
-    CA, CB = np.einsum("ij,rjk->rik", C, Ab), np.einsum("ij,rjk->rik", C, Bb)
-    delta = np.einsum("rik,pk->rpi", CA, x) + np.einsum("rik,pk->rpi", CB, u)     # (R, P, 2)
+    CA, CB = C @ Ab, C @ Bb                                                       # (R, 2, 6), (R, 2, 2)
+    delta = (CA @ x.T + CB @ u.T).transpose(0, 2, 1)                              # (R, P, 2)
     ratio = (np.abs(delta).max(axis=1) / gains).max(axis=1)
     top = np.argsort(ratio)[-NONLINEAR_CHECKS:]
     f = _dynamics(params[top], x, u)                                              # (T, P, 6)
-    nonlinear = (np.abs(np.einsum("ij,rpj->rpi", C, f)).max(axis=1) / gains[top]).max(axis=1)
+    nonlinear = (np.abs(f @ C.T).max(axis=1) / gains[top]).max(axis=1)
     ratio[top] = np.maximum(ratio[top], nonlinear)
     return ratio
 
