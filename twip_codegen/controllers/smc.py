@@ -8,10 +8,7 @@ delta, a name the runtime keeps for the yaw angle).  State order
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
-from pathlib import Path
 
 import numpy as np
 
@@ -150,7 +147,8 @@ class SlidingMode:
                rate: float = 1000.0, voltage_limit: float | None = None, **options):
         """The robust design for sampled control over a parameter box
         (:func:`~twip_codegen.smc_design.design_robust`; its report is ``design_report``)."""
-        report = _robust_design(plant, spread, distributions, rate, voltage_limit, options)
+        from ..smc_design import design_robust
+        report = design_robust(plant, spread, distributions, rate, voltage_limit, **options)
         ctrl = cls(plant, report.C, report.reaching_gain, report.boundary_layer, report.voltage_limit,
                    name="smc-robust", rate=rate if report.sampled else None)
         ctrl.design_report = report
@@ -175,63 +173,6 @@ class SlidingMode:
                 "equivalent_control": (f"sampled (ZOH) at {self.rate:g} Hz" if self.rate
                                        else "continuous (19) through a ZOH"),
                 **({"design": self.design_report.summary()} if hasattr(self, "design_report") else {})}
-
-
-def _design_sources_hash() -> str:
-    """What a robust design depends on besides its arguments: the runtime's sources, the generated
-    C it simulates with, and the numerical libraries' versions."""
-    import importlib.metadata as md
-
-    from ..generated import manifest
-    here = Path(__file__).resolve().parent.parent
-    h = hashlib.sha256()
-    for path in sorted(here.rglob("*.py")):            # the whole runtime package, conservatively
-        h.update(path.relative_to(here).as_posix().encode())
-        h.update(path.read_bytes())
-    h.update((here / "csrc" / "runtime.c").read_bytes())
-    h.update(json.dumps(manifest()["files"], sort_keys=True).encode())
-    for dist in ("numpy", "scipy", "control"):
-        try:
-            h.update(md.version(dist).encode())
-        except md.PackageNotFoundError:
-            pass
-    return h.hexdigest()
-
-
-def _robust_design(plant: Plant, spread, distributions, rate, voltage_limit, options: dict):
-    """:func:`~twip_codegen.smc_design.design_robust`, kept in the cache folder of the compiled
-    library (``$TWIP_CACHE``): the design is deterministic and takes seconds (about 11 s here),
-    while ``--surface robust`` is the default of simulate, report and robustness.  The key hashes
-    the arguments, the robot's parameters and :func:`_design_sources_hash`; an unreadable or
-    unwritable cache only costs the design again."""
-    import pickle
-
-    from ..files import atomic_file
-    from ..native import cache_dir
-    from ..smc_design import RobustDesign, design_robust
-    key = hashlib.sha256(repr((plant.parameter_vector.tolist(), plant.model, plant.omega, spread,
-                               sorted((distributions or {}).items()), rate, voltage_limit,
-                               sorted(options.items()), _design_sources_hash())).encode()).hexdigest()
-    try:
-        path = cache_dir() / f"robust-design-{key[:32]}.pickle"
-    except Exception:                     # a cache folder that cannot be named: no cache
-        path = None
-    if path is not None and path.is_file():
-        try:
-            report = pickle.loads(path.read_bytes())
-            if isinstance(report, RobustDesign):
-                return report
-        except Exception:                 # a damaged entry: design again and replace it
-            pass
-    report = design_robust(plant, spread, distributions, rate, voltage_limit, **options)
-    if path is not None:
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with atomic_file(path) as tmp:
-                Path(tmp).write_bytes(pickle.dumps(report))
-        except Exception:
-            pass
-    return report
 
 
 def surface(plant: Plant, options: DesignOptions) -> SlidingMode:
