@@ -113,7 +113,8 @@ def test_version_and_module_entry_point(installed):
 
 def test_simulate_json_equals_the_checkout(installed):
     _, _, outside, env = installed
-    data = json.loads(_ok(_run(["twip", "simulate", "--json", "--t-end", "3"], outside, env)).stdout)
+    args = ["twip", "simulate", "--surface", "designed", "--json", "--t-end", "3"]   # the default is robust
+    data = json.loads(_ok(_run(args, outside, env)).stdout)
     plant = twip.Plant("nxtway-gs")
     here = twip.simulate(plant, twip.SlidingMode.design(twip.Plant(plant.robot, "physics-linear")),
                          [0, 0.1, 0, 0, 0, 0], t_end=3.0)
