@@ -183,3 +183,42 @@ def test_simulate_validation(plant, kwargs, words):
         simulate(plant, Uncontrolled(), **args)
     for word in words:
         assert word in str(err.value)
+
+
+def test_threads_give_the_single_thread_result_bit_for_bit():
+    # Robots, initial states and noise differ per trajectory, some fall: every trajectory's
+    # numbers are its own, so a thread that read another's row, shared a controller state or
+    # skipped one would change them.
+    rng = np.random.default_rng(3)
+    nominal = twip.load_robot("nxtway-gs")
+    n, n_steps = 24, 400
+    plants = [twip.Plant(nominal.scaled({"body_mass": f})) for f in rng.uniform(0.8, 1.2, n)]
+    ctrl = SlidingMode.design(twip.Plant(nominal, "physics-linear"))
+    x0 = np.zeros((n, 6))
+    x0[:, 1] = 0.1
+    x0[:, 2] = rng.uniform(-1.3, 1.3, n)          # the far-tilted ones fall
+    noise = rng.normal(0, 1e-3, (n, n_steps, 6))
+    one = simulate(plants, ctrl, x0, t_end=n_steps * 1e-3, noise=noise, threads=1)
+    assert 0 < one.fell.sum() < n
+    for threads in (2, 5):
+        many = simulate(plants, ctrl, x0, t_end=n_steps * 1e-3, noise=noise, threads=threads)
+        for name in ("x", "u", "sigma", "fall_time", "status"):
+            np.testing.assert_array_equal(getattr(many, name), getattr(one, name), err_msg=name)
+
+
+def test_threads_must_be_a_whole_number_from_one():
+    plant = twip.Plant("nxtway-gs")
+    with pytest.raises(twip.InputError, match="threads"):
+        simulate(plant, Uncontrolled(), np.zeros(6), t_end=0.01, threads=0)
+
+
+def test_default_threads_follow_omp_num_threads(monkeypatch):
+    from twip_codegen.simulate import default_threads
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    assert default_threads() == 3
+    monkeypatch.delenv("OMP_NUM_THREADS")
+    import os
+    assert default_threads() == len(os.sched_getaffinity(0))
+    monkeypatch.setenv("OMP_NUM_THREADS", "many")
+    with pytest.raises(twip.InputError, match="OMP_NUM_THREADS"):
+        default_threads()

@@ -68,3 +68,20 @@ def test_no_subnormal_survives_the_batched_loop(loop):
 def test_gradual_underflow_is_restored_after_a_simulation(loop):
     a = np.array([1e-300])
     assert (a * 1e-10)[0] != 0.0 and (a * 1e-10)[0] < TINY     # numpy still has subnormals
+
+
+@pytest.mark.skipif(not FLUSHING, reason="subnormals are flushed on x86 and AArch64 only")
+def test_every_worker_thread_flushes_subnormals():
+    # MXCSR / FPCR are per thread: each worker must set the flush itself.  Eight copies of the
+    # decaying run on three threads: every copy, whichever thread ran it, is free of subnormals
+    # and equals the one-thread run.
+    plant = twip.Plant("nxtway-gs", "physics-linear")
+    ctrl = LQR(plant)
+    x0 = np.tile([0.0, 1e-305, 1e-306, 0.0, 0.0, 1e-305], (8, 1))
+    threaded = simulate(plant, ctrl, x0, t_end=5.0, threads=3)
+    single = simulate(plant, ctrl, x0[0], t_end=5.0, threads=1)
+    assert not np.any((threaded.x != 0) & (np.abs(threaded.x) < TINY))
+    for x in threaded.x:
+        np.testing.assert_array_equal(x, single.x)
+    a = np.array([1e-300])
+    assert (a * 1e-10)[0] != 0.0       # the calling thread's mode is restored

@@ -31,7 +31,7 @@ __all__ = ["library", "library_path", "cache_dir", "c_sources", "verify_generate
            "Simulation", "controller_types", "layout", "control_step"]
 
 _CSRC = Path(str(files(__package__) / "csrc"))
-CFLAGS = ["-O2", "-std=c99", "-fPIC", "-shared"]
+CFLAGS = ["-O2", "-std=c99", "-fPIC", "-shared", "-pthread"]
 
 
 def c_sources() -> list[Path]:
@@ -134,7 +134,7 @@ class Simulation(ctypes.Structure):
     """Mirror of ``twip_rt_simulation`` in ``csrc/runtime.c`` (same fields, same order)."""
 
     _fields_ = [("n_traj", ctypes.c_int), ("n_steps", ctypes.c_int), ("substeps", ctypes.c_int),
-                ("linear_plant", ctypes.c_int), ("dt", ctypes.c_double),
+                ("linear_plant", ctypes.c_int), ("n_threads", ctypes.c_int), ("dt", ctypes.c_double),
                 ("p", _D), ("p_stride", ctypes.c_int),
                 ("A", _D), ("B", _D), ("E", _D), ("lin_stride", ctypes.c_int),
                 ("controller", ctypes.c_void_p), ("controller_stride", ctypes.c_int),
@@ -184,7 +184,7 @@ _SIGNATURES = {
     "twip_rt_linear": ([ctypes.c_int, _D, ctypes.c_double, _D, _D, _D], None),
     "twip_rt_smc_gains": ([_D, _D, _D, _D, _D], ctypes.c_int),
     "twip_rt_control": ([ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, _D, _D, _D, _I], None),
-    "twip_rt_simulate": ([ctypes.POINTER(Simulation)], None),
+    "twip_rt_simulate": ([ctypes.POINTER(Simulation)], ctypes.c_int),
 }
 
 

@@ -7,6 +7,7 @@ per period.  The whole loop over trajectories and steps runs in C (``csrc/runtim
 from __future__ import annotations
 
 import ctypes
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,9 +17,29 @@ from .errors import InputError
 from .native import Simulation, as_double_ptr, library
 from .plant import Plant
 
-__all__ = ["Result", "simulate"]
+__all__ = ["Result", "simulate", "default_threads"]
 
 MAX_SAMPLES = 2e8   # doubles of output held in memory at once
+MAX_THREADS = 256   # the C loop's limit
+
+
+def default_threads() -> int:
+    """Threads a batch runs on by default: ``$OMP_NUM_THREADS`` if set (the convention numerical
+    libraries share; Dask sets it to 1 in its worker processes, so a study spread over Dask does
+    not oversubscribe the cores), else the cores this process may run on
+    (``os.sched_getaffinity``, or ``os.cpu_count`` where that does not exist)."""
+    env = os.environ.get("OMP_NUM_THREADS", "").strip()
+    if env:
+        try:
+            return min(max(int(env.split(",")[0]), 1), MAX_THREADS)
+        except ValueError:
+            raise InputError(f"OMP_NUM_THREADS={env!r} is not a whole number of threads; set it to "
+                             "one (e.g. OMP_NUM_THREADS=2) or unset it") from None
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:              # not on Linux
+        n = os.cpu_count() or 1
+    return min(max(n, 1), MAX_THREADS)
 
 
 @dataclass
@@ -111,7 +132,7 @@ def _input_offset(offset, t, n_traj):
 
 
 def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, substeps: int = 1,
-             disturbance=None, noise=None, input_offset=None) -> Result:
+             disturbance=None, noise=None, input_offset=None, threads: int | None = None) -> Result:
     """Simulate the closed loop.
 
     Parameters
@@ -134,10 +155,15 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
     input_offset : array (2,), (n, 2) or (N, n, 2), or callable, optional
         ``[V_L, V_R]`` in V added to the controller's (saturated) voltages before the plant: a
         matched disturbance (parameter error, battery sag).  A callable gets ``t`` in s.
+    threads : int, optional
+        Threads the trajectories of a batch run on, in the compiled loop with the GIL released
+        (default: :func:`default_threads`).  Each trajectory is computed by one thread alone, so
+        the result is the same bit for bit for any number of threads.
     """
     n_steps = checks.control_steps(t_end, dt)          # t_end a whole number of periods dt
     t_end, dt = float(t_end), float(dt)
     substeps = checks.whole(substeps, "substeps", 1, checks.MAX_SUBSTEPS)
+    threads = default_threads() if threads is None else checks.whole(threads, "threads", 1, MAX_THREADS)
     x0 = np.asarray(x0, dtype=float)
     single = x0.ndim == 1
     x0 = np.ascontiguousarray(np.atleast_2d(x0))
@@ -193,7 +219,7 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
     fell_step = np.zeros(n_traj, dtype=np.int32)
     ip = ctypes.POINTER(ctypes.c_int)
     sim = Simulation(
-        n_traj=n_traj, n_steps=n_steps, substeps=substeps, linear_plant=int(linear), dt=dt,
+        n_traj=n_traj, n_steps=n_steps, substeps=substeps, linear_plant=int(linear), n_threads=threads, dt=dt,
         p=as_double_ptr(params), p_stride=p_stride,
         A=as_double_ptr(A), B=as_double_ptr(B), E=as_double_ptr(E), lin_stride=p_stride,
         controller=ctypes.cast(ctrl_array, ctypes.c_void_p), controller_stride=c_stride,

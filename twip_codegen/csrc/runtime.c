@@ -3,6 +3,7 @@
  * by every trajectory) or 1 (one value per trajectory).  The structs passed in are mirrored by
  * ctypes.Structure classes in twip_codegen/native.py; twip_rt_layout() lets a test compare them. */
 #include <math.h>
+#include <pthread.h>
 #include <stddef.h>
 #include <string.h>
 #include "twip.h"
@@ -55,6 +56,7 @@ typedef struct {
     int n_steps;                       /* control periods per trajectory */
     int substeps;                      /* RK4 steps of dt/substeps per period */
     int linear_plant;                  /* 1: x_dot = A x + B u + E d; 0: the physics model */
+    int n_threads;                     /* threads to run the trajectories on (< 1: one) */
     double dt;                         /* control period [s] */
     const double *p;                   /* (n_traj or 1, TWIP_N_PARAMETER) robot parameters */
     int p_stride;
@@ -89,6 +91,7 @@ int twip_rt_layout(int which, long *out, int n) {
         PUT(sizeof(twip_rt_simulation));
         PUT(offsetof(twip_rt_simulation, n_traj)); PUT(offsetof(twip_rt_simulation, n_steps));
         PUT(offsetof(twip_rt_simulation, substeps)); PUT(offsetof(twip_rt_simulation, linear_plant));
+        PUT(offsetof(twip_rt_simulation, n_threads));
         PUT(offsetof(twip_rt_simulation, dt)); PUT(offsetof(twip_rt_simulation, p));
         PUT(offsetof(twip_rt_simulation, p_stride)); PUT(offsetof(twip_rt_simulation, A));
         PUT(offsetof(twip_rt_simulation, B)); PUT(offsetof(twip_rt_simulation, E));
@@ -178,14 +181,15 @@ void twip_rt_control(int n, const twip_controller *c, int c_stride, twip_control
  * of every period on x + noise; the plant takes `substeps` RK4 steps of dt/substeps with the
  * controller's u plus the period's input offset, and the period's disturbance, held.  A
  * trajectory whose |theta_p| reaches pi/2 has fallen: fell_step gets the period index, and its
- * remaining samples are NaN.  The last u and sigma are the control the final state would get. */
-void twip_rt_simulate(const twip_rt_simulation *sim) {
+ * remaining samples are NaN.  The last u and sigma are the control the final state would get.
+ * simulate_trajectory runs trajectory i; it reads only its own rows and writes only its own
+ * outputs, so trajectories may run in any order on any thread with the same result. */
+static void simulate_trajectory(const twip_rt_simulation *sim, int i) {
     const double half_pi = 1.57079632679489661923;
     const int n_steps = sim->n_steps;
     const double h = sim->dt / sim->substeps;
-    int i, k, j, s;
-    fp_mode mode = flush_subnormals();
-    for (i = 0; i < sim->n_traj; ++i) {
+    int k, j, s;
+    {
         twip_controller_state state;
         const twip_controller *c = sim->controller + i * sim->controller_stride;
         const double *p = sim->p + TWIP_N_PARAMETER * i * sim->p_stride;
@@ -230,5 +234,42 @@ void twip_rt_simulate(const twip_rt_simulation *sim) {
             }
         }
     }
+}
+
+/* Worker threads take trajectories from a shared counter (a fallen trajectory ends early, so a
+ * fixed split would leave a thread idle).  The subnormal flush is per thread (MXCSR and FPCR are
+ * thread state): each worker sets it and restores it itself. */
+typedef struct {
+    const twip_rt_simulation *sim;
+    int next;                          /* the next trajectory to take (atomic) */
+} work_queue;
+
+static void *simulate_worker(void *arg) {
+    work_queue *q = arg;
+    fp_mode mode = flush_subnormals();
+    int i;
+    while ((i = __atomic_fetch_add(&q->next, 1, __ATOMIC_RELAXED)) < q->sim->n_traj) {
+        simulate_trajectory(q->sim, i);
+    }
     restore_fp_mode(mode);
+    return NULL;
+}
+
+/* Runs the batch on min(n_threads, n_traj) threads (n_threads < 1: one); the calling thread is one
+ * of them.  Returns the number of threads used (fewer if a thread could not be started: the
+ * others then take its trajectories, with the same results). */
+int twip_rt_simulate(const twip_rt_simulation *sim) {
+    enum { MAX_THREADS = 256 };
+    pthread_t threads[MAX_THREADS];
+    work_queue q = {sim, 0};
+    int n = sim->n_threads < 1 ? 1 : sim->n_threads, started = 0, t;
+    if (n > sim->n_traj) n = sim->n_traj;
+    if (n > MAX_THREADS) n = MAX_THREADS;
+    for (t = 1; t < n; ++t) {
+        if (pthread_create(&threads[started], NULL, simulate_worker, &q) != 0) break;
+        ++started;
+    }
+    simulate_worker(&q);
+    for (t = 0; t < started; ++t) pthread_join(threads[t], NULL);
+    return started + 1;
 }
