@@ -13,22 +13,27 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import importlib.util
 import os
 import shlex
 import shutil
 import subprocess
+import sys
+import sysconfig
+import threading
 from functools import lru_cache
 from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
 
-from .errors import BuildError
+from .errors import BuildError, InputError
 from .files import atomic_file
 from .generated import generated_dir, manifest, regenerate_hint
 
 __all__ = ["library", "library_path", "cache_dir", "c_sources", "verify_generated", "as_double_ptr",
-           "Simulation", "controller_types", "layout", "control_step"]
+           "Simulation", "controller_types", "layout", "control_step", "fast_library", "PlantBlock",
+           "CompiledLaw"]
 
 _CSRC = Path(str(files(__package__) / "csrc"))
 CFLAGS = ["-O2", "-std=c99", "-fPIC", "-shared", "-pthread"]
@@ -104,12 +109,13 @@ def _cache_folder(folder: Path) -> None:
                          f"{(err.strerror or str(err)).lower()}") from None
 
 
-def _build(target: Path) -> None:
+def _build(target: Path, sources: list[Path] | None = None, extra: list[str] = ()) -> None:
     cc = _compiler()
+    sources = c_sources() if sources is None else sources
     _cache_folder(target.parent)
     try:
         with atomic_file(target) as tmp:
-            cmd = [*cc, *CFLAGS, "-I", str(generated_dir() / "c"), *map(str, c_sources()), "-lm",
+            cmd = [*cc, *CFLAGS, "-I", str(generated_dir() / "c"), *extra, *map(str, sources), "-lm",
                    "-o", str(tmp)]
             try:
                 proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -185,6 +191,13 @@ _SIGNATURES = {
     "twip_rt_smc_gains": ([_D, _D, _D, _D, _D], ctypes.c_int),
     "twip_rt_control": ([ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, _D, _D, _D, _I], None),
     "twip_rt_simulate": ([ctypes.POINTER(Simulation)], ctypes.c_int),
+    "twip_rt_block_layout": ([ctypes.POINTER(ctypes.c_long), ctypes.c_int], ctypes.c_int),
+}
+# The one-state entry points, called through fast_library() with raw addresses (ints).
+_FAST_SIGNATURES = {
+    "twip_rt_block_dynamics": ([ctypes.c_void_p], None),
+    "twip_rt_block_jacobian": ([ctypes.c_void_p], None),
+    "twip_rt_control_one": ([ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p], ctypes.c_int),
 }
 
 
@@ -206,6 +219,187 @@ def library() -> ctypes.CDLL:
     if lib.twip_rt_n_parameter() != n_par:
         raise BuildError(f"{path} has {lib.twip_rt_n_parameter()} parameters, the manifest {n_par}")
     return lib
+
+
+@lru_cache(maxsize=None)
+def fast_library() -> ctypes.PyDLL:
+    """The same library loaded as a ``ctypes.PyDLL``, for the one-state calls from Python.
+
+    A PyDLL call keeps the GIL: the C work is a few hundred nanoseconds, less than releasing and
+    taking the GIL again, and it keeps the preallocated buffers of :class:`PlantBlock` and
+    :class:`CompiledLaw` consistent with the lock that guards them.  The batch loop
+    (``twip_rt_simulate``) goes through :func:`library`, a ``CDLL``, which releases the GIL.
+    """
+    library()
+    lib = ctypes.PyDLL(str(library_path()))
+    for name, (args, res) in _FAST_SIGNATURES.items():
+        fn = getattr(lib, name)
+        fn.argtypes, fn.restype = args, res
+    return lib
+
+
+def _python_include() -> Path | None:
+    """The folder holding ``Python.h`` for this interpreter, or None (no development headers)."""
+    include = sysconfig.get_paths().get("include")
+    return Path(include) if include and (Path(include) / "Python.h").is_file() else None
+
+
+def fast_extension_path() -> Path:
+    """Where the extension for the current sources, compiler and Python lives (built or not)."""
+    digest = hashlib.sha256()
+    for part in [*_compiler(), *CFLAGS, sys.version, sysconfig.get_config_var("EXT_SUFFIX") or "",
+                 str(_python_include())]:
+        digest.update(part.encode() + b"\0")
+    for src in _fast_sources() + sorted((generated_dir() / "c").glob("*.h")):
+        digest.update(src.read_bytes() + b"\0")
+    return cache_dir() / f"twip_fastcall-{digest.hexdigest()[:20]}{sysconfig.get_config_var('EXT_SUFFIX') or '.so'}"
+
+
+def _fast_sources() -> list[Path]:
+    c_dir = generated_dir() / "c"
+    return [c_dir / "twip_cas.c", c_dir / "twip.c", _CSRC / "fastcall.c"]
+
+
+@lru_cache(maxsize=None)
+def fast_extension():
+    """The CPython extension ``csrc/fastcall.c`` for one-state calls, built on first use, or None.
+
+    None when this Python has no development headers (``Python.h``; Debian: ``python3-dev``) or
+    ``TWIP_NO_EXTENSION=1``: the one-state calls then go through ctypes (:class:`PlantBlock`),
+    a few microseconds slower, with the same numbers.  A failed build is a :class:`BuildError`.
+    """
+    include = _python_include()
+    if include is None or os.environ.get("TWIP_NO_EXTENSION", "").strip() not in ("", "0"):
+        return None
+    verify_generated()
+    path = fast_extension_path()
+    if not path.is_file():
+        _build(path, _fast_sources(), ["-I", str(include)])
+    spec = importlib.util.spec_from_file_location("_twip_fastcall", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+class PlantBlock:
+    """One-state calls of the physics model from Python without overhead.
+
+    Holds the robot's parameters in place; ``rhs(x, u, d)`` and ``jacobian(x, u, d)`` take float64
+    arrays x (6,), u (2,), d (3,) or None, C-contiguous (the caller checked the shapes), and
+    return new arrays, or None when an array does not suit (the caller then takes its general
+    path).  Through :func:`fast_extension` when it is available (the arrays go to C by the buffer
+    protocol, no copies); else through ctypes on one preallocated block of doubles
+    (``twip_rt_block_layout``: parameters, x, u, d and the outputs, so that a call converts one
+    argument), copy in and out under a lock so that Python threads may share a plant.
+    """
+
+    def __init__(self, p: np.ndarray):
+        out = (ctypes.c_long * 8)()
+        library().twip_rt_block_layout(out, 8)
+        o_p, o_x, o_u, o_d, o_xdot, o_dfdx, o_dfdu, size = out
+        self.block = np.zeros(size)
+        self.block[o_p:o_x] = p
+        self.x, self.u, self.d = self.block[o_x:o_u], self.block[o_u:o_d], self.block[o_d:o_xdot]
+        self.xdot = self.block[o_xdot:o_dfdx]
+        self.dfdx = self.block[o_dfdx:o_dfdu].reshape(6, 6)
+        self.dfdu = self.block[o_dfdu:size].reshape(6, 2)
+        self.address = self.block.ctypes.data
+        self.params_address = self.block[o_p:o_x].ctypes.data
+        self.lock = threading.Lock()
+        self.d_is_zero = True
+        lib = fast_library()
+        self._dynamics, self._jacobian = lib.twip_rt_block_dynamics, lib.twip_rt_block_jacobian
+        self.extension = fast_extension()
+
+    def _load(self, x, u, d) -> None:
+        np.copyto(self.x, x)
+        np.copyto(self.u, u)
+        if d is not None:
+            np.copyto(self.d, d)
+            self.d_is_zero = False
+        elif not self.d_is_zero:
+            self.d.fill(0.0)
+            self.d_is_zero = True
+
+    def rhs(self, x, u, d):
+        """``x_dot`` (6,) of one state, or None if an array does not suit."""
+        ext = self.extension
+        if ext is not None:
+            out = np.empty(6)
+            try:
+                ext.dynamics(self.params_address, x, u, d, out)
+            except (ValueError, BufferError):
+                return None
+            return out
+        with self.lock:
+            self._load(x, u, d)
+            self._dynamics(self.address)
+            return self.xdot.copy()
+
+    def jacobian(self, x, u, d):
+        """``(df/dx (6, 6), df/du (6, 2))`` of one state, or None if an array does not suit."""
+        ext = self.extension
+        if ext is not None:
+            dfdx, dfdu = np.empty((6, 6)), np.empty((6, 2))
+            try:
+                ext.jacobian(self.params_address, x, u, d, dfdx, dfdu)
+            except (ValueError, BufferError):
+                return None
+            return dfdx, dfdu
+        with self.lock:
+            self._load(x, u, d)
+            self._jacobian(self.address)
+            return self.dfdx.copy(), self.dfdu.copy()
+
+
+class CompiledLaw:
+    """A control law ready for repeated one-state calls from Python, with its own state.
+
+    ``step(x)`` is one call of the compiled ``twip_control`` on the measured state ``x`` (6,)
+    (``[Xr, Xr_dot, theta_p, theta_p_dot, delta, delta_dot]``, eq. 13): it advances the law's
+    integrators and returns the voltages ``u`` (2,) in V (a new array); ``sigma`` and
+    ``status`` hold the last call's sliding variable and status.  The controller struct is
+    built once (``law.to_struct()``), the buffers are preallocated.  ``reset()`` restarts the
+    state, as at the start of a trajectory.
+    """
+
+    def __init__(self, law):
+        _, state_type, _ = controller_types()
+        self.law = law
+        self._c = law.to_struct()
+        self.state = state_type()
+        self._io = np.zeros(10)
+        self._x, self._u, self._sigma = self._io[:6], self._io[6:8], self._io[8:10]
+        self._addresses = (ctypes.addressof(self._c), ctypes.addressof(self.state), self._io.ctypes.data)
+        self._call = fast_library().twip_rt_control_one
+        self._ext = fast_extension()
+        self._lock = threading.Lock()
+        self.status = 0
+
+    def reset(self) -> None:
+        """Restart the law's state (integrators zero, not started)."""
+        ctypes.memset(ctypes.addressof(self.state), 0, ctypes.sizeof(self.state))
+
+    @property
+    def sigma(self) -> np.ndarray:
+        """The sliding variable of the last call (2,)."""
+        return self._sigma.copy()
+
+    def step(self, x) -> np.ndarray:
+        """One control call on ``x`` (6,): the voltages ``[V_L, V_R]`` (V)."""
+        if type(x) is not np.ndarray or x.shape != (6,):
+            x = np.asarray(x, dtype=float)
+            if x.shape != (6,):
+                raise InputError(f"x must have 6 entries [Xr, Xr_dot, theta_p, theta_p_dot, delta, "
+                                 f"delta_dot], got shape {x.shape}")
+        if self._ext is not None and x.dtype == np.float64 and x.flags.c_contiguous:
+            u, sigma = np.empty(2), self._sigma
+            self.status = self._ext.control(self._addresses[0], self._addresses[1], x, u, sigma)
+            return u
+        with self._lock:
+            np.copyto(self._x, x)
+            self.status = self._call(*self._addresses)
+            return self._u.copy()
 
 
 def as_double_ptr(a: np.ndarray | None):

@@ -13,7 +13,7 @@ import numpy as np
 
 from .errors import InputError
 from .generated import INPUT_NAMES, STATE_NAMES
-from .native import as_double_ptr, library
+from .native import PlantBlock, as_double_ptr, library
 from .robot import Robot, load_robot
 
 __all__ = ["Plant", "MODELS", "as_vector"]
@@ -69,6 +69,8 @@ class Plant:
         if not all(np.all(np.isfinite(M)) for M in (self._A, self._B, self._E)):
             raise InputError(f"robot {self.robot.name}: the {model} model's linearisation is not "
                              "finite; check the parameters' magnitudes and units")
+        # One-state calls of the physics model: parameters in place, buffers preallocated.
+        self._block = None if self.linear else PlantBlock(self._p)
 
     def __repr__(self) -> str:
         return f"Plant({self.robot.name!r}, model={self.model!r})"
@@ -128,7 +130,19 @@ class Plant:
                              states=list(STATE_NAMES), name=name or f"{self.robot.name}-{self.model}")
 
     def rhs(self, x, u, d=None) -> np.ndarray:
-        """``x_dot`` for one state (6,) or a batch (N, 6); u (2,) or (N, 2); d (3,) or (N, 3)."""
+        """``x_dot`` for one state (6,) or a batch (N, 6); u (2,) or (N, 2); d (3,) or (N, 3).
+
+        One state of the physics model given as float arrays (x (6,), u (2,), d None or (3,))
+        takes the fast path: one call of the compiled dynamics on preallocated buffers, a few
+        microseconds (``make bench``); anything else is checked and broadcast first.
+        """
+        block = self._block
+        if (block is not None and type(x) is np.ndarray and type(u) is np.ndarray
+                and x.shape == (6,) and u.shape == (2,)
+                and (d is None or (type(d) is np.ndarray and d.shape == (3,)))):
+            out = block.rhs(x, u, d)
+            if out is not None:
+                return out
         xs, us = _batch(x, 6, "x"), _batch(u, 2, "u")
         ds = _batch(np.zeros(3) if d is None else d, 3, "d")
         n = max(len(xs), len(us), len(ds))
@@ -146,13 +160,46 @@ class Plant:
         """``(df/dx (6, 6), df/du (6, 2))`` at one point (from the generated Jacobian)."""
         if self.linear:
             return self._A.copy(), self._B.copy()
-        x, u = as_vector(x, 6, "x"), as_vector(u, 2, "u")
-        d = np.zeros(3) if d is None else as_vector(d, 3, "d")
-        dfdx, dfdu = np.zeros((6, 6)), np.zeros((6, 2))
-        library().twip_rt_jacobian(1, as_double_ptr(self._p), as_double_ptr(x), as_double_ptr(u),
-                                   as_double_ptr(d), as_double_ptr(dfdx), as_double_ptr(dfdu))
-        return dfdx, dfdu
+        block = self._block
+        if not (type(x) is np.ndarray and type(u) is np.ndarray and x.shape == (6,) and u.shape == (2,)
+                and (d is None or (type(d) is np.ndarray and d.shape == (3,)))):
+            x, u = as_vector(x, 6, "x"), as_vector(u, 2, "u")
+            d = None if d is None else as_vector(d, 3, "d")
+        out = block.jacobian(x, u, d)
+        if out is None:       # e.g. a strided view: copies are contiguous
+            out = block.jacobian(as_vector(x, 6, "x"), as_vector(u, 2, "u"),
+                                 None if d is None else as_vector(d, 3, "d"))
+        return out
 
     def __call__(self, t, x, u, params=None):
         """``f(t, x, u, params)``, the callback shape of ``control.nlsys``."""
         return self.rhs(np.asarray(x, dtype=float), np.asarray(u, dtype=float))
+
+    def ode(self, u=None, d=None):
+        """``f(t, x) -> x_dot``, the callback shape of ``scipy.integrate.solve_ivp``.
+
+        Parameters
+        ----------
+        u : array (2,), or callable ``u(t, x) -> (2,)``, optional
+            Motor voltages ``[V_L, V_R]`` in V: held constant (checked once, here), or a function
+            of time (s) and state (e.g. a continuous state feedback).  Default 0 V.
+        d : array (3,), optional
+            Disturbance ``[F_L, F_R, F_p]`` in N, held.  Default none.
+
+        Returns
+        -------
+        callable
+            ``f(t, x)`` with ``x`` (6,) in the order of eq. (13); each call is :meth:`rhs` on the
+            fast path (one compiled call, no re-validation).
+        """
+        rhs = self.rhs
+        d = None if d is None else as_vector(d, 3, "d", "N")
+        if callable(u):
+            def f(t, x):
+                return rhs(x, np.asarray(u(t, x), dtype=float), d)
+        else:
+            u = np.zeros(2) if u is None else as_vector(u, 2, "u", "V")
+
+            def f(t, x):
+                return rhs(x, u, d)
+        return f

@@ -146,6 +146,46 @@ void twip_rt_rk4_step(int n, const double *p, const double *x, const double *u, 
     }
 }
 
+/* One state, for the calls from Python (Plant.rhs, Plant.jacobian): everything in one block of
+ * doubles, so that ctypes converts one argument.  Layout (twip_rt_block_layout, mirrored by
+ * native.PlantBlock): parameters, x (6), u (2), d (3), x_dot (6), df/dx (6x6 row-major), df/du
+ * (6x2). */
+enum {
+    BLOCK_P = 0,
+    BLOCK_X = BLOCK_P + TWIP_N_PARAMETER,
+    BLOCK_U = BLOCK_X + 6,
+    BLOCK_D = BLOCK_U + 2,
+    BLOCK_XDOT = BLOCK_D + 3,
+    BLOCK_DFDX = BLOCK_XDOT + 6,
+    BLOCK_DFDU = BLOCK_DFDX + 36,
+    BLOCK_SIZE = BLOCK_DFDU + 12
+};
+
+int twip_rt_block_layout(long *out, int n) {
+    long v[8] = {BLOCK_P, BLOCK_X, BLOCK_U, BLOCK_D, BLOCK_XDOT, BLOCK_DFDX, BLOCK_DFDU, BLOCK_SIZE};
+    int i;
+    for (i = 0; i < 8 && i < n; ++i) out[i] = v[i];
+    return i;
+}
+
+void twip_rt_block_dynamics(double *b) {
+    twip_params prm;
+    params_from(b + BLOCK_P, &prm);
+    twip_dynamics(&prm, b + BLOCK_X, b + BLOCK_U, b + BLOCK_D, b + BLOCK_XDOT);
+}
+
+void twip_rt_block_jacobian(double *b) {
+    twip_params prm;
+    params_from(b + BLOCK_P, &prm);
+    twip_dynamics_jacobian(&prm, b + BLOCK_X, b + BLOCK_U, b + BLOCK_D,
+                           (double (*)[6])(b + BLOCK_DFDX), (double (*)[2])(b + BLOCK_DFDU));
+}
+
+/* One control call: io = x (6), then u (2) and sigma (2) written; returns the status. */
+int twip_rt_control_one(const twip_controller *c, twip_controller_state *s, double *io) {
+    return twip_control(c, s, io, io + 6, io + 8);
+}
+
 void twip_rt_linear(int paper, const double *p, double omega, double *A, double *B, double *E) {
     twip_params prm;
     params_from(p, &prm);
