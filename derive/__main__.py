@@ -67,6 +67,12 @@ def _law_context() -> list[dict]:
     return out
 
 
+def _n_prepared(functions) -> int:
+    """Number of derived constants of the prepared split (the output of ``prepare``)."""
+    (prepare,) = [f.function for f in functions if f.function.name().endswith("_prepare")]
+    return prepare.numel_out(0)
+
+
 def generate(out: Path, log=print) -> None:
     """Write the whole generated tree into ``out`` (which should be empty)."""
     digest = input_hash()
@@ -86,7 +92,8 @@ def generate(out: Path, log=print) -> None:
                 real=real, cas=cas, prefix=prefix, guard=prefix.upper() + "_H",
                 parameters=[dict(key=p.key, symbol=str(p.symbol), unit=p.unit,
                                  description=p.description) for p in PARAMETERS],
-                laws=_law_context(), max_state=max(1, max(law.state for law in LAWS)))
+                laws=_law_context(), max_state=max(1, max(law.state for law in LAWS)),
+                n_prepared=_n_prepared(fs))
             (c_dir / (prefix + suffix)).write_text(
                 _c_header(f"{prefix}{suffix}: readable {real} API of the TWIP model.",
                           f"derive/templates/{template}", digest) + text)
@@ -111,6 +118,7 @@ def generate(out: Path, log=print) -> None:
         "matrix_layout": "row-major",
         "controllers": [law.as_dict(kind) for kind, law in enumerate(LAWS)],
         "max_controller_state": max(1, max(law.state for law in LAWS)),
+        "n_prepared": _n_prepared(functions["double"]),
         "functions": {f.function.name(): {"doc": f.doc, "sizes": f.shapes}
                       for f in functions["double"]},
         "files": {p.relative_to(out).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()

@@ -24,7 +24,7 @@ from .laws import LAWS
 from .linearize import linear_model
 from .symbols import PARAMETERS, omega
 
-__all__ = ["to_casadi", "build_functions", "generate_c", "CFunction"]
+__all__ = ["to_casadi", "build_functions", "generate_c", "CFunction", "solved_dynamics", "prepared_split"]
 
 
 def to_casadi(expr: sp.Expr, mapping: dict, cache: dict | None = None) -> ca.SX:
@@ -98,6 +98,57 @@ def _from_row_major(v: ca.SX, rows: int, cols: int) -> ca.SX:
     return ca.reshape(v, cols, rows).T
 
 
+def solved_dynamics(ss, mapping: dict, cache: dict) -> ca.SX:
+    """``x_dot`` of eq. (12) from ``M(theta_p) qddot = b``, solved with the block structure.
+
+    The mass matrix is ``[[m11, m12, 0], [m21, m22, 0], [0, 0, m33]]`` (pitch and forward motion
+    coupled, yaw apart), so ``qddot`` is a 2x2 solve with one shared determinant
+    ``m11 m22 - m12 m21`` and one division by ``m33``: far fewer operations than the expanded
+    symbolic inverse of :func:`derive.eliminate.nonlinear_state_space` (``rhs``), which the tests
+    compare it with.
+
+    Parameters
+    ----------
+    ss : derive.eliminate.StateSpace
+    mapping, cache : dict
+        As for :func:`to_casadi`.
+
+    Returns
+    -------
+    casadi.SX, shape (6, 1)
+        ``x_dot`` in the state order of eq. (13).
+    """
+    M, b = ss.mass_matrix, ss.forcing
+    if any(M[i, j] != 0 for i, j in ((0, 2), (1, 2), (2, 0), (2, 1))):
+        raise ValueError(f"model {ss.model!r}: the mass matrix does not have the block structure")
+    m = [[to_casadi(M[i, j], mapping, cache) for j in range(2)] for i in range(2)]
+    f = [to_casadi(b[i], mapping, cache) for i in range(3)]
+    det = m[0][0] * m[1][1] - m[0][1] * m[1][0]
+    xr_dd = (m[1][1] * f[0] - m[0][1] * f[1]) / det
+    pitch_dd = (m[0][0] * f[1] - m[1][0] * f[0]) / det
+    yaw_dd = f[2] / to_casadi(M[2, 2], mapping, cache)
+    x = [mapping[s] for s in X]
+    return ca.vertcat(x[1], xr_dd, x[3], pitch_dd, x[5], yaw_dd)
+
+
+def prepared_split(expr: ca.SX, p: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """Split ``expr(x, p)`` into parameter-only work and the rest (``casadi.extract_parametric``).
+
+    Returns
+    -------
+    hot : casadi.SX
+        ``expr`` in terms of the new symbols ``q`` (and not of ``p``).
+    q : casadi.SX, shape (n, 1)
+        The derived constants' symbols.
+    prepared : casadi.SX, shape (n, 1)
+        Each derived constant as a function of ``p`` only.
+    """
+    hot, symbols, parametric = ca.extract_parametric(expr, p, {"extract_trivial": True, "prefix": "q_"})
+    if ca.depends_on(hot, p):
+        raise RuntimeError("the prepared split left a parameter in the hot expression")
+    return hot, ca.vertcat(*symbols), ca.vertcat(*parametric)
+
+
 @dataclass(frozen=True)
 class CFunction:
     """One generated function and what its inputs and outputs mean (for the docs)."""
@@ -113,9 +164,10 @@ def build_functions(prefix: str = "twip_cas_") -> list[CFunction]:
     Returns
     -------
     list of CFunction
-        dynamics, dynamics_jacobian, linear_physics, linear_paper, smc_gains, one
+        dynamics, dynamics_jacobian, prepare, dynamics_prepared, dynamics_jacobian_prepared,
+        linear_physics, linear_paper, smc_gains, one
         ``<law>_law`` per entry of :data:`derive.laws.LAWS` (and ``<law>_start`` for a stateful
-        law that has one), rk4_step, rk4_linear_step.  The saturation and the non-finite guard
+        law that has one), rk4_step, rk4_step_prepared, rk4_linear_step.  The saturation and the non-finite guard
         before it are in the readable wrapper, which also composes the closed-loop step.
     """
     x, u, d = ca.SX.sym("x", 6), ca.SX.sym("u", 2), ca.SX.sym("d", 3)
@@ -129,13 +181,22 @@ def build_functions(prefix: str = "twip_cas_") -> list[CFunction]:
     mapping[omega] = w
     cache: dict = {}
 
-    xdot = _matrix(nonlinear_state_space("physics").rhs, mapping, cache)
+    xdot = solved_dynamics(nonlinear_state_space("physics"), mapping, cache)
     dynamics = ca.Function(prefix + "dynamics", [x, u, d, p], [xdot],
                            ["x", "u", "d", "p"], ["xdot"])
     jac = ca.Function(prefix + "dynamics_jacobian", [x, u, d, p],
                       [_row_major(ca.densify(ca.jacobian(xdot, x))),
                        _row_major(ca.densify(ca.jacobian(xdot, u)))],
                       ["x", "u", "d", "p"], ["dfdx", "dfdu"])
+    # The prepared split: parameter-only work once per robot, the rest every call.
+    xdot_hot, q, prepared = prepared_split(xdot, p)
+    prepare = ca.Function(prefix + "prepare", [p], [prepared], ["p"], ["q"])
+    dynamics_prepared = ca.Function(prefix + "dynamics_prepared", [x, u, d, q], [xdot_hot],
+                                    ["x", "u", "d", "q"], ["xdot"])
+    jac_prepared = ca.Function(prefix + "dynamics_jacobian_prepared", [x, u, d, q],
+                               [_row_major(ca.densify(ca.jacobian(xdot_hot, x))),
+                                _row_major(ca.densify(ca.jacobian(xdot_hot, u)))],
+                               ["x", "u", "d", "q"], ["dfdx", "dfdu"])
 
     def linear(name, inputs, input_names):
         lm = linear_model(name)
@@ -169,6 +230,9 @@ def build_functions(prefix: str = "twip_cas_") -> list[CFunction]:
     rk4_step = ca.Function(prefix + "rk4_step", [x, u, d, p, dt],
                            [rk4(lambda z: dynamics(z, u, d, p), x)],
                            ["x", "u", "d", "p", "dt"], ["x_next"])
+    rk4_prepared = ca.Function(prefix + "rk4_step_prepared", [x, u, d, q, dt],
+                               [rk4(lambda z: dynamics_prepared(z, u, d, q), x)],
+                               ["x", "u", "d", "q", "dt"], ["x_next"])
     Am, Bm, Em = (_from_row_major(A, 6, 6), _from_row_major(B, 6, 2), _from_row_major(E, 6, 3))
     rk4_linear = ca.Function(prefix + "rk4_linear_step", [x, u, d, A, B, E, dt],
                              [rk4(lambda z: ca.mtimes(Am, z) + ca.mtimes(Bm, u) + ca.mtimes(Em, d), x)],
@@ -176,6 +240,10 @@ def build_functions(prefix: str = "twip_cas_") -> list[CFunction]:
     docs = {
         "dynamics": "physics model, eq. (12): xdot = f(x) + g(x) u + h(x) d",
         "dynamics_jacobian": "df/dx (6x6) and df/du (6x2) of the physics model",
+        "prepare": "the physics model's derived constants q (parameter-only work) from p",
+        "dynamics_prepared": "dynamics from the derived constants q of prepare",
+        "dynamics_jacobian_prepared": "dynamics_jacobian from the derived constants q of prepare",
+        "rk4_step_prepared": "rk4_step from the derived constants q of prepare",
         "linear_physics": "A, B, E of the physics model linearised about upright, eq. (14)",
         "linear_paper": "A, B, E of the paper form with omega, eq. (14) with (1a)-(14a) repaired",
         "smc_gains": "K = (CB)^-1 C A, M = (CB)^-1 and det(CB), eq. (19)",
@@ -186,7 +254,8 @@ def build_functions(prefix: str = "twip_cas_") -> list[CFunction]:
         docs[law.name + "_law"] = f"{law.title}, before saturation: {law.equation}"
         docs[law.name + "_start"] = f"{law.title}: internal state at the first call after a reset"
     out = []
-    for f in (dynamics, jac, linear_physics, linear_paper, smc_gains, *law_functions, rk4_step, rk4_linear):
+    for f in (dynamics, jac, prepare, dynamics_prepared, jac_prepared, linear_physics, linear_paper,
+              smc_gains, *law_functions, rk4_step, rk4_prepared, rk4_linear):
         short = f.name()[len(prefix):]
         shapes = {f.name_in(i): f.size1_in(i) * f.size2_in(i) for i in range(f.n_in())}
         shapes.update({f.name_out(i): f.size1_out(i) * f.size2_out(i) for i in range(f.n_out())})

@@ -263,3 +263,84 @@ def test_rk4_step_agrees_with_rk4_over_sympy(nxtway):
         double_lib().twip_rt_rk4_step(1, *(as_double_ptr(np.ascontiguousarray(a)) for a in (p, x, u, d)),
                                       dt, as_double_ptr(got))
         np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
+
+
+# ---------------------------------------------------------------- the prepared split
+
+PREPARED_SHIM = """
+#include <string.h>
+#include "{h}"
+typedef {real} real;
+void full_dynamics(const real *p, const real *x, const real *u, const real *d, real *out) {{
+    {pre}dynamics((const {pre}params *)p, x, u, d, out);
+}}
+void prepared_dynamics(const real *p, const real *x, const real *u, const real *d, real *out) {{
+    {pre}prepared q;
+    {pre}prepare_vector(p, &q);
+    {pre}dynamics_prepared(&q, x, u, d, out);
+}}
+void full_jacobian(const real *p, const real *x, const real *u, const real *d, real *out) {{
+    real dfdx[6][6], dfdu[6][2];
+    {pre}dynamics_jacobian((const {pre}params *)p, x, u, d, dfdx, dfdu);
+    memcpy(out, dfdx, sizeof dfdx); memcpy(out + 36, dfdu, sizeof dfdu);
+}}
+void prepared_jacobian(const real *p, const real *x, const real *u, const real *d, real *out) {{
+    real dfdx[6][6], dfdu[6][2];
+    {pre}prepared q;
+    {pre}prepare(({pre}params *)p, &q);
+    {pre}dynamics_jacobian_prepared(&q, x, u, d, dfdx, dfdu);
+    memcpy(out, dfdx, sizeof dfdx); memcpy(out + 36, dfdu, sizeof dfdu);
+}}
+void full_rk4(const real *p, const real *x, const real *u, const real *d, real *out) {{
+    {pre}rk4_step((const {pre}params *)p, x, u, d, (real)2e-3, out);
+}}
+void prepared_rk4(const real *p, const real *x, const real *u, const real *d, real *out) {{
+    {pre}prepared q;
+    {pre}prepare_vector(p, &q);
+    {pre}rk4_step_prepared(&q, x, u, d, (real)2e-3, out);
+}}
+"""
+
+
+@lru_cache(maxsize=None)
+def prepared_lib(tmp: str, precision: str):
+    cc = require_tool("gcc")
+    real, pre, h = (("double", "twip_", "twip.h") if precision == "double"
+                    else ("float", "twip_f32_", "twip_f32.h"))
+    shim = Path(tmp) / f"prepared_{precision}.c"
+    shim.write_text(PREPARED_SHIM.format(real=real, pre=pre, h=h))
+    so = Path(tmp) / f"libprepared_{precision}.so"
+    run([cc, "-O2", "-std=c99", "-shared", "-fPIC", "-I", str(C_DIR), str(shim),
+         *[str(C_DIR / s) for s in SOURCES[precision]], "-lm", "-o", str(so)])
+    return ctypes.CDLL(str(so))
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.parametrize("what, size", [("dynamics", 6), ("jacobian", 48), ("rk4", 6)])
+def test_prepared_path_equals_full_parameter_path(precision, what, size, tmp_path_factory):
+    """twip_prepare + the hot function against the full-parameter function, 300 random robots.
+
+    The hot function performs the same operations as the full one with the parameter-only
+    subexpressions read from q instead of recomputed (casadi.extract_parametric names them, it
+    does not reassociate), so the two agree to rounding: asserted to 1e-12 (double) and 1e-5
+    (float) of the output's largest entry.  Measured: the paths are bit-identical at -O2 on x86-64.
+    """
+    lib = prepared_lib(str(tmp_path_factory.mktemp("prep")), precision)
+    dtype = np.float64 if precision == "double" else np.float32
+    ptr = ctypes.POINTER(ctypes.c_double if precision == "double" else ctypes.c_float)
+    rng = np.random.default_rng(17)
+    worst = 0.0
+    for _ in range(300):
+        p = robot_vector(rng.uniform(-1, 1, len(PARAMETERS)))
+        x = rng.uniform([-1, -2, -1.5, -10, -3, -10], [1, 2, 1.5, 10, 3, 10])
+        u, d = rng.uniform(-10, 10, 2), rng.uniform(-5, 5, 3)
+        ins = [np.ascontiguousarray(a, dtype=dtype) for a in (p, x, u, d)]
+        outs = []
+        for path in ("full", "prepared"):
+            out = np.zeros(size, dtype=dtype)
+            getattr(lib, f"{path}_{what}")(*[a.ctypes.data_as(ptr) for a in (*ins, out)])
+            outs.append(out.astype(float))
+        assert np.all(np.isfinite(outs[0]))
+        worst = max(worst, np.abs(outs[1] - outs[0]).max() / np.abs(outs[0]).max())
+    print(f"{precision} {what}: prepared vs full, worst {worst:.1e} of the largest entry")
+    assert worst <= (1e-12 if precision == "double" else 1e-5)
