@@ -53,30 +53,36 @@ def test_one_state_rhs_equals_the_batched_entry_point(plant, path, monkeypatch):
         monkeypatch.setattr(native, "fast_extension", lambda: None)
         plant = twip.Plant("nxtway-gs", "physics")
     assert (plant._block.extension is None) == (path == "ctypes")
+    # The one-state path runs the prepared function (twip_prepare once per plant), the batched
+    # entry point the full-parameter one: equal to rounding (1e-12 of the largest entry, as the
+    # generated code's own test of the split; bit-identical at -O2 here).
     x, u, d = _states(20)
     want = _batched_rhs(plant, x, u, d)
     want_no_d = _batched_rhs(plant, x, u, np.zeros_like(d))
-    for i in range(len(x)):
-        np.testing.assert_array_equal(plant.rhs(x[i], u[i], d[i]), want[i])
-        # d omitted after a call with d: zero, not the previous call's d
-        np.testing.assert_array_equal(plant.rhs(x[i], u[i]), want_no_d[i])
-    assert not np.array_equal(want, want_no_d)
+    tol = 1e-12 * np.abs(want).max()
+    got = np.array([plant.rhs(x[i], u[i], d[i]) for i in range(len(x))])
+    # d omitted after a call with d: zero, not the previous call's d
+    got_no_d = np.array([(plant.rhs(x[i], u[i], d[i]), plant.rhs(x[i], u[i]))[1] for i in range(len(x))])
+    np.testing.assert_allclose(got, want, rtol=0, atol=tol)
+    np.testing.assert_allclose(got_no_d, want_no_d, rtol=0, atol=tol)
+    assert np.abs(want - want_no_d).max() > 1e3 * tol
     # the result is a new array each call, not a buffer a later call overwrites
     a = plant.rhs(x[0], u[0])
     plant.rhs(x[1], u[1])
-    np.testing.assert_array_equal(a, want_no_d[0])
+    np.testing.assert_array_equal(a, got_no_d[0])
 
 
 def test_unsuitable_arrays_take_the_general_path(plant):
     x, u, d = _states(3)
-    want = _batched_rhs(plant, x, u, d)
+    want = np.array([plant.rhs(x[i], u[i], d[i]) for i in range(3)])    # the fast path
+    tol = dict(rtol=0, atol=1e-12 * np.abs(want).max())                # prepared vs full: rounding
     strided = np.zeros((6, 2))
     strided[:, 0] = x[0]
-    np.testing.assert_array_equal(plant.rhs(strided[:, 0], u[0], d[0]), want[0])  # not contiguous
-    np.testing.assert_array_equal(plant.rhs(list(x[0]), tuple(u[0]), list(d[0])), want[0])
+    np.testing.assert_allclose(plant.rhs(strided[:, 0], u[0], d[0]), want[0], **tol)  # not contiguous
+    np.testing.assert_allclose(plant.rhs(list(x[0]), tuple(u[0]), list(d[0])), want[0], **tol)
     ints = np.array([0, 0, 1, 0, 0, 0])                                              # not float64
-    np.testing.assert_array_equal(plant.rhs(ints, u[0]), plant.rhs(ints.astype(float), u[0]))
-    np.testing.assert_array_equal(plant.rhs(x, u, d), want)                          # a batch
+    np.testing.assert_allclose(plant.rhs(ints, u[0]), plant.rhs(ints.astype(float), u[0]), **tol)
+    np.testing.assert_allclose(plant.rhs(x, u, d), want, **tol)                        # a batch
     with pytest.raises(twip.InputError, match="x must have shape"):
         plant.rhs(np.zeros(5), u[0])
 

@@ -192,6 +192,8 @@ _SIGNATURES = {
     "twip_rt_control": ([ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, _D, _D, _D, _I], None),
     "twip_rt_simulate": ([ctypes.POINTER(Simulation)], ctypes.c_int),
     "twip_rt_block_layout": ([ctypes.POINTER(ctypes.c_long), ctypes.c_int], ctypes.c_int),
+    "twip_rt_n_prepared": ([], ctypes.c_int),
+    "twip_rt_prepare": ([_D, _D], None),
 }
 # The one-state entry points, called through fast_library() with raw addresses (ints).
 _FAST_SIGNATURES = {
@@ -284,7 +286,8 @@ def fast_extension():
 class PlantBlock:
     """One-state calls of the physics model from Python without overhead.
 
-    Holds the robot's parameters in place; ``rhs(x, u, d)`` and ``jacobian(x, u, d)`` take float64
+    Holds the robot's prepared constants (``twip_prepare``, computed once here from the parameter
+    vector ``p``); ``rhs(x, u, d)`` and ``jacobian(x, u, d)`` take float64
     arrays x (6,), u (2,), d (3,) or None, C-contiguous (the caller checked the shapes), and
     return new arrays, or None when an array does not suit (the caller then takes its general
     path).  Through :func:`fast_extension` when it is available (the arrays go to C by the buffer
@@ -298,7 +301,8 @@ class PlantBlock:
         library().twip_rt_block_layout(out, 8)
         o_p, o_x, o_u, o_d, o_xdot, o_dfdx, o_dfdu, size = out
         self.block = np.zeros(size)
-        self.block[o_p:o_x] = p
+        p = np.ascontiguousarray(p, dtype=float)
+        library().twip_rt_prepare(as_double_ptr(p), as_double_ptr(self.block[o_p:o_x]))
         self.x, self.u, self.d = self.block[o_x:o_u], self.block[o_u:o_d], self.block[o_d:o_xdot]
         self.xdot = self.block[o_xdot:o_dfdx]
         self.dfdx = self.block[o_dfdx:o_dfdu].reshape(6, 6)

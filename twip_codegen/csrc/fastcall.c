@@ -3,8 +3,8 @@
  * library (twip_codegen/native.py: fast_extension).  A ctypes call costs about 3 us of argument
  * conversion, more than the model (about 0.2 us); here the arrays arrive through the buffer
  * protocol, no copies, and the GIL is held for the call (it is shorter than releasing the GIL).
- * The robot's parameters and the controller are passed by address (ints), kept by the Python
- * objects that own them.  Every array is checked: float64, C-contiguous, the exact length;
+ * The robot's prepared constants (TWIP_N_PREPARED doubles, twip_prepare) and the controller are
+ * passed by address (ints), kept by the Python objects that own them.  Every array is checked: float64, C-contiguous, the exact length;
  * outputs writable. */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -38,40 +38,50 @@ static void *address(PyObject *obj) {
     return p;
 }
 
-/* dynamics(params_address, x, u, d or None, out) */
+static void prepared_at(PyObject *obj, twip_prepared *q, int *ok) {
+    const double *c = address(obj);
+    *ok = c != NULL;
+    if (c) memcpy(q->c, c, sizeof q->c);
+}
+
+/* dynamics(prepared_address, x, u, d or None, out) */
 static PyObject *dynamics(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     static const double zero[3] = {0, 0, 0};
     buffer b[4] = {{{0}, 0}};
-    const twip_params *p;
+    twip_prepared q;
+    int ok;
     (void)self;
     if (nargs != 5) { PyErr_SetString(PyExc_TypeError, "dynamics takes 5 arguments"); return NULL; }
-    if (!(p = address(args[0]))) return NULL;
+    prepared_at(args[0], &q, &ok);
+    if (!ok) return NULL;
     if (get(args[1], &b[0], 6, 0, "x") || get(args[2], &b[1], 2, 0, "u") ||
         (args[3] != Py_None && get(args[3], &b[2], 3, 0, "d")) || get(args[4], &b[3], 6, 1, "out")) {
         release(b, 4);
         return NULL;
     }
-    twip_dynamics(p, b[0].view.buf, b[1].view.buf, b[2].held ? b[2].view.buf : zero, b[3].view.buf);
+    twip_dynamics_prepared(&q, b[0].view.buf, b[1].view.buf, b[2].held ? b[2].view.buf : zero, b[3].view.buf);
     release(b, 4);
     Py_RETURN_NONE;
 }
 
-/* jacobian(params_address, x, u, d or None, dfdx (36), dfdu (12)) */
+/* jacobian(prepared_address, x, u, d or None, dfdx (36), dfdu (12)) */
 static PyObject *jacobian(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     static const double zero[3] = {0, 0, 0};
     buffer b[5] = {{{0}, 0}};
-    const twip_params *p;
+    twip_prepared q;
+    int ok;
     (void)self;
     if (nargs != 6) { PyErr_SetString(PyExc_TypeError, "jacobian takes 6 arguments"); return NULL; }
-    if (!(p = address(args[0]))) return NULL;
+    prepared_at(args[0], &q, &ok);
+    if (!ok) return NULL;
     if (get(args[1], &b[0], 6, 0, "x") || get(args[2], &b[1], 2, 0, "u") ||
         (args[3] != Py_None && get(args[3], &b[2], 3, 0, "d")) ||
         get(args[4], &b[3], 36, 1, "dfdx") || get(args[5], &b[4], 12, 1, "dfdu")) {
         release(b, 5);
         return NULL;
     }
-    twip_dynamics_jacobian(p, b[0].view.buf, b[1].view.buf, b[2].held ? b[2].view.buf : zero,
-                           (double (*)[6])b[3].view.buf, (double (*)[2])b[4].view.buf);
+    twip_dynamics_jacobian_prepared(&q, b[0].view.buf, b[1].view.buf, b[2].held ? b[2].view.buf : zero,
+                                    (double (*)[6])b[3].view.buf, (double (*)[2])b[4].view.buf);
     release(b, 5);
     Py_RETURN_NONE;
 }

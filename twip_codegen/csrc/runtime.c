@@ -146,13 +146,24 @@ void twip_rt_rk4_step(int n, const double *p, const double *x, const double *u, 
     }
 }
 
+int twip_rt_n_prepared(void) { return TWIP_N_PREPARED; }
+
+/* The robot's derived constants (twip_prepare_vector) as TWIP_N_PREPARED doubles. */
+void twip_rt_prepare(const double *p, double *q) {
+    twip_prepared prepared;
+    twip_prepare_vector(p, &prepared);
+    memcpy(q, prepared.c, sizeof prepared.c);
+}
+
+static void prepared_from(const double *q, twip_prepared *out) { memcpy(out->c, q, sizeof out->c); }
+
 /* One state, for the calls from Python (Plant.rhs, Plant.jacobian): everything in one block of
  * doubles, so that ctypes converts one argument.  Layout (twip_rt_block_layout, mirrored by
- * native.PlantBlock): parameters, x (6), u (2), d (3), x_dot (6), df/dx (6x6 row-major), df/du
- * (6x2). */
+ * native.PlantBlock): the robot's prepared constants (twip_rt_prepare), x (6), u (2), d (3),
+ * x_dot (6), df/dx (6x6 row-major), df/du (6x2). */
 enum {
     BLOCK_P = 0,
-    BLOCK_X = BLOCK_P + TWIP_N_PARAMETER,
+    BLOCK_X = BLOCK_P + TWIP_N_PREPARED,
     BLOCK_U = BLOCK_X + 6,
     BLOCK_D = BLOCK_U + 2,
     BLOCK_XDOT = BLOCK_D + 3,
@@ -169,16 +180,16 @@ int twip_rt_block_layout(long *out, int n) {
 }
 
 void twip_rt_block_dynamics(double *b) {
-    twip_params prm;
-    params_from(b + BLOCK_P, &prm);
-    twip_dynamics(&prm, b + BLOCK_X, b + BLOCK_U, b + BLOCK_D, b + BLOCK_XDOT);
+    twip_prepared q;
+    prepared_from(b + BLOCK_P, &q);
+    twip_dynamics_prepared(&q, b + BLOCK_X, b + BLOCK_U, b + BLOCK_D, b + BLOCK_XDOT);
 }
 
 void twip_rt_block_jacobian(double *b) {
-    twip_params prm;
-    params_from(b + BLOCK_P, &prm);
-    twip_dynamics_jacobian(&prm, b + BLOCK_X, b + BLOCK_U, b + BLOCK_D,
-                           (double (*)[6])(b + BLOCK_DFDX), (double (*)[2])(b + BLOCK_DFDU));
+    twip_prepared q;
+    prepared_from(b + BLOCK_P, &q);
+    twip_dynamics_jacobian_prepared(&q, b + BLOCK_X, b + BLOCK_U, b + BLOCK_D,
+                                    (double (*)[6])(b + BLOCK_DFDX), (double (*)[2])(b + BLOCK_DFDU));
 }
 
 /* One control call: io = x (6), then u (2) and sigma (2) written; returns the status. */
@@ -242,6 +253,8 @@ static void simulate_trajectory(const twip_rt_simulation *sim, int i) {
         double *xi = sim->x_out + (size_t)6 * (n_steps + 1) * i;
         double *ui = sim->u_out + (size_t)2 * (n_steps + 1) * i;
         double *si = sim->sigma_out + (size_t)2 * (n_steps + 1) * i;
+        twip_prepared q;                /* the robot's derived constants, once per trajectory */
+        twip_prepare_vector(p, &q);
         twip_reset(&state);
         memcpy(xi, sim->x0 + 6 * i, 6 * sizeof(double));
         sim->status_out[i] = TWIP_OK;
@@ -261,7 +274,7 @@ static void simulate_trajectory(const twip_rt_simulation *sim, int i) {
                 if (sim->linear_plant) {
                     twip_rk4_linear_step(Ai, Bi, Ei, x, applied, di + 3 * k, h, next);
                 } else {
-                    twip_rk4_step_vector(p, x, applied, di + 3 * k, h, next);
+                    twip_rk4_step_prepared(&q, x, applied, di + 3 * k, h, next);
                 }
                 memcpy(x, next, sizeof x);
             }
