@@ -1,13 +1,14 @@
 """`make bench`: the toolkit against what its users would otherwise write, on this machine.
 
 Writes bench/results.json and bench/results.md.  Figures are medians over repeats with min and
-max; ratios are between figures measured in this one run.  Nothing here is asserted.
+max; ratios are between figures measured in this one run.  Nothing here is asserted.  The first
+table is issue 14's: its goals, the figures before the work (the issue's text, measured at
+commit 243e2bb with this script) and this run's.
 """
 
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
 import platform
 import resource
@@ -21,9 +22,23 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = Path(__file__).resolve().parent
+sys.path.insert(0, str(ROOT))            # derive/ (development time) is not installed
 T_END, DT = 10.0, 1e-3
 N_STEPS = int(T_END / DT)
 X0 = np.array([0, 0.1, 0, 0, 0, 0])
+
+# Issue 14: (figure, goal, before).  "Before" is the issue's text (make bench at 243e2bb; make
+# derive 12.5 s on a quiet machine, 27.2 s in that bench run under load).
+ISSUE14 = {
+    "loop_ms": ("one 10 s closed loop at 1 kHz from Python (physics plant, SMC), ms", 1.3, 5.293),
+    "loop_vs_c": ("the same loop: Python / plain C loop of the same generated code", 1.2, 5.293 / 4.89),
+    "batch": ("batch, 10,000 trajectories x 10 s, all cores, RK4 steps/s", 2e7, 3.58e6),
+    "rhs_us": ("`Plant.rhs` one state from Python, us", 5.0, 81.22),
+    "derive_s": ("`make derive`, s", 6.0, 12.5),
+    "smc_f32": ("float SMC law on the Cortex-M4F, instructions per call (QEMU icount)", 300, 369),
+    "rk4_ops": ("RK4 step of the physics model, CasADi operations", None, 1782),
+    "rk4_ns": ("RK4 step, plain C, ns", None, 449),
+}
 
 
 def stats(samples) -> dict:
@@ -64,9 +79,9 @@ print(json.dumps({"sympy_derivation": t1 - t0, "casadi_translation": t2 - t1, "c
 def bench_derive(repeats: int) -> dict:
     parts, total = [], []
     for _ in range(repeats):
-        out = subprocess.run([sys.executable, "-c", DERIVE_PARTS], cwd=ROOT, capture_output=True, text=True,
-                             check=True)
-        parts.append(json.loads(out.stdout.strip().splitlines()[-1]))
+        out = subprocess.run([sys.executable, "-c", DERIVE_PARTS], cwd=ROOT, capture_output=True, text=True)
+        if out.returncode == 0:          # the split follows derive/'s internals: optional
+            parts.append(json.loads(out.stdout.strip().splitlines()[-1]))
         with tempfile.TemporaryDirectory() as tmp:
             code = ("import sys; from pathlib import Path; from derive.__main__ import generate; "
                     "generate(Path(sys.argv[1]), log=lambda *a: None)")
@@ -81,7 +96,7 @@ def bench_derive(repeats: int) -> dict:
             native._build(Path(tmp) / "lib.so")
             compile_times.append(time.perf_counter() - t0)
     return {"make_derive_end_to_end_s": stats(total),
-            **{f"{k}_s": stats([p[k] for p in parts]) for k in parts[0]},
+            **({f"{k}_s": stats([p[k] for p in parts]) for k in parts[0]} if parts else {}),
             "c_compile_runtime_library_s": stats(compile_times)}
 
 
@@ -99,7 +114,8 @@ def bench_single(quick: bool) -> dict:
     twip, plant, ctrl = setup()
     law = ctrl.law()
     out = {}
-    out["toolkit_simulate_s"] = repeat(lambda: twip.simulate(plant, ctrl, X0, T_END, DT), 20)
+    out["toolkit_simulate_s"] = repeat(lambda: twip.simulate(plant, ctrl, X0, T_END, DT), 30)
+    out["toolkit_overhead_one_period_s"] = repeat(lambda: twip.simulate(plant, ctrl, X0, DT, DT), 200)
 
     def numpy_law(x):
         s = law.C @ x
@@ -132,6 +148,7 @@ def bench_single(quick: bool) -> dict:
 
     from derive.codegen import build_functions
     fs = {f.function.name(): f.function for f in build_functions("bench_")}
+    out["casadi_operations"] = {name[len("bench_"):]: f.n_instructions() for name, f in fs.items()}
     smc_law, rk4 = fs["bench_smc_law"], fs["bench_rk4_step"]
     args = [law.C.reshape(-1), law.K.reshape(-1), law.M.reshape(-1), law.reaching_gain, law.boundary_layer]
 
@@ -149,93 +166,333 @@ def bench_single(quick: bool) -> dict:
     accum = step.mapaccum("accum", N_STEPS)
     out["casadi_mapaccum_s"] = repeat(lambda: accum(ca.DM(X0)), 3 if quick else 10)
 
-    # (d) the generated C in a plain C loop.
+    # (d) the generated C in a plain C loop, with the runtime library's flags (-O2).
     with tempfile.TemporaryDirectory() as tmp:
         exe = Path(tmp) / "loop"
         c_dir = ROOT / "generated" / "c"
-        subprocess.run(["cc", "-O2", "-std=c99", "-I", str(c_dir), str(OUT / "loop.c"), str(c_dir / "twip.c"),
+        subprocess.run(["cc", "-O2", "-std=c99", "-g", "-I", str(c_dir), str(OUT / "loop.c"), str(c_dir / "twip.c"),
                         str(c_dir / "twip_cas.c"), "-lm", "-o", str(exe)], check=True)
         loop = json.loads(subprocess.run([str(exe), str(N_STEPS), "30"], capture_output=True, text=True,
                                          check=True).stdout)
+        out["profile"] = profile(exe)
+    # the same generated code as the toolkit's loop: the prepared closed-loop step
     out["plain_c_loop_s"] = {k: v * N_STEPS * 1e-9 for k, v in
-                             zip(("median", "min", "max"), loop["closed_loop_step_ns"])}
-    out["plain_c_ns_per_call"] = {k: dict(zip(("median", "min", "max"), v)) for k, v in loop.items() if k != "sink"}
+                             zip(("median", "min", "max"), loop["closed_loop_step_prepared_ns"])}
+    out["plain_c_loop_full_parameters_s"] = {k: v * N_STEPS * 1e-9 for k, v in
+                                             zip(("median", "min", "max"), loop["closed_loop_step_ns"])}
+    out["plain_c_ns_per_call"] = {k: dict(zip(("median", "min", "max"), v)) for k, v in loop.items()
+                                  if k != "sink"}
     return out
 
 
-def _batch_chunk(args):
-    n, seed = args
+def profile(exe: Path) -> dict:
+    """callgrind's instruction counts per prepared closed-loop step, by function (what limits the
+    loop: the generated arithmetic, the maths library, the control law)."""
+    import shutil
+    if not (shutil.which("valgrind") and shutil.which("callgrind_annotate")):
+        return {"skipped": "valgrind missing"}
+    n = 10000
+    with tempfile.TemporaryDirectory() as tmp:
+        cg = Path(tmp) / "cg.out"
+        subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={cg}", str(exe), str(n), "0"],
+                       capture_output=True, check=True)
+        text = subprocess.run(["callgrind_annotate", "--inclusive=no", str(cg)], capture_output=True, text=True,
+                              check=True).stdout
+    per_function, total, section = {}, None, 0
+    for line in text.splitlines():           # the summary: totals, then one line per file:function
+        if line.startswith("Ir") and "file:function" in line:
+            section = 1
+            continue
+        parts = line.split()
+        if not parts or not parts[0].replace(",", "").isdigit():
+            if section == 2:
+                break                        # the end of the function list
+            continue
+        count = int(parts[0].replace(",", ""))
+        if "PROGRAM" in line and "TOTALS" in line:
+            total = count
+        elif section:
+            section = 2
+            where = next(p for p in parts[1:] if ":" in p and not p.startswith("("))
+            name = where.rsplit(":", 1)[-1]
+            per_function[name] = per_function.get(name, 0) + count
+    top = dict(sorted(per_function.items(), key=lambda kv: -kv[1])[:6])
+    return {"steps": n, "instructions_per_step": (total or 0) / n,
+            "by_function_per_step": {k: v / n for k, v in top.items()}}
+
+
+def bench_batch(n_traj: int, chunk: int) -> dict:
+    """In process, every core: simulate() runs each chunk on default_threads() C threads."""
+    from twip_codegen.simulate import default_threads
     twip, plant, ctrl = setup()
-    rng = np.random.default_rng(seed)
-    x0 = np.tile(X0, (n, 1)) + rng.normal(0, 0.01, (n, 6))
+    rng = np.random.default_rng(0)
+    x0 = np.tile(X0, (n_traj, 1)) + rng.normal(0, 0.01, (n_traj, 6))
+    threads = default_threads()
+    times, fell = [], 0
     t0 = time.perf_counter()
-    res = twip.simulate(plant, ctrl, x0, T_END, DT)
-    return time.perf_counter() - t0, int(res.fell.sum())
-
-
-def bench_batch(n_traj: int, chunk: int, workers: int) -> dict:
-    jobs = [(chunk, i) for i in range(n_traj // chunk)]
-    ctx = multiprocessing.get_context("fork")
-    t0 = time.perf_counter()
-    with ctx.Pool(workers) as pool:
-        parts = pool.map(_batch_chunk, jobs)
+    for start in range(0, n_traj, chunk):
+        t1 = time.perf_counter()
+        res = twip.simulate(plant, ctrl, x0[start:start + chunk], T_END, DT, threads=threads)
+        times.append(time.perf_counter() - t1)
+        fell += int(res.fell.sum())
+        del res
     wall = time.perf_counter() - t0
+    # one thread on a tenth of the batch: the scaling with threads
+    t1 = time.perf_counter()
+    twip.simulate(plant, ctrl, x0[:n_traj // 10], T_END, DT, threads=1)
+    one = time.perf_counter() - t1
     steps = n_traj * N_STEPS
-    peak_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return {"trajectories": n_traj, "steps_per_trajectory": N_STEPS, "workers": workers, "chunk": chunk,
+    return {"trajectories": n_traj, "steps_per_trajectory": N_STEPS, "threads": threads, "chunk": chunk,
             "wall_s": wall, "rk4_steps_per_s": steps / wall,
-            "compute_s_per_chunk": stats([p[0] for p in parts]), "fell": sum(p[1] for p in parts),
-            "peak_memory_per_worker_MB": peak_kb / 1024}
+            "rk4_steps_per_s_by_chunk": stats([chunk * N_STEPS / t for t in times]),
+            "one_thread_rk4_steps_per_s": (n_traj // 10) * N_STEPS / one, "fell": fell,
+            "peak_memory_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
+def bench_dask(samples: int) -> dict:
+    """The robustness study in process (C threads) and on a local Dask cluster of 2 processes
+    (one C thread each: Dask sets OMP_NUM_THREADS=1 in its workers), same study."""
+    from twip_codegen.robot import load_robot
+    from twip_codegen.robustness import Study, run_study
+    robot = load_robot("nxtway-gs")
+    study = Study(samples=samples, spread=0.2, seed=7, t_end=5.0)
+    out = {"samples": samples, "t_end_s": study.t_end}
+    for name, workers in (("in_process_s", None), ("dask_2_workers_s", 2)):
+        t0 = time.perf_counter()
+        run_study(robot, study, workers=workers)
+        out[name] = time.perf_counter() - t0
+    return out
+
+
+def bench_firmware() -> dict:
+    """Instructions per call of the float SMC law and of the RK4 step on the Cortex-M4F (QEMU
+    -icount shift=0), as `twip export --report` measures them."""
+    import shutil
+    if not (shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm")):
+        return {"skipped": "arm-none-eabi-gcc or qemu-system-arm missing (make tools)"}
+    from twip_codegen.export import budget, export
+    twip, plant, ctrl = setup()
+    out = {}
+    for precision in ("float", "double"):
+        with tempfile.TemporaryDirectory() as tmp:
+            export(plant.robot, ctrl, Path(tmp) / "fw", precision=precision, rate=1000.0)
+            b = budget(Path(tmp) / "fw")
+        out[precision] = {"smc_instructions_per_call": b["controller"]["instructions_per_call"],
+                          "rk4_instructions_per_call": b["plant_step"]["instructions_per_call"],
+                          "smc_text_bytes": b["controller"]["text"], "rk4_text_bytes": b["plant_step"]["text"]}
+    return out
 
 
 def bench_overhead() -> dict:
     import timeit
-    twip, plant, _ = setup()
-    from twip_codegen.native import as_double_ptr, library
-    lib = library()
+
+    from twip_codegen import native
+    twip, plant, ctrl = setup()
+    lib = native.library()
     x, u, d, xd, p = (np.zeros(6), np.zeros(2), np.zeros(3), np.zeros(6), plant.parameter_vector)
-    ptrs = [as_double_ptr(a) for a in (p, x, u, d, xd)]
-    raw = min(timeit.repeat(lambda: lib.twip_rt_dynamics(1, *ptrs), number=20000, repeat=5)) / 20000
-    api = min(timeit.repeat(lambda: plant.rhs(x, u), number=20000, repeat=5)) / 20000
-    return {"ctypes_call_us": raw * 1e6, "plant_rhs_python_us": api * 1e6}
+    x[1] = 0.1
+    ptrs = [native.as_double_ptr(a) for a in (p, x, u, d, xd)]
+
+    def per_call(fn, number=20000):
+        return stats([t / number * 1e6 for t in timeit.repeat(fn, number=number, repeat=7)])
+    out = {"ctypes_call_us": per_call(lambda: lib.twip_rt_dynamics(1, *ptrs)),
+           "plant_rhs_python_us": per_call(lambda: plant.rhs(x, u)),
+           "plant_jacobian_python_us": per_call(lambda: plant.jacobian(x, u)),
+           "extension": native.fast_extension() is not None}
+    law = native.CompiledLaw(ctrl.law())
+    out["compiled_law_step_us"] = per_call(lambda: law.step(x))
+    out["control_step_us"] = per_call(lambda: native.control_step(ctrl.law(), x), 2000)
+    real = native.fast_extension
+    native.fast_extension = lambda: None              # the ctypes fallback (no Python.h)
+    try:
+        slow = twip.Plant("nxtway-gs", "physics")
+        out["plant_rhs_ctypes_fallback_us"] = per_call(lambda: slow.rhs(x, u))
+    finally:
+        native.fast_extension = real
+    import scipy.integrate
+    t0 = time.perf_counter()
+    sol = scipy.integrate.solve_ivp(plant.ode(), (0, 0.2), [0, 0, 0.01, 0, 0, 0], rtol=1e-8, atol=1e-10)
+    out["solve_ivp_plant_ode"] = {"wall_s": time.perf_counter() - t0, "rhs_calls": int(sol.nfev)}
+    return out
+
+
+def _fmt(v) -> str:
+    return "-" if v is None else f"{v:.3g}"
+
+
+def _span(st: dict, scale: float = 1.0) -> str:
+    return f"{st['median'] * scale:.3g} [{st['min'] * scale:.3g}, {st['max'] * scale:.3g}]"
+
+
+def issue14(r: dict) -> dict:
+    """Issue 14's figures of this run: {key: (now as 'median [min, max]' text, median)}."""
+    s, o, b, d, fw = r["single_trajectory"], r["overhead"], r["batch"], r["derive"], r["firmware"]
+    loop, c_loop = s["toolkit_simulate_s"], s["plain_c_loop_s"]
+    rk4 = s["plain_c_ns_per_call"]["rk4_step_prepared_ns"]
+    out = {"loop_ms": (_span(loop, 1e3), loop["median"] * 1e3),
+           "loop_vs_c": (f"{loop['median'] / c_loop['median']:.3g} ({_span(c_loop, 1e3)} ms in C)",
+                         loop["median"] / c_loop["median"]),
+           "batch": (f"{_span(b['rk4_steps_per_s_by_chunk'])} by chunk; {b['rk4_steps_per_s']:.3g} overall "
+                     f"({b['threads']} threads)", b["rk4_steps_per_s"]),
+           "rhs_us": (_span(o["plant_rhs_python_us"]), o["plant_rhs_python_us"]["median"]),
+           "derive_s": (_span(d["make_derive_end_to_end_s"]), d["make_derive_end_to_end_s"]["median"]),
+           "rk4_ops": (f"{s['casadi_operations']['rk4_step_prepared']} prepared "
+                       f"({s['casadi_operations']['rk4_step']} full)", s["casadi_operations"]["rk4_step_prepared"]),
+           "rk4_ns": (_span(rk4) + " prepared", rk4["median"])}
+    if "float" in fw:
+        n = fw["float"]["smc_instructions_per_call"]
+        out["smc_f32"] = (f"{n:.0f}", n)
+    else:
+        out["smc_f32"] = (fw.get("skipped", "-"), None)
+    return out
+
+
+def met(key: str, goal, now) -> str:
+    if goal is None or now is None:
+        return ""
+    better_high = key == "batch"
+    ok = now >= goal if better_high else now <= goal
+    return "met" if ok else f"not met ({now / goal:.2g}x the goal)" if not better_high else \
+        f"not met ({goal / now:.2g}x short)"
 
 
 def table(r: dict) -> str:
     s = r["single_trajectory"]
+    now = issue14(r)
+    out = ["| issue 14 | goal | before | now: median [min, max] | |", "|---|---|---|---|---|"]
+    for key, (name, goal, before) in ISSUE14.items():
+        text, value = now[key]
+        out.append(f"| {name} | {_fmt(goal)} | {_fmt(before)} | {text} | {met(key, goal, value)} |")
     tk = s["toolkit_simulate_s"]["median"]
     rows = [("toolkit `simulate` (compiled loop)", s["toolkit_simulate_s"]),
             ("(a) SymPy lambdify + SciPy solve_ivp per period", s["sympy_lambdify_solve_ivp_s"]),
             ("(b) python-control nlsys + input_output_response", s["python_control_nlsys_s"]),
             ("(c) CasADi Function per step from Python", s["casadi_function_per_step_s"]),
             ("(c) CasADi mapaccum", s["casadi_mapaccum_s"]),
-            ("(d) generated C in a plain C loop", s["plain_c_loop_s"])]
-    out = ["| one closed loop, 10 s at 1 kHz (physics plant, SMC) | median (s) | min | max | vs toolkit |",
-           "|---|---|---|---|---|"]
+            ("(d) generated C in a plain C loop (prepared)", s["plain_c_loop_s"]),
+            ("(d) the same with the full-parameter functions", s["plain_c_loop_full_parameters_s"])]
+    out += ["", "| one closed loop, 10 s at 1 kHz (physics plant, SMC) | median (s) | min | max | vs toolkit |",
+            "|---|---|---|---|---|"]
     for name, st in rows:
         out.append(f"| {name} | {st['median']:.4g} | {st['min']:.4g} | {st['max']:.4g} | "
                    f"{st['median'] / tk:.3g}x |")
-    b = r["batch"]
-    d = r["derive"]
-    out += ["", "| other | figure |", "|---|---|",
-            f"| batch: {b['trajectories']} trajectories x {b['steps_per_trajectory']} steps, {b['workers']} processes "
-            f"| {b['wall_s']:.1f} s, {b['rk4_steps_per_s']:.3g} RK4 steps/s |",
-            f"| batch peak memory per worker | {b['peak_memory_per_worker_MB']:.0f} MB |",
-            f"| ctypes call of one compiled function | {r['overhead']['ctypes_call_us']:.2f} us |",
-            f"| `Plant.rhs` from Python (validation + call) | {r['overhead']['plant_rhs_python_us']:.2f} us |",
-            "| plain C: closed-loop step / RK4 step / dynamics / SMC call | "
-            + " / ".join(f"{s['plain_c_ns_per_call'][k]['median']:.0f} ns"
-                         for k in ("closed_loop_step_ns", "rk4_step_ns", "dynamics_ns", "smc_control_ns")) + " |",
-            f"| `make derive` end to end | {d['make_derive_end_to_end_s']['median']:.1f} s "
-            f"(SymPy {d['sympy_derivation_s']['median']:.1f} s, CasADi translation "
-            f"{d['casadi_translation_s']['median']:.1f} s, C generation {d['c_generation_s']['median']:.2f} s) |",
+    b, d, o = r["batch"], r["derive"], r["overhead"]
+    c = s["plain_c_ns_per_call"]
+    out += ["", "| other | median [min, max] |", "|---|---|",
+            f"| `simulate` of one control period (the Python side of a call) | "
+            f"{_span(s['toolkit_overhead_one_period_s'], 1e6)} us |",
+            f"| batch: {b['trajectories']} x {b['steps_per_trajectory']} steps in process, {b['threads']} threads | "
+            f"{b['wall_s']:.1f} s; one thread: {b['one_thread_rk4_steps_per_s']:.3g} RK4 steps/s "
+            f"({b['rk4_steps_per_s'] / b['one_thread_rk4_steps_per_s']:.2f}x with {b['threads']}) |",
+            f"| batch peak memory (process) | {b['peak_memory_MB']:.0f} MB |",
+            f"| ctypes call of one compiled function (5 pointers) | {_span(o['ctypes_call_us'])} us |",
+            f"| `Plant.rhs` / `Plant.jacobian` from Python (extension: {o['extension']}) | "
+            f"{_span(o['plant_rhs_python_us'])} / {_span(o['plant_jacobian_python_us'])} us |",
+            "| `Plant.rhs` through the ctypes fallback (no Python.h) | "
+            f"{_span(o['plant_rhs_ctypes_fallback_us'])} us |",
+            f"| `CompiledLaw.step` (one SMC call) / `control_step` | {_span(o['compiled_law_step_us'])} / "
+            f"{_span(o['control_step_us'])} us |",
+            "| `solve_ivp(plant.ode(), (0, 0.2))`, RK45 rtol 1e-8 | "
+            f"{o['solve_ivp_plant_ode']['wall_s'] * 1e3:.1f} ms, "
+            f"{o['solve_ivp_plant_ode']['rhs_calls']} rhs calls |",
+            "| plain C, prepared: closed-loop step / RK4 step / dynamics; SMC call | "
+            + " / ".join(f"{c[k]['median']:.0f} ns" for k in
+                         ("closed_loop_step_prepared_ns", "rk4_step_prepared_ns", "dynamics_prepared_ns"))
+            + f"; {c['smc_control_ns']['median']:.0f} ns |",
+            "| plain C, full parameters: closed-loop step / RK4 step / dynamics | "
+            + " / ".join(f"{c[k]['median']:.0f} ns" for k in ("closed_loop_step_ns", "rk4_step_ns", "dynamics_ns"))
+            + " |",
+            "| CasADi operations: dynamics / prepared / RK4 step / prepared / Jacobian / prepared | "
+            + " / ".join(str(s["casadi_operations"][k]) for k in
+                         ("dynamics", "dynamics_prepared", "rk4_step", "rk4_step_prepared", "dynamics_jacobian",
+                          "dynamics_jacobian_prepared")) + " |",
+            f"| `make derive` end to end | {_span(d['make_derive_end_to_end_s'])} s"
+            + (f" (SymPy {d['sympy_derivation_s']['median']:.1f} s, CasADi translation "
+               f"{d['casadi_translation_s']['median']:.1f} s, C generation {d['c_generation_s']['median']:.2f} s)"
+               if "sympy_derivation_s" in d else "") + " |",
             f"| C compile of the runtime library | {d['c_compile_runtime_library_s']['median']:.1f} s |"]
+    if "dask" in r:
+        k = r["dask"]
+        out.append(f"| robustness study, {k['samples']} samples x {k['t_end_s']:g} s: in process (C threads) / "
+                   f"Dask, 2 worker processes | {k['in_process_s']:.1f} s / {k['dask_2_workers_s']:.1f} s |")
+    fw = r["firmware"]
+    if "float" in fw:
+        f32, f64 = fw["float"], fw["double"]
+        out.append("| Cortex-M4F (QEMU icount), float / double: SMC call, RK4 step (instructions) | "
+                   f"{f32['smc_instructions_per_call']:.0f}, {f32['rk4_instructions_per_call']:.0f} / "
+                   f"{f64['smc_instructions_per_call']:.0f}, {f64['rk4_instructions_per_call']:.0f} |")
     return "\n".join(out)
+
+
+README = ROOT / "README.md"
+BEGIN, END = "<!-- bench:begin (bench/run.py writes this section) -->", "<!-- bench:end -->"
+
+
+def prose(r: dict) -> str:
+    """What the figures say, computed from this run."""
+    s, o, b = r["single_trajectory"], r["overhead"], r["batch"]
+    c = s["plain_c_ns_per_call"]
+    loop_ns = s["toolkit_simulate_s"]["median"] / N_STEPS * 1e9
+    c_ns = c["closed_loop_step_prepared_ns"]["median"]
+    py_us = s["toolkit_overhead_one_period_s"]["median"] * 1e6
+    lines = [f"One 10 s loop from Python costs {loop_ns:.0f} ns per control period against {c_ns:.0f} ns in the "
+             f"plain C loop of the same generated code; the Python side of a `simulate` call is {py_us:.0f} us "
+             f"({py_us * 1e3 / (loop_ns * N_STEPS) * 100:.1f} % of the loop). The 1.3 ms goal needs "
+             f"{1.3e-3 / N_STEPS * 1e9:.0f} ns per period, {c_ns / (1.3e-3 / N_STEPS * 1e9):.1f}x less than the C "
+             "loop itself takes: what limits it is the generated arithmetic, not the calls."]
+    prof = s.get("profile", {})
+    if "by_function_per_step" in prof:
+        f = prof["by_function_per_step"]
+        total = prof["instructions_per_step"]
+        parts = ", ".join(f"`{k}` {v:.0f} ({v / total * 100:.0f} %)" for k, v in list(f.items())[:5])
+        lines.append(f"callgrind (`valgrind --tool=callgrind bench/loop` of {prof['steps']} prepared closed-loop "
+                     f"steps): {total:.0f} instructions per step; {parts}. The RK4 step is "
+                     f"{s['casadi_operations']['rk4_step_prepared']} CasADi operations (prepared; "
+                     f"{s['casadi_operations']['rk4_step']} with the parameters as inputs, 1782 before the "
+                     "structured solve), plus four `sincos` from the C library.")
+    scaling = b["rk4_steps_per_s"] / b["one_thread_rk4_steps_per_s"]
+    lines.append(f"The batch runs in process on {b['threads']} C threads with the GIL released: "
+                 f"{b['rk4_steps_per_s']:.3g} RK4 steps/s, {scaling:.2f}x "
+                 f"one thread ({b['one_thread_rk4_steps_per_s']:.3g}); the 2e7 goal needs "
+                 f"{b['threads'] / 2e7 * 1e9:.0f} ns per closed-loop step per core, the loop takes about "
+                 f"{b['threads'] / b['rk4_steps_per_s'] * 1e9:.0f} ns (it also writes x, u and sigma of every "
+                 "period: 80 bytes per step).")
+    lines.append(f"`Plant.rhs` of one state costs {o['plant_rhs_python_us']['median']:.2f} us through the "
+                 f"extension `csrc/fastcall.c` (arrays by the buffer protocol, no copies), "
+                 f"{o['plant_rhs_ctypes_fallback_us']['median']:.2f} us through the ctypes fallback used "
+                 f"without Python.h, against {o['ctypes_call_us']['median']:.2f} us for one bare ctypes call "
+                 "with five pointer arguments.")
+    if "dask" in r:
+        k = r["dask"]
+        lines.append(f"A robustness study of {k['samples']} samples ({k['t_end_s']:g} s each, every controller "
+                     f"row) takes {k['in_process_s']:.1f} s in process and {k['dask_2_workers_s']:.1f} s on a "
+                     "local Dask cluster of 2 worker processes (cluster start included; Dask's workers get "
+                     "OMP_NUM_THREADS=1, so each runs one C thread): Dask is for many machines.")
+    return "\n\n".join(lines)
+
+
+def readme_section(r: dict, md: str) -> str:
+    return (f"{BEGIN}\n{md.split(chr(10), 2)[2].strip()}\n\n{prose(r)}\n{END}")
+
+
+def update_readme(r: dict, md: str) -> bool:
+    """Replace the README's benchmark section (between the markers) with this run's."""
+    text = README.read_text()
+    if BEGIN not in text or END not in text:
+        return False
+    head, rest = text.split(BEGIN, 1)
+    tail = rest.split(END, 1)[1]
+    README.write_text(head + readme_section(r, md) + tail)
+    return True
 
 
 def main() -> int:
     quick = "--quick" in sys.argv
-    results = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                           "processor": platform.processor() or platform.machine()}}
+    t_start = time.perf_counter()
+    results = {"machine": {"cpus": os.cpu_count(), "affinity": len(os.sched_getaffinity(0)),
+                           "python": platform.python_version(),
+                           "processor": platform.processor() or platform.machine(),
+                           "load_average_at_start": os.getloadavg()}}
     print("derive ...", flush=True)
     results["derive"] = bench_derive(1 if quick else 3)
     print("single trajectory ...", flush=True)
@@ -243,12 +500,25 @@ def main() -> int:
     print("per-call overhead ...", flush=True)
     results["overhead"] = bench_overhead()
     print("batch ...", flush=True)
-    n = 1000 if quick else 10000
-    results["batch"] = bench_batch(n, 100, 2)
+    results["batch"] = bench_batch(1000 if quick else 10000, 500)
+    print("robustness in process and on Dask ...", flush=True)
+    try:
+        results["dask"] = bench_dask(50 if quick else 200)
+    except Exception as err:             # Dask is an extra: report, do not fail the bench
+        results["dask_error"] = f"{type(err).__name__}: {err}"
+    print("firmware ...", flush=True)
+    results["firmware"] = bench_firmware()
+    results["machine"]["load_average_at_end"] = os.getloadavg()
+    results["bench_wall_s"] = time.perf_counter() - t_start
     (OUT / "results.json").write_text(json.dumps(results, indent=2) + "\n")
-    md = "# Benchmarks (`make bench`)\n\n" + table(results) + "\n"
+    md = ("# Benchmarks (`make bench`)\n\n" + table(results) + "\n\n"
+          f"{results['machine']['affinity']} cores; load average {results['machine']['load_average_at_start'][0]:.1f} "
+          f"at the start, {results['machine']['load_average_at_end'][0]:.1f} at the end; "
+          f"the bench took {results['bench_wall_s']:.0f} s.\n")
     (OUT / "results.md").write_text(md)
     print(md)
+    if not quick and update_readme(results, md):
+        print(f"updated the benchmark section of {README}")
     return 0
 
 

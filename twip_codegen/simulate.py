@@ -203,7 +203,8 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
             raise InputError(f"the {law.kind} controller integrates with dt = {law.dt:g} s but the "
                              f"simulation's control period is dt = {dt:g} s; design it with the same dt")
     c_stride = int(len(laws) > 1)
-    ctrl_array = (type(laws[0].to_struct()) * len(laws))(*[law.to_struct() for law in laws])
+    structs = [law.to_struct() for law in laws]
+    ctrl_array = (type(structs[0]) * len(structs))(*structs)
 
     dist, d_stride = _disturbance(disturbance, t, n_traj)
     offset, o_stride = _input_offset(input_offset, t, n_traj)
