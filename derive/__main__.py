@@ -20,7 +20,7 @@ import casadi
 import jinja2
 import sympy
 
-from .codegen import build_functions, generate_c
+from .codegen import build_functions, generate_c, lane_kernel
 from .errata import errata_rows
 from .laws import LAWS
 from .render import errata_markdown, model_markdown
@@ -73,6 +73,28 @@ def _n_prepared(functions) -> int:
     return prepare.numel_out(0)
 
 
+def _lanes_c(functions) -> str:
+    """twip_lanes.c: the body of rk4_step_prepared as a loop over lanes (declared in twip.h)."""
+    (rk4,) = [f.function for f in functions if f.function.name().endswith("_rk4_step_prepared")]
+    return ("/* Compile with -O3 -fopenmp-simd -fno-math-errno (GCC) so that the lane loop is vectorised,\n"
+            " * sin and cos included (glibc's libmvec, linked through -lm); without those flags it is a\n"
+            " * plain loop.  libmvec's sin and cos differ from libm's by a few units in the last place, so\n"
+            " * the vectorised lanes agree with twip_rk4_step_prepared to rounding, not bit for bit;\n"
+            " * -DTWIP_NO_LIBMVEC keeps the scalar maths calls (then the loop is not vectorised). */\n"
+            "#include <math.h>\n#include \"twip.h\"\n\n"
+            "#if defined(__GNUC__)\n#pragma GCC diagnostic ignored \"-Wunknown-pragmas\"\n#endif\n"
+            "/* glibc's vector sin and cos (libmvec), declared under names that GCC does not merge into\n"
+            " * one sincos call (which has no vector form): glibc declares them only under -ffast-math. */\n"
+            "#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__GLIBC__) \\\n"
+            "    && !defined(TWIP_NO_LIBMVEC)\n"
+            "__attribute__((__simd__(\"notinbranch\"))) double twip_lanes_sin(double) __asm__(\"sin\");\n"
+            "__attribute__((__simd__(\"notinbranch\"))) double twip_lanes_cos(double) __asm__(\"cos\");\n"
+            "#else\n#define twip_lanes_sin sin\n#define twip_lanes_cos cos\n"
+            "#endif\n\n"
+            + lane_kernel(rk4, "twip_rk4_step_lanes", ["x", "u", "d", "q", "dt"], "x_next",
+                          ["q", "x", "u", "d", "dt"]))
+
+
 def generate(out: Path, log=print) -> None:
     """Write the whole generated tree into ``out`` (which should be empty)."""
     digest = input_hash()
@@ -98,6 +120,9 @@ def generate(out: Path, log=print) -> None:
                 _c_header(f"{prefix}{suffix}: readable {real} API of the TWIP model.",
                           f"derive/templates/{template}", digest) + text)
         log(f"  C, {real}: {time.perf_counter() - t0:.1f} s")
+    (c_dir / "twip_lanes.c").write_text(_c_header(
+        "twip_lanes.c: twip_rk4_step_lanes, the prepared RK4 step over lanes (structure of arrays), double.",
+        "derive/codegen.py (lane_kernel around twip_cas_rk4_step_prepared)", digest) + _lanes_c(functions["double"]))
     rows = errata_rows()
     (out / "ERRATA.md").write_text(errata_markdown(_md_header("derive/errata.py", digest), rows))
     (out / "errata.json").write_text(json.dumps([r.as_dict() for r in rows], indent=2) + "\n")

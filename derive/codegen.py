@@ -24,7 +24,8 @@ from .laws import LAWS
 from .linearize import linear_model
 from .symbols import PARAMETERS, omega
 
-__all__ = ["to_casadi", "build_functions", "generate_c", "CFunction", "solved_dynamics", "prepared_split"]
+__all__ = ["to_casadi", "build_functions", "generate_c", "CFunction", "solved_dynamics", "prepared_split",
+           "lane_kernel"]
 
 
 def to_casadi(expr: sp.Expr, mapping: dict, cache: dict | None = None) -> ca.SX:
@@ -390,3 +391,64 @@ def generate_c(functions: list[CFunction], directory: Path, basename: str, real:
         path.write_text(header + code)
         written.append(path)
     return written
+
+
+def lane_kernel(function: ca.Function, name: str, inputs: list[str], output: str,
+                signature: list[str]) -> str:
+    """A structure-of-arrays loop over ``n`` lanes around one scalar CasADi function.
+
+    CasADi's C body of an SX function is a straight line of scalar assignments that reads
+    ``arg[i][j]`` and writes ``res[0][j]``.  Here it becomes the body of a ``#pragma omp simd``
+    loop over lanes ``k``: input ``i``'s entry ``j`` is read from ``inputs[i][j * ld + k]`` (an
+    input of size 1 named ``dt`` is a scalar shared by all lanes), and output entry ``j`` is
+    written to ``output[j * ld + k]``.  Every lane computes exactly the scalar function's
+    operations in the same order; ``sin`` and ``cos`` become ``twip_lanes_sin``/``twip_lanes_cos``,
+    which the file including this maps to the maths library.
+
+    Parameters
+    ----------
+    function : casadi.Function
+        One output; every input an array of the lanes except a scalar ``dt``.
+    name : str
+        The C function's name.
+    inputs, output : list of str, str
+        C names of the inputs (in the function's order) and of the output.
+    signature : list of str
+        The inputs in the order of the C parameters (after ``n, ld``).
+
+    Returns
+    -------
+    str
+        The C definition (needs ``<math.h>``).
+    """
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        gen = ca.CodeGenerator("lanes.c", {"casadi_real": "double", "casadi_int": "int", "with_mem": False})
+        gen.add(function)
+        gen.generate(tmp + "/")
+        code = (Path(tmp) / "lanes.c").read_text()
+    body = re.search(r"^static int casadi_f0\(.*?\{\n(.*?)^  return 0;\n\}", code, re.S | re.M).group(1)
+    declarations = "".join(re.findall(r"^  casadi_real [^;]*;\n", body, re.M))
+    body = body.replace(declarations, "")
+
+    def read(m):
+        i, j = int(m.group(1)), int(m.group(2))
+        if function.numel_in(i) == 1 and inputs[i] == "dt":
+            return inputs[i]
+        return f"{inputs[i]}[{j} * ld + k]"
+
+    body = re.sub(r"arg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0", read, body)
+    body = re.sub(r"if \(res\[0\]!=0\) res\[0\]\[(\d+)\]=", lambda m: f"{output}[{m.group(1)} * ld + k]=", body)
+    body = re.sub(r"casadi_sq\((a\d+)\)", r"(\1*\1)", body)
+    # sin and cos through names the file maps to the vector maths library (see twip_lanes.c).
+    body = re.sub(r"(?<![\w.])(sin|cos)\(", r"twip_lanes_\1(", body)
+    if re.search(r"\b(arg|res|casadi_\w+)\b", body.replace("casadi_real", "")):
+        raise RuntimeError(f"{name}: the CasADi body uses something the lane loop does not provide")
+    body = body.replace("casadi_real", "double")
+    declarations = declarations.replace("casadi_real", "double")
+    params = ", ".join(f"double {n}" if n == "dt" else f"const double *{n}" for n in signature)
+    lines = [f"void {name}(int n, int ld, {params}, double *{output}) {{", "    int k;",
+             "#pragma omp simd", "    for (k = 0; k < n; ++k) {"]
+    lines += ["    " + line for line in (declarations + body).splitlines()]
+    lines += ["    }", "}"]
+    return "\n".join(lines) + "\n"

@@ -6,8 +6,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import sympy as sp
 
@@ -24,36 +23,56 @@ DIST = (fb.F_L, fb.F_R, fb.F_p)
 _ACCELERATIONS = sp.symbols("Xddot_r thetaddot_p deltaddot", real=True)
 
 
-@dataclass(frozen=True)
 class StateSpace:
     """The nonlinear model of eq. (12) for one set of assumptions.
+
+    ``mass_matrix`` and ``forcing`` are computed when the model is made; everything else is
+    derived from them on first use (and kept), since code generation needs only those two.
 
     Attributes
     ----------
     model : str
         Name of the assumptions (see :mod:`derive.assumptions`).
-    rhs : sympy.Matrix, shape (6, 1)
-        ``x_dot`` as a function of x, u, d and the robot parameters.
-    drift, input_matrix, disturbance_matrix : sympy.Matrix
-        ``f(x)`` (6x1), ``g(x)`` (6x2) and ``h(x)`` (6x3), with ``rhs = f + g u + h d``.
-    reactions : dict
-        Each reaction force of :data:`derive.freebody.REACTIONS` in terms of the state, the
-        input and the accelerations ``Xddot_r, thetaddot_p, deltaddot``.
     mass_matrix : sympy.Matrix, shape (3, 3)
         ``M(theta_p)`` of ``M qddot = b``, ``qddot = [Xr_ddot, theta_p_ddot, delta_ddot]``;
         rows: eq. (8), eq. (10) about the axle, eq. (11).
     forcing : sympy.Matrix, shape (3, 1)
         ``b(x, u, d)``.
+    reactions : dict
+        Each reaction force of :data:`derive.freebody.REACTIONS` in terms of the state, the
+        input and the accelerations ``Xddot_r, thetaddot_p, deltaddot``.
+    rhs : sympy.Matrix, shape (6, 1)
+        ``x_dot`` as a function of x, u, d and the robot parameters (LU solve of ``M qddot = b``,
+        each acceleration cancelled to one fraction; lazy, a few seconds).
+    drift, input_matrix, disturbance_matrix : sympy.Matrix
+        ``f(x)`` (6x1), ``g(x)`` (6x2) and ``h(x)`` (6x3), with ``rhs = f + g u + h d`` (lazy).
     """
 
-    model: str
-    rhs: sp.Matrix
-    drift: sp.Matrix
-    input_matrix: sp.Matrix
-    disturbance_matrix: sp.Matrix
-    reactions: dict
-    mass_matrix: sp.Matrix
-    forcing: sp.Matrix
+    def __init__(self, model: str, rhs=None, drift=None, input_matrix=None, disturbance_matrix=None,
+                 reactions=None, mass_matrix=None, forcing=None):
+        # The positional order of the former dataclass (derive/model3d.py passes every field).
+        self.model, self.reactions, self.mass_matrix, self.forcing = model, reactions, mass_matrix, forcing
+        given = dict(rhs=rhs, drift=drift, input_matrix=input_matrix, disturbance_matrix=disturbance_matrix)
+        # An instance attribute takes precedence over the cached_property of the same name.
+        self.__dict__.update({k: v for k, v in given.items() if v is not None})
+
+    @cached_property
+    def rhs(self) -> sp.Matrix:
+        # LU keeps the block structure: yaw does not take the pitch determinant along.
+        accelerations = [sp.cancel(a) for a in self.mass_matrix.LUsolve(self.forcing)]
+        return sp.Matrix([X[1], accelerations[0], X[3], accelerations[1], X[5], accelerations[2]])
+
+    @cached_property
+    def drift(self) -> sp.Matrix:
+        return self.rhs.subs({s: 0 for s in U + DIST})
+
+    @cached_property
+    def input_matrix(self) -> sp.Matrix:
+        return self.rhs.jacobian(sp.Matrix(U)).applyfunc(sp.cancel)
+
+    @cached_property
+    def disturbance_matrix(self) -> sp.Matrix:
+        return self.rhs.jacobian(sp.Matrix(DIST)).applyfunc(sp.cancel)
 
 
 def _to_symbols(expr):
@@ -98,14 +117,19 @@ def nonlinear_state_space(name: str = "physics") -> StateSpace:
     pitch_about_axle = ch10 + fb.l * sp.cos(X[2]) * ch8
     remaining = [sp.expand(eq.subs(reactions)) for eq in (ch8, pitch_about_axle, ch11)]
     mass, forcing = sp.linear_eq_to_matrix(remaining, list(_ACCELERATIONS))
-    mass = mass.applyfunc(lambda e: sp.factor(sp.trigsimp(e)))
-    if sp.trigsimp(mass.det(method="berkowitz")) == 0:
-        raise RuntimeError(f"model {name!r}: the mass matrix is singular")
-    # LU keeps the block structure: yaw does not take the pitch determinant along.
-    accelerations = [sp.cancel(a) for a in mass.LUsolve(forcing)]
-    rhs = sp.Matrix([X[1], accelerations[0], X[3], accelerations[1], X[5], accelerations[2]])
-    zero = {s: 0 for s in U + DIST}
-    drift = rhs.subs(zero)
-    input_matrix = rhs.jacobian(sp.Matrix(U)).applyfunc(sp.cancel)
-    disturbance_matrix = rhs.jacobian(sp.Matrix(DIST)).applyfunc(sp.cancel)
-    return StateSpace(name, rhs, drift, input_matrix, disturbance_matrix, reactions, mass, forcing)
+    sin, cos = sp.sin(X[2]), sp.cos(X[2])
+    # sin^2 + cos^2 = 1 is the only trigonometric identity the entries need (exact).
+    mass = mass.applyfunc(lambda e: sp.factor(sp.expand(e).subs(sin**2, 1 - cos**2)))
+    if not _nonzero_somewhere(mass.det(method="berkowitz"), sin, cos):
+        raise RuntimeError(f"model {name!r}: the mass matrix is singular (its determinant "
+                           "vanishes at the test point)")
+    return StateSpace(name, reactions=reactions, mass_matrix=mass, forcing=forcing)
+
+
+def _nonzero_somewhere(expr, sin, cos) -> bool:
+    """True if ``expr`` is nonzero at one exact rational point, which proves it is not
+    identically zero; the point has ``sin, cos = 4/5, 3/5`` (on the unit circle) and every other
+    symbol a positive rational.  Exact arithmetic: no rounding can make a zero look nonzero."""
+    on_circle = expr.subs({sin: sp.Rational(4, 5), cos: sp.Rational(3, 5)})
+    others = sorted(on_circle.free_symbols, key=str)
+    return on_circle.subs({s: sp.Rational(7 + 3 * i, 5 + 2 * i) for i, s in enumerate(others)}) != 0

@@ -17,7 +17,7 @@ from . import freebody as fb
 from .eliminate import DIST, U, X, nonlinear_state_space
 from .symbols import Mwe, alpha, beta, gamma, omega
 
-__all__ = ["LinearModel", "linear_model", "closed_form", "DEFINITIONS", "substitute_definitions"]
+__all__ = ["LinearModel", "linear_model", "linearize_mass_form", "closed_form", "DEFINITIONS", "substitute_definitions"]
 
 OPERATING_POINT = {s: 0 for s in X + U + DIST}
 
@@ -60,12 +60,44 @@ class LinearModel:
 @lru_cache(maxsize=None)
 def linear_model(name: str = "physics") -> LinearModel:
     """Exact linearisation of a model's nonlinear state space about the upright equilibrium."""
-    rhs = nonlinear_state_space(name).rhs
+    ss = nonlinear_state_space(name)
+    return LinearModel(name, *linearize_mass_form(ss.mass_matrix, ss.forcing))
 
-    def jac(variables):
-        return rhs.jacobian(sp.Matrix(variables)).subs(OPERATING_POINT).applyfunc(sp.factor)
 
-    return LinearModel(name, jac(X), jac(U), jac(DIST))
+def linearize_mass_form(mass: sp.Matrix, forcing: sp.Matrix, simplify=sp.factor
+                        ) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
+    """A, B, E of ``M(x) qddot = b(x, u, d)`` about :data:`OPERATING_POINT`, exactly.
+
+    ``d(M^-1 b)/dv = M^-1 db/dv - M^-1 (dM/dv) M^-1 b``, and the second term vanishes where
+    ``b = 0``; so with ``b(0) = 0`` (checked, raising otherwise) the accelerations' Jacobian is
+    ``M(0)^-1 db/dv(0)``: no derivative of the solved model's fractions is needed.
+
+    Parameters
+    ----------
+    mass : sympy.Matrix, shape (3, 3)
+    forcing : sympy.Matrix, shape (3, 1)
+    simplify : callable
+        Applied to each entry after ``sympy.cancel`` (``sympy.factor``: the form MODEL.md prints; ``sympy.cancel`` is
+        cheaper and enough to compare).
+
+    Returns
+    -------
+    A (6x6), B (6x2), E (6x3) : sympy.Matrix
+        In the state order of eq. (13).
+    """
+    if forcing.subs(OPERATING_POINT).applyfunc(sp.expand) != sp.zeros(3, 1):
+        raise RuntimeError("the operating point is not an equilibrium: b(0) != 0")
+    m0 = mass.subs(OPERATING_POINT)
+    out = []
+    for variables in (X, U, DIST):
+        acc = m0.LUsolve(forcing.jacobian(sp.Matrix(variables)).subs(OPERATING_POINT))
+        jac = sp.zeros(6, len(variables))
+        for k in range(3):
+            jac[2 * k + 1, :] = acc[k, :]
+            if variables is X:
+                jac[2 * k, 2 * k + 1] = 1
+        out.append(jac.applyfunc(lambda e: simplify(sp.cancel(e))))
+    return tuple(out)
 
 
 @lru_cache(maxsize=None)

@@ -6,9 +6,9 @@ import sympy as sp
 
 from . import freebody as fb
 from .assumptions import MODELS
-from .eliminate import DIST, U, X, nonlinear_state_space
+from .eliminate import X, nonlinear_state_space
 from .errata import Row, reference_robot
-from .linearize import DEFINITIONS, OPERATING_POINT, closed_form, linear_model
+from .linearize import DEFINITIONS, closed_form, linear_model, linearize_mass_form
 from .model3d import PARAMETERS_3D, default_inertias, report_terms, state_space_3d
 from .symbols import DISTURBANCE, INPUT, PARAMETER_SYMBOLS, PARAMETERS, STATE, Mwe, alpha, beta, gamma
 
@@ -160,12 +160,17 @@ def _reduction_3d(ss) -> str:
     """What ``physics-3d`` reduces to, as computed (``tests/test_model3d.py`` checks the same)."""
     yaw, roll, wheel = (PARAMETER_SYMBOLS["body_yaw_inertia"], PARAMETERS_3D[0].symbol,
                         PARAMETERS_3D[1].symbol)
-    planar = nonlinear_state_space("physics").rhs
-    reduces = all(sp.cancel(ss.rhs[i].subs(X[5], 0) - planar[i]) == 0 for i in (1, 3))
+    # From M qddot = b of both models (cheaper than their solved right-hand sides, and exact):
+    # with M[:2, 2] = 0 in both, equal 2x2 blocks and equal b[:2] give equal forward and pitch
+    # accelerations.
+    planar = nonlinear_state_space("physics")
+    M3, Mp_ = ss.mass_matrix, planar.mass_matrix
+    block = all(M[i, 2] == 0 for M in (M3, Mp_) for i in (0, 1))
+    reduces = block and all(sp.cancel(M3[i, j] - Mp_[i, j]) == 0 for i in (0, 1) for j in (0, 1)) and all(
+        sp.expand(sp.cancel((ss.forcing[i] - planar.forcing[i]).subs(X[5], 0))) == 0 for i in (0, 1))
     lm = linear_model("physics")
     forward_pitch = yaw_rows = True
-    for variables, matrix in ((X, lm.A), (U, lm.B), (DIST, lm.E)):
-        jac = ss.rhs.jacobian(sp.Matrix(variables)).subs(OPERATING_POINT)
+    for jac, matrix in zip(linearize_mass_form(ss.mass_matrix, ss.forcing, sp.cancel), (lm.A, lm.B, lm.E)):
         forward_pitch &= (jac[:4, :] - matrix[:4, :]).applyfunc(sp.cancel).is_zero_matrix
         yaw_rows &= ((jac[4:, :] - matrix[4:, :].subs(yaw, yaw + 2 * wheel)).applyfunc(
             sp.cancel).is_zero_matrix and not jac.has(roll))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import re
 import subprocess
 from functools import lru_cache
 from pathlib import Path
@@ -344,3 +345,40 @@ def test_prepared_path_equals_full_parameter_path(precision, what, size, tmp_pat
         worst = max(worst, np.abs(outs[1] - outs[0]).max() / np.abs(outs[0]).max())
     print(f"{precision} {what}: prepared vs full, worst {worst:.1e} of the largest entry")
     assert worst <= (1e-12 if precision == "double" else 1e-5)
+
+
+def _body(code: str, exported: str) -> str:
+    """The CasADi body (``static int casadi_fN``) that an exported function calls."""
+    inner = re.search(rf"int {exported}\(.*?\n.*?return (casadi_f\d+)\(", code, re.S).group(1)
+    return re.search(rf"^static int {inner}\(.*?^\}}", code, re.S | re.M).group(0)
+
+
+@pytest.mark.parametrize("cas, sin, cos", [("twip_cas", "sin", "cos"), ("twip_f32_cas", "sinf", "cosf")])
+@pytest.mark.parametrize("function", ["rk4_step", "rk4_step_prepared"])
+def test_rk4_step_computes_sin_and_cos_of_the_pitch_once_per_stage(cas, sin, cos, function):
+    body = _body((C_DIR / f"{cas}.c").read_text(), f"{cas}_{function}")
+    calls = re.findall(r"\b(\w+)\(a\d+\)", body)
+    assert calls.count(sin) == 4 and calls.count(cos) == 4, {c: calls.count(c) for c in set(calls)}
+    assert not {c for c in calls if c not in (sin, cos, "casadi_sq")}
+
+
+def test_lane_kernel_vectorises_and_equals_the_scalar_prepared_step(tmp_path):
+    """twip_rk4_step_lanes (tests/c/check_lanes.c: 37 lanes, each its own robot and state).
+
+    Compiled with -O3 -fopenmp-simd -fno-math-errno, GCC reports the lane loop vectorised; it then
+    calls glibc's vector sin and cos, which differ from the scalar ones by a few units in the last
+    place, so the lanes are asserted within 64 DBL_EPSILON of the step's largest entry (measured:
+    6.3).  Compiled at -O2 (no vectorisation, scalar maths) the lanes are bit-identical.
+    """
+    cc = require_tool("gcc")
+    common = ["-std=c99", "-I", str(C_DIR)]
+    scalar = [str(C_DIR / s) for s in SOURCES["double"]]
+    check = str(Path(__file__).parent / "c" / "check_lanes.c")
+    vec = run([cc, *STRICT, *common, "-O3", "-fopenmp-simd", "-fno-math-errno", "-fopt-info-vec-optimized",
+               "-c", str(C_DIR / "twip_lanes.c"), "-o", str(tmp_path / "lanes.o")])
+    assert "loop vectorized" in vec.stderr, vec.stderr
+    run([cc, *common, "-O2", check, str(tmp_path / "lanes.o"), *scalar, "-lm", "-o", str(tmp_path / "vec")])
+    print(run([str(tmp_path / "vec")]).stdout)
+    run([cc, *common, "-O2", "-DTWIP_LANES_TOL=0", check, str(C_DIR / "twip_lanes.c"), *scalar, "-lm",
+         "-o", str(tmp_path / "plain")])
+    print(run([str(tmp_path / "plain")]).stdout)
