@@ -222,3 +222,47 @@ def test_default_threads_follow_omp_num_threads(monkeypatch):
     monkeypatch.setenv("OMP_NUM_THREADS", "many")
     with pytest.raises(twip.InputError, match="OMP_NUM_THREADS"):
         default_threads()
+
+
+def test_lane_kernel_agrees_with_the_scalar_path_and_not_with_its_place_in_the_batch():
+    # 13 trajectories: one block of 8 lanes and one of 5 (3 spare lanes); different robots,
+    # controllers' inputs, noise and disturbances per trajectory, some fall.
+    rng = np.random.default_rng(11)
+    nominal = twip.load_robot("nxtway-gs")
+    n, n_steps = 13, 1500
+    plants = [twip.Plant(nominal.scaled({"body_mass": f})) for f in rng.uniform(0.8, 1.2, n)]
+    ctrl = SlidingMode.design(twip.Plant(nominal, "physics-linear"))
+    x0 = np.zeros((n, 6))
+    x0[:, 1] = rng.uniform(-0.3, 0.3, n)
+    x0[:, 2] = rng.uniform(-1.2, 1.2, n)
+    noise = rng.normal(0, 1e-3, (n, n_steps, 6))
+    dist = rng.normal(0, 0.2, (n, n_steps, 3))
+    kw = dict(t_end=n_steps * 1e-3, noise=noise, disturbance=dist)
+    scalar = simulate(plants, ctrl, x0, lanes=False, **kw)
+    lanes = simulate(plants, ctrl, x0, lanes=True, **kw)
+    assert 0 < scalar.fell.sum() < n
+    np.testing.assert_array_equal(lanes.fell, scalar.fell)
+    np.testing.assert_array_equal(lanes.fall_time, scalar.fall_time)
+    # libmvec's sin and cos differ from libm's by a few ulps: over 1.5 s of closed loop the
+    # trajectories stay within 1e-9 of each signal's scale (measured: ~1e-14).
+    scale = np.nanmax(np.abs(scalar.x), axis=(0, 1))
+    np.testing.assert_allclose(lanes.x, scalar.x, rtol=0, atol=1e-9 * scale.max())
+    assert np.nanmax(np.abs(lanes.x - scalar.x) / scale) < 1e-9
+    # A trajectory's numbers do not depend on its lane or block: reversed order, one alone
+    rev = simulate(plants[::-1], ctrl, x0[::-1], lanes=True, t_end=kw["t_end"], noise=noise[::-1],
+                   disturbance=dist[::-1], threads=3)
+    np.testing.assert_array_equal(rev.x[::-1], lanes.x)
+    alone = simulate(plants[9], ctrl, x0[9], lanes=True, t_end=kw["t_end"], noise=noise[9:10],
+                     disturbance=dist[9])
+    np.testing.assert_array_equal(alone.x, lanes.x[9])
+
+
+def test_the_vectorised_kernel_is_the_one_that_runs():
+    from twip_codegen.native import lane_builds, library
+    kernel = library().twip_rt_lanes_kernel()
+    assert kernel >= 0
+    if len(lane_builds()) > 1:                       # x86-64: the widest the CPU has
+        import platform
+        flags = open("/proc/cpuinfo").read() if platform.system() == "Linux" else ""
+        want = 3 if " avx512f" in flags else 2 if (" avx2" in flags and " fma" in flags) else 0
+        assert kernel == want

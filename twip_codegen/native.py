@@ -15,11 +15,13 @@ import ctypes
 import hashlib
 import importlib.util
 import os
+import platform
 import shlex
 import shutil
 import subprocess
 import sys
 import sysconfig
+import tempfile
 import threading
 from functools import lru_cache
 from importlib.resources import files
@@ -90,9 +92,9 @@ def library_path() -> Path:
     """Where the library for the current sources lives (built or not)."""
     cc = _compiler()
     digest = hashlib.sha256()
-    for part in [*cc, *CFLAGS]:
+    for part in [*cc, *CFLAGS, *(flag for build in lane_builds() for flag in build)]:
         digest.update(part.encode() + b"\0")
-    for src in c_sources() + sorted((generated_dir() / "c").glob("*.h")):
+    for src in [*c_sources(), generated_dir() / "c" / "twip_lanes.c", *sorted((generated_dir() / "c").glob("*.h"))]:
         digest.update(src.read_bytes() + b"\0")
     return cache_dir() / f"libtwip-{digest.hexdigest()[:20]}.so"
 
@@ -109,24 +111,53 @@ def _cache_folder(folder: Path) -> None:
                          f"{(err.strerror or str(err)).lower()}") from None
 
 
+def lane_builds() -> list[list[str]]:
+    """Flags of each build of ``generated/c/twip_lanes.c`` (the vectorised RK4 over lanes): -O3
+    -fopenmp-simd -fno-math-errno so that GCC vectorises the lane loop with glibc's vector sin and
+    cos; on x86-64 also an AVX2 and an AVX-512 build under other names, which the runtime picks
+    by the CPU it runs on (``twip_rt_lanes_kernel``)."""
+    base = ["-O3", "-fopenmp-simd", "-fno-math-errno"]
+    builds = [base]
+    if platform.machine().lower() in ("x86_64", "amd64"):
+        builds += [base + ["-mavx2", "-mfma", "-Dtwip_rk4_step_lanes=twip_rk4_step_lanes_avx2"],
+                   base + ["-mavx512f", "-Dtwip_rk4_step_lanes=twip_rk4_step_lanes_avx512"]]
+    return builds
+
+
+def _run_compiler(cc: list[str], cmd: list[str]) -> None:
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+    except OSError as err:
+        raise BuildError(f"cannot run the C compiler {shlex.join(cc)} ({err.strerror}): "
+                         "set CC to a C compiler (e.g. gcc)") from None
+    if proc.returncode != 0:
+        lines = [line for line in proc.stderr.splitlines() if line.strip()] or ["no message"]
+        first = next((line for line in lines if "error" in line), lines[0])
+        raise BuildError(f"compiling the generated C with {shlex.join(cc)} failed "
+                         f"(exit {proc.returncode}): {first}; command: {shlex.join(cmd)}")
+
+
 def _build(target: Path, sources: list[Path] | None = None, extra: list[str] = ()) -> None:
+    """Compile ``sources`` (default: the runtime library's, with the lane kernel's builds) into
+    the shared library ``target``, atomically."""
     cc = _compiler()
-    sources = c_sources() if sources is None else sources
+    runtime = sources is None
+    sources = c_sources() if runtime else sources
+    include = ["-I", str(generated_dir() / "c")]
     _cache_folder(target.parent)
     try:
-        with atomic_file(target) as tmp:
-            cmd = [*cc, *CFLAGS, "-I", str(generated_dir() / "c"), *extra, *map(str, sources), "-lm",
-                   "-o", str(tmp)]
-            try:
-                proc = subprocess.run(cmd, capture_output=True, text=True)
-            except OSError as err:
-                raise BuildError(f"cannot run the C compiler {shlex.join(cc)} ({err.strerror}): "
-                                 "set CC to a C compiler (e.g. gcc)") from None
-            if proc.returncode != 0:
-                lines = [line for line in proc.stderr.splitlines() if line.strip()] or ["no message"]
-                first = next((line for line in lines if "error" in line), lines[0])
-                raise BuildError(f"compiling the generated C with {shlex.join(cc)} failed "
-                                 f"(exit {proc.returncode}): {first}; command: {shlex.join(cmd)}")
+        with atomic_file(target) as tmp, tempfile.TemporaryDirectory() as objects:
+            lane_objects, defines = [], []
+            if runtime:
+                builds = lane_builds()
+                for n, flags in enumerate(builds):
+                    obj = str(Path(objects) / f"lanes{n}.o")
+                    _run_compiler(cc, [*cc, *flags, "-std=c99", "-fPIC", *include, "-c",
+                                       str(generated_dir() / "c" / "twip_lanes.c"), "-o", obj])
+                    lane_objects.append(obj)
+                defines = ["-DTWIP_RT_LANE_VARIANTS"] if len(builds) > 1 else []
+            _run_compiler(cc, [*cc, *CFLAGS, *defines, *include, *extra, *map(str, sources), *lane_objects,
+                               "-lm", "-o", str(tmp)])
     except OSError as err:
         raise BuildError(f"TWIP_CACHE: cannot write the library into {target.parent}: "
                          f"{(err.strerror or str(err)).lower()}") from None
@@ -140,7 +171,8 @@ class Simulation(ctypes.Structure):
     """Mirror of ``twip_rt_simulation`` in ``csrc/runtime.c`` (same fields, same order)."""
 
     _fields_ = [("n_traj", ctypes.c_int), ("n_steps", ctypes.c_int), ("substeps", ctypes.c_int),
-                ("linear_plant", ctypes.c_int), ("n_threads", ctypes.c_int), ("dt", ctypes.c_double),
+                ("linear_plant", ctypes.c_int), ("n_threads", ctypes.c_int), ("lanes", ctypes.c_int),
+                ("dt", ctypes.c_double),
                 ("p", _D), ("p_stride", ctypes.c_int),
                 ("A", _D), ("B", _D), ("E", _D), ("lin_stride", ctypes.c_int),
                 ("controller", ctypes.c_void_p), ("controller_stride", ctypes.c_int),
@@ -193,6 +225,7 @@ _SIGNATURES = {
     "twip_rt_simulate": ([ctypes.POINTER(Simulation)], ctypes.c_int),
     "twip_rt_block_layout": ([ctypes.POINTER(ctypes.c_long), ctypes.c_int], ctypes.c_int),
     "twip_rt_n_prepared": ([], ctypes.c_int),
+    "twip_rt_lanes_kernel": ([], ctypes.c_int),
     "twip_rt_prepare": ([_D, _D], None),
 }
 # The one-state entry points, called through fast_library() with raw addresses (ints).

@@ -21,6 +21,7 @@ __all__ = ["Result", "simulate", "default_threads"]
 
 MAX_SAMPLES = 2e8   # doubles of output held in memory at once
 MAX_THREADS = 256   # the C loop's limit
+LANES = 8           # trajectories per call of the lane kernel (TWIP_RT_LANES in csrc/runtime.c)
 
 
 def default_threads() -> int:
@@ -132,7 +133,8 @@ def _input_offset(offset, t, n_traj):
 
 
 def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, substeps: int = 1,
-             disturbance=None, noise=None, input_offset=None, threads: int | None = None) -> Result:
+             disturbance=None, noise=None, input_offset=None, threads: int | None = None,
+             lanes: bool | None = None) -> Result:
     """Simulate the closed loop.
 
     Parameters
@@ -159,11 +161,20 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
         Threads the trajectories of a batch run on, in the compiled loop with the GIL released
         (default: :func:`default_threads`).  Each trajectory is computed by one thread alone, so
         the result is the same bit for bit for any number of threads.
+    lanes : bool, optional
+        Integrate the physics plant 8 trajectories at a time with the vectorised lane kernel
+        (``twip_rk4_step_lanes``: SIMD registers, glibc's vector sin and cos).  Default: for
+        batches of at least 8 trajectories.  A trajectory's result does not depend on its place
+        in the batch; against the scalar path (``lanes=False``) the vector sin and cos differ in
+        the last bits, and the trajectories by less than 1e-9 of the signal scale over 10 s
+        (``tests/test_simulate.py``).
     """
     n_steps = checks.control_steps(t_end, dt)          # t_end a whole number of periods dt
     t_end, dt = float(t_end), float(dt)
     substeps = checks.whole(substeps, "substeps", 1, checks.MAX_SUBSTEPS)
     threads = default_threads() if threads is None else checks.whole(threads, "threads", 1, MAX_THREADS)
+    if lanes is not None and not isinstance(lanes, (bool, np.bool_)):
+        raise InputError(f"lanes = {lanes!r} must be True or False (or None: by the batch's size)")
     x0 = np.asarray(x0, dtype=float)
     single = x0.ndim == 1
     x0 = np.ascontiguousarray(np.atleast_2d(x0))
@@ -173,6 +184,7 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
     if not np.all(np.isfinite(x0)):
         raise InputError("x0 must be finite")
     n_traj = len(x0)
+    lanes = n_traj >= LANES if lanes is None else bool(lanes)
     if n_steps < 1:
         raise InputError(f"t_end = {t_end} s is shorter than one control period dt = {dt} s")
     if n_traj * (n_steps + 1) * 10 > MAX_SAMPLES:
@@ -220,7 +232,8 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
     fell_step = np.zeros(n_traj, dtype=np.int32)
     ip = ctypes.POINTER(ctypes.c_int)
     sim = Simulation(
-        n_traj=n_traj, n_steps=n_steps, substeps=substeps, linear_plant=int(linear), n_threads=threads, dt=dt,
+        n_traj=n_traj, n_steps=n_steps, substeps=substeps, linear_plant=int(linear), n_threads=threads,
+        lanes=int(lanes), dt=dt,
         p=as_double_ptr(params), p_stride=p_stride,
         A=as_double_ptr(A), B=as_double_ptr(B), E=as_double_ptr(E), lin_stride=p_stride,
         controller=ctypes.cast(ctrl_array, ctypes.c_void_p), controller_stride=c_stride,

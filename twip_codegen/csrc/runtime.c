@@ -57,6 +57,8 @@ typedef struct {
     int substeps;                      /* RK4 steps of dt/substeps per period */
     int linear_plant;                  /* 1: x_dot = A x + B u + E d; 0: the physics model */
     int n_threads;                     /* threads to run the trajectories on (< 1: one) */
+    int lanes;                         /* 1: the physics plant TWIP_RT_LANES trajectories at a time
+                                          (twip_rk4_step_lanes, vectorised); 0: one at a time */
     double dt;                         /* control period [s] */
     const double *p;                   /* (n_traj or 1, TWIP_N_PARAMETER) robot parameters */
     int p_stride;
@@ -91,7 +93,7 @@ int twip_rt_layout(int which, long *out, int n) {
         PUT(sizeof(twip_rt_simulation));
         PUT(offsetof(twip_rt_simulation, n_traj)); PUT(offsetof(twip_rt_simulation, n_steps));
         PUT(offsetof(twip_rt_simulation, substeps)); PUT(offsetof(twip_rt_simulation, linear_plant));
-        PUT(offsetof(twip_rt_simulation, n_threads));
+        PUT(offsetof(twip_rt_simulation, n_threads)); PUT(offsetof(twip_rt_simulation, lanes));
         PUT(offsetof(twip_rt_simulation, dt)); PUT(offsetof(twip_rt_simulation, p));
         PUT(offsetof(twip_rt_simulation, p_stride)); PUT(offsetof(twip_rt_simulation, A));
         PUT(offsetof(twip_rt_simulation, B)); PUT(offsetof(twip_rt_simulation, E));
@@ -289,34 +291,157 @@ static void simulate_trajectory(const twip_rt_simulation *sim, int i) {
     }
 }
 
+/* The lane path: TWIP_RT_LANES trajectories advance together through twip_rk4_step_lanes
+ * (generated/c/twip_lanes.c, structure of arrays, compiled with -O3 -fopenmp-simd -fno-math-errno
+ * so that the lanes run in SIMD registers with glibc's vector sin and cos).  The controller stays
+ * scalar per lane.  The kernel always gets all TWIP_RT_LANES lanes (unused ones hold a copy of
+ * lane 0, fallen ones an upright state), so a trajectory's numbers do not depend on its place in
+ * the batch or the batch's size: any split over threads gives the same result bit for bit.  Against
+ * the scalar path (twip_rk4_step_prepared) the vector sin and cos differ by a few units in the last
+ * place; tests/test_simulate.py states the tolerance. */
+#define TWIP_RT_LANES 8
+
+typedef void (*lanes_kernel)(int, int, const double *, const double *, const double *, const double *,
+                             double, double *);
+#if defined(TWIP_RT_LANE_VARIANTS)
+/* The same kernel compiled for AVX2 and AVX-512 (native.py renames it on the command line). */
+void twip_rk4_step_lanes_avx2(int, int, const double *, const double *, const double *, const double *,
+                              double, double *);
+void twip_rk4_step_lanes_avx512(int, int, const double *, const double *, const double *, const double *,
+                                double, double *);
+#endif
+
+static lanes_kernel pick_lanes_kernel(void) {
+#if defined(TWIP_RT_LANE_VARIANTS) && defined(__GNUC__) && defined(__x86_64__)
+    __builtin_cpu_init();
+    if (__builtin_cpu_supports("avx512f")) return twip_rk4_step_lanes_avx512;
+    if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) return twip_rk4_step_lanes_avx2;
+#endif
+    return twip_rk4_step_lanes;
+}
+
+int twip_rt_lanes_kernel(void) {       /* which kernel runs: 0 baseline, 2 AVX2, 3 AVX-512 */
+    lanes_kernel k = pick_lanes_kernel();
+#if defined(TWIP_RT_LANE_VARIANTS)
+    if (k == twip_rk4_step_lanes_avx512) return 3;
+    if (k == twip_rk4_step_lanes_avx2) return 2;
+#endif
+    return k == twip_rk4_step_lanes ? 0 : -1;
+}
+
+static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_kernel kernel) {
+    enum { L = TWIP_RT_LANES };
+    const double half_pi = 1.57079632679489661923;
+    const int n_steps = sim->n_steps;
+    const double h = sim->dt / sim->substeps;
+    double q[TWIP_N_PREPARED][L], x[6][L], next[6][L], u[2][L], d[3][L];
+    twip_controller_state state[L];
+    int alive[L], n_alive = nl, l, j, k, s;
+    for (l = 0; l < L; ++l) {
+        const int i = i0 + (l < nl ? l : 0);        /* unused lanes: a copy of lane 0 */
+        twip_prepared prepared;
+        twip_prepare_vector(sim->p + TWIP_N_PARAMETER * i * sim->p_stride, &prepared);
+        for (j = 0; j < TWIP_N_PREPARED; ++j) q[j][l] = prepared.c[j];
+        for (j = 0; j < 6; ++j) x[j][l] = sim->x0[6 * i + j];
+        alive[l] = l < nl;
+        twip_reset(&state[l]);
+        if (l < nl) {
+            memcpy(sim->x_out + (size_t)6 * (n_steps + 1) * i, sim->x0 + 6 * i, 6 * sizeof(double));
+            sim->status_out[i] = TWIP_OK;
+            sim->fell_step[i] = -1;
+        }
+    }
+    for (k = 0; k <= n_steps && n_alive > 0; ++k) {
+        for (l = 0; l < L; ++l) {
+            const int i = i0 + l;
+            double meas[6], *ui, *si;
+            const double *oi, *di;
+            u[0][l] = u[1][l] = 0.0;
+            d[0][l] = d[1][l] = d[2][l] = 0.0;
+            if (!alive[l]) continue;
+            ui = sim->u_out + (size_t)2 * (n_steps + 1) * i;
+            si = sim->sigma_out + (size_t)2 * (n_steps + 1) * i;
+            for (j = 0; j < 6; ++j) {
+                meas[j] = x[j][l] + (sim->noise
+                    ? sim->noise[((size_t)i * n_steps + (k < n_steps ? k : n_steps - 1)) * 6 + j] : 0.0);
+            }
+            sim->status_out[i] |= twip_control(sim->controller + i * sim->controller_stride, &state[l], meas,
+                                               ui + 2 * k, si + 2 * k);
+            if (k == n_steps) continue;
+            oi = sim->input_offset
+                ? sim->input_offset + (size_t)2 * n_steps * i * sim->input_offset_stride : NULL;
+            di = sim->disturbance + (size_t)3 * n_steps * i * sim->disturbance_stride;
+            u[0][l] = ui[2 * k] + (oi ? oi[2 * k] : 0.0);
+            u[1][l] = ui[2 * k + 1] + (oi ? oi[2 * k + 1] : 0.0);
+            for (j = 0; j < 3; ++j) d[j][l] = di[3 * k + j];
+        }
+        if (k == n_steps) break;
+        for (s = 0; s < sim->substeps; ++s) {
+            kernel(L, L, &q[0][0], &x[0][0], &u[0][0], &d[0][0], h, &next[0][0]);
+            memcpy(x, next, sizeof x);
+        }
+        for (l = 0; l < L; ++l) {
+            const int i = i0 + l;
+            double *xi;
+            if (!alive[l]) {
+                for (j = 0; j < 6; ++j) x[j][l] = 0.0;   /* upright: keeps a spare lane finite */
+                continue;
+            }
+            xi = sim->x_out + (size_t)6 * (n_steps + 1) * i;
+            for (j = 0; j < 6; ++j) xi[6 * (k + 1) + j] = x[j][l];
+            if (!(fabs(x[2][l]) < half_pi)) {  /* also catches NaN */
+                double *ui = sim->u_out + (size_t)2 * (n_steps + 1) * i;
+                double *si = sim->sigma_out + (size_t)2 * (n_steps + 1) * i;
+                sim->fell_step[i] = k + 1;
+                for (j = 6 * (k + 2); j < 6 * (n_steps + 1); ++j) xi[j] = NAN;
+                for (j = 2 * (k + 1); j < 2 * (n_steps + 1); ++j) { ui[j] = NAN; si[j] = NAN; }
+                alive[l] = 0;
+                --n_alive;
+            }
+        }
+    }
+}
+
 /* Worker threads take trajectories from a shared counter (a fallen trajectory ends early, so a
  * fixed split would leave a thread idle).  The subnormal flush is per thread (MXCSR and FPCR are
  * thread state): each worker sets it and restores it itself. */
 typedef struct {
     const twip_rt_simulation *sim;
     int next;                          /* the next trajectory to take (atomic) */
+    lanes_kernel kernel;               /* NULL: the scalar path */
 } work_queue;
 
 static void *simulate_worker(void *arg) {
     work_queue *q = arg;
     fp_mode mode = flush_subnormals();
     int i;
-    while ((i = __atomic_fetch_add(&q->next, 1, __ATOMIC_RELAXED)) < q->sim->n_traj) {
-        simulate_trajectory(q->sim, i);
+    if (q->kernel) {
+        while ((i = __atomic_fetch_add(&q->next, TWIP_RT_LANES, __ATOMIC_RELAXED)) < q->sim->n_traj) {
+            const int left = q->sim->n_traj - i;
+            simulate_lanes(q->sim, i, left < TWIP_RT_LANES ? left : TWIP_RT_LANES, q->kernel);
+        }
+    } else {
+        while ((i = __atomic_fetch_add(&q->next, 1, __ATOMIC_RELAXED)) < q->sim->n_traj) {
+            simulate_trajectory(q->sim, i);
+        }
     }
     restore_fp_mode(mode);
     return NULL;
 }
 
-/* Runs the batch on min(n_threads, n_traj) threads (n_threads < 1: one); the calling thread is one
- * of them.  Returns the number of threads used (fewer if a thread could not be started: the
+/* Runs the batch on min(n_threads, n_traj) threads (n_threads < 1: one; with lanes, one per
+ * TWIP_RT_LANES trajectories at most); the calling thread is one of them.  Returns the number of threads used (fewer if a thread could not be started: the
  * others then take its trajectories, with the same results). */
 int twip_rt_simulate(const twip_rt_simulation *sim) {
     enum { MAX_THREADS = 256 };
     pthread_t threads[MAX_THREADS];
-    work_queue q = {sim, 0};
-    int n = sim->n_threads < 1 ? 1 : sim->n_threads, started = 0, t;
-    if (n > sim->n_traj) n = sim->n_traj;
+    work_queue q = {sim, 0, NULL};
+    int n = sim->n_threads < 1 ? 1 : sim->n_threads, started = 0, t, units = sim->n_traj;
+    if (sim->lanes && !sim->linear_plant) {
+        q.kernel = pick_lanes_kernel();
+        units = (sim->n_traj + TWIP_RT_LANES - 1) / TWIP_RT_LANES;
+    }
+    if (n > units) n = units;
     if (n > MAX_THREADS) n = MAX_THREADS;
     for (t = 1; t < n; ++t) {
         if (pthread_create(&threads[started], NULL, simulate_worker, &q) != 0) break;
