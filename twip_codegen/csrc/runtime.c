@@ -336,6 +336,10 @@ static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_
     const double h = sim->dt / sim->substeps;
     double q[TWIP_N_PREPARED][L], x[6][L], next[6][L], u[2][L], d[3][L];
     twip_controller_state state[L];
+    /* each lane's rows, found once */
+    const twip_controller *cl[L];
+    const double *dl[L], *ol[L], *nsl[L];
+    double *xl[L], *ul[L], *sl[L];
     int alive[L], n_alive = nl, l, j, k, s;
     for (l = 0; l < L; ++l) {
         const int i = i0 + (l < nl ? l : 0);        /* unused lanes: a copy of lane 0 */
@@ -343,37 +347,35 @@ static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_
         twip_prepare_vector(sim->p + TWIP_N_PARAMETER * i * sim->p_stride, &prepared);
         for (j = 0; j < TWIP_N_PREPARED; ++j) q[j][l] = prepared.c[j];
         for (j = 0; j < 6; ++j) x[j][l] = sim->x0[6 * i + j];
+        for (j = 0; j < 2; ++j) u[j][l] = 0.0;
+        for (j = 0; j < 3; ++j) d[j][l] = 0.0;
         alive[l] = l < nl;
         twip_reset(&state[l]);
+        cl[l] = sim->controller + i * sim->controller_stride;
+        dl[l] = sim->disturbance + (size_t)3 * n_steps * i * sim->disturbance_stride;
+        ol[l] = sim->input_offset ? sim->input_offset + (size_t)2 * n_steps * i * sim->input_offset_stride : NULL;
+        nsl[l] = sim->noise ? sim->noise + (size_t)6 * n_steps * i : NULL;
+        xl[l] = sim->x_out + (size_t)6 * (n_steps + 1) * i;
+        ul[l] = sim->u_out + (size_t)2 * (n_steps + 1) * i;
+        sl[l] = sim->sigma_out + (size_t)2 * (n_steps + 1) * i;
         if (l < nl) {
-            memcpy(sim->x_out + (size_t)6 * (n_steps + 1) * i, sim->x0 + 6 * i, 6 * sizeof(double));
+            memcpy(xl[l], sim->x0 + 6 * i, 6 * sizeof(double));
             sim->status_out[i] = TWIP_OK;
             sim->fell_step[i] = -1;
         }
     }
     for (k = 0; k <= n_steps && n_alive > 0; ++k) {
-        for (l = 0; l < L; ++l) {
-            const int i = i0 + l;
-            double meas[6], *ui, *si;
-            const double *oi, *di;
-            u[0][l] = u[1][l] = 0.0;
-            d[0][l] = d[1][l] = d[2][l] = 0.0;
+        for (l = 0; l < nl; ++l) {
+            double meas[6];
             if (!alive[l]) continue;
-            ui = sim->u_out + (size_t)2 * (n_steps + 1) * i;
-            si = sim->sigma_out + (size_t)2 * (n_steps + 1) * i;
             for (j = 0; j < 6; ++j) {
-                meas[j] = x[j][l] + (sim->noise
-                    ? sim->noise[((size_t)i * n_steps + (k < n_steps ? k : n_steps - 1)) * 6 + j] : 0.0);
+                meas[j] = x[j][l] + (nsl[l] ? nsl[l][(k < n_steps ? k : n_steps - 1) * 6 + j] : 0.0);
             }
-            sim->status_out[i] |= twip_control(sim->controller + i * sim->controller_stride, &state[l], meas,
-                                               ui + 2 * k, si + 2 * k);
+            sim->status_out[i0 + l] |= twip_control(cl[l], &state[l], meas, ul[l] + 2 * k, sl[l] + 2 * k);
             if (k == n_steps) continue;
-            oi = sim->input_offset
-                ? sim->input_offset + (size_t)2 * n_steps * i * sim->input_offset_stride : NULL;
-            di = sim->disturbance + (size_t)3 * n_steps * i * sim->disturbance_stride;
-            u[0][l] = ui[2 * k] + (oi ? oi[2 * k] : 0.0);
-            u[1][l] = ui[2 * k + 1] + (oi ? oi[2 * k + 1] : 0.0);
-            for (j = 0; j < 3; ++j) d[j][l] = di[3 * k + j];
+            u[0][l] = ul[l][2 * k] + (ol[l] ? ol[l][2 * k] : 0.0);
+            u[1][l] = ul[l][2 * k + 1] + (ol[l] ? ol[l][2 * k + 1] : 0.0);
+            for (j = 0; j < 3; ++j) d[j][l] = dl[l][3 * k + j];
         }
         if (k == n_steps) break;
         for (s = 0; s < sim->substeps; ++s) {
@@ -381,20 +383,18 @@ static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_
             memcpy(x, next, sizeof x);
         }
         for (l = 0; l < L; ++l) {
-            const int i = i0 + l;
-            double *xi;
-            if (!alive[l]) {
-                for (j = 0; j < 6; ++j) x[j][l] = 0.0;   /* upright: keeps a spare lane finite */
+            double *xi = xl[l];
+            if (!alive[l]) {              /* spare or fallen: upright, no input, stays finite */
+                for (j = 0; j < 6; ++j) x[j][l] = 0.0;
+                u[0][l] = u[1][l] = 0.0;
+                d[0][l] = d[1][l] = d[2][l] = 0.0;
                 continue;
             }
-            xi = sim->x_out + (size_t)6 * (n_steps + 1) * i;
             for (j = 0; j < 6; ++j) xi[6 * (k + 1) + j] = x[j][l];
             if (!(fabs(x[2][l]) < half_pi)) {  /* also catches NaN */
-                double *ui = sim->u_out + (size_t)2 * (n_steps + 1) * i;
-                double *si = sim->sigma_out + (size_t)2 * (n_steps + 1) * i;
-                sim->fell_step[i] = k + 1;
+                sim->fell_step[i0 + l] = k + 1;
                 for (j = 6 * (k + 2); j < 6 * (n_steps + 1); ++j) xi[j] = NAN;
-                for (j = 2 * (k + 1); j < 2 * (n_steps + 1); ++j) { ui[j] = NAN; si[j] = NAN; }
+                for (j = 2 * (k + 1); j < 2 * (n_steps + 1); ++j) { ul[l][j] = NAN; sl[l][j] = NAN; }
                 alive[l] = 0;
                 --n_alive;
             }
