@@ -78,10 +78,11 @@ print(json.dumps({"sympy_derivation": t1 - t0, "casadi_translation": t2 - t1, "c
 
 def bench_derive(repeats: int) -> dict:
     parts, total = [], []
-    for _ in range(repeats):
-        out = subprocess.run([sys.executable, "-c", DERIVE_PARTS], cwd=ROOT, capture_output=True, text=True)
-        if out.returncode == 0:          # the split follows derive/'s internals: optional
-            parts.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    for i in range(repeats):
+        if i == 0:                       # the split once (it follows derive/'s internals: optional)
+            out = subprocess.run([sys.executable, "-c", DERIVE_PARTS], cwd=ROOT, capture_output=True, text=True)
+            if out.returncode == 0:
+                parts.append(json.loads(out.stdout.strip().splitlines()[-1]))
         with tempfile.TemporaryDirectory() as tmp:
             code = ("import sys; from pathlib import Path; from derive.__main__ import generate; "
                     "generate(Path(sys.argv[1]), log=lambda *a: None)")
@@ -90,7 +91,7 @@ def bench_derive(repeats: int) -> dict:
             total.append(time.perf_counter() - t0)
     from twip_codegen import native
     compile_times = []
-    for _ in range(repeats):
+    for _ in range(min(repeats, 2)):
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
             native._build(Path(tmp) / "lib.so")
@@ -503,7 +504,7 @@ def main() -> int:
     results["batch"] = bench_batch(1000 if quick else 10000, 500)
     print("robustness in process and on Dask ...", flush=True)
     try:
-        results["dask"] = bench_dask(50 if quick else 200)
+        results["dask"] = bench_dask(50 if quick else 100)
     except Exception as err:             # Dask is an extra: report, do not fail the bench
         results["dask_error"] = f"{type(err).__name__}: {err}"
     print("firmware ...", flush=True)
