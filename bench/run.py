@@ -223,7 +223,8 @@ def profile(exe: Path) -> dict:
 
 
 def bench_batch(n_traj: int, chunk: int) -> dict:
-    """In process, every core: simulate() runs each chunk on default_threads() C threads."""
+    """In process, every core: simulate() runs each chunk on default_threads() C threads, through
+    the lane kernel (lanes=True)."""
     from twip_codegen.simulate import default_threads
     twip, plant, ctrl = setup()
     rng = np.random.default_rng(0)
@@ -233,20 +234,24 @@ def bench_batch(n_traj: int, chunk: int) -> dict:
     t0 = time.perf_counter()
     for start in range(0, n_traj, chunk):
         t1 = time.perf_counter()
-        res = twip.simulate(plant, ctrl, x0[start:start + chunk], T_END, DT, threads=threads)
+        res = twip.simulate(plant, ctrl, x0[start:start + chunk], T_END, DT, threads=threads, lanes=True)
         times.append(time.perf_counter() - t1)
         fell += int(res.fell.sum())
         del res
     wall = time.perf_counter() - t0
-    # one thread on a tenth of the batch: the scaling with threads
+    # a tenth of the batch on one thread, and on every thread without the lane kernel
     t1 = time.perf_counter()
-    twip.simulate(plant, ctrl, x0[:n_traj // 10], T_END, DT, threads=1)
+    twip.simulate(plant, ctrl, x0[:n_traj // 10], T_END, DT, threads=1, lanes=True)
     one = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    twip.simulate(plant, ctrl, x0[:n_traj // 10], T_END, DT, threads=threads)
+    scalar = time.perf_counter() - t1
     steps = n_traj * N_STEPS
     return {"trajectories": n_traj, "steps_per_trajectory": N_STEPS, "threads": threads, "chunk": chunk,
             "wall_s": wall, "rk4_steps_per_s": steps / wall,
             "rk4_steps_per_s_by_chunk": stats([chunk * N_STEPS / t for t in times]),
-            "one_thread_rk4_steps_per_s": (n_traj // 10) * N_STEPS / one, "fell": fell,
+            "one_thread_rk4_steps_per_s": (n_traj // 10) * N_STEPS / one,
+            "scalar_path_rk4_steps_per_s": (n_traj // 10) * N_STEPS / scalar, "fell": fell,
             "peak_memory_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 
@@ -384,7 +389,8 @@ def table(r: dict) -> str:
             f"{_span(s['toolkit_overhead_one_period_s'], 1e6)} us |",
             f"| batch: {b['trajectories']} x {b['steps_per_trajectory']} steps in process, {b['threads']} threads | "
             f"{b['wall_s']:.1f} s; one thread: {b['one_thread_rk4_steps_per_s']:.3g} RK4 steps/s "
-            f"({b['rk4_steps_per_s'] / b['one_thread_rk4_steps_per_s']:.2f}x with {b['threads']}) |",
+            f"({b['rk4_steps_per_s'] / b['one_thread_rk4_steps_per_s']:.2f}x with {b['threads']}); "
+            f"scalar path (lanes=False): {b['scalar_path_rk4_steps_per_s']:.3g} |",
             f"| batch peak memory (process) | {b['peak_memory_MB']:.0f} MB |",
             f"| ctypes call of one compiled function (5 pointers) | {_span(o['ctypes_call_us'])} us |",
             f"| `Plant.rhs` / `Plant.jacobian` from Python (extension: {o['extension']}) | "
@@ -452,7 +458,8 @@ def prose(r: dict) -> str:
                      f"{s['casadi_operations']['rk4_step']} with the parameters as inputs, 1782 before the "
                      "structured solve), plus four `sincos` from the C library.")
     scaling = b["rk4_steps_per_s"] / b["one_thread_rk4_steps_per_s"]
-    lines.append(f"The batch runs in process on {b['threads']} C threads with the GIL released: "
+    lines.append(f"The batch runs in process on {b['threads']} C threads with the GIL released, through the "
+                 f"lane kernel (`lanes=True`; the scalar path: {b['scalar_path_rk4_steps_per_s']:.3g} RK4 steps/s): "
                  f"{b['rk4_steps_per_s']:.3g} RK4 steps/s, {scaling:.2f}x "
                  f"one thread ({b['one_thread_rk4_steps_per_s']:.3g}); the 2e7 goal needs "
                  f"{b['threads'] / 2e7 * 1e9:.0f} ns per closed-loop step per core, the loop takes about "

@@ -21,7 +21,6 @@ __all__ = ["Result", "simulate", "default_threads"]
 
 MAX_SAMPLES = 2e8   # doubles of output held in memory at once
 MAX_THREADS = 256   # the C loop's limit
-LANES = 8           # trajectories per call of the lane kernel (TWIP_RT_LANES in csrc/runtime.c)
 
 
 def default_threads() -> int:
@@ -134,7 +133,7 @@ def _input_offset(offset, t, n_traj):
 
 def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, substeps: int = 1,
              disturbance=None, noise=None, input_offset=None, threads: int | None = None,
-             lanes: bool | None = None) -> Result:
+             lanes: bool = False) -> Result:
     """Simulate the closed loop.
 
     Parameters
@@ -161,20 +160,21 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
         Threads the trajectories of a batch run on, in the compiled loop with the GIL released
         (default: :func:`default_threads`).  Each trajectory is computed by one thread alone, so
         the result is the same bit for bit for any number of threads.
-    lanes : bool, optional
+    lanes : bool
         Integrate the physics plant 8 trajectories at a time with the vectorised lane kernel
-        (``twip_rk4_step_lanes``: SIMD registers, glibc's vector sin and cos).  Default: for
-        batches of at least 8 trajectories.  A trajectory's result does not depend on its place
-        in the batch; against the scalar path (``lanes=False``) the vector sin and cos differ in
-        the last bits, and the trajectories by less than 1e-9 of the signal scale over 10 s
-        (``tests/test_simulate.py``).
+        (``twip_rk4_step_lanes``: SIMD registers, glibc's vector sin and cos), for large batches
+        (about 1.7x the steps per second here, ``make bench``).  A trajectory's result does not
+        depend on its place in the batch, the batch's size or the threads; against the default
+        scalar path the vector sin and cos differ in the last bits, and the trajectories by less
+        than 1e-9 of the signal scale (measured: 3e-14 over 1.5 s, ``tests/test_simulate.py``).
+        Off by default so that a result never depends on how a study splits its batches.
     """
     n_steps = checks.control_steps(t_end, dt)          # t_end a whole number of periods dt
     t_end, dt = float(t_end), float(dt)
     substeps = checks.whole(substeps, "substeps", 1, checks.MAX_SUBSTEPS)
     threads = default_threads() if threads is None else checks.whole(threads, "threads", 1, MAX_THREADS)
-    if lanes is not None and not isinstance(lanes, (bool, np.bool_)):
-        raise InputError(f"lanes = {lanes!r} must be True or False (or None: by the batch's size)")
+    if not isinstance(lanes, (bool, np.bool_)):
+        raise InputError(f"lanes = {lanes!r} must be True or False")
     x0 = np.asarray(x0, dtype=float)
     single = x0.ndim == 1
     x0 = np.ascontiguousarray(np.atleast_2d(x0))
@@ -184,7 +184,7 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
     if not np.all(np.isfinite(x0)):
         raise InputError("x0 must be finite")
     n_traj = len(x0)
-    lanes = n_traj >= LANES if lanes is None else bool(lanes)
+    lanes = bool(lanes)
     if n_steps < 1:
         raise InputError(f"t_end = {t_end} s is shorter than one control period dt = {dt} s")
     if n_traj * (n_steps + 1) * 10 > MAX_SAMPLES:
