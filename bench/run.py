@@ -90,15 +90,21 @@ def bench_derive(repeats: int) -> dict:
             subprocess.run([sys.executable, "-c", code, tmp], cwd=ROOT, check=True)
             total.append(time.perf_counter() - t0)
     from twip_codegen import native
-    compile_times = []
+    compile_times, extension_times = [], []
+    include = native._python_include()
     for _ in range(min(repeats, 2)):
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
             native._build(Path(tmp) / "lib.so")
             compile_times.append(time.perf_counter() - t0)
+            if include is not None:
+                t0 = time.perf_counter()
+                native._build(Path(tmp) / "ext.so", native._fast_sources(), ["-I", str(include)])
+                extension_times.append(time.perf_counter() - t0)
     return {"make_derive_end_to_end_s": stats(total),
             **({f"{k}_s": stats([p[k] for p in parts]) for k in parts[0]} if parts else {}),
-            "c_compile_runtime_library_s": stats(compile_times)}
+            "c_compile_runtime_library_s": stats(compile_times),
+            **({"c_compile_extension_s": stats(extension_times)} if extension_times else {})}
 
 
 def setup():
@@ -417,7 +423,9 @@ def table(r: dict) -> str:
             + (f" (SymPy {d['sympy_derivation_s']['median']:.1f} s, CasADi translation "
                f"{d['casadi_translation_s']['median']:.1f} s, C generation {d['c_generation_s']['median']:.2f} s)"
                if "sympy_derivation_s" in d else "") + " |",
-            f"| C compile of the runtime library | {d['c_compile_runtime_library_s']['median']:.1f} s |"]
+            f"| C compile at first use: runtime library (with 3 lane-kernel builds) / extension | "
+            f"{d['c_compile_runtime_library_s']['median']:.1f} s / "
+            f"{d.get('c_compile_extension_s', {}).get('median', float('nan')):.1f} s |"]
     if "dask" in r:
         k = r["dask"]
         out.append(f"| robustness study, {k['samples']} samples x {k['t_end_s']:g} s: in process (C threads) / "
