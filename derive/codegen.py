@@ -24,7 +24,7 @@ from .laws import LAWS
 from .linearize import linear_model
 from .symbols import PARAMETERS, omega
 
-__all__ = ["to_casadi", "build_functions", "generate_c", "CFunction", "solved_dynamics", "prepared_split",
+__all__ = ["to_casadi", "build_functions", "generate_c", "CFunction", "solved_dynamics", "collected", "prepared_split",
            "lane_kernel"]
 
 
@@ -99,14 +99,35 @@ def _from_row_major(v: ca.SX, rows: int, cols: int) -> ca.SX:
     return ca.reshape(v, cols, rows).T
 
 
+def collected(expr: sp.Expr, generators: list, mapping: dict, cache: dict) -> ca.SX:
+    """``expr`` as a sum of monomials in ``generators`` times parameter-only coefficients.
+
+    Each coefficient is one factored SymPy expression of the robot parameters, so that the
+    prepared split (:func:`prepared_split`) takes it whole into one derived constant and the hot
+    code keeps only ``constant * monomial`` terms.  Monomials are ordered (deterministic output).
+    """
+    poly = sp.Poly(sp.expand(expr), *generators)
+    gens = [to_casadi(g, mapping, cache) for g in generators]
+    out = ca.SX(0)
+    for powers, coeff in sorted(poly.terms()):
+        term = to_casadi(sp.factor(coeff), mapping, cache)
+        for g, k in zip(gens, powers):
+            for _ in range(k):
+                term = term * g
+        out = out + term
+    return out
+
+
 def solved_dynamics(ss, mapping: dict, cache: dict) -> ca.SX:
     """``x_dot`` of eq. (12) from ``M(theta_p) qddot = b``, solved with the block structure.
 
     The mass matrix is ``[[m11, m12, 0], [m21, m22, 0], [0, 0, m33]]`` (pitch and forward motion
-    coupled, yaw apart), so ``qddot`` is a 2x2 solve with one shared determinant
-    ``m11 m22 - m12 m21`` and one division by ``m33``: far fewer operations than the expanded
-    symbolic inverse of :func:`derive.eliminate.nonlinear_state_space` (``rhs``), which the tests
-    compare it with.
+    coupled, yaw apart), so ``qddot`` is a 2x2 solve with one shared reciprocal determinant
+    ``1 / (m11 m22 - m12 m21)`` and a product with the parameter-only ``1 / m33``: far fewer
+    operations than the expanded symbolic inverse of
+    :func:`derive.eliminate.nonlinear_state_space` (``rhs``), which the tests compare it with.
+    Every entry of ``M`` and ``b`` is first written as parameter-only coefficients times
+    monomials in ``sin(theta_p), cos(theta_p)``, the velocities, ``u`` and ``d`` (:func:`collected`).
 
     Parameters
     ----------
@@ -122,12 +143,15 @@ def solved_dynamics(ss, mapping: dict, cache: dict) -> ca.SX:
     M, b = ss.mass_matrix, ss.forcing
     if any(M[i, j] != 0 for i, j in ((0, 2), (1, 2), (2, 0), (2, 1))):
         raise ValueError(f"model {ss.model!r}: the mass matrix does not have the block structure")
-    m = [[to_casadi(M[i, j], mapping, cache) for j in range(2)] for i in range(2)]
-    f = [to_casadi(b[i], mapping, cache) for i in range(3)]
-    det = m[0][0] * m[1][1] - m[0][1] * m[1][0]
-    xr_dd = (m[1][1] * f[0] - m[0][1] * f[1]) / det
-    pitch_dd = (m[0][0] * f[1] - m[1][0] * f[0]) / det
-    yaw_dd = f[2] / to_casadi(M[2, 2], mapping, cache)
+    generators = [sp.sin(X[2]), sp.cos(X[2]), X[1], X[3], X[5], *U, *DIST]
+    m = [[collected(M[i, j], generators, mapping, cache) for j in range(2)] for i in range(2)]
+    f = [collected(b[i], generators, mapping, cache) for i in range(3)]
+    if any((M[2, 2].has(g) for g in generators)):
+        raise ValueError(f"model {ss.model!r}: m33 depends on the state")
+    inv_det = 1 / (m[0][0] * m[1][1] - m[0][1] * m[1][0])
+    xr_dd = (m[1][1] * f[0] - m[0][1] * f[1]) * inv_det
+    pitch_dd = (m[0][0] * f[1] - m[1][0] * f[0]) * inv_det
+    yaw_dd = f[2] * to_casadi(sp.factor(1 / M[2, 2]), mapping, cache)
     x = [mapping[s] for s in X]
     return ca.vertcat(x[1], xr_dd, x[3], pitch_dd, x[5], yaw_dd)
 

@@ -39,6 +39,12 @@ int main(void) {
                            status, (double)u[0], (double)u[1]);
                     ++failures;
                 }
+                /* The header's promise: sigma is NaN when the state was not finite. */
+                if (b > 0 && (sigma[0] == sigma[0] || sigma[1] == sigma[1])) {
+                    printf("FAIL: %s, %s x[%d]: sigma = %g, %g, not NaN\n", TWIP_TEST_NAMES[i], what[b], j,
+                           (double)sigma[0], (double)sigma[1]);
+                    ++failures;
+                }
                 /* A controller that was running: its state must survive the bad call. */
                 x[j] = 0.01f;
                 status = API(control)(c, &s, x, u, sigma);
