@@ -450,11 +450,17 @@ def prose(r: dict) -> str:
     loop_ns = s["toolkit_simulate_s"]["median"] / N_STEPS * 1e9
     c_ns = c["closed_loop_step_prepared_ns"]["median"]
     py_us = s["toolkit_overhead_one_period_s"]["median"] * 1e6
-    lines = [f"One 10 s loop from Python costs {loop_ns:.0f} ns per control period against {c_ns:.0f} ns in the "
-             f"plain C loop of the same generated code; the Python side of a `simulate` call is {py_us:.0f} us "
-             f"({py_us * 1e3 / (loop_ns * N_STEPS) * 100:.1f} % of the loop). The 1.3 ms goal needs "
-             f"{1.3e-3 / N_STEPS * 1e9:.0f} ns per period, {c_ns / (1.3e-3 / N_STEPS * 1e9):.1f}x less than the C "
-             "loop itself takes: what limits it is the generated arithmetic, not the calls."]
+    loop_min = s["toolkit_simulate_s"]["min"] / N_STEPS * 1e9
+    c_min = c["closed_loop_step_prepared_ns"]["min"]
+    lines = [f"One 10 s loop from Python costs {loop_ns:.0f} ns per control period (median; fastest run "
+             f"{loop_min:.0f} ns) against {c_ns:.0f} ns ({c_min:.0f} ns) in the plain C loop of the same generated "
+             f"code: {loop_ns / c_ns:.2f}x ({loop_min / c_min:.2f}x for the fastest runs). The Python side of a "
+             f"`simulate` call is {py_us:.0f} us ({py_us * 1e3 / (loop_ns * N_STEPS) * 100:.1f} % of the loop); "
+             "the rest is the runtime's C loop, which calls the law and the RK4 step separately, stores x, u and "
+             "sigma of every period and checks for a fall, and the load of the shared machine on the medians. "
+             f"The 1.3 ms goal needs {1.3e-3 / N_STEPS * 1e9:.0f} ns per period, "
+             f"{c_ns / (1.3e-3 / N_STEPS * 1e9):.1f}x less than the plain C loop itself takes (median): "
+             "what limits it is the generated arithmetic and the maths library."]
     prof = s.get("profile", {})
     if "by_function_per_step" in prof:
         f = prof["by_function_per_step"]
