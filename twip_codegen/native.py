@@ -265,8 +265,7 @@ def fast_library() -> ctypes.PyDLL:
     :class:`CompiledLaw` consistent with the lock that guards them.  The batch loop
     (``twip_rt_simulate``) goes through :func:`library`, a ``CDLL``, which releases the GIL.
     """
-    library()
-    lib = ctypes.PyDLL(str(library_path()))
+    lib = ctypes.PyDLL(library()._name)     # the file library() loaded (TWIP_CACHE may have changed)
     for name, (args, res) in _FAST_SIGNATURES.items():
         fn = getattr(lib, name)
         fn.argtypes, fn.restype = args, res
