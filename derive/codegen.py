@@ -24,7 +24,8 @@ from .laws import LAWS
 from .linearize import linear_model
 from .symbols import PARAMETERS, omega
 
-__all__ = ["to_casadi", "build_functions", "generate_c", "CFunction"]
+__all__ = ["to_casadi", "build_functions", "generate_c", "CFunction", "solved_dynamics", "collected", "prepared_split",
+           "lane_kernel"]
 
 
 def to_casadi(expr: sp.Expr, mapping: dict, cache: dict | None = None) -> ca.SX:
@@ -98,6 +99,81 @@ def _from_row_major(v: ca.SX, rows: int, cols: int) -> ca.SX:
     return ca.reshape(v, cols, rows).T
 
 
+def collected(expr: sp.Expr, generators: list, mapping: dict, cache: dict) -> ca.SX:
+    """``expr`` as a sum of monomials in ``generators`` times parameter-only coefficients.
+
+    Each coefficient is one factored SymPy expression of the robot parameters, so that the
+    prepared split (:func:`prepared_split`) takes it whole into one derived constant and the hot
+    code keeps only ``constant * monomial`` terms.  Monomials are ordered (deterministic output).
+    """
+    poly = sp.Poly(sp.expand(expr), *generators)
+    gens = [to_casadi(g, mapping, cache) for g in generators]
+    out = ca.SX(0)
+    for powers, coeff in sorted(poly.terms()):
+        term = to_casadi(sp.factor(coeff), mapping, cache)
+        for g, k in zip(gens, powers):
+            for _ in range(k):
+                term = term * g
+        out = out + term
+    return out
+
+
+def solved_dynamics(ss, mapping: dict, cache: dict) -> ca.SX:
+    """``x_dot`` of eq. (12) from ``M(theta_p) qddot = b``, solved with the block structure.
+
+    The mass matrix is ``[[m11, m12, 0], [m21, m22, 0], [0, 0, m33]]`` (pitch and forward motion
+    coupled, yaw apart), so ``qddot`` is a 2x2 solve with one shared reciprocal determinant
+    ``1 / (m11 m22 - m12 m21)`` and a product with the parameter-only ``1 / m33``: far fewer
+    operations than the expanded symbolic inverse of
+    :func:`derive.eliminate.nonlinear_state_space` (``rhs``), which the tests compare it with.
+    Every entry of ``M`` and ``b`` is first written as parameter-only coefficients times
+    monomials in ``sin(theta_p), cos(theta_p)``, the velocities, ``u`` and ``d`` (:func:`collected`).
+
+    Parameters
+    ----------
+    ss : derive.eliminate.StateSpace
+    mapping, cache : dict
+        As for :func:`to_casadi`.
+
+    Returns
+    -------
+    casadi.SX, shape (6, 1)
+        ``x_dot`` in the state order of eq. (13).
+    """
+    M, b = ss.mass_matrix, ss.forcing
+    if any(M[i, j] != 0 for i, j in ((0, 2), (1, 2), (2, 0), (2, 1))):
+        raise ValueError(f"model {ss.model!r}: the mass matrix does not have the block structure")
+    generators = [sp.sin(X[2]), sp.cos(X[2]), X[1], X[3], X[5], *U, *DIST]
+    m = [[collected(M[i, j], generators, mapping, cache) for j in range(2)] for i in range(2)]
+    f = [collected(b[i], generators, mapping, cache) for i in range(3)]
+    if any((M[2, 2].has(g) for g in generators)):
+        raise ValueError(f"model {ss.model!r}: m33 depends on the state")
+    inv_det = 1 / (m[0][0] * m[1][1] - m[0][1] * m[1][0])
+    xr_dd = (m[1][1] * f[0] - m[0][1] * f[1]) * inv_det
+    pitch_dd = (m[0][0] * f[1] - m[1][0] * f[0]) * inv_det
+    yaw_dd = f[2] * to_casadi(sp.factor(1 / M[2, 2]), mapping, cache)
+    x = [mapping[s] for s in X]
+    return ca.vertcat(x[1], xr_dd, x[3], pitch_dd, x[5], yaw_dd)
+
+
+def prepared_split(expr: ca.SX, p: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """Split ``expr(x, p)`` into parameter-only work and the rest (``casadi.extract_parametric``).
+
+    Returns
+    -------
+    hot : casadi.SX
+        ``expr`` in terms of the new symbols ``q`` (and not of ``p``).
+    q : casadi.SX, shape (n, 1)
+        The derived constants' symbols.
+    prepared : casadi.SX, shape (n, 1)
+        Each derived constant as a function of ``p`` only.
+    """
+    hot, symbols, parametric = ca.extract_parametric(expr, p, {"extract_trivial": True, "prefix": "q_"})
+    if ca.depends_on(hot, p):
+        raise RuntimeError("the prepared split left a parameter in the hot expression")
+    return hot, ca.vertcat(*symbols), ca.vertcat(*parametric)
+
+
 @dataclass(frozen=True)
 class CFunction:
     """One generated function and what its inputs and outputs mean (for the docs)."""
@@ -113,9 +189,10 @@ def build_functions(prefix: str = "twip_cas_") -> list[CFunction]:
     Returns
     -------
     list of CFunction
-        dynamics, dynamics_jacobian, linear_physics, linear_paper, smc_gains, one
+        dynamics, dynamics_jacobian, prepare, dynamics_prepared, dynamics_jacobian_prepared,
+        linear_physics, linear_paper, smc_gains, one
         ``<law>_law`` per entry of :data:`derive.laws.LAWS` (and ``<law>_start`` for a stateful
-        law that has one), rk4_step, rk4_linear_step.  The saturation and the non-finite guard
+        law that has one), rk4_step, rk4_step_prepared, rk4_linear_step.  The saturation and the non-finite guard
         before it are in the readable wrapper, which also composes the closed-loop step.
     """
     x, u, d = ca.SX.sym("x", 6), ca.SX.sym("u", 2), ca.SX.sym("d", 3)
@@ -129,13 +206,22 @@ def build_functions(prefix: str = "twip_cas_") -> list[CFunction]:
     mapping[omega] = w
     cache: dict = {}
 
-    xdot = _matrix(nonlinear_state_space("physics").rhs, mapping, cache)
+    xdot = solved_dynamics(nonlinear_state_space("physics"), mapping, cache)
     dynamics = ca.Function(prefix + "dynamics", [x, u, d, p], [xdot],
                            ["x", "u", "d", "p"], ["xdot"])
     jac = ca.Function(prefix + "dynamics_jacobian", [x, u, d, p],
                       [_row_major(ca.densify(ca.jacobian(xdot, x))),
                        _row_major(ca.densify(ca.jacobian(xdot, u)))],
                       ["x", "u", "d", "p"], ["dfdx", "dfdu"])
+    # The prepared split: parameter-only work once per robot, the rest every call.
+    xdot_hot, q, prepared = prepared_split(xdot, p)
+    prepare = ca.Function(prefix + "prepare", [p], [prepared], ["p"], ["q"])
+    dynamics_prepared = ca.Function(prefix + "dynamics_prepared", [x, u, d, q], [xdot_hot],
+                                    ["x", "u", "d", "q"], ["xdot"])
+    jac_prepared = ca.Function(prefix + "dynamics_jacobian_prepared", [x, u, d, q],
+                               [_row_major(ca.densify(ca.jacobian(xdot_hot, x))),
+                                _row_major(ca.densify(ca.jacobian(xdot_hot, u)))],
+                               ["x", "u", "d", "q"], ["dfdx", "dfdu"])
 
     def linear(name, inputs, input_names):
         lm = linear_model(name)
@@ -169,6 +255,9 @@ def build_functions(prefix: str = "twip_cas_") -> list[CFunction]:
     rk4_step = ca.Function(prefix + "rk4_step", [x, u, d, p, dt],
                            [rk4(lambda z: dynamics(z, u, d, p), x)],
                            ["x", "u", "d", "p", "dt"], ["x_next"])
+    rk4_prepared = ca.Function(prefix + "rk4_step_prepared", [x, u, d, q, dt],
+                               [rk4(lambda z: dynamics_prepared(z, u, d, q), x)],
+                               ["x", "u", "d", "q", "dt"], ["x_next"])
     Am, Bm, Em = (_from_row_major(A, 6, 6), _from_row_major(B, 6, 2), _from_row_major(E, 6, 3))
     rk4_linear = ca.Function(prefix + "rk4_linear_step", [x, u, d, A, B, E, dt],
                              [rk4(lambda z: ca.mtimes(Am, z) + ca.mtimes(Bm, u) + ca.mtimes(Em, d), x)],
@@ -176,6 +265,10 @@ def build_functions(prefix: str = "twip_cas_") -> list[CFunction]:
     docs = {
         "dynamics": "physics model, eq. (12): xdot = f(x) + g(x) u + h(x) d",
         "dynamics_jacobian": "df/dx (6x6) and df/du (6x2) of the physics model",
+        "prepare": "the physics model's derived constants q (parameter-only work) from p",
+        "dynamics_prepared": "dynamics from the derived constants q of prepare",
+        "dynamics_jacobian_prepared": "dynamics_jacobian from the derived constants q of prepare",
+        "rk4_step_prepared": "rk4_step from the derived constants q of prepare",
         "linear_physics": "A, B, E of the physics model linearised about upright, eq. (14)",
         "linear_paper": "A, B, E of the paper form with omega, eq. (14) with (1a)-(14a) repaired",
         "smc_gains": "K = (CB)^-1 C A, M = (CB)^-1 and det(CB), eq. (19)",
@@ -186,7 +279,8 @@ def build_functions(prefix: str = "twip_cas_") -> list[CFunction]:
         docs[law.name + "_law"] = f"{law.title}, before saturation: {law.equation}"
         docs[law.name + "_start"] = f"{law.title}: internal state at the first call after a reset"
     out = []
-    for f in (dynamics, jac, linear_physics, linear_paper, smc_gains, *law_functions, rk4_step, rk4_linear):
+    for f in (dynamics, jac, prepare, dynamics_prepared, jac_prepared, linear_physics, linear_paper,
+              smc_gains, *law_functions, rk4_step, rk4_prepared, rk4_linear):
         short = f.name()[len(prefix):]
         shapes = {f.name_in(i): f.size1_in(i) * f.size2_in(i) for i in range(f.n_in())}
         shapes.update({f.name_out(i): f.size1_out(i) * f.size2_out(i) for i in range(f.n_out())})
@@ -321,3 +415,64 @@ def generate_c(functions: list[CFunction], directory: Path, basename: str, real:
         path.write_text(header + code)
         written.append(path)
     return written
+
+
+def lane_kernel(function: ca.Function, name: str, inputs: list[str], output: str,
+                signature: list[str]) -> str:
+    """A structure-of-arrays loop over ``n`` lanes around one scalar CasADi function.
+
+    CasADi's C body of an SX function is a straight line of scalar assignments that reads
+    ``arg[i][j]`` and writes ``res[0][j]``.  Here it becomes the body of a ``#pragma omp simd``
+    loop over lanes ``k``: input ``i``'s entry ``j`` is read from ``inputs[i][j * ld + k]`` (an
+    input of size 1 named ``dt`` is a scalar shared by all lanes), and output entry ``j`` is
+    written to ``output[j * ld + k]``.  Every lane computes exactly the scalar function's
+    operations in the same order; ``sin`` and ``cos`` become ``twip_lanes_sin``/``twip_lanes_cos``,
+    which the file including this maps to the maths library.
+
+    Parameters
+    ----------
+    function : casadi.Function
+        One output; every input an array of the lanes except a scalar ``dt``.
+    name : str
+        The C function's name.
+    inputs, output : list of str, str
+        C names of the inputs (in the function's order) and of the output.
+    signature : list of str
+        The inputs in the order of the C parameters (after ``n, ld``).
+
+    Returns
+    -------
+    str
+        The C definition (needs ``<math.h>``).
+    """
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        gen = ca.CodeGenerator("lanes.c", {"casadi_real": "double", "casadi_int": "int", "with_mem": False})
+        gen.add(function)
+        gen.generate(tmp + "/")
+        code = (Path(tmp) / "lanes.c").read_text()
+    body = re.search(r"^static int casadi_f0\(.*?\{\n(.*?)^  return 0;\n\}", code, re.S | re.M).group(1)
+    declarations = "".join(re.findall(r"^  casadi_real [^;]*;\n", body, re.M))
+    body = body.replace(declarations, "")
+
+    def read(m):
+        i, j = int(m.group(1)), int(m.group(2))
+        if function.numel_in(i) == 1 and inputs[i] == "dt":
+            return inputs[i]
+        return f"{inputs[i]}[{j} * ld + k]"
+
+    body = re.sub(r"arg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0", read, body)
+    body = re.sub(r"if \(res\[0\]!=0\) res\[0\]\[(\d+)\]=", lambda m: f"{output}[{m.group(1)} * ld + k]=", body)
+    body = re.sub(r"casadi_sq\((a\d+)\)", r"(\1*\1)", body)
+    # sin and cos through names the file maps to the vector maths library (see twip_lanes.c).
+    body = re.sub(r"(?<![\w.])(sin|cos)\(", r"twip_lanes_\1(", body)
+    if re.search(r"\b(arg|res|casadi_\w+)\b", body.replace("casadi_real", "")):
+        raise RuntimeError(f"{name}: the CasADi body uses something the lane loop does not provide")
+    body = body.replace("casadi_real", "double")
+    declarations = declarations.replace("casadi_real", "double")
+    params = ", ".join(f"double {n}" if n == "dt" else f"const double *{n}" for n in signature)
+    lines = [f"void {name}(int n, int ld, {params}, double *{output}) {{", "    int k;",
+             "#pragma omp simd", "    for (k = 0; k < n; ++k) {"]
+    lines += ["    " + line for line in (declarations + body).splitlines()]
+    lines += ["    }", "}"]
+    return "\n".join(lines) + "\n"
