@@ -169,7 +169,7 @@ def test_float_dynamics_agree_with_double(tmp_path_factory):
 
     Tolerance: 2e-4 of the largest entry of x_dot.  Single precision has a unit round-off of
     6e-8; the right-hand side divides by the pitch determinant, where terms of size ~Mp^2 l^2 r^2
-    nearly cancel (condition ~1e2 here) and its ~500 operations accumulate round-off, so errors of
+    nearly cancel (condition ~1e2 here) and its ~160 operations accumulate round-off, so errors of
     order 1e-5 relative are expected and 2e-4 leaves a margin.  The measured worst case is
     asserted below it and printed by pytest -s.
     """
