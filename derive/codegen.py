@@ -104,17 +104,19 @@ def collected(expr: sp.Expr, generators: list, mapping: dict, cache: dict) -> ca
 
     Each coefficient is one factored SymPy expression of the robot parameters, so that the
     prepared split (:func:`prepared_split`) takes it whole into one derived constant and the hot
-    code keeps only ``constant * monomial`` terms.  Monomials are ordered (deterministic output).
+    code keeps only ``monomial * constant`` terms (the state's product first).  Monomials are
+    ordered (deterministic output).
     """
     poly = sp.Poly(sp.expand(expr), *generators)
     gens = [to_casadi(g, mapping, cache) for g in generators]
     out = ca.SX(0)
     for powers, coeff in sorted(poly.terms()):
-        term = to_casadi(sp.factor(coeff), mapping, cache)
+        term = None
         for g, k in zip(gens, powers):
             for _ in range(k):
-                term = term * g
-        out = out + term
+                term = g if term is None else term * g
+        c = to_casadi(sp.factor(coeff), mapping, cache)
+        out = out + (c if term is None else term * c)
     return out
 
 
@@ -143,7 +145,9 @@ def solved_dynamics(ss, mapping: dict, cache: dict) -> ca.SX:
     M, b = ss.mass_matrix, ss.forcing
     if any(M[i, j] != 0 for i, j in ((0, 2), (1, 2), (2, 0), (2, 1))):
         raise ValueError(f"model {ss.model!r}: the mass matrix does not have the block structure")
-    generators = [sp.sin(X[2]), sp.cos(X[2]), X[1], X[3], X[5], *U, *DIST]
+    # Velocities first: a product that overflows (theta_p_dot^2 = inf) stays non-finite after the
+    # sine (inf * 0 = NaN) instead of being zeroed by it, as in the solved model's fractions.
+    generators = [X[1], X[3], X[5], *U, *DIST, sp.sin(X[2]), sp.cos(X[2])]
     m = [[collected(M[i, j], generators, mapping, cache) for j in range(2)] for i in range(2)]
     f = [collected(b[i], generators, mapping, cache) for i in range(3)]
     if any((M[2, 2].has(g) for g in generators)):
