@@ -3,6 +3,7 @@
  * by every trajectory) or 1 (one value per trajectory).  The structs passed in are mirrored by
  * ctypes.Structure classes in twip_codegen/native.py; twip_rt_layout() lets a test compare them. */
 #include <math.h>
+#include <pthread.h>
 #include <stddef.h>
 #include <string.h>
 #include "twip.h"
@@ -62,6 +63,9 @@ typedef struct {
     int n_steps;                       /* control periods per trajectory */
     int substeps;                      /* RK4 steps of dt/substeps per period */
     int plant;                         /* enum twip_rt_plant */
+    int n_threads;                     /* threads to run the trajectories on (< 1: one) */
+    int lanes;                         /* 1: the physics plant TWIP_RT_LANES trajectories at a time
+                                          (twip_rk4_step_lanes, vectorised); 0: one at a time */
     double dt;                         /* control period [s] */
     const double *p;                   /* (n_traj or 1, TWIP_N_PARAMETER) robot parameters */
     int p_stride;
@@ -96,6 +100,7 @@ int twip_rt_layout(int which, long *out, int n) {
         PUT(sizeof(twip_rt_simulation));
         PUT(offsetof(twip_rt_simulation, n_traj)); PUT(offsetof(twip_rt_simulation, n_steps));
         PUT(offsetof(twip_rt_simulation, substeps)); PUT(offsetof(twip_rt_simulation, plant));
+        PUT(offsetof(twip_rt_simulation, n_threads)); PUT(offsetof(twip_rt_simulation, lanes));
         PUT(offsetof(twip_rt_simulation, dt)); PUT(offsetof(twip_rt_simulation, p));
         PUT(offsetof(twip_rt_simulation, p_stride)); PUT(offsetof(twip_rt_simulation, A));
         PUT(offsetof(twip_rt_simulation, B)); PUT(offsetof(twip_rt_simulation, E));
@@ -183,6 +188,57 @@ void twip_rt_rk4_step(int n, const double *p, const double *x, const double *u, 
     }
 }
 
+int twip_rt_n_prepared(void) { return TWIP_N_PREPARED; }
+
+/* The robot's derived constants (twip_prepare_vector) as TWIP_N_PREPARED doubles. */
+void twip_rt_prepare(const double *p, double *q) {
+    twip_prepared prepared;
+    twip_prepare_vector(p, &prepared);
+    memcpy(q, prepared.c, sizeof prepared.c);
+}
+
+static void prepared_from(const double *q, twip_prepared *out) { memcpy(out->c, q, sizeof out->c); }
+
+/* One state, for the calls from Python (Plant.rhs, Plant.jacobian): everything in one block of
+ * doubles, so that ctypes converts one argument.  Layout (twip_rt_block_layout, mirrored by
+ * native.PlantBlock): the robot's prepared constants (twip_rt_prepare), x (6), u (2), d (3),
+ * x_dot (6), df/dx (6x6 row-major), df/du (6x2). */
+enum {
+    BLOCK_P = 0,
+    BLOCK_X = BLOCK_P + TWIP_N_PREPARED,
+    BLOCK_U = BLOCK_X + 6,
+    BLOCK_D = BLOCK_U + 2,
+    BLOCK_XDOT = BLOCK_D + 3,
+    BLOCK_DFDX = BLOCK_XDOT + 6,
+    BLOCK_DFDU = BLOCK_DFDX + 36,
+    BLOCK_SIZE = BLOCK_DFDU + 12
+};
+
+int twip_rt_block_layout(long *out, int n) {
+    long v[8] = {BLOCK_P, BLOCK_X, BLOCK_U, BLOCK_D, BLOCK_XDOT, BLOCK_DFDX, BLOCK_DFDU, BLOCK_SIZE};
+    int i;
+    for (i = 0; i < 8 && i < n; ++i) out[i] = v[i];
+    return i;
+}
+
+void twip_rt_block_dynamics(double *b) {
+    twip_prepared q;
+    prepared_from(b + BLOCK_P, &q);
+    twip_dynamics_prepared(&q, b + BLOCK_X, b + BLOCK_U, b + BLOCK_D, b + BLOCK_XDOT);
+}
+
+void twip_rt_block_jacobian(double *b) {
+    twip_prepared q;
+    prepared_from(b + BLOCK_P, &q);
+    twip_dynamics_jacobian_prepared(&q, b + BLOCK_X, b + BLOCK_U, b + BLOCK_D,
+                                    (double (*)[6])(b + BLOCK_DFDX), (double (*)[2])(b + BLOCK_DFDU));
+}
+
+/* One control call: io = x (6), then u (2) and sigma (2) written; returns the status. */
+int twip_rt_control_one(const twip_controller *c, twip_controller_state *s, double *io) {
+    return twip_control(c, s, io, io + 6, io + 8);
+}
+
 void twip_rt_linear(int paper, const double *p, double omega, double *A, double *B, double *E) {
     twip_params prm;
     params_from(p, &prm);
@@ -218,14 +274,15 @@ void twip_rt_control(int n, const twip_controller *c, int c_stride, twip_control
  * of every period on x + noise; the plant takes `substeps` RK4 steps of dt/substeps with the
  * controller's u plus the period's input offset, and the period's disturbance, held.  A
  * trajectory whose |theta_p| reaches pi/2 has fallen: fell_step gets the period index, and its
- * remaining samples are NaN.  The last u and sigma are the control the final state would get. */
-void twip_rt_simulate(const twip_rt_simulation *sim) {
+ * remaining samples are NaN.  The last u and sigma are the control the final state would get.
+ * simulate_trajectory runs trajectory i; it reads only its own rows and writes only its own
+ * outputs, so trajectories may run in any order on any thread with the same result. */
+static void simulate_trajectory(const twip_rt_simulation *sim, int i) {
     const double half_pi = 1.57079632679489661923;
     const int n_steps = sim->n_steps;
     const double h = sim->dt / sim->substeps;
-    int i, k, j, s;
-    fp_mode mode = flush_subnormals();
-    for (i = 0; i < sim->n_traj; ++i) {
+    int k, j, s;
+    {
         twip_controller_state state;
         const twip_controller *c = sim->controller + i * sim->controller_stride;
         const double *p = sim->p + TWIP_N_PARAMETER * i * sim->p_stride;
@@ -238,6 +295,8 @@ void twip_rt_simulate(const twip_rt_simulation *sim) {
         double *xi = sim->x_out + (size_t)6 * (n_steps + 1) * i;
         double *ui = sim->u_out + (size_t)2 * (n_steps + 1) * i;
         double *si = sim->sigma_out + (size_t)2 * (n_steps + 1) * i;
+        twip_prepared q;                /* the robot's derived constants, once per trajectory */
+        twip_prepare_vector(p, &q);
         twip_reset(&state);
         memcpy(xi, sim->x0 + 6 * i, 6 * sizeof(double));
         sim->status_out[i] = TWIP_OK;
@@ -262,7 +321,7 @@ void twip_rt_simulate(const twip_rt_simulation *sim) {
                     twip_rk4_step_3d_vector(p, x, applied, di + 3 * k, h, next);
                     break;
                 default:
-                    twip_rk4_step_vector(p, x, applied, di + 3 * k, h, next);
+                    twip_rk4_step_prepared(&q, x, applied, di + 3 * k, h, next);
                 }
                 memcpy(x, next, sizeof x);
             }
@@ -275,5 +334,165 @@ void twip_rt_simulate(const twip_rt_simulation *sim) {
             }
         }
     }
+}
+
+/* The lane path: TWIP_RT_LANES trajectories advance together through twip_rk4_step_lanes
+ * (generated/c/twip_lanes.c, structure of arrays, compiled with -O3 -fopenmp-simd -fno-math-errno
+ * so that the lanes run in SIMD registers with glibc's vector sin and cos).  The controller stays
+ * scalar per lane.  The kernel always gets all TWIP_RT_LANES lanes (unused ones hold a copy of
+ * lane 0, fallen ones an upright state), so a trajectory's numbers do not depend on its place in
+ * the batch or the batch's size: any split over threads gives the same result bit for bit.  Against
+ * the scalar path (twip_rk4_step_prepared) the vector sin and cos differ by a few units in the last
+ * place; tests/test_simulate.py states the tolerance. */
+#define TWIP_RT_LANES 8
+
+typedef void (*lanes_kernel)(int, int, const double *, const double *, const double *, const double *,
+                             double, double *);
+#if defined(TWIP_RT_LANE_VARIANTS)
+/* The same kernel compiled for AVX2 and AVX-512 (native.py renames it on the command line). */
+void twip_rk4_step_lanes_avx2(int, int, const double *, const double *, const double *, const double *,
+                              double, double *);
+void twip_rk4_step_lanes_avx512(int, int, const double *, const double *, const double *, const double *,
+                                double, double *);
+#endif
+
+static lanes_kernel pick_lanes_kernel(void) {
+#if defined(TWIP_RT_LANE_VARIANTS) && defined(__GNUC__) && defined(__x86_64__)
+    __builtin_cpu_init();
+    if (__builtin_cpu_supports("avx512f")) return twip_rk4_step_lanes_avx512;
+    if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) return twip_rk4_step_lanes_avx2;
+#endif
+    return twip_rk4_step_lanes;
+}
+
+int twip_rt_lanes_kernel(void) {       /* which kernel runs: 0 baseline, 2 AVX2, 3 AVX-512 */
+    lanes_kernel k = pick_lanes_kernel();
+#if defined(TWIP_RT_LANE_VARIANTS)
+    if (k == twip_rk4_step_lanes_avx512) return 3;
+    if (k == twip_rk4_step_lanes_avx2) return 2;
+#endif
+    return k == twip_rk4_step_lanes ? 0 : -1;
+}
+
+static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_kernel kernel) {
+    enum { L = TWIP_RT_LANES };
+    const double half_pi = 1.57079632679489661923;
+    const int n_steps = sim->n_steps;
+    const double h = sim->dt / sim->substeps;
+    double q[TWIP_N_PREPARED][L], x[6][L], next[6][L], u[2][L], d[3][L];
+    twip_controller_state state[L];
+    /* each lane's rows, found once */
+    const twip_controller *cl[L];
+    const double *dl[L], *ol[L], *nsl[L];
+    double *xl[L], *ul[L], *sl[L];
+    int alive[L], n_alive = nl, l, j, k, s;
+    for (l = 0; l < L; ++l) {
+        const int i = i0 + (l < nl ? l : 0);        /* unused lanes: a copy of lane 0 */
+        twip_prepared prepared;
+        twip_prepare_vector(sim->p + TWIP_N_PARAMETER * i * sim->p_stride, &prepared);
+        for (j = 0; j < TWIP_N_PREPARED; ++j) q[j][l] = prepared.c[j];
+        for (j = 0; j < 6; ++j) x[j][l] = sim->x0[6 * i + j];
+        for (j = 0; j < 2; ++j) u[j][l] = 0.0;
+        for (j = 0; j < 3; ++j) d[j][l] = 0.0;
+        alive[l] = l < nl;
+        twip_reset(&state[l]);
+        cl[l] = sim->controller + i * sim->controller_stride;
+        dl[l] = sim->disturbance + (size_t)3 * n_steps * i * sim->disturbance_stride;
+        ol[l] = sim->input_offset ? sim->input_offset + (size_t)2 * n_steps * i * sim->input_offset_stride : NULL;
+        nsl[l] = sim->noise ? sim->noise + (size_t)6 * n_steps * i : NULL;
+        xl[l] = sim->x_out + (size_t)6 * (n_steps + 1) * i;
+        ul[l] = sim->u_out + (size_t)2 * (n_steps + 1) * i;
+        sl[l] = sim->sigma_out + (size_t)2 * (n_steps + 1) * i;
+        if (l < nl) {
+            memcpy(xl[l], sim->x0 + 6 * i, 6 * sizeof(double));
+            sim->status_out[i] = TWIP_OK;
+            sim->fell_step[i] = -1;
+        }
+    }
+    for (k = 0; k <= n_steps && n_alive > 0; ++k) {
+        for (l = 0; l < nl; ++l) {
+            double meas[6];
+            if (!alive[l]) continue;
+            for (j = 0; j < 6; ++j) {
+                meas[j] = x[j][l] + (nsl[l] ? nsl[l][(k < n_steps ? k : n_steps - 1) * 6 + j] : 0.0);
+            }
+            sim->status_out[i0 + l] |= twip_control(cl[l], &state[l], meas, ul[l] + 2 * k, sl[l] + 2 * k);
+            if (k == n_steps) continue;
+            u[0][l] = ul[l][2 * k] + (ol[l] ? ol[l][2 * k] : 0.0);
+            u[1][l] = ul[l][2 * k + 1] + (ol[l] ? ol[l][2 * k + 1] : 0.0);
+            for (j = 0; j < 3; ++j) d[j][l] = dl[l][3 * k + j];
+        }
+        if (k == n_steps) break;
+        for (s = 0; s < sim->substeps; ++s) {
+            kernel(L, L, &q[0][0], &x[0][0], &u[0][0], &d[0][0], h, &next[0][0]);
+            memcpy(x, next, sizeof x);
+        }
+        for (l = 0; l < L; ++l) {
+            double *xi = xl[l];
+            if (!alive[l]) {              /* spare or fallen: upright, no input, stays finite */
+                for (j = 0; j < 6; ++j) x[j][l] = 0.0;
+                u[0][l] = u[1][l] = 0.0;
+                d[0][l] = d[1][l] = d[2][l] = 0.0;
+                continue;
+            }
+            for (j = 0; j < 6; ++j) xi[6 * (k + 1) + j] = x[j][l];
+            if (!(fabs(x[2][l]) < half_pi)) {  /* also catches NaN */
+                sim->fell_step[i0 + l] = k + 1;
+                for (j = 6 * (k + 2); j < 6 * (n_steps + 1); ++j) xi[j] = NAN;
+                for (j = 2 * (k + 1); j < 2 * (n_steps + 1); ++j) { ul[l][j] = NAN; sl[l][j] = NAN; }
+                alive[l] = 0;
+                --n_alive;
+            }
+        }
+    }
+}
+
+/* Worker threads take trajectories from a shared counter (a fallen trajectory ends early, so a
+ * fixed split would leave a thread idle).  The subnormal flush is per thread (MXCSR and FPCR are
+ * thread state): each worker sets it and restores it itself. */
+typedef struct {
+    const twip_rt_simulation *sim;
+    int next;                          /* the next trajectory to take (atomic) */
+    lanes_kernel kernel;               /* NULL: the scalar path */
+} work_queue;
+
+static void *simulate_worker(void *arg) {
+    work_queue *q = arg;
+    fp_mode mode = flush_subnormals();
+    int i;
+    if (q->kernel) {
+        while ((i = __atomic_fetch_add(&q->next, TWIP_RT_LANES, __ATOMIC_RELAXED)) < q->sim->n_traj) {
+            const int left = q->sim->n_traj - i;
+            simulate_lanes(q->sim, i, left < TWIP_RT_LANES ? left : TWIP_RT_LANES, q->kernel);
+        }
+    } else {
+        while ((i = __atomic_fetch_add(&q->next, 1, __ATOMIC_RELAXED)) < q->sim->n_traj) {
+            simulate_trajectory(q->sim, i);
+        }
+    }
     restore_fp_mode(mode);
+    return NULL;
+}
+
+/* Runs the batch on min(n_threads, n_traj) threads (n_threads < 1: one; with lanes, one per
+ * TWIP_RT_LANES trajectories at most); the calling thread is one of them.  Returns the number of threads used (fewer if a thread could not be started: the
+ * others then take its trajectories, with the same results). */
+int twip_rt_simulate(const twip_rt_simulation *sim) {
+    enum { MAX_THREADS = 256 };
+    pthread_t threads[MAX_THREADS];
+    work_queue q = {sim, 0, NULL};
+    int n = sim->n_threads < 1 ? 1 : sim->n_threads, started = 0, t, units = sim->n_traj;
+    if (sim->lanes && sim->plant == TWIP_RT_PLANT_PHYSICS) {   /* the lane kernel is the physics model's */
+        q.kernel = pick_lanes_kernel();
+        units = (sim->n_traj + TWIP_RT_LANES - 1) / TWIP_RT_LANES;
+    }
+    if (n > units) n = units;
+    if (n > MAX_THREADS) n = MAX_THREADS;
+    for (t = 1; t < n; ++t) {
+        if (pthread_create(&threads[started], NULL, simulate_worker, &q) != 0) break;
+        ++started;
+    }
+    simulate_worker(&q);
+    for (t = 0; t < started; ++t) pthread_join(threads[t], NULL);
+    return started + 1;
 }
