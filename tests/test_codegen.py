@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import re
 import subprocess
 from functools import lru_cache
 from pathlib import Path
@@ -168,7 +169,7 @@ def test_float_dynamics_agree_with_double(tmp_path_factory):
 
     Tolerance: 2e-4 of the largest entry of x_dot.  Single precision has a unit round-off of
     6e-8; the right-hand side divides by the pitch determinant, where terms of size ~Mp^2 l^2 r^2
-    nearly cancel (condition ~1e2 here) and its ~500 operations accumulate round-off, so errors of
+    nearly cancel (condition ~1e2 here) and its ~160 operations accumulate round-off, so errors of
     order 1e-5 relative are expected and 2e-4 leaves a margin.  The measured worst case is
     asserted below it and printed by pytest -s.
     """
@@ -263,3 +264,121 @@ def test_rk4_step_agrees_with_rk4_over_sympy(nxtway):
         double_lib().twip_rt_rk4_step(1, *(as_double_ptr(np.ascontiguousarray(a)) for a in (p, x, u, d)),
                                       dt, as_double_ptr(got))
         np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
+
+
+# ---------------------------------------------------------------- the prepared split
+
+PREPARED_SHIM = """
+#include <string.h>
+#include "{h}"
+typedef {real} real;
+void full_dynamics(const real *p, const real *x, const real *u, const real *d, real *out) {{
+    {pre}dynamics((const {pre}params *)p, x, u, d, out);
+}}
+void prepared_dynamics(const real *p, const real *x, const real *u, const real *d, real *out) {{
+    {pre}prepared q;
+    {pre}prepare_vector(p, &q);
+    {pre}dynamics_prepared(&q, x, u, d, out);
+}}
+void full_jacobian(const real *p, const real *x, const real *u, const real *d, real *out) {{
+    real dfdx[6][6], dfdu[6][2];
+    {pre}dynamics_jacobian((const {pre}params *)p, x, u, d, dfdx, dfdu);
+    memcpy(out, dfdx, sizeof dfdx); memcpy(out + 36, dfdu, sizeof dfdu);
+}}
+void prepared_jacobian(const real *p, const real *x, const real *u, const real *d, real *out) {{
+    real dfdx[6][6], dfdu[6][2];
+    {pre}prepared q;
+    {pre}prepare(({pre}params *)p, &q);
+    {pre}dynamics_jacobian_prepared(&q, x, u, d, dfdx, dfdu);
+    memcpy(out, dfdx, sizeof dfdx); memcpy(out + 36, dfdu, sizeof dfdu);
+}}
+void full_rk4(const real *p, const real *x, const real *u, const real *d, real *out) {{
+    {pre}rk4_step((const {pre}params *)p, x, u, d, (real)2e-3, out);
+}}
+void prepared_rk4(const real *p, const real *x, const real *u, const real *d, real *out) {{
+    {pre}prepared q;
+    {pre}prepare_vector(p, &q);
+    {pre}rk4_step_prepared(&q, x, u, d, (real)2e-3, out);
+}}
+"""
+
+
+@lru_cache(maxsize=None)
+def prepared_lib(tmp: str, precision: str):
+    cc = require_tool("gcc")
+    real, pre, h = (("double", "twip_", "twip.h") if precision == "double"
+                    else ("float", "twip_f32_", "twip_f32.h"))
+    shim = Path(tmp) / f"prepared_{precision}.c"
+    shim.write_text(PREPARED_SHIM.format(real=real, pre=pre, h=h))
+    so = Path(tmp) / f"libprepared_{precision}.so"
+    run([cc, "-O2", "-std=c99", "-shared", "-fPIC", "-I", str(C_DIR), str(shim),
+         *[str(C_DIR / s) for s in SOURCES[precision]], "-lm", "-o", str(so)])
+    return ctypes.CDLL(str(so))
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.parametrize("what, size", [("dynamics", 6), ("jacobian", 48), ("rk4", 6)])
+def test_prepared_path_equals_full_parameter_path(precision, what, size, tmp_path_factory):
+    """twip_prepare + the hot function against the full-parameter function, 300 random robots.
+
+    The hot function performs the same operations as the full one with the parameter-only
+    subexpressions read from q instead of recomputed (casadi.extract_parametric names them, it
+    does not reassociate), so the two agree to rounding: asserted to 1e-12 (double) and 1e-5
+    (float) of the output's largest entry.  Measured: the paths are bit-identical at -O2 on x86-64.
+    """
+    lib = prepared_lib(str(tmp_path_factory.mktemp("prep")), precision)
+    dtype = np.float64 if precision == "double" else np.float32
+    ptr = ctypes.POINTER(ctypes.c_double if precision == "double" else ctypes.c_float)
+    rng = np.random.default_rng(17)
+    worst = 0.0
+    for _ in range(300):
+        p = robot_vector(rng.uniform(-1, 1, len(PARAMETERS)))
+        x = rng.uniform([-1, -2, -1.5, -10, -3, -10], [1, 2, 1.5, 10, 3, 10])
+        u, d = rng.uniform(-10, 10, 2), rng.uniform(-5, 5, 3)
+        ins = [np.ascontiguousarray(a, dtype=dtype) for a in (p, x, u, d)]
+        outs = []
+        for path in ("full", "prepared"):
+            out = np.zeros(size, dtype=dtype)
+            getattr(lib, f"{path}_{what}")(*[a.ctypes.data_as(ptr) for a in (*ins, out)])
+            outs.append(out.astype(float))
+        assert np.all(np.isfinite(outs[0]))
+        worst = max(worst, np.abs(outs[1] - outs[0]).max() / np.abs(outs[0]).max())
+    print(f"{precision} {what}: prepared vs full, worst {worst:.1e} of the largest entry")
+    assert worst <= (1e-12 if precision == "double" else 1e-5)
+
+
+def _body(code: str, exported: str) -> str:
+    """The CasADi body (``static int casadi_fN``) that an exported function calls."""
+    inner = re.search(rf"int {exported}\(.*?\n.*?return (casadi_f\d+)\(", code, re.S).group(1)
+    return re.search(rf"^static int {inner}\(.*?^\}}", code, re.S | re.M).group(0)
+
+
+@pytest.mark.parametrize("cas, sin, cos", [("twip_cas", "sin", "cos"), ("twip_f32_cas", "sinf", "cosf")])
+@pytest.mark.parametrize("function", ["rk4_step", "rk4_step_prepared"])
+def test_rk4_step_computes_sin_and_cos_of_the_pitch_once_per_stage(cas, sin, cos, function):
+    body = _body((C_DIR / f"{cas}.c").read_text(), f"{cas}_{function}")
+    calls = re.findall(r"\b(\w+)\(a\d+\)", body)
+    assert calls.count(sin) == 4 and calls.count(cos) == 4, {c: calls.count(c) for c in set(calls)}
+    assert not {c for c in calls if c not in (sin, cos, "casadi_sq")}
+
+
+def test_lane_kernel_vectorises_and_equals_the_scalar_prepared_step(tmp_path):
+    """twip_rk4_step_lanes (tests/c/check_lanes.c: 37 lanes, each its own robot and state).
+
+    Compiled with -O3 -fopenmp-simd -fno-math-errno, GCC reports the lane loop vectorised; it then
+    calls glibc's vector sin and cos, which differ from the scalar ones by a few units in the last
+    place, so the lanes are asserted within 64 DBL_EPSILON of the step's largest entry (measured:
+    6.3).  Compiled at -O2 (no vectorisation, scalar maths) the lanes are bit-identical.
+    """
+    cc = require_tool("gcc")
+    common = ["-std=c99", "-I", str(C_DIR)]
+    scalar = [str(C_DIR / s) for s in SOURCES["double"]]
+    check = str(Path(__file__).parent / "c" / "check_lanes.c")
+    vec = run([cc, *STRICT, *common, "-O3", "-fopenmp-simd", "-fno-math-errno", "-fopt-info-vec-optimized",
+               "-c", str(C_DIR / "twip_lanes.c"), "-o", str(tmp_path / "lanes.o")])
+    assert "loop vectorized" in vec.stderr, vec.stderr
+    run([cc, *common, "-O2", check, str(tmp_path / "lanes.o"), *scalar, "-lm", "-o", str(tmp_path / "vec")])
+    print(run([str(tmp_path / "vec")]).stdout)
+    run([cc, *common, "-O2", "-DTWIP_LANES_TOL=0", check, str(C_DIR / "twip_lanes.c"), *scalar, "-lm",
+         "-o", str(tmp_path / "plain")])
+    print(run([str(tmp_path / "plain")]).stdout)

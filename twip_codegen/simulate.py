@@ -7,6 +7,7 @@ per period.  The whole loop over trajectories and steps runs in C (``csrc/runtim
 from __future__ import annotations
 
 import ctypes
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,9 +17,29 @@ from .errors import InputError
 from .native import PLANT_KINDS, Simulation, as_double_ptr, library
 from .plant import Plant
 
-__all__ = ["Result", "simulate"]
+__all__ = ["Result", "simulate", "default_threads"]
 
 MAX_SAMPLES = 2e8   # doubles of output held in memory at once
+MAX_THREADS = 256   # the C loop's limit
+
+
+def default_threads() -> int:
+    """Threads a batch runs on by default: ``$OMP_NUM_THREADS`` if set (the convention numerical
+    libraries share; Dask sets it to 1 in its worker processes, so a study spread over Dask does
+    not oversubscribe the cores), else the cores this process may run on
+    (``os.sched_getaffinity``, or ``os.cpu_count`` where that does not exist)."""
+    env = os.environ.get("OMP_NUM_THREADS", "").strip()
+    if env:
+        try:
+            return min(max(int(env.split(",")[0]), 1), MAX_THREADS)
+        except ValueError:
+            raise InputError(f"OMP_NUM_THREADS={env!r} is not a whole number of threads; set it to "
+                             "one (e.g. OMP_NUM_THREADS=2) or unset it") from None
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:              # not on Linux
+        n = os.cpu_count() or 1
+    return min(max(n, 1), MAX_THREADS)
 
 
 @dataclass
@@ -145,8 +166,8 @@ def _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj):
 
 
 def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, substeps: int = 1,
-             disturbance=None, noise=None, input_offset=None, v_ref=None, yaw_rate_ref=None,
-             reference=None) -> Result:
+             disturbance=None, noise=None, input_offset=None, threads: int | None = None,
+             lanes: bool = False, v_ref=None, yaw_rate_ref=None, reference=None) -> Result:
     """Simulate the closed loop.
 
     Parameters
@@ -169,6 +190,18 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
     input_offset : array (2,), (n, 2) or (N, n, 2), or callable, optional
         ``[V_L, V_R]`` in V added to the controller's (saturated) voltages before the plant: a
         matched disturbance (parameter error, battery sag).  A callable gets ``t`` in s.
+    threads : int, optional
+        Threads the trajectories of a batch run on, in the compiled loop with the GIL released
+        (default: :func:`default_threads`).  Each trajectory is computed by one thread alone, so
+        the result is the same bit for bit for any number of threads.
+    lanes : bool
+        Integrate the physics plant 8 trajectories at a time with the vectorised lane kernel
+        (``twip_rk4_step_lanes``: SIMD registers, glibc's vector sin and cos), for large batches
+        (about 1.7x the steps per second here, ``make bench``).  A trajectory's result does not
+        depend on its place in the batch, the batch's size or the threads; against the default
+        scalar path the vector sin and cos differ in the last bits, and the trajectories by less
+        than 1e-9 of the signal scale (measured: 3e-14 over 1.5 s, ``tests/test_simulate.py``).
+        Off by default so that a result never depends on how a study splits its batches.
     v_ref, yaw_rate_ref : float, callable, or array (n+1,) or (n,), optional
         Forward-speed [m/s] and yaw-rate [rad/s] commands (a constant, a function of ``t`` in s,
         or a value per sample or per period): the controller acts on ``x - x_ref`` and adds the
@@ -180,6 +213,9 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
     n_steps = checks.control_steps(t_end, dt)          # t_end a whole number of periods dt
     t_end, dt = float(t_end), float(dt)
     substeps = checks.whole(substeps, "substeps", 1, checks.MAX_SUBSTEPS)
+    threads = default_threads() if threads is None else checks.whole(threads, "threads", 1, MAX_THREADS)
+    if not isinstance(lanes, (bool, np.bool_)):
+        raise InputError(f"lanes = {lanes!r} must be True or False")
     x0 = np.asarray(x0, dtype=float)
     single = x0.ndim == 1
     x0 = np.ascontiguousarray(np.atleast_2d(x0))
@@ -189,6 +225,7 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
     if not np.all(np.isfinite(x0)):
         raise InputError("x0 must be finite")
     n_traj = len(x0)
+    lanes = bool(lanes)
     if n_steps < 1:
         raise InputError(f"t_end = {t_end} s is shorter than one control period dt = {dt} s")
     if n_traj * (n_steps + 1) * 10 > MAX_SAMPLES:
@@ -219,7 +256,8 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
             raise InputError(f"the {law.kind} controller integrates with dt = {law.dt:g} s but the "
                              f"simulation's control period is dt = {dt:g} s; design it with the same dt")
     c_stride = int(len(laws) > 1)
-    ctrl_array = (type(laws[0].to_struct()) * len(laws))(*[law.to_struct() for law in laws])
+    structs = [law.to_struct() for law in laws]
+    ctrl_array = (type(structs[0]) * len(structs))(*structs)
 
     dist, d_stride = _disturbance(disturbance, t, n_traj)
     offset, o_stride = _input_offset(input_offset, t, n_traj)
@@ -237,7 +275,7 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
     ip = ctypes.POINTER(ctypes.c_int)
     sim = Simulation(
         n_traj=n_traj, n_steps=n_steps, substeps=substeps,
-        plant=PLANT_KINDS[plants[0].plant_kind], dt=dt,
+        plant=PLANT_KINDS[plants[0].plant_kind], n_threads=threads, lanes=int(lanes), dt=dt,
         p=as_double_ptr(params), p_stride=p_stride,
         A=as_double_ptr(A), B=as_double_ptr(B), E=as_double_ptr(E), lin_stride=p_stride,
         controller=ctypes.cast(ctrl_array, ctypes.c_void_p), controller_stride=c_stride,
