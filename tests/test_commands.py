@@ -205,3 +205,18 @@ def test_controller_iosys_takes_the_reference_as_inputs(design):
     np.testing.assert_allclose(with_ref.output(0, z, np.r_[x, ref]), plain.output(0, z, x - ref[:6]) + ref[6:],
                                rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(z1, plain.updfcn(0, z, x - ref[:6], {}), rtol=1e-12, atol=1e-15)
+
+
+def test_lane_kernel_takes_the_reference_like_the_scalar_path(design):
+    # The vectorised physics path (lanes) must feed each trajectory its own reference row.
+    plant = twip.Plant("nxtway-gs", "physics")
+    ctrl = build("lqr", design)
+    n, steps = 9, 500
+    t = np.arange(steps + 1) * DT
+    gain = reference_gain(*design.linearize())
+    refs = np.stack([reference_arrays(gain, np.full(steps + 1, 0.05 * i), np.full(steps + 1, 0.2 * i), DT)
+                     for i in range(n)])
+    a = twip.simulate(plant, ctrl, np.zeros((n, 6)), t_end=t[-1], reference=refs, lanes=True)
+    b = twip.simulate(plant, ctrl, np.zeros((n, 6)), t_end=t[-1], reference=refs)
+    np.testing.assert_allclose(a.x, b.x, atol=1e-9 * np.max(np.abs(b.x)))
+    assert np.ptp(b.x[:, -1, 5]) > 0.5          # the rows differ: each trajectory got its own
