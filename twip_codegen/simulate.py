@@ -103,12 +103,21 @@ def _disturbance(disturbance, t, n_traj):
         values = np.array([np.asarray(disturbance(tk), dtype=float).reshape(3) for tk in t[:-1]])
         return np.ascontiguousarray(values), 0
     arr = np.asarray(disturbance, dtype=float)
-    if arr.shape == (n, 3):
-        return np.ascontiguousarray(arr), 0
-    if arr.shape == (n_traj, n, 3):
-        return np.ascontiguousarray(arr), 1
-    raise InputError(f"disturbance must be a function of t returning [F_L, F_R, F_p] in N, or an "
-                     f"array of shape ({n}, 3) or ({n_traj}, {n}, 3); got shape {arr.shape}")
+    stride = _sample_stride(arr, n, n_traj, 3)
+    if stride is None:
+        raise InputError(f"disturbance must be a function of t returning [F_L, F_R, F_p] in N, or an "
+                         f"array of shape ({n}, 3) or ({n_traj}, {n}, 3); got shape {arr.shape}")
+    return np.ascontiguousarray(arr), stride
+
+
+def _sample_stride(arr: np.ndarray, n: int, n_traj: int, width: int) -> int | None:
+    """0 for an array of shape (n, width) shared by every trajectory, 1 for (n_traj, n, width)
+    (one per trajectory), None for any other shape."""
+    if arr.shape == (n, width):
+        return 0
+    if arr.shape == (n_traj, n, width):
+        return 1
+    return None
 
 
 def _input_offset(offset, t, n_traj):
@@ -122,12 +131,9 @@ def _input_offset(offset, t, n_traj):
     else:
         arr = np.asarray(offset, dtype=float)
         if arr.shape == (2,):
-            arr, stride = np.tile(arr, (n, 1)), 0
-        elif arr.shape == (n, 2):
-            stride = 0
-        elif arr.shape == (n_traj, n, 2):
-            stride = 1
-        else:
+            arr = np.tile(arr, (n, 1))
+        stride = _sample_stride(arr, n, n_traj, 2)
+        if stride is None:
             raise InputError(f"input_offset must be [V_L, V_R] in V, a function of t returning it, or an "
                              f"array of shape ({n}, 2) or ({n_traj}, {n}, 2); got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -143,11 +149,8 @@ def _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj):
         if v_ref is not None or yaw_rate_ref is not None:
             raise InputError("give either reference (x_ref, u_ff per sample) or v_ref/yaw_rate_ref, not both")
         arr = np.asarray(reference, dtype=float)
-        if arr.shape == (n, 8):
-            stride = 0
-        elif arr.shape == (n_traj, n, 8):
-            stride = 1
-        else:
+        stride = _sample_stride(arr, n, n_traj, 8)
+        if stride is None:
             raise InputError(f"reference must have shape ({n}, 8) or ({n_traj}, {n}, 8) "
                              f"([x_ref (6), u_ff (2)] per sample); got shape {arr.shape}")
         if not np.all(np.isfinite(arr)):
