@@ -21,7 +21,7 @@ import pytest
 
 import twip_codegen as twip
 from twip_codegen import checks, cli, report, robustness
-from twip_codegen.control import LQR, SlidingMode
+from twip_codegen.controllers import LQR, SlidingMode
 from twip_codegen.simulate import simulate
 
 ROOT = os.geteuid() == 0 if hasattr(os, "geteuid") else False
@@ -237,8 +237,8 @@ def design():
     (lambda p: SlidingMode.design(p, reaching_gain=True), ["reaching_gain"]),
     (lambda p: simulate(p, LQR(p), np.zeros(6), 1.0, 1e-3, substeps=2**31), ["substeps", "allowed"]),
     (lambda p: simulate(p, LQR(p), np.zeros(6), 1.0, 1e-3, substeps=True), ["substeps"]),
-    (lambda p: simulate(p, twip.control.ControlLaw(u_max=math.nan), np.zeros(6), 1.0, 1e-3), ["u_max", "nan"]),
-    (lambda p: twip.control.ControlLaw(u_max=True), ["u_max", "not a number"]),
+    (lambda p: simulate(p, twip.ControlLaw(u_max=math.nan), np.zeros(6), 1.0, 1e-3), ["u_max", "nan"]),
+    (lambda p: twip.ControlLaw(u_max=True), ["u_max", "not a number"]),
     (lambda p: simulate(p, LQR(p), np.zeros(6), 1.0, 1.5), ["shorter than one control period"]),
     (lambda p: simulate(p, LQR(p), np.zeros(6), 1.05, 0.1), ["whole number", "1 s or 1.1 s"]),
     (lambda p: simulate(p, LQR(p), np.zeros(6), 1e308, 1e-10), ["control periods"]),

@@ -234,10 +234,10 @@ def test_a_controller_registered_in_one_place_appears_everywhere(design, tmp_pat
 
 def test_registry_keeps_the_existing_rows_and_adds_the_new_ones():
     rows = comparison_rows()
-    assert list(rows)[:5] == ["uncontrolled", "smc-designed", "smc-paper", "smc-robust", "lqr"]
+    assert list(rows)[:5] == ["uncontrolled", "smc-robust", "smc-designed", "smc-paper", "lqr"]
     assert rows["smc-robust"] == ("smc", {"surface": "robust"})
-    assert {"ismc", "sta", "lqi"} <= set(rows)
-    assert set(controller_names()) >= {"none", "smc", "ismc", "sta", "lqr", "lqi"}
+    assert {"ismc", "sta", "lqi", "smc-linear"} <= set(rows)
+    assert set(controller_names()) >= {"none", "smc", "ismc", "sta", "lqr", "lqi", "smc-linear"}
 
 
 def test_unknown_controller_is_a_readable_error(design):

@@ -13,7 +13,7 @@ import pytest
 import scipy.linalg
 
 import twip_codegen as twip
-from twip_codegen.control import LQR, SlidingMode
+from twip_codegen.controllers import LQR, SlidingMode
 from twip_codegen.defaults import DEFAULT_POLES, DEFAULT_YAW_POLE
 
 from .test_independent_physics import random_robot

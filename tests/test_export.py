@@ -192,3 +192,27 @@ def test_check_py_compares_a_zero_column_in_absolute_terms(tmp_path, design):
         run[:, 5] = yaw
         np.savetxt(tmp_path / "run.csv", run, delimiter=",", header=header, comments="")
         assert subprocess.run(check, capture_output=True, text=True).returncode == want
+
+
+@pytest.mark.parametrize("controller, precision", [("smc", "float"), ("smc", "double"), ("ismc", "float"),
+                                                   ("ismc", "double"), ("sta", "float"), ("sta", "double")])
+def test_export_and_simulate_with_default_flags_run_the_same_closed_loop(tmp_path, controller, precision):
+    # `twip export` and `twip simulate` read one set of defaults (robust surface, 1 kHz, x0): the
+    # firmware under QEMU follows what simulate printed, to the bundle's tolerance.
+    tools()
+    out = tmp_path / "fw"
+    proc = twip_cli("export", "--controller", controller, "--precision", precision, "--t-end", "2",
+                    "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["controller"]["surface"] == "robust"
+    sim = twip_cli("simulate", "--controller", controller, "--t-end", "2", "--json")
+    assert sim.returncode == 0, sim.stderr
+    data = json.loads(sim.stdout)
+    host = np.column_stack([data["t"], data["x"], data["u"]])[::10]
+    rows = qemu_rows(out)
+    assert rows.shape == host.shape == (201, 9)
+    scale = np.maximum(np.abs(host).max(axis=0), 1e-12)
+    worst = (np.abs(rows - host).max(axis=0) / scale).max()
+    print(f"{controller} {precision}: worst firmware-simulate error {worst:.2e} of the signal scale")
+    assert worst <= TOLERANCE[precision]

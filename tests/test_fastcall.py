@@ -15,7 +15,7 @@ from derive.eliminate import DIST, U, X, nonlinear_state_space
 from derive.symbols import PARAMETERS
 from tests.conftest import IN_CI
 from twip_codegen import native
-from twip_codegen.control import SlidingMode
+from twip_codegen.controllers import SlidingMode
 from twip_codegen.native import CompiledLaw, as_double_ptr, control_step, library
 
 

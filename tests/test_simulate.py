@@ -12,7 +12,7 @@ import sympy as sp
 import twip_codegen as twip
 from derive.eliminate import DIST, U, X, nonlinear_state_space
 from derive.symbols import PARAMETERS
-from twip_codegen.control import LQR, SlidingMode, Uncontrolled
+from twip_codegen.controllers import LQR, SlidingMode, Uncontrolled
 from twip_codegen.metrics import response_metrics, settling_time
 from twip_codegen.simulate import simulate
 

@@ -11,7 +11,7 @@ import pytest
 import scipy.linalg
 
 import twip_codegen as twip
-from twip_codegen.control import ControlLaw
+from twip_codegen.controllers import ControlLaw
 from twip_codegen.metrics import response_metrics, sign_changes_per_s
 from twip_codegen.robot import Robot, validate_parameters
 from twip_codegen.smc_design import (

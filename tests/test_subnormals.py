@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from twip_codegen.control import LQR
+from twip_codegen.controllers import LQR
 from twip_codegen.simulate import simulate
 
 TINY = np.finfo(float).tiny          # smallest normal double, 2.2e-308

@@ -14,7 +14,17 @@ import sys
 import numpy as np
 
 from . import checks, files
-from .defaults import DEFAULT_BOUNDARY_LAYER, DEFAULT_REACHING_GAIN, DEFAULT_X0
+from .defaults import (
+    DEFAULT_BOUNDARY_LAYER,
+    DEFAULT_DT,
+    DEFAULT_RATE,
+    DEFAULT_REACHING_GAIN,
+    DEFAULT_SPREAD,
+    DEFAULT_SURFACE,
+    DEFAULT_T_END,
+    DEFAULT_X0,
+    REPORT_T_END,
+)
 from .driving import TRACKING_AFTER
 from .errors import InputError, TwipError
 from .generated import INPUT_NAMES, STATE_NAMES, generated_dir
@@ -140,18 +150,39 @@ def cmd_errata(args) -> int:
 
 
 def parse_input_offset(text: str | None):
-    """``--input-offset VL,VR[,T]`` -> a function of t (V from T s on), or None."""
+    """``--input-offset VL,VR[,T[,D]]`` -> a function of t (V from T s on, for D s), or None."""
     if not text:
         return None
     parts = text.split(",")
-    if len(parts) not in (2, 3):
-        raise InputError(f"--input-offset must be VL,VR or VL,VR,T (volts, volts, seconds), got {text!r}")
+    if len(parts) not in (2, 3, 4):
+        raise InputError(f"--input-offset must be VL,VR, VL,VR,T or VL,VR,T,D (volts, volts, start s, "
+                         f"duration s), got {text!r}")
     values = parse_vector(text, len(parts), "--input-offset")
-    volts, start = values[:2].copy(), (float(values[2]) if len(values) == 3 else 0.0)
+    volts, start = values[:2].copy(), (float(values[2]) if len(values) >= 3 else 0.0)
+    duration = float(values[3]) if len(values) == 4 else math.inf
     if start < 0:
         raise InputError(f"--input-offset start T = {start:g} s must be >= 0")
+    if not duration > 0:
+        raise InputError(f"--input-offset duration D = {duration:g} s must be > 0")
     zero = np.zeros(2)
-    return lambda t: volts if t >= start else zero
+    return lambda t: volts if start <= t < start + duration else zero
+
+
+def parse_forces(push: str | None, wheel_force: str | None) -> tuple[tuple, tuple]:
+    """``--push`` and ``--wheel-force`` (F N, start s, duration s each) -> two tuples; none: no force
+    (the robustness study and ``simulate`` read them alike)."""
+    return (tuple(parse_vector(push, 3, "--push")) if push else (0.0, 1.0, 0.1),
+            tuple(parse_vector(wheel_force, 3, "--wheel-force")) if wheel_force else (0.0, 0.0, math.inf))
+
+
+def parse_noise(text: str | None) -> tuple:
+    """``--noise``: six non-negative standard deviations (SI units, state order); none: zeros."""
+    if not text:
+        return (0.0,) * 6
+    noise = parse_vector(text, 6, "--noise")
+    if np.any(noise < 0):
+        raise InputError(f"--noise must be 6 non-negative standard deviations, got {text!r}")
+    return tuple(noise)
 
 
 V_REF_HELP = ("forward-speed command, m/s: a constant, or a schedule file (TOML arrays t, v, w or CSV rows "
@@ -208,19 +239,13 @@ def report_schedule(v_text: str | None, w_text: str | None, t_end: float):
     return Schedule(times, values(v), values(w), source="--v-ref/--yaw-rate-ref")
 
 
-def load_surface(spec: str, plant, rate: float = 1000.0):
-    """``designed``, ``paper``, ``robust`` or a surface file (see :mod:`twip_codegen.surface_file`)."""
-    from .surface_file import load_surface as load
-    return load(spec, plant, rate)
-
-
-def _build_controller(name: str, plant, surface: str, dt: float):
+def _build_controller(name: str, plant, surface: str, dt: float, u_max: float | None = None):
     from .controllers import DesignOptions, build
-    return build(name, plant, DesignOptions(surface=surface, dt=dt))
+    return build(name, plant, DesignOptions(surface=surface, dt=dt, u_max=u_max))
 
 
 def cmd_design(args) -> int:
-    from .control import SlidingMode
+    from .controllers import SlidingMode
     from .plant import Plant
     from .report import json_safe
     from .robustness import load_distributions
@@ -228,7 +253,7 @@ def cmd_design(args) -> int:
     if args.spread is not None and args.distribution:
         raise InputError("give --spread (one box for every parameter) or --distribution FILE, not both")
     distributions = load_distributions(args.distribution) if args.distribution else None
-    spread = 0.2 if args.spread is None else args.spread
+    spread = DEFAULT_SPREAD if args.spread is None else args.spread
     x0 = parse_vector(args.x0, 6, "--x0")
     plant = Plant(args.robot, "physics-linear")
     ctrl = SlidingMode.robust(plant, spread=spread, distributions=distributions, rate=args.rate,
@@ -283,9 +308,15 @@ def _lean_and_path(res, model: str) -> dict:
     return out
 
 
+def _layer(ctrl) -> float | None:
+    """The boundary layer of a law that has one (smc, ismc), else None."""
+    law = ctrl.law()
+    return float(law.boundary_layer) if "boundary_layer" in law.constants else None
+
+
 def cmd_simulate(args) -> int:
     from .driving import tracking_metrics
-    from .metrics import response_metrics
+    from .metrics import outside_layer_fraction, response_metrics
     from .plant import Plant
     from .simulate import simulate
     x0 = parse_vector(args.x0, 6, "--x0")
@@ -298,9 +329,22 @@ def cmd_simulate(args) -> int:
     design = Plant(plant.robot, "physics-linear" if not plant.linear else args.model)
     if not (np.isfinite(args.dt) and args.dt > 0):
         raise InputError(f"--dt = {args.dt} s must be a positive number")
-    ctrl = _build_controller(args.controller, design, args.surface, args.dt)
-    res = simulate(plant, ctrl, x0, t_end=args.t_end, dt=args.dt,
-                   input_offset=parse_input_offset(args.input_offset), v_ref=v_ref, yaw_rate_ref=w_ref)
+    from .robustness import disturbance_forces
+    push, wheel_force = parse_forces(args.push, args.wheel_force)
+    noise_std = parse_noise(args.noise)
+    u_max = None if args.voltage_limit is None else checks.real(args.voltage_limit, "--voltage-limit", "V",
+                                                                 finite=False)
+    if u_max is not None and not u_max > 0:
+        raise InputError(f"--voltage-limit = {u_max:g} V must be > 0")
+    ctrl = _build_controller(args.controller, design, args.surface, args.dt, u_max)
+    n_steps = int(round(args.t_end / args.dt))
+    t = np.arange(n_steps + 1) * args.dt
+    forces = disturbance_forces(push, wheel_force, t)
+    noise = (np.random.default_rng(args.seed).standard_normal((1, n_steps, 6)) * np.asarray(noise_std)
+             if any(noise_std) else None)
+    res = simulate(plant, ctrl, x0, t_end=args.t_end, dt=args.dt, disturbance=forces if forces.any() else None,
+                   noise=noise, input_offset=parse_input_offset(args.input_offset), v_ref=v_ref,
+                   yaw_rate_ref=w_ref)
     metrics = response_metrics(res)
     tracking = tracking_metrics(res, after) if res.reference is not None else None
     outcome = _outcome(res)
@@ -331,7 +375,9 @@ def cmd_simulate(args) -> int:
                 "tracking": tracking} if tracking is not None else {}),
             "sliding": {"eigenvalues": list(getattr(ctrl, "eigenvalues", [])),
                         "stable": bool(getattr(ctrl, "stable", False)),
-                        "reaching": ctrl.reaching() if hasattr(ctrl, "reaching") else None}}))
+                        "reaching": ctrl.reaching() if hasattr(ctrl, "reaching") else None,
+                        "boundary_layer": _layer(ctrl),
+                        "outside_layer_fraction": outside_layer_fraction(res.sigma, _layer(ctrl))}}))
         return 0
     print(f"robot {plant.robot.name}, plant {args.model}, controller {ctrl.name}, "
           f"{args.t_end:g} s at dt = {args.dt:g} s")
@@ -405,11 +451,24 @@ def cmd_export(args) -> int:
     return 0
 
 
+def cmd_margins(args) -> int:
+    from .margins import margins, margins_text
+    checks.control_steps(1.0, args.dt, "1 s", "--dt")
+    if args.voltage_limit is not None and not (math.isfinite(args.voltage_limit) and args.voltage_limit > 0):
+        raise InputError(f"--voltage-limit = {args.voltage_limit:g} V must be a positive number")
+    data = margins(args.robot, args.controller, args.surface, args.dt, args.voltage_limit,
+                   progress=sys.stderr.isatty() and not args.json)
+    print(_json(data) if args.json else margins_text(data))
+    return 0
+
+
 def _offset_tuple(text: str | None) -> tuple:
     """``--input-offset`` for the robustness study: (VL, VR, T)."""
     if not text:
         return (0.0, 0.0, 0.0)
     parse_input_offset(text)   # the checks and messages
+    if len(text.split(",")) == 4:
+        raise InputError(f"--input-offset of the robustness study is VL,VR[,T] (a step), got {text!r}")
     values = [float(v) for v in text.split(",")]
     return tuple(values + [0.0] * (3 - len(values)))
 
@@ -436,10 +495,8 @@ def cmd_robustness(args) -> int:
         distributions=load_distributions(args.distribution) if args.distribution else {},
         x0=tuple(parse_vector(args.x0, 6, "--x0")), t_end=args.t_end, rate=args.rate,
         voltage_limit=args.voltage_limit if args.voltage_limit is not None else robot.voltage_limit,
-        push=tuple(parse_vector(args.push, 3, "--push")),
-        wheel_force=tuple(parse_vector(args.wheel_force, 3, "--wheel-force")) if args.wheel_force
-        else (0.0, 0.0, float("inf")),
-        noise=tuple(parse_vector(args.noise, 6, "--noise")), settle_within=args.settle_within,
+        push=parse_forces(args.push, args.wheel_force)[0], wheel_force=parse_forces(args.push, args.wheel_force)[1],
+        noise=parse_noise(args.noise), settle_within=args.settle_within,
         input_offset=_offset_tuple(args.input_offset),
         smc_reaching_gain=args.reaching_gain, smc_boundary_layer=args.boundary_layer,
         surface=args.surface, model=args.model)
@@ -487,8 +544,14 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-OFFSET_HELP = ("VL,VR[,T]: volts added to the motor voltages after the controller and its "
-               "saturation, from T s on (default 0): a matched disturbance")
+OFFSET_HELP = ("VL,VR[,T[,D]]: volts added to the motor voltages after the controller and its "
+               "saturation, from T s on (default 0) for D s (default: to the end): a matched disturbance")
+SURFACE_HELP = (f"sliding surface of smc, ismc, sta: robust (designed now over +-{DEFAULT_SPREAD * 100:g} %% at the "
+                "run's rate and voltage limit), designed (pole placement, the paper's reaching gain), "
+                "paper, or a surface file")
+PUSH_HELP = "horizontal force on the chassis: F [N], start [s], duration [s] (default none)"
+WHEEL_FORCE_HELP = "horizontal force on both wheels (e.g. friction): F [N], start [s], duration [s]"
+NOISE_HELP = "sensor noise: standard deviation of each measured state, 6 numbers, SI units (default 0)"
 
 
 def controller_names() -> tuple:
@@ -531,13 +594,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "into pitch); controllers are designed on physics-linear for the nonlinear ones")
     p.add_argument("--controller", default="smc", choices=controller_names(),
                    help=controller_help())
-    p.add_argument("--surface", default="robust",
-                   help="sliding surface of smc, ismc, sta: robust (designed now over +-20 %% at 1/dt), "
-                        "designed (pole placement, the paper's reaching gain), paper, or a surface file")
+    p.add_argument("--surface", default=DEFAULT_SURFACE, help=SURFACE_HELP)
     p.add_argument("--x0", default=X0_TEXT, help="initial state, 6 numbers (SI units)")
-    p.add_argument("--t-end", type=float, default=10.0, help="duration, s")
-    p.add_argument("--dt", type=float, default=1e-3, help="control period, s")
+    p.add_argument("--t-end", type=float, default=DEFAULT_T_END, help="duration, s")
+    p.add_argument("--dt", type=float, default=DEFAULT_DT, help="control period, s")
+    p.add_argument("--voltage-limit", type=float, help="V (default: the robot's); every law is designed for it")
     p.add_argument("--input-offset", help=OFFSET_HELP)
+    p.add_argument("--push", help=PUSH_HELP)
+    p.add_argument("--wheel-force", help=WHEEL_FORCE_HELP)
+    p.add_argument("--noise", help=NOISE_HELP)
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
     p.add_argument("--v-ref", help=V_REF_HELP)
     p.add_argument("--yaw-rate-ref", help=W_REF_HELP)
     p.add_argument("--tracking-after", type=float, default=TRACKING_AFTER,
@@ -551,16 +617,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--x0", default=X0_TEXT, help="initial state (default Xr_dot = 0.1 m/s)")
-    p.add_argument("--t-end", type=float, default=20.0, help="duration, s")
-    p.add_argument("--dt", type=float, default=1e-3, help="control period, s")
+    p.add_argument("--t-end", type=float, default=REPORT_T_END, help="duration, s")
+    p.add_argument("--dt", type=float, default=DEFAULT_DT, help="control period, s")
     p.add_argument("--input-offset", help=OFFSET_HELP)
     p.add_argument("--v-ref", help="driving scenario's speed command (default: the figure-eight); " + V_REF_HELP)
     p.add_argument("--yaw-rate-ref", help="driving scenario's yaw-rate command; " + W_REF_HELP)
     p.add_argument("--force", action="store_true",
                    help="write into a non-empty folder that is not an earlier report (replaces only "
                         "the report's own files)")
-    p.add_argument("--surface", default="robust",
-                   help="the extra sliding-mode column: robust (designed now) or a surface file")
+    p.add_argument("--surface", default=DEFAULT_SURFACE,
+                   help="the surface of row smc-robust: robust (designed now) or a surface file")
     p.add_argument("--model", default="physics", choices=NONLINEAR_MODELS,
                    help="the nonlinear plant of Table II and the figures (default: the paper's planar "
                         "comparison); the other plant is physics-linear")
@@ -569,13 +635,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("export", help="a firmware bundle for the QEMU mps2-an386 board (Cortex-M4F)")
     p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
     p.add_argument("--controller", default="smc", choices=controller_names(), help=controller_help())
-    p.add_argument("--surface", default="designed",
-                   help="sliding surface of smc, ismc, sta: designed, paper, robust (designed now over "
-                        "+-20 %% at --rate), or a surface file")
+    p.add_argument("--surface", default=DEFAULT_SURFACE, help=SURFACE_HELP)
     p.add_argument("--precision", default="float", choices=("float", "double"))
-    p.add_argument("--rate", type=float, default=1000.0, help="controller rate, Hz (multiple of 100)")
+    p.add_argument("--rate", type=float, default=DEFAULT_RATE, help="controller rate, Hz (multiple of 100)")
     p.add_argument("--x0", default=X0_TEXT, help="initial state of the built-in plant")
-    p.add_argument("--t-end", type=float, default=10.0, help="duration of the built-in test, s")
+    p.add_argument("--t-end", type=float, default=DEFAULT_T_END, help="duration of the built-in test, s")
     p.add_argument("--out", required=True, help="folder to write (new or empty)")
     p.add_argument("--model", default="physics", choices=NONLINEAR_MODELS,
                    help="the plant of the firmware's built-in closed loop (and of the host's reference run)")
@@ -586,26 +650,27 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("robustness", help="Monte Carlo over parameters, disturbances, limits, rate, noise")
     p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
     p.add_argument("--samples", type=int, default=1000, help="number of sampled robots")
-    p.add_argument("--spread", type=float, default=0.1, help="each parameter scaled by 1 +- spread (uniform)")
+    p.add_argument("--spread", type=float, default=DEFAULT_SPREAD,
+                   help="each parameter scaled by 1 +- spread (uniform); also the robust surface's box")
     p.add_argument("--distribution", help="TOML: [key] spread = s (uniform) or sigma = s (normal, relative)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, help="run on a local Dask cluster of this many workers")
     p.add_argument("--scheduler", help="address of an existing Dask scheduler")
     p.add_argument("--x0", default=X0_TEXT, help="initial state, SI units")
-    p.add_argument("--t-end", type=float, default=10.0, help="duration, s")
-    p.add_argument("--rate", type=float, default=1000.0, help="controller rate, Hz")
-    p.add_argument("--voltage-limit", type=float, help="V (default: the robot's)")
-    p.add_argument("--push", default="0,1,0.1", help="chassis force F [N], start [s], duration [s]")
-    p.add_argument("--wheel-force", help="force on both wheels F [N], start [s], duration [s]")
-    p.add_argument("--noise", default="0,0,0,0,0,0", help="sensor noise std of each state, SI units")
+    p.add_argument("--t-end", type=float, default=DEFAULT_T_END, help="duration, s")
+    p.add_argument("--rate", type=float, default=DEFAULT_RATE, help="controller rate, Hz")
+    p.add_argument("--voltage-limit", type=float, help="V (default: the robot's); every law is designed for it")
+    p.add_argument("--push", help=PUSH_HELP)
+    p.add_argument("--wheel-force", help=WHEEL_FORCE_HELP)
+    p.add_argument("--noise", help=NOISE_HELP)
     p.add_argument("--settle-within", type=float, default=10.0, help="s")
     p.add_argument("--input-offset", help=OFFSET_HELP)
     p.add_argument("--reaching-gain", type=float, default=DEFAULT_REACHING_GAIN,
                    help="designed SMC reaching gain (the paper's rho), sigma-units/s")
     p.add_argument("--boundary-layer", type=float, default=DEFAULT_BOUNDARY_LAYER,
                    help="designed SMC boundary layer (the paper's delta), sigma-units")
-    p.add_argument("--surface", default="robust",
-                   help="the extra sliding-mode row: robust (designed now over the study's box, rate "
+    p.add_argument("--surface", default=DEFAULT_SURFACE,
+                   help="the surface of row smc-robust: robust (designed now over the study's box, rate "
                         "and voltage limit) or a surface file")
     p.add_argument("--model", default="physics", choices=NONLINEAR_MODELS,
                    help="the sampled robots' plant (controllers are designed on physics-linear)")
@@ -617,16 +682,26 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("design", help="robust sliding-mode design for sampled control over a parameter box")
     p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
-    p.add_argument("--spread", type=float, help="each parameter in 1 +- spread (default 0.2)")
+    p.add_argument("--spread", type=float, help=f"each parameter in 1 +- spread (default {DEFAULT_SPREAD:g})")
     p.add_argument("--distribution", help="TOML: [key] spread = s or sigma = s (box +-3 sigma)")
-    p.add_argument("--rate", type=float, default=1000.0, help="controller rate, Hz")
-    p.add_argument("--voltage-limit", type=float, help="V (default: the robot's)")
+    p.add_argument("--rate", type=float, default=DEFAULT_RATE, help="controller rate, Hz")
+    p.add_argument("--voltage-limit", type=float, help="V (default: the robot's); every law is designed for it")
     p.add_argument("--x0", default=X0_TEXT, help="initial state of the nominal response, SI units")
     p.add_argument("--equivalent-control", default="sampled", choices=("sampled", "continuous"),
                    help="sampled (exact through the zero-order hold) or the continuous eq. (19)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--out", help="write a surface file (TOML) that --surface FILE loads")
     p.set_defaults(func=cmd_design)
+
+    p = sub.add_parser("margins", help="the largest step and pulse offset, push, initial tilt and speed "
+                                       "a controller holds (bisection)")
+    p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
+    p.add_argument("--controller", default="smc", choices=controller_names(), help=controller_help())
+    p.add_argument("--surface", default=DEFAULT_SURFACE, help=SURFACE_HELP)
+    p.add_argument("--dt", type=float, default=DEFAULT_DT, help="control period, s")
+    p.add_argument("--voltage-limit", type=float, help="V (default: the robot's); every law is designed for it")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_margins)
 
     p = sub.add_parser("errata", help="where the printed paper disagrees with the derivation")
     p.add_argument("--json", action="store_true")

@@ -23,6 +23,7 @@ from string import Template
 import numpy as np
 
 from . import checks
+from .defaults import DEFAULT_SURFACE, DEFAULT_T_END, DEFAULT_X0
 from .errors import InputError, TwipError
 from .files import atomic_folder, output_folder
 from .generated import STATE_NAMES, generated_dir, manifest
@@ -81,7 +82,7 @@ def controller_initializer(law, precision: str) -> str:
 
 
 def export(robot: Robot, controller, out: Path, precision: str = "float", rate: float = 1000.0,
-           x0=(0.0, 0.1, 0.0, 0.0, 0.0, 0.0), t_end: float = 10.0, surface: str = "designed",
+           x0=DEFAULT_X0, t_end: float = DEFAULT_T_END, surface: str = DEFAULT_SURFACE,
            model: str = "physics") -> dict:
     """Write a firmware bundle into ``out``; returns its manifest.
 

@@ -21,7 +21,8 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["settling_time", "peak", "control_effort", "sign_changes_per_s", "rms_above_cutoff",
-           "chattering", "response_metrics", "TAIL_FRACTION", "INCREMENT_THRESHOLD", "CHATTER_CUTOFF"]
+           "chattering", "response_metrics", "outside_layer_fraction",
+           "TAIL_FRACTION", "INCREMENT_THRESHOLD", "CHATTER_CUTOFF"]
 
 TAIL_FRACTION = 0.1          # of the record, for y_final when no equilibrium is given
 INCREMENT_THRESHOLD = 1e-3   # V per sample: smaller increments are not counted as chattering
@@ -109,6 +110,27 @@ def rms_above_cutoff(t: np.ndarray, u: np.ndarray, cutoff: float = CHATTER_CUTOF
 def chattering(t: np.ndarray, u: np.ndarray) -> dict:
     """Both chattering measures of a voltage record."""
     return {"sign_changes_per_s": sign_changes_per_s(t, u), "rms_above_cutoff": rms_above_cutoff(t, u)}
+
+
+def outside_layer_fraction(sigma: np.ndarray, layer: float | None) -> float | None:
+    """Fraction of the samples at which any ``|sigma_i|`` exceeds the boundary layer ``phi``.
+
+    Parameters
+    ----------
+    sigma : array (n+1, 2)
+        Sliding variable of a run (rows after a fall, NaN, are not counted).
+    layer : float or None
+        Boundary layer, sigma-units; None (a law without one): None.
+
+    Near 0, the law inside its layer is the linear state feedback ``K + (k/phi) M C``.
+    """
+    if layer is None:
+        return None
+    sigma = np.asarray(sigma, float)
+    ok = np.all(np.isfinite(sigma), axis=1)
+    if not ok.any():
+        return None
+    return float(np.mean(np.any(np.abs(sigma[ok]) > layer, axis=1)))
 
 
 def response_metrics(result) -> dict:

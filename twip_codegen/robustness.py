@@ -18,8 +18,17 @@ from pathlib import Path
 import numpy as np
 
 from . import checks
-from .controllers import ControlLaw, DesignOptions, SlidingMode, build_row, comparison_rows
-from .defaults import DEFAULT_BOUNDARY_LAYER, DEFAULT_REACHING_GAIN, DEFAULT_X0
+from .controllers import ControlLaw, DesignOptions, build_row, comparison_rows
+from .controllers.smc import load_surface
+from .defaults import (
+    DEFAULT_BOUNDARY_LAYER,
+    DEFAULT_RATE,
+    DEFAULT_REACHING_GAIN,
+    DEFAULT_SPREAD,
+    DEFAULT_SURFACE,
+    DEFAULT_T_END,
+    DEFAULT_X0,
+)
 from .errors import InputError
 from .extras import require
 from .files import read_text
@@ -101,12 +110,12 @@ class Study:
     """
 
     samples: int = 1000
-    spread: float = 0.1
+    spread: float = DEFAULT_SPREAD
     distributions: dict = field(default_factory=dict)
     seed: int = 0
     x0: tuple = DEFAULT_X0
-    t_end: float = 10.0
-    rate: float = 1000.0
+    t_end: float = DEFAULT_T_END
+    rate: float = DEFAULT_RATE
     plant_dt: float = 1e-3
     voltage_limit: float = 8.0
     push: tuple = (0.0, 1.0, 0.1)
@@ -116,7 +125,7 @@ class Study:
     smc_reaching_gain: float = DEFAULT_REACHING_GAIN
     smc_boundary_layer: float = DEFAULT_BOUNDARY_LAYER
     input_offset: tuple = (0.0, 0.0, 0.0)
-    surface: str = "robust"
+    surface: str = DEFAULT_SURFACE
     model: str = "physics"
 
     def validate(self, robot: Robot) -> None:
@@ -202,32 +211,35 @@ def _factors(study: Study, keys: list[str], rng: np.random.Generator) -> np.ndar
     return out
 
 
-def _disturbance(study: Study, t: np.ndarray) -> np.ndarray:
+def disturbance_forces(push: tuple, wheel_force: tuple, t: np.ndarray) -> np.ndarray:
+    """Forces ``[F_L, F_R, F_p]`` (n, 3), N, per control period of ``t`` (n+1,): ``push`` on the
+    chassis and ``wheel_force`` on both wheels, each ``(force N, start s, duration s)``."""
     d = np.zeros((len(t) - 1, 3))
-    for (force, start, duration), columns in ((study.push, [2]), (study.wheel_force, [0, 1])):
+    for (force, start, duration), columns in ((push, [2]), (wheel_force, [0, 1])):
         on = (t[:-1] >= start) & (t[:-1] < start + duration)
         d[np.ix_(on, columns)] = force
     return d
 
 
-def _extra_smc(design: Plant, study: Study) -> SlidingMode:
-    if study.surface == "robust":
-        return SlidingMode.robust(design, spread=study.spread, distributions=study.distributions,
-                                  rate=study.rate, voltage_limit=study.voltage_limit, x0=study.x0)
-    from .surface_file import load_surface
-    ctrl = load_surface(study.surface, design, rate=study.rate)
-    ctrl.u_max = study.voltage_limit
-    return ctrl
+def _disturbance(study: Study, t: np.ndarray) -> np.ndarray:
+    return disturbance_forces(study.push, study.wheel_force, t)
 
 
 def _laws(robot: Robot, study: Study) -> tuple[dict[str, ControlLaw], dict]:
+    """Every comparison row designed on the nominal robot for this study's rate and voltage limit;
+    the robust surface (rows smc-robust, ismc, sta, smc-linear) over this study's own box and x0,
+    or, for row smc-robust only, the surface file ``study.surface``."""
     design = Plant(robot, "physics-linear")
     options = DesignOptions(u_max=study.voltage_limit, dt=1.0 / study.rate,
-                            reaching_gain=study.smc_reaching_gain, boundary_layer=study.smc_boundary_layer)
+                            reaching_gain=study.smc_reaching_gain, boundary_layer=study.smc_boundary_layer,
+                            spread=study.spread, distributions=study.distributions or None,
+                            x0=tuple(study.x0))
     laws, designs = {}, {}
     for row in controller_rows():
-        # The robust row is designed for this study's own box, rate, voltage limit and x0.
-        ctrl = _extra_smc(design, study) if row == "smc-robust" else build_row(row, design, options)
+        if row == "smc-robust" and study.surface != "robust":
+            ctrl = load_surface(study.surface, design, rate=study.rate, u_max=study.voltage_limit)
+        else:
+            ctrl = build_row(row, design, options)
         name = ctrl.name if row == "smc-robust" else row
         laws[name] = ctrl.law()
         if row == "smc-robust":

@@ -46,11 +46,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import scipy.linalg
 
-from .defaults import DEFAULT_X0
+from .defaults import DEFAULT_RATE, DEFAULT_SPREAD, DEFAULT_X0
 from .errors import InputError
+from .law import ControlLaw
 from .native import as_double_ptr, library
 from .plant import Plant
 from .robot import Robot
+from .simulate import simulate
 from .surface import place_surface
 
 __all__ = ["RobustDesign", "design_robust", "parameter_box", "zoh", "sampled_gains",
@@ -172,7 +174,7 @@ def sampled_gains(C, Phi, Gamma, dt) -> tuple[np.ndarray, np.ndarray]:
     return K, M
 
 
-def parameter_box(robot: Robot, spread: float = 0.2, distributions: dict | None = None) -> dict:
+def parameter_box(robot: Robot, spread: float = DEFAULT_SPREAD, distributions: dict | None = None) -> dict:
     """Relative half-width of each uncertain parameter: ``spread``, or per key ``{"spread": s}``
     (uniform) or ``{"sigma": s}`` (normal, clipped at 3 sigma as the robustness study does)."""
     if not (isinstance(spread, (int, float)) and math.isfinite(spread) and 0 <= spread < 1):
@@ -321,9 +323,6 @@ def _mismatch_ratio(C, K, Ab, Bb, params, x, gains) -> np.ndarray:
 
 def _evaluate(robot, A, B, Ab, Bb, Gb, params, poles, yaw_pole, dt, sampled, x0, margin, limit, horizon):
     """Design one surface; raises _Refused with the reason when a check fails."""
-    from .control import ControlLaw
-    from .simulate import simulate
-
     C = _surface(A, B, poles, yaw_pole, dt, sampled)
     K, M = _gains(C, A, B, dt, sampled)
     # Input-gain ratio over the box (step 3).
@@ -373,8 +372,8 @@ def _evaluate(robot, A, B, Ab, Bb, Gb, params, poles, yaw_pole, dt, sampled, x0,
                 mismatch_bound=bound, voltage_needed=needed)
 
 
-def design_robust(plant: Plant, spread: float = 0.2, distributions: dict | None = None,
-                  rate: float = 1000.0, voltage_limit: float | None = None, poles=None,
+def design_robust(plant: Plant, spread: float = DEFAULT_SPREAD, distributions: dict | None = None,
+                  rate: float = DEFAULT_RATE, voltage_limit: float | None = None, poles=None,
                   yaw_pole: float | None = None, x0=DEFAULT_X0, sampled: bool = True,
                   margin: float = MARGIN, samples: int = 200, seed: int = 0,
                   horizon: float = HORIZON) -> RobustDesign:

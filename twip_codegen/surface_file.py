@@ -1,8 +1,9 @@
 """Sliding surfaces by name or from a TOML file, for ``--surface`` in every command.
 
-``designed`` (pole placement, :meth:`SlidingMode.design`), ``paper`` (the printed Ca, Cb),
-``robust`` (:meth:`SlidingMode.robust`, designed on the spot over a +-20 % box at the run's rate),
-or a surface file as ``twip design --out`` writes it::
+``robust`` (the default, :meth:`SlidingMode.robust`, designed on the spot over a
++-``defaults.DEFAULT_SPREAD`` box at the run's rate), ``designed`` (pole placement,
+:meth:`SlidingMode.design`), ``paper`` (the printed Ca, Cb), or a surface file as
+``twip design --out`` writes it::
 
     C = [[6 numbers], [6 numbers]]     # sliding surface (2x6), sigma-units per state unit
     reaching_gain = 175.4              # sigma-units/s (the paper's rho), > 0
@@ -11,7 +12,9 @@ or a surface file as ``twip design --out`` writes it::
     rate = 1000.0                      # Hz, the rate a sampled design is for
     voltage_limit = 8.0                # V, optional (default: the robot's)
 
-Any other key is an error.
+Any other key is an error.  This module reads and writes the files only (it imports no
+controller): :func:`twip_codegen.controllers.smc.load_surface` builds the controller a name or a
+file stands for.
 """
 
 from __future__ import annotations
@@ -23,42 +26,36 @@ from pathlib import Path
 
 import numpy as np
 
-from .defaults import DEFAULT_BOUNDARY_LAYER, DEFAULT_REACHING_GAIN
+from .defaults import DEFAULT_BOUNDARY_LAYER, DEFAULT_RATE, DEFAULT_REACHING_GAIN, DEFAULT_SPREAD
 from .errors import InputError
 
-__all__ = ["load_surface", "write_surface", "SURFACE_KEYS", "ROBUST_SPREAD"]
+__all__ = ["read_surface", "write_surface", "SURFACE_KEYS", "ROBUST_SPREAD"]
 
 SURFACE_KEYS = ("C", "reaching_gain", "boundary_layer", "equivalent_control", "rate", "voltage_limit")
-ROBUST_SPREAD = 0.2   # the box of `--surface robust`
+ROBUST_SPREAD = DEFAULT_SPREAD   # the box of `--surface robust` (one source: defaults.py)
 
 
-def load_surface(spec: str, plant, rate: float = 1000.0, u_max: float | None = None):
-    """The controller that ``--surface spec`` names, designed on ``plant`` (its linear model).
+def read_surface(spec: str, rate: float = DEFAULT_RATE) -> dict:
+    """The checked contents of the surface file ``spec``.
 
     Parameters
     ----------
     spec : str
-        ``designed``, ``paper``, ``robust`` or a TOML file (see the module).
-    plant : Plant
-        Design model.
+        Path of a TOML file (see the module).
     rate : float
-        The run's controller rate, Hz (``robust`` is designed for it; a sampled file must match it).
-    u_max : float, optional
-        Voltage limit, V (default: the file's, else the robot's).
-    """
-    from .controllers import SlidingMode
+        The run's controller rate, Hz (a sampled file must match it).
 
-    if spec == "designed":
-        return SlidingMode.design(plant)
-    if spec == "paper":
-        return SlidingMode.paper(plant)
-    if spec == "robust":
-        return SlidingMode.robust(plant, spread=ROBUST_SPREAD, rate=rate, voltage_limit=u_max)
+    Returns
+    -------
+    dict
+        ``C`` (2, 6), ``reaching_gain``, ``boundary_layer``, ``voltage_limit`` (or None), ``rate``
+        (Hz for a sampled equivalent control, None for the continuous one) and ``name``.
+    """
     try:
         with open(spec, "rb") as fh:
             table = tomllib.load(fh)
     except (FileNotFoundError, IsADirectoryError):
-        raise InputError(f"--surface {spec!r} is neither 'designed', 'paper', 'robust' nor an "
+        raise InputError(f"--surface {spec!r} is neither 'robust', 'designed', 'paper' nor an "
                          "existing file") from None
     except tomllib.TOMLDecodeError as err:
         raise InputError(f"surface file {spec}: not valid TOML: {err}") from None
@@ -98,10 +95,10 @@ def load_surface(spec: str, plant, rate: float = 1000.0, u_max: float | None = N
         value = table.get(key)
         if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
             raise InputError(f"surface file {spec}: {key} = {value!r} must be a number")
-    return SlidingMode(plant, C, table.get("reaching_gain", DEFAULT_REACHING_GAIN),
-                       table.get("boundary_layer", DEFAULT_BOUNDARY_LAYER),
-                       u_max if u_max is not None else table.get("voltage_limit"),
-                       name=f"smc-{Path(spec).stem}", rate=file_rate)
+    return {"C": C, "reaching_gain": table.get("reaching_gain", DEFAULT_REACHING_GAIN),
+            "boundary_layer": table.get("boundary_layer", DEFAULT_BOUNDARY_LAYER),
+            "voltage_limit": table.get("voltage_limit"), "rate": file_rate,
+            "name": f"smc-{Path(spec).stem}"}
 
 
 def write_surface(path: str | Path, ctrl, header: str = "") -> None:

@@ -30,12 +30,12 @@ from .base import (
     unregister,
 )
 from .ismc import IntegralSlidingMode
-from .lqr import LQI, LQR
+from .lqr import LQI, LQR, InnerLinear
 from .none import Uncontrolled
 from .smc import SlidingMode, sliding_eigenvalues
 from .sta import SuperTwisting
 
 __all__ = ["Controller", "ControlLaw", "DesignOptions", "Registration", "register", "unregister",
            "registered", "controller_names", "comparison_rows", "build", "build_row",
-           "SlidingMode", "sliding_eigenvalues", "IntegralSlidingMode", "SuperTwisting", "LQR", "LQI",
+           "SlidingMode", "sliding_eigenvalues", "IntegralSlidingMode", "SuperTwisting", "LQR", "LQI", "InnerLinear",
            "Uncontrolled"]

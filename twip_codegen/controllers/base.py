@@ -16,105 +16,22 @@ place makes it appear in all of them.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Callable, Protocol, runtime_checkable
 
-import numpy as np
-
-from .. import checks
-from ..defaults import DEFAULT_BOUNDARY_LAYER, DEFAULT_DT, DEFAULT_REACHING_GAIN
+from ..defaults import (
+    DEFAULT_BOUNDARY_LAYER,
+    DEFAULT_DT,
+    DEFAULT_REACHING_GAIN,
+    DEFAULT_SPREAD,
+    DEFAULT_SURFACE,
+    DEFAULT_X0,
+)
 from ..errors import InputError
-from ..native import controller_types
+from ..law import ControlLaw, kind_info
 
 __all__ = ["Controller", "ControlLaw", "DesignOptions", "Registration", "register", "unregister",
            "registered", "controller_names", "comparison_rows", "build", "build_row", "kind_info"]
-
-
-def kind_info(kind: str) -> dict:
-    """The manifest's entry for a generated law (its parameters and state size)."""
-    _, _, kinds = controller_types()
-    if kind not in kinds:
-        raise InputError(f"unknown controller kind {kind!r}; the generated laws are {', '.join(kinds)}")
-    return kinds[kind][1]
-
-
-@dataclass(frozen=True)
-class ControlLaw:
-    """The numbers the compiled law takes.
-
-    Attributes
-    ----------
-    kind : str
-        A generated law: ``none``, ``smc``, ``ismc``, ``sta``, ``linear``, ``lqi`` (manifest order).
-    constants : dict
-        Parameter name -> float64 array of the manifest's shape (``C`` (2, 6), ``reaching_gain``
-        a float, ...).  Also readable as attributes: ``law.C``.
-    u_max : float
-        Symmetric voltage limit, V (> 0; inf for none).
-    dt : float
-        Control period of the law's forward-Euler integrators, s (> 0 for a law with state).
-    """
-
-    kind: str = "none"
-    constants: dict = field(default_factory=dict)
-    u_max: float = math.inf
-    dt: float = 0.0
-
-    def __post_init__(self):
-        info = kind_info(self.kind)
-        given = dict(self.constants)
-        wanted = {p["name"]: (p["rows"], p["cols"]) for p in info["parameters"]}
-        if set(given) != set(wanted):
-            raise InputError(f"controller kind {self.kind!r} takes constants {sorted(wanted)}, "
-                             f"got {sorted(given)}")
-        clean = {}
-        for name, shape in wanted.items():
-            arr = np.array(given[name], dtype=float)
-            if arr.size != shape[0] * shape[1]:
-                raise InputError(f"{self.kind} constant {name} must have {shape[0]}x{shape[1]} entries, "
-                                 f"got shape {arr.shape}")
-            if not np.all(np.isfinite(arr)):
-                raise InputError(f"{self.kind} constant {name} must be finite, got {arr.tolist()}")
-            if shape == (1, 1):
-                clean[name] = float(arr.reshape(-1)[0])
-            else:
-                clean[name] = arr.reshape(shape if shape[1] > 1 else (-1,))
-        object.__setattr__(self, "constants", clean)
-        object.__setattr__(self, "u_max", checks.voltage_limit(self.u_max))
-        dt = float(self.dt)
-        if self.state_size and not (math.isfinite(dt) and dt > 0):
-            raise InputError(f"controller kind {self.kind!r} integrates its state: its control period "
-                             f"dt = {self.dt} s must be a positive finite number")
-        object.__setattr__(self, "dt", dt if math.isfinite(dt) else 0.0)
-
-    def __getattr__(self, name):
-        constants = self.__dict__.get("constants")
-        if constants is not None and name in constants:
-            return constants[name]
-        raise AttributeError(name)
-
-    @property
-    def state_size(self) -> int:
-        """Entries of the law's internal state (integrators)."""
-        return kind_info(self.kind)["state"]
-
-    def law(self) -> "ControlLaw":
-        """A law is its own controller: it can be passed to :func:`~twip_codegen.simulate` directly."""
-        return self
-
-    def to_struct(self):
-        """The ctypes mirror of the generated ``twip_controller`` holding this law."""
-        controller, _, kinds = controller_types()
-        c = controller()
-        c.kind, c.u_max, c.dt = kinds[self.kind][0], self.u_max, self.dt
-        if self.constants:
-            member = getattr(c.law, self.kind)
-            for name, value in self.constants.items():
-                target = getattr(member, name)
-                for i, v in enumerate(np.atleast_1d(value).reshape(-1)):
-                    target[i] = v
-        return c
 
 
 @runtime_checkable
@@ -132,25 +49,37 @@ class Controller(Protocol):
 
 @dataclass(frozen=True)
 class DesignOptions:
-    """What a builder may use besides the design plant.
+    """What a builder may use besides the design plant (defaults: :mod:`twip_codegen.defaults`).
 
     Attributes
     ----------
     u_max : float or None
-        Voltage limit, V (None: the robot's ``voltage_limit``).
+        Voltage limit, V (None: the robot's ``voltage_limit``); every law is designed for it
+        (Bryson's input weight of LQR and LQI, the robust surface's voltage check).
     dt : float
-        Control period, s (integrators of stateful laws).
+        Control period, s: integrators of stateful laws, the discrete LQR and LQI, the sampled
+        equivalent control of the robust surface.
     surface : str
-        ``designed``, ``paper`` or a TOML file with ``C`` (laws on a sliding surface).
+        ``robust`` (the default), ``designed``, ``paper`` or a TOML file with ``C`` (laws on a
+        sliding surface).
     reaching_gain, boundary_layer : float
-        Reaching law (22) of the sliding-mode laws (the paper's rho, delta).
+        Reaching law (22) of the ``designed`` surface (the paper's rho, delta).
+    spread : float
+        Relative half-width of the robust surface's parameter box (unless ``distributions``).
+    distributions : dict or None
+        Per-parameter box of the robust surface (:func:`~twip_codegen.smc_design.parameter_box`).
+    x0 : tuple of 6 floats
+        Initial state of the robust design's nominal response, SI units.
     """
 
     u_max: float | None = None
     dt: float = DEFAULT_DT
-    surface: str = "designed"
+    surface: str = DEFAULT_SURFACE
     reaching_gain: float = DEFAULT_REACHING_GAIN
     boundary_layer: float = DEFAULT_BOUNDARY_LAYER
+    spread: float = DEFAULT_SPREAD
+    distributions: dict | None = None
+    x0: tuple = DEFAULT_X0
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,10 @@ from .. import checks
 from ..defaults import (
     DEFAULT_BOUNDARY_LAYER,
     DEFAULT_POLES,
+    DEFAULT_RATE,
     DEFAULT_REACHING_GAIN,
+    DEFAULT_SPREAD,
+    DEFAULT_X0,
     DEFAULT_YAW_POLE,
     PAPER_BOUNDARY_LAYER,
     PAPER_REACHING_GAIN,
@@ -25,10 +28,12 @@ from ..defaults import (
 from ..errors import InputError
 from ..native import as_double_ptr, library
 from ..plant import Plant
+from ..smc_design import design_robust, sampled_gains, sliding_poles_sampled, zoh
 from ..surface import place_surface
+from ..surface_file import read_surface
 from .base import ControlLaw, DesignOptions, register
 
-__all__ = ["SlidingMode", "sliding_eigenvalues", "surface"]
+__all__ = ["SlidingMode", "sliding_eigenvalues", "surface", "load_surface"]
 
 
 def sliding_eigenvalues(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
@@ -104,7 +109,6 @@ class SlidingMode:
         if rate is not None:
             if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
                 raise InputError(f"controller rate = {rate} Hz must be a positive number")
-            from ..smc_design import sampled_gains, sliding_poles_sampled, zoh
             self.K, self.M = sampled_gains(C, *zoh(self.A, self.B, 1.0 / rate), 1.0 / rate)
             z = sliding_poles_sampled(C, self.K, self.A, self.B, 1.0 / rate).astype(complex)
             self.eigenvalues = np.sort_complex(np.log(z) * rate)
@@ -143,11 +147,10 @@ class SlidingMode:
                    name="smc-paper")
 
     @classmethod
-    def robust(cls, plant: Plant, spread: float = 0.2, distributions: dict | None = None,
-               rate: float = 1000.0, voltage_limit: float | None = None, **options):
+    def robust(cls, plant: Plant, spread: float = DEFAULT_SPREAD, distributions: dict | None = None,
+               rate: float = DEFAULT_RATE, voltage_limit: float | None = None, **options):
         """The robust design for sampled control over a parameter box
         (:func:`~twip_codegen.smc_design.design_robust`; its report is ``design_report``)."""
-        from ..smc_design import design_robust
         report = design_robust(plant, spread, distributions, rate, voltage_limit, **options)
         ctrl = cls(plant, report.C, report.reaching_gain, report.boundary_layer, report.voltage_limit,
                    name="smc-robust", rate=rate if report.sampled else None)
@@ -175,23 +178,45 @@ class SlidingMode:
                 **({"design": self.design_report.summary()} if hasattr(self, "design_report") else {})}
 
 
-def surface(plant: Plant, options: DesignOptions) -> SlidingMode:
-    """The sliding-mode controller of ``options.surface`` (``designed``, ``paper`` or a TOML file).
+def load_surface(spec: str, plant: Plant, rate: float = DEFAULT_RATE, u_max: float | None = None,
+                 spread: float = DEFAULT_SPREAD, distributions: dict | None = None, x0=DEFAULT_X0,
+                 reaching_gain: float = DEFAULT_REACHING_GAIN,
+                 boundary_layer: float = DEFAULT_BOUNDARY_LAYER) -> SlidingMode:
+    """The sliding-mode controller that ``--surface spec`` names, designed on ``plant``.
 
-    ``designed`` takes the options' reaching gain and boundary layer; ``paper`` always the
-    magnitudes of the printed ones; a file its own, if given, else the options'.
+    Parameters
+    ----------
+    spec : str
+        ``robust`` (:meth:`SlidingMode.robust` over the box ``spread`` / ``distributions`` at
+        ``rate`` and ``u_max``, nominal response from ``x0``), ``designed`` (pole placement, with
+        ``reaching_gain`` and ``boundary_layer``), ``paper`` (the printed surface with the
+        magnitudes of the printed constants) or a surface file
+        (:func:`~twip_codegen.surface_file.read_surface`; its own gains).
+    rate : float
+        The run's controller rate, Hz.
+    u_max : float, optional
+        Voltage limit, V (default: a file's, else the robot's).
     """
-    spec = options.surface
     if spec == "designed":
-        return SlidingMode.design(plant, reaching_gain=options.reaching_gain,
-                                  boundary_layer=options.boundary_layer, u_max=options.u_max)
+        return SlidingMode.design(plant, reaching_gain=reaching_gain, boundary_layer=boundary_layer,
+                                  u_max=u_max)
     if spec == "paper":
-        return SlidingMode.paper(plant, u_max=options.u_max)
-    # The robust design (over +-20 % at this rate) and surface files, whose keys are checked.
-    from ..surface_file import load_surface
-    return load_surface(spec, plant, rate=1.0 / options.dt, u_max=options.u_max)
+        return SlidingMode.paper(plant, u_max=u_max)
+    if spec == "robust":
+        return SlidingMode.robust(plant, spread=spread, distributions=distributions, rate=rate,
+                                  voltage_limit=u_max, x0=tuple(x0))
+    f = read_surface(spec, rate)
+    return SlidingMode(plant, f["C"], f["reaching_gain"], f["boundary_layer"],
+                       u_max if u_max is not None else f["voltage_limit"], name=f["name"], rate=f["rate"])
+
+
+def surface(plant: Plant, options: DesignOptions) -> SlidingMode:
+    """The sliding-mode controller of ``options.surface`` (:func:`load_surface` with the options)."""
+    return load_surface(options.surface, plant, rate=1.0 / options.dt, u_max=options.u_max,
+                        spread=options.spread, distributions=options.distributions, x0=options.x0,
+                        reaching_gain=options.reaching_gain, boundary_layer=options.boundary_layer)
 
 
 register("smc", surface, "sliding mode, eqs. (15)-(23), on --surface",
-         rows={"smc-designed": {"surface": "designed"}, "smc-paper": {"surface": "paper"},
-               "smc-robust": {"surface": "robust"}})
+         rows={"smc-robust": {"surface": "robust"}, "smc-designed": {"surface": "designed"},
+               "smc-paper": {"surface": "paper"}})

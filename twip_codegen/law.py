@@ -1,0 +1,105 @@
+"""What the compiled C controller takes: :class:`ControlLaw` (a generated law's kind, its numbers,
+the voltage limit and the control period of its integrators).
+
+Its own module, below the controllers and the robust design: :mod:`twip_codegen.smc_design`
+simulates laws without importing :mod:`twip_codegen.controllers`, which builds on it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import checks
+from .errors import InputError
+from .native import controller_types
+
+__all__ = ["ControlLaw", "kind_info"]
+
+
+def kind_info(kind: str) -> dict:
+    """The manifest's entry for a generated law (its parameters and state size)."""
+    _, _, kinds = controller_types()
+    if kind not in kinds:
+        raise InputError(f"unknown controller kind {kind!r}; the generated laws are {', '.join(kinds)}")
+    return kinds[kind][1]
+
+
+@dataclass(frozen=True)
+class ControlLaw:
+    """The numbers the compiled law takes.
+
+    Attributes
+    ----------
+    kind : str
+        A generated law: ``none``, ``smc``, ``ismc``, ``sta``, ``linear``, ``lqi`` (manifest order).
+    constants : dict
+        Parameter name -> float64 array of the manifest's shape (``C`` (2, 6), ``reaching_gain``
+        a float, ...).  Also readable as attributes: ``law.C``.
+    u_max : float
+        Symmetric voltage limit, V (> 0; inf for none).
+    dt : float
+        Control period of the law's forward-Euler integrators, s (> 0 for a law with state).
+    """
+
+    kind: str = "none"
+    constants: dict = field(default_factory=dict)
+    u_max: float = math.inf
+    dt: float = 0.0
+
+    def __post_init__(self):
+        info = kind_info(self.kind)
+        given = dict(self.constants)
+        wanted = {p["name"]: (p["rows"], p["cols"]) for p in info["parameters"]}
+        if set(given) != set(wanted):
+            raise InputError(f"controller kind {self.kind!r} takes constants {sorted(wanted)}, "
+                             f"got {sorted(given)}")
+        clean = {}
+        for name, shape in wanted.items():
+            arr = np.array(given[name], dtype=float)
+            if arr.size != shape[0] * shape[1]:
+                raise InputError(f"{self.kind} constant {name} must have {shape[0]}x{shape[1]} entries, "
+                                 f"got shape {arr.shape}")
+            if not np.all(np.isfinite(arr)):
+                raise InputError(f"{self.kind} constant {name} must be finite, got {arr.tolist()}")
+            if shape == (1, 1):
+                clean[name] = float(arr.reshape(-1)[0])
+            else:
+                clean[name] = arr.reshape(shape if shape[1] > 1 else (-1,))
+        object.__setattr__(self, "constants", clean)
+        object.__setattr__(self, "u_max", checks.voltage_limit(self.u_max))
+        dt = float(self.dt)
+        if self.state_size and not (math.isfinite(dt) and dt > 0):
+            raise InputError(f"controller kind {self.kind!r} integrates its state: its control period "
+                             f"dt = {self.dt} s must be a positive finite number")
+        object.__setattr__(self, "dt", dt if math.isfinite(dt) else 0.0)
+
+    def __getattr__(self, name):
+        constants = self.__dict__.get("constants")
+        if constants is not None and name in constants:
+            return constants[name]
+        raise AttributeError(name)
+
+    @property
+    def state_size(self) -> int:
+        """Entries of the law's internal state (integrators)."""
+        return kind_info(self.kind)["state"]
+
+    def law(self) -> "ControlLaw":
+        """A law is its own controller: it can be passed to :func:`~twip_codegen.simulate` directly."""
+        return self
+
+    def to_struct(self):
+        """The ctypes mirror of the generated ``twip_controller`` holding this law."""
+        controller, _, kinds = controller_types()
+        c = controller()
+        c.kind, c.u_max, c.dt = kinds[self.kind][0], self.u_max, self.dt
+        if self.constants:
+            member = getattr(c.law, self.kind)
+            for name, value in self.constants.items():
+                target = getattr(member, name)
+                for i, v in enumerate(np.atleast_1d(value).reshape(-1)):
+                    target[i] = v
+        return c
