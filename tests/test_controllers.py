@@ -266,17 +266,39 @@ def test_super_twisting_gains_follow_levant_rule(design):
     np.testing.assert_allclose(sta.integral_gain, 1.1 * L, rtol=1e-12)
 
 
-def test_lqi_is_python_control_lqr_of_the_augmented_model(design):
-    import control
-    lqi = LQI(design, DT)
-    A, B = design.linearize()
-    Aa, Ba = np.zeros((8, 8)), np.zeros((8, 2))
-    Aa[:6, :6], Ba[:6] = A, B
-    Aa[6, 0] = Aa[7, 4] = 1.0          # z_dot = [Xr, delta]
-    Q = np.diag(1 / np.array([0.1, 0.5, 0.1, 1.0, 0.2, 1.0, 0.1, 0.2]) ** 2)
-    K, _, _ = control.lqr(Aa, Ba, Q, np.eye(2) / 64)
-    np.testing.assert_allclose(np.hstack([lqi.K, lqi.Ki]), K, rtol=1e-9, atol=1e-9)
-    assert lqi.stable
+def test_lqi_is_the_discrete_riccati_solution_of_the_augmented_zoh_model(design):
+    # SciPy's ZOH and discrete Riccati solver, independent of python-control's dlqr; the model
+    # integrates z as the generated law does, z[k+1] = z[k] + dt [Xr, delta][k].
+    import scipy.linalg
+    import scipy.signal
+
+    from twip_codegen.defaults import LQR_INTEGRAL_SCALE, LQR_STATE_SCALE
+    for dt in (DT, 5e-3):
+        lqi = LQI(design, dt)
+        A, B = design.linearize()
+        Phi, G, *_ = scipy.signal.cont2discrete((A, B, np.eye(6), np.zeros((6, 2))), dt, method="zoh")
+        Pa, Ga = np.eye(8), np.zeros((8, 2))
+        Pa[:6, :6], Ga[:6] = Phi, G
+        Pa[6, 0] = Pa[7, 4] = dt
+        Q = np.diag(1 / np.array(LQR_STATE_SCALE + LQR_INTEGRAL_SCALE) ** 2)
+        R = np.eye(2) / design.robot.voltage_limit**2
+        P = scipy.linalg.solve_discrete_are(Pa, Ga, Q, R)
+        K = np.linalg.solve(R + Ga.T @ P @ Ga, Ga.T @ P @ Pa)
+        np.testing.assert_allclose(np.hstack([lqi.K, lqi.Ki]), K, rtol=1e-6, atol=1e-9 * np.abs(K).max())
+        assert lqi.stable
+
+
+def test_smc_linear_is_the_robust_laws_inner_linear_law(design):
+    smc = build("smc", design)
+    inner = build("smc-linear", design)
+    np.testing.assert_allclose(inner.K, smc.K + smc.reaching_gain / smc.boundary_layer * smc.M @ smc.C,
+                               rtol=1e-12)
+    # Inside the layer the two laws agree to first order: at a small state, u differs by O(|sigma|^2).
+    x = np.array([0.0, 1e-4, 0.0, 0.0, 0.0, 0.0])
+    sigma = smc.C @ x
+    u_smc = -smc.K @ x - smc.M @ (smc.reaching_gain * sigma / (np.abs(sigma) + smc.boundary_layer))
+    u_lin = -inner.K @ x
+    assert np.abs(u_smc - u_lin).max() <= 2 * np.abs(sigma).max() / smc.boundary_layer * np.abs(u_lin).max()
 
 
 def test_ismc_design_model_poles_are_the_sliding_poles_plus_lambda_and_eta(design):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg
+import scipy.signal
 
 import twip_codegen as twip
 from twip_codegen.controllers import LQR, SlidingMode
@@ -20,7 +21,6 @@ from .test_independent_physics import random_robot
 
 # Bryson's rule as documented in control.LQR: the largest acceptable value of each state and input.
 BRYSON_STATE = np.array([0.1, 0.5, 0.1, 1.0, 0.2, 1.0])   # m, m/s, rad, rad/s, rad, rad/s
-BRYSON_VOLTAGE = 8.0                                       # V
 
 
 def plants():
@@ -45,14 +45,32 @@ def law_by_hand(law, x):
 
 @pytest.mark.parametrize("plant", PLANTS, ids=IDS)
 def test_lqr_gain_equals_the_riccati_solution_with_brysons_weights(plant):
+    # The discrete LQR at dt: SciPy's ZOH (cont2discrete) and discrete Riccati solver, independent
+    # of python-control's dlqr and of the runtime's own ZOH.
     A, B = plant.linearize()
     Q = np.diag(1 / BRYSON_STATE**2)
-    R = np.eye(2) / BRYSON_VOLTAGE**2
+    R = np.eye(2) / plant.robot.voltage_limit**2        # Bryson's input weight from the limit
+    for dt in (1e-3, 5e-3, 1e-2):
+        Phi, G, *_ = scipy.signal.cont2discrete((A, B, np.eye(6), np.zeros((6, 2))), dt, method="zoh")
+        P = scipy.linalg.solve_discrete_are(Phi, G, Q, R)
+        K = np.linalg.solve(R + G.T @ P @ G, G.T @ P @ Phi)
+        lqr = LQR(plant, dt)
+        np.testing.assert_allclose(lqr.K, K, rtol=1e-6, atol=1e-9 * np.abs(K).max())
+        assert lqr.stable and np.all(np.abs(np.linalg.eigvals(Phi - G @ K)) < 1)
+    # As dt -> 0 the gains tend to the continuous LQR's (the same weights).
     P = scipy.linalg.solve_continuous_are(A, B, Q, R)
-    K = np.linalg.solve(R, B.T @ P)
-    lqr = LQR(plant)
-    np.testing.assert_allclose(lqr.K, K, rtol=1e-6, atol=1e-9 * np.abs(K).max())
-    assert lqr.stable and np.all(np.linalg.eigvals(A - B @ K).real < 0)
+    np.testing.assert_allclose(LQR(plant, 1e-5).K, np.linalg.solve(R, B.T @ P), rtol=2e-2,
+                               atol=2e-2 * np.abs(np.linalg.solve(R, B.T @ P)).max())
+
+
+@pytest.mark.parametrize("plant", PLANTS, ids=IDS)
+def test_lqr_input_weight_follows_the_voltage_limit(plant):
+    A, B = plant.linearize()
+    for u_max in (4.0, 12.0):
+        lqr = LQR(plant, 1e-3, u_max=u_max)
+        np.testing.assert_allclose(lqr.R, np.eye(2) / u_max**2)
+        assert lqr.law().u_max == u_max
+    assert np.abs(LQR(plant, 1e-3, u_max=4.0).K).max() < np.abs(LQR(plant, 1e-3, u_max=12.0).K).max()
 
 
 @pytest.mark.parametrize("plant", PLANTS, ids=IDS)

@@ -47,7 +47,7 @@ def frame_indices(t, fell_index: int, fps: float, speed: float, max_frames: int)
 
 
 def animate(result, robot, path, fps: float = 15.0, speed: float = 1.0, max_frames: int = 150,
-            dpi: int = 72) -> Path:
+            dpi: int = 72, title: str | None = None) -> Path:
     """Write an animation of one trajectory.
 
     Parameters
@@ -64,6 +64,8 @@ def animate(result, robot, path, fps: float = 15.0, speed: float = 1.0, max_fram
         Seconds of simulation per second of video (raised when ``max_frames`` would be exceeded).
     max_frames : int
     dpi : int
+    title : str, optional
+        Shown above both views (e.g. the controller's name).
 
     Returns
     -------
@@ -99,6 +101,8 @@ def animate(result, robot, path, fps: float = 15.0, speed: float = 1.0, max_fram
     fig = Figure(figsize=(8, 3.4))
     fig.subplots_adjust(left=0.08, right=0.98, bottom=0.15, top=0.9, wspace=0.3)
     side, top = fig.subplots(1, 2)
+    if title:
+        fig.suptitle(title, fontsize=9)
     xr = x[: last + 1, 0]
     reach = 2 * com_distance + radius
     side.set_xlim(xr.min() - reach, xr.max() + reach)

@@ -261,6 +261,9 @@ def cmd_design(args) -> int:
                               sampled=args.equivalent_control == "sampled")
     report = ctrl.design_report.summary()
     report["robot"] = plant.robot.name
+    from .smc_design import check_design
+    check = check_design(plant, ctrl.design_report, x0=x0)
+    report["check"] = check
     if args.out:
         lines = [f"Robust sliding-mode surface for robot {plant.robot.name}, written by twip design",
                  f"box: {'+-' + format(spread, 'g') if not distributions else args.distribution}, "
@@ -285,6 +288,10 @@ def cmd_design(args) -> int:
     print(f"  reaching gain        {d.reaching_gain:.4g} (= {d.margin:g} x bound)")
     print(f"  boundary layer       {d.boundary_layer:.4g} (dt G_max k / phi = {d.rate_rule():.3g} < 2)")
     print(f"  voltage needed       {d.voltage_needed:.3g} V of {d.voltage_limit:g} V")
+    print(f"checked: {check['rule']}")
+    print(f"  stayed up            {check['stayed_up']} of {check['runs']} runs; angle settled in {check['settled']}")
+    print(f"  reaching condition   held for {check['reaching_held']} of {check['robots']} fresh robots "
+          f"(worst max |Delta|/G = {check['worst_ratio']:.3g} k)")
     if args.out:
         print(f"wrote {args.out}; use it with --surface {args.out}")
     return 0

@@ -21,30 +21,36 @@ import math
 
 import numpy as np
 
-from .defaults import LQR_STATE_SCALE
+from .defaults import (
+    BOX_SAMPLES,
+    BOX_SEED,
+    DEFAULT_RATE,
+    DEFAULT_SPREAD,
+    DEFAULT_SURFACE,
+    LQR_STATE_SCALE,
+    NOISE,
+    RATES,
+    SCENARIO_SETTINGS,
+)
 from .metrics import chattering, settling_time
 from .plant import Plant
 from .robot import Robot
 from .simulate import simulate
 
-__all__ = ["SCENARIO_SETTINGS", "BRYSON", "controllers", "run_scenarios",
-           "run_box", "run_rates", "verdict", "SCENARIOS", "RATES", "NOISE", "BOX_SAMPLES", "BOX_SPREAD", "BOX_SEED"]
+__all__ = ["SCENARIO_SETTINGS", "BRYSON", "controllers", "run_scenarios", "run_margins",
+           "run_box", "run_rates", "verdict", "criteria", "SCENARIOS", "RATES", "NOISE", "BOX_SAMPLES",
+           "BOX_SPREAD", "BOX_SEED"]
 
 SCENARIOS = {"offset-step": "matched 1 V step on both motors at 1 s",
              "offset-sine": "matched 1 V, 2 Hz sinusoid on both motors",
              "push": "unmatched push: 1 N on the chassis for 0.1 s at 1 s"}
-SCENARIO_SETTINGS = {"t_end": 8.0, "tail": 2.0, "offset_volts": 1.0, "offset_step_at": 1.0,
-                     "offset_sine_hz": 2.0, "push_newton": 1.0, "push_at": 1.0, "push_duration": 0.1}
 SCENARIO_T_END = SCENARIO_SETTINGS["t_end"]
 # LQR tuning (Bryson's rule): largest wanted |x_i|, SI units (one source: defaults.py).
 BRYSON = LQR_STATE_SCALE
-RATES = (1000.0, 500.0, 200.0)
-# Sensor noise (standard deviations): encoder-like on Xr, gyro-like on the rates, SI units.
-NOISE = (1e-4, 1e-3, 1e-3, 1e-2, 1e-3, 1e-2)
-BOX_SAMPLES, BOX_SPREAD, BOX_SEED = 200, 0.2, 11
+BOX_SPREAD = DEFAULT_SPREAD
 
 
-def controllers(plant: Plant, rate: float = 1000.0, surface: str = "robust") -> dict:
+def controllers(plant: Plant, rate: float = DEFAULT_RATE, surface: str = DEFAULT_SURFACE) -> dict:
     """Every registered comparison row, designed on ``plant`` (linear model) for ``rate``, in
     table order; ``surface`` (a file) replaces the robust design in row ``smc-robust``."""
     from .controllers import DesignOptions, build, build_row, comparison_rows
@@ -96,8 +102,15 @@ def run_scenarios(robot: Robot, ctrls: dict, dt: float = 1e-3) -> dict:
     return out
 
 
-def run_box(robot: Robot, surface: str = "robust", samples: int = BOX_SAMPLES,
-            spread: float = BOX_SPREAD, seed: int = BOX_SEED, rate: float = 1000.0) -> dict:
+def run_margins(robot: Robot, ctrls: dict, dt: float) -> dict:
+    """The disturbance margins (:mod:`twip_codegen.margins`) of every controller but no control."""
+    from .margins import margins
+    return {name: margins(robot, name, dt=dt, ctrl=ctrl) for name, ctrl in ctrls.items()
+            if name != "uncontrolled"}
+
+
+def run_box(robot: Robot, surface: str = DEFAULT_SURFACE, samples: int = BOX_SAMPLES,
+            spread: float = BOX_SPREAD, seed: int = BOX_SEED, rate: float = DEFAULT_RATE) -> dict:
     """The +-spread parameter box (the robustness study): fractions and settling-time spread."""
     from .robustness import Study, run_study
     study = Study(samples=samples, spread=spread, seed=seed, rate=rate, voltage_limit=robot.voltage_limit,
@@ -121,11 +134,11 @@ def run_box(robot: Robot, surface: str = "robust", samples: int = BOX_SAMPLES,
             "controllers": out}
 
 
-def run_rates(robot: Robot, x0, surface: str = "robust", t_end: float = 10.0, seed: int = 1) -> dict:
+def run_rates(robot: Robot, x0, surface: str = DEFAULT_SURFACE, t_end: float = 10.0, seed: int = 1) -> dict:
     """Chattering and settling against the controller rate, without and with sensor noise.
 
-    The robust surface is designed again for each rate (the sampled equivalent control and the
-    rate rule depend on it); the others are continuous designs, held at that rate.
+    Every controller is designed again for each rate: the robust surface (the sampled equivalent
+    control and the rate rule depend on it), the discrete LQR and LQI (ZOH model at the rate).
     """
     plant, design = Plant(robot, "physics"), Plant(robot, "physics-linear")
     out = {}
@@ -157,10 +170,69 @@ def _name_list(names) -> str:
     return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
 
 
-def verdict(nominal: dict, scenarios: dict, box: dict, rates: dict) -> list[str]:
+# What each criterion measures, from which number, and whether more is better.
+CRITERIA = (("settling", "slowest of position, speed and angle settling, Table II (s)", False),
+            ("peak tilt", "peak abs theta_p, Table II run (rad)", False),
+            ("peak voltage", "peak abs u, Table II run (V)", False),
+            ("effort", "control effort, Table II run (V^2 s)", False),
+            ("offset-step", "position offset left by the 1 V step (m)", False),
+            ("offset-sine", "rms position under the 1 V sinusoid (m)", False),
+            ("push", "peak tilt after the 1 N push (rad)", False),
+            ("box", "fraction of the box's robots settled", True),
+            ("noise", "voltage above the cutoff at the slowest rate with noise (V rms)", False),
+            ("step_offset_V", "largest step offset held (V)", True),
+            ("pulse_50ms_V", "largest 50 ms offset pulse held (V)", True),
+            ("pulse_100ms_V", "largest 100 ms offset pulse held (V)", True),
+            ("push_N", "largest 0.1 s push held (N)", True),
+            ("tilt0_rad", "largest initial tilt held (rad)", True),
+            ("speed0_mps", "largest initial speed held (m/s)", True))
+
+
+def criteria(nominal: dict, scenarios: dict, box: dict, rates: dict, margins: dict | None = None) -> dict:
+    """Criterion -> {controller: value} for every controller that stays up in it (see CRITERIA);
+    no control is left out."""
+    out = {}
+    up = {n: m for n, m in nominal.items() if not m["fell"] and n != "uncontrolled"}
+    out["settling"] = {n: max(m[f"{q}_settling_time"] for q in ("position", "speed", "angle")) for n, m in up.items()}
+    out["peak tilt"] = {n: abs(m["angle_peak"]) for n, m in up.items()}
+    out["peak voltage"] = {n: m["max_voltage"] for n, m in up.items()}
+    out["effort"] = {n: m["control_effort"] for n, m in up.items()}
+    for scenario, key in (("offset-step", "position_offset"), ("offset-sine", "position_rms_tail"),
+                          ("push", "tilt_peak")):
+        out[scenario] = {n: abs(r[key]) for n, r in scenarios[scenario].items()
+                         if not r["fell"] and n != "uncontrolled"}
+    out["box"] = {n: r["settled"] for n, r in box["controllers"].items() if n != "uncontrolled"}
+    slow = rates["controllers"][f"{rates['rates_hz'][-1]:g}"]
+    out["noise"] = {n: r["noisy"]["rms_above_cutoff"] for n, r in slow.items() if not r["noisy"]["fell"]}
+    for key in ("step_offset_V", "pulse_50ms_V", "pulse_100ms_V", "push_N", "tilt0_rad", "speed0_mps"):
+        out[key] = {n: m["margins"][key] for n, m in (margins or {}).items()}
+    return {k: v for k, v in out.items() if v}
+
+
+def _winners(values: dict, more_is_better: bool) -> list[str]:
+    """The controllers within 1 % of the best value (ties share a criterion)."""
+    best = max(values.values()) if more_is_better else min(values.values())
+    if more_is_better:
+        return [n for n, v in values.items() if v >= best - 0.01 * abs(best)]
+    return [n for n, v in values.items() if v <= best + 0.01 * abs(best)]
+
+
+def tally(table: dict) -> dict:
+    """Controller -> the criteria it wins (within 1 % of the best), from :func:`criteria`."""
+    better = {key: more for key, _, more in CRITERIA}
+    won: dict[str, list[str]] = {}
+    for key, values in table.items():
+        for name in _winners(values, better[key]):
+            won.setdefault(name, []).append(key)
+    return won
+
+
+def verdict(nominal: dict, scenarios: dict, box: dict, rates: dict, margins: dict | None = None) -> list[str]:
     """Sentences saying which controller wins where, every number taken from the arguments.
 
-    ``nominal``: controller -> Table II metrics (nonlinear plant).
+    ``nominal``: controller -> Table II metrics (nonlinear plant); ``margins``: controller ->
+    :func:`twip_codegen.margins.margins` output.  The last sentence weighs every criterion of
+    :data:`CRITERIA`: how many each controller wins (within 1 % of the best).
     """
     lines = []
     up = {n: m for n, m in nominal.items() if not m["fell"]}
@@ -207,4 +279,25 @@ def verdict(nominal: dict, scenarios: dict, box: dict, rates: dict) -> list[str]
         lines.append(f"At {slow} Hz with sensor noise, {calm} has the least voltage above the cutoff "
                      f"({noisy[calm]:.3g} V rms); " + "; ".join(f"{n} {noisy[n]:.3g} V" for n in noisy if n != calm)
                      + ".")
+    table = criteria(nominal, scenarios, box, rates, margins)
+    if up:
+        for key, label in (("peak tilt", "peak tilt"), ("peak voltage", "peak voltage"), ("effort", "effort")):
+            values = table[key]
+            best = min(values, key=values.get)
+            lines.append(f"Table II's run, {label}: {best} is lowest ({values[best]:.3g}); "
+                         + "; ".join(f"{n} {values[n]:.3g}" for n in values if n != best) + ".")
+    for key in ("step_offset_V", "pulse_50ms_V", "pulse_100ms_V", "push_N", "tilt0_rad", "speed0_mps"):
+        values = table.get(key)
+        if not values:
+            continue
+        best = max(values, key=values.get)
+        what = next(text for k, text, _ in CRITERIA if k == key)
+        lines.append(f"{what[0].upper() + what[1:]}: {best} {values[best]:.3g}; "
+                     + "; ".join(f"{n} {values[n]:.3g}" for n in values if n != best) + ".")
+    won = tally(table)
+    ranked = sorted(won, key=lambda n: -len(won[n]))
+    lines.append(f"Weighing all {len(table)} criteria (a criterion is won within 1 % of the best): "
+                 + "; ".join(f"{n} wins {len(won[n])} ({', '.join(won[n])})" for n in ranked)
+                 + (f"; {_name_list([n for n in table['settling'] if n not in won])} win none."
+                    if "settling" in table and any(n not in won for n in table["settling"]) else "."))
     return lines

@@ -1,7 +1,10 @@
-"""The paper's comparison: Table II and figures 3-8, for any robot.
+"""The paper's comparison: Table II and figures 3-8, for any robot, and the comparison around it.
 
-Controllers: no control, sliding mode with the designed surface, sliding mode with the paper's
-printed surface (|delta|, |rho|), and LQR; plants: the nonlinear physics model and its
+Controllers: every registered comparison row (:func:`twip_codegen.controllers.comparison_rows`):
+no control; sliding mode on the robust surface (``smc-robust``, ``ismc``, ``sta``, and its inner
+linear law ``smc-linear``) and on the designed and the paper's printed surfaces (``smc-designed``,
+``smc-paper``); the discrete LQR and LQI; each designed for the run's rate and voltage limit by its
+stated rule (the report prints each one's numbers).  Plants: the nonlinear physics model and its
 linearisation.  The default initial condition follows the paper: "for speed, the starting point
 has been chosen at 0.1", i.e. ``Xr_dot(0) = 0.1 m/s``.
 """
@@ -17,7 +20,7 @@ import numpy as np
 from .animation import animate
 from .comparison import BOX_SAMPLES, BOX_SPREAD, BRYSON, SCENARIO_SETTINGS, SCENARIOS
 from .controllers import comparison_rows
-from .defaults import DEFAULT_X0
+from .defaults import DEFAULT_X0, MARGIN_SETTINGS
 from .driving import driving_figures, driving_files, driving_json, driving_table, run_figure_eight, turn_rate_limit
 from .errors import InputError
 from .extras import require
@@ -47,7 +50,7 @@ SIGNALS = ("voltage", "sigma")
 def report_files() -> list[str]:
     """The names ``write_report`` writes (a folder holding only these is an earlier report)."""
     return ["report.md", "report.json", *(f"{q}.png" for q, _, _ in QUANTITIES),
-            *(f"{s}.png" for s in SIGNALS), "robustness.png", "robot.gif", *driving_files()]
+            *(f"{s}.png" for s in SIGNALS), "margins.png", "robustness.png", "robot.gif", *driving_files()]
 
 
 def report_memory(n_steps: int) -> float:
@@ -145,78 +148,143 @@ def _table(comparison: dict) -> list[str]:
     return lines
 
 
-def _figures(comparison: dict, extra: dict, out: Path) -> list[str]:
+MIN_BOX_ROBOTS = 10   # a box plot is drawn only over at least this many robots
+
+
+def _layer_of(ctrl) -> float | None:
+    """The boundary layer of a law that has one (smc, ismc), else None."""
+    constants = ctrl.law().constants
+    return float(constants["boundary_layer"]) if "boundary_layer" in constants else None
+
+
+def _figures(comparison: dict, extra: dict, out: Path, u_max: float) -> list[str]:
     """Time responses (each panel scaled to the controllers that stay up; a falling one clipped,
-    with a marker at its fall), the paper's settling times and the 2 % band marked; voltage and
-    sigma; the box's stay-up/settled fractions and settling-time spread."""
+    with a marker at its fall; each trace's own 2 % settling band and settling time; the paper's
+    settling times and its 0.018 m position peak marked); both wheels' voltages with the +-u_max
+    lines; sigma / layer with the +-1 band (laws with a boundary layer); the margins; the box's
+    up and settled counts and the settling-time spread (box plots over at least 10 robots)."""
     Figure = require("matplotlib.figure", "the report's figures").Figure
 
     runs = nonlinear_runs(comparison)
-    styles = dict(zip(runs, ["-", "-", "--", "-", ":", "-.", (0, (5, 2)), (0, (3, 1, 1, 1))]))
-    colors = {name: f"C{i}" for i, name in enumerate(runs)}
+    styles = dict(zip(runs, ["-", "-", "--", "-", ":", "-.", (0, (5, 2)), (0, (3, 1, 1, 1)), "--", ":", "-."]))
+    colors = {name: f"C{i % 10}" for i, name in enumerate(runs)}
     files = []
     for quantity, k, label in QUANTITIES:
-        fig = Figure(figsize=(9, 4), layout="constrained")
+        fig = Figure(figsize=(9, 4.4), layout="constrained")
         ax = fig.subplots()
         up = [n for n in runs if not runs[n]["result"].fell]
         scale = max([float(np.max(np.abs(runs[n]["result"].x[:, k]))) for n in up] or [1.0]) or 1.0
         for name, run in runs.items():
             r = run["result"]
+            settle = run["metrics"].get(f"{quantity}_settling_time")
             ax.plot(r.t, r.x[:, k], linestyle=styles[name], color=colors[name],
-                    label=name + (f" (falls at {r.fall_time:.2f} s)" if r.fell else ""))
+                    label=name + (f" (falls at {r.fall_time:.2f} s)" if r.fell else
+                                  f" (settles {settle:.2f} s)" if settle is not None and math.isfinite(settle)
+                                  else ""))
             if r.fell:
                 j = int(round(r.fall_time / (r.t[1] - r.t[0]))) - 1
                 y = float(np.clip(r.x[max(j, 0), k], -1.15 * scale, 1.15 * scale))
                 ax.plot([r.fall_time], [y], "x", color=colors[name], markersize=10, mew=2)
+            elif settle is not None and math.isfinite(settle):
+                # This trace's own band: 2 % of its own largest excursion from 0, from its settling time.
+                own = 0.02 * float(np.max(np.abs(r.x[:, k])))
+                ax.fill_between([settle, r.t[-1]], -own, own, color=colors[name], alpha=0.15, linewidth=0)
+                ax.plot([settle], [0.0], "|", color=colors[name], markersize=12, mew=2)
         ax.set_ylim(-1.2 * scale, 1.2 * scale)
-        ax.axhspan(-0.02 * scale, 0.02 * scale, color="0.85", label="2 % band (of the largest trace)")
         ax.axvline(PAPER_TABLE_II[quantity][1], color="k", linestyle="--", linewidth=1,
                    label=f"paper's SMC settling time ({PAPER_TABLE_II[quantity][1]:g} s)")
+        if quantity == "position":
+            peak = PAPER_TEXT_FIGURES["position_peak"]
+            ax.plot([PAPER_TEXT_FIGURES["position_peak_time"]], [peak], "*", color="k", markersize=11,
+                    label=f"paper's position peak ({peak:g} m at {PAPER_TEXT_FIGURES['position_peak_time']:g} s)")
         ax.set_xlabel("t (s)")
         ax.set_ylabel(label)
-        ax.set_title(f"{quantity}, nonlinear plant (scaled to the controllers that stay up)")
+        ax.set_title(f"{quantity}, nonlinear plant (shaded: each trace's own 2 % band from its settling time)")
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper right", fontsize=7)
+        ax.legend(loc="upper right", fontsize=6, ncol=2)
         fig.savefig(out / f"{quantity}.png", dpi=110)
         files.append(f"{quantity}.png")
-    for name, key, label in (("voltage.png", "u", "V_L (V)"), ("sigma.png", "sigma", "sigma_1")):
-        fig = Figure(figsize=(9, 3.6), layout="constrained")
-        ax = fig.subplots()
+    # Both wheels' voltages, one panel each, with the limit.
+    fig = Figure(figsize=(9, 5.4), layout="constrained")
+    axes = fig.subplots(2, 1, sharex=True)
+    for j, ax in enumerate(axes):
         for ctrl, run in runs.items():
             r = run["result"]
-            if ctrl == "uncontrolled" or (key == "sigma" and not hasattr(run["controller"], "C")):
+            if ctrl == "uncontrolled":
                 continue
-            ax.plot(r.t, getattr(r, key)[:, 0], linestyle=styles[ctrl], color=colors[ctrl],
+            ax.plot(r.t, r.u[:, j], linestyle=styles[ctrl], color=colors[ctrl], linewidth=1,
                     label=ctrl + (" (falls)" if r.fell else ""))
-        ax.set_xlim(0, min(r.t[-1], 5.0))
-        ax.set_xlabel("t (s)")
-        ax.set_ylabel(label)
-        ax.set_title(f"{label.split()[0]} against time, nonlinear plant (first 5 s)")
+        for sign in (1, -1):
+            ax.axhline(sign * u_max, color="r", linewidth=1, linestyle="--",
+                       label=f"+-u_max = {u_max:g} V" if sign == 1 else None)
+        ax.set_ylabel(("V_L", "V_R")[j] + " (V)")
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7)
-        fig.savefig(out / name, dpi=110)
-        files.append(name)
+    axes[0].set_title("both wheels' voltages, nonlinear plant (first 5 s)")
+    axes[1].set_xlim(0, min(r.t[-1], 5.0))
+    axes[1].set_xlabel("t (s)")
+    axes[0].legend(fontsize=6, ncol=3)
+    fig.savefig(out / "voltage.png", dpi=110)
+    files.append("voltage.png")
+    # sigma / layer: inside +-1 the law is its linear inner law.
+    fig = Figure(figsize=(9, 5.4), layout="constrained")
+    axes = fig.subplots(2, 1, sharex=True)
+    for j, ax in enumerate(axes):
+        for ctrl, run in runs.items():
+            layer = _layer_of(run["controller"])
+            if layer is None:
+                continue
+            r = run["result"]
+            ax.plot(r.t, r.sigma[:, j] / layer, linestyle=styles[ctrl], color=colors[ctrl], linewidth=1,
+                    label=f"{ctrl} (layer {layer:.3g})" + (" (falls)" if r.fell else ""))
+        ax.axhspan(-1, 1, color="0.85", label="boundary layer |sigma| <= phi")
+        ax.set_ylabel(f"sigma_{j + 1} / phi")
+        ax.set_yscale("symlog", linthresh=1.0)
+        ax.grid(True, alpha=0.3)
+    axes[0].set_title("sliding variable over its boundary layer, laws with a layer (first 5 s)")
+    axes[1].set_xlim(0, min(r.t[-1], 5.0))
+    axes[1].set_xlabel("t (s)")
+    axes[0].legend(fontsize=6)
+    fig.savefig(out / "sigma.png", dpi=110)
+    files.append("sigma.png")
+    margins = extra.get("margins")
+    if margins:
+        from .margins import MARGINS, UNITS
+        names = list(margins)
+        fig = Figure(figsize=(11, 5), layout="constrained")
+        axes = fig.subplots(2, 3).ravel()
+        for ax, key in zip(axes, MARGINS):
+            values = [margins[n]["margins"][key] for n in names]
+            ax.bar(np.arange(len(names)), values, color=[colors[n] for n in names])
+            ax.set_xticks(np.arange(len(names)), names, rotation=45, fontsize=7, ha="right")
+            ax.set_title(f"{key} ({UNITS[key]})", fontsize=9)
+            ax.grid(True, axis="y", alpha=0.3)
+        fig.suptitle("disturbance margins: the largest disturbance held (bisection to 1 %)")
+        fig.savefig(out / "margins.png", dpi=110)
+        files.append("margins.png")
     box = extra["box"]["controllers"]
     names = [n for n in box if n != "uncontrolled"]
-    fig = Figure(figsize=(11, 4), layout="constrained")
+    total = extra["box"]["samples"]
+    fig = Figure(figsize=(11, 4.4), layout="constrained")
     left, right = fig.subplots(1, 2)
     xs = np.arange(len(names))
-    left.bar(xs - 0.2, [box[n]["stay_up"] for n in names], 0.4, label="stay up")
-    left.bar(xs + 0.2, [box[n]["settled"] for n in names], 0.4, label="settled")
-    left.set_xticks(xs, names, rotation=20, fontsize=8)
-    left.set_ylim(0, 1.05)
-    left.set_ylabel("fraction of robots")
-    left.set_title(f"+-{extra['box']['spread']:.0%} box, {extra['box']['samples']} robots")
+    up_counts = [sum(not s["fell"] for s in box[n]["samples"]) for n in names]
+    settled_counts = [round(box[n]["settled"] * total) for n in names]
+    left.bar(xs - 0.2, up_counts, 0.4, label="robots that stay up")
+    left.bar(xs + 0.2, settled_counts, 0.4, label="robots that settle")
+    left.set_xticks(xs, names, rotation=30, fontsize=7, ha="right")
+    left.set_ylim(0, 1.08 * total)
+    left.set_ylabel(f"robots (of {total})")
+    left.set_title(f"+-{extra['box']['spread']:.0%} box, {total} robots")
     left.legend(fontsize=8)
     data = [[s["angle_settling_time"] for s in box[n]["samples"] if not s["fell"]
              and math.isfinite(s["angle_settling_time"])] for n in names]
-    keep = [i for i, d in enumerate(data) if d]
+    keep = [i for i, d in enumerate(data) if len(d) >= MIN_BOX_ROBOTS]
     if keep:
         right.boxplot([data[i] for i in keep])
-        right.set_xticks(range(1, len(keep) + 1), [f"{names[i]} ({len(data[i])} up)" for i in keep])
-    right.set_ylabel("angle settling time (s), robots that stay up")
-    right.set_title("settling-time spread over the box")
-    right.tick_params(axis="x", labelrotation=20, labelsize=8)
+        right.set_xticks(range(1, len(keep) + 1), [f"{names[i]} ({len(data[i])} settle)" for i in keep])
+    right.set_ylabel("angle settling time (s)")
+    right.set_title(f"settling-time spread over the box (rows with >= {MIN_BOX_ROBOTS} robots whose angle settles)")
+    right.tick_params(axis="x", labelrotation=30, labelsize=7)
     fig.savefig(out / "robustness.png", dpi=110)
     files.append("robustness.png")
     return files
@@ -237,7 +305,14 @@ def _poles_text(poles) -> str:
                      for z in np.asarray(poles, complex))
 
 
+def _matrix_text(M) -> str:
+    return "[" + "; ".join(" ".join(f"{v:.3g}" for v in row) for row in np.atleast_2d(M)) + "]"
+
+
 def _tuning(comparison: dict, robot: Robot) -> tuple[dict, list[str]]:
+    """Per column: the controller's actual numbers (surface and its sliding poles, reaching gain,
+    boundary layer, K, closed-loop poles) and its design rule; for laws with a layer, the fraction
+    of Table II's run spent outside it."""
     runs = nonlinear_runs(comparison)
     data, lines = {}, []
     for name, run in runs.items():
@@ -246,41 +321,100 @@ def _tuning(comparison: dict, robot: Robot) -> tuple[dict, list[str]]:
                 else "from the paper's initial state it stays up")
         if name == "uncontrolled":
             data[name] = {"fall_time": res.fall_time}
-            lines.append(f"- {name}: no control; {fate}.")
-        elif hasattr(ctrl, "design_report"):
-            d = ctrl.design_report.summary()
-            data[name] = d
-            lines.append(
-                f"- {name}: the robust design over +-{BOX_SPREAD:.0%} at {d['rate_hz']:g} Hz "
-                f"({d['equivalent_control']} equivalent control): sliding poles "
-                f"{_poles_text(ctrl.design_report.poles)} 1/s (the fastest of the family that passes every check), "
-                f"input gain G over the box in [{d['gain_range'][0]:.3g}, {d['gain_range'][1]:.3g}], "
-                f"mismatch bound {d['mismatch_bound']:.4g} 1/s, reaching gain {d['reaching_gain']:.4g} "
-                f"({d['margin']:g} x the bound), boundary layer {d['boundary_layer']:.4g} "
-                f"(dt G_max k / phi = {d['rate_ratio']:g}), voltage needed {d['voltage_needed']:.3g} V; {fate}.")
-        elif name in ("smc-designed", "smc-paper") or (hasattr(ctrl, "C") and name.startswith("smc")):
-            stable = bool(ctrl.stable)
-            data[name] = {"sliding_eigenvalues": list(ctrl.eigenvalues), "reaching_gain": ctrl.reaching_gain,
-                          "boundary_layer": ctrl.boundary_layer,
-                          "reaching_rate": ctrl.reaching_gain / ctrl.boundary_layer, "stable": stable}
-            what = {"smc-paper": "the paper's printed surface (Ca, Cb)",
-                    "smc-designed": "pole placement of the sliding dynamics"}.get(name, "a surface file")
-            whose = " (the paper's magnitudes)" if name in ("smc-paper", "smc-designed") else ""
-            lines.append(
-                f"- {name}: {what}, sliding eigenvalues {_poles_text(ctrl.eigenvalues)} 1/s "
-                f"({'stable' if stable else 'unstable'}); reaching gain {ctrl.reaching_gain:.4g} and boundary "
-                f"layer {ctrl.boundary_layer:.4g}{whose}: near sigma = 0 the reaching rate is "
-                f"k/phi = {ctrl.reaching_gain / ctrl.boundary_layer:.3g} 1/s; {fate}.")
-        elif name == "lqr":
-            data[name] = {"bryson": list(BRYSON), "closed_loop_eigenvalues": list(ctrl.eigenvalues)}
-            lines.append(
-                f"- {name}: Bryson's rule (largest wanted |x_i|: {', '.join(f'{v:g}' for v in BRYSON)} "
-                f"in SI units); closed-loop eigenvalues {_poles_text(ctrl.eigenvalues)} 1/s; {fate}.")
-        else:
-            data[name] = {"kind": ctrl.law().kind}
-            lines.append(f"- {name}: the {ctrl.law().kind} law with its registered design rule "
-                         f"(README, Controllers); {fate}.")
+            lines.append(f"- **{name}**: no control; {fate}.")
+            continue
+        law = ctrl.law()
+        c = law.constants
+        entry = {"kind": law.kind, "voltage_limit": law.u_max}
+        parts = []
+        base = ctrl if law.kind == "smc" else getattr(ctrl, "smc", None)   # the sliding-mode surface
+        if base is not None:
+            report = getattr(base, "design_report", None)
+            rule = ("the robust design over the box (twip design; sampled equivalent control)" if report
+                    else {"smc-paper": "the paper's printed surface (Ca, Cb), |rho|, |delta|",
+                          "smc-designed": "pole placement of the sliding dynamics, the paper's |rho|, |delta|"}
+                    .get(name, "a surface file"))
+            entry.update({"surface_rule": rule, "C": base.C, "sliding_poles": list(base.eigenvalues),
+                          "reaching_gain": base.reaching_gain, "boundary_layer": base.boundary_layer})
+            parts.append(f"surface: {rule}; C = {_matrix_text(base.C)}, sliding poles "
+                         f"{_poles_text(base.eigenvalues)} 1/s")
+            if report:
+                from .smc_design import check_design
+                d = report.summary()
+                entry["design"] = d
+                if name == "smc-robust":
+                    check = entry["check"] = check_design(Plant(robot, "physics-linear"), report)
+                    parts.append(f"certificate checked on {check['rule']}: stayed up in {check['stayed_up']} "
+                                 f"of {check['runs']} runs, angle settled in {check['settled']}, reaching "
+                                 f"condition held for {check['reaching_held']} of {check['robots']} robots")
+                parts.append(f"box +-{max(d['box'].values()):.0%} at {d['rate_hz']:g} Hz, input gain G in "
+                             f"[{d['gain_range'][0]:.3g}, {d['gain_range'][1]:.3g}], mismatch bound "
+                             f"{d['mismatch_bound']:.4g} 1/s, reaching gain = {d['margin']:g} x bound, "
+                             f"layer by dt G_max k / phi = {d['rate_ratio']:g}, voltage needed "
+                             f"{d['voltage_needed']:.3g} V")
+            if law.kind != "sta":
+                parts.append(f"reaching gain k = {base.reaching_gain:.4g}, boundary layer phi = "
+                             f"{base.boundary_layer:.4g} (k/phi = {base.reaching_gain / base.boundary_layer:.3g} 1/s)")
+        if law.kind == "ismc":
+            entry.update({"integral_rate": ctrl.integral_rate, "surface_rate": ctrl.surface_rate})
+            parts.append(f"integral rate lambda = {ctrl.integral_rate:.3g} 1/s, surface rate eta = "
+                         f"{ctrl.surface_rate:.3g} 1/s")
+        if law.kind == "sta":
+            entry.update({"root_gain": np.asarray(ctrl.root_gain), "integral_gain": np.asarray(ctrl.integral_gain)})
+            parts.append(f"k1 = {_matrix_text(ctrl.root_gain)}, k2 = {_matrix_text(ctrl.integral_gain)} "
+                         f"(L from |d_dot| <= {ctrl.perturbation_rate:.3g} V/s)")
+        K = c.get("K")
+        if K is not None:
+            entry["K"] = K
+            parts.append(f"K = {_matrix_text(K)}")
+        if "Ki" in c:
+            entry["Ki"] = c["Ki"]
+            parts.append(f"K_i = {_matrix_text(c['Ki'])}")
+        rule = getattr(ctrl, "rule", None) or ctrl.summary().get("rule")
+        if rule:
+            entry["rule"] = rule
+            parts.append(f"rule: {rule}")
+        if law.kind in ("linear", "lqi") and name != "smc-linear":
+            entry.update({"bryson": list(BRYSON), "closed_loop_poles": list(ctrl.eigenvalues)})
+            parts.append(f"Bryson scales {', '.join(f'{v:g}' for v in BRYSON)} (SI), R = I/{law.u_max:g}^2; "
+                         f"closed-loop poles log(z)/dt {_poles_text(ctrl.eigenvalues)} 1/s")
+        if name == "smc-linear":
+            parts.append(f"closed-loop poles {_poles_text(ctrl.eigenvalues)} 1/s")
+        layer = _layer_of(ctrl)
+        if layer is not None:
+            from .metrics import outside_layer_fraction
+            frac = outside_layer_fraction(res.sigma, layer)
+            entry["outside_layer_fraction"] = frac
+            parts.append(f"outside its boundary layer (any |sigma_i| > phi) in {frac:.2%} of Table II's samples"
+                         + (": it acts as its inner linear law K + (k/phi) M C (row smc-linear for the robust "
+                            "surface)" if frac is not None and frac < 0.01 else ""))
+        data[name] = entry
+        lines.append(f"- **{name}** ({law.kind}): " + "; ".join(parts) + f"; {fate}.")
     return data, lines
+
+
+def _companion_table(comparison: dict, tuning: dict) -> list[str]:
+    """Table II's companion: settling next to peak tilt, peak voltage, effort and the fraction of
+    samples outside the boundary layer (nonlinear plant, the same runs)."""
+    runs = nonlinear_runs(comparison)
+    lines = ["| controller | slowest settling (s) | peak abs theta_p (rad) | peak abs u (V) | effort (V^2 s) "
+             "| outside the layer |", "|---|---|---|---|---|---|"]
+    for name, run in runs.items():
+        m = run["metrics"]
+        slowest = "fell" if m["fell"] else _fmt(max(m[f"{q}_settling_time"] for q, _, _ in QUANTITIES))
+        frac = tuning.get(name, {}).get("outside_layer_fraction")
+        lines.append(f"| {name} | {slowest} | {_fmt_num(abs(m['angle_peak']))} | {_fmt_num(m['max_voltage'])} "
+                     f"| {_fmt_num(m['control_effort'])} | {'-' if frac is None else format(frac, '.2%')} |")
+    return lines
+
+
+def _margins_table(margins: dict) -> list[str]:
+    from .margins import MARGINS, UNITS
+    lines = ["| controller | " + " | ".join(f"{k} ({UNITS[k]})" for k in MARGINS) + " |",
+             "|---|" + "---|" * len(MARGINS)]
+    for name, data in margins.items():
+        lines.append(f"| {name} | " + " | ".join(_fmt_num(data["margins"][k]) for k in MARGINS) + " |")
+    return lines
 
 
 def _scenario_table(scenarios: dict) -> list[str]:
@@ -358,7 +492,7 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = 20.0, dt
     report.  ``out``'s parent folder must exist.  ``schedule`` (a
     :class:`~twip_codegen.reference.Schedule`) replaces the driving scenario's figure-eight.
     """
-    from .comparison import run_box, run_rates, run_scenarios, verdict
+    from .comparison import run_box, run_margins, run_rates, run_scenarios, verdict
     from .metrics import CHATTER_CUTOFF
     require("matplotlib.figure", "the report's figures")   # before the simulations, not after
     with atomic_folder(Path(out)) as tmp:
@@ -367,17 +501,20 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = 20.0, dt
         ctrls = {name: run["controller"] for name, run in runs.items()}
         extra = {"scenarios": run_scenarios(robot, ctrls, dt),
                  "box": run_box(robot, surface, samples=box_samples, rate=1.0 / dt),
-                 "rates": run_rates(robot, x0, surface)}
+                 "rates": run_rates(robot, x0, surface),
+                 "margins": run_margins(robot, ctrls, dt)}
         nominal = {name: run["metrics"] for name, run in runs.items()}
-        extra["verdict"] = verdict(nominal, extra["scenarios"], extra["box"], extra["rates"])
+        extra["verdict"] = verdict(nominal, extra["scenarios"], extra["box"], extra["rates"], extra["margins"])
         tuning, tuning_lines = _tuning(comparison, robot)
-        figures = _figures(comparison, extra, tmp)
+        figures = _figures(comparison, extra, tmp, robot.voltage_limit)
         drive = run_figure_eight(robot, ctrls, dt, schedule)
         limits = turn_rate_limit(robot, ctrls, dt)
         figures += driving_figures(drive, tmp)
         driving = driving_json(drive, limits)
         # The robust sliding mode on the nonlinear plant, side and top view.
-        figures.append(animate(runs[_animated(runs)]["result"], robot, tmp / "robot.gif").name)
+        shown = _animated(runs)
+        figures.append(animate(runs[shown]["result"], robot, tmp / "robot.gif",
+                               title=f"{shown} on the nonlinear plant, robot {robot.name}").name)
         data = {"robot": robot.name, "model": model, "x0": [float(v) for v in x0], "t_end": t_end, "dt": dt,
                 "voltage_limit": robot.voltage_limit, "band": 0.02, "tail_fraction_not_settled": 0.05,
                 "settling_convention": "first time after which |y - y_final| stays within 2 % of "
@@ -406,8 +543,19 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = 20.0, dt
               "scenarios, the parameter box and the rates below are on physics.\n",
               "## Table II\n", *_table(comparison), "",
               f"Paper's text besides Table II: {PAPER_TEXT}.\n",
+              "Table II's companion (the same runs, nonlinear plant): how hard each controller works for its "
+              "settling time. 'outside the layer': the fraction of samples with any |sigma_i| > phi.\n",
+              *_companion_table(comparison, tuning), "",
               f"## Controllers and their tuning rules (one voltage budget, {robot.voltage_limit:g} V)\n",
               *tuning_lines, "",
+              f"## Disturbance margins (nonlinear plant, {robot.voltage_limit:g} V, {1 / dt:g} Hz)\n",
+              f"The largest disturbance each controller holds (stays up for {MARGIN_SETTINGS['t_end']:g} s), by "
+              f"bisection to {MARGIN_SETTINGS['tolerance']:.0%} (bracket width over its upper end), "
+              f"{MARGIN_SETTINGS['candidates']} runs per round from a geometric first bracket: a matched step "
+              f"offset on both motors from {MARGIN_SETTINGS['start']:g} s; a 50 ms and a 100 ms offset pulse; a "
+              f"{MARGIN_SETTINGS['push_duration']:g} s push on the chassis; the initial tilt and the initial "
+              "speed from rest (README, Disturbance margins). Brackets in report.json.\n",
+              *_margins_table(extra["margins"]), "",
               "## Verdict (computed from this run)\n", *[f"- {line}" for line in extra["verdict"]], "",
               f"## Input offsets and a push (from rest, nonlinear plant, {SCENARIO_SETTINGS['t_end']:g} s)\n",
               "Scenarios: " + "; ".join(f"{k}: {v}" for k, v in SCENARIOS.items())
@@ -422,8 +570,8 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = 20.0, dt
               "## Controller rate and sensor noise\n",
               f"From x0, {extra['rates']['t_end']:g} s; noise standard deviations "
               f"{', '.join(f'{v:g}' for v in extra['rates']['noise_std'])} (SI units, state order); "
-              f"cutoff {CHATTER_CUTOFF:g} Hz (a quarter of the rate when lower). The robust surface is "
-              "designed again for each rate.\n",
+              f"cutoff {CHATTER_CUTOFF:g} Hz (a quarter of the rate when lower). Every controller is "
+              "designed again for each rate (the robust surface, the discrete LQR and LQI).\n",
               *_rates_table(extra["rates"]), "",
               *_driving_md(driving, drive, limits, schedule is not None), "",
               "## How this compares with the paper\n",

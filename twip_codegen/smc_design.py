@@ -55,7 +55,8 @@ from .robot import Robot
 from .simulate import simulate
 from .surface import place_surface
 
-__all__ = ["RobustDesign", "design_robust", "parameter_box", "zoh", "sampled_gains",
+__all__ = ["RobustDesign", "design_robust", "check_design", "parameter_box", "zoh", "sampled_gains",
+           "CHECK_ROBOTS", "CHECK_SEED", "CHECK_TILT", "CHECK_SPEED",
            "POLE_FAMILY", "W_MAX", "W_MIN", "W_RATIO", "MARGIN", "RATE_RATIO", "GAIN_FLOOR",
            "VOLTAGE_HEADROOM", "MAX_CORNERS", "FIXED"]
 
@@ -71,6 +72,12 @@ FIXED = ("gravity", "gear_ratio")   # not uncertain: a constant of nature, and a
 HORIZON = 5.0             # s of nominal response along which Delta is evaluated
 NONLINEAR_CHECKS = 32     # robots whose mismatch is also evaluated on the nonlinear dynamics
 ITERATIONS = 40
+# The certificate's check (check_design): fresh robots of the box, from a seed the design never
+# uses, and a stated set of initial states.
+CHECK_ROBOTS = 200
+CHECK_SEED = 2 ** 32 + 7
+CHECK_TILT = 0.1          # rad: theta_p(0) = +-CHECK_TILT from rest
+CHECK_SPEED = 0.2         # m/s: Xr_dot(0) = +-CHECK_SPEED from rest
 
 
 @dataclass
@@ -476,3 +483,73 @@ def _design(plant, spread, distributions, rate, voltage_limit, poles, yaw_pole, 
             else f"every surface of the family w (-1, -0.8 +- 0.6j), w = {W_MAX:g} .. {W_MIN:g} 1/s,")
     raise InputError(f"no robust sliding-mode design for robot {robot.name} over the box +-{spread:g} "
                      f"at {rate:g} Hz and {limit:g} V: {what} is refused ({reasons})")
+
+
+def check_design(plant: Plant, design: RobustDesign, robots: int = CHECK_ROBOTS, seed: int = CHECK_SEED,
+                 x0=DEFAULT_X0, t_end: float = HORIZON) -> dict:
+    """Check a robust design on robots it was not designed on and on a set of initial states.
+
+    The robots: ``robots`` uniform draws from the design's box with ``seed`` (a stream the design's
+    own samples, seed ``0`` by default, do not share), none of them the nominal robot or a corner.
+    The initial states: the design's ``x0`` and ``-x0``, and from rest ``theta_p(0) = +-CHECK_TILT``
+    and ``Xr_dot(0) = +-CHECK_SPEED``.  For every robot and state, on the compiled nonlinear plant
+    with the voltage limit, for ``t_end`` s: it stays up, and its angle settles (2 % band).  For
+    every robot: the reaching condition ``k >= max |Delta_i| / G_ii`` along the nominal response
+    (the design's step 4 without its margin).
+
+    Returns
+    -------
+    dict
+        ``robots``, ``initial_states`` (list of 6-vectors), ``runs``, ``stayed_up``, ``settled``,
+        ``reaching_held`` (robots), ``worst_ratio`` (max |Delta|/G over the fresh robots, over k:
+        the reaching condition holds where it is <= 1), ``rule`` (what was checked).
+    """
+    from .law import ControlLaw
+    from .metrics import settling_time
+    robot = plant.robot
+    x0 = np.asarray(x0, float)
+    states = [x0, -x0]
+    for k, v in ((2, CHECK_TILT), (1, CHECK_SPEED)):
+        for sign in (1.0, -1.0):
+            e = np.zeros(6)
+            e[k] = sign * v
+            states.append(e)
+    keys = list(robot.parameters)
+    cols = [keys.index(k) for k in design.box]
+    widths = np.array(list(design.box.values()))
+    rng = np.random.default_rng(seed)
+    params = np.tile(robot.vector(), (robots, 1))
+    params[:, cols] *= 1.0 + rng.uniform(-1.0, 1.0, size=(robots, len(cols))) * widths
+    dt = 1.0 / design.rate
+    substeps = max(1, math.ceil(dt / 1e-3 - 1e-9))
+    n_steps = int(round(t_end / dt))
+    law = ControlLaw("smc", {"C": design.C, "K": design.K, "M": design.M, "reaching_gain": design.reaching_gain,
+                             "boundary_layer": design.boundary_layer}, design.voltage_limit)
+    plants = [Plant(Robot(f"{robot.name}-check{j}", dict(zip(keys, params[j].tolist())), robot.voltage_limit),
+                    "physics") for j in range(robots)]
+    up = settled = 0
+    for state in states:
+        res = simulate(plants, law, np.tile(state, (robots, 1)), t_end=n_steps * dt, dt=dt, substeps=substeps)
+        for j in range(robots):
+            if not res.fell[j]:
+                up += 1
+                settled += settling_time(res.t, res.x[j, :, 2], final=0.0) < t_end
+    # Reaching condition along the nominal response, as the design evaluates it (step 3-4).
+    A, B = plant.linearize()
+    Ab, Bb = _linear_models(params)
+    Gb = zoh(Ab, Bb, dt)[1] if design.sampled else Bb
+    Gn = zoh(A, B, dt)[1] if design.sampled else B
+    ratio = np.einsum("ij,rjk->rik", design.C, Gb) @ np.linalg.inv(design.C @ Gn)
+    gains = np.stack([ratio[:, 0, 0], ratio[:, 1, 1]], axis=1)
+    nominal = simulate(Plant(robot, "physics"), law, x0, t_end=n_steps * dt, dt=dt, substeps=substeps)
+    points = response_points(dt, n_steps)
+    mismatch = _mismatch_ratio(design.C, design.K, Ab, Bb, params, nominal.x[points], gains)
+    held = int(np.sum(mismatch <= design.reaching_gain))
+    return {"robots": robots, "seed": seed, "initial_states": [s.tolist() for s in states],
+            "runs": robots * len(states), "stayed_up": int(up), "settled": int(settled),
+            "reaching_held": held, "worst_ratio": float(mismatch.max() / design.reaching_gain),
+            "t_end": t_end, "input_gain_range": [float(gains.min()), float(gains.max())],
+            "rule": (f"{robots} fresh robots of the box (seed {seed}, not the design's samples) x "
+                     f"{len(states)} initial states (x0, -x0, theta_p(0) = +-{CHECK_TILT:g} rad, "
+                     f"Xr_dot(0) = +-{CHECK_SPEED:g} m/s), nonlinear plant, {design.voltage_limit:g} V, "
+                     f"{t_end:g} s: stays up, angle settles; reaching condition k >= max |Delta|/G per robot")}
