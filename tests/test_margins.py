@@ -53,3 +53,32 @@ def test_simulate_holds_at_097_and_falls_at_103_of_a_margin(controller, key):
         assert proc.returncode == 0, proc.stderr
         outcomes[factor] = json.loads(proc.stdout)["outcome"]
     assert outcomes == {0.97: "up", 1.03: "fell"}, (controller, key, margin, outcomes)
+
+
+def test_simulate_reads_the_robustness_studys_disturbance_options_and_reports_the_layer():
+    import numpy as np
+
+    import twip_codegen as twip
+    from twip_codegen.controllers import build
+    from twip_codegen.metrics import outside_layer_fraction
+    from twip_codegen.robustness import disturbance_forces
+    proc = twip_cli("simulate", "--controller", "smc", "--t-end", "3", "--json", "--push", "2,1,0.1",
+                    "--wheel-force", "0.5,0.5,1", "--voltage-limit", "7")
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(proc.stdout)
+    # The same run through the API: the robustness study's force layout, the law designed for 7 V.
+    design = twip.Plant("nxtway-gs", "physics-linear")
+    ctrl = build("smc", design, u_max=7.0)
+    t = np.arange(3001) * 1e-3
+    res = twip.simulate(twip.Plant("nxtway-gs"), ctrl, [0, 0.1, 0, 0, 0, 0], t_end=3.0,
+                        disturbance=disturbance_forces((2.0, 1.0, 0.1), (0.5, 0.5, 1.0), t))
+    np.testing.assert_allclose(np.array(data["x"]), res.x, rtol=0, atol=1e-12)
+    assert data["controller"]["voltage_limit"] == 7.0 and np.abs(res.u).max() <= 7.0
+    frac = data["sliding"]["outside_layer_fraction"]
+    layer = ctrl.boundary_layer
+    assert data["sliding"]["boundary_layer"] == layer
+    assert frac == outside_layer_fraction(res.sigma, layer) == float(
+        np.mean((np.abs(res.sigma) > layer).any(axis=1)))
+    assert 0 < frac < 0.05      # the push leaves the layer briefly
+    lqr = json.loads(twip_cli("simulate", "--controller", "lqr", "--t-end", "1", "--json").stdout)
+    assert lqr["sliding"]["outside_layer_fraction"] is None
