@@ -22,8 +22,8 @@ def main(out="example-output"):
     print(f"fell: {res.fell}; settling times (s): position {metrics['position_settling_time']:.2f}, "
           f"speed {metrics['speed_settling_time']:.2f}, angle {metrics['angle_settling_time']:.2f}; "
           f"max |V| {metrics['max_voltage']:.2f} V")
-    res.plot(title="designed sliding mode, NXTway-GS").savefig(out / "response.png", dpi=100)
-    animate(res, robot, out / "robot.gif")
+    res.plot(title="designed sliding mode, NXTway-GS", u_max=ctrl.u_max).savefig(out / "response.png", dpi=100)
+    animate(res, robot, out / "robot.gif", title=f"{ctrl.name} on the nonlinear NXTway-GS")
     print(f"wrote {out / 'response.png'} and {out / 'robot.gif'}")
     return {"result": res, "metrics": metrics, "files": [out / "response.png", out / "robot.gif"]}
 

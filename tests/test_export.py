@@ -194,11 +194,8 @@ def test_check_py_compares_a_zero_column_in_absolute_terms(tmp_path, design):
         assert subprocess.run(check, capture_output=True, text=True).returncode == want
 
 
-# Measured and left out (issue 20): on the robust surface the ISMC in double deviates 2.8e-7 of the
-# signal scale (tolerance 1e-9) and the STA in float 1.0 (the STA reverses its voltage at every
-# sample, so float rounding changes its switching; its discretisation is issue 20's item 5).
 @pytest.mark.parametrize("controller, precision", [("smc", "float"), ("smc", "double"), ("ismc", "float"),
-                                                   ("sta", "double")])
+                                                   ("ismc", "double"), ("sta", "float"), ("sta", "double")])
 def test_export_and_simulate_with_default_flags_run_the_same_closed_loop(tmp_path, controller, precision):
     # `twip export` and `twip simulate` read one set of defaults (robust surface, 1 kHz, x0): the
     # firmware under QEMU follows what simulate printed, to the bundle's tolerance.
@@ -215,7 +212,9 @@ def test_export_and_simulate_with_default_flags_run_the_same_closed_loop(tmp_pat
     host = np.column_stack([data["t"], data["x"], data["u"]])[::10]
     rows = qemu_rows(out)
     assert rows.shape == host.shape == (201, 9)
-    scale = np.maximum(np.abs(host).max(axis=0), 1e-12)
+    # check.py's convention: a column zero up to rounding (the yaw of a straight run, ~1e-19) is
+    # compared in absolute terms, its scale at least 1e-9.
+    scale = np.maximum(np.abs(host).max(axis=0), 1e-9)
     worst = (np.abs(rows - host).max(axis=0) / scale).max()
     print(f"{controller} {precision}: worst firmware-simulate error {worst:.2e} of the signal scale")
     assert worst <= TOLERANCE[precision]

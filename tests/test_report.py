@@ -212,3 +212,32 @@ def test_driving_table_is_a_direct_simulation_of_the_same_schedule(report):
                             v_ref=0.3 * np.clip(t / 2, 0, 1), yaw_rate_ref=w * np.clip(t - 2, 0, 1))
         assert res.fell == falls, (w, falls)
     assert "## Driving" in (tmp_path / "report.md").read_text()
+
+
+def test_report_shows_the_margins_the_companion_table_and_each_columns_numbers(report):
+    from twip_codegen.comparison import criteria, tally
+    from twip_codegen.margins import MARGINS, margins
+    tmp_path, data = report
+    md = (tmp_path / "report.md").read_text()
+    assert "## Disturbance margins" in md and "| step_offset_V (V) |" in md
+    assert "| controller | slowest settling (s) | peak abs theta_p (rad) | peak abs u (V) | effort (V^2 s) " in md
+    assert (tmp_path / "margins.png").read_bytes()[:4] == b"\x89PNG"
+    # The report's margins are those of `twip margins` (an independent run of the same search).
+    direct = margins("nxtway-gs", "lqr")["margins"]
+    for key in MARGINS:
+        assert data["comparison"]["margins"]["lqr"]["margins"][key] == pytest.approx(direct[key], rel=1e-12)
+    # Every sliding-mode row with a boundary layer states its outside-layer fraction; the robust
+    # design's certificate check is in the JSON and the text.
+    for name in ("smc-robust", "smc-designed", "ismc"):
+        frac = data["tuning"][name]["outside_layer_fraction"]
+        assert 0 <= frac <= 1 and f"in {frac:.2%} of Table II's samples" in md
+    check = data["tuning"]["smc-robust"]["check"]
+    assert check["stayed_up"] == check["runs"] == 1200 and "fresh robots" in md
+    assert "K = [" in md and "rule: discrete LQR" in md
+    # The verdict's last sentence is the tally of the criteria, recomputed here.
+    nominal = {n: r["metrics"] for n, r in data["results"]["physics"].items()}
+    c = data["comparison"]
+    won = tally(criteria(nominal, c["scenarios"], c["box"], c["rates"], c["margins"]))
+    last = c["verdict"][-1]
+    for name, keys in won.items():
+        assert f"{name} wins {len(keys)} ({', '.join(keys)})" in last

@@ -24,6 +24,7 @@ import numpy as np
 from .defaults import (
     BOX_SAMPLES,
     BOX_SEED,
+    DEFAULT_DT,
     DEFAULT_RATE,
     DEFAULT_SPREAD,
     DEFAULT_SURFACE,
@@ -78,7 +79,7 @@ def _scenario_inputs(name: str, t: np.ndarray):
     return d, None
 
 
-def run_scenarios(robot: Robot, ctrls: dict, dt: float = 1e-3) -> dict:
+def run_scenarios(robot: Robot, ctrls: dict, dt: float = DEFAULT_DT) -> dict:
     """Per scenario and controller: fell, peaks, the offset left, rms and largest voltage."""
     plant = Plant(robot, "physics")
     n = int(round(SCENARIO_T_END / dt))

@@ -19,7 +19,7 @@ PANELS = (("Xr", 0, "position"), ("Xr_dot", 1, "speed"), ("theta_p", 2, "pitch")
           ("theta_p_dot", 3, "pitch rate"), ("delta", 4, "yaw"))
 
 
-def plot_result(result, title: str | None = None, figsize=(11, 6)):
+def plot_result(result, title: str | None = None, figsize=(11, 6), u_max: float | None = None):
     """Position, speed, pitch, pitch rate, yaw and the voltages against time.
 
     Parameters
@@ -29,6 +29,8 @@ def plot_result(result, title: str | None = None, figsize=(11, 6)):
     title : str, optional
     figsize : (float, float)
         Inches.
+    u_max : float, optional
+        Voltage limit, V: drawn as +-u_max lines on the voltages' axes.
 
     Returns
     -------
@@ -50,8 +52,12 @@ def plot_result(result, title: str | None = None, figsize=(11, 6)):
     ax = axes[5]
     for j, name in enumerate(INPUT_NAMES):
         ax.plot(t, us[:, :, j].T, linewidth=width, color=f"C{j + 1}", label=name)
+    if u_max is not None and np.isfinite(u_max):
+        for sign in (1, -1):
+            ax.axhline(sign * u_max, color="r", linestyle="--", linewidth=1,
+                       label=f"+-u_max = {u_max:g} V" if sign == 1 else None)
     ax.set_ylabel("voltage (V)")
-    ax.set_title("motor voltages")
+    ax.set_title("motor voltages (both wheels)")
     handles, labels = ax.get_legend_handles_labels()
     ax.legend(handles[:: len(xs)], labels[:: len(xs)], fontsize=8)
     for ax in axes:

@@ -20,7 +20,7 @@ import numpy as np
 from .animation import animate
 from .comparison import BOX_SAMPLES, BOX_SPREAD, BRYSON, SCENARIO_SETTINGS, SCENARIOS
 from .controllers import comparison_rows
-from .defaults import DEFAULT_X0, MARGIN_SETTINGS
+from .defaults import DEFAULT_DT, DEFAULT_SURFACE, DEFAULT_X0, MARGIN_SETTINGS, REPORT_T_END
 from .driving import driving_figures, driving_files, driving_json, driving_table, run_figure_eight, turn_rate_limit
 from .errors import InputError
 from .extras import require
@@ -83,14 +83,14 @@ def json_safe(value):
     return value
 
 
-def controllers_for(plant: Plant, surface: str = "robust", dt: float = 1e-3) -> dict:
+def controllers_for(plant: Plant, surface: str = DEFAULT_SURFACE, dt: float = DEFAULT_DT) -> dict:
     """The controllers of the comparison (every registered row,
     :func:`twip_codegen.comparison.controllers`), designed for the control period ``dt``."""
     from .comparison import controllers
     return controllers(plant, 1.0 / dt, surface)
 
 
-def run_comparison(robot: Robot, x0=DEFAULT_X0, t_end: float = 20.0, dt: float = 1e-3,
+def run_comparison(robot: Robot, x0=DEFAULT_X0, t_end: float = REPORT_T_END, dt: float = DEFAULT_DT,
                    input_offset=None, surface: str = "robust", model: str = "physics") -> dict:
     """Simulate every controller on both plants; returns results and metrics by plant and controller.
 
@@ -283,7 +283,7 @@ def _figures(comparison: dict, extra: dict, out: Path, u_max: float) -> list[str
         right.boxplot([data[i] for i in keep])
         right.set_xticks(range(1, len(keep) + 1), [f"{names[i]} ({len(data[i])} settle)" for i in keep])
     right.set_ylabel("angle settling time (s)")
-    right.set_title(f"settling-time spread over the box (rows with >= {MIN_BOX_ROBOTS} robots whose angle settles)")
+    right.set_title(f"angle settling over the box (rows with >= {MIN_BOX_ROBOTS} settled robots)", fontsize=9)
     right.tick_params(axis="x", labelrotation=30, labelsize=7)
     fig.savefig(out / "robustness.png", dpi=110)
     files.append("robustness.png")
@@ -481,7 +481,7 @@ def _animated(runs: dict) -> str:
     return next((n for n in ("smc-robust", "smc-designed") if n in runs), next(iter(runs)))
 
 
-def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = 20.0, dt: float = 1e-3,
+def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T_END, dt: float = DEFAULT_DT,
                  input_offset=None, surface: str = "robust", box_samples: int = BOX_SAMPLES,
                  model: str = "physics", schedule=None) -> dict:
     """Write ``report.md``, ``report.json`` and the PNG figures into ``out``; returns the JSON data.

@@ -441,15 +441,16 @@ def histograms(data: dict, out: Path) -> list[str]:
     ax.legend(fontsize=8)
     fig.savefig(out / "fractions.png", dpi=110)
     files = ["fractions.png"]
-    for key, label, name in (("angle_settling_time", "angle settling time (s)", "settling_time.png"),
-                             ("peak_tilt", "peak |theta_p| (rad)", "peak_tilt.png")):
+    for key, label, name, what in (("angle_settling_time", "angle settling time (s)", "settling_time.png",
+                                    "robots whose angle settles"),
+                                   ("peak_tilt", "peak |theta_p| (rad)", "peak_tilt.png", "robots up")):
         fig = Figure(figsize=(7, 4), layout="constrained")
         ax = fig.subplots()
         for ctrl in data["summary"]:
             values = [r[ctrl][key] for r in data["samples"]
                       if math.isfinite(r[ctrl][key]) and not r[ctrl]["fell"]]
             if values:
-                ax.hist(values, bins=30, alpha=0.5, label=f"{ctrl} ({len(values)} up)")
+                ax.hist(values, bins=30, alpha=0.5, label=f"{ctrl} ({len(values)} {what})")
         ax.set_xlabel(label)
         ax.set_ylabel("robots")
         ax.set_title(f"{label}, robots that stayed up")

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import checks
+from .defaults import DEFAULT_DT, DEFAULT_T_END
 from .errors import InputError
 from .native import PLANT_KINDS, Simulation, as_double_ptr, library
 from .plant import Plant
@@ -168,7 +169,7 @@ def _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj):
     return np.ascontiguousarray(rows), 1
 
 
-def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, substeps: int = 1,
+def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DEFAULT_DT, substeps: int = 1,
              disturbance=None, noise=None, input_offset=None, threads: int | None = None,
              lanes: bool = False, v_ref=None, yaw_rate_ref=None, reference=None) -> Result:
     """Simulate the closed loop.
