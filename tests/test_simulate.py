@@ -127,18 +127,19 @@ def test_designed_smc_balances_and_paper_smc_falls(plant):
 
 def test_lqr_matches_python_control_closed_loop():
     plant = twip.Plant("nxtway-gs", "physics-linear")
-    lqr = LQR(plant, u_max=np.inf)
+    dt = 1e-4
+    lqr = LQR(plant, dt, u_max=np.inf)
     A, B = plant.linearize()
-    # The reference gain is computed here, from SciPy's Riccati solver and the documented
-    # Bryson weights, not taken from the controller under test.
+    # The exact zero-order-hold discretisation (python-control's c2d) under u_k = -K x_k, with
+    # the reference gain computed here, from SciPy's discrete Riccati solver and the documented
+    # Bryson weights (R from the robot's 8 V), not taken from the controller under test.
+    dsys = control.c2d(control.ss(A, B, np.eye(6), 0), dt, method="zoh")
     Q = np.diag(1 / np.array([0.1, 0.5, 0.1, 1.0, 0.2, 1.0]) ** 2)
     R = np.eye(2) / 8.0**2
-    K = np.linalg.solve(R, B.T @ scipy.linalg.solve_continuous_are(A, B, Q, R))
+    P = scipy.linalg.solve_discrete_are(dsys.A, dsys.B, Q, R)
+    K = np.linalg.solve(R + dsys.B.T @ P @ dsys.B, dsys.B.T @ P @ dsys.A)
     x0 = np.array([0, 0.1, 0.02, 0, 0.05, 0])
-    dt = 1e-4
     res = simulate(plant, lqr, x0, t_end=0.5, dt=dt)
-    # The exact zero-order-hold discretisation (python-control's c2d) under u_k = -K x_k.
-    dsys = control.c2d(control.ss(A, B, np.eye(6), 0), dt, method="zoh")
     Acl = dsys.A - dsys.B @ K
     x = x0.copy()
     for k in range(1, len(res.t)):
