@@ -353,6 +353,7 @@ def _tuning(comparison: dict, robot: Robot) -> tuple[dict, list[str]]:
                              f"layer by dt G_max k / phi = {d['rate_ratio']:g}, voltage needed "
                              f"{d['voltage_needed']:.3g} V")
             if law.kind != "sta":
+                entry["reaching_rate"] = base.reaching_gain / base.boundary_layer
                 parts.append(f"reaching gain k = {base.reaching_gain:.4g}, boundary layer phi = "
                              f"{base.boundary_layer:.4g} (k/phi = {base.reaching_gain / base.boundary_layer:.3g} 1/s)")
         if law.kind == "ismc":
@@ -360,7 +361,8 @@ def _tuning(comparison: dict, robot: Robot) -> tuple[dict, list[str]]:
             parts.append(f"integral rate lambda = {ctrl.integral_rate:.3g} 1/s, surface rate eta = "
                          f"{ctrl.surface_rate:.3g} 1/s")
         if law.kind == "sta":
-            entry.update({"root_gain": np.asarray(ctrl.root_gain), "integral_gain": np.asarray(ctrl.integral_gain)})
+            entry.update({"root_gain": np.asarray(ctrl.root_gain), "integral_gain": np.asarray(ctrl.integral_gain),
+                          "perturbation_rate": ctrl.perturbation_rate})
             parts.append(f"k1 = {_matrix_text(ctrl.root_gain)}, k2 = {_matrix_text(ctrl.integral_gain)} "
                          f"(L from |d_dot| <= {ctrl.perturbation_rate:.3g} V/s)")
         K = c.get("K")
