@@ -20,6 +20,7 @@ import casadi
 import jinja2
 import sympy
 
+from . import estimator
 from .codegen import build_functions, generate_c, lane_kernel
 from .errata import errata_rows
 from .laws import LAWS
@@ -119,6 +120,7 @@ def generate(out: Path, log=print) -> None:
             (c_dir / (prefix + suffix)).write_text(
                 _c_header(f"{prefix}{suffix}: readable {real} API of the TWIP model.",
                           f"derive/templates/{template}", digest) + text)
+        estimator.generate(c_dir, env, lambda what, src: _c_header(what, src, digest), real, prefix)
         log(f"  C, {real}: {time.perf_counter() - t0:.1f} s")
     (c_dir / "twip_lanes.c").write_text(_c_header(
         "twip_lanes.c: twip_rk4_step_lanes, the prepared RK4 step over lanes (structure of arrays), double.",

@@ -287,8 +287,10 @@ def cmd_simulate(args) -> int:
     from .driving import tracking_metrics
     from .metrics import response_metrics
     from .plant import Plant
+    from .sensor_run import resolve_sensors
     from .simulate import simulate
     x0 = parse_vector(args.x0, 6, "--x0")
+    sensors = resolve_sensors(args)                 # --sensors, --sensor; sets args.dt when not given
     checks.control_steps(args.t_end, args.dt, "--t-end", "--dt")
     v_ref, w_ref, schedule = parse_commands(args.v_ref, args.yaw_rate_ref)     # before the design
     after = checks.real(args.tracking_after, "--tracking-after", "s", minimum=0.0)
@@ -299,8 +301,14 @@ def cmd_simulate(args) -> int:
     if not (np.isfinite(args.dt) and args.dt > 0):
         raise InputError(f"--dt = {args.dt} s must be a positive number")
     ctrl = _build_controller(args.controller, design, args.surface, args.dt)
-    res = simulate(plant, ctrl, x0, t_end=args.t_end, dt=args.dt,
-                   input_offset=parse_input_offset(args.input_offset), v_ref=v_ref, yaw_rate_ref=w_ref)
+    if sensors is not None:
+        from .sensor_run import run_sensors
+        res, sensor_info = run_sensors(args, plant, ctrl, x0, sensors, parse_input_offset(args.input_offset),
+                                       v_ref, w_ref)
+    else:
+        sensor_info = None
+        res = simulate(plant, ctrl, x0, t_end=args.t_end, dt=args.dt,
+                       input_offset=parse_input_offset(args.input_offset), v_ref=v_ref, yaw_rate_ref=w_ref)
     metrics = response_metrics(res)
     tracking = tracking_metrics(res, after) if res.reference is not None else None
     outcome = _outcome(res)
@@ -331,7 +339,8 @@ def cmd_simulate(args) -> int:
                 "tracking": tracking} if tracking is not None else {}),
             "sliding": {"eigenvalues": list(getattr(ctrl, "eigenvalues", [])),
                         "stable": bool(getattr(ctrl, "stable", False)),
-                        "reaching": ctrl.reaching() if hasattr(ctrl, "reaching") else None}}))
+                        "reaching": ctrl.reaching() if hasattr(ctrl, "reaching") else None},
+            **({"sensors": sensor_info} if sensor_info is not None else {})}))
         return 0
     print(f"robot {plant.robot.name}, plant {args.model}, controller {ctrl.name}, "
           f"{args.t_end:g} s at dt = {args.dt:g} s")
@@ -345,6 +354,9 @@ def cmd_simulate(args) -> int:
               f"(status {outcome['controller_status']})")
     for key, value in metrics.items():
         print(f"  {key:24s} {value}")
+    if sensor_info is not None:
+        from .sensor_run import print_sensor_info
+        print_sensor_info(sensor_info)
     extra = _lean_and_path(res, args.model)
     print(f"  {'peak_lean':24s} {extra['peak_lean']}")
     if "path" in extra:
@@ -536,7 +548,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "designed (pole placement, the paper's reaching gain), paper, or a surface file")
     p.add_argument("--x0", default=X0_TEXT, help="initial state, 6 numbers (SI units)")
     p.add_argument("--t-end", type=float, default=10.0, help="duration, s")
-    p.add_argument("--dt", type=float, default=1e-3, help="control period, s")
+    p.add_argument("--dt", type=float, default=None,
+                   help="control period, s (default 0.001, or the sensor model's period with --sensors)")
+    p.add_argument("--sensors", default="ideal",
+                   help="ideal (the full state), nxt (LEGO NXT: gyro counts, encoders, battery, PWM), "
+                        "robot (the robot file's [sensors] table) or a TOML file with [sensors]")
+    p.add_argument("--sensor", action="append", metavar="KEY=VALUE",
+                   help="override one [sensors] key, e.g. gyro_offset_error=2 (repeatable)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensors' noise and drift")
     p.add_argument("--input-offset", help=OFFSET_HELP)
     p.add_argument("--v-ref", help=V_REF_HELP)
     p.add_argument("--yaw-rate-ref", help=W_REF_HELP)

@@ -44,7 +44,8 @@ CFLAGS = ["-O2", "-std=c99", "-fPIC", "-shared", "-pthread"]
 def c_sources() -> list[Path]:
     """The C files compiled into the runtime library."""
     c_dir = generated_dir() / "c"
-    return [c_dir / "twip_cas.c", c_dir / "twip.c", _CSRC / "runtime.c"]
+    return [c_dir / "twip_cas.c", c_dir / "twip.c", c_dir / "twip_est_cas.c", c_dir / "twip_balance.c",
+            _CSRC / "runtime.c"]
 
 
 def verify_generated() -> None:

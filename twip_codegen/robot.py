@@ -50,6 +50,7 @@ class Robot:
     source: str = ""
     path: str = field(default="", compare=False)
     from_rule: tuple = field(default=(), compare=False)
+    sensors: dict | None = field(default=None, compare=False)   # the file's [sensors] table (sensors.py)
 
     def vector(self) -> np.ndarray:
         """Parameters as the generated functions' vector ``p``, shape (n_parameters,)."""
@@ -157,7 +158,7 @@ def validate_parameters(values: dict, where: str) -> dict:
 def robot_from_table(table: dict, where: str, path: str = "") -> Robot:
     """Validate a parsed TOML table and build a :class:`Robot`."""
     meta = {k: table[k] for k in _META if k in table}
-    params = {k: v for k, v in table.items() if k not in _META}
+    params = {k: v for k, v in table.items() if k not in _META and k != "sensors"}
     for key, kind in _META.items():
         if key in meta and not (is_real(meta[key]) if kind is float else isinstance(meta[key], str)):
             raise RobotError(f"{where}: {key} = {meta[key]!r} must be a "
@@ -168,7 +169,7 @@ def robot_from_table(table: dict, where: str, path: str = "") -> Robot:
     return Robot(name=str(meta.get("name", Path(path).stem if path else "robot")),
                  parameters=validate_parameters(params, where), voltage_limit=limit,
                  description=str(meta.get("description", "")), source=str(meta.get("source", "")),
-                 path=path, from_rule=rule_defaulted(params))
+                 path=path, from_rule=rule_defaulted(params), sensors=table.get("sensors"))
 
 
 def load_robot(name_or_path: str | Path) -> Robot:

@@ -15,6 +15,7 @@ from . import smc  # noqa: F401
 from . import lqr  # noqa: F401
 from . import ismc  # noqa: F401
 from . import sta  # noqa: F401
+from . import nxtosek  # noqa: F401
 # isort: on
 from .base import (
     ControlLaw,

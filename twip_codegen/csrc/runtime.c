@@ -7,6 +7,7 @@
 #include <stddef.h>
 #include <string.h>
 #include "twip.h"
+#include "twip_balance.h"
 #if defined(__SSE__) && (defined(__x86_64__) || defined(__i386__))
 #include <xmmintrin.h>
 #endif
@@ -519,4 +520,204 @@ int twip_rt_simulate(const twip_rt_simulation *sim) {
     simulate_worker(&q);
     for (t = 0; t < started; ++t) pthread_join(threads[t], NULL);
     return started + 1;
+}
+
+
+/* ---- Sensor-level closed loop (twip_codegen/sensors.py) ------------------------------------
+ * The controller sees no state: each period the true state is turned into raw readings (the
+ * sensor model below), twip_balancer_step (generated/c/twip_balance.c) estimates the state, runs
+ * the law and gives whole per cent PWM of the battery, and the plant gets the PWM's volts
+ * `delay` periods later (zero before).  Scalar path only (no lanes). */
+
+/* One robot's sensors as they are (mirrored by sensors.SensorModelStruct). */
+typedef struct {
+    double gyro_scale;        /* [count/(rad/s)] */
+    double encoder_scale;     /* [count/rad] of the motor relative to the body */
+    double gyro_min, gyro_max;  /* [count] the reading is clamped to this range */
+    double battery_mv;        /* [mV] */
+    double wheel_radius;      /* [m] the true robot's, for the wheel angles */
+    double track_width;       /* [m] */
+    int delay;                /* [periods] computation delay, 0..TWIP_RT_MAX_DELAY */
+    int has_accel;
+} twip_rt_sensor_model;
+
+/* The sensor-level part of a batch (mirrored by sensors.SensorSimStruct). */
+typedef struct {
+    const twip_rt_sensor_model *model;  /* n_traj or 1 */
+    int model_stride;
+    const twip_balance_config *config;  /* n_traj or 1 */
+    int config_stride;
+    const double *gyro_bias;   /* (n_traj, n_steps + 1) [count] offset + drift + white noise per sample */
+    const double *accel_noise; /* (n_traj, n_steps + 1) [rad], NULL: none */
+    const double *commands;    /* (n_traj or 1, n_steps + 1, 2) speed [m/s], turn rate [rad/s]; NULL: zero */
+    int commands_stride;
+    double *x_hat_out;         /* (n_traj, n_steps + 1, 6) the estimate */
+    int *pwm_out;              /* (n_traj, n_steps + 1, 2) [%] */
+} twip_rt_sensor_sim;
+
+#define TWIP_RT_MAX_DELAY 16
+
+/* The readings of state x at sample k (floor for the encoders' whole counts, nearest for the
+ * gyro's ADC, clamped to its range). */
+void twip_rt_read_sensors(const twip_rt_sensor_model *m, const double x[6], double bias, double accel_noise,
+                          twip_sensors *out) {
+    const double half = 0.5 * m->track_width;
+    const double th_l = (x[0] - half * x[4]) / m->wheel_radius, th_r = (x[0] + half * x[4]) / m->wheel_radius;
+    double g = floor(m->gyro_scale * x[3] + bias + 0.5);
+    if (g < m->gyro_min) g = m->gyro_min;
+    if (g > m->gyro_max) g = m->gyro_max;
+    out->gyro = g;
+    out->encoder[0] = floor(m->encoder_scale * (th_l - x[2]));
+    out->encoder[1] = floor(m->encoder_scale * (th_r - x[2]));
+    out->battery = m->battery_mv;
+    out->accel_pitch = m->has_accel ? x[2] + accel_noise : 0.0;
+}
+
+static void simulate_trajectory_sensors(const twip_rt_simulation *sim, const twip_rt_sensor_sim *ss, int i) {
+    const double half_pi = 1.57079632679489661923;
+    const int n_steps = sim->n_steps;
+    const double h = sim->dt / sim->substeps;
+    const twip_rt_sensor_model *m = ss->model + i * ss->model_stride;
+    const double *p = sim->p + TWIP_N_PARAMETER * i * sim->p_stride;
+    const double *Ai = sim->A ? sim->A + 36 * i * sim->lin_stride : NULL;
+    const double *Bi = sim->B ? sim->B + 12 * i * sim->lin_stride : NULL;
+    const double *Ei = sim->E ? sim->E + 18 * i * sim->lin_stride : NULL;
+    const double *di = sim->disturbance + (size_t)3 * n_steps * i * sim->disturbance_stride;
+    const double *oi = sim->input_offset
+        ? sim->input_offset + (size_t)2 * n_steps * i * sim->input_offset_stride : NULL;
+    const double *bias = ss->gyro_bias + (size_t)(n_steps + 1) * i;
+    const double *an = ss->accel_noise ? ss->accel_noise + (size_t)(n_steps + 1) * i : NULL;
+    const double *ci = ss->commands ? ss->commands + (size_t)2 * (n_steps + 1) * i * ss->commands_stride : NULL;
+    double *xi = sim->x_out + (size_t)6 * (n_steps + 1) * i;
+    double *ui = sim->u_out + (size_t)2 * (n_steps + 1) * i;
+    double *si = sim->sigma_out + (size_t)2 * (n_steps + 1) * i;
+    double *xh = ss->x_hat_out + (size_t)6 * (n_steps + 1) * i;
+    int *pw = ss->pwm_out + (size_t)2 * (n_steps + 1) * i;
+    double queue[TWIP_RT_MAX_DELAY + 1][2];   /* volts issued, waiting `delay` periods */
+    const int delay = m->delay < 0 ? 0 : (m->delay > TWIP_RT_MAX_DELAY ? TWIP_RT_MAX_DELAY : m->delay);
+    twip_balancer bal;
+    twip_prepared q;
+    int k, j, s;
+    twip_prepare_vector(p, &q);
+    sim->status_out[i] = twip_balancer_init(&bal, ss->config + i * ss->config_stride,
+                                            sim->controller + i * sim->controller_stride);
+    memset(queue, 0, sizeof queue);
+    memcpy(xi, sim->x0 + 6 * i, 6 * sizeof(double));
+    sim->fell_step[i] = -1;
+    for (k = 0; k <= n_steps; ++k) {
+        double x[6], next[6], applied[2];
+        twip_sensors sens;
+        twip_commands cmd;
+        twip_actuators act;
+        memcpy(x, xi + 6 * k, sizeof x);
+        twip_rt_read_sensors(m, x, bias[k], an ? an[k] : 0.0, &sens);
+        cmd.speed = ci ? ci[2 * k] : 0.0;
+        cmd.turn_rate = ci ? ci[2 * k + 1] : 0.0;
+        sim->status_out[i] |= twip_balancer_step(&bal, &sens, &cmd, &act);
+        memcpy(xh + 6 * k, bal.x_hat, 6 * sizeof(double));
+        pw[2 * k] = act.pwm[0];
+        pw[2 * k + 1] = act.pwm[1];
+        ui[2 * k] = act.volts[0];
+        ui[2 * k + 1] = act.volts[1];
+        si[2 * k] = si[2 * k + 1] = 0.0;
+        if (k == n_steps) break;
+        queue[k % (delay + 1)][0] = act.volts[0];
+        queue[k % (delay + 1)][1] = act.volts[1];
+        /* the volts issued at k - delay (zero before the first) */
+        for (j = 0; j < 2; ++j) {
+            applied[j] = (k >= delay ? queue[(k - delay) % (delay + 1)][j] : 0.0) + (oi ? oi[2 * k + j] : 0.0);
+        }
+        for (s = 0; s < sim->substeps; ++s) {
+            switch (sim->plant) {
+            case TWIP_RT_PLANT_LINEAR:
+                twip_rk4_linear_step(Ai, Bi, Ei, x, applied, di + 3 * k, h, next);
+                break;
+            case TWIP_RT_PLANT_PHYSICS_3D:
+                twip_rk4_step_3d_vector(p, x, applied, di + 3 * k, h, next);
+                break;
+            default:
+                twip_rk4_step_prepared(&q, x, applied, di + 3 * k, h, next);
+            }
+            memcpy(x, next, sizeof x);
+        }
+        memcpy(xi + 6 * (k + 1), x, sizeof x);
+        if (!(fabs(x[2]) < half_pi)) {  /* also catches NaN */
+            sim->fell_step[i] = k + 1;
+            for (j = 6 * (k + 2); j < 6 * (n_steps + 1); ++j) { xi[j] = NAN; }
+            for (j = 6 * (k + 1); j < 6 * (n_steps + 1); ++j) { xh[j] = NAN; }
+            for (j = 2 * (k + 1); j < 2 * (n_steps + 1); ++j) { ui[j] = NAN; si[j] = NAN; pw[j] = 0; }
+            break;
+        }
+    }
+}
+
+typedef struct {
+    const twip_rt_simulation *sim;
+    const twip_rt_sensor_sim *ss;
+    int next;
+} sensor_queue;
+
+static void *simulate_sensor_worker(void *arg) {
+    sensor_queue *q = arg;
+    fp_mode mode = flush_subnormals();
+    int i;
+    while ((i = __atomic_fetch_add(&q->next, 1, __ATOMIC_RELAXED)) < q->sim->n_traj) {
+        simulate_trajectory_sensors(q->sim, q->ss, i);
+    }
+    restore_fp_mode(mode);
+    return NULL;
+}
+
+/* twip_rt_simulate at the sensor level (sim->noise, sim->reference and sim->lanes are not read).
+ * Returns the number of threads used. */
+int twip_rt_simulate_sensors(const twip_rt_simulation *sim, const twip_rt_sensor_sim *ss) {
+    enum { MAX_THREADS = 256 };
+    pthread_t threads[MAX_THREADS];
+    sensor_queue q = {sim, ss, 0};
+    int n = sim->n_threads < 1 ? 1 : sim->n_threads, started = 0, t;
+    if (n > sim->n_traj) n = sim->n_traj;
+    if (n > MAX_THREADS) n = MAX_THREADS;
+    for (t = 1; t < n; ++t) {
+        if (pthread_create(&threads[started], NULL, simulate_sensor_worker, &q) != 0) break;
+        ++started;
+    }
+    simulate_sensor_worker(&q);
+    for (t = 0; t < started; ++t) pthread_join(threads[t], NULL);
+    return started + 1;
+}
+
+/* Sizes and offsets for the ctypes mirrors: which 0 the sensor model, 1 the sensor simulation,
+ * 2 the balance config, 3 the balancer (size, z, x_hat). */
+int twip_rt_sensor_layout(int which, long *out, int n) {
+    long v[40];
+    int k = 0, i;
+#define PUT(x) (v[k++] = (long)(x))
+    if (which == 0) {
+        PUT(sizeof(twip_rt_sensor_model)); PUT(offsetof(twip_rt_sensor_model, delay));
+        PUT(offsetof(twip_rt_sensor_model, has_accel));
+    } else if (which == 1) {
+        PUT(sizeof(twip_rt_sensor_sim)); PUT(offsetof(twip_rt_sensor_sim, gyro_bias));
+        PUT(offsetof(twip_rt_sensor_sim, pwm_out));
+    } else if (which == 2) {
+        PUT(sizeof(twip_balance_config)); PUT(offsetof(twip_balance_config, dt));
+        PUT(offsetof(twip_balance_config, ref_gain)); PUT(offsetof(twip_balance_config, turn_gain));
+    } else if (which == 3) {
+        PUT(sizeof(twip_balancer)); PUT(offsetof(twip_balancer, law)); PUT(offsetof(twip_balancer, z));
+        PUT(offsetof(twip_balancer, x_hat));
+    }
+#undef PUT
+    for (i = 0; i < k && i < n; ++i) out[i] = v[i];
+    return k < n ? k : n;
+}
+
+/* One balancer for tests and the CLI: init (returns its status), step. */
+int twip_rt_balancer_size(void) { return (int)sizeof(twip_balancer); }
+int twip_rt_balancer_init(twip_balancer *b, const twip_balance_config *cfg, const twip_controller *law) {
+    return twip_balancer_init(b, cfg, law);
+}
+int twip_rt_balancer_step(twip_balancer *b, const twip_sensors *s, const twip_commands *c, twip_actuators *a,
+                          double *x_hat) {
+    int status = twip_balancer_step(b, s, c, a);
+    memcpy(x_hat, b->x_hat, sizeof b->x_hat);
+    return status;
 }

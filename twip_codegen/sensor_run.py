@@ -1,0 +1,68 @@
+"""The sensor-level options of the commands (``--sensors``, ``--sensor KEY=VALUE``, ``--seed``):
+resolving them and running and summarising a sensor-level simulation (:mod:`.sensors`)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .defaults import DEFAULT_DT
+
+__all__ = ["resolve_sensors", "run_sensors", "sensor_summary", "print_sensor_info", "pwm_reversals"]
+
+
+def resolve_sensors(args):
+    """The sensor model of ``args.sensors`` with ``args.sensor`` overrides (None for ``ideal``);
+    ``args.dt`` becomes the sensor model's period when it was not given (else 0.001 s)."""
+    from .robot import load_robot
+    from .sensors import load_sensors
+    spec = getattr(args, "sensors", "ideal")
+    robot = load_robot(args.robot) if spec == "robot" else None
+    model = load_sensors(spec, robot, getattr(args, "sensor", None))
+    if getattr(args, "dt", None) is None:
+        args.dt = model.period if model is not None else DEFAULT_DT
+    return model
+
+
+def pwm_reversals(pwm: np.ndarray, t: np.ndarray) -> float:
+    """Sign reversals of the PWM per second, mean over the two wheels (zeros skipped), up to a fall."""
+    pwm = np.asarray(pwm)
+    out = []
+    for j in range(pwm.shape[-1]):
+        s = np.sign(pwm[:, j])
+        s = s[s != 0]
+        out.append(float(np.count_nonzero(s[1:] != s[:-1])))
+    duration = float(t[-1] - t[0]) if len(t) > 1 else 1.0
+    return float(np.mean(out)) / duration
+
+
+def sensor_summary(sr, design, after: float = 1.0) -> dict:
+    """What ``simulate --json`` reports of a sensor-level run: the sensor model, the estimator's
+    design and error (bias, rms, lag), the PWM's peak, rms and reversals per second."""
+    res = sr.result
+    ok = np.isfinite(res.x[:, 2])
+    pwm = sr.pwm[ok]
+    return {"model": sr.sensors.summary(), "estimator": design.summary(),
+            "estimator_error": sr.estimator_error(min(after, float(res.t[-1]) / 2)),
+            "pwm": {"peak": int(np.max(np.abs(pwm))) if pwm.size else 0,
+                    "rms": float(np.sqrt(np.mean(pwm.astype(float) ** 2))) if pwm.size else 0.0,
+                    "reversals_per_s": pwm_reversals(pwm, res.t[ok]), "unit": "%"},
+            "x_hat": sr.x_hat, "pwm_samples": sr.pwm}
+
+
+def run_sensors(args, plant, ctrl, x0, sensors, input_offset, v_ref, w_ref):
+    """``simulate --sensors``: the run (:func:`.sensors.simulate_sensors`) and its summary."""
+    from .sensors import estimator_design, simulate_sensors
+    sr = simulate_sensors(plant, ctrl, x0, sensors, t_end=args.t_end, dt=args.dt, input_offset=input_offset,
+                          seed=args.seed, v_ref=v_ref, yaw_rate_ref=w_ref)
+    return sr.result, sensor_summary(sr, estimator_design(plant, sensors, args.dt))
+
+
+def print_sensor_info(info: dict) -> None:
+    m, e, p = info["model"], info["estimator_error"], info["pwm"]
+    print(f"sensors {m['name']}: gyro {m['gyro_scale']:.4g} counts per rad/s (offset error "
+          f"{m['gyro_offset_error']:g}, drift {m['gyro_drift']:g}/s, noise {m['gyro_noise']:g}), encoders "
+          f"{m['encoder_counts']:g}/rev, battery {m['battery_voltage']:g} V, delay {m['delay']} periods")
+    for key in ("pitch", "pitch_rate", "wheel_speed"):
+        print(f"  estimator {key:12s} bias {e[key]['bias']:.3g}, rms {e[key]['rms']:.3g} {e[key]['unit']}"
+              if e[key]["rms"] is not None else f"  estimator {key:12s} -")
+    print(f"  PWM peak {p['peak']} %, rms {p['rms']:.3g} %, {p['reversals_per_s']:.3g} reversals/s")
