@@ -396,6 +396,13 @@ def cmd_export(args) -> int:
     x0 = parse_vector(args.x0, 6, "--x0")
     files.output_folder(args.out, "--out")          # new or empty, checked before the work
     plant = Plant(args.robot, "physics-linear")
+    if args.api == "nxtosek":
+        from .sensor_run import export_nxtosek_cli
+        return export_nxtosek_cli(args, plant)
+    if args.rate is None:
+        args.rate = 1000.0
+    if args.surface is None:
+        args.surface = "designed"
     if not (np.isfinite(args.rate) and args.rate > 0):
         raise InputError(f"--rate = {args.rate:g} Hz must be a multiple of 100 Hz between 100 and 100000")
     ctrl = _build_controller(args.controller, plant, args.surface, 1.0 / args.rate)
@@ -588,11 +595,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("export", help="a firmware bundle for the QEMU mps2-an386 board (Cortex-M4F)")
     p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
     p.add_argument("--controller", default="smc", choices=controller_names(), help=controller_help())
-    p.add_argument("--surface", default="designed",
+    p.add_argument("--surface", default=None,
                    help="sliding surface of smc, ismc, sta: designed, paper, robust (designed now over "
-                        "+-20 %% at --rate), or a surface file")
+                        "+-20 %% at --rate), or a surface file (default designed; robust with --api nxtosek)")
     p.add_argument("--precision", default="float", choices=("float", "double"))
-    p.add_argument("--rate", type=float, default=1000.0, help="controller rate, Hz (multiple of 100)")
+    p.add_argument("--rate", type=float, default=None,
+                   help="controller rate, Hz (multiple of 100; default 1000; --api nxtosek: 1/period of --sensors)")
+    p.add_argument("--api", default="firmware", choices=("firmware", "nxtosek"),
+                   help="firmware: the QEMU bundle; nxtosek: balancer.h/.c with nxtOSEK's balance_control, "
+                        "a drop-in library (no main)")
+    p.add_argument("--sensors", default="nxt", help="--api nxtosek: nxt, robot or a TOML file with [sensors]")
     p.add_argument("--x0", default=X0_TEXT, help="initial state of the built-in plant")
     p.add_argument("--t-end", type=float, default=10.0, help="duration of the built-in test, s")
     p.add_argument("--out", required=True, help="folder to write (new or empty)")

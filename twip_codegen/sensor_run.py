@@ -23,6 +23,18 @@ def resolve_sensors(args):
     return model
 
 
+#: the TWIP_BAL_* status bits of generated/c/twip_balance.h (0 PWM while one is set)
+STATUS_BITS = {8: "gyro saturated", 16: "encoder jump", 32: "battery low", 64: "non-finite reading"}
+
+
+def status_text(status: int) -> list[str]:
+    """The meanings of a sensor-level status (the law's own statuses 1-4 as ``law status N``)."""
+    out = [text for bit, text in STATUS_BITS.items() if status & bit]
+    if status & 7:
+        out.append(f"law status {status & 7}")
+    return out
+
+
 def pwm_reversals(pwm: np.ndarray, t: np.ndarray) -> float:
     """Sign reversals of the PWM per second, mean over the two wheels (zeros skipped), up to a fall."""
     pwm = np.asarray(pwm)
@@ -46,6 +58,7 @@ def sensor_summary(sr, design, after: float = 1.0) -> dict:
             "pwm": {"peak": int(np.max(np.abs(pwm))) if pwm.size else 0,
                     "rms": float(np.sqrt(np.mean(pwm.astype(float) ** 2))) if pwm.size else 0.0,
                     "reversals_per_s": pwm_reversals(pwm, res.t[ok]), "unit": "%"},
+            "status": status_text(int(np.max(res.status))),
             "x_hat": sr.x_hat, "pwm_samples": sr.pwm}
 
 
@@ -66,3 +79,46 @@ def print_sensor_info(info: dict) -> None:
         print(f"  estimator {key:12s} bias {e[key]['bias']:.3g}, rms {e[key]['rms']:.3g} {e[key]['unit']}"
               if e[key]["rms"] is not None else f"  estimator {key:12s} -")
     print(f"  PWM peak {p['peak']} %, rms {p['rms']:.3g} %, {p['reversals_per_s']:.3g} reversals/s")
+    if info["status"]:
+        print(f"  balancer status: {', '.join(info['status'])} (0 PWM in those periods)")
+
+
+def export_nxtosek_cli(args, plant) -> int:
+    """``twip export --api nxtosek``: the drop-in folder, and with ``--report`` its budget."""
+    import json
+    from pathlib import Path
+
+    from .cli import parse_vector
+    from .errors import InputError
+    from .export_nxtosek import budget_nxtosek, export_nxtosek
+    from .plant import Plant
+    from .robot import load_robot
+    from .sensors import load_sensors
+    if args.precision != "float":
+        raise InputError("--api nxtosek is float only (nxtOSEK's interface is float); leave out --precision")
+    model = load_sensors(args.sensors, load_robot(args.robot) if args.sensors == "robot" else None)
+    if model is None:
+        raise InputError("--api nxtosek needs a sensor model (--sensors nxt, robot or FILE), not ideal")
+    if args.rate is not None and abs(args.rate * model.period - 1) > 1e-9:
+        raise InputError(f"--rate = {args.rate:g} Hz differs from the sensors' period {model.period:g} s; "
+                         "leave out --rate or set period in [sensors]")
+    from .controllers import DesignOptions, build
+    from .sensors import simulate_sensors
+    surface = "robust" if args.surface is None else args.surface
+    ctrl = build(args.controller, plant, DesignOptions(surface=surface, dt=model.period))
+    x0 = parse_vector(args.x0, 6, "--x0")
+    check = simulate_sensors(Plant(plant.robot, "physics"), ctrl, x0, model, t_end=args.t_end)
+    if check.result.fell:
+        raise InputError(f"the host's sensor-level closed loop falls at t = {check.result.fall_time:.3f} s "
+                         f"with controller {args.controller} (surface {surface}) and sensors {model.name}; "
+                         "the folder would not balance the robot")
+    data = export_nxtosek(plant.robot, ctrl, Path(args.out), model)
+    print(f"wrote {args.out}/: balancer.h, balancer.c and {len(data['files']) - 2} generated files for "
+          f"controller {data['controller']} ({data['algorithm']}) at {1000 * model.period:g} ms; "
+          f"cmd_forward 100 = {data['speed_gain']:.4g} m/s, cmd_turn 100 = {data['turn_gain']:.4g} rad/s right")
+    if args.report:
+        b = budget_nxtosek(Path(args.out))
+        print(f"balance_control (Cortex-M4F, -O2): .text {b['text']} B  .data {b['data']} B  .bss {b['bss']} B  "
+              f"stack <= {b['stack_upper_bound']} B; calls {', '.join(b['undefined_symbols']) or 'none'}")
+        print(json.dumps(b))
+    return 0
