@@ -22,10 +22,9 @@ import math
 import re
 import shutil
 import tempfile
+from importlib.resources import files
 from pathlib import Path
 from string import Template
-
-from importlib.resources import files
 
 from .controllers.nxtosek import K_THETADOT, NxtOsek
 from .errors import InputError
