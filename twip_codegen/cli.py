@@ -446,6 +446,10 @@ def cmd_robustness(args) -> int:
         summary_table,
     )
     robot = load_robot(args.robot)
+    from .sensors import load_sensors
+    sensors = load_sensors(args.sensors, robot)
+    if args.rate is None:
+        args.rate = 1.0 / sensors.period if sensors is not None else 1000.0
     if args.workers is not None and args.scheduler is not None:
         raise InputError("give --workers (a local Dask cluster) or --scheduler (an existing one), not both")
     if args.out:
@@ -461,7 +465,7 @@ def cmd_robustness(args) -> int:
         noise=tuple(parse_vector(args.noise, 6, "--noise")), settle_within=args.settle_within,
         input_offset=_offset_tuple(args.input_offset),
         smc_reaching_gain=args.reaching_gain, smc_boundary_layer=args.boundary_layer,
-        surface=args.surface, model=args.model)
+        surface=args.surface, model=args.model, sensors=None if sensors is None else args.sensors)
     data = run_study(robot, study, workers=args.workers, scheduler=args.scheduler,
                      progress=sys.stderr.isatty() and not args.json)
     if args.out:
@@ -624,7 +628,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", help="address of an existing Dask scheduler")
     p.add_argument("--x0", default=X0_TEXT, help="initial state, SI units")
     p.add_argument("--t-end", type=float, default=10.0, help="duration, s")
-    p.add_argument("--rate", type=float, default=1000.0, help="controller rate, Hz")
+    p.add_argument("--rate", type=float, default=None,
+                   help="controller rate, Hz (default 1000, or 1/period of --sensors)")
+    p.add_argument("--sensors", default="ideal",
+                   help="ideal (the state, with --noise), nxt, robot or a TOML file with [sensors]: "
+                        "each robot's gyro offset error, drift, noise and battery are sampled too")
     p.add_argument("--voltage-limit", type=float, help="V (default: the robot's)")
     p.add_argument("--push", default="0,1,0.1", help="chassis force F [N], start [s], duration [s]")
     p.add_argument("--wheel-force", help="force on both wheels F [N], start [s], duration [s]")

@@ -118,6 +118,7 @@ class Study:
     input_offset: tuple = (0.0, 0.0, 0.0)
     surface: str = "robust"
     model: str = "physics"
+    sensors: str | None = None    # sensor level (twip_codegen.sensors): nxt, a file; None: the state
 
     def validate(self, robot: Robot) -> None:
         if self.model not in NONLINEAR:
@@ -230,6 +231,9 @@ def _laws(robot: Robot, study: Study) -> tuple[dict[str, ControlLaw], dict]:
         ctrl = _extra_smc(design, study) if row == "smc-robust" else build_row(row, design, options)
         name = ctrl.name if row == "smc-robust" else row
         laws[name] = ctrl.law()
+        if study.sensors:       # keep a controller's own sensor-level algorithm (nxtosek)
+            from .sensors import SensorLaw
+            laws[name] = SensorLaw(ctrl.law(), getattr(ctrl, "balance", None))
         if row == "smc-robust":
             designs[name] = ctrl.summary()
     return laws, designs
@@ -267,9 +271,21 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
     x0 = np.tile(np.asarray(study.x0, float), (len(indices), 1))
     dist = _disturbance(study, t)
     outcomes = [{"sample": i, "factors": dict(zip(keys, f.tolist()))} for i, f in zip(indices, factors)]
+    if study.sensors:
+        from .sensors import load_sensors, sample_sensor_errors
+        base = load_sensors(study.sensors, robot)
+        drawn = [sample_sensor_errors(base, np.random.default_rng([study.seed, i, 7])) for i in indices]
+        for out, (_, draw) in zip(outcomes, drawn):
+            out["sensor_errors"] = draw
     for name, law in laws.items():
-        res = simulate(plants, law, x0, t_end=n_steps * dt, dt=dt, substeps=substeps,
-                       disturbance=dist, noise=noise, input_offset=_input_offset(study, t))
+        if study.sensors:
+            from .sensors import simulate_sensors
+            res = simulate_sensors(plants, law, x0, [m for m, _ in drawn], t_end=n_steps * dt, dt=dt,
+                                   substeps=substeps, disturbance=dist, input_offset=_input_offset(study, t),
+                                   seed=study.seed * 1000003 + indices[0]).result
+        else:
+            res = simulate(plants, law, x0, t_end=n_steps * dt, dt=dt, substeps=substeps,
+                           disturbance=dist, noise=noise, input_offset=_input_offset(study, t))
         for j, out in enumerate(outcomes):
             x, u = res.x[j], res.u[j]
             fell = bool(res.fell[j])
@@ -340,8 +356,13 @@ def run_study(robot: Robot, study: Study, workers: int | None = None, scheduler:
     if bar:
         bar.close()
     designs = {name: {k: v for k, v in d.items() if k not in ("A", "B")} for name, d in designs.items()}
+    extra = {}
+    if study.sensors:
+        from .sensors import SENSOR_ERROR_BOX, load_sensors
+        extra = {"sensors": {"model": load_sensors(study.sensors, robot).summary(),
+                             "sampled_uniform": {k: list(v) for k, v in SENSOR_ERROR_BOX.items()}}}
     return {"study": _study_dict(study), "robot": robot.name, "designs": designs, "samples": results,
-            "summary": summarize(results, study)}
+            "summary": summarize(results, study), **extra}
 
 
 def _client(address):
@@ -386,7 +407,7 @@ def summarize(results: list[dict], study: Study) -> dict:
 
 def _names(results: list[dict]) -> list[str]:
     """The controllers of a study's outcomes, in table order."""
-    return [k for k in results[0] if k not in ("sample", "factors")] if results else list(CONTROLLERS)
+    return [k for k in results[0] if k not in ("sample", "factors", "sensor_errors")] if results else list(CONTROLLERS)
 
 
 def summary_table(data: dict) -> str:

@@ -583,3 +583,32 @@ class Balancer:
         status = _lib().twip_rt_balancer_step(self._buf, ctypes.byref(s), ctypes.byref(c), ctypes.byref(a),
                                               xh.ctypes.data_as(_D))
         return status, list(a.pwm), list(a.volts), xh
+
+
+#: The box of sensor errors a robustness study samples per robot (uniform), around the model's
+#: own values: a calibration at rest misses the offset by up to 2 counts, the offset drifts by up
+#: to 0.2 counts/s either way over a run, the white noise is 0.5 to 1 count rms, and the battery
+#: is within +-10 % of its nominal voltage (an NXT's six AA cells: about 7.2 V worn to 8.8 V).
+SENSOR_ERROR_BOX = {"gyro_offset_error": (-2.0, 2.0), "gyro_drift": (-0.2, 0.2), "gyro_noise": (0.5, 1.0),
+                    "battery_factor": (0.9, 1.1)}
+
+
+def sample_sensor_errors(model: SensorModel, rng: np.random.Generator) -> tuple[SensorModel, dict]:
+    """One robot's sensors drawn from :data:`SENSOR_ERROR_BOX`; returns the model and the draw."""
+    draw = {k: float(rng.uniform(lo, hi)) for k, (lo, hi) in SENSOR_ERROR_BOX.items()}
+    out = replace(model, gyro_offset_error=model.gyro_offset_error + draw["gyro_offset_error"],
+                  gyro_drift=model.gyro_drift + draw["gyro_drift"], gyro_noise=draw["gyro_noise"],
+                  battery_voltage=model.battery_voltage * draw["battery_factor"])
+    return out, draw
+
+
+@dataclass(frozen=True)
+class SensorLaw:
+    """A compiled law with the sensor-level algorithm of its controller (``balance``, e.g.
+    nxtOSEK's own), picklable for a study's workers."""
+
+    compiled: object
+    balance: dict | None = None
+
+    def law(self):
+        return self.compiled
