@@ -441,7 +441,7 @@ class SensorResult:
             e = float(np.mean((b[m] - a[m]) ** 2))
             if e < best:
                 best, lag = e, shift
-        out["wheel_speed"]["lag"] = lag * dt
+        out["wheel_speed"]["lag"] = float(lag * dt)
         out["after"] = after
         return out
 
