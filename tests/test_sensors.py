@@ -125,7 +125,7 @@ def test_compiled_estimator_equals_its_sympy_expressions(plant, design):
     enc = np.zeros(2)
     z = None
     worst = 0.0
-    for k in range(200):
+    for _ in range(200):
         gyro = float(np.round(600 + rng.normal(0, 30)))
         enc = enc + np.round(rng.normal(0, 3, 2))
         y = [gyro, enc[0], enc[1], 0.0]
