@@ -327,3 +327,83 @@ def test_dropin_builds_for_the_cortex_m4f_calling_only_sinf_cosf_sqrtf(dropin):
     assert b["only_allowed_calls"], b["undefined_symbols"]
     assert set(b["undefined_symbols"]) <= ALLOWED_LIBM | ALLOWED_LIBC
     assert b["text"] > 0 and b["stack_upper_bound"] > 0
+
+
+REPLAY = r"""
+#include <stdio.h>
+#include "balancer.h"
+static const float gyro[%(n)d] = {%(gyro)s};
+static const float enc_l[%(n)d] = {%(enc_l)s};
+static const float enc_r[%(n)d] = {%(enc_r)s};
+#ifdef __arm__
+extern void initialise_monitor_handles(void);   /* semihosting stdout (rdimon) */
+#endif
+int main(void) {
+    signed char l = 0, r = 0;
+    int k;
+#ifdef __arm__
+    initialise_monitor_handles();
+#endif
+    balance_init();
+    for (k = 0; k < %(n)d; ++k) {
+        balance_control(0.0f, 0.0f, gyro[k], 600.0f, enc_l[k], enc_r[k], 8000.0f, &l, &r);
+        printf("%%d,%%d,%%d\n", l, r, balance_status());
+    }
+    return 0;
+}
+"""
+
+
+def _run_both(source, dropin, tmp_path):
+    """Build ``source`` with the drop-in for the host (cc) and the Cortex-M4F (QEMU mps2-an386);
+    returns both outputs' rows."""
+    from twip_codegen.export import ARM, TEMPLATES
+    cc = require_tool("cc")
+    for tool in ("arm-none-eabi-gcc", "qemu-system-arm"):
+        require_tool(tool)
+    (tmp_path / "main.c").write_text(source)
+    sources = [str(tmp_path / "main.c"), *map(str, sorted(dropin.glob("*.c")))]
+    flags = ["-O2", "-std=c99", "-ffp-contract=off", "-I", str(dropin)]
+    subprocess.run([cc, *flags, *sources, "-lm", "-o", str(tmp_path / "host")], check=True)
+    host = subprocess.run([str(tmp_path / "host")], capture_output=True, text=True, check=True).stdout
+    elf = tmp_path / "app.elf"
+    subprocess.run(["arm-none-eabi-gcc", *ARM, *flags, *sources, str(TEMPLATES / "startup.c"),
+                    "--specs=rdimon.specs", "-nostartfiles", "-T", str(TEMPLATES / "mps2-an386.ld"),
+                    "-Wl,--gc-sections", "-lm", "-o", str(elf)], check=True)
+    run = subprocess.run(["qemu-system-arm", "-M", "mps2-an386", "-nographic", "-monitor", "none", "-serial", "none",
+                          "-semihosting-config", "enable=on,target=native", "-kernel", str(elf)],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+
+    def rows(text):
+        return np.array([[float(v) for v in line.split(",")] for line in text.strip().splitlines()])
+    return rows(host), rows(run.stdout)
+
+
+def test_dropin_under_qemu_matches_the_host_sensor_level_loop(dropin, design, plant, tmp_path):
+    """The readings of the host's sensor-level closed loop (twip_rt_simulate_sensors, double, the
+    nxt sensors without noise, robust SMC, 4 s) replayed through balance_control, on the host and
+    on the emulated Cortex-M4F: the PWM the drop-in gives equals the host runtime's at every
+    period, up to 1 % where the float and double estimates round differently.
+
+    (A closed loop of the float drop-in against a plant is not compared sample by sample: with
+    whole-count sensors one count read differently, from a last-bit difference of sinf, sends two
+    runs of a chattering sliding-mode loop apart; measured 0.4 of the signal scale after 4 s
+    between host and QEMU, both staying up.)"""
+    model = S.SensorModel(gyro_noise=0.0)
+    sr = S.simulate_sensors(plant, controller("smc", design), X0, model, t_end=4.0)
+    assert not sr.result.fell
+    readings = [S.read_sensors(plant, model, x, 600.0) for x in sr.result.x]
+    n = len(readings)
+    fmt = lambda v: ", ".join(f"{float(a):.1f}f" for a in v)  # noqa: E731
+    source = REPLAY % dict(n=n, gyro=fmt([r["gyro"] for r in readings]),
+                           enc_l=fmt([r["encoder"][0] for r in readings]),
+                           enc_r=fmt([r["encoder"][1] for r in readings]))
+    host, target = _run_both(source, dropin, tmp_path)
+    assert host.shape == target.shape == (n, 3)
+    np.testing.assert_array_equal(target, host)                 # the same float C, two machines
+    diff = np.abs(host[:, :2] - sr.pwm)
+    share = float(np.mean(diff > 0))
+    print(f"drop-in vs the double runtime: {share:.2%} of PWM values differ, by at most {diff.max():.0f} %")
+    assert np.all(host[:, 2] == 0)
+    assert diff.max() <= 1 and share < 0.02
