@@ -185,7 +185,7 @@ def sensors_from_table(table: dict, where: str, base: SensorModel | None = None)
                 raise InputError(f"{where}: {key} = {value!r} must be a finite number")
             value = float(value)
         values[key] = value
-    changed = sorted(k for k in values if k != "name")
+    changed = sorted(k for k in values if k != "name" and values[k] != getattr(base, k))
     name = values.get("name", base.name + (" with " + ", ".join(f"{k}={values[k]:g}" if not isinstance(values[k], bool)
                                                                    else f"{k}={values[k]}" for k in changed)
                                            if changed else ""))
