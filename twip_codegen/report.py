@@ -8,6 +8,7 @@ has been chosen at 0.1", i.e. ``Xr_dot(0) = 0.1 m/s``.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from pathlib import Path
@@ -152,7 +153,8 @@ def _figures(comparison: dict, extra: dict, out: Path) -> list[str]:
     Figure = require("matplotlib.figure", "the report's figures").Figure
 
     runs = nonlinear_runs(comparison)
-    styles = dict(zip(runs, ["-", "-", "--", "-", ":", "-.", (0, (5, 2)), (0, (3, 1, 1, 1))]))
+    # cycled: any number of registered rows (9 with nxtosek)
+    styles = dict(zip(runs, itertools.cycle(["-", "-", "--", "-", ":", "-.", (0, (5, 2)), (0, (3, 1, 1, 1))])))
     colors = {name: f"C{i}" for i, name in enumerate(runs)}
     files = []
     for quantity, k, label in QUANTITIES:
