@@ -137,6 +137,10 @@ class SensorModel:
 #: 10-bit ADC (about 1 count per deg/s, offset about 600), motor encoders of 1 degree, 4 ms,
 #: 8 V, PWM -100..100; the balance task sets the PWM in the period it reads the sensors (delay 0).
 SENSOR_PRESETS = {"nxt": SensorModel(name="nxt")}
+#: The sensors of a robot preset whose file has no ``[sensors]`` table (``--sensors robot``).  The
+#: preset file itself carries none: tests and users append keys to it, which would land in a
+#: trailing table.
+ROBOT_SENSORS = {"nxtway-gs": "nxt"}
 _NUMBER = {f.name for f in fields(SensorModel)} - {"accelerometer", "delay", "name"}
 
 
@@ -202,9 +206,13 @@ def load_sensors(spec: str | None, robot=None, overrides: list[str] | None = Non
     if spec in SENSOR_PRESETS:
         model = SENSOR_PRESETS[spec]
     elif spec == "robot":
-        if robot is None or robot.sensors is None:
-            raise InputError(f"--sensors robot: the robot file {getattr(robot, 'path', '')!r} has no [sensors] table")
-        model = sensors_from_table(robot.sensors, f"{robot.path or robot.name} [sensors]")
+        if robot is not None and robot.sensors is not None:
+            model = sensors_from_table(robot.sensors, f"{robot.path or robot.name} [sensors]")
+        elif robot is not None and robot.name in ROBOT_SENSORS:
+            model = SENSOR_PRESETS[ROBOT_SENSORS[robot.name]]
+        else:
+            raise InputError(f"--sensors robot: the robot file {getattr(robot, 'path', '')!r} has no "
+                             "[sensors] table")
     else:
         path = Path(spec)
         if not path.is_file():
