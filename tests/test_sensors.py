@@ -407,3 +407,30 @@ def test_dropin_under_qemu_matches_the_host_sensor_level_loop(dropin, design, pl
     print(f"drop-in vs the double runtime: {share:.2%} of PWM values differ, by at most {diff.max():.0f} %")
     assert np.all(host[:, 2] == 0)
     assert diff.max() <= 1 and share < 0.02
+
+
+def test_complementary_correction_towards_the_accelerometer(plant, design):
+    """At rest with the gyro at its offset (the tracker sees no error), an accelerometer pitch
+    stepping from 0 to 0.1 rad pulls the estimate as psi_n = 0.1 (1 - (1 - dt k_a)^n), with
+    k_a = w_c / 20 = 2 * 7.43672 / 20 = 0.743672 1/s; without an accelerometer it is not read."""
+    model = S.SensorModel(accelerometer=True, accel_noise=0.0)
+    bal = S.Balancer(plant, controller("lqr", design), model)
+    k_a = bal._cfg.accel_gain
+    assert abs(k_a - 2 * 7.436724 / 20) < 1e-5
+    bal.step(600.0, 0.0, 0.0, 8000.0, accel_pitch=0.0)
+    for _ in range(500):
+        _, _, _, xh = bal.step(600.0, 0.0, 0.0, 8000.0, accel_pitch=0.1)
+    assert abs(xh[2] - 0.1 * (1 - (1 - DT * k_a) ** 500)) < 1e-12
+    plain = S.Balancer(plant, controller("lqr", design), NXT)
+    for _ in range(10):
+        _, _, _, xh = plain.step(600.0, 0.0, 0.0, 8000.0, accel_pitch=0.1)
+    assert xh[2] == 0.0
+    # in the loop: up, and the accelerometer keeps the pitch estimate unbiased under an offset error
+    hard = dict(gyro_offset_error=3.0, gyro_noise=0.5)
+    without = S.simulate_sensors(plant, controller("smc", design), X0, S.SensorModel(**hard), t_end=10.0)
+    with_acc = S.simulate_sensors(plant, controller("smc", design), X0,
+                                  S.SensorModel(**hard, accelerometer=True, accel_noise=0.01), t_end=10.0)
+    assert not with_acc.result.fell and not without.result.fell
+    e0, e1 = without.estimator_error(1.0)["pitch"], with_acc.estimator_error(1.0)["pitch"]
+    print("pitch error without / with the accelerometer", e0, e1)
+    assert e1["rms"] < e0["rms"]
