@@ -378,6 +378,8 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = 20.0, dt
         limits = turn_rate_limit(robot, ctrls, dt)
         figures += driving_figures(drive, tmp)
         driving = driving_json(drive, limits)
+        from .sensor_run import sensor_level_report  # the rows at the sensor level (issue 21)
+        sensor_level, sensor_md = sensor_level_report(robot, x0, t_end, surface, model)
         # The robust sliding mode on the nonlinear plant, side and top view.
         figures.append(animate(runs[_animated(runs)]["result"], robot, tmp / "robot.gif").name)
         data = {"robot": robot.name, "model": model, "x0": [float(v) for v in x0], "t_end": t_end, "dt": dt,
@@ -389,7 +391,8 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = 20.0, dt
                 "paper_table_ii": PAPER_TABLE_II, "paper_text": PAPER_TEXT,
                 "paper_text_figures": PAPER_TEXT_FIGURES, "tuning": tuning,
                 "scenario_settings": SCENARIO_SETTINGS, "chatter_cutoff_hz": CHATTER_CUTOFF,
-                "box_spread": BOX_SPREAD, "results": {}, "comparison": extra, "driving": driving}
+                "box_spread": BOX_SPREAD, "results": {}, "comparison": extra, "driving": driving,
+                "sensor_level": sensor_level}
         for model, model_runs in comparison.items():
             data["results"][model] = {}
             for name, run in model_runs.items():
@@ -428,6 +431,7 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = 20.0, dt
               "designed again for each rate.\n",
               *_rates_table(extra["rates"]), "",
               *_driving_md(driving, drive, limits, schedule is not None), "",
+              *sensor_md, "",
               "## How this compares with the paper\n",
               "- The paper gives no robot parameters, so its numbers cannot be reproduced on its own robot; "
               "these are for the robot above.",

@@ -122,3 +122,70 @@ def export_nxtosek_cli(args, plant) -> int:
               f"stack <= {b['stack_upper_bound']} B; calls {', '.join(b['undefined_symbols']) or 'none'}")
         print(json.dumps(b))
     return 0
+
+
+#: The report's hard case at the sensor level (issue 21): calibration error, drift and noise.
+HARD_CASE = {"gyro_offset_error": 2.0, "gyro_drift": 0.2, "gyro_noise": 1.0}
+
+
+def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model: str = "physics",
+                        after: float = 1.0) -> tuple[dict, list[str]]:
+    """The report's sensor-level table: every comparison row designed at the sensors' period
+    (the robot's default sensors, ``nxt`` for the NXTway-GS) and run at the sensor level from
+    ``x0`` for ``t_end`` s, with the model's own sensors and with :data:`HARD_CASE`.
+
+    Returns the JSON part and the Markdown lines (every number of the lines is in the JSON).
+    Per run: up, angle settling time (the report's 2 % convention), tilt rms and estimator pitch
+    and wheel-speed rms from ``after`` s on, PWM peak and reversals per second.
+    """
+    from dataclasses import replace
+
+    from .controllers import DesignOptions, build_row, comparison_rows
+    from .metrics import response_metrics
+    from .plant import Plant
+    from .sensors import ROBOT_SENSORS, SENSOR_PRESETS, simulate_sensors
+    base = SENSOR_PRESETS[ROBOT_SENSORS.get(robot.name, "nxt")]
+    if robot.sensors is not None:
+        from .sensors import sensors_from_table
+        base = sensors_from_table(robot.sensors, f"{robot.name} [sensors]")
+    hard = replace(base, **HARD_CASE, name=base.name + " hard")
+    dt = base.period
+    design, plant = Plant(robot, "physics-linear"), Plant(robot, model)
+    rows = {}
+    for row in comparison_rows():
+        ctrl = build_row(row, design, DesignOptions(dt=dt, surface=surface))
+        rows[row] = {}
+        for case, sensors in (("nominal", base), ("hard", hard)):
+            sr = simulate_sensors(plant, ctrl, list(x0), sensors, t_end=t_end)
+            res = sr.result
+            late = (res.t >= after) & np.isfinite(res.x[:, 2])
+            err = sr.estimator_error(after) if not res.fell else None
+            ok = np.isfinite(res.x[:, 2])
+            rows[row][case] = {
+                "up": not bool(res.fell),
+                "angle_settling_time": response_metrics(res)["angle_settling_time"],
+                "tilt_rms": float(np.sqrt(np.mean(res.x[late, 2] ** 2))) if late.any() else None,
+                "pitch_error_rms": err["pitch"]["rms"] if err else None,
+                "wheel_speed_error_rms": err["wheel_speed"]["rms"] if err else None,
+                "pwm_peak": int(np.max(np.abs(sr.pwm[ok]))) if ok.any() else 0,
+                "pwm_reversals_per_s": pwm_reversals(sr.pwm[ok], res.t[ok])}
+    data = {"sensors": base.summary(), "hard_case": dict(HARD_CASE), "period": dt, "after": after,
+            "rows": rows}
+
+    def cell(v, fmt="{:.3g}"):
+        return "-" if v is None else ("inf" if v == float("inf") else fmt.format(v))
+    md = ["## Sensor level (gyro counts, encoders, battery, PWM)\n",
+          f"Sensors {base.name} (twip_codegen/sensors.py), control period {dt:g} s, every controller "
+          "designed at that period; hard case: gyro offset error "
+          f"{HARD_CASE['gyro_offset_error']:g} counts, drift {HARD_CASE['gyro_drift']:g} counts/s, noise "
+          f"{HARD_CASE['gyro_noise']:g} count rms. Rms values from {after:g} s on. Not here: the margins "
+          "at the sensor level.\n",
+          "| controller | sensors | up | angle settling (s) | tilt rms (rad) | pitch estimate error rms (rad) "
+          "| wheel-speed estimate error rms (m/s) | PWM peak (%) | PWM reversals (1/s) |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for row, cases in rows.items():
+        for case, r in cases.items():
+            md.append(f"| {row} | {case} | {'yes' if r['up'] else 'no'} | {cell(r['angle_settling_time'])} | "
+                      f"{cell(r['tilt_rms'])} | {cell(r['pitch_error_rms'])} | {cell(r['wheel_speed_error_rms'])} | "
+                      f"{r['pwm_peak']} | {cell(r['pwm_reversals_per_s'])} |")
+    return data, md
