@@ -434,3 +434,18 @@ def test_complementary_correction_towards_the_accelerometer(plant, design):
     e0, e1 = without.estimator_error(1.0)["pitch"], with_acc.estimator_error(1.0)["pitch"]
     print("pitch error without / with the accelerometer", e0, e1)
     assert e1["rms"] < e0["rms"]
+
+
+@pytest.mark.parametrize("args, words", [
+    (["simulate", "--sensors", "nope"], ["--sensors", "nope"]),
+    (["simulate", "--sensors", "nxt", "--sensor", "foo=1"], ["unknown [sensors] key 'foo'"]),
+    (["simulate", "--sensor", "gyro_noise=1"], ["--sensor", "ideal"]),
+    (["simulate", "--sensors", "nxt", "--sensor", "delay=1.5"], ["delay", "whole"]),
+    (["robustness", "--sensors", "nxt", "--noise", "0,0,0.01,0,0,0", "--samples", "1"], ["--noise"]),
+    (["export", "--api", "nxtosek", "--precision", "double", "--out", "x"], ["float"]),
+])
+def test_sensor_options_refuse_bad_input_in_one_line(args, words, tmp_path, monkeypatch):
+    from .test_cli import assert_usage_error
+    monkeypatch.chdir(tmp_path)
+    assert_usage_error([*args, "--t-end", "0.1"] if args[0] == "simulate" else args, words)
+    assert not (tmp_path / "x").exists()

@@ -448,6 +448,9 @@ def cmd_robustness(args) -> int:
     robot = load_robot(args.robot)
     from .sensors import load_sensors
     sensors = load_sensors(args.sensors, robot)
+    if sensors is not None and any(parse_vector(args.noise, 6, "--noise")):
+        raise InputError("--noise is noise on the state; at the sensor level (--sensors) the sensors' own "
+                         "noise applies (gyro_noise in [sensors]): leave out --noise")
     if args.rate is None:
         args.rate = 1.0 / sensors.period if sensors is not None else 1000.0
     if args.workers is not None and args.scheduler is not None:
