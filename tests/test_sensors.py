@@ -294,6 +294,9 @@ int main(void) {
     balance_control(0, 0, 600, 600, 0, 0, 0, &l, &r); printf("battery %d %d %d\n", l, r, balance_status());
     balance_control(NAN, 0, 600, 600, 0, 0, 8000, &l, &r); printf("nan %d %d %d\n", l, r, balance_status());
     balance_control(0, INFINITY, 600, 600, 0, 0, 8000, &l, &r); printf("inf %d %d %d\n", l, r, balance_status());
+    balance_init();
+    for (k = 0; k < 25; ++k) balance_control(0, 100, 600, 600, 0, 0, 8000, &l, &r);
+    printf("right %d %d %d\n", l, r, balance_status());
     return 0;
 }
 """
@@ -316,6 +319,8 @@ def test_dropin_builds_on_the_host_and_survives_sanitizers(dropin, tmp_path):
     assert rows["wrap"] == [0, 0, 16]
     assert rows["battery"] == [0, 0, 32]
     assert rows["nan"] == [0, 0, 64] and rows["inf"] == [0, 0, 64]
+    # cmd_turn +100 is a right turn (nxtOSEK's convention): the left wheel is driven harder
+    assert rows["right"][0] > rows["right"][1] and rows["right"][2] == 0
 
 
 def test_dropin_builds_for_the_cortex_m4f_calling_only_sinf_cosf_sqrtf(dropin):
