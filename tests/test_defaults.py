@@ -27,7 +27,8 @@ def _shown_default(help_text: str, option: str):
     entries = re.split(r"\n  (?=-)", help_text.split("options:", 1)[1])
     entry = next(e for e in entries if e.split() and e.split()[0].rstrip(",") == option)
     match = re.search(r"\(default:? ([^)]*)\)", re.sub(r"\s+", " ", entry))
-    return match.group(1).strip() if match else None
+    # the value, without a qualifier after it ("0.001, or the sensor model's period with --sensors")
+    return re.split(r"[,;]", match.group(1))[0].strip() if match else None
 
 
 def test_every_command_shows_the_same_default_for_the_same_option():

@@ -325,8 +325,10 @@ def cmd_simulate(args) -> int:
     from .driving import tracking_metrics
     from .metrics import outside_layer_fraction, response_metrics
     from .plant import Plant
+    from .sensor_run import resolve_sensors
     from .simulate import simulate
     x0 = parse_vector(args.x0, 6, "--x0")
+    sensors = resolve_sensors(args)                 # --sensors, --sensor; sets args.dt when not given
     checks.control_steps(args.t_end, args.dt, "--t-end", "--dt")
     v_ref, w_ref, schedule = parse_commands(args.v_ref, args.yaw_rate_ref)     # before the design
     after = checks.real(args.tracking_after, "--tracking-after", "s", minimum=0.0)
@@ -347,11 +349,20 @@ def cmd_simulate(args) -> int:
     n_steps = int(round(args.t_end / args.dt))
     t = np.arange(n_steps + 1) * args.dt
     forces = disturbance_forces(push, wheel_force, t)
-    noise = (np.random.default_rng(args.seed).standard_normal((1, n_steps, 6)) * np.asarray(noise_std)
-             if any(noise_std) else None)
-    res = simulate(plant, ctrl, x0, t_end=args.t_end, dt=args.dt, disturbance=forces if forces.any() else None,
-                   noise=noise, input_offset=parse_input_offset(args.input_offset), v_ref=v_ref,
-                   yaw_rate_ref=w_ref)
+    if sensors is not None:
+        if forces.any() or any(noise_std):
+            raise InputError("--push, --wheel-force and --noise act on the full-state simulation; with "
+                             "--sensors the sensors' own noise and drift apply: leave them out")
+        from .sensor_run import run_sensors
+        res, sensor_info = run_sensors(args, plant, ctrl, x0, sensors, parse_input_offset(args.input_offset),
+                                       v_ref, w_ref)
+    else:
+        sensor_info = None
+        noise = (np.random.default_rng(args.seed).standard_normal((1, n_steps, 6)) * np.asarray(noise_std)
+                 if any(noise_std) else None)
+        res = simulate(plant, ctrl, x0, t_end=args.t_end, dt=args.dt,
+                       disturbance=forces if forces.any() else None, noise=noise,
+                       input_offset=parse_input_offset(args.input_offset), v_ref=v_ref, yaw_rate_ref=w_ref)
     metrics = response_metrics(res)
     tracking = tracking_metrics(res, after) if res.reference is not None else None
     outcome = _outcome(res)
@@ -384,7 +395,8 @@ def cmd_simulate(args) -> int:
                         "stable": bool(getattr(ctrl, "stable", False)),
                         "reaching": ctrl.reaching() if hasattr(ctrl, "reaching") else None,
                         "boundary_layer": _layer(ctrl),
-                        "outside_layer_fraction": outside_layer_fraction(res.sigma, _layer(ctrl))}}))
+                        "outside_layer_fraction": outside_layer_fraction(res.sigma, _layer(ctrl))},
+            **({"sensors": sensor_info} if sensor_info is not None else {})}))
         return 0
     print(f"robot {plant.robot.name}, plant {args.model}, controller {ctrl.name}, "
           f"{args.t_end:g} s at dt = {args.dt:g} s")
@@ -398,6 +410,9 @@ def cmd_simulate(args) -> int:
               f"(status {outcome['controller_status']})")
     for key, value in metrics.items():
         print(f"  {key:24s} {value}")
+    if sensor_info is not None:
+        from .sensor_run import print_sensor_info
+        print_sensor_info(sensor_info)
     extra = _lean_and_path(res, args.model)
     print(f"  {'peak_lean':24s} {extra['peak_lean']}")
     if "path" in extra:
@@ -437,6 +452,14 @@ def cmd_export(args) -> int:
     x0 = parse_vector(args.x0, 6, "--x0")
     files.output_folder(args.out, "--out")          # new or empty, checked before the work
     plant = Plant(args.robot, "physics-linear")
+    if args.api == "nxtosek":
+        from .sensor_run import export_nxtosek_cli
+        return export_nxtosek_cli(args, plant)
+    if args.sensors is not None:
+        raise InputError(f"--sensors {args.sensors} is for --api nxtosek (the firmware bundle runs the "
+                         "full-state law); leave it out or add --api nxtosek")
+    if args.rate is None:
+        args.rate = DEFAULT_RATE
     if not (np.isfinite(args.rate) and args.rate > 0):
         raise InputError(f"--rate = {args.rate:g} Hz must be a multiple of 100 Hz between 100 and 100000")
     ctrl = _build_controller(args.controller, plant, args.surface, 1.0 / args.rate)
@@ -493,6 +516,13 @@ def cmd_robustness(args) -> int:
         summary_table,
     )
     robot = load_robot(args.robot)
+    from .sensors import load_sensors
+    sensors = load_sensors(args.sensors, robot)
+    if sensors is not None and any(parse_noise(args.noise)):
+        raise InputError("--noise is noise on the state; at the sensor level (--sensors) the sensors' own "
+                         "noise applies (gyro_noise in [sensors]): leave out --noise")
+    if args.rate is None:
+        args.rate = 1.0 / sensors.period if sensors is not None else DEFAULT_RATE
     if args.workers is not None and args.scheduler is not None:
         raise InputError("give --workers (a local Dask cluster) or --scheduler (an existing one), not both")
     if args.out:
@@ -506,7 +536,7 @@ def cmd_robustness(args) -> int:
         noise=parse_noise(args.noise), settle_within=args.settle_within,
         input_offset=_offset_tuple(args.input_offset),
         smc_reaching_gain=args.reaching_gain, smc_boundary_layer=args.boundary_layer,
-        surface=args.surface, model=args.model)
+        surface=args.surface, model=args.model, sensors=None if sensors is None else args.sensors)
     data = run_study(robot, study, workers=args.workers, scheduler=args.scheduler,
                      progress=sys.stderr.isatty() and not args.json)
     if args.out:
@@ -604,13 +634,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--surface", default=DEFAULT_SURFACE, help=SURFACE_HELP)
     p.add_argument("--x0", default=X0_TEXT, help="initial state, 6 numbers (SI units)")
     p.add_argument("--t-end", type=float, default=DEFAULT_T_END, help="duration, s")
-    p.add_argument("--dt", type=float, default=DEFAULT_DT, help="control period, s")
+    p.add_argument("--dt", type=float, default=None,
+                   help=f"control period, s (default {DEFAULT_DT:g}, or the sensor model's period with --sensors)")
     p.add_argument("--voltage-limit", type=float, help="V (default: the robot's); every law is designed for it")
+    p.add_argument("--sensors", default="ideal",
+                   help="ideal (the full state), nxt (LEGO NXT: gyro counts, encoders, battery, PWM), "
+                        "robot (the robot file's [sensors] table) or a TOML file with [sensors]")
+    p.add_argument("--sensor", action="append", metavar="KEY=VALUE",
+                   help="override one [sensors] key, e.g. gyro_offset_error=2 (repeatable)")
     p.add_argument("--input-offset", help=OFFSET_HELP)
     p.add_argument("--push", help=PUSH_HELP)
     p.add_argument("--wheel-force", help=WHEEL_FORCE_HELP)
     p.add_argument("--noise", help=NOISE_HELP)
-    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
+    p.add_argument("--seed", type=int, default=0, help="seed of --noise and of the sensors' noise and drift")
     p.add_argument("--v-ref", help=V_REF_HELP)
     p.add_argument("--yaw-rate-ref", help=W_REF_HELP)
     p.add_argument("--tracking-after", type=float, default=TRACKING_AFTER,
@@ -644,7 +680,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", default="smc", choices=controller_names(), help=controller_help())
     p.add_argument("--surface", default=DEFAULT_SURFACE, help=SURFACE_HELP)
     p.add_argument("--precision", default="float", choices=("float", "double"))
-    p.add_argument("--rate", type=float, default=DEFAULT_RATE, help="controller rate, Hz (multiple of 100)")
+    p.add_argument("--rate", type=float, default=None,
+                   help=f"controller rate, Hz (default {DEFAULT_RATE:g}, a multiple of 100; --api nxtosek: "
+                        "1/period of --sensors)")
+    p.add_argument("--api", default="firmware", choices=("firmware", "nxtosek"),
+                   help="firmware: the QEMU bundle; nxtosek: balancer.h/.c with nxtOSEK's balance_control, "
+                        "a drop-in library (no main)")
+    p.add_argument("--sensors", help="--api nxtosek: nxt (default), robot or a TOML file with [sensors]")
     p.add_argument("--x0", default=X0_TEXT, help="initial state of the built-in plant")
     p.add_argument("--t-end", type=float, default=DEFAULT_T_END, help="duration of the built-in test, s")
     p.add_argument("--out", required=True, help="folder to write (new or empty)")
@@ -665,7 +707,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", help="address of an existing Dask scheduler")
     p.add_argument("--x0", default=X0_TEXT, help="initial state, SI units")
     p.add_argument("--t-end", type=float, default=DEFAULT_T_END, help="duration, s")
-    p.add_argument("--rate", type=float, default=DEFAULT_RATE, help="controller rate, Hz")
+    p.add_argument("--rate", type=float, default=None,
+                   help=f"controller rate, Hz (default {DEFAULT_RATE:g}, or 1/period of --sensors)")
+    p.add_argument("--sensors", default="ideal",
+                   help="ideal (the state, with --noise), nxt, robot or a TOML file with [sensors]: "
+                        "each robot's gyro offset error, drift, noise and battery are sampled too")
     p.add_argument("--voltage-limit", type=float, help="V (default: the robot's); every law is designed for it")
     p.add_argument("--push", help=PUSH_HELP)
     p.add_argument("--wheel-force", help=WHEEL_FORCE_HELP)

@@ -11,6 +11,7 @@ has been chosen at 0.1", i.e. ``Xr_dot(0) = 0.1 m/s``.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from pathlib import Path
@@ -166,7 +167,8 @@ def _figures(comparison: dict, extra: dict, out: Path, u_max: float) -> list[str
     Figure = require("matplotlib.figure", "the report's figures").Figure
 
     runs = nonlinear_runs(comparison)
-    styles = dict(zip(runs, ["-", "-", "--", "-", ":", "-.", (0, (5, 2)), (0, (3, 1, 1, 1)), "--", ":", "-."]))
+    # cycled: any number of registered rows
+    styles = dict(zip(runs, itertools.cycle(["-", "-", "--", "-", ":", "-.", (0, (5, 2)), (0, (3, 1, 1, 1))])))
     colors = {name: f"C{i % 10}" for i, name in enumerate(runs)}
     files = []
     for quantity, k, label in QUANTITIES:
@@ -513,6 +515,8 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
         limits = turn_rate_limit(robot, ctrls, dt)
         figures += driving_figures(drive, tmp)
         driving = driving_json(drive, limits)
+        from .sensor_run import sensor_level_report  # the rows at the sensor level (issue 21)
+        sensor_level, sensor_md = sensor_level_report(robot, x0, t_end, surface, model)
         # The robust sliding mode on the nonlinear plant, side and top view.
         shown = _animated(runs)
         figures.append(animate(runs[shown]["result"], robot, tmp / "robot.gif",
@@ -526,7 +530,8 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
                 "paper_table_ii": PAPER_TABLE_II, "paper_text": PAPER_TEXT,
                 "paper_text_figures": PAPER_TEXT_FIGURES, "tuning": tuning,
                 "scenario_settings": SCENARIO_SETTINGS, "chatter_cutoff_hz": CHATTER_CUTOFF,
-                "box_spread": BOX_SPREAD, "results": {}, "comparison": extra, "driving": driving}
+                "box_spread": BOX_SPREAD, "results": {}, "comparison": extra, "driving": driving,
+                "sensor_level": sensor_level}
         for model, model_runs in comparison.items():
             data["results"][model] = {}
             for name, run in model_runs.items():
@@ -576,6 +581,7 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
               "designed again for each rate (the robust surface, the discrete LQR and LQI).\n",
               *_rates_table(extra["rates"]), "",
               *_driving_md(driving, drive, limits, schedule is not None), "",
+              *sensor_md, "",
               "## How this compares with the paper\n",
               "- The paper gives no robot parameters, so its numbers cannot be reproduced on its own robot; "
               "these are for the robot above.",
