@@ -12,7 +12,6 @@ and ffmpeg is available.  Needs the ``[plot]`` extra.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -87,6 +86,8 @@ def animate(result, robot, path, fps: float = 15.0, speed: float = 1.0, max_fram
         writer = animation.FFMpegWriter(fps=fps)
     elif suffix != ".gif":
         raise InputError(f"{path}: the animation is written as .gif or .mp4, not {suffix or 'no suffix'!r}")
+    from .files import output_file
+    output_file(path, "animation")        # before the frames are drawn
     finite = np.all(np.isfinite(x), axis=1)
     last = int(np.nonzero(finite)[0][-1])
     t = np.asarray(result.t, float)
@@ -139,8 +140,8 @@ def animate(result, robot, path, fps: float = 15.0, speed: float = 1.0, max_fram
         heading.set_data([px[k], px[k] + ahead[0]], [py[k], py[k] + ahead[1]])
         label.set_text(f"t = {t[k]:.2f} s" + ("  (fell)" if result.fell and k == last else ""))
 
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
-    try:
+    from .files import atomic_file
+    with atomic_file(path, "animation", suffix=f".tmp{path.suffix}") as tmp:
         if suffix == ".gif":
             # Blitting: the axes, ticks and labels are drawn once; each frame redraws only the
             # moving artists over that background (a full redraw per frame is ~10x slower).
@@ -170,8 +171,4 @@ def animate(result, robot, path, fps: float = 15.0, speed: float = 1.0, max_fram
                 for k in frames:
                     draw_frame(k)
                     writer.grab_frame()
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path

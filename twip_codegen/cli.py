@@ -228,6 +228,8 @@ def cmd_design(args) -> int:
     if args.spread is not None and args.distribution:
         raise InputError("give --spread (one box for every parameter) or --distribution FILE, not both")
     distributions = load_distributions(args.distribution) if args.distribution else None
+    if args.out:
+        files.output_file(args.out, "--out")      # before the design, not after it
     spread = 0.2 if args.spread is None else args.spread
     x0 = parse_vector(args.x0, 6, "--x0")
     plant = Plant(args.robot, "physics-linear")
@@ -292,8 +294,9 @@ def cmd_simulate(args) -> int:
     checks.control_steps(args.t_end, args.dt, "--t-end", "--dt")
     v_ref, w_ref, schedule = parse_commands(args.v_ref, args.yaw_rate_ref)     # before the design
     after = checks.real(args.tracking_after, "--tracking-after", "s", minimum=0.0)
-    if args.csv:
-        files.output_file(args.csv, "--csv")      # before the work, not after it
+    for option, path in (("--csv", args.csv), ("--mat", args.mat)):
+        if path:
+            files.output_file(path, option)        # every output before the work, not after it
     plant = Plant(args.robot, model=args.model)
     design = Plant(plant.robot, "physics-linear" if not plant.linear else args.model)
     if not (np.isfinite(args.dt) and args.dt > 0):
@@ -307,7 +310,7 @@ def cmd_simulate(args) -> int:
     if args.csv:
         header = "t," + ",".join(STATE_NAMES) + ",V_L,V_R,sigma_1,sigma_2"
         table = np.column_stack([res.t, res.x, res.u, res.sigma])
-        with files.atomic_file(args.csv) as tmp:
+        with files.atomic_file(args.csv, "--csv") as tmp:
             np.savetxt(tmp, table, delimiter=",", header=header, comments="", fmt="%.10g")
     if args.mat:
         from .interop import save_mat

@@ -4,13 +4,16 @@ Every path the toolkit reads or writes goes through here, so that each bad path 
 error (:class:`~twip_codegen.errors.InputError`) raised *before* any long computation, and every
 output appears complete or not at all:
 
-- :func:`input_file` / :func:`read_text`: an existing, readable, text file (not a folder, not
-  binary).
+- :func:`input_file` / :func:`read_bytes` / :func:`read_text`: an existing, readable, regular
+  file (not a folder, FIFO or device; checked before it is opened) of at most
+  :data:`MAX_INPUT_BYTES`; text is UTF-8 without its byte-order mark.
 - :func:`output_file` / :func:`output_folder`: the place can be written (the parent folder exists
   and accepts a new file, nothing of the wrong kind is in the way, a non-empty folder holds only
   what the command itself writes unless ``force``).
-- :func:`atomic_file`, :func:`write_text`: written to a temporary file beside the target and
-  renamed onto it.
+- :func:`atomic_file`, :func:`write_text`, :func:`write_bytes`: written to a unique temporary
+  file (:func:`tempfile.mkstemp`) beside the target and renamed onto it, with the umask's
+  permissions; a symbolic link is resolved to its target; a folder, device, FIFO or socket in
+  the way is refused, saying which.
 - :func:`atomic_folder`: built in a temporary folder beside the target, then renamed to it (a new
   target) or merged into it file by file (an existing one).
 - :func:`signals_as_exceptions`: SIGTERM raises :class:`Terminated` (a ``KeyboardInterrupt``, as
@@ -25,16 +28,49 @@ import contextlib
 import os
 import shutil
 import signal
+import stat
 import tempfile
 import threading
 from pathlib import Path
 
 from .errors import InputError
 
-__all__ = ["input_file", "read_text", "output_file", "output_folder", "atomic_file", "write_text",
+__all__ = ["input_file", "read_bytes", "read_text", "output_file", "write_bytes", "resolve", "mode", "kind",
+           "MAX_INPUT_BYTES", "output_folder", "atomic_file", "write_text",
            "atomic_folder", "Terminated", "signals_as_exceptions"]
 
 _PENDING: set[Path] = set()   # temporaries not yet renamed into place
+
+# The largest input file read (robot, schedule, distribution, surface files), bytes: a schedule
+# of 1000 s at 1 kHz is about 30 MB of CSV; more is a wrong file far more often than a plan.
+MAX_INPUT_BYTES = 256 * 2**20
+
+
+def _read_umask() -> int:
+    mask = os.umask(0o022)        # the only way to read it; at import, before any thread starts
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _read_umask()
+_BLOCKED = {getattr(signal, s) for s in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, s)}
+
+
+def mode(executable: bool = False) -> int:
+    """The permissions a new file (``0o666``) or folder or program (``0o777``) gets under the
+    process's umask, as ``open`` and ``mkdir`` would give them (a temporary is 0600 instead)."""
+    return (0o777 if executable else 0o666) & ~_UMASK
+
+
+def kind(st_mode: int) -> str:
+    """What a file system entry is, for messages: ``a regular file``, ``a folder``, ``a FIFO
+    (named pipe)``, ``a character device``, ``a block device``, ``a socket``."""
+    for test, name in ((stat.S_ISREG, "a regular file"), (stat.S_ISDIR, "a folder"),
+                       (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(st_mode):
+            return name
+    return "not a regular file"
 
 
 def _remove(path: Path) -> None:
@@ -52,44 +88,70 @@ def _remove_pending() -> None:
         _remove(path)
 
 
-def _new_temporary(parent: Path, prefix: str, folder: bool) -> Path:
-    """Create a new file or folder ``parent/prefix<random>.tmp``, listed in ``_PENDING`` before it
-    exists, so that a signal arriving at any moment cannot leave it behind."""
-    names = tempfile._get_candidate_names()
-    while True:
-        path = parent / f"{prefix}{next(names)}.tmp"
+@contextlib.contextmanager
+def _signals_held():
+    """SIGINT, SIGTERM and SIGHUP held back (delivered at the end of the block), so that a
+    temporary is created and listed in ``_PENDING`` as one step; a no-op where unsupported."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCKED)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _new_temporary(parent: Path, prefix: str, folder: bool, suffix: str = ".tmp") -> Path:
+    """A new file (:func:`tempfile.mkstemp`) or folder (:func:`tempfile.mkdtemp`) named
+    ``parent/prefix<random>.tmp``, 0600 / 0700, listed in ``_PENDING`` as it is created (the
+    signals that end a command are held meanwhile), so that no signal can leave it behind."""
+    with _signals_held():
+        if folder:
+            path = Path(tempfile.mkdtemp(prefix=prefix, suffix=suffix, dir=parent))
+        else:
+            fd, name = tempfile.mkstemp(prefix=prefix, suffix=suffix, dir=parent)
+            os.close(fd)
+            path = Path(name)
         _PENDING.add(path)
-        try:
-            if folder:
-                os.mkdir(path, 0o700)
-            else:
-                os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
-            return path
-        except FileExistsError:
-            _PENDING.discard(path)
-        except OSError:
-            _PENDING.discard(path)
-            raise
-        # (on KeyboardInterrupt it stays listed: the exit handler removes it if it was created)
+    return path
 
 
 def _reason(err: OSError) -> str:
     return (err.strerror or str(err)).lower()
 
 
-def input_file(path, what: str, error=InputError) -> Path:
-    """``path`` as a :class:`~pathlib.Path` if it is an existing file that can be opened.
+def _size(nbytes: int) -> str:
+    return f"{nbytes / 2**20:.3g} MiB" if nbytes >= 2**20 else f"{nbytes} bytes"
+
+
+def input_file(path, what: str, error=InputError, max_bytes: int = MAX_INPUT_BYTES) -> Path:
+    """``path`` as a :class:`~pathlib.Path` if it is an existing regular file (a symbolic link
+    to one is followed) of at most ``max_bytes`` that can be opened.
+
+    The type is checked before the file is opened, so that a FIFO or a device never blocks or
+    streams forever.
 
     Raises
     ------
     error (InputError by default)
-        Missing, a folder, or not readable; the message starts with ``what`` and the path.
+        Missing, a folder, a FIFO or device, too large, or not readable; the message starts with
+        ``what`` and the path.
     """
     path = Path(path)
-    if path.is_dir():
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise error(f"{what} {path} does not exist") from None
+    except OSError as err:
+        raise error(f"{what} {path} cannot be read: {_reason(err)}") from None
+    if stat.S_ISDIR(st.st_mode):
         raise error(f"{what} {path} is a folder, not a file")
-    if not path.exists():
-        raise error(f"{what} {path} does not exist")
+    if not stat.S_ISREG(st.st_mode):
+        raise error(f"{what} {path} is {kind(st.st_mode)}, not a regular file")
+    if st.st_size > max_bytes:
+        raise error(f"{what} {path} is {_size(st.st_size)}, more than the {_size(max_bytes)} an input "
+                    "file may have (a wrong file?)")
     try:
         with open(path, "rb"):
             pass
@@ -98,17 +160,28 @@ def input_file(path, what: str, error=InputError) -> Path:
     return path
 
 
-def read_text(path, what: str, error=InputError) -> str:
-    """The UTF-8 text of a file checked by :func:`input_file`; binary content is an error."""
-    path = input_file(path, what, error)
+def read_bytes(path, what: str, error=InputError, max_bytes: int = MAX_INPUT_BYTES) -> bytes:
+    """The content of a file checked by :func:`input_file` (at most ``max_bytes`` are read, even
+    if the file grows meanwhile)."""
+    path = input_file(path, what, error, max_bytes)
     try:
-        data = path.read_bytes()
+        with open(path, "rb") as fh:
+            data = fh.read(max_bytes + 1)
     except OSError as err:
         raise error(f"{what} {path} cannot be read: {_reason(err)}") from None
+    if len(data) > max_bytes:
+        raise error(f"{what} {path} is more than the {_size(max_bytes)} an input file may have")
+    return data
+
+
+def read_text(path, what: str, error=InputError, kind_of_text: str = "TOML") -> str:
+    """The UTF-8 text of a file checked by :func:`input_file`, a leading byte-order mark removed
+    (spreadsheet programs write one); binary content is an error."""
+    data = read_bytes(path, what, error)
     if b"\0" in data:
-        raise error(f"{what} {path} is a binary file, not text (TOML)")
+        raise error(f"{what} {path} is a binary file, not text ({kind_of_text})")
     try:
-        return data.decode("utf-8")
+        return data.decode("utf-8-sig")
     except UnicodeDecodeError as err:
         raise error(f"{what} {path} is not UTF-8 text (byte {err.start}): a binary file?") from None
 
@@ -122,27 +195,53 @@ def _probe(folder: Path, what: str, shown: Path) -> None:
     _remove(probe)
 
 
-def _parent(path: Path, what: str) -> Path:
+def _parent(path: Path, what: str, shown: Path | None = None) -> Path:
+    shown = path if shown is None else shown
     parent = path.absolute().parent
     if not parent.exists():
-        raise InputError(f"{what} {path}: the folder {parent} does not exist (create it first)")
+        raise InputError(f"{what} {shown}: the folder {parent} does not exist (create it first)")
     if not parent.is_dir():
-        raise InputError(f"{what} {path}: {parent} is a file, not a folder")
+        raise InputError(f"{what} {shown}: {parent} is a file, not a folder")
     return parent
 
 
+def resolve(path) -> Path:
+    """``path`` with its symbolic links resolved (also a dangling one: its target is written),
+    so that an output replaces the link's target and the link stays."""
+    return Path(os.path.realpath(Path(path)))
+
+
+def _file_target(path, what: str) -> Path:
+    """The resolved file an output to ``path`` replaces; refuses a folder or a special file."""
+    path = Path(path)
+    target = resolve(path)
+    try:
+        st = os.stat(target)
+    except (FileNotFoundError, NotADirectoryError):
+        return target                     # a new file (the parent is checked by the caller)
+    except OSError as err:
+        raise InputError(f"{what} {path}: cannot be written: {_reason(err)}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise InputError(f"{what} {path} is a folder; give a file name")
+    if not stat.S_ISREG(st.st_mode):
+        raise InputError(f"{what} {path} is {kind(st.st_mode)}, not a regular file; an output "
+                         "replaces a regular file or creates one: give a file name")
+    return target
+
+
 def output_file(path, what: str) -> Path:
-    """``path`` as a Path if a file can be written there (replacing an existing file).
+    """``path`` as a Path if a file can be written there (replacing an existing regular file, or
+    the target of a symbolic link).
 
     Raises
     ------
     InputError
-        It is a folder, its parent folder is missing, or the place is read-only.
+        It is a folder, a device, a FIFO or a socket, its parent folder is missing, or the place
+        is read-only.
     """
     path = Path(path)
-    if path.is_dir():
-        raise InputError(f"{what} {path} is a folder; give a file name")
-    _probe(_parent(path, what), what, path)
+    target = _file_target(path, what)
+    _probe(_parent(target, what, path), what, path)
     return path
 
 
@@ -153,7 +252,8 @@ def output_folder(path, what: str, owned=(), force: bool = False) -> Path:
     ----------
     path : str or Path
         A new folder (its parent must exist), an empty folder, or a folder holding only names in
-        ``owned`` (an earlier output of the same command, which is replaced).
+        ``owned`` (an earlier output of the same command, which is replaced).  A symbolic link
+        stands for its target.
     what : str
         The option, for messages (``"--out"``).
     owned : collection of str
@@ -168,12 +268,15 @@ def output_folder(path, what: str, owned=(), force: bool = False) -> Path:
         the folder holds other files (without ``force``).
     """
     path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise InputError(f"{what} {path} is a file, not a folder")
-    if not path.exists():
-        _probe(_parent(path, what), what, path)
+    target = resolve(path)
+    if target.exists() and not target.is_dir():
+        found = os.stat(target).st_mode
+        raise InputError(f"{what} {path} is {'a file' if stat.S_ISREG(found) else kind(found)}, "
+                         "not a folder")
+    if not target.exists():
+        _probe(_parent(target, what, path), what, path)
         return path
-    foreign = sorted(p.name for p in path.iterdir() if p.name not in set(owned))
+    foreign = sorted(p.name for p in target.iterdir() if p.name not in set(owned))
     if foreign and not force:
         holds = f"it holds {foreign[0]!r}" + (f" and {len(foreign) - 1} more" if len(foreign) > 1 else "")
         if not owned:
@@ -181,46 +284,59 @@ def output_folder(path, what: str, owned=(), force: bool = False) -> Path:
         raise InputError(f"{what} {path} is not empty and not an earlier output of this command "
                          f"({holds}); give a new or empty folder, or --force to write into it "
                          "(replacing only the files this command writes)")
-    _probe(path, what, path)
+    _probe(target, what, path)
     return path
 
 
 @contextlib.contextmanager
-def atomic_file(path):
-    """Yield a temporary path beside ``path``; on success it is renamed onto ``path``.
+def atomic_file(path, what: str = "output", executable: bool = False, suffix: str = ".tmp"):
+    """Yield a unique temporary path beside ``path``'s target; on success it gets the umask's
+    permissions (:func:`mode`) and is renamed onto the target.
 
-    On any exception (also ``KeyboardInterrupt`` and :class:`Terminated`) the temporary is
-    removed and ``path`` is left as it was.
+    A symbolic link is resolved (its target is replaced, the link stays); a folder, device,
+    FIFO or socket in the way is an :class:`InputError` before anything is written.  On any
+    exception (also ``KeyboardInterrupt`` and :class:`Terminated`) the temporary is removed and
+    the target is left as it was.  ``suffix`` ends the temporary's name (for writers that pick
+    the format by it).
     """
-    path = Path(path)
-    tmp = _new_temporary(path.absolute().parent, f".{path.name}.", folder=False)
+    target = _file_target(path, what)
+    tmp = _new_temporary(target.parent, f".{target.name}.", folder=False, suffix=suffix)
     try:
         yield tmp
-        os.replace(tmp, path)
+        os.chmod(tmp, mode(executable))
+        os.replace(tmp, target)
         _PENDING.discard(tmp)
     finally:
         if tmp in _PENDING:
             _remove(tmp)
 
 
-def write_text(path, text: str) -> None:
+def write_text(path, text: str, what: str = "output") -> None:
     """Write ``text`` to ``path`` atomically (see :func:`atomic_file`)."""
-    with atomic_file(path) as tmp:
+    with atomic_file(path, what) as tmp:
         tmp.write_text(text)
+
+
+def write_bytes(path, data: bytes, what: str = "output", executable: bool = False) -> None:
+    """Write ``data`` to ``path`` atomically (see :func:`atomic_file`)."""
+    with atomic_file(path, what, executable) as tmp:
+        tmp.write_bytes(data)
 
 
 @contextlib.contextmanager
 def atomic_folder(target):
     """Yield a temporary folder beside ``target``; on success its files become ``target``'s.
 
-    A new ``target`` is the temporary folder renamed (one atomic step); an existing one gets
-    each file renamed into it.  On any exception the temporary folder is removed.
+    A new ``target`` is the temporary folder, given the umask's permissions, renamed (one
+    atomic step); an existing one gets each file renamed into it.  A symbolic link stands for
+    its target.  On any exception the temporary folder is removed.
     """
-    target = Path(target)
-    tmp = _new_temporary(target.absolute().parent, f".{target.name}.", folder=True)
+    target = resolve(target)
+    tmp = _new_temporary(target.parent, f".{target.name}.", folder=True)
     try:
         yield tmp
         if not target.exists():
+            os.chmod(tmp, mode(executable=True))
             os.rename(tmp, target)
         else:
             for entry in sorted(tmp.iterdir()):

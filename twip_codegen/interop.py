@@ -16,14 +16,13 @@ rad/s), input ``[V_L, V_R]`` (V), disturbance ``[F_L, F_R, F_p]`` (N).
 
 from __future__ import annotations
 
-import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from .errors import InputError
+from .files import atomic_file
 from .generated import INPUT_NAMES, STATE_NAMES
 from .native import control_step, controller_types
 
@@ -216,13 +215,6 @@ def save_mat(path, results: dict | None = None, plants: dict | None = None,
     if not contents:
         raise InputError("save_mat: nothing to write (give results, plants or controllers)")
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=path.name + ".",
-                               suffix=".tmp")
-    os.close(fd)
-    try:
-        savemat(tmp, contents, do_compression=True, oned_as="column")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic_file(path, "mat file") as tmp, open(tmp, "wb") as fh:
+        savemat(fh, contents, do_compression=True, oned_as="column")
     return path

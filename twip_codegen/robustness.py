@@ -41,7 +41,7 @@ def controller_rows() -> tuple[str, ...]:
 
 
 # What `twip robustness --out` writes (a folder holding only these is an earlier study).
-ROBUSTNESS_FILES = ("robustness.json", "robustness.md", "settling_time.png", "peak_tilt.png")
+ROBUSTNESS_FILES = ("robustness.json", "robustness.md", "fractions.png", "settling_time.png", "peak_tilt.png")
 # Seconds to wait for a Dask scheduler given by address before giving up with one line.
 SCHEDULER_TIMEOUT = 10.0
 BATCH_SIZE = 50

@@ -25,6 +25,7 @@ import numpy as np
 
 from .defaults import DEFAULT_BOUNDARY_LAYER, DEFAULT_REACHING_GAIN
 from .errors import InputError
+from .files import read_text, write_text
 
 __all__ = ["load_surface", "write_surface", "SURFACE_KEYS", "ROBUST_SPREAD"]
 
@@ -54,18 +55,14 @@ def load_surface(spec: str, plant, rate: float = 1000.0, u_max: float | None = N
         return SlidingMode.paper(plant)
     if spec == "robust":
         return SlidingMode.robust(plant, spread=ROBUST_SPREAD, rate=rate, voltage_limit=u_max)
-    try:
-        with open(spec, "rb") as fh:
-            table = tomllib.load(fh)
-    except (FileNotFoundError, IsADirectoryError):
+    if not os.path.lexists(spec):
         raise InputError(f"--surface {spec!r} is neither 'designed', 'paper', 'robust' nor an "
-                         "existing file") from None
+                         "existing file")
+    text = read_text(spec, "--surface")
+    try:
+        table = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise InputError(f"surface file {spec}: not valid TOML: {err}") from None
-    except UnicodeDecodeError:
-        raise InputError(f"--surface {spec}: not a text (UTF-8) TOML file") from None
-    except OSError as err:
-        raise InputError(f"--surface {spec}: cannot be read: {err.strerror}") from None
     unknown = sorted(set(table) - set(SURFACE_KEYS))
     if unknown:
         raise InputError(f"surface file {spec}: unknown key {unknown[0]!r} (a typo?); known keys: "
@@ -117,6 +114,4 @@ def write_surface(path: str | Path, ctrl, header: str = "") -> None:
         lines.append(f"rate = {float(ctrl.rate)!r}")
     if math.isfinite(ctrl.u_max):
         lines.append(f"voltage_limit = {float(ctrl.u_max)!r}")
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, path)
+    write_text(path, "\n".join(lines) + "\n", "surface file")

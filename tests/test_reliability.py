@@ -1,0 +1,107 @@
+"""Reliability, round two (issue 22): no user file lost, no silent wrong answer, no crash from a
+file on disk.  Each test names the class of the issue it covers and what happened before."""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import twip_codegen as twip
+from twip_codegen import cli, files
+from twip_codegen.errors import InputError
+
+NOMINAL = Path(twip.robot.PRESET_DIR / "nxtway-gs.toml").read_text()
+FAST = ["--t-end", "0.05", "--dt", "0.01"]
+
+
+def _robot(text: str, **changes) -> str:
+    lines = [line for line in text.splitlines() if line.split("=")[0].strip() not in changes]
+    return "\n".join(lines + [f"{k} = {v}" for k, v in changes.items()]) + "\n"
+
+
+def _fails(capsys, args, *words) -> str:
+    """The command exits 2 with one line on stderr holding every word in ``words``."""
+    assert cli.main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    for word in words:
+        assert word in err, err
+    return err
+
+
+# -- class 1: outputs destroy what is there -------------------------------------------------------
+
+def test_design_out_keeps_a_users_file_named_like_the_old_temporary(tmp_path, monkeypatch, capsys):
+    # Before: `design --out s.toml` wrote through a fixed s.toml.tmp, overwriting it.
+    monkeypatch.chdir(tmp_path)
+    Path("s.toml.tmp").write_text("mine\n")
+    assert cli.main(["design", "--out", "s.toml", "--rate", "100"]) == 0
+    assert Path("s.toml.tmp").read_text() == "mine\n"
+    assert "C = " in Path("s.toml").read_text()
+    assert sorted(os.listdir()) == ["s.toml", "s.toml.tmp"]
+
+
+def test_outputs_refuse_a_fifo_and_a_device_saying_what_it_is(tmp_path, capsys):
+    # Before: --csv / --mat renamed onto a FIFO (and, as root, onto /dev/null).
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    _fails(capsys, ["simulate", *FAST, "--csv", str(fifo)], "--csv", "FIFO")
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode)
+    _fails(capsys, ["simulate", *FAST, "--mat", "/dev/null"], "--mat", "character device")
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
+    with pytest.raises(InputError, match="FIFO"):
+        with files.atomic_file(fifo):
+            pass
+
+
+def test_output_through_a_symbolic_link_writes_its_target(tmp_path):
+    # Before: the link was replaced by a regular file and its target left untouched.
+    target = tmp_path / "data" / "run.csv"
+    target.parent.mkdir()
+    target.write_text("old\n")
+    link = tmp_path / "run.csv"
+    link.symlink_to(target)
+    assert cli.main(["simulate", *FAST, "--csv", str(link)]) == 0
+    assert link.is_symlink() and os.readlink(link) == str(target)
+    assert target.read_text().startswith("t,Xr")
+    assert sorted(os.listdir(target.parent)) == ["run.csv"]
+
+
+def test_outputs_follow_the_umask(tmp_path):
+    # Before: every output 0600 and every folder 0700 whatever the umask.
+    old = os.umask(0o027)
+    try:
+        files._UMASK = 0o027
+        files.write_text(tmp_path / "a.txt", "x")
+        with files.atomic_folder(tmp_path / "out") as out:
+            (out / "f").write_text("y")
+        files._UMASK = 0o022
+        files.write_text(tmp_path / "b.txt", "x")
+    finally:
+        os.umask(old)
+        files._UMASK = files._read_umask()
+    assert stat.S_IMODE(os.stat(tmp_path / "a.txt").st_mode) == 0o640
+    assert stat.S_IMODE(os.stat(tmp_path / "out").st_mode) == 0o750
+    assert stat.S_IMODE(os.stat(tmp_path / "b.txt").st_mode) == 0o644
+
+
+def test_every_output_is_checked_before_any_is_written(tmp_path, capsys):
+    # Before: `--csv ok.csv --mat /missing/x.mat` wrote ok.csv, then failed.
+    ok = tmp_path / "ok.csv"
+    _fails(capsys, ["simulate", *FAST, "--csv", str(ok), "--mat", str(tmp_path / "missing" / "x.mat")],
+           "--mat", "does not exist")
+    assert not ok.exists()
+    assert os.listdir(tmp_path) == []
+
+
+def test_mat_output_is_atomic_and_complete(tmp_path):
+    pytest.importorskip("scipy.io")
+    from scipy.io import loadmat
+    out = tmp_path / "r.mat"
+    assert cli.main(["simulate", *FAST, "--mat", str(out)]) == 0
+    assert "result" in loadmat(out)
+    assert os.listdir(tmp_path) == ["r.mat"]
