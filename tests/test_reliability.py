@@ -105,3 +105,71 @@ def test_mat_output_is_atomic_and_complete(tmp_path):
     assert cli.main(["simulate", *FAST, "--mat", str(out)]) == 0
     assert "result" in loadmat(out)
     assert os.listdir(tmp_path) == ["r.mat"]
+
+
+# -- class 2: silent wrong answers ----------------------------------------------------------------
+
+@pytest.mark.parametrize("first", ["\ufeff0,0.5,0", "0,O.5,0"], ids=["bom", "typo"])
+def test_a_first_line_that_fails_to_parse_is_not_a_header(tmp_path, first):
+    # Before: a byte-order mark or a typo in the first number made the line a "header", dropped:
+    # the schedule started at its second row (or was silently zero).
+    from twip_codegen.reference import load_schedule
+    path = tmp_path / "s.csv"
+    path.write_text(first + "\n2,0.5,0.1\n", encoding="utf-8")
+    if "O" in first:
+        with pytest.raises(InputError, match=r"s\.csv, line 1, field v: 'O\.5' is not a number"):
+            load_schedule(path)
+    else:
+        s = load_schedule(path)
+        assert s.t.tolist() == [0.0, 2.0] and s.v.tolist() == [0.5, 0.5]
+
+
+def test_a_header_is_a_line_without_numbers_and_errors_name_the_line_and_field(tmp_path):
+    from twip_codegen.reference import load_schedule
+    path = tmp_path / "s.csv"
+    path.write_text("\ufefft,v,w\n# comment\n0,0,0\n1,0.2,x\n", encoding="utf-8")
+    with pytest.raises(InputError, match=r"line 4, field w: 'x' is not a number \(in rad/s\)"):
+        load_schedule(path)
+    path.write_text("t,v,w\n0,0,0\n1,0.2,0.1\n")
+    assert load_schedule(path).w.tolist() == [0.0, 0.1]
+    path.write_text("t,v,1\n0,0,0\n")                       # a field is a number: not a header
+    with pytest.raises(InputError, match="line 1, field time"):
+        load_schedule(path)
+
+
+@pytest.mark.parametrize("body, word", [("t = [0, true]\nv = [0, 1]\nw = [0, 0]\n", "t[1] = True"),
+                                        ('t = [0, 1]\nv = [0, "1"]\nw = [0, 0]\n', "v[1] = '1'"),
+                                        ("t = [0, 1]\nv = [0, [1]]\nw = [0, 0]\n", "v[1] = [1]"),
+                                        ("t = [0]\nv = [0]\nw = [0]\nx = 1\n", "unknown key 'x'")])
+def test_toml_schedule_values_are_strictly_typed(tmp_path, body, word):
+    # Before: each was refused with a message naming no entry, or (an unknown key) ignored.
+    from twip_codegen.reference import load_schedule
+    path = tmp_path / "s.toml"
+    path.write_text(body)
+    with pytest.raises(InputError, match=word.replace("[", r"\[").replace("]", r"\]")):
+        load_schedule(path)
+
+
+def test_report_samples_each_schedule_file_at_its_own_points(tmp_path):
+    # Before: `report --v-ref v.csv --yaw-rate-ref w.csv` used v.csv's times only: w's turns vanished.
+    from twip_codegen.cli import report_schedule
+    (tmp_path / "v.csv").write_text("t,v,w\n0,0.2,0\n4,0.2,0\n")
+    (tmp_path / "w.csv").write_text("t,v,w\n0,0,0\n1,0,0\n1,0,0.5\n2,0,0.5\n3,0,0\n")
+    s = report_schedule(str(tmp_path / "v.csv"), str(tmp_path / "w.csv"), 4.0)
+    t = np.array([0.5, 1.0, 1.5, 2.5, 3.5])
+    assert np.allclose(s.at("w", t), [0, 0.5, 0.5, 0.25, 0])
+    assert np.allclose(s.at("w", [1.0], left=True), [0.0])        # the step stays a step
+    assert np.allclose(s.at("v", t), 0.2)
+
+
+def test_schedule_samples_are_evaluated_in_one_vectorised_call(monkeypatch):
+    # Before: a Python call of Schedule.at per sample (53 us each); now one call; same values.
+    from twip_codegen.reference import Schedule, command_samples
+    s = Schedule([0, 1, 1, 3], [0, 1, 2, 0], [0, 0, 0, 0])
+    t = np.linspace(0, 4, 4001)
+    slow = np.array([s.column("v")(tk) for tk in t])
+    calls = []
+    at = Schedule.at
+    monkeypatch.setattr(Schedule, "at", lambda self, *a, **k: calls.append(1) or at(self, *a, **k))
+    fast = command_samples(s.column("v"), t, "v_ref", "m/s")
+    assert np.array_equal(fast, slow) and len(calls) == 1

@@ -191,21 +191,20 @@ def parse_commands(v_text: str | None, w_text: str | None):
 
 def report_schedule(v_text: str | None, w_text: str | None, t_end: float):
     """The report's driving commands as a Schedule (None: the figure-eight); constants hold for t_end."""
-    from .reference import Schedule, load_schedule
+    from .reference import combine_commands, load_schedule
     if v_text is None and w_text is None:
         return None
     v, w, path = parse_commands(v_text, w_text)
     if path is not None and v_text in (None, path) and w_text in (None, path):
         return load_schedule(path)
-    times = np.array([0.0, float(t_end)])
-    if path is not None:
-        loaded = load_schedule(path)
-        times = np.unique(np.concatenate([loaded.t, times]))
-    def values(command):
-        if command is None:
-            return np.zeros(len(times))
-        return np.array([command(t) if callable(command) else command for t in times], dtype=float)
-    return Schedule(times, values(v), values(w), source="--v-ref/--yaw-rate-ref")
+    def given(text):          # a number (checked by parse_commands), a schedule file or None
+        if text is None:
+            return None
+        try:
+            return float(text)
+        except ValueError:
+            return load_schedule(text)
+    return combine_commands(given(v_text), given(w_text), t_end)      # the points of both files
 
 
 def load_surface(spec: str, plant, rate: float = 1000.0):

@@ -38,6 +38,7 @@ from .errors import InputError
 from .files import read_text
 
 __all__ = ["reference_gain", "command_samples", "reference_arrays", "Schedule", "load_schedule",
+           "combine_commands",
            "REFERENCE_WIDTH"]
 
 REFERENCE_WIDTH = 8            # x_ref[6], u_ff[2]: one row of twip_rt_simulation.reference
@@ -71,7 +72,9 @@ def command_samples(command, t: np.ndarray, name: str, unit: str) -> np.ndarray:
     n = len(t)
     if command is None:
         return np.zeros(n)
-    if callable(command):
+    if isinstance(command, _Column):
+        values = command.samples(t)
+    elif callable(command):
         values = np.array([float(np.asarray(command(tk), dtype=float).reshape(())) for tk in t])
     else:
         arr = np.asarray(command, dtype=float)
@@ -140,11 +143,12 @@ class Schedule:
         object.__setattr__(self, "v", v)
         object.__setattr__(self, "w", w)
 
-    def at(self, column: str, times) -> np.ndarray:
-        """Column ``v`` or ``w`` at ``times`` (linear between points; right value at a step)."""
+    def at(self, column: str, times, left: bool = False) -> np.ndarray:
+        """Column ``v`` or ``w`` at ``times`` (linear between points; the value after a step, or
+        before it with ``left=True``).  Vectorised: one :func:`numpy.searchsorted` for all."""
         y = getattr(self, column)
         times = np.atleast_1d(np.asarray(times, dtype=float))
-        k = np.clip(np.searchsorted(self.t, times, side="right") - 1, 0, len(self.t) - 1)
+        k = np.clip(np.searchsorted(self.t, times, side="left" if left else "right") - 1, 0, len(self.t) - 1)
         k1 = np.minimum(k + 1, len(self.t) - 1)
         span = self.t[k1] - self.t[k]
         frac = np.where(span > 0, (times - self.t[k]) / np.where(span > 0, span, 1.0), 0.0)
@@ -152,60 +156,119 @@ class Schedule:
         return y[k] + frac * (y[k1] - y[k])
 
     def column(self, name: str):
-        """A function of t for one column, for :func:`command_samples`."""
-        return lambda t: float(self.at(name, t)[0])
+        """A function of t for one column, for :func:`command_samples` (which evaluates it at
+        all sample times in one vectorised call, :meth:`at`)."""
+        return _Column(self, name)
+
+
+class _Column:
+    """One column of a :class:`Schedule` as a function of t, with a vectorised ``samples``."""
+
+    def __init__(self, schedule: Schedule, name: str):
+        self.schedule, self.name = schedule, name
+
+    def __call__(self, t) -> float:
+        return float(self.schedule.at(self.name, t)[0])
+
+    def samples(self, t) -> np.ndarray:
+        return self.schedule.at(self.name, t)
+
+
+_COLUMNS = (("time", "s"), ("v", "m/s"), ("w", "rad/s"))
 
 
 def load_schedule(path) -> Schedule:
     """Read a schedule: TOML with arrays ``t``, ``v``, ``w``, or CSV with columns time, v, w.
 
-    A CSV may have a header row (``t,v,w``) and ``#`` comments.  Errors name the file and are one
-    line (:class:`~twip_codegen.errors.InputError`).
+    A CSV is read with the standard library's :mod:`csv` module, a leading byte-order mark
+    removed (spreadsheet programs write one).  Blank lines and lines starting with ``#`` are
+    skipped; the first other line is a header only when **no** field of it is a number (``t,v,w``
+    is one; ``0,O.5,0`` with a typo is an error, not a header).  In TOML the values must be
+    numbers (not booleans, strings or nested arrays).  Errors name the file, the line and the
+    field and are one line (:class:`~twip_codegen.errors.InputError`).
     """
-    text = read_text(path, "schedule file")
+    text = read_text(path, "schedule file", kind_of_text="TOML or CSV")
     name = str(path)
     if name.lower().endswith(".toml"):
-        import tomllib
+        return _toml_schedule(text, name)
+    rows, header_seen = [], False
+    reader = csv.reader(io.StringIO(text))
+    while True:
         try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as err:
-            raise InputError(f"schedule file {name}: not valid TOML ({err})") from None
-        missing = [k for k in ("t", "v", "w") if k not in data]
-        if missing:
-            raise InputError(f"schedule file {name}: needs arrays t [s], v [m/s], w [rad/s]; "
-                             f"missing {', '.join(missing)}")
-        try:
-            cols = [np.asarray(data[k], dtype=float) for k in ("t", "v", "w")]
-        except (TypeError, ValueError):
-            raise InputError(f"schedule file {name}: t, v, w must be arrays of numbers") from None
-        if any(isinstance(x, bool) for k in ("t", "v", "w") for x in np.atleast_1d(data[k]).tolist()):
-            raise InputError(f"schedule file {name}: t, v, w must be numbers, not booleans")
-        return Schedule(*cols, source=f"schedule file {name}")
-    rows = []
-    for lineno, row in enumerate(csv.reader(io.StringIO(text)), start=1):
+            row = next(reader)
+        except StopIteration:
+            break
+        except csv.Error as err:
+            raise InputError(f"schedule file {name}, line {reader.line_num}: not CSV ({err})") from None
+        lineno = reader.line_num
         cells = [c.strip() for c in row]
-        if not cells or not any(cells) or cells[0].startswith("#"):
+        if not any(cells) or cells[0].startswith("#"):
             continue
-        try:
-            values = [float(c) for c in cells]
-        except ValueError:
-            if not rows and lineno == 1 or (not rows and all(not _is_number(c) for c in cells)):
-                continue                                   # a header row
-            raise InputError(f"schedule file {name}, line {lineno}: expected three numbers "
-                             f"(time s, v m/s, w rad/s), got {','.join(cells)!r}") from None
-        if len(values) != 3:
-            raise InputError(f"schedule file {name}, line {lineno}: expected three numbers "
-                             f"(time s, v m/s, w rad/s), got {len(values)}")
-        rows.append(values)
+        numbers = [_number(c) for c in cells]
+        if not rows and not header_seen and not any(x is not None for x in numbers):
+            header_seen = True                             # a header: no field is a number
+            continue
+        where = f"schedule file {name}, line {lineno}"
+        if len(cells) != 3:
+            raise InputError(f"{where}: expected three numbers (time s, v m/s, w rad/s), got "
+                             f"{len(cells)} fields: {','.join(cells)!r}")
+        for (column, unit), cell, value in zip(_COLUMNS, cells, numbers):
+            if value is None:
+                raise InputError(f"{where}, field {column}: {cell!r} is not a number (in {unit})")
+        rows.append(numbers)
     if not rows:
         raise InputError(f"schedule file {name}: no rows of time s, v m/s, w rad/s")
     arr = np.array(rows)
     return Schedule(arr[:, 0], arr[:, 1], arr[:, 2], source=f"schedule file {name}")
 
 
-def _is_number(text: str) -> bool:
+def _toml_schedule(text: str, name: str) -> Schedule:
+    import tomllib
     try:
-        float(text)
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise InputError(f"schedule file {name}: not valid TOML ({err})") from None
+    missing = [k for k in ("t", "v", "w") if k not in data]
+    if missing:
+        raise InputError(f"schedule file {name}: needs arrays t [s], v [m/s], w [rad/s]; "
+                         f"missing {', '.join(missing)}")
+    unknown = sorted(set(data) - {"t", "v", "w"})
+    if unknown:
+        raise InputError(f"schedule file {name}: unknown key {unknown[0]!r}; a schedule has t, v, w")
+    cols = []
+    for key, (column, unit) in zip(("t", "v", "w"), _COLUMNS):
+        values = data[key]
+        if not isinstance(values, list):
+            values = [values]
+        for k, value in enumerate(values):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise InputError(f"schedule file {name}: {key}[{k}] = {value!r} must be a number "
+                                 f"({column} in {unit})")
+        cols.append(np.array(values, dtype=float))
+    return Schedule(*cols, source=f"schedule file {name}")
+
+
+def _number(text: str) -> float | None:
+    """``text`` as a float, or None if it is not a number."""
+    try:
+        return float(text)
     except ValueError:
-        return False
-    return True
+        return None
+
+
+def combine_commands(v, w, t_end: float, source: str = "--v-ref/--yaw-rate-ref") -> Schedule:
+    """One Schedule of two commands, each a number (held), None (zero) or a Schedule (its own
+    column ``v`` or ``w``), on the union of their points and ``[0, t_end]``; a step of either
+    (two points at one time) stays a step."""
+    given = [c for c in (v, w) if isinstance(c, Schedule)]
+    times = np.unique(np.concatenate([[0.0, float(t_end)], *(c.t for c in given)]))
+    steps = np.unique(np.concatenate([[], *(c.t[1:][np.diff(c.t) == 0] for c in given)]))
+    t = np.sort(np.concatenate([times, steps]))
+    left = np.zeros(len(t), dtype=bool)                 # the first of two equal times: left value
+    left[:-1] = t[:-1] == t[1:]
+
+    def values(command, column):
+        if isinstance(command, Schedule):
+            return np.where(left, command.at(column, t, left=True), command.at(column, t))
+        return np.full(len(t), 0.0 if command is None else float(command))
+    return Schedule(t, values(v, "v"), values(w, "w"), source=source)
