@@ -173,3 +173,121 @@ def test_schedule_samples_are_evaluated_in_one_vectorised_call(monkeypatch):
     monkeypatch.setattr(Schedule, "at", lambda self, *a, **k: calls.append(1) or at(self, *a, **k))
     fast = command_samples(s.column("v"), t, "v_ref", "m/s")
     assert np.array_equal(fast, slow) and len(calls) == 1
+
+
+def _stiff(tmp_path) -> Path:
+    path = tmp_path / "stiff.toml"
+    path.write_text(_robot(NOMINAL, name='"stiff"', floor_friction="1", motor_friction="0.3"))
+    return path
+
+
+def test_the_substep_bound_lies_inside_rk4s_stability_region():
+    # The stated rule's bound (stability.RK4_BOUND) against |R(z)| <= 1 on the left half-disk,
+    # computed here from the RK4 polynomial on a polar grid; and the region ends not far beyond.
+    from twip_codegen.stability import RK4_BOUND
+    r = np.linspace(0, RK4_BOUND, 300)[:, None]
+    z = r * np.exp(1j * np.linspace(np.pi / 2, 3 * np.pi / 2, 2001))[None, :]
+    gain = np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
+    assert gain.max() <= 1 + 1e-12
+    assert abs(1 - 2.8 + 2.8**2 / 2 - 2.8**3 / 6 + 2.8**4 / 24) > 1     # -2.8 is outside
+
+
+def test_a_stiff_robot_in_range_stays_up(tmp_path, capsys):
+    # Before: floor_friction = 1, motor_friction = 0.3 made RK4 unstable at 1 substep
+    # (|lambda| dt = 7.8) and the run was reported as a fall at 0.004 s.
+    import json
+
+    from twip_codegen.plant import Plant
+    from twip_codegen.stability import RK4_BOUND, fastest_eigenvalue, rk4_substeps
+    path = _stiff(tmp_path)
+    plant = Plant(str(path))
+    n = rk4_substeps(plant, 1e-3)
+    assert fastest_eigenvalue(plant) * 1e-3 / n <= RK4_BOUND < fastest_eigenvalue(plant) * 1e-3 / (n - 1)
+    assert cli.main(["simulate", "--robot", str(path), "--controller", "lqr", "--t-end", "2", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["outcome"] == "up" and not data["fell"] and data["substeps"] == n
+    assert abs(data["final"]["theta_p"]) < 1e-3
+    # forcing 1 substep: a numeric divergence, named so, not a fall
+    assert cli.main(["simulate", "--robot", str(path), "--controller", "lqr", "--t-end", "0.1",
+                     "--substeps", "1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["outcome"] == "diverged"
+
+
+def test_robustness_and_report_tables_say_diverged(tmp_path):
+    # Before: `diverged` existed in simulate only; robustness and the report called it "fell".
+    from twip_codegen.controllers import LQR
+    from twip_codegen.metrics import response_metrics
+    from twip_codegen.plant import Plant
+    from twip_codegen.report import _settling_cell
+    from twip_codegen.simulate import simulate
+    plant = Plant(str(_stiff(tmp_path)))
+    ctrl = LQR(Plant(plant.robot, "physics-linear"))
+    res = simulate(plant, ctrl, [0, 0, 0.05, 0, 0, 0], t_end=0.1, dt=1e-3, substeps=1)
+    metrics = response_metrics(res)
+    assert res.fell and metrics["outcome"] == "diverged"
+    assert _settling_cell(metrics, "angle") == "diverged"
+    up = simulate(plant, ctrl, [0, 0, 0.05, 0, 0, 0], t_end=0.1, dt=1e-3)
+    assert response_metrics(up)["outcome"] == "up"
+    from twip_codegen.robustness import summarize
+    rows = [{"sample": 0, "lqr": {"fell": True, "diverged": True, "settled": False,
+                                  "angle_settling_time": np.inf, "peak_tilt": 1.0, "control_effort": 1.0,
+                                  "chattering_sign_changes_per_s": 0.0, "chattering_rms_above_cutoff": 0.0}}]
+    assert summarize(rows, None)["lqr"]["diverged"] == 1.0
+
+
+def test_a_surface_file_knows_its_robot_and_rate(tmp_path, capsys):
+    # Before: a surface designed for one robot was used on another without a word.
+    out = tmp_path / "s.toml"
+    assert cli.main(["design", "--rate", "100", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert 'robot = "nxtway-gs"' in text and "robot_hash = " in text
+    other = _stiff(tmp_path)
+    _fails(capsys, ["simulate", *FAST, "--robot", str(other), "--surface", str(out)],
+           "designed for robot 'nxtway-gs'", "'stiff'")
+    assert cli.main(["simulate", *FAST, "--surface", str(out)]) == 0          # its own robot
+    capsys.readouterr()
+    out.write_text(text.replace('robot_hash = "', 'robot_hash = "0'))
+    _fails(capsys, ["simulate", *FAST, "--surface", str(out)], "hash")
+
+
+def test_a_surface_files_voltage_limit_cannot_raise_the_robots(tmp_path):
+    # Before: voltage_limit = 1e6 in the file overrode the robot's 8 V (14 V were applied).
+    from twip_codegen.plant import Plant
+    from twip_codegen.surface_file import load_surface
+    path = tmp_path / "s.toml"
+    path.write_text("C = [[1, 1, 1, 1, 0, 0], [0, 0, 0, 0, 2, 1]]\nvoltage_limit = 1e6\n")
+    plant = Plant("nxtway-gs", "physics-linear")
+    assert load_surface(str(path), plant).u_max == plant.robot.voltage_limit == 8.0
+    path.write_text("C = [[1, 1, 1, 1, 0, 0], [0, 0, 0, 0, 2, 1]]\nvoltage_limit = 5\n")
+    assert load_surface(str(path), plant).u_max == 5.0
+
+
+def test_body_inertias_that_no_rigid_body_has_are_refused(tmp_path, capsys):
+    # Before: body_roll_inertia = 1e4 was accepted and changed the turning results.
+    bad = tmp_path / "bad.toml"
+    bad.write_text(_robot(NOMINAL, body_roll_inertia="1e4"))
+    _fails(capsys, ["simulate", *FAST, "--robot", str(bad)], "body_roll_inertia", "sum of the other two")
+    bad.write_text(_robot(NOMINAL, wheel_inertia="3e-5"))     # axial 3e-5 > 2 * diametral 1.2e-5
+    with pytest.raises(twip.errors.RobotError, match="2 wheel_diametral_inertia"):
+        twip.load_robot(str(bad))
+    twip.load_robot("nxtway-gs")                              # the preset (roll < pitch + yaw) loads
+
+
+@pytest.mark.parametrize("key", ["gravity", "gear_ratio", "zero"])
+def test_a_distribution_on_an_unsampled_key_is_an_error(tmp_path, key):
+    # Before: it was ignored without a word.
+    from twip_codegen.plant import Plant
+    from twip_codegen.robot import load_robot
+    from twip_codegen.robustness import Study
+    from twip_codegen.smc_design import parameter_box
+    robot = load_robot("nxtway-gs")
+    if key == "zero":
+        path = tmp_path / "z.toml"
+        path.write_text(_robot(NOMINAL, motor_friction="0"))
+        robot, key = load_robot(str(path)), "motor_friction"
+    dist = {key: {"spread": 0.1}}
+    with pytest.raises(InputError, match=f"distribution of {key}"):
+        Study(samples=1, distributions=dist).validate(robot)
+    with pytest.raises(InputError, match=f"distribution of {key}"):
+        parameter_box(robot, 0.2, dist)
+    assert Plant(robot)                                       # the robot itself is fine

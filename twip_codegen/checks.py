@@ -16,7 +16,7 @@ import numpy as np
 from .errors import InputError
 
 __all__ = ["is_real", "real", "positive", "whole", "voltage_limit", "control_steps",
-           "conjugate_poles", "memory", "MEMORY_BUDGET", "MAX_STEPS", "MAX_SUBSTEPS"]
+           "conjugate_poles", "memory", "sampled_keys", "MEMORY_BUDGET", "MAX_STEPS", "MAX_SUBSTEPS"]
 
 # The memory a command may plan to hold at once, bytes; above it the command is refused up front
 # with its estimate (more than that on a shared machine is a mistake far more often than a plan).
@@ -152,3 +152,16 @@ def memory(nbytes: float, what: str, advice: str) -> None:
     if not nbytes <= MEMORY_BUDGET:
         raise InputError(f"{what} would hold about {nbytes / 1e9:.3g} GB in memory (more than "
                          f"{MEMORY_BUDGET / 1e9:g} GB); {advice}")
+
+
+def sampled_keys(distributions: dict, parameters: dict, fixed) -> None:
+    """Refuse a distribution on a parameter that the samplers do not vary: one in ``fixed`` (a
+    constant of nature, a count) or one whose value is 0 (a relative factor keeps it 0), which
+    would otherwise be ignored without a word."""
+    for key in distributions:
+        if key in fixed:
+            raise InputError(f"distribution of {key}: {key} is not sampled (fixed: "
+                             f"{', '.join(fixed)}); remove it from the distribution file")
+        if key in parameters and parameters[key] == 0:
+            raise InputError(f"distribution of {key}: the robot's {key} is 0, and a relative spread "
+                             "keeps it 0; give the robot a non-zero value or remove the distribution")

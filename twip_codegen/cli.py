@@ -62,15 +62,12 @@ def _json(data, **kwargs) -> str:
 
 
 def _outcome(res) -> dict:
-    """How one run ended: ``up``, ``fell`` (``|theta_p|`` reached pi/2 with a finite state) or
-    ``diverged`` (the state became non-finite: a numeric blow-up, whatever theta_p was); and the
-    controller's status (``Result.status``; 1: it met a non-finite measurement and applied 0 V)."""
-    outcome = "up"
-    if res.fell:
-        ended = ~(np.abs(res.x[:, 2]) < np.pi / 2)      # also true for NaN
-        k = int(np.argmax(ended))
-        outcome = "fell" if np.all(np.isfinite(res.x[k])) else "diverged"
-    return {"outcome": outcome, "controller_status": int(res.status)}
+    """How one run ended: ``up``, ``fell`` or ``diverged`` (a numeric blow-up:
+    :func:`twip_codegen.stability.outcome`); the controller's status (``Result.status``; 1: it
+    met a non-finite measurement and applied 0 V); the RK4 substeps per period used."""
+    from .stability import outcome
+    return {"outcome": outcome(res.x, res.fell, res.integration_unstable),
+            "controller_status": int(res.status), "substeps": int(res.substeps)}
 
 
 def _print_matrix(name: str, M: np.ndarray, rows, cols) -> None:
@@ -301,7 +298,7 @@ def cmd_simulate(args) -> int:
     if not (np.isfinite(args.dt) and args.dt > 0):
         raise InputError(f"--dt = {args.dt} s must be a positive number")
     ctrl = _build_controller(args.controller, design, args.surface, args.dt)
-    res = simulate(plant, ctrl, x0, t_end=args.t_end, dt=args.dt,
+    res = simulate(plant, ctrl, x0, t_end=args.t_end, dt=args.dt, substeps=args.substeps,
                    input_offset=parse_input_offset(args.input_offset), v_ref=v_ref, yaw_rate_ref=w_ref)
     metrics = response_metrics(res)
     tracking = tracking_metrics(res, after) if res.reference is not None else None
@@ -338,8 +335,9 @@ def cmd_simulate(args) -> int:
     print(f"robot {plant.robot.name}, plant {args.model}, controller {ctrl.name}, "
           f"{args.t_end:g} s at dt = {args.dt:g} s")
     if outcome["outcome"] == "diverged":
-        print(f"the simulation diverged at t = {res.fall_time:.3f} s: the state became non-finite "
-              "(a numeric blow-up, not a fall)")
+        print(f"the simulation diverged at t = {res.fall_time:.3f} s: a numeric blow-up, not a fall "
+              f"(the state became non-finite, or RK4 with {res.substeps} substeps is unstable for this "
+              "robot: leave --substeps at its default)")
     elif res.fell:
         print(f"the robot fell at t = {res.fall_time:.3f} s")
     if outcome["controller_status"]:
@@ -539,6 +537,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--x0", default=X0_TEXT, help="initial state, 6 numbers (SI units)")
     p.add_argument("--t-end", type=float, default=10.0, help="duration, s")
     p.add_argument("--dt", type=float, default=1e-3, help="control period, s")
+    p.add_argument("--substeps", type=int, help="RK4 steps per control period (default: stable for "
+                   "the plant's fastest eigenvalue, |lambda|max dt / substeps <= 2.5)")
     p.add_argument("--input-offset", help=OFFSET_HELP)
     p.add_argument("--v-ref", help=V_REF_HELP)
     p.add_argument("--yaw-rate-ref", help=W_REF_HELP)

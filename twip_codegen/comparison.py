@@ -26,6 +26,7 @@ from .metrics import chattering, settling_time
 from .plant import Plant
 from .robot import Robot
 from .simulate import simulate
+from .stability import outcome, rk4_substeps
 
 __all__ = ["SCENARIO_SETTINGS", "BRYSON", "controllers", "run_scenarios",
            "run_box", "run_rates", "verdict", "SCENARIOS", "RATES", "NOISE", "BOX_SAMPLES", "BOX_SPREAD", "BOX_SEED"]
@@ -87,6 +88,7 @@ def run_scenarios(robot: Robot, ctrls: dict, dt: float = 1e-3) -> dict:
             tail = t >= SCENARIO_T_END - SCENARIO_SETTINGS["tail"]
             rows[name] = {
                 "fell": bool(res.fell),
+                "diverged": outcome(res.x, bool(res.fell), bool(res.integration_unstable)) == "diverged",
                 "position_peak": float(np.nanmax(np.abs(res.x[:, 0]))),
                 "tilt_peak": float(np.nanmax(np.abs(res.x[:, 2]))),
                 "position_offset": math.inf if res.fell else float(np.mean(res.x[tail, 0])),
@@ -132,7 +134,7 @@ def run_rates(robot: Robot, x0, surface: str = "robust", t_end: float = 10.0, se
     for rate in RATES:
         dt = 1.0 / rate
         n = int(round(t_end / dt))
-        substeps = max(1, math.ceil(dt / 1e-3 - 1e-9))
+        substeps = max(math.ceil(dt / 1e-3 - 1e-9), rk4_substeps(plant, dt))    # <= 1 ms, stable
         rng = np.random.default_rng(seed)
         noise = rng.standard_normal((1, n, 6)) * np.asarray(NOISE)
         rows = {}
@@ -146,7 +148,8 @@ def run_rates(robot: Robot, x0, surface: str = "robust", t_end: float = 10.0, se
                 fell = bool(res.fell[0])
                 ch = chattering(res.t, res.u[0])
                 angle = math.inf if fell else settling_time(res.t, res.x[0, :, 2], final=0.0)
-                row[label] = {"fell": fell, **ch, "angle_settling_time": angle}
+                row[label] = {"fell": fell, **ch, "angle_settling_time": angle,
+                              "diverged": outcome(res.x[0], fell, bool(res.integration_unstable[0])) == "diverged"}
             rows[name] = row
         out[f"{rate:g}"] = rows
     return {"rates_hz": list(RATES), "noise_std": list(NOISE), "t_end": t_end, "controllers": out}

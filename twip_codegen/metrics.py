@@ -113,9 +113,12 @@ def chattering(t: np.ndarray, u: np.ndarray) -> dict:
 
 def response_metrics(result) -> dict:
     """Table II's settling times (position, speed, angle, to the equilibrium x = 0) and peaks,
-    the largest voltage, the effort and the chattering measures."""
+    the largest voltage, the effort and the chattering measures; ``outcome``: ``up``, ``fell``
+    or ``diverged`` (:func:`twip_codegen.stability.outcome`)."""
+    from .stability import outcome
     t, x, u = result.t, result.x, result.u
-    out = {"fell": bool(result.fell)}
+    out = {"fell": bool(result.fell),
+           "outcome": outcome(x, bool(result.fell), bool(getattr(result, "integration_unstable", False)))}
     for name, k in (("position", 0), ("speed", 1), ("angle", 2)):
         out[f"{name}_settling_time"] = (float("inf") if result.fell
                                         else settling_time(t, x[:, k], final=0.0))

@@ -125,8 +125,10 @@ def _fmt(value) -> str:
 
 
 def _settling_cell(metrics: dict, quantity: str) -> str:
-    """One cell of Table II: "fell", or the settling time in s."""
-    return "fell" if metrics["fell"] else _fmt(metrics[f"{quantity}_settling_time"])
+    """One cell of Table II: "fell", "diverged" (numeric), or the settling time in s."""
+    if metrics["fell"]:
+        return "diverged" if metrics.get("outcome") == "diverged" else "fell"
+    return _fmt(metrics[f"{quantity}_settling_time"])
 
 
 def _table(comparison: dict) -> list[str]:
@@ -163,7 +165,8 @@ def _figures(comparison: dict, extra: dict, out: Path) -> list[str]:
         for name, run in runs.items():
             r = run["result"]
             ax.plot(r.t, r.x[:, k], linestyle=styles[name], color=colors[name],
-                    label=name + (f" (falls at {r.fall_time:.2f} s)" if r.fell else ""))
+                    label=name + (f" ({'diverges' if runs[name]['metrics'].get('outcome') == 'diverged' else 'falls'}"
+                                  f" at {r.fall_time:.2f} s)" if r.fell else ""))
             if r.fell:
                 j = int(round(r.fall_time / (r.t[1] - r.t[0]))) - 1
                 y = float(np.clip(r.x[max(j, 0), k], -1.15 * scale, 1.15 * scale))
@@ -223,7 +226,9 @@ def _figures(comparison: dict, extra: dict, out: Path) -> list[str]:
 
 
 def _cell(row: dict, key: str, fmt: str = "{:.3g}") -> str:
-    return "falls" if row["fell"] else _fmt_num(row[key], fmt)
+    if row["fell"]:
+        return "diverges" if row.get("diverged") else "falls"
+    return _fmt_num(row[key], fmt)
 
 
 def _fmt_num(value, fmt: str = "{:.3g}") -> str:

@@ -154,6 +154,40 @@ def validate_parameters(values: dict, where: str) -> dict:
     return {key: out[key] for key in specs}
 
 
+# Principal moments of inertia of one rigid body obey the triangle inequality (each is at most
+# the sum of the other two: I_x + I_y - I_z = 2 * integral of z^2 dm >= 0).  The chassis'
+# three, and a wheel's axial and diametral ones (I_axial <= 2 I_diametral, a disc's equality).
+INERTIA_TRIANGLES = (("body_pitch_inertia", "body_yaw_inertia", "body_roll_inertia"),
+                     ("wheel_inertia", "wheel_diametral_inertia", "wheel_diametral_inertia"))
+
+
+def check_inertias(params: dict, where: str, given=None) -> None:
+    """Refuse moments of inertia no rigid body has (:data:`INERTIA_TRIANGLES`).
+
+    Only sets whose keys are all in ``given`` (the robot file's keys; default: all) are
+    checked: a value taken from its default rule is a guess the file did not make.
+
+    Raises
+    ------
+    RobotError
+        Naming the keys, their values and the inequality.
+    """
+    given = set(params) if given is None else set(given)
+    for keys in INERTIA_TRIANGLES:
+        if not set(keys) <= given:
+            continue
+        values = [params[k] for k in keys]
+        for i, key in enumerate(keys):
+            others = [values[j] for j in range(3) if j != i]
+            if values[i] > sum(others) * (1 + 1e-9):
+                other_keys = [keys[j] for j in range(3) if j != i]
+                shown = (f"{other_keys[0]} + {other_keys[1]}" if other_keys[0] != other_keys[1]
+                         else f"2 {other_keys[0]}")
+                raise RobotError(f"{where}: {key} = {values[i]:g} kg m^2 is more than {shown} = "
+                                 f"{sum(others):g} kg m^2: no rigid body has these principal moments "
+                                 "of inertia (each must be at most the sum of the other two)")
+
+
 def robot_from_table(table: dict, where: str, path: str = "") -> Robot:
     """Validate a parsed TOML table and build a :class:`Robot`."""
     meta = {k: table[k] for k in _META if k in table}
@@ -165,8 +199,10 @@ def robot_from_table(table: dict, where: str, path: str = "") -> Robot:
     limit = float(meta.get("voltage_limit", math.inf))
     if not limit > 0:
         raise RobotError(f"{where}: voltage_limit = {limit:g} V must be > 0 (leave it out for no limit)")
+    parameters = validate_parameters(params, where)
+    check_inertias(parameters, where, given=params)
     return Robot(name=str(meta.get("name", Path(path).stem if path else "robot")),
-                 parameters=validate_parameters(params, where), voltage_limit=limit,
+                 parameters=parameters, voltage_limit=limit,
                  description=str(meta.get("description", "")), source=str(meta.get("source", "")),
                  path=path, from_rule=rule_defaulted(params))
 

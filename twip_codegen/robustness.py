@@ -27,6 +27,7 @@ from .metrics import chattering, control_effort, settling_time
 from .plant import NONLINEAR, Plant
 from .robot import Robot, rule_keys, validate_parameters
 from .simulate import simulate
+from .stability import outcome, rk4_substeps
 
 __all__ = ["Study", "run_study", "summarize", "CONTROLLERS", "load_distributions", "controller_rows",
            "study_memory", "ROBUSTNESS_FILES", "SCHEDULER_TIMEOUT"]
@@ -137,6 +138,7 @@ class Study:
         if unknown:
             raise InputError(f"unknown parameter {unknown[0]!r} in the distributions; known: "
                              f"{', '.join(robot.parameters)}")
+        checks.sampled_keys(self.distributions, robot.parameters, FIXED)   # not ignored without a word
         for key, dist in self.distributions.items():
             if set(dist) - {"spread", "sigma"} or len(dist) != 1:
                 raise InputError(f"distribution of {key}: give exactly one of spread (uniform) or sigma (normal)")
@@ -247,7 +249,6 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
     """Simulate samples ``indices`` under every controller; one outcome dict per sample."""
     keys = list(robot.parameters)
     dt = 1.0 / study.rate
-    substeps = max(1, math.ceil(dt / study.plant_dt - 1e-9))
     n_steps = int(round(study.t_end / dt))
     t = np.arange(n_steps + 1) * dt
     plants, noise, factors = [], [], []
@@ -264,6 +265,8 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
                             study.model))
         noise.append(rng.standard_normal((n_steps, 6)) * np.asarray(study.noise))
     noise = np.ascontiguousarray(noise) if any(study.noise) else None
+    # at most plant_dt per RK4 step, and stable for the batch's fastest eigenvalue
+    substeps = max(math.ceil(dt / study.plant_dt - 1e-9), rk4_substeps(plants, dt))
     x0 = np.tile(np.asarray(study.x0, float), (len(indices), 1))
     dist = _disturbance(study, t)
     outcomes = [{"sample": i, "factors": dict(zip(keys, f.tolist()))} for i, f in zip(indices, factors)]
@@ -275,7 +278,8 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
             fell = bool(res.fell[j])
             pos = math.inf if fell else settling_time(t, x[:, 0])
             ang = math.inf if fell else settling_time(t, x[:, 2])
-            out[name] = {"fell": fell, "position_settling_time": pos, "angle_settling_time": ang,
+            out[name] = {"fell": fell, "diverged": outcome(x, fell, res.integration_unstable[j]) == "diverged",
+                         "position_settling_time": pos, "angle_settling_time": ang,
                          "settled": (not fell) and max(pos, ang) <= study.settle_within,
                          "peak_tilt": float(np.nanmax(np.abs(x[:, 2]))),
                          "control_effort": control_effort(t, u),
@@ -374,7 +378,9 @@ def summarize(results: list[dict], study: Study) -> dict:
             return float(np.quantile(values, p)) if values else None
 
         out[name] = {
-            "stay_up": float(np.mean(up)), "settle_within": float(np.mean([r["settled"] for r in rows])),
+            "stay_up": float(np.mean(up)),
+            "diverged": float(np.mean([r.get("diverged", False) for r in rows])),
+            "settle_within": float(np.mean([r["settled"] for r in rows])),
             "angle_settling_time_median": q(settled, 0.5), "angle_settling_time_p90": q(settled, 0.9),
             "peak_tilt_median": q(tilt, 0.5), "peak_tilt_max": float(np.max(tilt)),
             "control_effort_median": q([r["control_effort"] for r in rows], 0.5),
@@ -401,11 +407,13 @@ def summary_table(data: dict) -> str:
     def f(v, fmt="{:.3g}"):
         return "-" if v is None else fmt.format(v)
 
-    lines = [head, "| controller | stay up | settle | angle settling median (s) | p90 (s) | peak tilt median (rad) "
+    lines = [head, "| controller | stay up | diverged | settle | angle settling median (s) | p90 (s) "
+             "| peak tilt median (rad) "
              "| max (rad) | effort median (V^2 s) | du reversals median (1/s) | u rms > 50 Hz median (V) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, m in data["summary"].items():
-        lines.append(f"| {name} | {m['stay_up']:.1%} | {m['settle_within']:.1%} | {f(m['angle_settling_time_median'])} "
+        lines.append(f"| {name} | {m['stay_up']:.1%} | {m.get('diverged', 0.0):.1%} | {m['settle_within']:.1%} "
+                     f"| {f(m['angle_settling_time_median'])} "
                      f"| {f(m['angle_settling_time_p90'])} | {f(m['peak_tilt_median'])} | {f(m['peak_tilt_max'])} "
                      f"| {f(m['control_effort_median'])} | {f(m['chattering_sign_changes_per_s_median'])} "
                      f"| {f(m['chattering_rms_above_cutoff_median'])} |")
@@ -420,8 +428,10 @@ def histograms(data: dict, out: Path) -> list[str]:
     fig = Figure(figsize=(7, 4), layout="constrained")
     ax = fig.subplots()
     xs = np.arange(len(names))
-    ax.bar(xs - 0.2, [data["summary"][n]["stay_up"] for n in names], 0.4, label="stay up")
-    ax.bar(xs + 0.2, [data["summary"][n]["settle_within"] for n in names], 0.4, label="settled")
+    ax.bar(xs - 0.27, [data["summary"][n]["stay_up"] for n in names], 0.27, label="stay up")
+    ax.bar(xs, [data["summary"][n]["settle_within"] for n in names], 0.27, label="settled")
+    ax.bar(xs + 0.27, [data["summary"][n].get("diverged", 0.0) for n in names], 0.27,
+           label="diverged (numeric)")
     ax.set_xticks(xs, names, rotation=20, fontsize=8)
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("fraction of robots")

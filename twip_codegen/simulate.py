@@ -16,6 +16,7 @@ from . import checks
 from .errors import InputError
 from .native import PLANT_KINDS, Simulation, as_double_ptr, library
 from .plant import Plant
+from .stability import rk4_substeps, rk4_unstable
 
 __all__ = ["Result", "simulate", "default_threads"]
 
@@ -67,6 +68,12 @@ class Result:
     reference : ndarray (n+1, 8) or (N, n+1, 8), or None
         The controller's reference per sample, ``[x_ref (6), u_ff (2)]``
         (:mod:`twip_codegen.reference`); None when it regulated to zero.
+    integration_unstable : bool or ndarray (N,)
+        The RK4 step was outside the stability region for a stable mode of the plant
+        (:func:`twip_codegen.stability.rk4_unstable`; only with a ``substeps`` below the rule's):
+        a fall is then a numeric divergence (:func:`twip_codegen.stability.outcome`).
+    substeps : int
+        RK4 steps per control period used.
     """
 
     t: np.ndarray
@@ -77,6 +84,8 @@ class Result:
     fall_time: np.ndarray
     status: np.ndarray
     reference: np.ndarray | None = None
+    integration_unstable: np.ndarray | bool = False
+    substeps: int = 1
 
     def to_dict(self) -> dict:
         """Named arrays with units (pandas-free): see :func:`twip_codegen.interop.result_to_dict`."""
@@ -168,7 +177,7 @@ def _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj):
     return np.ascontiguousarray(rows), 1
 
 
-def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, substeps: int = 1,
+def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, substeps: int | None = None,
              disturbance=None, noise=None, input_offset=None, threads: int | None = None,
              lanes: bool = False, v_ref=None, yaw_rate_ref=None, reference=None) -> Result:
     """Simulate the closed loop.
@@ -186,6 +195,9 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
         Duration, s (> 0).
     dt : float
         Control period, s (> 0); the plant integrates with ``dt / substeps``.
+    substeps : int, optional
+        RK4 steps per control period; default: the stable number for the plants' fastest
+        eigenvalue (:func:`twip_codegen.stability.rk4_substeps`).
     disturbance : callable, array (n, 3) or (N, n, 3), optional
         ``[F_L, F_R, F_p]`` in N, held over each control period.
     noise : array (N, n, 6), optional
@@ -215,7 +227,8 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
     """
     n_steps = checks.control_steps(t_end, dt)          # t_end a whole number of periods dt
     t_end, dt = float(t_end), float(dt)
-    substeps = checks.whole(substeps, "substeps", 1, checks.MAX_SUBSTEPS)
+    if substeps is not None:
+        substeps = checks.whole(substeps, "substeps", 1, checks.MAX_SUBSTEPS)
     threads = default_threads() if threads is None else checks.whole(threads, "threads", 1, MAX_THREADS)
     if not isinstance(lanes, (bool, np.bool_)):
         raise InputError(f"lanes = {lanes!r} must be True or False")
@@ -242,6 +255,8 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
     if len({p.model for p in plants}) != 1:
         raise InputError("all plants of one simulation must use the same model")
     linear = plants[0].linear
+    if substeps is None:
+        substeps = rk4_substeps(plants, dt)          # stable RK4 for the fastest eigenvalue
     p_stride = int(len(plants) > 1)
     params = np.ascontiguousarray([p.parameter_vector for p in plants])
     if linear:
@@ -290,9 +305,15 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
     library().twip_rt_simulate(ctypes.byref(sim))
     fell = fell_step >= 0
     fall_time = np.where(fell, fell_step * dt, np.nan)
+    unstable = np.zeros(n_traj, dtype=bool)
+    if fell.any():
+        h = dt / substeps
+        flags = [rk4_unstable(p, h) for p in plants]
+        unstable[:] = flags if len(flags) == n_traj else flags[0]
     if single:
         return Result(t, x[0], u[0], sigma[0], bool(fell[0]), float(fall_time[0]), int(status[0]),
-                      None if ref_rows is None else (ref_rows if r_stride == 0 else ref_rows[0]))
+                      None if ref_rows is None else (ref_rows if r_stride == 0 else ref_rows[0]),
+                      bool(unstable[0]), substeps)
     if ref_rows is not None and r_stride == 0:
         ref_rows = np.broadcast_to(ref_rows, (n_traj, *ref_rows.shape))
-    return Result(t, x, u, sigma, fell, fall_time, status, ref_rows)
+    return Result(t, x, u, sigma, fell, fall_time, status, ref_rows, unstable, substeps)

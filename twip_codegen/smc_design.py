@@ -46,11 +46,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import scipy.linalg
 
+from . import checks
 from .defaults import DEFAULT_X0
 from .errors import InputError
 from .native import as_double_ptr, library
 from .plant import Plant
 from .robot import Robot
+from .stability import rk4_substeps
 from .surface import place_surface
 
 __all__ = ["RobustDesign", "design_robust", "parameter_box", "zoh", "sampled_gains",
@@ -182,6 +184,7 @@ def parameter_box(robot: Robot, spread: float = 0.2, distributions: dict | None 
     if unknown:
         raise InputError(f"unknown parameter {unknown[0]!r} in the distribution; known: "
                          f"{', '.join(robot.parameters)}")
+    checks.sampled_keys(distributions, robot.parameters, FIXED)       # not ignored without a word
     box = {}
     for key, value in robot.parameters.items():
         if key in FIXED or value == 0:
@@ -337,7 +340,7 @@ def _evaluate(robot, A, B, Ab, Bb, Gb, params, poles, yaw_pole, dt, sampled, x0,
     nominal = Plant(robot, "physics")
     n_steps = int(round(horizon / dt))
     points = response_points(dt, n_steps)
-    substeps = max(1, math.ceil(dt / 1e-3 - 1e-9))      # plant RK4 step at most 1 ms
+    substeps = max(math.ceil(dt / 1e-3 - 1e-9), rk4_substeps(nominal, dt))    # <= 1 ms, stable
     # k and the response depend on each other: k <- margin * bound(k) (2 % over, so that a fixed
     # point is passed in finitely many steps) until k meets the bound of its own response.
     k = 1.0
@@ -363,7 +366,7 @@ def _evaluate(robot, A, B, Ab, Bb, Gb, params, poles, yaw_pole, dt, sampled, x0,
                           robot.voltage_limit), "physics") for j in worst]
     law = ControlLaw("smc", {"C": C, "K": K, "M": M, "reaching_gain": k, "boundary_layer": phi}, math.inf)
     batch = simulate(plants, law, np.tile(np.asarray(x0, float), (len(plants), 1)),
-                     t_end=n_steps * dt, dt=dt, substeps=substeps)
+                     t_end=n_steps * dt, dt=dt, substeps=max(substeps, rk4_substeps(plants, dt)))
     if np.any(batch.fell):
         raise _Refused("worst robot falls", "a worst-case robot of the box falls even without a voltage limit")
     needed = float(max(np.abs(res.u).max(), np.nanmax(np.abs(batch.u))))

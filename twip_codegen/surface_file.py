@@ -9,13 +9,19 @@ or a surface file as ``twip design --out`` writes it::
     boundary_layer = 0.498             # sigma-units (the paper's delta), > 0
     equivalent_control = "sampled"     # or "continuous" (eq. 19); default continuous
     rate = 1000.0                      # Hz, the rate a sampled design is for
-    voltage_limit = 8.0                # V, optional (default: the robot's)
+    voltage_limit = 8.0                # V, optional: the run uses the smaller of it and the robot's
+    robot = "nxtway-gs"                # the robot it was designed for (written by twip design)
+    robot_hash = "3f0c..."             # sha256 of that robot's parameters (and the sampled rate)
 
-Any other key is an error.
+Any other key is an error.  A file with ``robot_hash`` is refused on a robot whose parameters
+(or, for a sampled design, rate) differ, naming both robots: a surface is designed for one
+robot, and on another it may not hold (:func:`robot_hash`).  Files without it (hand-written,
+or from earlier versions) are taken as they are.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import tomllib
@@ -23,13 +29,26 @@ from pathlib import Path
 
 import numpy as np
 
+from . import checks
 from .defaults import DEFAULT_BOUNDARY_LAYER, DEFAULT_REACHING_GAIN
 from .errors import InputError
 from .files import read_text, write_text
 
-__all__ = ["load_surface", "write_surface", "SURFACE_KEYS", "ROBUST_SPREAD"]
+__all__ = ["load_surface", "write_surface", "robot_hash", "SURFACE_KEYS", "ROBUST_SPREAD"]
 
-SURFACE_KEYS = ("C", "reaching_gain", "boundary_layer", "equivalent_control", "rate", "voltage_limit")
+
+def robot_hash(robot, rate: float | None = None) -> str:
+    """The first 16 hex digits of the SHA-256 of a robot's parameters (the generated vector
+    ``p``'s order, each as ``repr(float)``) and of the design ``rate`` (Hz; None for a
+    continuous design): equal exactly when a surface designed for one fits the other."""
+    digest = hashlib.sha256()
+    for key, value in robot.parameters.items():
+        digest.update(f"{key}={float(value)!r}\n".encode())
+    digest.update(f"rate={'continuous' if rate is None else repr(float(rate))}\n".encode())
+    return digest.hexdigest()[:16]
+
+SURFACE_KEYS = ("C", "reaching_gain", "boundary_layer", "equivalent_control", "rate", "voltage_limit",
+                "robot", "robot_hash")
 ROBUST_SPREAD = 0.2   # the box of `--surface robust`
 
 
@@ -95,10 +114,31 @@ def load_surface(spec: str, plant, rate: float = 1000.0, u_max: float | None = N
         value = table.get(key)
         if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
             raise InputError(f"surface file {spec}: {key} = {value!r} must be a number")
+    _check_robot(spec, table, plant.robot, file_rate)
+    # The smaller of the run's limit (the caller's, else the robot's) and the file's: a file may
+    # lower the voltage, never raise it above what the robot's motors take.
+    limit = plant.robot.voltage_limit if u_max is None else u_max
+    if table.get("voltage_limit") is not None:
+        file_limit = checks.voltage_limit(table["voltage_limit"], f"surface file {spec}: voltage_limit")
+        limit = min(limit, file_limit)
     return SlidingMode(plant, C, table.get("reaching_gain", DEFAULT_REACHING_GAIN),
-                       table.get("boundary_layer", DEFAULT_BOUNDARY_LAYER),
-                       u_max if u_max is not None else table.get("voltage_limit"),
+                       table.get("boundary_layer", DEFAULT_BOUNDARY_LAYER), limit,
                        name=f"smc-{Path(spec).stem}", rate=file_rate)
+
+
+def _check_robot(spec: str, table: dict, robot, rate: float | None) -> None:
+    """Refuse a surface file designed for another robot (its ``robot_hash``)."""
+    for key in ("robot", "robot_hash"):
+        if key in table and not isinstance(table[key], str):
+            raise InputError(f"surface file {spec}: {key} = {table[key]!r} must be a string")
+    if "robot_hash" not in table:
+        return
+    mine = robot_hash(robot, rate)
+    if table["robot_hash"] != mine:
+        theirs = table.get("robot", "another robot")
+        raise InputError(f"surface file {spec} was designed for robot {theirs!r} (hash "
+                         f"{table['robot_hash']}), not for this run's robot {robot.name!r} (hash {mine}: "
+                         "other parameters or rate); design one for it: twip design --robot ... --out FILE")
 
 
 def write_surface(path: str | Path, ctrl, header: str = "") -> None:
@@ -114,4 +154,12 @@ def write_surface(path: str | Path, ctrl, header: str = "") -> None:
         lines.append(f"rate = {float(ctrl.rate)!r}")
     if math.isfinite(ctrl.u_max):
         lines.append(f"voltage_limit = {float(ctrl.u_max)!r}")
+    robot = ctrl.plant.robot
+    lines += [f"robot = {_toml_string(robot.name)}", f"robot_hash = \"{robot_hash(robot, ctrl.rate)}\""]
     write_text(path, "\n".join(lines) + "\n", "surface file")
+
+
+def _toml_string(text: str) -> str:
+    """A TOML basic string (JSON's escaping is valid TOML for it)."""
+    import json
+    return json.dumps(str(text), ensure_ascii=True)
