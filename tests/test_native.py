@@ -41,11 +41,12 @@ def test_hand_edited_generated_file_is_refused(tmp_path, monkeypatch):
         manifest.cache_clear()
 
 
-def test_missing_compiler_is_a_clear_error(monkeypatch):
+def test_missing_compiler_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setenv("TWIP_CACHE", str(tmp_path))
     monkeypatch.delenv("CC", raising=False)
     monkeypatch.setattr(native.shutil, "which", lambda name: None)
     with pytest.raises(twip.BuildError, match="no C compiler"):
-        native.library_path()
+        native._build(native.library_path())      # looked up when a build is needed, not before
 
 
 def test_library_is_cached_by_source_hash(tmp_path, monkeypatch):

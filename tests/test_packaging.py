@@ -68,7 +68,7 @@ def test_unwritable_cache_is_one_line(tmp_path, monkeypatch):
 def test_cc_that_does_not_exist_is_one_line(monkeypatch):
     monkeypatch.setenv("CC", "no-such-compiler-xyz")
     with pytest.raises(twip.BuildError, match="CC='no-such-compiler-xyz'") as err:
-        native.library_path()
+        native._build(native.library_path())
     assert one_line(err.value)
 
 

@@ -291,3 +291,143 @@ def test_a_distribution_on_an_unsampled_key_is_an_error(tmp_path, key):
     with pytest.raises(InputError, match=f"distribution of {key}"):
         parameter_box(robot, 0.2, dist)
     assert Plant(robot)                                       # the robot itself is fine
+
+
+# -- class 3 and 7: files on disk and the environment ---------------------------------------------
+
+def _one_line_build_error(call, *words):
+    with pytest.raises(twip.BuildError) as err:
+        call()
+    text = str(err.value)
+    assert len(text.splitlines()) == 1, text
+    for word in words:
+        assert word in text, text
+    return text
+
+
+def test_a_damaged_cached_library_is_rebuilt_with_one_line(tmp_path):
+    # Before: a truncated library gave SIGBUS (exit 135, no message), a foreign file a traceback.
+    import shutil
+    import subprocess
+    import sys
+
+    from twip_codegen import native
+    native.library()                                    # the session's cache holds an intact one
+    lib = native.library_path()
+    assert native._damage(lib) is None
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    for f in (lib, native._sidecar(lib)):
+        shutil.copy(f, cache / f.name)
+    copy = cache / lib.name
+    with open(copy, "r+b") as fh:
+        fh.truncate(1000)
+    assert "1000 bytes" in native._damage(copy)
+    copy.write_bytes(b"\x7fELF" + bytes(lib.stat().st_size - 4))          # same size, foreign
+    assert "SHA-256" in native._damage(copy)
+    with open(copy, "r+b") as fh:
+        fh.truncate(1000)
+    env = {**os.environ, "TWIP_CACHE": str(cache), "TWIP_NO_EXTENSION": "1"}
+    proc = subprocess.run([sys.executable, "-m", "twip_codegen", "simulate", "--t-end", "0.01"],
+                          capture_output=True, text=True, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.strip().splitlines() == [f"twip: the cached {copy} is damaged (1000 bytes "
+                                                f"instead of {lib.stat().st_size}); rebuilding it"]
+    assert native._damage(copy) is None
+
+
+def test_a_warm_cache_needs_no_compiler(monkeypatch):
+    # Before: with no compiler (or the cache key's lookup failing) every command failed, calling
+    # it "first use".
+    from twip_codegen import native
+    native.library()
+    path = native.library_path()
+    monkeypatch.delenv("CC", raising=False)
+    monkeypatch.setattr(native.shutil, "which", lambda name: None)
+    assert native.library_path() == path
+    native._cached(path, lambda: pytest.fail("rebuilt an intact library"))
+
+
+def test_cached_files_are_readable_by_others():
+    # Before: cached libraries were 0711 (0700 umask-independent temporaries), no shared cache.
+    from twip_codegen import native
+    native.library()
+    path = native.library_path()
+    assert stat.S_IMODE(path.stat().st_mode) == files.mode(executable=True)
+    assert stat.S_IMODE(native._sidecar(path).stat().st_mode) == files.mode()
+
+
+def test_the_extension_falls_back_to_ctypes_when_it_cannot_be_built(tmp_path, monkeypatch):
+    # Before: a read-only cache without the extension broke every command.
+    from twip_codegen import native
+    if native._python_include() is None:
+        pytest.skip("no Python.h: the extension is never built here")
+    monkeypatch.setenv("TWIP_CACHE", str(tmp_path))
+    monkeypatch.delenv("TWIP_NO_EXTENSION", raising=False)
+    native.fast_extension.cache_clear()
+
+    def refuse(*args, **kwargs):
+        raise twip.BuildError("TWIP_CACHE: cannot write the library into ...: read-only file system")
+    monkeypatch.setattr(native, "_build", refuse)
+    try:
+        assert native.fast_extension() is None
+    finally:
+        native.fast_extension.cache_clear()
+
+
+@pytest.fixture
+def tree(tmp_path, monkeypatch):
+    """A copy of the generated tree as TWIP_GENERATED, the manifest cache cleared around."""
+    import shutil
+
+    from twip_codegen.generated import generated_dir, manifest
+    copy = tmp_path / "tree"
+    shutil.copytree(generated_dir(), copy)
+    monkeypatch.setenv("TWIP_GENERATED", str(copy))
+    monkeypatch.setenv("TWIP_CACHE", str(tmp_path / "cache"))
+    manifest.cache_clear()
+    yield copy
+    manifest.cache_clear()
+
+
+def test_an_unlisted_header_in_the_generated_tree_cannot_shadow(tree, tmp_path):
+    # Before: an extra c/math.h (redefining sin) passed the hash check and was compiled in.
+    from twip_codegen import native
+    (tree / "c" / "math.h").write_text('#error "an unlisted header was included"\n')
+    native.verify_generated()                           # the listed files are all intact
+    include = native._python_include()
+    target = tmp_path / "ext.so"
+    native._build(target, native._fast_sources(), ["-I", str(include)] if include else [])
+    assert target.is_file() and native._damage(target) is None
+
+
+@pytest.mark.parametrize("text, words", [("{not json", ["cannot be read as JSON"]),
+                                         ("[1, 2]", ["a JSON list"]),
+                                         ('{"parameters": []}', ["'state' is missing"]),
+                                         (None, ["'files' is str"]),
+                                         (None, ["has no 'name'"])], ids=["json", "list", "key", "type", "entry"])
+def test_a_malformed_manifest_is_one_line(tree, text, words):
+    # Before: four different tracebacks (JSONDecodeError, TypeError, KeyError, RuntimeError).
+    import json
+
+    from twip_codegen.generated import manifest
+    if text is None:
+        data = json.loads((tree / "manifest.json").read_text())
+        if "files" in words[0]:
+            data["files"] = "all"
+        else:
+            data["state"][0].pop("name")
+        text = json.dumps(data)
+    (tree / "manifest.json").write_text(text)
+    _one_line_build_error(manifest, "manifest.json", *words)
+
+
+def test_a_cc_that_breaks_the_nan_guard_is_refused(tmp_path, monkeypatch):
+    # Before: CC="cc -ffast-math" removed the guard (u = [8, nan], status OK).
+    from twip_codegen import native
+    monkeypatch.setenv("TWIP_CACHE", str(tmp_path))
+    monkeypatch.setenv("CC", f"{native._compiler()[0]} -ffast-math")
+    text = _one_line_build_error(lambda: native._build(native.library_path()), "NaN-guard self-test",
+                                 "-ffast-math")
+    assert "nan" in text
+    assert os.listdir(tmp_path) == []                   # nothing entered the cache

@@ -50,6 +50,9 @@ def generated_dir() -> Path:
     """The generated tree (see the module's search order)."""
     env = os.environ.get("TWIP_GENERATED")
     if env:
+        if not Path(env).is_dir():
+            raise BuildError(f"TWIP_GENERATED={env} is not a folder: point it at a generated tree "
+                             "(`make derive` writes one) or unset it")
         return Path(env)
     packaged = files(__package__) / "_generated"
     if packaged.is_dir():
@@ -57,17 +60,55 @@ def generated_dir() -> Path:
     return _CHECKOUT / "generated"
 
 
+# What the runtime reads of the manifest: key -> (type, type of each entry or None).
+_SHAPE = {"parameters": (list, dict), "state": (list, dict), "input": (list, dict),
+          "controllers": (list, dict), "files": (dict, str), "max_controller_state": (int, None)}
+_ENTRY_KEYS = {"parameters": ("key", "unit", "minimum", "maximum", "constraint"), "state": ("name",),
+               "controllers": ("name", "kind", "parameters")}
+
+
 @lru_cache(maxsize=None)
 def manifest() -> dict:
-    """The parsed ``manifest.json`` of the generated tree."""
+    """The parsed ``manifest.json`` of the generated tree.
+
+    Raises
+    ------
+    BuildError
+        One line for every way it can be wrong: missing, unreadable, not JSON, a key the runtime
+        reads missing or of the wrong type, or a state order other than the runtime's.
+    """
     path = generated_dir() / "manifest.json"
     if not path.is_file():
         raise BuildError(f"{path} is missing: {regenerate_hint()}")
-    data = json.loads(path.read_text())
+    try:
+        data = json.loads(path.read_bytes().decode("utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        first = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise BuildError(f"{path} cannot be read as JSON ({first}): {regenerate_hint()}") from None
+    _check_shape(data, path)
     names = tuple(s["name"] for s in data["state"])
     if names != STATE_NAMES:
-        raise RuntimeError(f"generated state order {names} is not the runtime's {STATE_NAMES}")
+        raise BuildError(f"{path}: the generated state order {names} is not the runtime's {STATE_NAMES}: "
+                         f"{regenerate_hint()}")
     return data
+
+
+def _check_shape(data, path: Path) -> None:
+    def wrong(what: str) -> BuildError:
+        return BuildError(f"{path} is malformed ({what}): {regenerate_hint()}")
+    if not isinstance(data, dict):
+        raise wrong(f"a JSON {type(data).__name__}, not an object")
+    for key, (kind, entry) in _SHAPE.items():
+        value = data.get(key)
+        if not isinstance(value, kind) or isinstance(value, bool):
+            raise wrong(f"{key!r} is {'missing' if key not in data else type(value).__name__}, "
+                        f"not a {kind.__name__}")
+        items = value.values() if isinstance(value, dict) else value if isinstance(value, list) else ()
+        if entry is not None and not all(isinstance(v, entry) for v in items):
+            raise wrong(f"an entry of {key!r} is not a {entry.__name__}")
+        for field in _ENTRY_KEYS.get(key, ()):
+            if not all(field in v for v in items):
+                raise wrong(f"an entry of {key!r} has no {field!r}")
 
 
 def parameter_specs() -> list[dict]:

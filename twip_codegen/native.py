@@ -7,6 +7,24 @@ sources and the compiler command: ``$TWIP_CACHE`` if set, else the user cache fo
 :func:`platformdirs.user_cache_dir` (``$XDG_CACHE_HOME/twip-codegen``, by default
 ``~/.cache/twip-codegen``, on Linux).  It is written to a temporary name and renamed, so that a
 failed or concurrent build never leaves a half-written library.  No SymPy or CasADi is imported.
+
+What is on disk is not trusted:
+
+- The C is compiled from a **private copy** of the files the manifest lists (each hashed as it is
+  copied), so that an unlisted file in the generated tree (a ``c/math.h`` of its own) can never
+  take part in a build.
+- Every cached file has a sidecar ``<name>.sha256`` with its size and SHA-256, written after it;
+  a cached file whose size or hash differs (truncated, replaced) is rebuilt, with one line on
+  stderr, before it is loaded (a truncated library would crash the process when mapped).
+- The compiler is looked up only when a build is needed (a warm cache works without one); the
+  cache key holds ``$CC`` as given.
+- A new library must pass a **self-test** before it enters the cache: a control call on a NaN
+  state must report it and apply 0 V.  A ``CC`` whose flags remove that guard
+  (``-ffast-math``, ``-ffinite-math-only``) is refused with the reason.
+- The CPython extension is optional: when it cannot be built or cached (no headers, a read-only
+  cache), the one-state calls fall back to ctypes.
+- Cached files get the umask's permissions (0755 by the usual umask 022), so that a cache can
+  be shared.
 """
 
 from __future__ import annotations
@@ -47,17 +65,57 @@ def c_sources() -> list[Path]:
     return [c_dir / "twip_cas.c", c_dir / "twip.c", _CSRC / "runtime.c"]
 
 
+def _listed_bytes(name: str, digest: str) -> bytes:
+    """The content of the generated file ``name`` if it matches its manifest hash."""
+    root = generated_dir()
+    path = root / name
+    if not path.is_file():
+        raise BuildError(f"{path} is missing: {regenerate_hint()}")
+    try:
+        data = path.read_bytes()
+    except OSError as err:
+        raise BuildError(f"{path} cannot be read ({(err.strerror or str(err)).lower()}): "
+                         f"{regenerate_hint()}") from None
+    if hashlib.sha256(data).hexdigest() != digest:
+        raise BuildError(f"{path} does not match the hash in {root / 'manifest.json'} (edited by hand?): "
+                         f"{regenerate_hint()}")
+    return data
+
+
 def verify_generated() -> None:
     """Raise :class:`BuildError` if a generated file differs from its manifest hash."""
-    files = manifest()["files"]
-    root = generated_dir()
-    for name, digest in files.items():
-        path = root / name
-        if not path.is_file():
-            raise BuildError(f"{path} is missing: {regenerate_hint()}")
-        if hashlib.sha256(path.read_bytes()).hexdigest() != digest:
-            raise BuildError(f"{path} does not match the hash in {root / 'manifest.json'} (edited by hand?): "
-                             f"{regenerate_hint()}")
+    for name, digest in manifest()["files"].items():
+        _listed_bytes(name, digest)
+
+
+def _listed_c() -> dict[str, str]:
+    """``{file name: sha256}`` of the generated C the manifest lists (``c/...``)."""
+    return {name[2:]: digest for name, digest in sorted(manifest()["files"].items())
+            if name.startswith("c/") and "/" not in name[2:]}
+
+
+def _private_copy(folder: Path) -> tuple[Path, Path]:
+    """Copy the listed generated C (checked against the manifest as it is read) and the
+    runtime's own C into ``folder``; returns ``(folder/c, folder/csrc)``.  Only these files
+    are seen by the compiler: nothing else of the generated tree can be included."""
+    c_dir, csrc = folder / "c", folder / "csrc"
+    c_dir.mkdir()
+    csrc.mkdir()
+    for name, digest in _listed_c().items():
+        (c_dir / name).write_bytes(_listed_bytes("c/" + name, digest))
+    for src in sorted(_CSRC.iterdir()):
+        if src.suffix in (".c", ".h"):
+            (csrc / src.name).write_bytes(src.read_bytes())
+    return c_dir, csrc
+
+
+def _in_copy(src: Path, c_dir: Path, csrc: Path) -> Path:
+    """Where a source of the generated tree or of ``csrc/`` is in the private copy."""
+    if src.parent == _CSRC:
+        return csrc / src.name
+    if src.name in _listed_c() and src.parent == generated_dir() / "c":
+        return c_dir / src.name
+    raise BuildError(f"internal: {src} is neither a listed generated file nor a runtime source")
 
 
 def _compiler() -> list[str]:
@@ -68,14 +126,16 @@ def _compiler() -> list[str]:
             cmd = shlex.split(env)
         except ValueError as err:
             raise BuildError(f"CC={env!r} cannot be parsed as a command ({err})") from None
+        if not cmd:
+            raise BuildError(f"CC={env!r} names no command; set CC to a C compiler, e.g. CC=gcc, or unset it")
         if Path(cmd[0]).is_dir() or shutil.which(cmd[0]) is None:
             raise BuildError(f"CC={env!r} is not an executable C compiler (a folder, missing, or not "
                              "executable); set CC to one, e.g. CC=gcc, or unset it")
         return cmd
     cc = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
     if not cc:
-        raise BuildError("no C compiler found to build the generated code on first use: install gcc "
-                         "(e.g. `apt-get install gcc`) or set CC")
+        raise BuildError("no C compiler found to build the generated code (the cache holds no "
+                         "library for these sources): install gcc (e.g. `apt-get install gcc`) or set CC")
     return [cc]
 
 
@@ -88,15 +148,29 @@ def cache_dir() -> Path:
     return Path(user_cache_dir("twip-codegen", appauthor=False))
 
 
+def _compiler_key() -> str:
+    """The compiler part of a cache key: ``$CC`` as given (no lookup: a warm cache needs no
+    compiler), or ``default`` for the first of cc, gcc, clang."""
+    return os.environ.get("CC", "").strip() or "default"
+
+
+def _key(parts: list[str]) -> str:
+    """A cache key: the parts, the listed generated C and the runtime's C, hashed (by their
+    manifest hashes: the files themselves are checked by :func:`verify_generated`)."""
+    digest = hashlib.sha256()
+    for part in [_compiler_key(), *parts]:
+        digest.update(part.encode() + b"\0")
+    for name, file_digest in _listed_c().items():
+        digest.update(f"{name}={file_digest}".encode() + b"\0")
+    for src in sorted(_CSRC.iterdir()):
+        if src.suffix in (".c", ".h"):
+            digest.update(src.name.encode() + b"=" + src.read_bytes() + b"\0")
+    return digest.hexdigest()[:20]
+
+
 def library_path() -> Path:
     """Where the library for the current sources lives (built or not)."""
-    cc = _compiler()
-    digest = hashlib.sha256()
-    for part in [*cc, *CFLAGS, *(flag for build in lane_builds() for flag in build)]:
-        digest.update(part.encode() + b"\0")
-    for src in [*c_sources(), generated_dir() / "c" / "twip_lanes.c", *sorted((generated_dir() / "c").glob("*.h"))]:
-        digest.update(src.read_bytes() + b"\0")
-    return cache_dir() / f"libtwip-{digest.hexdigest()[:20]}.so"
+    return cache_dir() / f"libtwip-{_key([*CFLAGS, *(flag for build in lane_builds() for flag in build)])}.so"
 
 
 def _cache_folder(folder: Path) -> None:
@@ -139,28 +213,107 @@ def _run_compiler(cc: list[str], cmd: list[str]) -> None:
 
 def _build(target: Path, sources: list[Path] | None = None, extra: list[str] = ()) -> None:
     """Compile ``sources`` (default: the runtime library's, with the lane kernel's builds) into
-    the shared library ``target``, atomically."""
+    the shared library ``target``, atomically, from a private copy of the listed files; the
+    runtime library must pass :func:`_self_test` first.  Writes the sidecar of ``target``."""
     cc = _compiler()
     runtime = sources is None
     sources = c_sources() if runtime else sources
-    include = ["-I", str(generated_dir() / "c")]
     _cache_folder(target.parent)
     try:
-        with atomic_file(target) as tmp, tempfile.TemporaryDirectory() as objects:
+        with atomic_file(target, "TWIP_CACHE", executable=True) as tmp, \
+                tempfile.TemporaryDirectory() as work:
+            c_dir, csrc = _private_copy(Path(work))
+            include = ["-I", str(c_dir)]
             lane_objects, defines = [], []
             if runtime:
                 builds = lane_builds()
                 for n, flags in enumerate(builds):
-                    obj = str(Path(objects) / f"lanes{n}.o")
+                    obj = str(Path(work) / f"lanes{n}.o")
                     _run_compiler(cc, [*cc, *flags, "-std=c99", "-fPIC", *include, "-c",
-                                       str(generated_dir() / "c" / "twip_lanes.c"), "-o", obj])
+                                       str(c_dir / "twip_lanes.c"), "-o", obj])
                     lane_objects.append(obj)
                 defines = ["-DTWIP_RT_LANE_VARIANTS"] if len(builds) > 1 else []
-            _run_compiler(cc, [*cc, *CFLAGS, *defines, *include, *extra, *map(str, sources), *lane_objects,
+            copies = [str(_in_copy(Path(src), c_dir, csrc)) for src in sources]
+            _run_compiler(cc, [*cc, *CFLAGS, *defines, *include, *extra, *copies, *lane_objects,
                                "-lm", "-o", str(tmp)])
+            if runtime:
+                _self_test(tmp, cc)
+            _write_sidecar(target, tmp.read_bytes())
     except OSError as err:
         raise BuildError(f"TWIP_CACHE: cannot write the library into {target.parent}: "
                          f"{(err.strerror or str(err)).lower()}") from None
+
+
+def _sidecar(path: Path) -> Path:
+    return path.with_name(path.name + ".sha256")
+
+
+def _write_sidecar(target: Path, data: bytes) -> None:
+    """``<target>.sha256``: ``<size> <sha256>`` of the file about to be renamed onto ``target``
+    (written first: a target without a matching sidecar is rebuilt, never trusted)."""
+    from .files import write_text
+    write_text(_sidecar(target), f"{len(data)} {hashlib.sha256(data).hexdigest()}\n", "TWIP_CACHE")
+
+
+def _damage(path: Path) -> str | None:
+    """Why the cached file ``path`` cannot be trusted, or None if its size and hash match its
+    sidecar."""
+    try:
+        size, digest = _sidecar(path).read_text().split()
+        st = path.stat()
+    except FileNotFoundError:
+        return "it has no size and hash record" if path.exists() else "missing"
+    except (OSError, ValueError):
+        return "its size and hash record is unreadable"
+    if st.st_size != int(size):
+        return f"{st.st_size} bytes instead of {size}"
+    with open(path, "rb") as fh:
+        if hashlib.file_digest(fh, "sha256").hexdigest() != digest:
+            return "its SHA-256 differs from the one recorded at build"
+    return None
+
+
+def _cached(path: Path, build) -> None:
+    """Make sure ``path`` is an intact cached file: build it if missing, rebuild it (one line on
+    stderr) if damaged."""
+    reason = _damage(path)
+    if reason is None:
+        return
+    if reason != "missing":
+        print(f"twip: the cached {path} is damaged ({reason}); rebuilding it", file=sys.stderr)
+    build()
+
+
+def _self_test(path: Path, cc: list[str]) -> None:
+    """Refuse a freshly built library whose NaN guard does not work: a linear law (all gains 1)
+    called on a NaN and on an infinite state must return status 1 and 0 V.  Run in a child
+    process (a broken library must not stay mapped here)."""
+    controller, _, kinds = controller_types()
+    kind, law = kinds["linear"]
+    sizes = [p["rows"] * p["cols"] for p in law["parameters"]]
+    code = (f"import ctypes, sys\nlib = ctypes.CDLL(sys.argv[1])\n"
+            f"D = ctypes.c_double\nsizes = {sizes!r}\nstate = {manifest()['max_controller_state']}\n"
+            "class C(ctypes.Structure):\n"
+            "    _fields_ = [('kind', ctypes.c_int), ('u_max', D), ('dt', D),\n"
+            "                ('law', D * max(sum(sizes), 1) * 1)]\n"
+            "class S(ctypes.Structure):\n"
+            "    _fields_ = [('z', D * state), ('started', ctypes.c_int)]\n"
+            "bad = []\n"
+            "for value in (float('nan'), float('inf')):\n"
+            f"    c = C(); c.kind = {kind}; c.u_max = 8.0; c.dt = 1e-3\n"
+            "    for i in range(sum(sizes)): c.law[0][i] = 1.0\n"
+            "    s = S(); x = (D * 6)(0, 0.1, value, 0, 0, 0); u = (D * 2)(); sg = (D * 2)()\n"
+            "    st = (ctypes.c_int * 1)()\n"
+            "    lib.twip_rt_control(1, ctypes.byref(c), 0, ctypes.byref(s), x, u, sg, st)\n"
+            "    if st[0] != 1 or u[0] != 0 or u[1] != 0:\n"
+            "        bad.append(f'theta_p = {value} gave status {st[0]} and u = [{u[0]}, {u[1]}]')\n"
+            "print('; '.join(bad))\n")
+    proc = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True)
+    if proc.returncode != 0 or proc.stdout.strip():
+        why = proc.stdout.strip() or (proc.stderr.strip().splitlines() or [f"exit {proc.returncode}"])[-1]
+        raise BuildError(f"the library built with {shlex.join(cc)} fails the NaN-guard self-test ({why}): "
+                         "the compiler's flags drop the checks of non-finite values (-ffast-math or "
+                         "-ffinite-math-only?); set CC without them")
 
 
 _D = ctypes.POINTER(ctypes.c_double)
@@ -251,8 +404,7 @@ def library() -> ctypes.CDLL:
     """The compiled runtime library, built if needed, with argument types set."""
     verify_generated()
     path = library_path()
-    if not path.is_file():
-        _build(path)
+    _cached(path, lambda: _build(path))
     try:
         lib = ctypes.CDLL(str(path))
     except OSError as err:
@@ -290,13 +442,9 @@ def _python_include() -> Path | None:
 
 def fast_extension_path() -> Path:
     """Where the extension for the current sources, compiler and Python lives (built or not)."""
-    digest = hashlib.sha256()
-    for part in [*_compiler(), *CFLAGS, sys.version, sysconfig.get_config_var("EXT_SUFFIX") or "",
-                 str(_python_include())]:
-        digest.update(part.encode() + b"\0")
-    for src in _fast_sources() + sorted((generated_dir() / "c").glob("*.h")):
-        digest.update(src.read_bytes() + b"\0")
-    return cache_dir() / f"twip_fastcall-{digest.hexdigest()[:20]}{sysconfig.get_config_var('EXT_SUFFIX') or '.so'}"
+    key = _key([*CFLAGS, "fastcall", sys.version, sysconfig.get_config_var("EXT_SUFFIX") or "",
+                str(_python_include())])
+    return cache_dir() / f"twip_fastcall-{key}{sysconfig.get_config_var('EXT_SUFFIX') or '.so'}"
 
 
 def _fast_sources() -> list[Path]:
@@ -309,19 +457,22 @@ def fast_extension():
     """The CPython extension ``csrc/fastcall.c`` for one-state calls, built on first use, or None.
 
     None when this Python has no development headers (``Python.h``; Debian: ``python3-dev``) or
-    ``TWIP_NO_EXTENSION=1``: the one-state calls then go through ctypes (:class:`PlantBlock`),
-    a few microseconds slower, with the same numbers.  A failed build is a :class:`BuildError`.
+    ``TWIP_NO_EXTENSION=1``, or when it cannot be built, cached or loaded (a read-only cache, a
+    compiler without the headers): the one-state calls then go through ctypes
+    (:class:`PlantBlock`), a few microseconds slower, with the same numbers.
     """
     include = _python_include()
     if include is None or os.environ.get("TWIP_NO_EXTENSION", "").strip() not in ("", "0"):
         return None
     verify_generated()
     path = fast_extension_path()
-    if not path.is_file():
-        _build(path, _fast_sources(), ["-I", str(include)])
-    spec = importlib.util.spec_from_file_location("_twip_fastcall", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    try:
+        _cached(path, lambda: _build(path, _fast_sources(), ["-I", str(include)]))
+        spec = importlib.util.spec_from_file_location("_twip_fastcall", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    except (BuildError, OSError, ImportError):
+        return None                                   # the ctypes path does the same work
     return module
 
 
