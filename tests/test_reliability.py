@@ -431,3 +431,23 @@ def test_a_cc_that_breaks_the_nan_guard_is_refused(tmp_path, monkeypatch):
                                  "-ffast-math")
     assert "nan" in text
     assert os.listdir(tmp_path) == []                   # nothing entered the cache
+
+
+def test_a_robot_name_cannot_inject_c_into_the_firmware_bundle(tmp_path):
+    # Before: a robot name with */ was pasted into a C comment of twip_config.h (#error injected).
+    import json
+    import subprocess
+    from twip_codegen.native import _compiler
+    name = 'evil */ #error injected\n#define sin cos /* x'
+    robot = tmp_path / "evil.toml"
+    robot.write_text(_robot(NOMINAL, name=json.dumps(name)))
+    out = tmp_path / "bundle"
+    assert cli.main(["export", "--robot", str(robot), "--controller", "lqr", "--t-end", "0.1",
+                     "--out", str(out)]) == 0
+    config = (out / "twip_config.h").read_text()
+    head = config[: config.index("*/") + 2]                 # the first comment, as the compiler sees it
+    assert "#error" in head and "#define sin" in head and "\n#define" not in head
+    proc = subprocess.run([*_compiler(), "-E", "-I", str(out), str(out / "twip_config.h")],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0 and "injected" not in proc.stderr, proc.stderr
+    assert json.loads((out / "manifest.json").read_text())["robot"] == name    # kept exactly

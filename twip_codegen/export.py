@@ -61,6 +61,18 @@ def _matrix(M, precision: str) -> str:
     return "{" + ", ".join("{" + _array(row, precision) + "}" for row in np.asarray(M, float)) + "}"
 
 
+def comment_text(text: str) -> str:
+    """``text`` safe inside a C block comment and on one line: control and non-ASCII characters
+    as JSON escapes (``\\n``, ``\\u00e9``), and ``*/`` / ``/*`` broken (``*\\/``, ``/\\*``) so that
+    a robot name or path can neither end the comment nor open a nested one.  The original text
+    is kept, exactly, in the bundle's ``manifest.json``."""
+    import json
+    escaped = json.dumps(str(text), ensure_ascii=True)[1:-1]
+    while "*/" in escaped or "/*" in escaped:
+        escaped = escaped.replace("*/", "*\\/").replace("/*", "/\\*")
+    return escaped.replace("??", "?\\?")          # no trigraphs (-std=c99 enables them)
+
+
 def _render(name: str, **values) -> str:
     return Template((TEMPLATES / name).read_text()).substitute(**values)
 
@@ -133,8 +145,8 @@ def export(robot: Robot, controller, out: Path, precision: str = "float", rate: 
     robot_init = ",\n".join(f"    {_literal(v, precision)}   /* {s['key']} [{s['unit']}] */"
                             for v, s in zip(robot.vector(), manifest()["parameters"]))
     controller_init = controller_initializer(law, precision)
-    values = dict(robot=robot.name, surface=surface, precision=precision, rate=f"{rate:g}",
-                  kind=law.kind, controller=getattr(controller, "name", law.kind),
+    values = dict(robot=comment_text(robot.name), surface=comment_text(surface), precision=precision,
+                  rate=f"{rate:g}", kind=law.kind, controller=comment_text(getattr(controller, "name", law.kind)),
                   dt=f"{dt:g}", dt_literal=_literal(dt, precision), n_steps=n_steps, t_end=f"{t_end:g}",
                   print_every=every, api=api, cas=cas, real=precision, robot_init=robot_init,
                   controller_init=controller_init, x0_init=_array(x0, precision), row_format=fmt,
