@@ -437,6 +437,7 @@ def test_a_robot_name_cannot_inject_c_into_the_firmware_bundle(tmp_path):
     # Before: a robot name with */ was pasted into a C comment of twip_config.h (#error injected).
     import json
     import subprocess
+
     from twip_codegen.native import _compiler
     name = 'evil */ #error injected\n#define sin cos /* x'
     robot = tmp_path / "evil.toml"
@@ -451,3 +452,46 @@ def test_a_robot_name_cannot_inject_c_into_the_firmware_bundle(tmp_path):
                           capture_output=True, text=True)
     assert proc.returncode == 0 and "injected" not in proc.stderr, proc.stderr
     assert json.loads((out / "manifest.json").read_text())["robot"] == name    # kept exactly
+
+
+# -- class 5: the Python API ----------------------------------------------------------------------
+
+def test_control_step_checks_its_array_sizes():
+    # Before: it read and wrote past its arrays (a segfault with an ismc law and a short state).
+    from twip_codegen import native
+    from twip_codegen.controllers import IntegralSlidingMode, SlidingMode
+    law = IntegralSlidingMode(SlidingMode.design(twip.Plant("nxtway-gs", "physics-linear")), 1e-3).law()
+    _, _, _, state = native.control_step(law, np.zeros((2, 6)))
+    for kwargs, word in ((dict(x=np.zeros((5, 6)), state=state), "at least 5 ControllerState"),
+                         (dict(x=np.zeros(3)), r"shape \(6,\) or \(N, 6\)"),
+                         (dict(x=np.zeros(6), reference=np.zeros(3)), r"reference must have shape \(8,\)"),
+                         (dict(x=np.zeros((2, 6)), state=np.zeros(2)), "ctypes array")):
+        with pytest.raises(InputError, match=word):
+            native.control_step(law, **kwargs)
+    u, _, status, _ = native.control_step(law, np.zeros((2, 6)), state=state)     # its own state
+    assert u.shape == (2, 2) and list(status) == [0, 0]
+
+
+def test_numpy_numbers_pass_and_booleans_and_text_do_not():
+    # Before: rate=np.int64(1000) was refused by SlidingMode.robust; rate=True, voltage_limit=True,
+    # voltage_limit='8' and v_ref=True were accepted (as 1 Hz, 1 V, 8 V, 1 m/s); x0 of text gave a
+    # ValueError, omega='1' a TypeError.
+    from twip_codegen.control import LQR, SlidingMode
+    from twip_codegen.simulate import simulate
+    design, plant = twip.Plant("nxtway-gs", "physics-linear"), twip.Plant("nxtway-gs")
+    robust = SlidingMode.robust(design, rate=np.int64(1000), voltage_limit=np.float32(8))
+    assert robust.rate == 1000.0 and robust.u_max == 8.0
+    for kwargs, word in ((dict(rate=True), "rate = True"), (dict(voltage_limit=True), "voltage_limit = True"),
+                         (dict(voltage_limit="8"), "voltage_limit = '8'"), (dict(samples=True), "samples")):
+        with pytest.raises(InputError, match=word):
+            SlidingMode.robust(design, **kwargs)
+    lqr = LQR(design)
+    for kwargs, word in ((dict(v_ref=True), "v_ref = True"), (dict(x0="abc"), "x0 = 'abc' is text"),
+                         (dict(x0=[True] * 6), "booleans")):
+        args = {"x0": np.zeros(6), "t_end": 0.01, **kwargs}
+        with pytest.raises(InputError, match=word):
+            simulate(plant, lqr, **args)
+    with pytest.raises(InputError, match="omega = '1'"):
+        twip.Plant("nxtway-gs", "paper", omega="1")
+    with pytest.raises(InputError, match="booleans"):
+        plant.rhs([True] * 6, [0, 0])

@@ -16,7 +16,7 @@ import numpy as np
 from .errors import InputError
 
 __all__ = ["is_real", "real", "positive", "whole", "voltage_limit", "control_steps",
-           "conjugate_poles", "memory", "sampled_keys", "MEMORY_BUDGET", "MAX_STEPS", "MAX_SUBSTEPS"]
+           "conjugate_poles", "memory", "sampled_keys", "array", "MEMORY_BUDGET", "MAX_STEPS", "MAX_SUBSTEPS"]
 
 # The memory a command may plan to hold at once, bytes; above it the command is refused up front
 # with its estimate (more than that on a shared machine is a mistake far more often than a plan).
@@ -165,3 +165,28 @@ def sampled_keys(distributions: dict, parameters: dict, fixed) -> None:
         if key in parameters and parameters[key] == 0:
             raise InputError(f"distribution of {key}: the robot's {key} is 0, and a relative spread "
                              "keeps it 0; give the robot a non-zero value or remove the distribution")
+
+
+def array(value, name: str, unit: str = "", finite: bool = False) -> np.ndarray:
+    """``value`` as a float array if it holds real numbers only (integers and floats of any
+    type; not booleans, text, complex numbers or objects), finite if ``finite``."""
+    what = f"real numbers{f' in {unit}' if unit else ''}"
+    if isinstance(value, (str, bytes)):
+        raise InputError(f"{name} = {value!r} is text; give {what}")
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be {what} (a regular array), got {_short(value)}") from None
+    if arr.dtype.kind not in "iuf":
+        kinds = {"b": "booleans", "U": "text", "S": "text", "c": "complex numbers"}
+        raise InputError(f"{name} must be {what}, got {kinds.get(arr.dtype.kind, 'other objects')}: "
+                         f"{_short(value)}")
+    arr = arr.astype(float)
+    if finite and not np.all(np.isfinite(arr)):
+        raise InputError(f"{name} must be finite {what}, got {_short(value)}")
+    return arr
+
+
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."

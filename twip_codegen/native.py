@@ -617,13 +617,26 @@ def control_step(law, x, state=None, reference=None):
     Returns ``(u, sigma, status, state)`` with ``u``, ``sigma`` of shape (2,) or (N, 2) and
     ``status`` an int or (N,) int array.
     """
-    x = np.asarray(x, dtype=float)
+    from . import checks
+    x = checks.array(x, "x", "SI units")
     single = x.ndim == 1
+    if x.ndim not in (1, 2) or x.shape[-1] != 6:
+        raise InputError(f"x must have shape (6,) or (N, 6) [Xr, Xr_dot, theta_p, theta_p_dot, delta, "
+                         f"delta_dot], got {x.shape}")
     xs = np.ascontiguousarray(np.atleast_2d(x))
     n = len(xs)
     _, state_type, _ = controller_types()
     if state is None:
         state = (state_type * n)()
+    elif not (isinstance(state, ctypes.Array) and state._type_ is state_type and len(state) >= n):
+        raise InputError(f"state must be a ctypes array of at least {n} ControllerState (one per row "
+                         f"of x; the 4th value control_step returns), got {type(state).__name__}"
+                         + (f" of {len(state)}" if isinstance(state, ctypes.Array) else ""))
+    if reference is not None:
+        reference = checks.array(reference, "reference", "SI units")
+        if reference.shape not in ((8,), (n, 8)):
+            raise InputError(f"reference must have shape (8,) or ({n}, 8) [x_ref (6), u_ff (2)], got "
+                             f"{reference.shape}")
     c = law.to_struct()
     u, sigma = np.zeros((n, 2)), np.zeros((n, 2))
     status = np.zeros(n, dtype=np.int32)
@@ -632,7 +645,7 @@ def control_step(law, x, state=None, reference=None):
                                   ctypes.cast(state, ctypes.c_void_p), as_double_ptr(xs), as_double_ptr(u),
                                   as_double_ptr(sigma), status.ctypes.data_as(_I))
     else:
-        ref = np.ascontiguousarray(np.broadcast_to(np.asarray(reference, dtype=float), (n, 8)))
+        ref = np.ascontiguousarray(np.broadcast_to(reference, (n, 8)))
         library().twip_rt_control_ref(n, ctypes.cast(ctypes.pointer(c), ctypes.c_void_p), 0,
                                       ctypes.cast(state, ctypes.c_void_p), as_double_ptr(xs),
                                       as_double_ptr(ref), as_double_ptr(u), as_double_ptr(sigma),

@@ -7,10 +7,9 @@ delta_dot (rad/s)]`` (eq. 13), input ``u = [V_L, V_R]`` (V), disturbance ``d = [
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from . import checks
 from .errors import InputError
 from .generated import INPUT_NAMES, STATE_NAMES
 from .native import PLANT_KINDS, PlantBlock, as_double_ptr, library
@@ -24,10 +23,7 @@ NONLINEAR = ("physics", "physics-3d")
 
 def as_vector(value, length: int, name: str, unit: str = "") -> np.ndarray:
     """A finite float vector of the given length, or :class:`InputError` naming ``name``."""
-    try:
-        arr = np.array(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise InputError(f"{name} must be {length} numbers, got {value!r}") from None
+    arr = checks.array(value, name, unit).reshape(-1)        # booleans and text are not numbers
     if arr.size != length:
         raise InputError(f"{name} must have {length} entries{f' ({unit})' if unit else ''}, "
                          f"got {arr.size}: {value!r}")
@@ -37,7 +33,7 @@ def as_vector(value, length: int, name: str, unit: str = "") -> np.ndarray:
 
 
 def _batch(value, width: int, name: str) -> np.ndarray:
-    arr = np.ascontiguousarray(np.atleast_2d(np.asarray(value, dtype=float)))
+    arr = np.ascontiguousarray(np.atleast_2d(checks.array(value, name)))
     if arr.ndim != 2 or arr.shape[1] != width:
         raise InputError(f"{name} must have shape ({width},) or (N, {width}), got {np.shape(value)}")
     return arr
@@ -62,8 +58,7 @@ class Plant:
     def __init__(self, robot: Robot | str, model: str = "physics", omega: float = 1.0):
         if model not in MODELS:
             raise InputError(f"model must be one of {', '.join(MODELS)}, got {model!r}")
-        if not math.isfinite(omega):
-            raise InputError(f"omega must be finite, got {omega}")
+        omega = checks.real(omega, "omega")
         self.robot = robot if isinstance(robot, Robot) else load_robot(robot)
         self.model = model
         self.omega = float(omega)

@@ -72,6 +72,8 @@ def command_samples(command, t: np.ndarray, name: str, unit: str) -> np.ndarray:
     n = len(t)
     if command is None:
         return np.zeros(n)
+    if isinstance(command, (bool, np.bool_, str, bytes)):
+        raise InputError(f"{name} = {command!r} is not a number in {unit} (nor a function of t or an array)")
     if isinstance(command, _Column):
         values = command.samples(t)
     elif callable(command):

@@ -232,7 +232,7 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
     threads = default_threads() if threads is None else checks.whole(threads, "threads", 1, MAX_THREADS)
     if not isinstance(lanes, (bool, np.bool_)):
         raise InputError(f"lanes = {lanes!r} must be True or False")
-    x0 = np.asarray(x0, dtype=float)
+    x0 = checks.array(x0, "x0", "SI units")
     single = x0.ndim == 1
     x0 = np.ascontiguousarray(np.atleast_2d(x0))
     if x0.ndim != 2 or x0.shape[1] != 6:

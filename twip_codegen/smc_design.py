@@ -177,7 +177,7 @@ def sampled_gains(C, Phi, Gamma, dt) -> tuple[np.ndarray, np.ndarray]:
 def parameter_box(robot: Robot, spread: float = 0.2, distributions: dict | None = None) -> dict:
     """Relative half-width of each uncertain parameter: ``spread``, or per key ``{"spread": s}``
     (uniform) or ``{"sigma": s}`` (normal, clipped at 3 sigma as the robustness study does)."""
-    if not (isinstance(spread, (int, float)) and math.isfinite(spread) and 0 <= spread < 1):
+    if not (checks.is_real(spread) and math.isfinite(spread) and 0 <= spread < 1):
         raise InputError(f"spread = {spread} must be in [0, 1): each parameter is scaled by 1 +- spread")
     distributions = distributions or {}
     unknown = sorted(set(distributions) - set(robot.parameters))
@@ -423,13 +423,14 @@ _CACHE: dict = {}   # the design is deterministic: one computation per distinct 
 def _design(plant, spread, distributions, rate, voltage_limit, poles, yaw_pole, x0, sampled, margin,
             samples, seed, horizon) -> RobustDesign:
     robot = plant.robot
-    if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
-        raise InputError(f"rate = {rate} Hz must be a positive number")
-    limit = float(robot.voltage_limit if voltage_limit is None else voltage_limit)
-    if not limit > 0:
-        raise InputError(f"voltage limit = {limit} V must be > 0")
-    if not (isinstance(margin, (int, float)) and math.isfinite(margin) and margin > 1):
-        raise InputError(f"margin = {margin} must be > 1 (reaching gain over the mismatch bound)")
+    rate = checks.positive(rate, "rate", "Hz")          # numpy numbers pass, booleans and text do not
+    limit = checks.voltage_limit(robot.voltage_limit if voltage_limit is None else voltage_limit,
+                                 "voltage_limit")
+    if not (checks.is_real(margin) and math.isfinite(margin) and margin > 1):
+        raise InputError(f"margin = {margin!r} must be > 1 (reaching gain over the mismatch bound)")
+    samples = checks.whole(samples, "samples", 0, 10**6)
+    seed = checks.whole(seed, "seed", 0, 2**63 - 1)
+    horizon = checks.positive(horizon, "horizon", "s")
     x0 = np.asarray(x0, float)
     if x0.shape != (6,) or not np.all(np.isfinite(x0)):
         raise InputError(f"x0 must be 6 finite numbers, got {x0.tolist()}")

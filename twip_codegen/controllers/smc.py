@@ -100,10 +100,9 @@ class SlidingMode:
             raise InputError("C B is singular: the equivalent control (19) does not exist")
         self.K, self.M = K, M
         self.eigenvalues = sliding_eigenvalues(self.A, self.B, C)
-        self.rate = None if rate is None else float(rate)
+        self.rate = None if rate is None else checks.positive(rate, "controller rate", "Hz")
         if rate is not None:
-            if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
-                raise InputError(f"controller rate = {rate} Hz must be a positive number")
+            rate = self.rate
             from ..smc_design import sampled_gains, sliding_poles_sampled, zoh
             self.K, self.M = sampled_gains(C, *zoh(self.A, self.B, 1.0 / rate), 1.0 / rate)
             z = sliding_poles_sampled(C, self.K, self.A, self.B, 1.0 / rate).astype(complex)
