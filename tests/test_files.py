@@ -71,8 +71,11 @@ def test_sigterm_becomes_an_exception_only_inside_the_block():
 def _interrupt(args, cwd: Path, ready, signum) -> subprocess.CompletedProcess:
     """Start ``twip args`` in ``cwd``, wait until ``ready()`` (the output is being written), send
     ``signum`` and collect the result."""
+    # SIGINT back to its default in the child: under `nohup make test` (or `make test &` without
+    # job control) it is inherited as ignored, and Python then keeps ignoring it.
     proc = subprocess.Popen([sys.executable, "-m", "twip_codegen.cli", *args], cwd=cwd,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while not ready() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.01)
