@@ -495,3 +495,47 @@ def test_numpy_numbers_pass_and_booleans_and_text_do_not():
         twip.Plant("nxtway-gs", "paper", omega="1")
     with pytest.raises(InputError, match="booleans"):
         plant.rhs([True] * 6, [0, 0])
+
+
+# -- class 4: documented uses refused --------------------------------------------------------------
+
+def test_bundle_check_ignores_rounding_noise_of_a_zero_column(tmp_path):
+    # Before: a column zero up to rounding (1e-17) was scaled by a 1e-9 floor: a correct double
+    # bundle failed `make check` (2e-8 > 1e-9).
+    import json
+    import shutil
+    import subprocess
+    import sys
+
+    from twip_codegen.export import TEMPLATES
+    shutil.copy(TEMPLATES / "check.py", tmp_path / "check.py")
+    (tmp_path / "manifest.json").write_text(json.dumps({"tolerance": 1e-9}))
+    head = "t,Xr,delta\n"
+    (tmp_path / "expected.csv").write_text(head + "0,0.1,1e-17\n0.01,0.2,-2e-17\n")
+    (tmp_path / "run.csv").write_text(head + "0,0.1,3e-17\n0.01,0.2,0\n")
+    run = [sys.executable, str(tmp_path / "check.py"), str(tmp_path / "run.csv"), str(tmp_path / "expected.csv")]
+    proc = subprocess.run(run, capture_output=True, text=True)
+    assert proc.returncode == 0 and "PASS" in proc.stdout, proc.stdout
+    (tmp_path / "run.csv").write_text(head + "0,0.1,1e-6\n0.01,0.2,0\n")     # a real error still fails
+    assert subprocess.run(run, capture_output=True, text=True).returncode == 1
+
+
+def test_the_rates_table_takes_a_sampled_surface_file_at_its_own_rate(tmp_path):
+    # Before: `report --surface FILE` refused every sampled surface file (the rates table designs
+    # for 1000, 500 and 200 Hz, and a file holds at one).
+    from twip_codegen.comparison import run_rates
+    out = tmp_path / "s500.toml"
+    assert cli.main(["design", "--rate", "500", "--out", str(out)]) == 0
+    rates = run_rates(twip.load_robot("nxtway-gs"), np.zeros(6) + [0, 0, 0.05, 0, 0, 0], str(out), t_end=0.1)
+    rows = {rate: set(r) for rate, r in rates["controllers"].items()}
+    assert "smc-s500" in rows["500"] and "smc-s500" not in rows["1000"] | rows["200"]
+    assert rows["1000"] - {"smc-robust"} >= rows["500"] - {"smc-s500"}
+
+
+def test_robustness_out_accepts_its_own_earlier_output(tmp_path, capsys):
+    # Before: its own fractions.png was "foreign": a second run into the same --out was refused.
+    out = tmp_path / "study"
+    args = ["robustness", "--samples", "1", "--t-end", "0.1", "--rate", "100", "--out", str(out)]
+    assert cli.main(args) == 0
+    assert (out / "fractions.png").is_file()
+    assert cli.main(args) == 0, capsys.readouterr().err

@@ -45,14 +45,21 @@ NOISE = (1e-4, 1e-3, 1e-3, 1e-2, 1e-3, 1e-2)
 BOX_SAMPLES, BOX_SPREAD, BOX_SEED = 200, 0.2, 11
 
 
-def controllers(plant: Plant, rate: float = 1000.0, surface: str = "robust") -> dict:
+def controllers(plant: Plant, rate: float = 1000.0, surface: str = "robust",
+                own_rate_only: bool = False) -> dict:
     """Every registered comparison row, designed on ``plant`` (linear model) for ``rate``, in
-    table order; ``surface`` (a file) replaces the robust design in row ``smc-robust``."""
+    table order; ``surface`` (a file) replaces the robust design in row ``smc-robust``.  With
+    ``own_rate_only``, a sampled surface file designed for another rate leaves its row out
+    (a sampled design holds at its own rate; without it, that is an error)."""
     from .controllers import DesignOptions, build, build_row, comparison_rows
+    from .surface_file import sampled_rate
     options = DesignOptions(dt=1.0 / rate)
     out = {}
     for row in comparison_rows():
         if row == "smc-robust" and surface != "robust":
+            file_rate = sampled_rate(surface) if own_rate_only else None
+            if file_rate is not None and abs(file_rate - rate) > 1e-9 * rate:
+                continue
             ctrl = build("smc", plant, options, surface=surface)
             out[ctrl.name] = ctrl
         else:
@@ -138,7 +145,7 @@ def run_rates(robot: Robot, x0, surface: str = "robust", t_end: float = 10.0, se
         rng = np.random.default_rng(seed)
         noise = rng.standard_normal((1, n, 6)) * np.asarray(NOISE)
         rows = {}
-        for name, ctrl in controllers(design, rate, surface).items():
+        for name, ctrl in controllers(design, rate, surface, own_rate_only=True).items():
             if name == "uncontrolled":
                 continue
             row = {}

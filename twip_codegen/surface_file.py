@@ -34,7 +34,7 @@ from .defaults import DEFAULT_BOUNDARY_LAYER, DEFAULT_REACHING_GAIN
 from .errors import InputError
 from .files import read_text, write_text
 
-__all__ = ["load_surface", "write_surface", "robot_hash", "SURFACE_KEYS", "ROBUST_SPREAD"]
+__all__ = ["load_surface", "write_surface", "robot_hash", "sampled_rate", "SURFACE_KEYS", "ROBUST_SPREAD"]
 
 
 def robot_hash(robot, rate: float | None = None) -> str:
@@ -124,6 +124,21 @@ def load_surface(spec: str, plant, rate: float = 1000.0, u_max: float | None = N
     return SlidingMode(plant, C, table.get("reaching_gain", DEFAULT_REACHING_GAIN),
                        table.get("boundary_layer", DEFAULT_BOUNDARY_LAYER), limit,
                        name=f"smc-{Path(spec).stem}", rate=file_rate)
+
+
+def sampled_rate(spec: str) -> float | None:
+    """The rate (Hz) a sampled surface file is designed for; None for a name (``designed``,
+    ``paper``, ``robust``), a continuous design, or a file :func:`load_surface` will refuse."""
+    if spec in ("designed", "paper", "robust") or not os.path.isfile(spec):
+        return None
+    try:
+        table = tomllib.loads(read_text(spec, "--surface"))
+    except (InputError, tomllib.TOMLDecodeError):
+        return None
+    rate = table.get("rate")
+    if table.get("equivalent_control") != "sampled" or not checks.is_real(rate):
+        return None
+    return float(rate)
 
 
 def _check_robot(spec: str, table: dict, robot, rate: float | None) -> None:

@@ -1,13 +1,17 @@
 """Compare the target's CSV with the host's expected values (python3, standard library only).
 
 Usage: python3 check.py run.csv expected.csv
-Each column's worst error is taken relative to that column's scale (max |expected|, at least 1e-9); the
-tolerance is manifest.json's "tolerance".  Exit status 1 beyond it, 2 if the files do not match up.
+Each column's worst error is taken relative to that column's scale (max |expected|); a column that
+is zero up to rounding (max |expected| below 1e-9 in its SI unit, e.g. the yaw of a straight run)
+has scale 1, that is, its error is absolute, in its unit.  The tolerance is manifest.json's
+"tolerance".  Exit status 1 beyond it, 2 if the files do not match up.
 """
 import csv
 import json
 import sys
 from pathlib import Path
+
+ZERO = 1e-9     # below it (SI units) a column is zero up to rounding
 
 
 def rows(path):
@@ -28,8 +32,10 @@ def main(run_path, expected_path):
     worst = 0.0
     for j, name in enumerate(header[1:], start=1):
         # A column that is zero up to rounding (below 1e-9, e.g. the yaw of a straight run) is
-        # compared in absolute terms: its own scale would turn rounding into a relative error of 1.
-        scale = max(max(abs(r[j]) for r in expected), 1e-9)
+        # compared in absolute terms (scale 1 of its unit): its own scale, or any floor near
+        # it, would turn rounding noise (1e-17) into a relative error above the tolerance.
+        peak = max(abs(r[j]) for r in expected)
+        scale = peak if peak >= ZERO else 1.0
         err = max(abs(a[j] - b[j]) for a, b in zip(run, expected)) / scale
         worst = max(worst, err)
         print(f"{name:12s} worst error {err:.3e} of its scale {scale:.4g}")
