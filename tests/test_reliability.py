@@ -539,3 +539,40 @@ def test_robustness_out_accepts_its_own_earlier_output(tmp_path, capsys):
     assert cli.main(args) == 0
     assert (out / "fractions.png").is_file()
     assert cli.main(args) == 0, capsys.readouterr().err
+
+
+# -- class 6: resources ----------------------------------------------------------------------------
+
+def test_simulate_estimates_its_memory_before_the_work(capsys):
+    # Before: `simulate --json --t-end 3000` peaked at 4 GB with no estimate.
+    from twip_codegen.resources import simulate_memory
+    _fails(capsys, ["simulate", "--json", "--t-end", "3000"], "would hold about 4.", "--csv instead")
+    assert simulate_memory(3_000_000, json=True) > 4e9 > simulate_memory(3_000_000, json=False)
+    assert simulate_memory(10, reference=True) > simulate_memory(10)
+
+
+def test_workers_are_bounded_and_counted_in_the_memory_estimate(capsys):
+    # Before: --workers 1024 was accepted, with no per-worker memory in the estimate.
+    from twip_codegen.resources import WORKER_BYTES
+    from twip_codegen.robustness import Study, max_workers, study_memory
+    _fails(capsys, ["robustness", "--workers", "1024", "--samples", "1", "--t-end", "0.1"],
+           "workers = 1024", f"1 to {max_workers()}")
+    study = Study(samples=1, t_end=0.1, rate=100)
+    assert study_memory(study, workers=4) - study_memory(study, workers=None) >= 4 * WORKER_BYTES
+
+
+@pytest.mark.parametrize("option", ["--robot", "--v-ref", "--surface"])
+def test_a_fifo_input_is_refused_without_blocking(tmp_path, capsys, option):
+    # Before: input files were read whole with no type check: a FIFO blocked forever.
+    fifo = tmp_path / "pipe.toml"
+    os.mkfifo(fifo)
+    _fails(capsys, ["simulate", *FAST, option, str(fifo)], "FIFO", "not a regular file")
+
+
+def test_an_input_file_beyond_the_size_limit_is_refused(tmp_path, monkeypatch):
+    from twip_codegen.reference import load_schedule
+    path = tmp_path / "big.csv"
+    path.write_text("0,0,0\n" * 100)
+    monkeypatch.setattr(files, "MAX_INPUT_BYTES", 100)
+    with pytest.raises(InputError, match="600 bytes, more than the 100 bytes"):
+        load_schedule(path)

@@ -287,7 +287,12 @@ def cmd_simulate(args) -> int:
     from .plant import Plant
     from .simulate import simulate
     x0 = parse_vector(args.x0, 6, "--x0")
-    checks.control_steps(args.t_end, args.dt, "--t-end", "--dt")
+    n_steps = checks.control_steps(args.t_end, args.dt, "--t-end", "--dt")
+    from .resources import simulate_memory
+    commands = args.v_ref is not None or args.yaw_rate_ref is not None
+    checks.memory(simulate_memory(n_steps, args.json, commands, args.model),
+                  f"twip simulate of {n_steps} steps" + (" with --json" if args.json else ""),
+                  "shorten --t-end, lengthen --dt" + (", or write --csv instead of --json" if args.json else ""))
     v_ref, w_ref, schedule = parse_commands(args.v_ref, args.yaw_rate_ref)     # before the design
     after = checks.real(args.tracking_after, "--tracking-after", "s", minimum=0.0)
     for option, path in (("--csv", args.csv), ("--mat", args.mat)):

@@ -125,7 +125,7 @@ def _size(nbytes: int) -> str:
     return f"{nbytes / 2**20:.3g} MiB" if nbytes >= 2**20 else f"{nbytes} bytes"
 
 
-def input_file(path, what: str, error=InputError, max_bytes: int = MAX_INPUT_BYTES) -> Path:
+def input_file(path, what: str, error=InputError, max_bytes: int | None = None) -> Path:
     """``path`` as a :class:`~pathlib.Path` if it is an existing regular file (a symbolic link
     to one is followed) of at most ``max_bytes`` that can be opened.
 
@@ -139,6 +139,7 @@ def input_file(path, what: str, error=InputError, max_bytes: int = MAX_INPUT_BYT
         ``what`` and the path.
     """
     path = Path(path)
+    max_bytes = MAX_INPUT_BYTES if max_bytes is None else max_bytes
     try:
         st = os.stat(path)
     except FileNotFoundError:
@@ -160,9 +161,10 @@ def input_file(path, what: str, error=InputError, max_bytes: int = MAX_INPUT_BYT
     return path
 
 
-def read_bytes(path, what: str, error=InputError, max_bytes: int = MAX_INPUT_BYTES) -> bytes:
+def read_bytes(path, what: str, error=InputError, max_bytes: int | None = None) -> bytes:
     """The content of a file checked by :func:`input_file` (at most ``max_bytes`` are read, even
     if the file grows meanwhile)."""
+    max_bytes = MAX_INPUT_BYTES if max_bytes is None else max_bytes
     path = input_file(path, what, error, max_bytes)
     try:
         with open(path, "rb") as fh:

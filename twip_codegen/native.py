@@ -258,11 +258,13 @@ def _write_sidecar(target: Path, data: bytes) -> None:
 def _damage(path: Path) -> str | None:
     """Why the cached file ``path`` cannot be trusted, or None if its size and hash match its
     sidecar."""
+    if not path.is_file():
+        return "missing"              # (also: TWIP_CACHE is a file; the build says so)
     try:
         size, digest = _sidecar(path).read_text().split()
         st = path.stat()
     except FileNotFoundError:
-        return "it has no size and hash record" if path.exists() else "missing"
+        return "it has no size and hash record"
     except (OSError, ValueError):
         return "its size and hash record is unreadable"
     if st.st_size != int(size):

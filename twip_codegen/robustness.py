@@ -166,13 +166,16 @@ def study_memory(study: Study, workers: int | None = None, batch_size: int = BAT
 
     A batch of ``batch_size`` samples holds two simulation results at a time (the one being
     read and the next, ``(n + 1) x 10`` doubles per sample) and its noise twice (``n x 6``
-    doubles per sample, as drawn and as one array); each local Dask worker holds one batch; the
-    outcomes of every sample are kept (``BYTES_PER_SAMPLE``).
+    doubles per sample, as drawn and as one array); each local Dask worker holds one batch and
+    is a process of its own (:data:`~twip_codegen.resources.WORKER_BYTES`); the outcomes of
+    every sample are kept (``BYTES_PER_SAMPLE``).
     """
+    from .resources import WORKER_BYTES
     n = study.t_end * study.rate
     per_sample = (2 * (n + 1) * 10 + (2 * n * 6 if any(study.noise) else 0)) * 8
     batch = min(study.samples, batch_size) * per_sample + n * 3 * 8
-    return batch * max(1, workers or 1) + study.samples * BYTES_PER_SAMPLE
+    return (batch * max(1, workers or 1) + (workers or 0) * WORKER_BYTES
+            + study.samples * BYTES_PER_SAMPLE)
 
 
 def load_distributions(path: str | Path) -> dict:
@@ -291,6 +294,13 @@ def _batches(n: int, size: int) -> list[list[int]]:
     return [list(range(s, min(n, s + size))) for s in range(0, n, size)]
 
 
+def max_workers() -> int:
+    """Local Dask workers allowed: 4 per CPU core (each is a single-threaded process; beyond
+    that they only wait for a core, holding their memory)."""
+    import os
+    return 4 * max(1, os.cpu_count() or 1)
+
+
 def run_study(robot: Robot, study: Study, workers: int | None = None, scheduler: str | None = None,
               batch_size: int = BATCH_SIZE, progress: bool = False) -> dict:
     """Run a study in-process, on a local Dask cluster (``workers``) or on a scheduler.
@@ -303,7 +313,7 @@ def run_study(robot: Robot, study: Study, workers: int | None = None, scheduler:
     """
     study.validate(robot)
     if workers is not None:
-        checks.whole(workers, "workers", 1, 1024)
+        checks.whole(workers, "workers", 1, max_workers())
     checks.memory(study_memory(study, workers, batch_size), f"a study of {study.samples} samples of "
                   f"{study.t_end:g} s at {study.rate:g} Hz", "use fewer samples, a shorter "
                   "t_end or a lower rate, or split the study by seed")
