@@ -220,9 +220,8 @@ def _extra_smc(design: Plant, study: Study) -> SlidingMode:
         return SlidingMode.robust(design, spread=study.spread, distributions=study.distributions,
                                   rate=study.rate, voltage_limit=study.voltage_limit, x0=study.x0)
     from .surface_file import load_surface
-    ctrl = load_surface(study.surface, design, rate=study.rate)
-    ctrl.u_max = study.voltage_limit
-    return ctrl
+    # the smaller of the study's limit and the file's (a file cannot raise it)
+    return load_surface(study.surface, design, rate=study.rate, u_max=study.voltage_limit)
 
 
 def _laws(robot: Robot, study: Study) -> tuple[dict[str, ControlLaw], dict]:
