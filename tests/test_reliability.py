@@ -576,3 +576,30 @@ def test_an_input_file_beyond_the_size_limit_is_refused(tmp_path, monkeypatch):
     monkeypatch.setattr(files, "MAX_INPUT_BYTES", 100)
     with pytest.raises(InputError, match="600 bytes, more than the 100 bytes"):
         load_schedule(path)
+
+
+@pytest.mark.parametrize("case", ["lqr-Q", "smc-C", "controller-None", "disturbance", "noise", "robust-x0",
+                                  "study-x0", "scaled", "control_step-law"])
+def test_api_entry_points_raise_one_clear_error(case):
+    # Before: ValueError (could not convert string to float), AttributeError ('NoneType' object
+    # has no attribute 'law' / 'to_struct') or TypeError (can't multiply sequence) instead.
+    from twip_codegen import native
+    from twip_codegen.control import LQR, SlidingMode
+    from twip_codegen.robustness import Study, run_study
+    from twip_codegen.simulate import simulate
+    design, plant = twip.Plant("nxtway-gs", "physics-linear"), twip.Plant("nxtway-gs")
+    calls = {
+        "lqr-Q": lambda: LQR(design, Q="x"),
+        "smc-C": lambda: SlidingMode(design, "x", 1, 1),
+        "controller-None": lambda: simulate(plant, None, np.zeros(6), t_end=0.01),
+        "disturbance": lambda: simulate(plant, LQR(design), np.zeros(6), t_end=0.01, disturbance="x"),
+        "noise": lambda: simulate(plant, LQR(design), np.zeros(6), t_end=0.01, noise="x"),
+        "robust-x0": lambda: SlidingMode.robust(design, x0="abc"),
+        "study-x0": lambda: run_study(twip.load_robot("nxtway-gs"),
+                                      Study(samples=1, t_end=0.05, rate=100, x0="abcdef")),
+        "scaled": lambda: twip.load_robot("nxtway-gs").scaled({"body_mass": "x"}),
+        "control_step-law": lambda: native.control_step(None, np.zeros(6)),
+    }
+    with pytest.raises(twip.errors.TwipError) as err:
+        calls[case]()
+    assert len(str(err.value).splitlines()) == 1

@@ -620,6 +620,8 @@ def control_step(law, x, state=None, reference=None):
     ``status`` an int or (N,) int array.
     """
     from . import checks
+    if not callable(getattr(law, "to_struct", None)):
+        raise InputError(f"law must be a ControlLaw (a controller's law()), got {law!r}")
     x = checks.array(x, "x", "SI units")
     single = x.ndim == 1
     if x.ndim not in (1, 2) or x.shape[-1] != 6:

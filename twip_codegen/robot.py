@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import checks
 from .checks import is_real
 from .errors import RobotError
 from .files import read_text
@@ -61,7 +62,7 @@ class Robot:
         for key, factor in factors.items():
             if key not in params:
                 raise RobotError(f"unknown parameter {key!r}; known: {', '.join(params)}")
-            params[key] = params[key] * factor
+            params[key] = params[key] * checks.real(factor, f"factor of {key}")
         return replace(self, parameters=validate_parameters(params, self.name))
 
     def rule_note(self) -> str:

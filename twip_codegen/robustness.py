@@ -151,6 +151,9 @@ class Study:
                             ("settle_within", self.settle_within), ("voltage_limit", self.voltage_limit)):
             if not (value > 0) or math.isnan(value):
                 raise InputError(f"{name} = {value} must be positive")
+        for name, value in (("x0", self.x0), ("noise", self.noise), ("push", self.push),
+                            ("wheel_force", self.wheel_force), ("input_offset", self.input_offset)):
+            checks.array(value, name)                     # numbers, not text or booleans
         if len(self.x0) != 6 or len(self.noise) != 6 or any(n < 0 for n in self.noise):
             raise InputError("x0 needs 6 numbers and noise 6 non-negative standard deviations")
         if len(self.input_offset) != 3 or not all(math.isfinite(v) for v in self.input_offset) \

@@ -111,7 +111,7 @@ def _disturbance(disturbance, t, n_traj):
     if callable(disturbance):
         values = np.array([np.asarray(disturbance(tk), dtype=float).reshape(3) for tk in t[:-1]])
         return np.ascontiguousarray(values), 0
-    arr = np.asarray(disturbance, dtype=float)
+    arr = checks.array(disturbance, "disturbance", "N")
     stride = _sample_stride(arr, n, n_traj, 3)
     if stride is None:
         raise InputError(f"disturbance must be a function of t returning [F_L, F_R, F_p] in N, or an "
@@ -268,6 +268,9 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
     controllers = list(controller) if isinstance(controller, (list, tuple)) else [controller]
     if len(controllers) not in (1, n_traj):
         raise InputError(f"controller must be one or {n_traj}, got {len(controllers)}")
+    if not all(callable(getattr(c, "law", None)) for c in controllers):
+        raise InputError("controller must be a controller (anything with a law() method, see "
+                         f"twip_codegen.controllers) or a list of them, got {controllers[0]!r}")
     laws = [c.law() for c in controllers]
     for law in laws:
         if law.state_size and abs(law.dt - dt) > 1e-12 * dt:
@@ -281,7 +284,7 @@ def simulate(plant, controller, x0, t_end: float = 10.0, dt: float = 1e-3, subst
     offset, o_stride = _input_offset(input_offset, t, n_traj)
     ref_rows, r_stride = _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj)
     if noise is not None:
-        noise = np.ascontiguousarray(noise, dtype=float)
+        noise = np.ascontiguousarray(checks.array(noise, "noise", "SI units"))
         if noise.shape != (n_traj, n_steps, 6):
             raise InputError(f"noise must have shape ({n_traj}, {n_steps}, 6), got {noise.shape}")
 

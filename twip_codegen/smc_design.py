@@ -408,7 +408,7 @@ def design_robust(plant: Plant, spread: float = 0.2, distributions: dict | None 
     key = (plant.robot.vector().tobytes(), plant.model, plant.robot.voltage_limit, spread,
            repr(sorted((distributions or {}).items())), rate, voltage_limit,
            None if poles is None else tuple(np.asarray(poles, complex).tolist()), yaw_pole,
-           tuple(np.asarray(x0, float).tolist()), sampled, margin, samples, seed, horizon)
+           tuple(checks.array(x0, "x0", "SI units").reshape(-1).tolist()), sampled, margin, samples, seed, horizon)
     if key not in _CACHE:
         _CACHE[key] = _design(plant, spread, distributions, rate, voltage_limit, poles, yaw_pole, x0,
                               sampled, margin, samples, seed, horizon)
@@ -431,7 +431,7 @@ def _design(plant, spread, distributions, rate, voltage_limit, poles, yaw_pole, 
     samples = checks.whole(samples, "samples", 0, 10**6)
     seed = checks.whole(seed, "seed", 0, 2**63 - 1)
     horizon = checks.positive(horizon, "horizon", "s")
-    x0 = np.asarray(x0, float)
+    x0 = checks.array(x0, "x0", "SI units")
     if x0.shape != (6,) or not np.all(np.isfinite(x0)):
         raise InputError(f"x0 must be 6 finite numbers, got {x0.tolist()}")
     dt = 1.0 / rate

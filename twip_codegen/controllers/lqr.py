@@ -37,7 +37,7 @@ class LQR:
     def __init__(self, plant: Plant, Q=None, R=None, u_max: float | None = None):
         import control
         A, B = plant.linearize()
-        Q = np.diag(1 / np.array(LQR_STATE_SCALE) ** 2) if Q is None else np.asarray(Q, float)
+        Q = np.diag(1 / np.array(LQR_STATE_SCALE) ** 2) if Q is None else checks.array(Q, "Q")
         R = np.eye(2) / 8.0**2 if R is None else np.asarray(R, float)
         if Q.shape != (6, 6) or R.shape != (2, 2):
             raise InputError(f"LQR needs Q 6x6 and R 2x2, got {Q.shape} and {R.shape}")
@@ -80,7 +80,7 @@ class LQI:
         Aa = np.block([[A, np.zeros((6, 2))], [S, np.zeros((2, 2))]])
         Ba = np.vstack([B, np.zeros((2, 2))])
         scale = np.array(LQR_STATE_SCALE + LQR_INTEGRAL_SCALE)
-        Q = np.diag(1 / scale**2) if Q is None else np.asarray(Q, float)
+        Q = np.diag(1 / scale**2) if Q is None else checks.array(Q, "Q")
         R = np.eye(2) / 8.0**2 if R is None else np.asarray(R, float)
         if Q.shape != (8, 8) or R.shape != (2, 2):
             raise InputError(f"LQI needs Q 8x8 (state and the two integrals) and R 2x2, got {Q.shape} and {R.shape}")

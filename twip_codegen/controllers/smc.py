@@ -69,7 +69,7 @@ class SlidingMode:
 
     def __init__(self, plant: Plant, C, reaching_gain: float, boundary_layer: float,
                  u_max: float | None = None, name: str = "smc", rate: float | None = None):
-        C = np.array(C, dtype=float)
+        C = checks.array(C, "C (sliding surface, 2x6)").copy()
         if C.shape != (2, 6):
             raise InputError(f"sliding surface C must be 2x6 (2 inputs, 6 states), got shape {C.shape}")
         if not np.all(np.isfinite(C)):
