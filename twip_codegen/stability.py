@@ -40,8 +40,12 @@ def fastest_eigenvalue(plants) -> float:
     plants = plants if isinstance(plants, (list, tuple)) else [plants]
     fastest = 0.0
     for plant in plants:
-        A, _ = plant.linearize()
-        fastest = max(fastest, float(np.max(np.abs(np.linalg.eigvals(A)))))
+        value = plant.__dict__.get("_fastest_eigenvalue")      # a Plant's model does not change
+        if value is None:
+            A, _ = plant.linearize()
+            value = float(np.max(np.abs(np.linalg.eigvals(A))))
+            plant.__dict__["_fastest_eigenvalue"] = value
+        fastest = max(fastest, value)
     return fastest
 
 
