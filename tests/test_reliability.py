@@ -603,3 +603,20 @@ def test_api_entry_points_raise_one_clear_error(case):
     with pytest.raises(twip.errors.TwipError) as err:
         calls[case]()
     assert len(str(err.value).splitlines()) == 1
+
+
+def test_sampled_robots_of_a_3d_study_are_rigid_bodies():
+    # Before: the 3-D inertias were scaled independently of the planar ones: with +-20 %, 64 of
+    # 100 samples around the NXTway-GS were no rigid body (mostly a wheel's axial inertia above
+    # twice its diametral one, the nominal being a disc's equality).
+    from twip_codegen.robot import inertias_consistent, load_robot
+    from twip_codegen.robustness import Study, run_batch
+    robot = load_robot("nxtway-gs")
+    study = Study(samples=20, t_end=0.02, rate=100, model="physics-3d")
+    outcomes = run_batch(robot, study, {}, list(range(20)))
+    for out in outcomes:
+        params = {k: robot.parameters[k] * f for k, f in out["factors"].items()}
+        assert inertias_consistent(params), out["sample"]
+    # the planar factors do not depend on the redraws: the same as a planar study's
+    planar = run_batch(robot, Study(samples=20, t_end=0.02, rate=100), {}, list(range(20)))
+    assert all(a["factors"]["body_mass"] == b["factors"]["body_mass"] for a, b in zip(outcomes, planar))

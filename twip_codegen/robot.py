@@ -162,6 +162,15 @@ INERTIA_TRIANGLES = (("body_pitch_inertia", "body_yaw_inertia", "body_roll_inert
                      ("wheel_inertia", "wheel_diametral_inertia", "wheel_diametral_inertia"))
 
 
+def inertias_consistent(params: dict) -> bool:
+    """True if every set of :data:`INERTIA_TRIANGLES` obeys the triangle inequality."""
+    try:
+        check_inertias(params, "")
+    except RobotError:
+        return False
+    return True
+
+
 def check_inertias(params: dict, where: str, given=None) -> None:
     """Refuse moments of inertia no rigid body has (:data:`INERTIA_TRIANGLES`).
 

@@ -25,7 +25,7 @@ from .extras import require
 from .files import read_text
 from .metrics import chattering, control_effort, settling_time
 from .plant import NONLINEAR, Plant
-from .robot import Robot, rule_keys, validate_parameters
+from .robot import Robot, inertias_consistent, rule_keys, validate_parameters
 from .simulate import simulate
 from .stability import outcome, rk4_substeps
 
@@ -50,6 +50,7 @@ BATCH_SIZE = 50
 # metrics, measured about 5 kB) and its share of the JSON text; a generous round figure.
 BYTES_PER_SAMPLE = 16e3
 MAX_RATE = 1e6   # Hz: beyond it the control period is below a microsecond
+MAX_REDRAWS = 1000   # draws of a sample's 3-D inertias until they form a rigid body
 # Not uncertain: a constant of nature, and a count.
 FIXED = ("gravity", "gear_ratio")
 
@@ -260,10 +261,19 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
     three_d = [k for k in keys if k in rule_keys()]
     planar = [k for k in keys if k not in three_d]
     keys = planar + three_d
+    consistent = inertias_consistent(robot.parameters)
     for i in indices:
         rng = np.random.default_rng([study.seed, i])
-        f = np.concatenate([_factors(study, planar, rng),
-                            _factors(study, three_d, np.random.default_rng([study.seed, i, 3]))])
+        f_planar, rng3 = _factors(study, planar, rng), np.random.default_rng([study.seed, i, 3])
+        # The 3-D inertias are drawn again (from the sample's own stream) until the sample is a
+        # rigid body (the triangle inequality of its moments), if the nominal robot is one.
+        for _ in range(MAX_REDRAWS):
+            f = np.concatenate([f_planar, _factors(study, three_d, rng3)])
+            if not consistent or inertias_consistent({k: robot.parameters[k] * fk for k, fk in zip(keys, f)}):
+                break
+        else:
+            raise InputError(f"sample {i}: no draw of the 3-D inertias in {MAX_REDRAWS} gives a rigid "
+                             "body (moments obeying the triangle inequality); narrow their distributions")
         factors.append(f)
         params = validate_parameters({k: robot.parameters[k] * fk for k, fk in zip(keys, f)}, f"sample {i}")
         plants.append(Plant(Robot(f"{robot.name}#{i}", params, robot.voltage_limit),
