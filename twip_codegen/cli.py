@@ -72,15 +72,12 @@ def _json(data, **kwargs) -> str:
 
 
 def _outcome(res) -> dict:
-    """How one run ended: ``up``, ``fell`` (``|theta_p|`` reached pi/2 with a finite state) or
-    ``diverged`` (the state became non-finite: a numeric blow-up, whatever theta_p was); and the
-    controller's status (``Result.status``; 1: it met a non-finite measurement and applied 0 V)."""
-    outcome = "up"
-    if res.fell:
-        ended = ~(np.abs(res.x[:, 2]) < np.pi / 2)      # also true for NaN
-        k = int(np.argmax(ended))
-        outcome = "fell" if np.all(np.isfinite(res.x[k])) else "diverged"
-    return {"outcome": outcome, "controller_status": int(res.status)}
+    """How one run ended: ``up``, ``fell`` or ``diverged`` (a numeric blow-up:
+    :func:`twip_codegen.stability.outcome`); the controller's status (``Result.status``; 1: it
+    met a non-finite measurement and applied 0 V); the RK4 substeps per period used."""
+    from .stability import outcome
+    return {"outcome": outcome(res.x, res.fell, res.integration_unstable),
+            "controller_status": int(res.status), "substeps": int(res.substeps)}
 
 
 def _print_matrix(name: str, M: np.ndarray, rows, cols) -> None:
@@ -222,21 +219,20 @@ def parse_commands(v_text: str | None, w_text: str | None):
 
 def report_schedule(v_text: str | None, w_text: str | None, t_end: float):
     """The report's driving commands as a Schedule (None: the figure-eight); constants hold for t_end."""
-    from .reference import Schedule, load_schedule
+    from .reference import combine_commands, load_schedule
     if v_text is None and w_text is None:
         return None
     v, w, path = parse_commands(v_text, w_text)
     if path is not None and v_text in (None, path) and w_text in (None, path):
         return load_schedule(path)
-    times = np.array([0.0, float(t_end)])
-    if path is not None:
-        loaded = load_schedule(path)
-        times = np.unique(np.concatenate([loaded.t, times]))
-    def values(command):
-        if command is None:
-            return np.zeros(len(times))
-        return np.array([command(t) if callable(command) else command for t in times], dtype=float)
-    return Schedule(times, values(v), values(w), source="--v-ref/--yaw-rate-ref")
+    def given(text):          # a number (checked by parse_commands), a schedule file or None
+        if text is None:
+            return None
+        try:
+            return float(text)
+        except ValueError:
+            return load_schedule(text)
+    return combine_commands(given(v_text), given(w_text), t_end)      # the points of both files
 
 
 def _build_controller(name: str, plant, surface: str, dt: float, u_max: float | None = None):
@@ -253,6 +249,8 @@ def cmd_design(args) -> int:
     if args.spread is not None and args.distribution:
         raise InputError("give --spread (one box for every parameter) or --distribution FILE, not both")
     distributions = load_distributions(args.distribution) if args.distribution else None
+    if args.out:
+        files.output_file(args.out, "--out")      # before the design, not after it
     spread = DEFAULT_SPREAD if args.spread is None else args.spread
     x0 = parse_vector(args.x0, 6, "--x0")
     plant = Plant(args.robot, "physics-linear")
@@ -329,11 +327,17 @@ def cmd_simulate(args) -> int:
     from .simulate import simulate
     x0 = parse_vector(args.x0, 6, "--x0")
     sensors = resolve_sensors(args)                 # --sensors, --sensor; sets args.dt when not given
-    checks.control_steps(args.t_end, args.dt, "--t-end", "--dt")
+    n_steps = checks.control_steps(args.t_end, args.dt, "--t-end", "--dt")
+    from .resources import simulate_memory
+    commands = args.v_ref is not None or args.yaw_rate_ref is not None
+    checks.memory(simulate_memory(n_steps, args.json, commands, args.model),
+                  f"twip simulate of {n_steps} steps" + (" with --json" if args.json else ""),
+                  "shorten --t-end, lengthen --dt" + (", or write --csv instead of --json" if args.json else ""))
     v_ref, w_ref, schedule = parse_commands(args.v_ref, args.yaw_rate_ref)     # before the design
     after = checks.real(args.tracking_after, "--tracking-after", "s", minimum=0.0)
-    if args.csv:
-        files.output_file(args.csv, "--csv")      # before the work, not after it
+    for option, path in (("--csv", args.csv), ("--mat", args.mat)):
+        if path:
+            files.output_file(path, option)        # every output before the work, not after it
     plant = Plant(args.robot, model=args.model)
     design = Plant(plant.robot, "physics-linear" if not plant.linear else args.model)
     if not (np.isfinite(args.dt) and args.dt > 0):
@@ -346,13 +350,12 @@ def cmd_simulate(args) -> int:
     if u_max is not None and not u_max > 0:
         raise InputError(f"--voltage-limit = {u_max:g} V must be > 0")
     ctrl = _build_controller(args.controller, design, args.surface, args.dt, u_max)
-    n_steps = int(round(args.t_end / args.dt))
     t = np.arange(n_steps + 1) * args.dt
     forces = disturbance_forces(push, wheel_force, t)
     if sensors is not None:
-        if forces.any() or any(noise_std):
-            raise InputError("--push, --wheel-force and --noise act on the full-state simulation; with "
-                             "--sensors the sensors' own noise and drift apply: leave them out")
+        if forces.any() or any(noise_std) or args.substeps is not None:
+            raise InputError("--push, --wheel-force, --noise and --substeps act on the full-state simulation; "
+                             "with --sensors the sensors' own noise and drift apply: leave them out")
         from .sensor_run import run_sensors
         res, sensor_info = run_sensors(args, plant, ctrl, x0, sensors, parse_input_offset(args.input_offset),
                                        v_ref, w_ref)
@@ -360,7 +363,7 @@ def cmd_simulate(args) -> int:
         sensor_info = None
         noise = (np.random.default_rng(args.seed).standard_normal((1, n_steps, 6)) * np.asarray(noise_std)
                  if any(noise_std) else None)
-        res = simulate(plant, ctrl, x0, t_end=args.t_end, dt=args.dt,
+        res = simulate(plant, ctrl, x0, t_end=args.t_end, dt=args.dt, substeps=args.substeps,
                        disturbance=forces if forces.any() else None, noise=noise,
                        input_offset=parse_input_offset(args.input_offset), v_ref=v_ref, yaw_rate_ref=w_ref)
     metrics = response_metrics(res)
@@ -369,7 +372,7 @@ def cmd_simulate(args) -> int:
     if args.csv:
         header = "t," + ",".join(STATE_NAMES) + ",V_L,V_R,sigma_1,sigma_2"
         table = np.column_stack([res.t, res.x, res.u, res.sigma])
-        with files.atomic_file(args.csv) as tmp:
+        with files.atomic_file(args.csv, "--csv") as tmp:
             np.savetxt(tmp, table, delimiter=",", header=header, comments="", fmt="%.10g")
     if args.mat:
         from .interop import save_mat
@@ -401,8 +404,9 @@ def cmd_simulate(args) -> int:
     print(f"robot {plant.robot.name}, plant {args.model}, controller {ctrl.name}, "
           f"{args.t_end:g} s at dt = {args.dt:g} s")
     if outcome["outcome"] == "diverged":
-        print(f"the simulation diverged at t = {res.fall_time:.3f} s: the state became non-finite "
-              "(a numeric blow-up, not a fall)")
+        print(f"the simulation diverged at t = {res.fall_time:.3f} s: a numeric blow-up, not a fall "
+              f"(the state became non-finite, or RK4 with {res.substeps} substeps is unstable for this "
+              "robot: leave --substeps at its default)")
     elif res.fell:
         print(f"the robot fell at t = {res.fall_time:.3f} s")
     if outcome["controller_status"]:
@@ -636,6 +640,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t-end", type=float, default=DEFAULT_T_END, help="duration, s")
     p.add_argument("--dt", type=float, default=None,
                    help=f"control period, s (default {DEFAULT_DT:g}, or the sensor model's period with --sensors)")
+    p.add_argument("--substeps", type=int, help="RK4 steps per control period (default: stable for "
+                   "the plant's fastest eigenvalue, |lambda|max dt / substeps <= 2.5)")
     p.add_argument("--voltage-limit", type=float, help="V (default: the robot's); every law is designed for it")
     p.add_argument("--sensors", default="ideal",
                    help="ideal (the full state), nxt (LEGO NXT: gyro counts, encoders, battery, PWM), "

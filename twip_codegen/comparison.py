@@ -37,6 +37,7 @@ from .metrics import chattering, settling_time
 from .plant import Plant
 from .robot import Robot
 from .simulate import simulate
+from .stability import outcome, rk4_substeps
 
 __all__ = ["SCENARIO_SETTINGS", "BRYSON", "controllers", "run_scenarios", "run_margins",
            "run_box", "run_rates", "verdict", "criteria", "SCENARIOS", "RATES", "NOISE", "BOX_SAMPLES",
@@ -51,14 +52,21 @@ BRYSON = LQR_STATE_SCALE
 BOX_SPREAD = DEFAULT_SPREAD
 
 
-def controllers(plant: Plant, rate: float = DEFAULT_RATE, surface: str = DEFAULT_SURFACE) -> dict:
+def controllers(plant: Plant, rate: float = DEFAULT_RATE, surface: str = DEFAULT_SURFACE,
+                own_rate_only: bool = False) -> dict:
     """Every registered comparison row, designed on ``plant`` (linear model) for ``rate``, in
-    table order; ``surface`` (a file) replaces the robust design in row ``smc-robust``."""
+    table order; ``surface`` (a file) replaces the robust design in row ``smc-robust``.  With
+    ``own_rate_only``, a sampled surface file designed for another rate leaves its row out
+    (a sampled design holds at its own rate; without it, that is an error)."""
     from .controllers import DesignOptions, build, build_row, comparison_rows
+    from .surface_file import sampled_rate
     options = DesignOptions(dt=1.0 / rate)
     out = {}
     for row in comparison_rows():
         if row == "smc-robust" and surface != "robust":
+            file_rate = sampled_rate(surface) if own_rate_only else None
+            if file_rate is not None and abs(file_rate - rate) > 1e-9 * rate:
+                continue
             ctrl = build("smc", plant, options, surface=surface)
             out[ctrl.name] = ctrl
         else:
@@ -94,6 +102,7 @@ def run_scenarios(robot: Robot, ctrls: dict, dt: float = DEFAULT_DT) -> dict:
             tail = t >= SCENARIO_T_END - SCENARIO_SETTINGS["tail"]
             rows[name] = {
                 "fell": bool(res.fell),
+                "diverged": outcome(res.x, bool(res.fell), bool(res.integration_unstable)) == "diverged",
                 "position_peak": float(np.nanmax(np.abs(res.x[:, 0]))),
                 "tilt_peak": float(np.nanmax(np.abs(res.x[:, 2]))),
                 "position_offset": math.inf if res.fell else float(np.mean(res.x[tail, 0])),
@@ -146,11 +155,11 @@ def run_rates(robot: Robot, x0, surface: str = DEFAULT_SURFACE, t_end: float = 1
     for rate in RATES:
         dt = 1.0 / rate
         n = int(round(t_end / dt))
-        substeps = max(1, math.ceil(dt / 1e-3 - 1e-9))
+        substeps = max(math.ceil(dt / 1e-3 - 1e-9), rk4_substeps(plant, dt))    # <= 1 ms, stable
         rng = np.random.default_rng(seed)
         noise = rng.standard_normal((1, n, 6)) * np.asarray(NOISE)
         rows = {}
-        for name, ctrl in controllers(design, rate, surface).items():
+        for name, ctrl in controllers(design, rate, surface, own_rate_only=True).items():
             if name == "uncontrolled":
                 continue
             row = {}
@@ -160,7 +169,8 @@ def run_rates(robot: Robot, x0, surface: str = DEFAULT_SURFACE, t_end: float = 1
                 fell = bool(res.fell[0])
                 ch = chattering(res.t, res.u[0])
                 angle = math.inf if fell else settling_time(res.t, res.x[0, :, 2], final=0.0)
-                row[label] = {"fell": fell, **ch, "angle_settling_time": angle}
+                row[label] = {"fell": fell, **ch, "angle_settling_time": angle,
+                              "diverged": outcome(res.x[0], fell, bool(res.integration_unstable[0])) == "diverged"}
             rows[name] = row
         out[f"{rate:g}"] = rows
     return {"rates_hz": list(RATES), "noise_std": list(NOISE), "t_end": t_end, "controllers": out}

@@ -129,8 +129,10 @@ def _fmt(value) -> str:
 
 
 def _settling_cell(metrics: dict, quantity: str) -> str:
-    """One cell of Table II: "fell", or the settling time in s."""
-    return "fell" if metrics["fell"] else _fmt(metrics[f"{quantity}_settling_time"])
+    """One cell of Table II: "fell", "diverged" (numeric), or the settling time in s."""
+    if metrics["fell"]:
+        return "diverged" if metrics.get("outcome") == "diverged" else "fell"
+    return _fmt(metrics[f"{quantity}_settling_time"])
 
 
 def _table(comparison: dict) -> list[str]:
@@ -180,7 +182,8 @@ def _figures(comparison: dict, extra: dict, out: Path, u_max: float) -> list[str
             r = run["result"]
             settle = run["metrics"].get(f"{quantity}_settling_time")
             ax.plot(r.t, r.x[:, k], linestyle=styles[name], color=colors[name],
-                    label=name + (f" (falls at {r.fall_time:.2f} s)" if r.fell else
+                    label=name + (f" ({'diverges' if runs[name]['metrics'].get('outcome') == 'diverged' else 'falls'}"
+                                  f" at {r.fall_time:.2f} s)" if r.fell else
                                   f" (settles {settle:.2f} s)" if settle is not None and math.isfinite(settle)
                                   else ""))
             if r.fell:
@@ -293,7 +296,9 @@ def _figures(comparison: dict, extra: dict, out: Path, u_max: float) -> list[str
 
 
 def _cell(row: dict, key: str, fmt: str = "{:.3g}") -> str:
-    return "falls" if row["fell"] else _fmt_num(row[key], fmt)
+    if row["fell"]:
+        return "diverges" if row.get("diverged") else "falls"
+    return _fmt_num(row[key], fmt)
 
 
 def _fmt_num(value, fmt: str = "{:.3g}") -> str:

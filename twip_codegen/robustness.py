@@ -34,8 +34,9 @@ from .extras import require
 from .files import read_text
 from .metrics import chattering, control_effort, settling_time
 from .plant import NONLINEAR, Plant
-from .robot import Robot, rule_keys, validate_parameters
+from .robot import Robot, inertias_consistent, rule_keys, validate_parameters
 from .simulate import simulate
+from .stability import outcome, rk4_substeps
 
 __all__ = ["Study", "run_study", "summarize", "CONTROLLERS", "load_distributions", "controller_rows",
            "study_memory", "ROBUSTNESS_FILES", "SCHEDULER_TIMEOUT"]
@@ -50,7 +51,7 @@ def controller_rows() -> tuple[str, ...]:
 
 
 # What `twip robustness --out` writes (a folder holding only these is an earlier study).
-ROBUSTNESS_FILES = ("robustness.json", "robustness.md", "settling_time.png", "peak_tilt.png")
+ROBUSTNESS_FILES = ("robustness.json", "robustness.md", "fractions.png", "settling_time.png", "peak_tilt.png")
 # Seconds to wait for a Dask scheduler given by address before giving up with one line.
 SCHEDULER_TIMEOUT = 10.0
 BATCH_SIZE = 50
@@ -58,6 +59,7 @@ BATCH_SIZE = 50
 # metrics, measured about 5 kB) and its share of the JSON text; a generous round figure.
 BYTES_PER_SAMPLE = 16e3
 MAX_RATE = 1e6   # Hz: beyond it the control period is below a microsecond
+MAX_REDRAWS = 1000   # draws of a sample's 3-D inertias until they form a rigid body
 # Not uncertain: a constant of nature, and a count.
 FIXED = ("gravity", "gear_ratio")
 
@@ -147,6 +149,7 @@ class Study:
         if unknown:
             raise InputError(f"unknown parameter {unknown[0]!r} in the distributions; known: "
                              f"{', '.join(robot.parameters)}")
+        checks.sampled_keys(self.distributions, robot.parameters, FIXED)   # not ignored without a word
         for key, dist in self.distributions.items():
             if set(dist) - {"spread", "sigma"} or len(dist) != 1:
                 raise InputError(f"distribution of {key}: give exactly one of spread (uniform) or sigma (normal)")
@@ -159,6 +162,9 @@ class Study:
                             ("settle_within", self.settle_within), ("voltage_limit", self.voltage_limit)):
             if not (value > 0) or math.isnan(value):
                 raise InputError(f"{name} = {value} must be positive")
+        for name, value in (("x0", self.x0), ("noise", self.noise), ("push", self.push),
+                            ("wheel_force", self.wheel_force), ("input_offset", self.input_offset)):
+            checks.array(value, name)                     # numbers, not text or booleans
         if len(self.x0) != 6 or len(self.noise) != 6 or any(n < 0 for n in self.noise):
             raise InputError("x0 needs 6 numbers and noise 6 non-negative standard deviations")
         if len(self.input_offset) != 3 or not all(math.isfinite(v) for v in self.input_offset) \
@@ -174,13 +180,16 @@ def study_memory(study: Study, workers: int | None = None, batch_size: int = BAT
 
     A batch of ``batch_size`` samples holds two simulation results at a time (the one being
     read and the next, ``(n + 1) x 10`` doubles per sample) and its noise twice (``n x 6``
-    doubles per sample, as drawn and as one array); each local Dask worker holds one batch; the
-    outcomes of every sample are kept (``BYTES_PER_SAMPLE``).
+    doubles per sample, as drawn and as one array); each local Dask worker holds one batch and
+    is a process of its own (:data:`~twip_codegen.resources.WORKER_BYTES`); the outcomes of
+    every sample are kept (``BYTES_PER_SAMPLE``).
     """
+    from .resources import WORKER_BYTES
     n = study.t_end * study.rate
     per_sample = (2 * (n + 1) * 10 + (2 * n * 6 if any(study.noise) else 0)) * 8
     batch = min(study.samples, batch_size) * per_sample + n * 3 * 8
-    return batch * max(1, workers or 1) + study.samples * BYTES_PER_SAMPLE
+    return (batch * max(1, workers or 1) + (workers or 0) * WORKER_BYTES
+            + study.samples * BYTES_PER_SAMPLE)
 
 
 def load_distributions(path: str | Path) -> dict:
@@ -263,23 +272,33 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
     """Simulate samples ``indices`` under every controller; one outcome dict per sample."""
     keys = list(robot.parameters)
     dt = 1.0 / study.rate
-    substeps = max(1, math.ceil(dt / study.plant_dt - 1e-9))
     n_steps = int(round(study.t_end / dt))
     t = np.arange(n_steps + 1) * dt
     plants, noise, factors = [], [], []
     three_d = [k for k in keys if k in rule_keys()]
     planar = [k for k in keys if k not in three_d]
     keys = planar + three_d
+    consistent = inertias_consistent(robot.parameters)
     for i in indices:
         rng = np.random.default_rng([study.seed, i])
-        f = np.concatenate([_factors(study, planar, rng),
-                            _factors(study, three_d, np.random.default_rng([study.seed, i, 3]))])
+        f_planar, rng3 = _factors(study, planar, rng), np.random.default_rng([study.seed, i, 3])
+        # The 3-D inertias are drawn again (from the sample's own stream) until the sample is a
+        # rigid body (the triangle inequality of its moments), if the nominal robot is one.
+        for _ in range(MAX_REDRAWS):
+            f = np.concatenate([f_planar, _factors(study, three_d, rng3)])
+            if not consistent or inertias_consistent({k: robot.parameters[k] * fk for k, fk in zip(keys, f)}):
+                break
+        else:
+            raise InputError(f"sample {i}: no draw of the 3-D inertias in {MAX_REDRAWS} gives a rigid "
+                             "body (moments obeying the triangle inequality); narrow their distributions")
         factors.append(f)
         params = validate_parameters({k: robot.parameters[k] * fk for k, fk in zip(keys, f)}, f"sample {i}")
         plants.append(Plant(Robot(f"{robot.name}#{i}", params, robot.voltage_limit),
                             study.model))
         noise.append(rng.standard_normal((n_steps, 6)) * np.asarray(study.noise))
     noise = np.ascontiguousarray(noise) if any(study.noise) else None
+    # at most plant_dt per RK4 step, and stable for the batch's fastest eigenvalue
+    substeps = max(math.ceil(dt / study.plant_dt - 1e-9), rk4_substeps(plants, dt))
     x0 = np.tile(np.asarray(study.x0, float), (len(indices), 1))
     dist = _disturbance(study, t)
     outcomes = [{"sample": i, "factors": dict(zip(keys, f.tolist()))} for i, f in zip(indices, factors)]
@@ -303,7 +322,8 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
             fell = bool(res.fell[j])
             pos = math.inf if fell else settling_time(t, x[:, 0])
             ang = math.inf if fell else settling_time(t, x[:, 2])
-            out[name] = {"fell": fell, "position_settling_time": pos, "angle_settling_time": ang,
+            out[name] = {"fell": fell, "diverged": outcome(x, fell, res.integration_unstable[j]) == "diverged",
+                         "position_settling_time": pos, "angle_settling_time": ang,
                          "settled": (not fell) and max(pos, ang) <= study.settle_within,
                          "peak_tilt": float(np.nanmax(np.abs(x[:, 2]))),
                          "control_effort": control_effort(t, u),
@@ -313,6 +333,13 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
 
 def _batches(n: int, size: int) -> list[list[int]]:
     return [list(range(s, min(n, s + size))) for s in range(0, n, size)]
+
+
+def max_workers() -> int:
+    """Local Dask workers allowed: 4 per CPU core (each is a single-threaded process; beyond
+    that they only wait for a core, holding their memory)."""
+    import os
+    return 4 * max(1, os.cpu_count() or 1)
 
 
 def run_study(robot: Robot, study: Study, workers: int | None = None, scheduler: str | None = None,
@@ -327,7 +354,7 @@ def run_study(robot: Robot, study: Study, workers: int | None = None, scheduler:
     """
     study.validate(robot)
     if workers is not None:
-        checks.whole(workers, "workers", 1, 1024)
+        checks.whole(workers, "workers", 1, max_workers())
     checks.memory(study_memory(study, workers, batch_size), f"a study of {study.samples} samples of "
                   f"{study.t_end:g} s at {study.rate:g} Hz", "use fewer samples, a shorter "
                   "t_end or a lower rate, or split the study by seed")
@@ -407,7 +434,9 @@ def summarize(results: list[dict], study: Study) -> dict:
             return float(np.quantile(values, p)) if values else None
 
         out[name] = {
-            "stay_up": float(np.mean(up)), "settle_within": float(np.mean([r["settled"] for r in rows])),
+            "stay_up": float(np.mean(up)),
+            "diverged": float(np.mean([r.get("diverged", False) for r in rows])),
+            "settle_within": float(np.mean([r["settled"] for r in rows])),
             "angle_settling_time_median": q(settled, 0.5), "angle_settling_time_p90": q(settled, 0.9),
             "peak_tilt_median": q(tilt, 0.5), "peak_tilt_max": float(np.max(tilt)),
             "control_effort_median": q([r["control_effort"] for r in rows], 0.5),
@@ -434,11 +463,13 @@ def summary_table(data: dict) -> str:
     def f(v, fmt="{:.3g}"):
         return "-" if v is None else fmt.format(v)
 
-    lines = [head, "| controller | stay up | settle | angle settling median (s) | p90 (s) | peak tilt median (rad) "
+    lines = [head, "| controller | stay up | diverged | settle | angle settling median (s) | p90 (s) "
+             "| peak tilt median (rad) "
              "| max (rad) | effort median (V^2 s) | du reversals median (1/s) | u rms > 50 Hz median (V) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, m in data["summary"].items():
-        lines.append(f"| {name} | {m['stay_up']:.1%} | {m['settle_within']:.1%} | {f(m['angle_settling_time_median'])} "
+        lines.append(f"| {name} | {m['stay_up']:.1%} | {m.get('diverged', 0.0):.1%} | {m['settle_within']:.1%} "
+                     f"| {f(m['angle_settling_time_median'])} "
                      f"| {f(m['angle_settling_time_p90'])} | {f(m['peak_tilt_median'])} | {f(m['peak_tilt_max'])} "
                      f"| {f(m['control_effort_median'])} | {f(m['chattering_sign_changes_per_s_median'])} "
                      f"| {f(m['chattering_rms_above_cutoff_median'])} |")
@@ -453,8 +484,10 @@ def histograms(data: dict, out: Path) -> list[str]:
     fig = Figure(figsize=(7, 4), layout="constrained")
     ax = fig.subplots()
     xs = np.arange(len(names))
-    ax.bar(xs - 0.2, [data["summary"][n]["stay_up"] for n in names], 0.4, label="stay up")
-    ax.bar(xs + 0.2, [data["summary"][n]["settle_within"] for n in names], 0.4, label="settled")
+    ax.bar(xs - 0.27, [data["summary"][n]["stay_up"] for n in names], 0.27, label="stay up")
+    ax.bar(xs, [data["summary"][n]["settle_within"] for n in names], 0.27, label="settled")
+    ax.bar(xs + 0.27, [data["summary"][n].get("diverged", 0.0) for n in names], 0.27,
+           label="diverged (numeric)")
     ax.set_xticks(xs, names, rotation=20, fontsize=8)
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("fraction of robots")

@@ -17,6 +17,7 @@ from .defaults import DEFAULT_DT, DEFAULT_T_END
 from .errors import InputError
 from .native import PLANT_KINDS, Simulation, as_double_ptr, library
 from .plant import Plant
+from .stability import rk4_substeps, rk4_unstable
 
 __all__ = ["Result", "simulate", "default_threads"]
 
@@ -68,6 +69,12 @@ class Result:
     reference : ndarray (n+1, 8) or (N, n+1, 8), or None
         The controller's reference per sample, ``[x_ref (6), u_ff (2)]``
         (:mod:`twip_codegen.reference`); None when it regulated to zero.
+    integration_unstable : bool or ndarray (N,)
+        The RK4 step was outside the stability region for a stable mode of the plant
+        (:func:`twip_codegen.stability.rk4_unstable`; only with a ``substeps`` below the rule's):
+        a fall is then a numeric divergence (:func:`twip_codegen.stability.outcome`).
+    substeps : int
+        RK4 steps per control period used.
     """
 
     t: np.ndarray
@@ -78,6 +85,8 @@ class Result:
     fall_time: np.ndarray
     status: np.ndarray
     reference: np.ndarray | None = None
+    integration_unstable: np.ndarray | bool = False
+    substeps: int = 1
 
     def to_dict(self) -> dict:
         """Named arrays with units (pandas-free): see :func:`twip_codegen.interop.result_to_dict`."""
@@ -103,7 +112,7 @@ def _disturbance(disturbance, t, n_traj):
     if callable(disturbance):
         values = np.array([np.asarray(disturbance(tk), dtype=float).reshape(3) for tk in t[:-1]])
         return np.ascontiguousarray(values), 0
-    arr = np.asarray(disturbance, dtype=float)
+    arr = checks.array(disturbance, "disturbance", "N")
     stride = _sample_stride(arr, n, n_traj, 3)
     if stride is None:
         raise InputError(f"disturbance must be a function of t returning [F_L, F_R, F_p] in N, or an "
@@ -169,7 +178,7 @@ def _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj):
     return np.ascontiguousarray(rows), 1
 
 
-def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DEFAULT_DT, substeps: int = 1,
+def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DEFAULT_DT, substeps: int | None = None,
              disturbance=None, noise=None, input_offset=None, threads: int | None = None,
              lanes: bool = False, v_ref=None, yaw_rate_ref=None, reference=None) -> Result:
     """Simulate the closed loop.
@@ -187,6 +196,9 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         Duration, s (> 0).
     dt : float
         Control period, s (> 0); the plant integrates with ``dt / substeps``.
+    substeps : int, optional
+        RK4 steps per control period; default: the stable number for the plants' fastest
+        eigenvalue (:func:`twip_codegen.stability.rk4_substeps`).
     disturbance : callable, array (n, 3) or (N, n, 3), optional
         ``[F_L, F_R, F_p]`` in N, held over each control period.
     noise : array (N, n, 6), optional
@@ -216,11 +228,12 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     """
     n_steps = checks.control_steps(t_end, dt)          # t_end a whole number of periods dt
     t_end, dt = float(t_end), float(dt)
-    substeps = checks.whole(substeps, "substeps", 1, checks.MAX_SUBSTEPS)
+    if substeps is not None:
+        substeps = checks.whole(substeps, "substeps", 1, checks.MAX_SUBSTEPS)
     threads = default_threads() if threads is None else checks.whole(threads, "threads", 1, MAX_THREADS)
     if not isinstance(lanes, (bool, np.bool_)):
         raise InputError(f"lanes = {lanes!r} must be True or False")
-    x0 = np.asarray(x0, dtype=float)
+    x0 = checks.array(x0, "x0", "SI units")
     single = x0.ndim == 1
     x0 = np.ascontiguousarray(np.atleast_2d(x0))
     if x0.ndim != 2 or x0.shape[1] != 6:
@@ -243,6 +256,8 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     if len({p.model for p in plants}) != 1:
         raise InputError("all plants of one simulation must use the same model")
     linear = plants[0].linear
+    if substeps is None:
+        substeps = rk4_substeps(plants, dt)          # stable RK4 for the fastest eigenvalue
     p_stride = int(len(plants) > 1)
     params = np.ascontiguousarray([p.parameter_vector for p in plants])
     if linear:
@@ -254,6 +269,9 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     controllers = list(controller) if isinstance(controller, (list, tuple)) else [controller]
     if len(controllers) not in (1, n_traj):
         raise InputError(f"controller must be one or {n_traj}, got {len(controllers)}")
+    if not all(callable(getattr(c, "law", None)) for c in controllers):
+        raise InputError("controller must be a controller (anything with a law() method, see "
+                         f"twip_codegen.controllers) or a list of them, got {controllers[0]!r}")
     laws = [c.law() for c in controllers]
     for law in laws:
         if law.state_size and abs(law.dt - dt) > 1e-12 * dt:
@@ -267,7 +285,7 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     offset, o_stride = _input_offset(input_offset, t, n_traj)
     ref_rows, r_stride = _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj)
     if noise is not None:
-        noise = np.ascontiguousarray(noise, dtype=float)
+        noise = np.ascontiguousarray(checks.array(noise, "noise", "SI units"))
         if noise.shape != (n_traj, n_steps, 6):
             raise InputError(f"noise must have shape ({n_traj}, {n_steps}, 6), got {noise.shape}")
 
@@ -291,9 +309,15 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     library().twip_rt_simulate(ctypes.byref(sim))
     fell = fell_step >= 0
     fall_time = np.where(fell, fell_step * dt, np.nan)
+    unstable = np.zeros(n_traj, dtype=bool)
+    if fell.any():
+        h = dt / substeps
+        flags = [rk4_unstable(p, h) for p in plants]
+        unstable[:] = flags if len(flags) == n_traj else flags[0]
     if single:
         return Result(t, x[0], u[0], sigma[0], bool(fell[0]), float(fall_time[0]), int(status[0]),
-                      None if ref_rows is None else (ref_rows if r_stride == 0 else ref_rows[0]))
+                      None if ref_rows is None else (ref_rows if r_stride == 0 else ref_rows[0]),
+                      bool(unstable[0]), substeps)
     if ref_rows is not None and r_stride == 0:
         ref_rows = np.broadcast_to(ref_rows, (n_traj, *ref_rows.shape))
-    return Result(t, x, u, sigma, fell, fall_time, status, ref_rows)
+    return Result(t, x, u, sigma, fell, fall_time, status, ref_rows, unstable, substeps)

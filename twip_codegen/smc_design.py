@@ -46,6 +46,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import scipy.linalg
 
+from . import checks
 from .defaults import DEFAULT_RATE, DEFAULT_SPREAD, DEFAULT_X0
 from .errors import InputError
 from .law import ControlLaw
@@ -53,6 +54,7 @@ from .native import as_double_ptr, library
 from .plant import Plant
 from .robot import Robot
 from .simulate import simulate
+from .stability import rk4_substeps
 from .surface import place_surface
 
 __all__ = ["RobustDesign", "design_robust", "check_design", "parameter_box", "zoh", "sampled_gains",
@@ -184,13 +186,14 @@ def sampled_gains(C, Phi, Gamma, dt) -> tuple[np.ndarray, np.ndarray]:
 def parameter_box(robot: Robot, spread: float = DEFAULT_SPREAD, distributions: dict | None = None) -> dict:
     """Relative half-width of each uncertain parameter: ``spread``, or per key ``{"spread": s}``
     (uniform) or ``{"sigma": s}`` (normal, clipped at 3 sigma as the robustness study does)."""
-    if not (isinstance(spread, (int, float)) and math.isfinite(spread) and 0 <= spread < 1):
+    if not (checks.is_real(spread) and math.isfinite(spread) and 0 <= spread < 1):
         raise InputError(f"spread = {spread} must be in [0, 1): each parameter is scaled by 1 +- spread")
     distributions = distributions or {}
     unknown = sorted(set(distributions) - set(robot.parameters))
     if unknown:
         raise InputError(f"unknown parameter {unknown[0]!r} in the distribution; known: "
                          f"{', '.join(robot.parameters)}")
+    checks.sampled_keys(distributions, robot.parameters, FIXED)       # not ignored without a word
     box = {}
     for key, value in robot.parameters.items():
         if key in FIXED or value == 0:
@@ -343,7 +346,7 @@ def _evaluate(robot, A, B, Ab, Bb, Gb, params, poles, yaw_pole, dt, sampled, x0,
     nominal = Plant(robot, "physics")
     n_steps = int(round(horizon / dt))
     points = response_points(dt, n_steps)
-    substeps = max(1, math.ceil(dt / 1e-3 - 1e-9))      # plant RK4 step at most 1 ms
+    substeps = max(math.ceil(dt / 1e-3 - 1e-9), rk4_substeps(nominal, dt))    # <= 1 ms, stable
     # k and the response depend on each other: k <- margin * bound(k) (2 % over, so that a fixed
     # point is passed in finitely many steps) until k meets the bound of its own response.
     k = 1.0
@@ -369,7 +372,7 @@ def _evaluate(robot, A, B, Ab, Bb, Gb, params, poles, yaw_pole, dt, sampled, x0,
                           robot.voltage_limit), "physics") for j in worst]
     law = ControlLaw("smc", {"C": C, "K": K, "M": M, "reaching_gain": k, "boundary_layer": phi}, math.inf)
     batch = simulate(plants, law, np.tile(np.asarray(x0, float), (len(plants), 1)),
-                     t_end=n_steps * dt, dt=dt, substeps=substeps)
+                     t_end=n_steps * dt, dt=dt, substeps=max(substeps, rk4_substeps(plants, dt)))
     if np.any(batch.fell):
         raise _Refused("worst robot falls", "a worst-case robot of the box falls even without a voltage limit")
     needed = float(max(np.abs(res.u).max(), np.nanmax(np.abs(batch.u))))
@@ -411,7 +414,7 @@ def design_robust(plant: Plant, spread: float = DEFAULT_SPREAD, distributions: d
     key = (plant.robot.vector().tobytes(), plant.model, plant.robot.voltage_limit, spread,
            repr(sorted((distributions or {}).items())), rate, voltage_limit,
            None if poles is None else tuple(np.asarray(poles, complex).tolist()), yaw_pole,
-           tuple(np.asarray(x0, float).tolist()), sampled, margin, samples, seed, horizon)
+           tuple(checks.array(x0, "x0", "SI units").reshape(-1).tolist()), sampled, margin, samples, seed, horizon)
     if key not in _CACHE:
         _CACHE[key] = _design(plant, spread, distributions, rate, voltage_limit, poles, yaw_pole, x0,
                               sampled, margin, samples, seed, horizon)
@@ -426,14 +429,15 @@ _CACHE: dict = {}   # the design is deterministic: one computation per distinct 
 def _design(plant, spread, distributions, rate, voltage_limit, poles, yaw_pole, x0, sampled, margin,
             samples, seed, horizon) -> RobustDesign:
     robot = plant.robot
-    if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
-        raise InputError(f"rate = {rate} Hz must be a positive number")
-    limit = float(robot.voltage_limit if voltage_limit is None else voltage_limit)
-    if not limit > 0:
-        raise InputError(f"voltage limit = {limit} V must be > 0")
-    if not (isinstance(margin, (int, float)) and math.isfinite(margin) and margin > 1):
-        raise InputError(f"margin = {margin} must be > 1 (reaching gain over the mismatch bound)")
-    x0 = np.asarray(x0, float)
+    rate = checks.positive(rate, "rate", "Hz")          # numpy numbers pass, booleans and text do not
+    limit = checks.voltage_limit(robot.voltage_limit if voltage_limit is None else voltage_limit,
+                                 "voltage_limit")
+    if not (checks.is_real(margin) and math.isfinite(margin) and margin > 1):
+        raise InputError(f"margin = {margin!r} must be > 1 (reaching gain over the mismatch bound)")
+    samples = checks.whole(samples, "samples", 0, 10**6)
+    seed = checks.whole(seed, "seed", 0, 2**63 - 1)
+    horizon = checks.positive(horizon, "horizon", "s")
+    x0 = checks.array(x0, "x0", "SI units")
     if x0.shape != (6,) or not np.all(np.isfinite(x0)):
         raise InputError(f"x0 must be 6 finite numbers, got {x0.tolist()}")
     dt = 1.0 / rate

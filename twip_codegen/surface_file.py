@@ -10,15 +10,22 @@
     boundary_layer = 0.498             # sigma-units (the paper's delta), > 0
     equivalent_control = "sampled"     # or "continuous" (eq. 19); default continuous
     rate = 1000.0                      # Hz, the rate a sampled design is for
-    voltage_limit = 8.0                # V, optional (default: the robot's)
+    voltage_limit = 8.0                # V, optional: the run uses the smaller of it and the robot's
+    robot = "nxtway-gs"                # the robot it was designed for (written by twip design)
+    robot_hash = "3f0c..."             # sha256 of that robot's parameters (and the sampled rate)
 
-Any other key is an error.  This module reads and writes the files only (it imports no
-controller): :func:`twip_codegen.controllers.smc.load_surface` builds the controller a name or a
-file stands for.
+Any other key is an error.  A file with ``robot_hash`` is refused on a robot whose parameters
+(or, for a sampled design, rate) differ, naming both robots: a surface is designed for one
+robot, and on another it may not hold (:func:`robot_hash`).  Files without it (hand-written,
+or from earlier versions) are taken as they are.
+
+This module reads and writes the files only (it imports no controller):
+:func:`twip_codegen.controllers.smc.load_surface` builds the controller a name or a file stands for.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import tomllib
@@ -26,16 +33,30 @@ from pathlib import Path
 
 import numpy as np
 
+from . import checks
 from .defaults import DEFAULT_BOUNDARY_LAYER, DEFAULT_RATE, DEFAULT_REACHING_GAIN, DEFAULT_SPREAD
 from .errors import InputError
+from .files import read_text, write_text
 
-__all__ = ["read_surface", "write_surface", "SURFACE_KEYS", "ROBUST_SPREAD"]
+__all__ = ["read_surface", "write_surface", "robot_hash", "sampled_rate", "SURFACE_KEYS", "ROBUST_SPREAD"]
 
-SURFACE_KEYS = ("C", "reaching_gain", "boundary_layer", "equivalent_control", "rate", "voltage_limit")
+
+def robot_hash(robot, rate: float | None = None) -> str:
+    """The first 16 hex digits of the SHA-256 of a robot's parameters (the generated vector
+    ``p``'s order, each as ``repr(float)``) and of the design ``rate`` (Hz; None for a
+    continuous design): equal exactly when a surface designed for one fits the other."""
+    digest = hashlib.sha256()
+    for key, value in robot.parameters.items():
+        digest.update(f"{key}={float(value)!r}\n".encode())
+    digest.update(f"rate={'continuous' if rate is None else repr(float(rate))}\n".encode())
+    return digest.hexdigest()[:16]
+
+SURFACE_KEYS = ("C", "reaching_gain", "boundary_layer", "equivalent_control", "rate", "voltage_limit",
+                "robot", "robot_hash")
 ROBUST_SPREAD = DEFAULT_SPREAD   # the box of `--surface robust` (one source: defaults.py)
 
 
-def read_surface(spec: str, rate: float = DEFAULT_RATE) -> dict:
+def read_surface(spec: str, rate: float = DEFAULT_RATE, robot=None, u_max: float | None = None) -> dict:
     """The checked contents of the surface file ``spec``.
 
     Parameters
@@ -44,25 +65,26 @@ def read_surface(spec: str, rate: float = DEFAULT_RATE) -> dict:
         Path of a TOML file (see the module).
     rate : float
         The run's controller rate, Hz (a sampled file must match it).
+    robot : Robot, optional
+        The run's robot: a file with ``robot_hash`` must have been designed for it.
+    u_max : float, optional
+        The run's voltage limit, V (default: the robot's).
 
     Returns
     -------
     dict
-        ``C`` (2, 6), ``reaching_gain``, ``boundary_layer``, ``voltage_limit`` (or None), ``rate``
-        (Hz for a sampled equivalent control, None for the continuous one) and ``name``.
+        ``C`` (2, 6), ``reaching_gain``, ``boundary_layer``, ``voltage_limit`` (the smaller of the
+        run's and the file's; None when neither is known), ``rate`` (Hz for a sampled equivalent
+        control, None for the continuous one) and ``name``.
     """
+    if not os.path.lexists(spec):
+        raise InputError(f"--surface {spec!r} is neither 'designed', 'paper', 'robust' nor an "
+                         "existing file")
+    text = read_text(spec, "--surface")
     try:
-        with open(spec, "rb") as fh:
-            table = tomllib.load(fh)
-    except (FileNotFoundError, IsADirectoryError):
-        raise InputError(f"--surface {spec!r} is neither 'robust', 'designed', 'paper' nor an "
-                         "existing file") from None
+        table = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise InputError(f"surface file {spec}: not valid TOML: {err}") from None
-    except UnicodeDecodeError:
-        raise InputError(f"--surface {spec}: not a text (UTF-8) TOML file") from None
-    except OSError as err:
-        raise InputError(f"--surface {spec}: cannot be read: {err.strerror}") from None
     unknown = sorted(set(table) - set(SURFACE_KEYS))
     if unknown:
         raise InputError(f"surface file {spec}: unknown key {unknown[0]!r} (a typo?); known keys: "
@@ -95,10 +117,47 @@ def read_surface(spec: str, rate: float = DEFAULT_RATE) -> dict:
         value = table.get(key)
         if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
             raise InputError(f"surface file {spec}: {key} = {value!r} must be a number")
+    if robot is not None:
+        _check_robot(spec, table, robot, file_rate)
+    # The smaller of the run's limit (the caller's, else the robot's) and the file's: a file may
+    # lower the voltage, never raise it above what the robot's motors take.
+    limit = u_max if u_max is not None else (robot.voltage_limit if robot is not None else None)
+    if table.get("voltage_limit") is not None:
+        file_limit = checks.voltage_limit(table["voltage_limit"], f"surface file {spec}: voltage_limit")
+        limit = file_limit if limit is None else min(limit, file_limit)
     return {"C": C, "reaching_gain": table.get("reaching_gain", DEFAULT_REACHING_GAIN),
             "boundary_layer": table.get("boundary_layer", DEFAULT_BOUNDARY_LAYER),
-            "voltage_limit": table.get("voltage_limit"), "rate": file_rate,
-            "name": f"smc-{Path(spec).stem}"}
+            "voltage_limit": limit, "rate": file_rate, "name": f"smc-{Path(spec).stem}"}
+
+
+def sampled_rate(spec: str) -> float | None:
+    """The rate (Hz) a sampled surface file is designed for; None for a name (``designed``,
+    ``paper``, ``robust``), a continuous design, or a file :func:`read_surface` will refuse."""
+    if spec in ("designed", "paper", "robust") or not os.path.isfile(spec):
+        return None
+    try:
+        table = tomllib.loads(read_text(spec, "--surface"))
+    except (InputError, tomllib.TOMLDecodeError):
+        return None
+    rate = table.get("rate")
+    if table.get("equivalent_control") != "sampled" or not checks.is_real(rate):
+        return None
+    return float(rate)
+
+
+def _check_robot(spec: str, table: dict, robot, rate: float | None) -> None:
+    """Refuse a surface file designed for another robot (its ``robot_hash``)."""
+    for key in ("robot", "robot_hash"):
+        if key in table and not isinstance(table[key], str):
+            raise InputError(f"surface file {spec}: {key} = {table[key]!r} must be a string")
+    if "robot_hash" not in table:
+        return
+    mine = robot_hash(robot, rate)
+    if table["robot_hash"] != mine:
+        theirs = table.get("robot", "another robot")
+        raise InputError(f"surface file {spec} was designed for robot {theirs!r} (hash "
+                         f"{table['robot_hash']}), not for this run's robot {robot.name!r} (hash {mine}: "
+                         "other parameters or rate); design one for it: twip design --robot ... --out FILE")
 
 
 def write_surface(path: str | Path, ctrl, header: str = "") -> None:
@@ -114,6 +173,12 @@ def write_surface(path: str | Path, ctrl, header: str = "") -> None:
         lines.append(f"rate = {float(ctrl.rate)!r}")
     if math.isfinite(ctrl.u_max):
         lines.append(f"voltage_limit = {float(ctrl.u_max)!r}")
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, path)
+    robot = ctrl.plant.robot
+    lines += [f"robot = {_toml_string(robot.name)}", f"robot_hash = \"{robot_hash(robot, ctrl.rate)}\""]
+    write_text(path, "\n".join(lines) + "\n", "surface file")
+
+
+def _toml_string(text: str) -> str:
+    """A TOML basic string (JSON's escaping is valid TOML for it)."""
+    import json
+    return json.dumps(str(text), ensure_ascii=True)

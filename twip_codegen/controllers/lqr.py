@@ -68,7 +68,7 @@ class LQR:
         A, B = plant.linearize()
         self.u_max = _limit(plant, u_max)
         self.dt = _dt(dt)
-        Q = np.diag(1 / np.array(LQR_STATE_SCALE) ** 2) if Q is None else np.asarray(Q, float)
+        Q = np.diag(1 / np.array(LQR_STATE_SCALE) ** 2) if Q is None else checks.array(Q, "Q")
         R = bryson_r(self.u_max, plant) if R is None else np.asarray(R, float)
         if Q.shape != (6, 6) or R.shape != (2, 2):
             raise InputError(f"LQR needs Q 6x6 and R 2x2, got {Q.shape} and {R.shape}")
@@ -121,7 +121,7 @@ class LQI:
         Pa = np.block([[Phi, np.zeros((6, 2))], [self.dt * S, np.eye(2)]])
         Ga = np.vstack([Gamma, np.zeros((2, 2))])
         scale = np.array(LQR_STATE_SCALE + LQR_INTEGRAL_SCALE)
-        Q = np.diag(1 / scale**2) if Q is None else np.asarray(Q, float)
+        Q = np.diag(1 / scale**2) if Q is None else checks.array(Q, "Q")
         R = bryson_r(self.u_max, plant) if R is None else np.asarray(R, float)
         if Q.shape != (8, 8) or R.shape != (2, 2):
             raise InputError(f"LQI needs Q 8x8 (state and the two integrals) and R 2x2, got {Q.shape} and {R.shape}")

@@ -74,7 +74,7 @@ class SlidingMode:
 
     def __init__(self, plant: Plant, C, reaching_gain: float, boundary_layer: float,
                  u_max: float | None = None, name: str = "smc", rate: float | None = None):
-        C = np.array(C, dtype=float)
+        C = checks.array(C, "C (sliding surface, 2x6)").copy()
         if C.shape != (2, 6):
             raise InputError(f"sliding surface C must be 2x6 (2 inputs, 6 states), got shape {C.shape}")
         if not np.all(np.isfinite(C)):
@@ -105,10 +105,9 @@ class SlidingMode:
             raise InputError("C B is singular: the equivalent control (19) does not exist")
         self.K, self.M = K, M
         self.eigenvalues = sliding_eigenvalues(self.A, self.B, C)
-        self.rate = None if rate is None else float(rate)
+        self.rate = None if rate is None else checks.positive(rate, "controller rate", "Hz")
         if rate is not None:
-            if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
-                raise InputError(f"controller rate = {rate} Hz must be a positive number")
+            rate = self.rate
             self.K, self.M = sampled_gains(C, *zoh(self.A, self.B, 1.0 / rate), 1.0 / rate)
             z = sliding_poles_sampled(C, self.K, self.A, self.B, 1.0 / rate).astype(complex)
             self.eigenvalues = np.sort_complex(np.log(z) * rate)
@@ -195,7 +194,7 @@ def load_surface(spec: str, plant: Plant, rate: float = DEFAULT_RATE, u_max: flo
     rate : float
         The run's controller rate, Hz.
     u_max : float, optional
-        Voltage limit, V (default: a file's, else the robot's).
+        Voltage limit, V (default: the robot's; a file's limit lowers it, never raises it).
     """
     if spec == "designed":
         return SlidingMode.design(plant, reaching_gain=reaching_gain, boundary_layer=boundary_layer,
@@ -205,9 +204,9 @@ def load_surface(spec: str, plant: Plant, rate: float = DEFAULT_RATE, u_max: flo
     if spec == "robust":
         return SlidingMode.robust(plant, spread=spread, distributions=distributions, rate=rate,
                                   voltage_limit=u_max, x0=tuple(x0))
-    f = read_surface(spec, rate)
-    return SlidingMode(plant, f["C"], f["reaching_gain"], f["boundary_layer"],
-                       u_max if u_max is not None else f["voltage_limit"], name=f["name"], rate=f["rate"])
+    f = read_surface(spec, rate, robot=plant.robot, u_max=u_max)    # refuses another robot's file
+    return SlidingMode(plant, f["C"], f["reaching_gain"], f["boundary_layer"], f["voltage_limit"],
+                       name=f["name"], rate=f["rate"])
 
 
 def surface(plant: Plant, options: DesignOptions) -> SlidingMode:
