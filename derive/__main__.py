@@ -60,9 +60,9 @@ def _law_context() -> list[dict]:
     for law in LAWS:
         pars = [dict(name=p.name, rows=p.rows, cols=p.cols, size=p.size, unit=p.unit, doc=p.doc)
                 for p in law.parameters]
-        n_in = 1 + (1 if law.state else 0) + len(pars) + (1 if law.state else 0)
+        n_in = 1 + (1 if law.state else 0) + len(pars) + (1 if law.state else 0) + 2 * law.anti_windup
         out.append(dict(name=law.name, title=law.title, equation=law.equation, state=law.state,
-                        has_start=law.start is not None, parameters=pars,
+                        has_start=law.start is not None, parameters=pars, anti_windup=law.anti_windup,
                         n_in=max(n_in, 1 + len(pars)), n_out=3 if law.state else 2))
     return out
 

@@ -81,6 +81,22 @@ def to_casadi(expr: sp.Expr, mapping: dict, cache: dict | None = None) -> ca.SX:
         out = args[0]
         for a in args[1:]:
             out = fn(out, a)
+    elif isinstance(expr, sp.Piecewise):
+        # Anti-windup (derive/law.py): ``(a, cond), (b, True)`` becomes ``cond ? a : b``.
+        out = to_casadi(expr.args[-1][0], mapping, cache)
+        if expr.args[-1][1] != sp.true:
+            raise TypeError(f"a Piecewise needs a final (value, True) branch: {expr}")
+        for value, cond in reversed(expr.args[:-1]):
+            out = ca.if_else(to_casadi(cond, mapping, cache), to_casadi(value, mapping, cache), out)
+    elif isinstance(expr, (sp.StrictGreaterThan, sp.StrictLessThan)):
+        a, b = (to_casadi(e, mapping, cache) for e in expr.args)
+        out = a > b if isinstance(expr, sp.StrictGreaterThan) else a < b
+    elif isinstance(expr, (sp.And, sp.Or)):
+        fn = ca.logic_and if isinstance(expr, sp.And) else ca.logic_or
+        args = [to_casadi(a, mapping, cache) for a in expr.args]
+        out = args[0]
+        for a in args[1:]:
+            out = fn(out, a)
     else:
         raise TypeError(f"no CasADi translation for {type(expr).__name__}: {expr}")
     cache[expr] = out
@@ -304,7 +320,7 @@ def build_functions(prefix: str = "twip_cas_") -> list[CFunction]:
 
 
 def law_symbols(law) -> tuple:
-    """SymPy symbols of a law: ``(x, z, parameters, dt)``; 1x1 parameters are scalars."""
+    """SymPy symbols of a law: ``(x, z, parameters, dt, u_ff, u_max)``; 1x1 parameters are scalars."""
     xs = sp.Matrix(X)
     zs = smc.matrix_symbols("z", law.state, 1) if law.state else None
     params = {}
@@ -312,13 +328,15 @@ def law_symbols(law) -> tuple:
         # Distinct names: the state already has a symbol called delta (yaw).
         m = smc.matrix_symbols(f"{law.name}_{par.name}", par.rows, par.cols)
         params[par.name] = m[0, 0] if par.size == 1 else m
-    return xs, zs, params, sp.Symbol("dt_control", real=True)
+    return (xs, zs, params, sp.Symbol("dt_control", real=True), smc.matrix_symbols("u_ff", 2, 1),
+            sp.Symbol("u_max", positive=True))
 
 
 def law_functions_of(law, prefix: str, x: ca.SX, mapping: dict) -> list:
-    """CasADi functions ``<law>_law(x, [z], parameters..., [dt]) -> (u, sigma, [z_next])`` and,
-    for a stateful law with a start rule, ``<law>_start(x, parameters...) -> z0``."""
-    xs, zs, params, dts = law_symbols(law)
+    """CasADi functions ``<law>_law(x, [z], parameters..., [dt], [u_ff, u_max]) -> (u, sigma, [z_next])``
+    (``u_ff``, ``u_max`` for a law with anti-windup) and, for a stateful law with a start rule,
+    ``<law>_start(x, parameters...) -> z0``."""
+    xs, zs, params, dts, uffs, umaxs = law_symbols(law)
     lmap = {s: x[i] for i, s in enumerate(X)}
     inputs, names = [x], ["x"]
     if law.state:
@@ -340,8 +358,14 @@ def law_functions_of(law, prefix: str, x: ca.SX, mapping: dict) -> list:
         lmap[dts] = dt
         inputs.append(dt)
         names.append("dt")
+    if law.anti_windup:
+        u_ff, u_max = ca.SX.sym("u_ff", 2), ca.SX.sym("u_max")
+        lmap.update({s: u_ff[i] for i, s in enumerate(uffs)})
+        lmap[umaxs] = u_max
+        inputs += [u_ff, u_max]
+        names += ["u_ff", "u_max"]
     cache: dict = {}
-    u, sigma, z_next = law.law(xs, zs, params, dts)
+    u, sigma, z_next = law.law(xs, zs, params, dts, uffs, umaxs)
     outs = [_matrix(u, lmap, cache), _matrix(sigma, lmap, cache)]
     out_names = ["u", "sigma"]
     if law.state:

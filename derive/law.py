@@ -1,9 +1,12 @@
 """What a generated control law is: :class:`Law` and :class:`LawParameter` (see ``derive/laws.py``).
 
 Every law is evaluated once per control period ``dt`` on the measured state ``x`` (6) and its
-internal state ``z`` (``state`` entries, updated by forward Euler inside the law):
-``u, sigma, z_next = law(x, z, parameters, dt)``.  ``u`` is the voltage *before* the symmetric
-saturation ``|u_i| <= u_max``, which the C wrapper applies after a finiteness check.  A stateful law
+internal state ``z`` (``state`` entries, updated inside the law):
+``u, sigma, z_next = law(x, z, parameters, dt, u_ff, u_max)``.  ``u`` is the voltage *before* the
+feed-forward ``u_ff`` (2, V; zero without a reference) and the symmetric saturation
+``|u_i| <= u_max``, which the C wrapper adds and applies after a finiteness check.  A law with
+``anti_windup`` reads ``u_ff`` and ``u_max`` to hold its integrators while the limit is active
+(:func:`conditional_integration`); the others ignore them.  A stateful law
 may give ``start(x, parameters)``, the internal state taken at the first call after a reset
 (default zeros).
 """
@@ -13,7 +16,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
-__all__ = ["Law", "LawParameter", "SURFACE_PARAMETERS"]
+import sympy as sp
+
+__all__ = ["Law", "LawParameter", "SURFACE_PARAMETERS", "conditional_integration"]
 
 
 @dataclass(frozen=True)
@@ -43,10 +48,11 @@ class Law:
     state_doc: str
     law: Callable
     start: Callable | None = None
+    anti_windup: bool = False
 
     def as_dict(self, kind: int) -> dict:
         return {"name": self.name, "kind": kind, "title": self.title, "equation": self.equation,
-                "state": self.state, "state_doc": self.state_doc,
+                "state": self.state, "state_doc": self.state_doc, "anti_windup": self.anti_windup,
                 "parameters": [dict(name=p.name, rows=p.rows, cols=p.cols, unit=p.unit, doc=p.doc)
                                for p in self.parameters]}
 
@@ -56,3 +62,34 @@ SURFACE_PARAMETERS = (
     LawParameter("K", 2, 6, "V per state unit", "(CB)^-1 C A, eq. (19)"),
     LawParameter("M", 2, 2, "V/(sigma/s)", "(CB)^-1, eq. (19)"),
 )
+
+
+def conditional_integration(u, u_ff, z, z_next, G, u_max):
+    """Anti-windup by conditional integration (clamping): the integrators' step, or none.
+
+    With the voltage the plant is asked for, ``v = u + u_ff`` (before the limit), and the first-order
+    effect of the integrators' step on it, ``dv = G (z_next - z)``, the step is taken unless some
+    channel ``i`` is beyond the limit and the step would push it further:
+    ``|v_i| > u_max`` and ``v_i dv_i > 0``.  Then the whole state is held, ``z_next = z``: while a
+    motor is at its limit the integrators do not wind up, and they still unwind (a step that brings
+    a saturated channel back is taken).
+
+    Parameters
+    ----------
+    u, u_ff : sympy.Matrix (2, 1)
+        The law's voltage and the feed-forward, V.
+    z, z_next : sympy.Matrix (n, 1)
+        The state and its unconstrained update.
+    G : sympy.Matrix (2, n)
+        ``d u / d z``, V per state unit (the law's feed-through of its state).
+    u_max : sympy.Symbol
+        The voltage limit, V.
+
+    Returns
+    -------
+    sympy.Matrix (n, 1)
+        ``z_next`` or ``z``, as a ``Piecewise`` of the condition.
+    """
+    v, dv = u + u_ff, G * (z_next - z)
+    winding = sp.Or(*[sp.And(sp.Abs(v[i]) > u_max, v[i] * dv[i] > 0) for i in range(v.rows)])
+    return sp.Matrix(z.rows, 1, lambda i, _: sp.Piecewise((z[i], winding), (z_next[i], True)))

@@ -54,7 +54,7 @@ def saturate(u: sp.Matrix, u_max) -> sp.Matrix:
     return u.applyfunc(lambda v: sp.Min(sp.Max(v, -u_max), u_max))
 
 
-def _law(x, z, p, dt):
+def _law(x, z, p, dt, u_ff, u_max):
     u, sigma = control_law(x, p["C"], p["K"], p["M"], p["reaching_gain"], p["boundary_layer"])
     return u, sigma, None
 

@@ -35,13 +35,13 @@ def design():
 def _raw_law(name):
     """The SymPy law before the saturation: (law, f -> [u, sigma, z_next], start)."""
     law = next(law for law in LAWS if law.name == name)
-    xs, zs, params, dts = law_symbols(law)
-    u, sigma, z_next = law.law(xs, zs, params, dts)
+    xs, zs, params, dts, u_ff, u_max = law_symbols(law)
+    u, sigma, z_next = law.law(xs, zs, params, dts, u_ff, u_max)
     symbols = list(xs) + (list(zs) if zs is not None else [])
     for par in law.parameters:
         p = params[par.name]
         symbols += [p] if par.size == 1 else list(p)
-    symbols += [dts, sp.Symbol("u_max")]
+    symbols += [dts, u_max, *u_ff]
     f = sp.lambdify(symbols, [u, sigma] + ([z_next] if z_next is not None else []), "numpy")
     start = sp.lambdify(symbols, law.start(xs, params), "numpy") if law.start is not None else None
     return law, f, start
@@ -63,8 +63,8 @@ def test_law_with_a_reference_is_the_sympy_law_on_the_error_plus_feed_forward(na
             assert status == 0
             e = xs[k] - refs[k, :6]
             if k == 0 and start is not None:
-                z = np.array(start(*_flat(law, e, z, constants, dt, u_max)), float).reshape(-1)
-            want = [np.array(v, float).reshape(-1) for v in f(*_flat(law, e, z, constants, dt, u_max))]
+                z = np.array(start(*_flat(law, e, z, constants, dt, u_max) + list(refs[k, 6:])), float).reshape(-1)
+            want = [np.array(v, float).reshape(-1) for v in f(*_flat(law, e, z, constants, dt, u_max) + list(refs[k, 6:]))]
             np.testing.assert_allclose(u, np.clip(want[0] + refs[k, 6:], -u_max, u_max), rtol=1e-10, atol=1e-12)
             np.testing.assert_allclose(sigma, want[1], rtol=1e-10, atol=1e-12)
             if law.state:

@@ -82,9 +82,8 @@ def _random_constants(law, rng):
 @lru_cache(maxsize=None)
 def _sympy_law(name):
     law = next(law for law in LAWS if law.name == name)
-    xs, zs, params, dts = law_symbols(law)
-    u_max = sp.Symbol("u_max", positive=True)
-    u, sigma, z_next = law.law(xs, zs, params, dts)
+    xs, zs, params, dts, u_ff, u_max = law_symbols(law)
+    u, sigma, z_next = law.law(xs, zs, params, dts, sp.zeros(2, 1), u_max)
     symbols = list(xs) + (list(zs) if zs is not None else [])
     for par in law.parameters:
         p = params[par.name]
@@ -303,6 +302,7 @@ def _random_robot(rng, base):
 
 @pytest.mark.parametrize("name", ["ismc", "sta", "lqi"])
 def test_integral_laws_remove_the_steady_state_error_of_an_input_offset(name):
+    # ISMC and LQI: no error; the implicit STA: sigma = dt C B d, its O(dt) fixed point.
     base = twip.load_robot("nxtway-gs")
     rng = np.random.default_rng(17)
     for robot in [base] + [_random_robot(rng, base) for _ in range(4)]:
@@ -310,7 +310,15 @@ def test_integral_laws_remove_the_steady_state_error_of_an_input_offset(name):
         res = twip.simulate(twip.Plant(robot, "physics"), ctrl, [0, 0.1, 0, 0, 0, 0], t_end=20.0,
                             input_offset=_offset([0.5, 0.5], 1.0))
         assert not res.fell, (name, robot.parameters)
-        assert abs(res.x[-1, 0]) < 1e-3 and abs(res.x[-1, 2]) < 1e-3, (name, res.x[-1])
+        assert abs(res.x[-1, 2]) < 1e-3, (name, res.x[-1])
+        if name == "sta":
+            # The implicit discretisation's fixed point (derive/sta.py): w = -f and sigma = dt f,
+            # f = C B d from the plant's own linearisation (not the law's numbers).
+            _, B = twip.Plant(robot, "physics").linearize()
+            want = ctrl.dt * ctrl.C @ B @ np.array([0.5, 0.5])
+            np.testing.assert_allclose(res.sigma[-1], want, rtol=1e-3, atol=1e-9)
+        else:
+            assert abs(res.x[-1, 0]) < 1e-3, (name, res.x[-1])
 
 
 def test_lqr_keeps_a_steady_state_error_under_an_input_offset(design):
