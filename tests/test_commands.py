@@ -63,8 +63,9 @@ def test_law_with_a_reference_is_the_sympy_law_on_the_error_plus_feed_forward(na
             assert status == 0
             e = xs[k] - refs[k, :6]
             if k == 0 and start is not None:
-                z = np.array(start(*_flat(law, e, z, constants, dt, u_max) + list(refs[k, 6:])), float).reshape(-1)
-            want = [np.array(v, float).reshape(-1) for v in f(*_flat(law, e, z, constants, dt, u_max) + list(refs[k, 6:]))]
+                z = np.array(start(*_flat(law, e, z, constants, dt, u_max), *refs[k, 6:]), float).reshape(-1)
+            args = _flat(law, e, z, constants, dt, u_max) + list(refs[k, 6:])
+            want = [np.array(v, float).reshape(-1) for v in f(*args)]
             np.testing.assert_allclose(u, np.clip(want[0] + refs[k, 6:], -u_max, u_max), rtol=1e-10, atol=1e-12)
             np.testing.assert_allclose(sigma, want[1], rtol=1e-10, atol=1e-12)
             if law.state:

@@ -99,8 +99,9 @@ class IntegralSlidingMode:
     def summary(self) -> dict:
         return {**self.smc.summary(), "kind": "ismc", "integral_rate": self.integral_rate,
                 "surface_rate": self.surface_rate, "dt": self.dt,
-                "rule": f"lambda = min |Re| of the sliding eigenvalues, eta = max(lambda, min({SURFACE_RATE_PER_PERIOD:g}/dt, "
-                        "u_max/(||M||_inf phi) - k/phi)); z(0) = -C x(0); z held while a motor beyond u_max "
+                "rule": "lambda = min |Re| of the sliding eigenvalues, "
+                        f"eta = max(lambda, min({SURFACE_RATE_PER_PERIOD:g}/dt, u_max/(||M||_inf phi) - k/phi)); "
+                        "z(0) = -C x(0); z held while a motor beyond u_max "
                         "would be pushed further (conditional integration)"}
 
 
