@@ -192,3 +192,36 @@ def test_check_py_compares_a_zero_column_in_absolute_terms(tmp_path, design):
         run[:, 5] = yaw
         np.savetxt(tmp_path / "run.csv", run, delimiter=",", header=header, comments="")
         assert subprocess.run(check, capture_output=True, text=True).returncode == want
+
+
+# A start the law meets at its limit (issue 20, item 5): the anti-windup branch runs on the target.
+# The conditional integration is discontinuous where |v_i| = u_max: a rounding-level difference
+# there flips one decision and moves the integrators by a whole step (dt [Xr, delta] for the LQI,
+# whose Xr is far from zero while it saturates).  Measured on this scenario: lqi 1.1e-4 (double),
+# 1.0e-2 (float) of the signal scale; ismc and sta stay within the unsaturated tolerances.
+SATURATED_TOLERANCE = {("lqi", "double"): 1e-3, ("lqi", "float"): 3e-2}
+SATURATING_X0 = {"ismc": (0.0, 0.0, 0.4, 0.0, 0.0, 0.0), "sta": (0.0, 0.0, 0.55, 0.0, 0.0, 0.0),
+                 "lqi": (0.0, 0.0, 0.4, 0.0, 0.0, 0.0)}
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.parametrize("name", sorted(SATURATING_X0))
+def test_saturated_controller_runs_on_the_target_like_on_the_host(name, precision, tmp_path, design):
+    from twip_codegen.controllers import build
+    tools()
+    scenario = dict(SCENARIO, x0=SATURATING_X0[name])
+    ctrl = build(name, design, dt=1 / scenario["rate"])
+    out = tmp_path / "fw"
+    export(design.robot, ctrl, out, precision=precision, **scenario)
+    rows = qemu_rows(out)
+    res = twip.simulate(twip.Plant(design.robot, "physics"), ctrl, np.array(scenario["x0"]),
+                        t_end=scenario["t_end"], dt=1 / scenario["rate"])
+    assert not res.fell
+    at_limit = np.abs(res.u) >= ctrl.law().u_max * (1 - 1e-12)
+    assert at_limit.sum() > 100             # the limit (and the anti-windup) is active for > 0.1 s
+    host = np.column_stack([res.t, res.x, res.u])[::10]
+    assert rows.shape == host.shape
+    scale = np.maximum(np.abs(host).max(axis=0), 1e-12)
+    worst = (np.abs(rows - host).max(axis=0) / scale).max()
+    print(f"{name} {precision} saturated: worst target-host error {worst:.2e} of the signal scale")
+    assert worst <= SATURATED_TOLERANCE.get((name, precision), TOLERANCE[precision])

@@ -203,12 +203,15 @@ def test_driving_table_is_a_direct_simulation_of_the_same_schedule(report):
         # It drove the figure-eight: back near the crossing, and as far out as the circles.
         xy = path_xy(res.t, res.x)
         assert np.ptp(xy[:, 1]) == pytest.approx(4 * 0.3, rel=0.1)
-    # The turn-rate limit: each controller that falls stays up at up_at and falls at falls_at.
+    # The turn-rate limit: tracked (up, |delta_dot - w| <= 5 % of w over 4-7 s) at tracked_up_to,
+    # not at fails_at; checked here on fresh runs, not by driving.turn_tracked.
     lim = drive["turn_rate_limit"]["lqr"]
-    assert lim["falls_at"] is not None and 0 < lim["up_at"] < lim["falls_at"]
+    assert lim["fails_at"] is not None and 0 < lim["tracked_up_to"] < lim["fails_at"]
     t = np.arange(7001) * 1e-3
-    for w, falls in ((lim["up_at"], False), (lim["falls_at"], True)):
+    for w, tracked in ((lim["tracked_up_to"], True), (lim["fails_at"], False)):
         res = twip.simulate(twip.Plant(robot, DRIVE_MODEL), ctrls["lqr"], np.zeros(6), t_end=7.0,
                             v_ref=0.3 * np.clip(t / 2, 0, 1), yaw_rate_ref=w * np.clip(t - 2, 0, 1))
-        assert res.fell == falls, (w, falls)
+        late = t >= 4.0
+        ok = not res.fell and np.max(np.abs(res.x[late, 5] - w)) <= 0.05 * w
+        assert ok == tracked, (w, tracked)
     assert "## Driving" in (tmp_path / "report.md").read_text()

@@ -9,8 +9,13 @@ that its yaw-rate integral is exactly ``2 pi``.  The controllers are designed on
 model (``physics-linear``); the plant is the 3-D one when the runtime has it.
 
 The turn-rate limit (:func:`turn_rate_limit`): accelerate to ``v_c`` in 2 s, ramp the yaw rate to
-``w`` in 1 s and hold it 4 s; bisection over ``w`` in ``[0, W_MAX]`` for the rate at which the
-robot falls (it assumes one threshold: up below, fallen above), all controllers in one batch.
+``w`` in 1 s and hold it 4 s.  A rate is *tracked* if the robot stays up and, over the last
+``TRACK_WINDOW`` = 3 s (4 s to 7 s, 1 s after the ramp), the yaw rate stays within
+``TRACK_TOLERANCE`` = 5 % of ``w``: ``|delta_dot - w| <= 0.05 w``.  Bisection over ``w`` in
+``[0, W_MAX]`` (7 steps: 0.094 rad/s) for the highest tracked rate, all controllers in one batch;
+it assumes one threshold (tracked below, not above).  Surviving is not tracking: a robot that
+turns at 4.6 rad/s when asked for 12 with a motor at its limit fails.  (The wheels' normal forces
+and the friction the turn needs are not computed yet: a turn is not failed for lifting a wheel.)
 """
 
 from __future__ import annotations
@@ -23,7 +28,8 @@ from .plant import MODELS, Plant
 from .reference import Schedule, reference_arrays, reference_gain
 from .simulate import simulate
 
-__all__ = ["CRUISE_SPEED", "TURN_RATE", "TRACKING_AFTER", "W_MAX", "BISECTION_STEPS",
+__all__ = ["CRUISE_SPEED", "TURN_RATE", "TRACKING_AFTER", "W_MAX", "BISECTION_STEPS", "TRACK_TOLERANCE",
+           "TRACK_WINDOW", "turn_tracked",
            "DRIVE_MODEL", "figure_eight", "tracking_metrics", "path_xy", "run_figure_eight",
            "turn_rate_limit"]
 
@@ -32,6 +38,8 @@ TURN_RATE = 1.0           # rad/s
 RAMP = 0.5                # s, turn-in and turn-out of each circle
 TRACKING_AFTER = 3.0      # s: the tracking errors of simulate --json are measured from here on
 W_MAX = 12.0              # rad/s, upper end of the turn-rate bisection
+TRACK_TOLERANCE = 0.05    # a turn rate is tracked within 5 % of the command ...
+TRACK_WINDOW = 3.0        # s ... over the last 3 s of the 7 s run
 BISECTION_STEPS = 7       # resolution W_MAX / 2**7 = 0.094 rad/s
 DRIVE_MODEL = "physics-3d" if "physics-3d" in MODELS else "physics"
 
@@ -121,10 +129,12 @@ def _pick(res, i):
 
 def turn_rate_limit(robot, controllers: dict, dt: float = 1e-3, v_c: float = CRUISE_SPEED,
                     w_max: float = W_MAX, steps: int = BISECTION_STEPS, model: str | None = None) -> dict:
-    """Bisection for the yaw rate at which each controller falls at cruising speed ``v_c``.
+    """Bisection for the highest yaw rate each controller tracks at cruising speed ``v_c``.
 
-    Returns ``{name: {"up_at": w (highest tried that stayed up, rad/s), "falls_at": w (lowest
-    tried that fell, None if it never fell up to w_max)}}`` plus ``"_settings"``.
+    Returns ``{name: {"tracked_up_to": w (highest tried that was tracked, rad/s; None if even
+    w = 0 fails), "fails_at": w (lowest tried that was not, None if w_max was tracked),
+    "failure": "fell" or "error" (how it failed at fails_at)}}`` plus ``"_settings"``.  Tracked:
+    :func:`turn_tracked` (up, and within ``TRACK_TOLERANCE`` of ``w`` for the last ``TRACK_WINDOW``).
     """
     plant = Plant(robot, model) if model else _drive_plant(robot)
     t_end = 7.0
@@ -135,34 +145,50 @@ def turn_rate_limit(robot, controllers: dict, dt: float = 1e-3, v_c: float = CRU
     gain = reference_gain(*Plant(robot, "physics-linear").linearize())
     names = list(controllers)
     lo, hi = np.zeros(len(names)), np.full(len(names), float(w_max))
-    # First both ends: one that falls at w = 0 falls without turning (falls_at 0, up_at None);
-    # one that stays up at w_max keeps falls_at = None.
-    fell_at_zero = _falls(plant, controllers, names, np.zeros(len(names)), v, ramp, gain, t_end, dt)
-    fell_at_max = _falls(plant, controllers, names, np.full(len(names), w_max), v, ramp, gain, t_end, dt)
+    ok_zero, how_zero = _tracks(plant, controllers, names, np.zeros(len(names)), v, ramp, gain, t_end, dt)
+    ok_max, how_max = _tracks(plant, controllers, names, np.full(len(names), w_max), v, ramp, gain, t_end, dt)
+    how_hi = np.array(how_max, dtype=object)
     for _ in range(steps):
         mid = 0.5 * (lo + hi)
-        fell = _falls(plant, controllers, names, mid, v, ramp, gain, t_end, dt)
-        hi = np.where(fell, mid, hi)
-        lo = np.where(fell, lo, mid)
+        ok, how = _tracks(plant, controllers, names, mid, v, ramp, gain, t_end, dt)
+        how_hi = np.where(ok, how_hi, np.array(how, dtype=object))
+        hi = np.where(ok, hi, mid)
+        lo = np.where(ok, mid, lo)
     out = {}
     for i, name in enumerate(names):
-        if fell_at_zero[i]:
-            out[name] = {"up_at": None, "falls_at": 0.0}
-        elif fell_at_max[i]:
-            out[name] = {"up_at": float(lo[i]), "falls_at": float(hi[i])}
+        if not ok_zero[i]:
+            out[name] = {"tracked_up_to": None, "fails_at": 0.0, "failure": how_zero[i]}
+        elif ok_max[i]:
+            out[name] = {"tracked_up_to": float(w_max), "fails_at": None, "failure": None}
         else:
-            out[name] = {"up_at": float(w_max), "falls_at": None}
+            out[name] = {"tracked_up_to": float(lo[i]), "fails_at": float(hi[i]), "failure": str(how_hi[i])}
     out["_settings"] = {"cruise_speed": v_c, "w_max": w_max, "bisection_steps": steps, "t_end": t_end,
-                        "model": plant.model,
-                        "profile": "v ramps 0 -> v_c over 0-2 s, w ramps 0 -> w over 2-3 s, held to 7 s"}
+                        "model": plant.model, "tolerance": TRACK_TOLERANCE, "window": TRACK_WINDOW,
+                        "profile": "v ramps 0 -> v_c over 0-2 s, w ramps 0 -> w over 2-3 s, held to 7 s; "
+                                   f"tracked: up and |delta_dot - w| <= {TRACK_TOLERANCE:g} w over the last "
+                                   f"{TRACK_WINDOW:g} s"}
     return out
 
 
-def _falls(plant, controllers, names, w_values, v, ramp, gain, t_end, dt) -> np.ndarray:
+def turn_tracked(res, w: float, t_end: float) -> tuple[bool, str | None]:
+    """Whether one run tracked the yaw rate ``w``: up, and ``|delta_dot - w| <= TRACK_TOLERANCE w``
+    over ``[t_end - TRACK_WINDOW, t_end]``.  Returns ``(tracked, None)`` or ``(False, "fell" or
+    "error")``; ``w = 0`` is tracked if the robot stays up."""
+    if res.fell:
+        return False, "fell"
+    if w == 0:
+        return True, None
+    window = res.t >= t_end - TRACK_WINDOW - 1e-9
+    err = np.max(np.abs(res.x[window, 5] - w))
+    return (True, None) if err <= TRACK_TOLERANCE * abs(w) else (False, "error")
+
+
+def _tracks(plant, controllers, names, w_values, v, ramp, gain, t_end, dt):
     refs = np.stack([reference_arrays(gain, v, w * ramp, dt) for w in w_values])
     res = simulate(plant, [controllers[k] for k in names], np.zeros((len(names), 6)), t_end=t_end,
                    dt=dt, reference=refs)
-    return np.asarray(res.fell, dtype=bool)
+    verdicts = [turn_tracked(_pick(res, i), float(w), t_end) for i, w in enumerate(w_values)]
+    return np.array([ok for ok, _ in verdicts]), [how for _, how in verdicts]
 
 
 def driving_files() -> list[str]:
@@ -237,12 +263,12 @@ def driving_figures(drive: dict, out) -> list[str]:
 
 
 def driving_table(drive: dict, limits: dict) -> list[str]:
-    """Markdown rows: tracking errors, peak lean and voltage, and the turn rate each falls at."""
+    """Markdown rows: tracking errors, peak lean and voltage, and the highest turn rate tracked."""
     def num(value, fmt="{:.3g}"):
         return "-" if value is None else fmt.format(value)
 
     lines = ["| controller | speed error rms / max (m/s) | yaw-rate error rms / max (rad/s) "
-             "| peak lean (rad) | peak voltage (V) | turn rate: up at / falls at (rad/s) |",
+             "| peak lean (rad) | peak voltage (V) | turn rate tracked within 5 % for 3 s (rad/s) |",
              "|---|---|---|---|---|---|"]
     for name, run in drive["runs"].items():
         m, lim = run["metrics"], limits[name]
@@ -252,12 +278,13 @@ def driving_table(drive: dict, limits: dict) -> list[str]:
             cells = [f"{num(m['speed_error_rms'])} / {num(m['speed_error_max'])}",
                      f"{num(m['yaw_rate_error_rms'])} / {num(m['yaw_rate_error_max'])}",
                      num(m["peak_lean"]), num(m["peak_voltage"])]
-        if lim["up_at"] is None:
+        if lim["tracked_up_to"] is None:
             turn = "falls at w = 0 (without turning)"
-        elif lim["falls_at"] is None:
-            turn = f"{num(lim['up_at'])} / stays up (highest tried)"
+        elif lim["fails_at"] is None:
+            turn = f"{num(lim['tracked_up_to'])} (highest tried)"
         else:
-            turn = f"{num(lim['up_at'])} / {num(lim['falls_at'])}"
+            why = "falls" if lim["failure"] == "fell" else "error > 5 %"
+            turn = f"{num(lim['tracked_up_to'])} ({why} at {num(lim['fails_at'])})"
         lines.append(f"| {name} | " + " | ".join(cells) + f" | {turn} |")
     return lines
 
