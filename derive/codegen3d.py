@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .model3d import energy_expression, planar_energy_expression, state_space_3d
+from .model3d import contact_expressions, energy_expression, planar_energy_expression, state_space_3d
 
 __all__ = ["functions_3d", "DOCS_3D"]
 
@@ -27,6 +27,8 @@ DOCS_3D = {
     "rk4_step_3d": "one RK4 step of the physics-3d model, input held (zero-order hold)",
     "energy": "total mechanical energy [J] of the physics model (kinetic + Mp g l cos theta_p)",
     "energy_3d": "total mechanical energy [J] of the physics-3d model (kinetic + Mp g l cos theta_p)",
+    "contact_3d": "physics-3d: each wheel's normal force [N] (left, right) and the friction coefficient "
+                  "its contact needs (left, right), derive.model3d.contact_expressions",
 }
 
 
@@ -68,5 +70,11 @@ def functions_3d(prefix: str, x: ca.SX, u: ca.SX, d: ca.SX, p: ca.SX, dt: ca.SX,
                          ["x", "p"], ["energy"])
     energy_3d = ca.Function(prefix + "energy_3d", [x, p], [translate(energy_expression())],
                             ["x", "p"], ["energy"])
-    functions = (dynamics, jacobian, rk4, energy, energy_3d)
+    contact = contact_expressions()
+    rhs = state_space_3d().rhs
+    accelerations = dict(zip(contact["accelerations"], (rhs[1], rhs[3], rhs[5])))
+    contact_3d = ca.Function(prefix + "contact_3d", [x, u, d, p],
+                             [translate(contact[key].xreplace(accelerations)) for key in ("normal", "friction")],
+                             ["x", "u", "d", "p"], ["normal", "friction"])
+    functions = (dynamics, jacobian, rk4, energy, energy_3d, contact_3d)
     return [(fn, DOCS_3D[fn.name()[len(prefix):]]) for fn in functions]

@@ -92,7 +92,7 @@ from .symbols import PARAMETERS, Parameter, t
 __all__ = [
     "MODEL_NAME", "PARAMETERS_3D", "SYMBOLS_3D", "Jpr", "Jwd", "default_inertias", "with_defaults",
     "state_space_3d", "energy_expression", "planar_energy_expression", "energy", "planar_velocity", "numeric_rhs",
-    "report_terms",
+    "report_terms", "contact_expressions",
 ]
 
 MODEL_NAME = "physics-3d"
@@ -329,6 +329,55 @@ def state_space_3d() -> StateSpace:
     zero = {s: 0 for s in U + DIST}
     return StateSpace(MODEL_NAME, rhs, rhs.subs(zero), rhs.jacobian(sp.Matrix(U)),
                       rhs.jacobian(sp.Matrix(DIST)), reactions, mass, forcing)
+
+
+@lru_cache(maxsize=None)
+def contact_expressions() -> dict:
+    """The floor's forces on each wheel and the friction coefficient they need (issue 20, item 6).
+
+    In the state symbols ``X``, the accelerations ``qddot = [Xr_ddot, theta_p_ddot, delta_ddot]``
+    (:data:`_ACCEL`; the generated function takes them from the dynamics), ``U``, ``DIST`` and the
+    parameters.  Each wheel's contact force is ``T_i h1 + S_i h2 + Nc_i h3`` (traction, lateral,
+    normal), at ``O +- D/2 h2 - r h3``:
+
+    - ``T_i = H_Ti``, the traction of the wheel's rotation (3) (:func:`state_space_3d`'s reaction);
+    - the whole robot's vertical and lateral momentum: ``Nc_L + Nc_R = (Mp + 2 Mw) g + Mp a_G . h3``
+      and ``S_L + S_R = Mp a_G . h2 + Mw (a_L + a_R) . h2`` (the disturbances act along ``h1``);
+    - the whole robot's roll balance about ``O`` (``dH_O/dt + v_O x P = sum M_O``, ``. h1``):
+      ``D/2 (Nc_L - Nc_R) + r (S_L + S_R) = dH_O/dt . h1`` (weights and disturbances have no moment
+      about ``h1`` through ``O``, and ``(v_O x P) . h1 = 0``), with ``H_O`` the chassis'
+      ``r_OG x Mp v_G + I_B omega_B`` and each wheel's ``r_OC x Mw v_C + L_w`` (the rotors'
+      gyroscopic moment is left out, as in the motion);
+    - the split of the lateral force between the wheels is not fixed by rigid bodies; the rule
+      here: in proportion to the normal forces, ``S_i = S Nc_i / (Nc_L + Nc_R)``, so that both
+      contacts use the same share of their normal force laterally;
+    - the friction coefficient each contact needs: ``mu_i = sqrt(T_i^2 + S_i^2) / Nc_i``.
+
+    Returns
+    -------
+    dict
+        ``normal`` (2x1, ``[Nc_L, Nc_R]`` N), ``traction`` (2x1, N), ``lateral`` (``S``, N),
+        ``friction`` (2x1, ``[mu_L, mu_R]``), ``accelerations`` (the three symbols).
+    """
+    k = _kinematics()
+    wheels = k["wheels"]
+    vertical = (fb.Mp + 2 * fb.Mw) * fb.g + fb.Mp * k["a_G"][2]
+    lateral = fb.Mp * k["a_G"][1] + fb.Mw * (wheels["L"]["a"][1] + wheels["R"]["a"][1])
+    H_O = k["r_OG"].cross(fb.Mp * k["v_G"]) + k["inertia_B"] * k["omega_B"]
+    for side, sign in _SIDES.items():
+        w = wheels[side]
+        r_OC = sign * fb.D / 2 * sp.Matrix([0, 1, 0])
+        H_O += r_OC.cross(fb.Mw * w["v"]) + sp.Matrix([0, fb.Jw * w["spin"], Jwd * k["yaw_rate"]])
+    roll = _transport(H_O, k["yaw_rate"])[0]
+    vertical, lateral, roll = (_symbols(e) for e in (vertical, lateral, roll))
+    difference = 2 * (roll - fb.r * lateral) / fb.D
+    normal = sp.Matrix([(vertical + difference) / 2, (vertical - difference) / 2])
+    reactions = state_space_3d().reactions
+    traction = sp.Matrix([reactions[H_TL], reactions[H_TR]])
+    friction = sp.Matrix(2, 1, lambda i, _: sp.sqrt(traction[i] ** 2 + (lateral * normal[i] / vertical) ** 2)
+                         / normal[i])
+    return {"normal": normal, "traction": traction, "lateral": lateral, "friction": friction,
+            "accelerations": _ACCEL}
 
 
 @lru_cache(maxsize=None)

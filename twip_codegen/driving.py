@@ -14,8 +14,10 @@ The turn-rate limit (:func:`turn_rate_limit`): accelerate to ``v_c`` in 2 s, ram
 ``TRACK_TOLERANCE`` = 5 % of ``w``: ``|delta_dot - w| <= 0.05 w``.  Bisection over ``w`` in
 ``[0, W_MAX]`` (7 steps: 0.094 rad/s) for the highest tracked rate, all controllers in one batch;
 it assumes one threshold (tracked below, not above).  Surviving is not tracking: a robot that
-turns at 4.6 rad/s when asked for 12 with a motor at its limit fails.  (The wheels' normal forces
-and the friction the turn needs are not computed yet: a turn is not failed for lifting a wheel.)
+turns at 4.6 rad/s when asked for 12 with a motor at its limit fails.  A turn also fails if, at any
+sample of the run (checked every ``CONTACT_STRIDE`` = 10 periods), a wheel's normal force is
+``<= 0`` (it lifts) or a contact needs a friction coefficient above ``MAX_FRICTION`` = 1
+(:mod:`twip_codegen.contact`, generated from ``derive/model3d.py``).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import math
 
 import numpy as np
 
+from .contact import MAX_FRICTION, contact_forces
 from .plant import MODELS, Plant
 from .reference import Schedule, reference_arrays, reference_gain
 from .simulate import simulate
@@ -40,6 +43,7 @@ TRACKING_AFTER = 3.0      # s: the tracking errors of simulate --json are measur
 W_MAX = 12.0              # rad/s, upper end of the turn-rate bisection
 TRACK_TOLERANCE = 0.05    # a turn rate is tracked within 5 % of the command ...
 TRACK_WINDOW = 3.0        # s ... over the last 3 s of the 7 s run
+CONTACT_STRIDE = 10       # periods between the checks of the wheels' contact forces
 BISECTION_STEPS = 7       # resolution W_MAX / 2**7 = 0.094 rad/s
 DRIVE_MODEL = "physics-3d" if "physics-3d" in MODELS else "physics"
 
@@ -133,7 +137,8 @@ def turn_rate_limit(robot, controllers: dict, dt: float = 1e-3, v_c: float = CRU
 
     Returns ``{name: {"tracked_up_to": w (highest tried that was tracked, rad/s; None if even
     w = 0 fails), "fails_at": w (lowest tried that was not, None if w_max was tracked),
-    "failure": "fell" or "error" (how it failed at fails_at)}}`` plus ``"_settings"``.  Tracked:
+    "failure": "fell", "error", "lifts" or "slips" (how it failed at fails_at)}}`` plus
+    ``"_settings"``.  Tracked:
     :func:`turn_tracked` (up, and within ``TRACK_TOLERANCE`` of ``w`` for the last ``TRACK_WINDOW``).
     """
     plant = Plant(robot, model) if model else _drive_plant(robot)
@@ -166,16 +171,26 @@ def turn_rate_limit(robot, controllers: dict, dt: float = 1e-3, v_c: float = CRU
                         "model": plant.model, "tolerance": TRACK_TOLERANCE, "window": TRACK_WINDOW,
                         "profile": "v ramps 0 -> v_c over 0-2 s, w ramps 0 -> w over 2-3 s, held to 7 s; "
                                    f"tracked: up and |delta_dot - w| <= {TRACK_TOLERANCE:g} w over the last "
-                                   f"{TRACK_WINDOW:g} s"}
+                                   f"{TRACK_WINDOW:g} s, no wheel lifting (normal force <= 0) and no contact "
+                                   f"needing friction above {MAX_FRICTION:g}"
+                                   + ("" if plant.model == "physics-3d" else " (not checked: planar plant)")}
     return out
 
 
-def turn_tracked(res, w: float, t_end: float) -> tuple[bool, str | None]:
+def turn_tracked(res, w: float, t_end: float, plant=None) -> tuple[bool, str | None]:
     """Whether one run tracked the yaw rate ``w``: up, and ``|delta_dot - w| <= TRACK_TOLERANCE w``
-    over ``[t_end - TRACK_WINDOW, t_end]``.  Returns ``(tracked, None)`` or ``(False, "fell" or
-    "error")``; ``w = 0`` is tracked if the robot stays up."""
+    over ``[t_end - TRACK_WINDOW, t_end]``; with ``plant``, also no wheel's normal force ``<= 0``
+    and no contact needing a friction coefficient above ``MAX_FRICTION`` (every
+    ``CONTACT_STRIDE`` samples).  Returns ``(tracked, None)`` or ``(False, why)``, ``why`` one of
+    ``fell``, ``lifts``, ``slips``, ``error``; ``w = 0`` is tracked if the robot stays up."""
     if res.fell:
         return False, "fell"
+    if plant is not None:
+        normal, friction = contact_forces(plant, res.x[::CONTACT_STRIDE], res.u[::CONTACT_STRIDE])
+        if np.any(normal <= 0):
+            return False, "lifts"
+        if np.any(friction > MAX_FRICTION):
+            return False, "slips"
     if w == 0:
         return True, None
     window = res.t >= t_end - TRACK_WINDOW - 1e-9
@@ -187,7 +202,8 @@ def _tracks(plant, controllers, names, w_values, v, ramp, gain, t_end, dt):
     refs = np.stack([reference_arrays(gain, v, w * ramp, dt) for w in w_values])
     res = simulate(plant, [controllers[k] for k in names], np.zeros((len(names), 6)), t_end=t_end,
                    dt=dt, reference=refs)
-    verdicts = [turn_tracked(_pick(res, i), float(w), t_end) for i, w in enumerate(w_values)]
+    contact = plant if plant.model == "physics-3d" else None
+    verdicts = [turn_tracked(_pick(res, i), float(w), t_end, contact) for i, w in enumerate(w_values)]
     return np.array([ok for ok, _ in verdicts]), [how for _, how in verdicts]
 
 
@@ -283,7 +299,8 @@ def driving_table(drive: dict, limits: dict) -> list[str]:
         elif lim["fails_at"] is None:
             turn = f"{num(lim['tracked_up_to'])} (highest tried)"
         else:
-            why = "falls" if lim["failure"] == "fell" else "error > 5 %"
+            why = {"fell": "falls", "error": "error > 5 %", "lifts": "a wheel lifts",
+                   "slips": "needs friction > 1"}[lim["failure"]]
             turn = f"{num(lim['tracked_up_to'])} ({why} at {num(lim['fails_at'])})"
         lines.append(f"| {name} | " + " | ".join(cells) + f" | {turn} |")
     return lines
