@@ -336,9 +336,10 @@ def _driving_md(driving: dict, drive: dict, limits: dict, custom: bool) -> list[
             "reference state and adds the steady-state feed-forward of the planar linear model "
             "(README, Driving). The controllers are designed on the planar linear model. Tracking "
             f"errors from {driving['tracking_after']:g} s on (speed Xr_dot - v_ref, yaw rate "
-            "delta_dot - w_ref); peak lean and voltage over the whole run. Turn rate at which each "
-            f"falls: at {lim['cruise_speed']:g} m/s ({lim['profile']}), bisection over "
-            f"[0, {lim['w_max']:g}] rad/s in {lim['bisection_steps']} steps, assuming one threshold.\n",
+            "delta_dot - w_ref); peak lean and voltage over the whole run. The highest turn "
+            f"rate tracked (not survived): at {lim['cruise_speed']:g} m/s ({lim['profile']}), bisection over "
+            f"[0, {lim['w_max']:g}] rad/s in {lim['bisection_steps']} steps "
+            f"({lim['w_max'] / 2 ** lim['bisection_steps']:.2g} rad/s), assuming one threshold.\n",
             *driving_table(drive, limits)]
 
 
