@@ -4,7 +4,11 @@
  *   - control_ref with a NULL reference is control (the same u, sigma, state);
  *   - control_ref(x, {x_ref, 0}) is control(x - x_ref) over two calls (integrators included);
  *   - u_ff is added before the saturation: a huge u_ff gives +-u_max, not u_ff;
- *   - a non-finite x_ref or u_ff is refused with TWIP_ERR_NONFINITE and 0 V. */
+ *   - a non-finite x_ref or u_ff is refused with TWIP_ERR_NONFINITE and 0 V;
+ *   - saturated (issue 20): with u_ff = +-1e6 (both motors far beyond the limit) over 20 calls the
+ *     integrators of ismc, sta and lqi either hold (z unchanged) or take exactly the step the same
+ *     law takes with no limit in reach (u_max = 1e30) from the same state: the anti-windup never
+ *     does anything else, and it holds at least once. */
 #include <math.h>
 #include <stdio.h>
 #ifdef TWIP_TEST_F32
@@ -72,6 +76,48 @@ int main(void) {
                        j, status, (double)u2[0], (double)u2[1]);
                 ++failures;
             }
+        }
+    }
+    for (i = 0; i < TWIP_TEST_N; ++i) {
+        const API(controller) *c = &TWIP_TEST_CONTROLLERS[i];
+        API(controller) unlimited = *c;
+        API(controller_state) s, before, free_state;
+        real x0[6] = {0.05f, 0.2f, 0.1f, 0.3f, 0.2f, 0.5f}, u[2], uf[2], sg[2];
+        int held = 0, sign;
+        if (c->kind != TWIP_CTRL_ISMC && c->kind != TWIP_CTRL_STA && c->kind != TWIP_CTRL_LQI) continue;
+        unlimited.u_max = 1e30f;
+        for (sign = -1; sign <= 1; sign += 2) {
+            API(reference) big = {{0, 0, 0, 0, 0, 0}, {0, 0}};
+            big.u[0] = big.u[1] = (real)sign * 1e6f;
+            API(reset)(&s);
+            (void)API(control)(c, &s, x0, u, sg);     /* started: the holds compare with a running state */
+            for (k = 0; k < 20; ++k) {
+                real x[6];
+                int a, b, same = 1, stepped = 1;
+                for (j = 0; j < 6; ++j) x[j] = x0[j] * (real)(1 + k % 3) * (real)(k % 2 ? 1 : -1);
+                before = s;
+                free_state = s;
+                a = API(control_ref)(&unlimited, &free_state, x, &big, uf, sg);
+                b = API(control_ref)(c, &s, x, &big, u, sg);
+                for (j = 0; j < 2; ++j) {
+                    same = same && s.z[j] == before.z[j];
+                    stepped = stepped && fabs((double)(s.z[j] - free_state.z[j]))
+                                         <= TOL * (1 + fabs((double)free_state.z[j]));
+                }
+                if (a != TWIP_OK || b != TWIP_OK || u[0] != (real)sign * c->u_max || u[1] != (real)sign * c->u_max
+                    || !(same || stepped)) {
+                    printf("FAIL: %s saturated, call %d: status %d %d, u = %g, %g, held %d, stepped %d\n",
+                           TWIP_TEST_NAMES[i], k, a, b, (double)u[0], (double)u[1], same, stepped);
+                    ++failures;
+                }
+                held += same && !stepped;
+            }
+        }
+        printf("%s: integrators held in %d of 40 saturated calls\n", TWIP_TEST_NAMES[i], held);
+        if (!held) {
+            printf("FAIL: %s: the integrators never held while both motors were far beyond the limit\n",
+                   TWIP_TEST_NAMES[i]);
+            ++failures;
         }
     }
     printf("%d controllers checked\n", TWIP_TEST_N);
