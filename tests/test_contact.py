@@ -82,3 +82,18 @@ def test_a_turn_that_lifts_a_wheel_fails_the_turn_rate_table():
     normal, _ = contact_forces(plant, lifted.x[3000:3001], lifted.u[3000:3001])
     assert normal[0, 0] <= 0
     assert turn_tracked(lifted, 2.0, 7.0, plant) == (False, "lifts")
+
+
+def test_a_turn_that_stays_up_but_lags_is_not_tracked():
+    # The robust SMC asked for 8 rad/s at 0.3 m/s stays up but turns slower, a motor at its limit.
+    from twip_codegen.driving import turn_tracked
+    robot = twip.load_robot("nxtway-gs")
+    plant = twip.Plant(robot, "physics-3d")
+    ctrl = build("smc", twip.Plant(robot, "physics-linear"), DesignOptions(dt=1e-3, surface="robust"))
+    t = np.arange(7001) * 1e-3
+    res = twip.simulate(plant, ctrl, np.zeros(6), t_end=7.0, v_ref=0.3 * np.clip(t / 2, 0, 1),
+                        yaw_rate_ref=8.0 * np.clip(t - 2, 0, 1))
+    assert not res.fell
+    late = t >= 4.0
+    assert np.max(np.abs(res.x[late, 5] - 8.0)) > 0.05 * 8.0          # by hand: it lags
+    assert turn_tracked(res, 8.0, 7.0, plant) == (False, "error")
