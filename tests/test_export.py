@@ -194,11 +194,8 @@ def test_check_py_compares_a_zero_column_in_absolute_terms(tmp_path, design):
         assert subprocess.run(check, capture_output=True, text=True).returncode == want
 
 
-# Measured and left out: the STA in float on the robust surface deviates by the whole signal scale
-# (1.0): it reverses its voltage at every sample, so float rounding changes its switching (issue
-# 20's item 5 rediscretises it).
 @pytest.mark.parametrize("controller, precision", [("smc", "float"), ("smc", "double"), ("ismc", "float"),
-                                                   ("ismc", "double"), ("sta", "double")])
+                                                   ("ismc", "double"), ("sta", "float"), ("sta", "double")])
 def test_export_and_simulate_with_default_flags_run_the_same_closed_loop(tmp_path, controller, precision):
     # `twip export` and `twip simulate` read one set of defaults (robust surface, 1 kHz, x0): the
     # firmware under QEMU follows what simulate printed, to the bundle's tolerance.
@@ -221,3 +218,36 @@ def test_export_and_simulate_with_default_flags_run_the_same_closed_loop(tmp_pat
     worst = (np.abs(rows - host).max(axis=0) / scale).max()
     print(f"{controller} {precision}: worst firmware-simulate error {worst:.2e} of the signal scale")
     assert worst <= TOLERANCE[precision]
+
+
+# A start the law meets at its limit (issue 20, item 5): the anti-windup branch runs on the target.
+# The conditional integration is discontinuous where |v_i| = u_max: a rounding-level difference
+# there flips one decision and moves the integrators by a whole step (dt [Xr, delta] for the LQI,
+# whose Xr is far from zero while it saturates).  Measured on this scenario: lqi 1.1e-4 (double),
+# 1.0e-2 (float) of the signal scale; ismc and sta stay within the unsaturated tolerances.
+SATURATED_TOLERANCE = {("lqi", "double"): 1e-3, ("lqi", "float"): 3e-2}
+SATURATING_X0 = {"ismc": (0.0, 0.0, 0.4, 0.0, 0.0, 0.0), "sta": (0.0, 0.0, 0.55, 0.0, 0.0, 0.0),
+                 "lqi": (0.0, 0.0, 0.4, 0.0, 0.0, 0.0)}
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.parametrize("name", sorted(SATURATING_X0))
+def test_saturated_controller_runs_on_the_target_like_on_the_host(name, precision, tmp_path, design):
+    from twip_codegen.controllers import build
+    tools()
+    scenario = dict(SCENARIO, x0=SATURATING_X0[name])
+    ctrl = build(name, design, dt=1 / scenario["rate"])
+    out = tmp_path / "fw"
+    export(design.robot, ctrl, out, precision=precision, **scenario)
+    rows = qemu_rows(out)
+    res = twip.simulate(twip.Plant(design.robot, "physics"), ctrl, np.array(scenario["x0"]),
+                        t_end=scenario["t_end"], dt=1 / scenario["rate"])
+    assert not res.fell
+    at_limit = np.abs(res.u) >= ctrl.law().u_max * (1 - 1e-12)
+    assert at_limit.sum() > 100             # the limit (and the anti-windup) is active for > 0.1 s
+    host = np.column_stack([res.t, res.x, res.u])[::10]
+    assert rows.shape == host.shape
+    scale = np.maximum(np.abs(host).max(axis=0), 1e-12)
+    worst = (np.abs(rows - host).max(axis=0) / scale).max()
+    print(f"{name} {precision} saturated: worst target-host error {worst:.2e} of the signal scale")
+    assert worst <= SATURATED_TOLERANCE.get((name, precision), TOLERANCE[precision])
