@@ -312,8 +312,10 @@ def test_a_damaged_cached_library_is_rebuilt_with_one_line(tmp_path):
     import sys
 
     from twip_codegen import native
-    native.library()                                    # the session's cache holds an intact one
     lib = native.library_path()
+    # the session's cache holds an intact one (built here if another test of this worker removed it:
+    # library() is memoised per process and would not look again)
+    native._cached(lib, lambda: native._build(lib))
     assert native._damage(lib) is None
     cache = tmp_path / "cache"
     cache.mkdir()
