@@ -483,11 +483,15 @@ def cmd_export(args) -> int:
 
 def cmd_margins(args) -> int:
     from .margins import margins, margins_text
+    from .sensor_run import resolve_sensors
+    given_dt = args.dt
+    sensors = resolve_sensors(args)                 # --sensors, --sensor; sets args.dt when not given
     checks.control_steps(1.0, args.dt, "1 s", "--dt")
     if args.voltage_limit is not None and not (math.isfinite(args.voltage_limit) and args.voltage_limit > 0):
         raise InputError(f"--voltage-limit = {args.voltage_limit:g} V must be a positive number")
-    data = margins(args.robot, args.controller, args.surface, args.dt, args.voltage_limit,
-                   progress=sys.stderr.isatty() and not args.json)
+    data = margins(args.robot, args.controller, args.surface, given_dt if sensors is not None else args.dt,
+                   args.voltage_limit, progress=sys.stderr.isatty() and not args.json, sensors=sensors,
+                   seed=args.seed)
     print(_json(data) if args.json else margins_text(data))
     return 0
 
@@ -751,8 +755,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
     p.add_argument("--controller", default="smc", choices=controller_names(), help=controller_help())
     p.add_argument("--surface", default=DEFAULT_SURFACE, help=SURFACE_HELP)
-    p.add_argument("--dt", type=float, default=DEFAULT_DT, help="control period, s")
+    p.add_argument("--dt", type=float, default=None,
+                   help=f"control period, s (default {DEFAULT_DT:g}, or the sensor model's period with --sensors)")
     p.add_argument("--voltage-limit", type=float, help="V (default: the robot's); every law is designed for it")
+    p.add_argument("--sensors", default="ideal",
+                   help="ideal (the full state), nxt (LEGO NXT: gyro counts, encoders, battery, PWM), "
+                        "robot (the robot file's [sensors] table) or a TOML file with [sensors]")
+    p.add_argument("--sensor", action="append", metavar="KEY=VALUE",
+                   help="override one [sensors] key, e.g. gyro_offset_error=2 (repeatable)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensors' noise and drift")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_margins)
 

@@ -24,6 +24,14 @@ shrinking it ``candidates + 1`` times.  The search stops when the bracket's widt
 ``tolerance`` (1 %) of its upper end, or below ``1e-6 h0`` (a margin of about 0, e.g. no control).
 Each round is one batched simulation (the compiled loop's threads).  The margin reported is the
 bracket's lower end, a value that was run and held; the bracket is reported with it.
+
+At the sensor level (``sensors``, a :class:`~twip_codegen.sensors.SensorModel`): the same six
+margins with the closed loop of :func:`twip_codegen.sensors.simulate_sensors` (gyro counts,
+encoders, battery, the estimator, the law, whole per cent PWM), at the sensors' period.  The
+offsets add to the volts the PWM gives; the balancer starts with the run, so for ``tilt0_rad``
+and ``speed0_mps`` it does not know the initial state (its estimate starts at rest, upright, as
+nxtOSEK's does).  Every candidate of a search sees one draw of the gyro's noise and drift
+(``seed``), so the candidates differ only in the disturbance.
 """
 
 from __future__ import annotations
@@ -80,8 +88,9 @@ def _inputs(key: str, values: np.ndarray, t: np.ndarray, settings: dict):
 
 
 def held(plant: Plant, controller, key: str, values, dt: float = DEFAULT_DT,
-         settings: dict | None = None) -> np.ndarray:
-    """Whether each of ``values`` (of margin ``key``, its unit) is held: one batched simulation.
+         settings: dict | None = None, sensors=None, seed: int = 0) -> np.ndarray:
+    """Whether each of ``values`` (of margin ``key``, its unit) is held: one batched simulation
+    (at the sensor level with ``sensors``, one draw of their noise by ``seed``).
 
     Returns
     -------
@@ -94,13 +103,18 @@ def held(plant: Plant, controller, key: str, values, dt: float = DEFAULT_DT,
     t = np.arange(n + 1) * dt
     x0, dist, offset = _inputs(key, values, t, settings)
     substeps = max(1, math.ceil(dt / 1e-3 - 1e-9))
-    res = simulate(plant, controller, x0, t_end=n * dt, dt=dt, substeps=substeps, disturbance=dist,
-                   input_offset=offset)
+    if sensors is not None:
+        from .sensors import simulate_sensors
+        res = simulate_sensors(plant, controller, x0, sensors, t_end=n * dt, dt=dt, substeps=substeps,
+                               disturbance=dist, input_offset=offset, seed=seed, same_noise=True).result
+    else:
+        res = simulate(plant, controller, x0, t_end=n * dt, dt=dt, substeps=substeps, disturbance=dist,
+                       input_offset=offset)
     finite = np.all(np.isfinite(res.x[:, -1, :]), axis=1)
     return ~np.asarray(res.fell) & finite
 
 
-def _search(plant, controller, key, u_max, dt, settings, progress):
+def _search(plant, controller, key, u_max, dt, settings, progress, sensors=None, seed=0):
     h0, cap = _start_and_cap(key, u_max)
     c, tol = int(settings["candidates"]), float(settings["tolerance"])
     lo, hi, runs, rounds = 0.0, None, 0, 0
@@ -110,7 +124,7 @@ def _search(plant, controller, key, u_max, dt, settings, progress):
             cand = np.unique(np.minimum(grid, cap))
         else:
             cand = lo + (hi - lo) * np.arange(1, c + 1) / (c + 1)
-        ok = held(plant, controller, key, cand, dt, settings)
+        ok = held(plant, controller, key, cand, dt, settings, sensors, seed)
         runs, rounds = runs + len(cand), rounds + 1
         fallen = cand[~ok]
         if len(fallen):
@@ -133,9 +147,9 @@ def _search(plant, controller, key, u_max, dt, settings, progress):
     return {"value": lo, "bracket": [lo, hi], "runs": runs, "rounds": rounds, "capped": hi is None}
 
 
-def margins(robot: Robot | str, controller: str, surface: str = DEFAULT_SURFACE, dt: float = DEFAULT_DT,
+def margins(robot: Robot | str, controller: str, surface: str = DEFAULT_SURFACE, dt: float | None = DEFAULT_DT,
             u_max: float | None = None, keys=MARGINS, progress: bool = False, settings: dict | None = None,
-            ctrl=None) -> dict:
+            ctrl=None, sensors=None, seed: int = 0) -> dict:
     """The six disturbance margins of a registered controller (see the module).
 
     Parameters
@@ -146,20 +160,32 @@ def margins(robot: Robot | str, controller: str, surface: str = DEFAULT_SURFACE,
         Registered CLI name (``twip simulate --controller``).
     surface : str
         ``--surface`` of the sliding-mode laws.
-    dt : float
-        Control period, s.
+    dt : float or None
+        Control period, s (None: the sensors' period, or ``DEFAULT_DT`` without sensors).
     u_max : float, optional
         Voltage limit the law is designed for and limited to, V (default: the robot's).
     ctrl : Controller, optional
         A controller already designed (then ``controller`` only names it).
+    sensors : SensorModel, optional
+        The margins at the sensor level (see the module); None: the full state.
+    seed : int
+        Seed of the sensors' noise and drift (with ``sensors``).
 
     Returns
     -------
     dict
         ``margins`` (key -> value in its unit), ``brackets`` (key -> [held, fell]; fell None when
-        every value up to the cap held), ``units``, ``settings``, ``runs``.
+        every value up to the cap held), ``units``, ``settings``, ``runs``; with ``sensors`` also
+        ``sensors`` (the model's summary) and ``seed``.
     """
     robot = robot if isinstance(robot, Robot) else load_robot(robot)
+    if sensors is not None:
+        if dt is None:
+            dt = sensors.period
+        elif abs(dt - sensors.period) > 1e-9 * sensors.period:
+            raise InputError(f"--dt = {dt:g} s differs from the sensors' period {sensors.period:g} s; leave "
+                             "out --dt or set period in [sensors]")
+    dt = DEFAULT_DT if dt is None else dt
     settings = {**MARGIN_SETTINGS, **(settings or {})}
     unknown = sorted(set(keys) - set(MARGINS))
     if unknown:
@@ -174,8 +200,10 @@ def margins(robot: Robot | str, controller: str, surface: str = DEFAULT_SURFACE,
            "surface": surface, "rate_hz": 1.0 / dt, "voltage_limit": ctrl.law().u_max,
            "settings": {k: list(v) if isinstance(v, tuple) else v for k, v in settings.items()},
            "units": dict(UNITS), "margins": {}, "brackets": {}, "runs": 0}
+    if sensors is not None:
+        out.update(sensors=sensors.summary(), seed=int(seed))
     for key in keys:
-        found = _search(plant, ctrl, key, limit, dt, settings, progress)
+        found = _search(plant, ctrl, key, limit, dt, settings, progress, sensors, seed)
         out["margins"][key] = found["value"]
         out["brackets"][key] = found["bracket"]
         out["runs"] += found["runs"]
@@ -187,7 +215,9 @@ def margins_text(data: dict) -> str:
     s = data["settings"]
     lines = [f"disturbance margins of {data['name']} on robot {data['robot']} ({data['rate_hz']:g} Hz, "
              f"{data['voltage_limit']:g} V): held = up for {s['t_end']:g} s, disturbances from "
-             f"{s['start']:g} s; bisection to {s['tolerance']:.0%} ({data['runs']} runs)"]
+             f"{s['start']:g} s; bisection to {s['tolerance']:.0%} ({data['runs']} runs)"
+             + (f"; at the sensor level, sensors {data['sensors']['name']} (seed {data['seed']})"
+                if "sensors" in data else "")]
     for key, value in data["margins"].items():
         lo, hi = data["brackets"][key]
         lines.append(f"  {key:15s} {value:10.4g} {UNITS[key]:4s} (held {lo:.4g}, "

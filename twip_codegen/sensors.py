@@ -456,7 +456,8 @@ class SensorResult:
 
 def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float = 10.0, dt: float | None = None,
                      substeps: int = 1, disturbance=None, input_offset=None, seed: int = 0,
-                     v_ref=None, yaw_rate_ref=None, threads: int | None = None) -> SensorResult:
+                     v_ref=None, yaw_rate_ref=None, threads: int | None = None,
+                     same_noise: bool = False) -> SensorResult:
     """The closed loop at the sensor level (see the module docstring), in the compiled code.
 
     Parameters
@@ -470,6 +471,10 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
         Control period, s (default: the sensor model's).
     seed : int
         Seed of the gyro's noise and random walk.
+    same_noise : bool
+        Every trajectory gets the first one's draw of the gyro's noise and walk (and the
+        accelerometer's noise), e.g. a margin's candidates that differ only in the disturbance;
+        default: one draw per trajectory, in order.
     v_ref, yaw_rate_ref : float or array (n+1,), optional
         Speed [m/s] and turn-rate [rad/s] commands (the balancer's reference).
     """
@@ -520,11 +525,24 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
                                      for i in range(n_cfg)])
     mstructs = (SensorModelStruct * n_cfg)(*[_model_struct(pick(plants, i), pick(models, i)) for i in range(n_cfg)])
     rng = np.random.default_rng(seed)
-    bias = np.ascontiguousarray(np.vstack([gyro_bias(pick(models, i), t, 1, rng) for i in range(n_traj)]))
+    if same_noise:
+        state = rng.bit_generator.state
+        draws = []
+        for i in range(n_traj):
+            rng.bit_generator.state = state      # the same normals, scaled by each model
+            draws.append(gyro_bias(pick(models, i), t, 1, rng))
+        bias = np.ascontiguousarray(np.vstack(draws))
+    else:
+        bias = np.ascontiguousarray(np.vstack([gyro_bias(pick(models, i), t, 1, rng) for i in range(n_traj)]))
     accel = None
     if any(m.accelerometer for m in models):
-        accel = np.ascontiguousarray(np.vstack([rng.standard_normal((1, len(t))) * pick(models, i).accel_noise
-                                                for i in range(n_traj)]))
+        state = rng.bit_generator.state
+        rows = []
+        for i in range(n_traj):
+            if same_noise:
+                rng.bit_generator.state = state
+            rows.append(rng.standard_normal((1, len(t))) * pick(models, i).accel_noise)
+        accel = np.ascontiguousarray(np.vstack(rows))
     commands = None
     if v_ref is not None or yaw_rate_ref is not None:
         commands = np.ascontiguousarray(np.column_stack([command_samples(v_ref, t, "v_ref", "m/s"),
