@@ -109,3 +109,27 @@ def test_cli_margins_sensors(capsys):
                                     "speed0_mps"}
     assert main(["margins", "--controller", "lqr", "--sensors", "nxt", "--dt", "0.001"]) == 2
     assert "period" in capsys.readouterr().err
+
+
+def test_report_sensor_level_margins(design):
+    """The report's sensor-level margins are :func:`margins`'s, for every row, and its sentence
+    names the row that wins the most margins counted here."""
+    from twip_codegen.controllers import comparison_rows
+    from twip_codegen.margins import MARGINS
+    from twip_codegen.robot import load_robot
+    from twip_codegen.sensor_run import sensor_level_report
+    data, md = sensor_level_report(load_robot("nxtway-gs"), [0.0, 0.1, 0, 0, 0, 0], 2.0)
+    assert set(data["margins"]) == set(comparison_rows()) and "nxtosek" in data["margins"]
+    nxt = S.SENSOR_PRESETS["nxt"]
+    ctrl = build("nxtosek", design, DesignOptions(dt=nxt.period))
+    direct = margins("nxtway-gs", "nxtosek", dt=nxt.period, ctrl=ctrl, sensors=nxt, seed=0)
+    assert data["margins"]["nxtosek"]["margins"] == direct["margins"]
+    wins = {row: sum(m["margins"][k] > 0 and m["margins"][k] >= 0.99 * max(o["margins"][k] for o in
+                                                                            data["margins"].values())
+                     for k in MARGINS) for row, m in data["margins"].items()}
+    top = max(wins.values())
+    assert top > 0 and data["holds_most"] == [r for r, w in wins.items() if w == top]
+    text = "\n".join(md)
+    assert f"At the sensor level {data['holds_most'][0]}" in text
+    for row, m in data["margins"].items():
+        assert f"| {row} | {m['margins']['step_offset_V']:.4g} |" in text

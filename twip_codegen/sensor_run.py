@@ -130,18 +130,24 @@ HARD_CASE = {"gyro_offset_error": 2.0, "gyro_drift": 0.2, "gyro_noise": 1.0}
 
 
 def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model: str = "physics",
-                        after: float = 1.0) -> tuple[dict, list[str]]:
-    """The report's sensor-level table: every comparison row designed at the sensors' period
+                        after: float = 1.0, seed: int = 0) -> tuple[dict, list[str]]:
+    """The report's sensor-level tables: every comparison row designed at the sensors' period
     (the robot's default sensors, ``nxt`` for the NXTway-GS) and run at the sensor level from
-    ``x0`` for ``t_end`` s, with the model's own sensors and with :data:`HARD_CASE`.
+    ``x0`` for ``t_end`` s, with the model's own sensors and with :data:`HARD_CASE`; and its six
+    disturbance margins at the sensor level (:func:`.margins.margins` with the model's own
+    sensors, noise drawn by ``seed``, on the nonlinear ``physics`` plant).
 
     Returns the JSON part and the Markdown lines (every number of the lines is in the JSON).
     Per run: up, angle settling time (the report's 2 % convention), tilt rms and estimator pitch
-    and wheel-speed rms from ``after`` s on, PWM peak and reversals per second.
+    and wheel-speed rms from ``after`` s on, PWM peak and reversals per second.  Per row:
+    ``margins`` (key -> value), ``brackets`` and ``runs``; ``holds_most``: the rows that win the
+    most margins (a margin is won within 1 % of the largest, as in the report's verdict).
     """
     from dataclasses import replace
 
+    from .comparison import _winners
     from .controllers import DesignOptions, build_row, comparison_rows
+    from .margins import MARGINS, UNITS, margins
     from .metrics import response_metrics
     from .plant import Plant
     from .sensors import ROBOT_SENSORS, SENSOR_PRESETS, simulate_sensors
@@ -152,9 +158,11 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
     hard = replace(base, **HARD_CASE, name=base.name + " hard")
     dt = base.period
     design, plant = Plant(robot, "physics-linear"), Plant(robot, model)
-    rows = {}
+    rows, held = {}, {}
     for row in comparison_rows():
         ctrl = build_row(row, design, DesignOptions(dt=dt, surface=surface))
+        found = margins(robot, row, dt=dt, ctrl=ctrl, sensors=base, seed=seed)
+        held[row] = {k: found[k] for k in ("margins", "brackets", "runs")}
         rows[row] = {}
         for case, sensors in (("nominal", base), ("hard", hard)):
             sr = simulate_sensors(plant, ctrl, list(x0), sensors, t_end=t_end)
@@ -170,8 +178,15 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
                 "wheel_speed_error_rms": err["wheel_speed"]["rms"] if err else None,
                 "pwm_peak": int(np.max(np.abs(sr.pwm[ok]))) if ok.any() else 0,
                 "pwm_reversals_per_s": pwm_reversals(sr.pwm[ok], res.t[ok])}
+    won: dict[str, list[str]] = {}
+    for key in MARGINS:
+        values = {r: m["margins"][key] for r, m in held.items() if m["margins"][key] > 0}
+        for row in _winners(values, True) if values else []:
+            won.setdefault(row, []).append(key)
+    most = max((len(v) for v in won.values()), default=0)
+    holds_most = [r for r in won if len(won[r]) == most] if most else []
     data = {"sensors": base.summary(), "hard_case": dict(HARD_CASE), "period": dt, "after": after,
-            "rows": rows}
+            "rows": rows, "margins": held, "margins_seed": seed, "margins_won": won, "holds_most": holds_most}
 
     def cell(v, fmt="{:.3g}"):
         return "-" if v is None else ("inf" if v == float("inf") else fmt.format(v))
@@ -179,8 +194,7 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
           f"Sensors {base.name} (twip_codegen/sensors.py), control period {dt:g} s, every controller "
           "designed at that period; hard case: gyro offset error "
           f"{HARD_CASE['gyro_offset_error']:g} counts, drift {HARD_CASE['gyro_drift']:g} counts/s, noise "
-          f"{HARD_CASE['gyro_noise']:g} count rms. Rms values from {after:g} s on. Not here: the margins "
-          "at the sensor level.\n",
+          f"{HARD_CASE['gyro_noise']:g} count rms. Rms values from {after:g} s on.\n",
           "| controller | sensors | up | angle settling (s) | tilt rms (rad) | pitch estimate error rms (rad) "
           "| wheel-speed estimate error rms (m/s) | PWM peak (%) | PWM reversals (1/s) |",
           "|---|---|---|---|---|---|---|---|---|"]
@@ -189,4 +203,25 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
             md.append(f"| {row} | {case} | {'yes' if r['up'] else 'no'} | {cell(r['angle_settling_time'])} | "
                       f"{cell(r['tilt_rms'])} | {cell(r['pitch_error_rms'])} | {cell(r['wheel_speed_error_rms'])} | "
                       f"{r['pwm_peak']} | {cell(r['pwm_reversals_per_s'])} |")
+    md += ["", f"Disturbance margins at the sensor level (sensors {base.name}, seed {seed}, nonlinear plant, "
+               "the balancer starting with the run: for tilt and speed it starts believing the robot upright "
+               "at rest; README, Disturbance margins, for the search):\n",
+           "| controller | " + " | ".join(f"{k} ({UNITS[k]})" for k in MARGINS) + " |",
+           "|---|" + "---|" * len(MARGINS)]
+    for row, m in held.items():
+        md.append(f"| {row} | " + " | ".join(cell(m["margins"][k], "{:.4g}") for k in MARGINS) + " |")
+
+    def names(rs):
+        return rs[0] if len(rs) == 1 else ", ".join(rs[:-1]) + " and " + rs[-1]
+    best = {k: max(held, key=lambda r: held[r]["margins"][k]) for k in MARGINS}
+    if not holds_most:
+        md += ["", "At the sensor level no controller holds any disturbance.", ""]
+        return data, md
+    md += ["", f"At the sensor level {names(holds_most)} {'holds' if len(holds_most) == 1 else 'hold'} the most: "
+               f"the largest margin (within 1 %) in {most} of the {len(MARGINS)} "
+               f"({'; '.join((r + ': ' if len(holds_most) > 1 else '') + ', '.join(won[r]) for r in holds_most)}). "
+               "Largest per margin: "
+               + "; ".join(f"{k} {best[k]} {held[best[k]]['margins'][k]:.3g} {UNITS[k]}" for k in MARGINS)
+               + (f"; nxtosek (what owners run) wins {len(won.get('nxtosek', []))}." if "nxtosek" in held else "."),
+           ""]
     return data, md
