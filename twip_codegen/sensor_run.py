@@ -186,7 +186,9 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
     most = max((len(v) for v in won.values()), default=0)
     holds_most = [r for r in won if len(won[r]) == most] if most else []
     data = {"sensors": base.summary(), "hard_case": dict(HARD_CASE), "period": dt, "after": after,
-            "rows": rows, "margins": held, "margins_seed": seed, "margins_won": won, "holds_most": holds_most}
+            "rows": rows, "margins": held, "margins_seed": seed, "margins_won": won,
+            "margins_won_count": {r: len(v) for r, v in won.items()}, "margins_win_within": 0.01,
+            "margins_count": len(MARGINS), "holds_most": holds_most}
 
     def cell(v, fmt="{:.3g}"):
         return "-" if v is None else ("inf" if v == float("inf") else fmt.format(v))
