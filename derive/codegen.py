@@ -410,6 +410,11 @@ def strict_c(code: str) -> str:
     external linkage become ``static`` (so two generated files never collide).
     """
     code = re.sub(r"^casadi_real (casadi_\w+)\(", r"static casadi_real \1(", code, flags=re.M)
+    # casadi_fmin / casadi_fmax (the anti-windup's limits) by comparisons, not C99's fmin/fmax: on
+    # the Cortex-M4F those are library calls (the nxtOSEK drop-in calls no libm beyond sinf, cosf,
+    # sqrtf).  Equal for finite arguments, which the laws' NaN guard ensures before they run.
+    code = re.sub(r"/\* Pre-c99 compatibility \*/\n#if __STDC_VERSION__ < 199901L\n  (return x[<>]y \? x : y;)\n"
+                  r"#else\n  return fm(?:in|ax)f?\(x, y\);\n#endif\n", r"  \1\n", code)
     lines = []
     for line in code.splitlines():
         lines.append(line)

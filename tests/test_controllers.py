@@ -324,7 +324,7 @@ def _random_robot(rng, base):
 
 @pytest.mark.parametrize("name", ["ismc", "sta", "lqi"])
 def test_integral_laws_remove_the_steady_state_error_of_an_input_offset(name):
-    # ISMC and LQI: no error; the implicit STA: sigma = dt C B d, its O(dt) fixed point.
+    # ISMC and LQI: no error; the implicit STA: sigma = C Gamma d, its O(dt) fixed point.
     base = twip.load_robot("nxtway-gs")
     rng = np.random.default_rng(17)
     for robot in [base] + [_random_robot(rng, base) for _ in range(4)]:
@@ -334,10 +334,14 @@ def test_integral_laws_remove_the_steady_state_error_of_an_input_offset(name):
         assert not res.fell, (name, robot.parameters)
         assert abs(res.x[-1, 2]) < 1e-3, (name, res.x[-1])
         if name == "sta":
-            # The implicit discretisation's fixed point (derive/sta.py): w = -f and sigma = dt f,
-            # f = C B d from the plant's own linearisation (not the law's numbers).
-            _, B = twip.Plant(robot, "physics").linearize()
-            want = ctrl.dt * ctrl.C @ B @ np.array([0.5, 0.5])
+            # The implicit discretisation's fixed point (derive/sta.py): w = -f and sigma = f, the
+            # offset's push on sigma over one period, f = C Gamma d with Gamma the zero-order-hold
+            # input matrix of the plant's own linearisation (not the law's numbers; to first order
+            # dt C B d, which is 10 % off on the robust surface's fast directions).
+            from scipy.linalg import expm
+            A, B = twip.Plant(robot, "physics").linearize()
+            gamma = expm(np.block([[A, B], [np.zeros((2, 8))]]) * ctrl.dt)[:6, 6:]
+            want = ctrl.C @ gamma @ np.array([0.5, 0.5])
             np.testing.assert_allclose(res.sigma[-1], want, rtol=1e-3, atol=1e-9)
         else:
             assert abs(res.x[-1, 0]) < 1e-3, (name, res.x[-1])

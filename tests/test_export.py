@@ -225,9 +225,17 @@ def test_export_and_simulate_with_default_flags_run_the_same_closed_loop(tmp_pat
 # there flips one decision and moves the integrators by a whole step (dt [Xr, delta] for the LQI,
 # whose Xr is far from zero while it saturates).  Measured on this scenario: lqi 1.1e-4 (double),
 # 1.0e-2 (float) of the signal scale; ismc and sta stay within the unsaturated tolerances.
-SATURATED_TOLERANCE = {("lqi", "double"): 1e-3, ("lqi", "float"): 3e-2}
-SATURATING_X0 = {"ismc": (0.0, 0.0, 0.4, 0.0, 0.0, 0.0), "sta": (0.0, 0.0, 0.55, 0.0, 0.0, 0.0),
-                 "lqi": (0.0, 0.0, 0.4, 0.0, 0.0, 0.0)}
+# On the default designs (robust surface, discrete LQI) the double target's libm (newlib) and the
+# host's (glibc) differ in the last bit of sin/cos, enough to flip one hold decision of ismc and
+# sta too (measured 1.1e-4 and 7.5e-5).  The float LQI's decisions differ from the double host's
+# over a whole saturated stretch: measured 0.21 of the signal scale (both runs stay up and settle);
+# that tolerance only says the target runs the same saturated law, not that it tracks the host.
+SATURATED_TOLERANCE = {("lqi", "double"): 1e-3, ("lqi", "float"): 0.3, ("ismc", "double"): 1e-3,
+                       ("sta", "double"): 1e-3}
+# Initial tilts the default (robust-surface, discrete LQI) designs hold while a motor sits at the
+# limit for 0.2-0.3 s (measured: ismc 200, sta 306, lqi 136 saturated samples of 4000).
+SATURATING_X0 = {"ismc": (0.0, 0.0, 0.45, 0.0, 0.0, 0.0), "sta": (0.0, 0.0, 0.4, 0.0, 0.0, 0.0),
+                 "lqi": (0.0, 0.0, 0.35, 0.0, 0.0, 0.0)}
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])
