@@ -228,7 +228,7 @@ def test_export_and_simulate_with_default_flags_run_the_same_closed_loop(tmp_pat
 # On the default designs (robust surface, discrete LQI) the double target's libm (newlib) and the
 # host's (glibc) differ in the last bit of sin/cos, enough to flip one hold decision of ismc and
 # sta too (measured 1.1e-4 and 7.5e-5).  The float LQI's decisions differ from the double host's
-# over a whole saturated stretch: measured 0.21 of the signal scale (both runs stay up and settle);
+# over a whole saturated stretch: measured 0.21 of the signal scale (the host run stays up);
 # that tolerance only says the target runs the same saturated law, not that it tracks the host.
 SATURATED_TOLERANCE = {("lqi", "double"): 1e-3, ("lqi", "float"): 0.3, ("ismc", "double"): 1e-3,
                        ("sta", "double"): 1e-3}
