@@ -622,3 +622,18 @@ def test_sampled_robots_of_a_3d_study_are_rigid_bodies():
     # the planar factors do not depend on the redraws: the same as a planar study's
     planar = run_batch(robot, Study(samples=20, t_end=0.02, rate=100), {}, list(range(20)))
     assert all(a["factors"]["body_mass"] == b["factors"]["body_mass"] for a, b in zip(outcomes, planar))
+
+
+def test_a_planar_study_never_refuses_a_sample_for_its_3d_inertias():
+    # Sample 792 of `twip robustness --samples 1000 --spread 0.2 --seed 11` has wheel_inertia near
+    # +20 %, which no diametral inertia in the box can match (a disc's axial <= 2 diametral): a
+    # planar study, which never reads the 3-D inertias, refused the whole run for it.
+    from twip_codegen.robot import inertias_consistent, load_robot
+    from twip_codegen.robustness import Study, run_batch
+    robot = load_robot("nxtway-gs")
+    study = Study(samples=1000, spread=0.2, seed=11, t_end=0.02, rate=100)
+    (out,) = run_batch(robot, study, {}, [792])
+    assert not inertias_consistent({k: robot.parameters[k] * f for k, f in out["factors"].items()})
+    with pytest.raises(twip.errors.InputError, match="sample 792"):
+        run_batch(robot, Study(samples=1000, spread=0.2, seed=11, t_end=0.02, rate=100, model="physics-3d"),
+                  {}, [792])

@@ -104,9 +104,10 @@ def test_cli_writes_summary_json_and_histograms(tmp_path):
     assert len(data["samples"]) == 8 and data["study"]["push"] == [-1.0, 0.5, 0.1]
     # The factors the CLI reports are those of the sampler with the file's distributions:
     # body_mass normal (sigma 0.05), com_distance uniform +-0.1, the rest the default +-0.1.
-    # The 3-D model's inertias come from a stream of their own, after the planar parameters:
-    # its first draw that makes the sample a rigid body (the triangle inequality, issue 22).
-    from twip_codegen.robot import inertias_consistent, rule_keys
+    # The 3-D model's inertias come from a stream of their own, after the planar parameters: on
+    # this planar study its first draw (only a physics-3d study redraws them until the sample is a
+    # rigid body, test_reliability).
+    from twip_codegen.robot import rule_keys
     nominal = twip.load_robot("nxtway-gs").parameters
     keys = [k for k in nominal if k not in rule_keys()]
     study = Study(spread=data["study"]["spread"], seed=data["study"]["seed"],
@@ -114,12 +115,7 @@ def test_cli_writes_summary_json_and_histograms(tmp_path):
     for i, sample in enumerate(data["samples"]):
         want = _factors(study, keys, np.random.default_rng([study.seed, i]))
         np.testing.assert_array_equal([sample["factors"][k] for k in keys], want)
-        rng3 = np.random.default_rng([study.seed, i, 3])
-        while True:
-            want_3d = _factors(study, list(rule_keys()), rng3)
-            factors = dict(zip(keys + list(rule_keys()), [*want, *want_3d]))
-            if inertias_consistent({k: nominal[k] * f for k, f in factors.items()}):
-                break
+        want_3d = _factors(study, list(rule_keys()), np.random.default_rng([study.seed, i, 3]))
         np.testing.assert_array_equal([sample["factors"][k] for k in rule_keys()], want_3d)
     assert len({s["factors"]["com_distance"] for s in data["samples"]}) == 8
     for name in ("robustness.md", "robustness.json", "fractions.png", "settling_time.png", "peak_tilt.png"):

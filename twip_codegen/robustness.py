@@ -282,11 +282,14 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
     for i in indices:
         rng = np.random.default_rng([study.seed, i])
         f_planar, rng3 = _factors(study, planar, rng), np.random.default_rng([study.seed, i, 3])
-        # The 3-D inertias are drawn again (from the sample's own stream) until the sample is a
-        # rigid body (the triangle inequality of its moments), if the nominal robot is one.
+        # On the 3-D plant, the 3-D inertias are drawn again (from the sample's own stream) until
+        # the sample is a rigid body (the triangle inequality of its moments), if the nominal robot
+        # is one.  The planar models never read them: their draw is kept as it comes (a planar key
+        # such as wheel_inertia near its box's edge can leave no consistent 3-D draw at all).
         for _ in range(MAX_REDRAWS):
             f = np.concatenate([f_planar, _factors(study, three_d, rng3)])
-            if not consistent or inertias_consistent({k: robot.parameters[k] * fk for k, fk in zip(keys, f)}):
+            if (not consistent or study.model != "physics-3d"
+                    or inertias_consistent({k: robot.parameters[k] * fk for k, fk in zip(keys, f)})):
                 break
         else:
             raise InputError(f"sample {i}: no draw of the 3-D inertias in {MAX_REDRAWS} gives a rigid "
