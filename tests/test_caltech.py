@@ -34,7 +34,8 @@ def test_preset_reproduces_the_published_lumped_model(robot):
 
 
 # nxtosek is left out: its gains are nxtOSEK's published numbers for the NXTway-GS (no design
-# rule to apply to another robot); on this robot it stays up but its tilt does not settle.
+# rule to apply to another robot); they do not hold this one (in `twip report --robot
+# caltech-segway`'s 20 s run it falls).
 @pytest.mark.parametrize("name", [n for n in controller_names() if n not in ("none", "nxtosek")])
 def test_every_controller_holds_it_by_its_design_rule(name, robot):
     ctrl = build(name, twip.Plant(robot, "physics-linear"), DesignOptions(dt=1e-3, surface="robust"))
