@@ -383,10 +383,16 @@ def _tuning(comparison: dict, robot: Robot) -> tuple[dict, list[str]]:
         if rule:
             entry["rule"] = rule
             parts.append(f"rule: {rule}")
+        source = ctrl.summary().get("source")
+        if source:                      # published gains (nxtosek), not a design rule
+            entry["source"] = source
+            parts.append(f"gains: {source}, not redesigned for this robot, rate or limit")
         if law.kind in ("linear", "lqi") and name != "smc-linear":
-            entry.update({"bryson": list(BRYSON), "closed_loop_poles": list(ctrl.eigenvalues)})
-            parts.append(f"Bryson scales {', '.join(f'{v:g}' for v in BRYSON)} (SI), R = I/{law.u_max:g}^2; "
-                         f"closed-loop poles log(z)/dt {_poles_text(ctrl.eigenvalues)} 1/s")
+            entry["closed_loop_poles"] = list(ctrl.eigenvalues)
+            if not source:
+                entry["bryson"] = list(BRYSON)
+                parts.append(f"Bryson scales {', '.join(f'{v:g}' for v in BRYSON)} (SI), R = I/{law.u_max:g}^2")
+            parts.append(f"closed-loop poles {_poles_text(ctrl.eigenvalues)} 1/s")
         if name == "smc-linear":
             parts.append(f"closed-loop poles {_poles_text(ctrl.eigenvalues)} 1/s")
         layer = _layer_of(ctrl)
@@ -395,8 +401,10 @@ def _tuning(comparison: dict, robot: Robot) -> tuple[dict, list[str]]:
             frac = outside_layer_fraction(res.sigma, layer)
             entry["outside_layer_fraction"] = frac
             parts.append(f"outside its boundary layer (any |sigma_i| > phi) in {frac:.2%} of Table II's samples"
-                         + (": it acts as its inner linear law K + (k/phi) M C (row smc-linear for the robust "
-                            "surface)" if frac is not None and frac < 0.01 else ""))
+                         + (": it acts as its inner linear law K + (k/phi) M C"
+                            + (" (row smc-linear)" if str(entry.get("surface_rule", "")).startswith("the robust")
+                               else "")
+                            if frac is not None and frac < 0.01 else ""))
         data[name] = entry
         lines.append(f"- **{name}** ({law.kind}): " + "; ".join(parts) + f"; {fate}.")
     return data, lines
