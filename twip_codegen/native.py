@@ -32,6 +32,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import importlib.util
+import json
 import os
 import platform
 import shlex
@@ -155,11 +156,12 @@ def _compiler_key() -> str:
     return os.environ.get("CC", "").strip() or "default"
 
 
-def _key(parts: list[str]) -> str:
-    """A cache key: the parts, the listed generated C and the runtime's C, hashed (by their
-    manifest hashes: the files themselves are checked by :func:`verify_generated`)."""
+def _key(parts: list[str], compiler: str | None = None) -> str:
+    """A cache key: the compiler (default :func:`_compiler_key`), the parts, the listed generated C
+    and the runtime's C, hashed (by their manifest hashes: the files themselves are checked by
+    :func:`verify_generated`)."""
     digest = hashlib.sha256()
-    for part in [_compiler_key(), *parts]:
+    for part in [compiler or _compiler_key(), *parts]:
         digest.update(part.encode() + b"\0")
     for name, file_digest in _listed_c().items():
         digest.update(f"{name}={file_digest}".encode() + b"\0")
@@ -174,6 +176,36 @@ def library_path() -> Path:
     return cache_dir() / f"libtwip-{_key([*CFLAGS, *(flag for build in lane_builds() for flag in build)])}.so"
 
 
+def prebuilt_keys() -> dict[str, str]:
+    """The keys a library and extension built into the wheel must carry to be used (as
+    :func:`_key`, with the build system in place of the compiler): ``{"library": ..., "extension": ...}``."""
+    ext = sysconfig.get_config_var("EXT_SUFFIX") or ""
+    return {"library": _key([*CFLAGS, *(flag for build in lane_builds() for flag in build)], "prebuilt"),
+            "extension": _key([*CFLAGS, "fastcall", ext], "prebuilt")}
+
+
+def _prebuilt(kind: str) -> Path | None:
+    """The ``kind`` (``"library"`` or ``"extension"``) the wheel carries in ``twip_codegen/_prebuilt/``,
+    or None (a source tree, an editable install, ``$TWIP_GENERATED`` with other C): used only when
+    ``prebuilt.json`` records the key of the sources this package holds (:func:`prebuilt_keys`) and
+    the file matches its sidecar; else the first-use compile into the cache runs (one line on
+    stderr when the file is damaged)."""
+    folder = Path(str(files(__package__) / "_prebuilt"))
+    try:
+        record = json.loads((folder / "prebuilt.json").read_text())[kind]
+        path, key = folder / record["file"], record["key"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if key != prebuilt_keys()[kind]:
+        return None
+    reason = _damage(path)
+    if reason is not None:
+        print(f"twip: the installed {path} is damaged ({reason}); compiling the C into the cache instead "
+              "(reinstall twip-codegen to repair)", file=sys.stderr)
+        return None
+    return path
+
+
 def _cache_folder(folder: Path) -> None:
     """Create the cache folder, or raise :class:`BuildError` saying why ``TWIP_CACHE`` is unusable."""
     try:
@@ -184,6 +216,16 @@ def _cache_folder(folder: Path) -> None:
     except OSError as err:
         raise BuildError(f"TWIP_CACHE: cannot create the cache folder {folder}: "
                          f"{(err.strerror or str(err)).lower()}") from None
+
+
+def _lane_flags(build: list[str]) -> list[str]:
+    """The compile flags of one lane build (:func:`lane_builds`): its own and the common ones."""
+    return [*build, "-std=c99", "-fPIC"]
+
+
+def _lane_defines(builds: list[list[str]]) -> list[str]:
+    """Defines of ``runtime.c`` for these lane builds (the CPU dispatch when there are several)."""
+    return ["-DTWIP_RT_LANE_VARIANTS"] if len(builds) > 1 else []
 
 
 def lane_builds() -> list[list[str]]:
@@ -220,6 +262,9 @@ def _build(target: Path, sources: list[Path] | None = None, extra: list[str] = (
     runtime = sources is None
     sources = c_sources() if runtime else sources
     _cache_folder(target.parent)
+    if sys.stderr is not None and sys.stderr.isatty():
+        print(f"twip: compiling the C of {generated_dir()} with {shlex.join(cc)} into {target.parent} "
+              "(once for these sources; 10-40 s)", file=sys.stderr, flush=True)
     try:
         with atomic_file(target, "TWIP_CACHE", executable=True) as tmp, \
                 tempfile.TemporaryDirectory() as work:
@@ -230,10 +275,10 @@ def _build(target: Path, sources: list[Path] | None = None, extra: list[str] = (
                 builds = lane_builds()
                 for n, flags in enumerate(builds):
                     obj = str(Path(work) / f"lanes{n}.o")
-                    _run_compiler(cc, [*cc, *flags, "-std=c99", "-fPIC", *include, "-c",
+                    _run_compiler(cc, [*cc, *_lane_flags(flags), *include, "-c",
                                        str(c_dir / "twip_lanes.c"), "-o", obj])
                     lane_objects.append(obj)
-                defines = ["-DTWIP_RT_LANE_VARIANTS"] if len(builds) > 1 else []
+                defines = _lane_defines(builds)
             copies = [str(_in_copy(Path(src), c_dir, csrc)) for src in sources]
             _run_compiler(cc, [*cc, *CFLAGS, *defines, *include, *extra, *copies, *lane_objects,
                                "-lm", "-o", str(tmp)])
@@ -406,8 +451,10 @@ _FAST_SIGNATURES = {
 def library() -> ctypes.CDLL:
     """The compiled runtime library, built if needed, with argument types set."""
     verify_generated()
-    path = library_path()
-    _cached(path, lambda: _build(path))
+    path = _prebuilt("library")
+    if path is None:
+        path = library_path()
+        _cached(path, lambda: _build(path))
     try:
         lib = ctypes.CDLL(str(path))
     except OSError as err:
@@ -465,12 +512,16 @@ def fast_extension():
     (:class:`PlantBlock`), a few microseconds slower, with the same numbers.
     """
     include = _python_include()
-    if include is None or os.environ.get("TWIP_NO_EXTENSION", "").strip() not in ("", "0"):
+    if os.environ.get("TWIP_NO_EXTENSION", "").strip() not in ("", "0"):
         return None
     verify_generated()
-    path = fast_extension_path()
+    path = _prebuilt("extension")
+    if path is None and include is None:
+        return None
     try:
-        _cached(path, lambda: _build(path, _fast_sources(), ["-I", str(include)]))
+        if path is None:
+            path = fast_extension_path()
+            _cached(path, lambda: _build(path, _fast_sources(), ["-I", str(include)]))
         spec = importlib.util.spec_from_file_location("_twip_fastcall", path)
         module = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(module)
