@@ -1,20 +1,25 @@
-"""CI step: the wheel, installed into a fresh virtual environment, works where users install it.
+"""CI step: the platform wheel, installed into a fresh virtual environment, works with no compiler.
 
-Builds the wheel from a copy of the checkout (derive/ and tests/ included in the copy, so that
-leaving them out of the wheel is checked), installs it with the ``[plot]`` extra into a new venv
-(dependencies resolved by pip from its declared ranges, pinned by constraints.txt, from pip's cache
-when warm) and, from a folder outside any checkout, runs the README's commands and Python snippet.
+Builds the wheel once (scikit-build-core compiling the runtime library and the one-state extension)
+from a copy of the checkout (derive/ and tests/ included in the copy, so that leaving them out of
+the wheel is checked), installs it with the ``[plot]`` extra into a new venv (dependencies resolved
+by pip from its declared ranges, pinned by constraints.txt, from pip's cache when warm) with ``CC``
+unset and a PATH that holds no C compiler (the venv's bin and a folder of links to make, the ARM
+cross-compiler and QEMU only), and, from a folder outside any checkout, runs the README's commands
+and Python snippet.  The last test checks that nothing was compiled into the cache on the way.
 One venv serves every step of this module.  Deselect with ``-m "not install"`` when iterating.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
 import shutil
 import subprocess
 import sys
+import sysconfig
 import zipfile
 from pathlib import Path
 
@@ -41,15 +46,36 @@ def _ok(proc):
     return proc
 
 
+HOST_COMPILERS = ("cc", "gcc", "clang", "c99", "tcc")
+# What the no-compiler PATH holds beside the venv's bin: the firmware step's tools (its Makefile).
+FIRMWARE_TOOLS = ("make", "arm-none-eabi-gcc", "arm-none-eabi-ld", "arm-none-eabi-nm", "arm-none-eabi-size",
+                  "qemu-system-arm")
+
+
+def _no_compiler_path(folder: Path, bin_dir: Path) -> str:
+    """A PATH of the venv's bin and ``folder`` (links to the firmware tools that exist): no host C
+    compiler on it (checked)."""
+    folder.mkdir()
+    for tool in FIRMWARE_TOOLS:
+        found = shutil.which(tool)
+        if found:
+            (folder / tool).symlink_to(found)
+    path = f"{bin_dir}{os.pathsep}{folder}"
+    assert not [c for c in HOST_COMPILERS if shutil.which(c, path=path)], path
+    return path
+
+
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory):
-    """``(wheel, venv bin folder, folder outside the tree, environment)``."""
-    require_tool("cc")
+    """``(wheel, venv bin folder, folder outside the tree, environment)``: the environment has no
+    ``CC`` and no host C compiler on its PATH."""
+    require_tool("cc")            # building the wheel compiles (users of the wheel need none)
+    require_tool("cmake")
     work = tmp_path_factory.mktemp("install")
     src = work / "src"
     ignore = shutil.ignore_patterns("__pycache__", "*.egg-info", "build", "dist", ".venv", "*.pyc")
     src.mkdir()
-    for name in ("pyproject.toml", "README.md", "LICENSE", "constraints.txt"):
+    for name in ("pyproject.toml", "README.md", "LICENSE", "constraints.txt", "CMakeLists.txt"):
         shutil.copy2(ROOT / name, src / name)
     for name in ("twip_codegen", "generated", "derive", "tests"):
         shutil.copytree(ROOT / name, src / name, ignore=ignore)
@@ -61,10 +87,10 @@ def installed(tmp_path_factory):
     (wheel,) = (work / "dist").glob("twip_codegen-*.whl")
     _ok(_run([sys.executable, "-m", "venv", work / "venv"], work, env))
     bin_dir = work / "venv" / "bin"
+    env["PATH"] = _no_compiler_path(work / "tools", bin_dir)
     _ok(_run([bin_dir / "python", "-m", "pip", "install", "--quiet", f"{wheel}[plot]"], work, env))
     outside = work / "user"
     outside.mkdir()
-    env["PATH"] = f"{bin_dir}{os.pathsep}{env['PATH']}"
     return wheel, bin_dir, outside, env
 
 
@@ -79,14 +105,22 @@ def test_wheel_has_package_data_and_no_derive(installed):
     assert {f"twip_codegen/_generated/{g}" for g in generated} <= set(names)
     assert {"manifest.json", "errata.json", "ERRATA.md", "MODEL.md", "c/twip_f32.c", "c/twip.h"} <= generated
     assert {f"twip_codegen/templates/firmware/{t}" for t in templates} <= set(names)
+    # The compiled part: the runtime library and the extension for this Python, with their keys.
+    ext = sysconfig.get_config_var("EXT_SUFFIX")
+    prebuilt = json.loads(zipfile.ZipFile(wheel).read("twip_codegen/_prebuilt/prebuilt.json"))
+    assert prebuilt["library"]["file"] == "libtwip.so" and prebuilt["extension"]["file"] == f"_twip_fastcall{ext}"
+    assert {f"twip_codegen/_prebuilt/{f}{s}" for f in ("libtwip.so", f"_twip_fastcall{ext}")
+            for s in ("", ".sha256")} <= set(names)
+    tag = f"cp{sys.version_info.major}{sys.version_info.minor}"
+    assert f"-{tag}-{tag}-linux_" in wheel.name, wheel.name            # a platform wheel
     assert {"Makefile", "main.c", "check.py", "mps2-an386.ld", "startup.c", "twip_config.h"} <= templates
     assert "twip_codegen/csrc/runtime.c" in names and "twip_codegen/robots/nxtway-gs.toml" in names
     # Every file of the package folder, a new subpackage's too (pyproject.toml lists them by name).
     package = {f"twip_codegen/{p.relative_to(ROOT / 'twip_codegen').as_posix()}"
                for p in (ROOT / "twip_codegen").rglob("*")
                if p.is_file() and "__pycache__" not in p.parts and p.suffix != ".pyc"}
-    assert package <= set(names), ("not in the wheel (add the folder to [tool.setuptools] packages and "
-                                   f"package-data in pyproject.toml): {sorted(package - set(names))}")
+    assert package <= set(names), ("not in the wheel (see [tool.scikit-build] wheel.packages and "
+                                   f"wheel.exclude in pyproject.toml): {sorted(package - set(names))}")
     assert f"twip_codegen-{twip.__version__}.dist-info/licenses/LICENSE" in names
     metadata = zipfile.ZipFile(wheel).read(f"twip_codegen-{twip.__version__}.dist-info/METADATA").decode()
     requires = [line for line in metadata.splitlines() if line.startswith("Requires-Dist:")]
@@ -137,10 +171,12 @@ def test_export_relative_out_runs_on_the_emulated_board(installed):
     _, _, outside, env = installed
     for tool in ("arm-none-eabi-gcc", "qemu-system-arm", "make"):
         require_tool(tool)
-    out = _ok(_run(["twip", "export", "--precision", "float", "--out", "fw", "--report"], outside, env))
-    assert "instructions/call" in out.stdout
+    # The issue's command line: the default bundle, built and checked on QEMU (no host compiler).
+    _ok(_run(["twip", "export", "--out", "fw"], outside, env))
     check = _ok(_run(["make", "-C", "fw", "run", "check"], outside, env))
     assert "PASS" in check.stdout
+    out = _ok(_run(["twip", "export", "--precision", "float", "--out", "fw32", "--report"], outside, env))
+    assert "instructions/call" in out.stdout
 
 
 def test_readme_python_snippet_runs(installed):
@@ -174,3 +210,43 @@ def test_broken_install_says_reinstall_not_make_derive(installed):
         hidden.rename(manifest)
     assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
     assert "reinstall" in out.stderr and "make derive" not in out.stderr
+
+
+def test_simulate_json_default(installed):
+    _, _, outside, env = installed
+    data = json.loads(_ok(_run(["twip", "simulate", "--json"], outside, env)).stdout)
+    assert np.isfinite(np.array(data["x"])).all()
+
+
+def test_a_changed_tree_falls_back_to_the_first_use_compile(installed, tmp_path):
+    # TWIP_GENERATED with other C than the wheel's: its key differs, so the prebuilt library is
+    # not used; here there is no compiler, so the fallback says so in one line.
+    _, bin_dir, outside, env = installed
+    code = "import twip_codegen.generated as g; print(g.generated_dir())"
+    packaged = Path(_ok(_run([bin_dir / "python", "-c", code], outside, env)).stdout.strip())
+    tree, same = tmp_path / "tree", tmp_path / "same"
+    shutil.copytree(packaged, tree)
+    shutil.copytree(packaged, same)
+    twip_c = tree / "c" / "twip.c"
+    twip_c.write_text(twip_c.read_text() + "\n/* a user's tree */\n")
+    manifest = json.loads((tree / "manifest.json").read_text())
+    manifest["files"]["c/twip.c"] = hashlib.sha256(twip_c.read_bytes()).hexdigest()
+    (tree / "manifest.json").write_text(json.dumps(manifest))
+    out = _run(["twip", "simulate", "--t-end", "0.1"], outside, {**env, "TWIP_GENERATED": str(tree)})
+    assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
+    assert "no C compiler found" in out.stderr
+    # The wheel's own tree, given as TWIP_GENERATED, has the wheel's key: no compiler needed.
+    _ok(_run(["twip", "simulate", "--t-end", "0.1"], outside, {**env, "TWIP_GENERATED": str(same)}))
+
+
+def test_the_prebuilt_files_were_used_and_nothing_was_compiled(installed):
+    # Last in this module: every command above ran with no compiler and left no library in the cache.
+    _, bin_dir, outside, env = installed
+    code = ("from twip_codegen import native\n"
+            "print(native.library()._name); print(native.fast_extension().__file__)")
+    lines = _ok(_run([bin_dir / "python", "-c", code], outside, env)).stdout.splitlines()
+    venv = bin_dir.parent
+    assert [Path(p).parent.name for p in lines] == ["_prebuilt", "_prebuilt"], lines
+    assert all(Path(p).is_relative_to(venv) for p in lines), lines
+    cache = Path(env["TWIP_CACHE"])
+    assert not (cache.exists() and [p.name for p in cache.iterdir() if ".so" in p.name]), list(cache.iterdir())

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import json
+import os
 import shutil
 import subprocess
 import sys
+import sysconfig
 from pathlib import Path
 
 import pytest
@@ -120,5 +123,93 @@ def test_version_and_help_defaults():
 
 
 def test_version_is_one_source():
-    pyproject = (Path(__file__).resolve().parent.parent / "pyproject.toml").read_text()
-    assert 'dynamic = ["version"]' in pyproject and 'attr = "twip_codegen.__version__"' in pyproject
+    import tomllib
+    pyproject = tomllib.loads((Path(__file__).resolve().parent.parent / "pyproject.toml").read_text())
+    assert pyproject["project"]["dynamic"] == ["version"]
+    assert pyproject["tool"]["scikit-build"]["metadata"]["version"] == {
+        "provider": "scikit_build_core.metadata.regex", "input": "twip_codegen/__init__.py"}
+
+
+def test_build_spec_is_native_py_run_without_the_package():
+    # CMakeLists.txt runs _buildspec.py as a script (no package __init__, no TWIP_GENERATED): what
+    # it prints is what native.py compiles at first use, file for file and flag for flag.
+    root = Path(__file__).resolve().parent.parent
+    script = str(root / "twip_codegen" / "_buildspec.py")
+    # Neither the package's __init__ (it imports .controllers) nor SciPy or python-control may be needed.
+    code = ("import runpy, sys\n"
+            "for name in ('twip_codegen.controllers', 'scipy', 'control'): sys.modules[name] = None\n"
+            f"sys.argv = [{script!r}, 'json']; runpy.run_path(sys.argv[0], run_name='__main__')\n")
+    env = {**os.environ, "TWIP_GENERATED": "/nonexistent"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=root)
+    assert out.returncode == 0, out.stderr
+    spec = json.loads(out.stdout)
+    flags = [f for f in native.CFLAGS if f != "-shared"]
+    assert spec["runtime"]["sources"] == [p.as_posix() for p in native.c_sources()]
+    assert spec["runtime"]["flags"] == flags + native._lane_defines(native.lane_builds())
+    assert spec["lanes"]["builds"] == [native._lane_flags(b) for b in native.lane_builds()]
+    assert spec["fastcall"] == {"sources": [p.as_posix() for p in native._fast_sources()], "flags": flags}
+    assert "-O2" in flags and spec["include"] == (root / "generated" / "c").as_posix()
+
+
+@pytest.fixture
+def prebuilt_package(tmp_path, monkeypatch):
+    """A package folder whose ``_prebuilt/`` holds this session's library and extension with the
+    ``prebuilt.json`` and sidecars that ``_buildspec.py record`` writes; native looks there."""
+    from twip_codegen import _buildspec
+    lib, ext = Path(native.library()._name), native.fast_extension()
+    if ext is None:
+        pytest.skip("no extension here (no Python headers)")
+    folder = tmp_path / "pkg" / "_prebuilt"
+    folder.mkdir(parents=True)
+    shutil.copy(lib, folder / "libtwip.so")
+    shutil.copy(ext.__file__, folder / ("_twip_fastcall" + sysconfig.get_config_var("EXT_SUFFIX")))
+    _buildspec.record(folder)
+    monkeypatch.setattr(native, "files", lambda package: tmp_path / "pkg")
+    return folder
+
+
+def test_prebuilt_files_are_used_when_their_key_matches(prebuilt_package, capsys):
+    assert native._prebuilt("library") == prebuilt_package / "libtwip.so"
+    assert native._prebuilt("extension").parent == prebuilt_package
+    assert capsys.readouterr().err == ""
+
+
+def test_prebuilt_files_with_another_key_are_not_used(prebuilt_package, monkeypatch, capsys):
+    record = json.loads((prebuilt_package / "prebuilt.json").read_text())
+    record["library"]["key"] = "0" * 20                    # built from other sources
+    (prebuilt_package / "prebuilt.json").write_text(json.dumps(record))
+    assert native._prebuilt("library") is None and native._prebuilt("extension") is not None
+    monkeypatch.setattr(native, "lane_builds", lambda: [["-O3"]])    # other flags in native.py
+    assert native._prebuilt("extension") is not None and native.prebuilt_keys()["library"] != "0" * 20
+    assert capsys.readouterr().err == ""
+
+
+def test_a_damaged_prebuilt_library_is_one_line_and_not_used(prebuilt_package, capsys):
+    with open(prebuilt_package / "libtwip.so", "r+b") as fh:
+        fh.truncate(1000)
+    assert native._prebuilt("library") is None
+    err = capsys.readouterr().err
+    assert one_line(err) and "damaged (1000 bytes" in err and "reinstall" in err
+
+
+def test_no_prebuilt_folder_is_the_first_use_compile(tmp_path, monkeypatch):
+    monkeypatch.setattr(native, "files", lambda package: tmp_path)
+    assert native._prebuilt("library") is None and native._prebuilt("extension") is None
+    (tmp_path / "_prebuilt").mkdir()
+    (tmp_path / "_prebuilt" / "prebuilt.json").write_text("{not json")
+    assert native._prebuilt("library") is None
+
+
+def test_first_use_compile_says_what_it_does_on_a_terminal(tmp_path, monkeypatch):
+    import io
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+    monkeypatch.setenv("TWIP_CACHE", str(tmp_path))
+    monkeypatch.setattr(native, "_run_compiler", lambda cc, cmd: (_ for _ in ()).throw(twip.BuildError("stop")))
+    monkeypatch.setattr(sys, "stderr", Terminal())
+    with pytest.raises(twip.BuildError, match="stop"):
+        native._build(native.library_path())
+    said = sys.stderr.getvalue()
+    assert one_line(said) and "twip: compiling the C of" in said and str(tmp_path) in said
