@@ -1,7 +1,7 @@
 """CI step: the platform wheel, installed into a fresh virtual environment, works with no compiler.
 
-Builds the wheel once (scikit-build-core compiling the runtime library and the one-state extension)
-from a copy of the checkout (derive/ and tests/ included in the copy, so that leaving them out of
+Builds the sdist and, from it, the wheel once (scikit-build-core compiling the runtime library and the
+one-state extension) from a copy of the checkout (derive/ and tests/ included in the copy, so that leaving them out of
 the wheel is checked), installs it with the ``[plot]`` extra into a new venv (dependencies resolved
 by pip from its declared ranges, pinned by constraints.txt, from pip's cache when warm) with ``CC``
 unset and a PATH that holds no C compiler (the venv's bin and a folder of links to make, the ARM
@@ -83,7 +83,10 @@ def installed(tmp_path_factory):
            if k not in ("PYTHONPATH", "TWIP_GENERATED", "VIRTUAL_ENV", "PYTHONHOME", "CC")}
     env.update(PIP_CONSTRAINT=str(ROOT / "constraints.txt"), PIP_DISABLE_PIP_VERSION_CHECK="1",
                TWIP_CACHE=str(work / "cache"), MPLBACKEND="Agg")
-    _ok(_run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", work / "dist", src], work, env))
+    # As a release is made: the sdist first, the platform wheel built from it (so the sdist builds).
+    _ok(_run([sys.executable, "-m", "build", "--sdist", "--outdir", work / "sdist", src], work, env))
+    (sdist,) = (work / "sdist").glob("twip_codegen-*.tar.gz")
+    _ok(_run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", work / "dist", sdist], work, env))
     (wheel,) = (work / "dist").glob("twip_codegen-*.whl")
     _ok(_run([sys.executable, "-m", "venv", work / "venv"], work, env))
     bin_dir = work / "venv" / "bin"

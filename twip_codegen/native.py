@@ -1,7 +1,11 @@
 """Build and load the generated C as a shared library (ctypes).
 
 The generated sources are first checked against the hashes in ``generated/manifest.json`` (a hand
-edit is an error, not silently compiled).  The library is built on first use, by the C compiler
+edit is an error, not silently compiled).  A platform wheel carries the library and the extension,
+built with the wheel from these sources and flags (``CMakeLists.txt`` reads them here, through
+``_buildspec.py``); they are used when their recorded key matches the sources of the package
+(:func:`_prebuilt`).  Otherwise (a source tree, an editable install, a ``TWIP_GENERATED`` tree with
+other C) the library is built on first use, by the C compiler
 ``$CC`` (default: ``cc``, ``gcc`` or ``clang`` on the PATH), into a cache keyed by a hash of the
 sources and the compiler command: ``$TWIP_CACHE`` if set, else the user cache folder of
 :func:`platformdirs.user_cache_dir` (``$XDG_CACHE_HOME/twip-codegen``, by default
@@ -504,11 +508,12 @@ def _fast_sources() -> list[Path]:
 
 @lru_cache(maxsize=None)
 def fast_extension():
-    """The CPython extension ``csrc/fastcall.c`` for one-state calls, built on first use, or None.
+    """The CPython extension ``csrc/fastcall.c`` for one-state calls (the wheel's, or built on
+    first use), or None.
 
-    None when this Python has no development headers (``Python.h``; Debian: ``python3-dev``) or
-    ``TWIP_NO_EXTENSION=1``, or when it cannot be built, cached or loaded (a read-only cache, a
-    compiler without the headers): the one-state calls then go through ctypes
+    None when there is no prebuilt one and this Python has no development headers (``Python.h``;
+    Debian: ``python3-dev``), with ``TWIP_NO_EXTENSION=1``, or when it cannot be built, cached or
+    loaded (a read-only cache, a compiler without the headers): the one-state calls then go through ctypes
     (:class:`PlantBlock`), a few microseconds slower, with the same numbers.
     """
     include = _python_include()
