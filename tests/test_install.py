@@ -77,7 +77,7 @@ def installed(tmp_path_factory):
     src.mkdir()
     for name in ("pyproject.toml", "README.md", "LICENSE", "constraints.txt", "CMakeLists.txt"):
         shutil.copy2(ROOT / name, src / name)
-    for name in ("twip_codegen", "generated", "derive", "tests"):
+    for name in ("twip_codegen", "generated", "derive", "tests", "_build"):
         shutil.copytree(ROOT / name, src / name, ignore=ignore)
     env = {k: v for k, v in os.environ.items()
            if k not in ("PYTHONPATH", "TWIP_GENERATED", "VIRTUAL_ENV", "PYTHONHOME", "CC")}
