@@ -213,3 +213,16 @@ def test_first_use_compile_says_what_it_does_on_a_terminal(tmp_path, monkeypatch
         native._build(native.library_path())
     said = sys.stderr.getvalue()
     assert one_line(said) and "twip: compiling the C of" in said and str(tmp_path) in said
+
+
+def test_pythonpath_wins_over_the_editable_install(tmp_path):
+    # make setup's editable install is a plain .pth (_build/backend.py): a copy of the package on
+    # PYTHONPATH (how tests/mutation/run.py tests a mutant) is the one imported, not the checkout.
+    root = Path(__file__).resolve().parent.parent
+    shutil.copytree(root / "twip_codegen", tmp_path / "twip_codegen",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    out = subprocess.run([sys.executable, "-c", "import twip_codegen; print(twip_codegen.__file__)"],
+                         capture_output=True, text=True, cwd=tmp_path.parent,
+                         env={**os.environ, "PYTHONPATH": str(tmp_path)})
+    assert out.returncode == 0, out.stderr
+    assert Path(out.stdout.strip()) == tmp_path / "twip_codegen" / "__init__.py"
