@@ -72,7 +72,8 @@ endif()
 install(DIRECTORY generated/ DESTINATION twip_codegen/_generated)
 install(TARGETS twip _twip_fastcall
         LIBRARY DESTINATION twip_codegen/_prebuilt
-        RUNTIME DESTINATION twip_codegen/_prebuilt)
+        RUNTIME DESTINATION twip_codegen/_prebuilt
+        ARCHIVE DESTINATION twip_codegen/_prebuilt)    # (the import library on Windows)
 # prebuilt.json (the keys native.py checks before using these files) and their sidecars.
 install(CODE "execute_process(COMMAND \"${Python_EXECUTABLE}\" \"${buildspec}\" record
                               \"\${CMAKE_INSTALL_PREFIX}/twip_codegen/_prebuilt\"

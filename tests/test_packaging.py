@@ -226,3 +226,15 @@ def test_pythonpath_wins_over_the_editable_install(tmp_path):
                          env={**os.environ, "PYTHONPATH": str(tmp_path)})
     assert out.returncode == 0, out.stderr
     assert Path(out.stdout.strip()) == tmp_path / "twip_codegen" / "__init__.py"
+
+
+def test_build_time_self_test_passes_the_library_and_refuses_a_broken_one(tmp_path):
+    # CMakeLists.txt runs this after linking: a failing library fails the wheel build.
+    script = Path(__file__).resolve().parent.parent / "twip_codegen" / "_buildspec.py"
+    lib = Path(native.library()._name)
+    good = subprocess.run([sys.executable, str(script), "selftest", str(lib)], capture_output=True, text=True)
+    assert good.returncode == 0 and good.stderr == "", good.stderr
+    broken = tmp_path / "libtwip.so"
+    broken.write_bytes(lib.read_bytes()[:1000])
+    bad = subprocess.run([sys.executable, str(script), "selftest", str(broken)], capture_output=True, text=True)
+    assert bad.returncode != 0 and "NaN-guard self-test" in bad.stderr and one_line(bad.stderr), bad.stderr
