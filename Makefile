@@ -37,11 +37,11 @@ check-generated: setup
 # Tests run on every core (pytest-xdist); a file's tests stay on one worker, so its module fixtures
 # (the wheel install, the report) run once.
 test: setup tools
-	$(VENV)/bin/ruff check derive twip_codegen tests bench examples
+	$(VENV)/bin/ruff check derive twip_codegen tests bench examples _build
 	$(PY) -m pytest -q -n auto --dist loadfile
 
 lint: setup
-	$(VENV)/bin/ruff check derive twip_codegen tests bench examples
+	$(VENV)/bin/ruff check derive twip_codegen tests bench examples _build
 
 # The main job: the paper's comparison (Table II, figures, errata) on the default robot, into out/.
 demo: setup
