@@ -41,6 +41,41 @@ ISSUE14 = {
 }
 
 
+# Issue 23: start-up figures, (figure, goal s, command after the interpreter).  Wall time of a
+# fresh process (interpreter start included), after one untimed warm-up run (compiled library
+# cached); "python -c pass" is the interpreter alone, for reference.
+STARTUP = {
+    "import": ("`import twip_codegen`, s", 0.2, ["-c", "import twip_codegen"]),
+    "robots": ("`twip robots`, s", 0.15, ["-m", "twip_codegen", "robots"]),
+    "simulate": ("`twip simulate` (10 s, warm cache), s", 0.5, ["-m", "twip_codegen", "simulate", "--t-end", "10"]),
+    "python": ("`python -c pass` (the interpreter alone), s", None, ["-c", "pass"]),
+}
+
+
+def bench_startup(repeats: int) -> dict:
+    """Wall time (s) of each :data:`STARTUP` command in a fresh process, median over ``repeats``."""
+    out = {}
+    env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
+    for key, (_, _, argv) in STARTUP.items():
+        cmd = [sys.executable, *argv]
+        subprocess.run(cmd, check=True, capture_output=True, env=env, cwd=tempfile.gettempdir())  # warm
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, capture_output=True, env=env, cwd=tempfile.gettempdir())
+            times.append(time.perf_counter() - t0)
+        out[key] = stats(times)
+    return out
+
+
+def startup_table(st: dict) -> str:
+    out = ["| issue 23: start-up | goal | now: median [min, max] | |", "|---|---|---|---|"]
+    for key, (name, goal, _) in STARTUP.items():
+        value = st[key]["median"]
+        out.append(f"| {name} | {_fmt(goal)} | {_span(st[key])} | {met(key, goal, value)} |")
+    return "\n".join(out)
+
+
 def stats(samples) -> dict:
     s = np.asarray(samples, float)
     return {"median": float(np.median(s)), "min": float(s.min()), "max": float(s.max()), "n": len(s)}
@@ -510,6 +545,9 @@ def update_readme(r: dict, md: str) -> bool:
 
 def main() -> int:
     quick = "--quick" in sys.argv
+    if "--startup" in sys.argv:           # this part alone: printed, nothing written
+        print(startup_table(bench_startup(3 if quick else 10)))
+        return 0
     t_start = time.perf_counter()
     results = {"machine": {"cpus": os.cpu_count(), "affinity": len(os.sched_getaffinity(0)),
                            "python": platform.python_version(),
@@ -530,10 +568,12 @@ def main() -> int:
         results["dask_error"] = f"{type(err).__name__}: {err}"
     print("firmware ...", flush=True)
     results["firmware"] = bench_firmware()
+    print("start-up ...", flush=True)
+    results["startup"] = bench_startup(3 if quick else 10)
     results["machine"]["load_average_at_end"] = os.getloadavg()
     results["bench_wall_s"] = time.perf_counter() - t_start
     (OUT / "results.json").write_text(json.dumps(results, indent=2) + "\n")
-    md = ("# Benchmarks (`make bench`)\n\n" + table(results) + "\n\n"
+    md = ("# Benchmarks (`make bench`)\n\n" + table(results) + "\n\n" + startup_table(results["startup"]) + "\n\n"
           f"{results['machine']['affinity']} cores; load average {results['machine']['load_average_at_start'][0]:.1f} "
           f"at the start, {results['machine']['load_average_at_end'][0]:.1f} at the end; "
           f"the bench took {results['bench_wall_s']:.0f} s.\n")

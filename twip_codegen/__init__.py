@@ -2,26 +2,53 @@
 
 Run time: numpy and the compiled generated C (no SymPy).  State order everywhere:
 ``x = [Xr, Xr_dot, theta_p, theta_p_dot, delta, delta_dot]``; input ``u = [V_L, V_R]`` in V.
+
+The public names load on first use (PEP 562 ``__getattr__``), so that ``import twip_codegen``
+and the commands that need little (``twip robots``) do not pay for numpy, the controllers or the
+compiled library; ``from twip_codegen import Plant`` works as usual.
 """
 
-from .controllers import (
-    LQI,
-    LQR,
-    ControlLaw,
-    Controller,
-    IntegralSlidingMode,
-    SlidingMode,
-    SuperTwisting,
-    Uncontrolled,
-    register,
-)
+import sys
+import types
+from importlib import import_module
+
 from .errors import BuildError, InputError, MissingExtraError, RobotError, TwipError
-from .plant import Plant
-from .robot import Robot, load_robot, presets
-from .simulate import Result, simulate
+
+# name -> the submodule that defines it
+_LAZY = {
+    **dict.fromkeys(("LQI", "LQR", "ControlLaw", "Controller", "IntegralSlidingMode", "SlidingMode",
+                     "SuperTwisting", "Uncontrolled", "register"), "controllers"),
+    "Plant": "plant",
+    **dict.fromkeys(("Robot", "load_robot", "presets"), "robot"),
+    **dict.fromkeys(("Result", "simulate"), "simulate"),
+}
 
 __all__ = ["Plant", "Robot", "load_robot", "presets", "Controller", "ControlLaw", "register", "SlidingMode",
            "IntegralSlidingMode", "SuperTwisting", "LQR", "LQI", "Uncontrolled",
            "simulate", "Result", "TwipError", "RobotError", "InputError", "BuildError",
            "MissingExtraError", "__version__"]
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
+
+
+class _Package(types.ModuleType):
+    """Keeps the function ``simulate`` when the import system binds the submodule of that name."""
+
+    def __setattr__(self, name, value):
+        if name in _LAZY and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

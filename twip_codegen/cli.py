@@ -25,7 +25,6 @@ from .defaults import (
     DEFAULT_X0,
     REPORT_T_END,
 )
-from .driving import TRACKING_AFTER
 from .errors import InputError, TwipError
 from .generated import INPUT_NAMES, STATE_NAMES, generated_dir
 from .plant import MODELS as PLANT_MODELS
@@ -611,6 +610,7 @@ def controller_help() -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
+    from .driving import TRACKING_AFTER
     parser = _Parser(prog="twip", description="Two-wheeled inverted pendulum toolkit.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)

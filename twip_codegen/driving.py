@@ -127,7 +127,8 @@ def run_figure_eight(robot, controllers: dict, dt: float = 1e-3, schedule: Sched
 
 def _pick(res, i):
     from .simulate import Result
-    return Result(res.t, res.x[i], res.u[i], res.sigma[i], bool(res.fell[i]), float(res.fall_time[i]),
+    return Result(res.t, res.x[i], res.u[i], res.sigma[i], bool(res.fell[i]),
+                  float(res.fall_time[i]) if res.fell[i] else None,
                   int(res.status[i]), None if res.reference is None else res.reference[i])
 
 

@@ -575,7 +575,8 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
     fell = fell_step >= 0
     fall_time = np.where(fell, fell_step * dt, np.nan)
     if single:
-        res = Result(t, x[0], u[0], sigma[0], bool(fell[0]), float(fall_time[0]), int(status[0]), None)
+        res = Result(t, x[0], u[0], sigma[0], bool(fell[0]),
+                     float(fall_time[0]) if fell[0] else None, int(status[0]), None)
         return SensorResult(res, x_hat[0], pwm[0], models[0])
     return SensorResult(Result(t, x, u, sigma, fell, fall_time, status, None), x_hat, pwm, models)
 

@@ -61,8 +61,8 @@ class Result:
         Sliding variable ``C x`` (zero for controllers without a surface).
     fell : bool or ndarray (N,)
         The robot reached ``|theta_p| >= pi/2``; its simulation stopped there.
-    fall_time : float or ndarray (N,)
-        When it fell (NaN if it did not), s.
+    fall_time : float, None or ndarray (N,)
+        When it fell, s: None if it stayed up (a batch: NaN where it stayed up).
     status : int or ndarray (N,)
         OR of the controller's statuses (1: a non-finite state or law value was met and 0 V
         applied).
@@ -75,6 +75,10 @@ class Result:
         a fall is then a numeric divergence (:func:`twip_codegen.stability.outcome`).
     substeps : int
         RK4 steps per control period used.
+
+    Properties ``time`` (= ``t``) and ``outputs`` (= ``x``: the plant's output is its state) are
+    python-control's names; python-control's arrays are the transpose (signal, time), see
+    :meth:`to_timeresponse`.
     """
 
     t: np.ndarray
@@ -82,11 +86,33 @@ class Result:
     u: np.ndarray
     sigma: np.ndarray
     fell: np.ndarray
-    fall_time: np.ndarray
+    fall_time: np.ndarray | float | None
     status: np.ndarray
     reference: np.ndarray | None = None
     integration_unstable: np.ndarray | bool = False
     substeps: int = 1
+
+    @property
+    def time(self) -> np.ndarray:
+        """Sample times (n+1,), s: ``t``."""
+        return self.t
+
+    @property
+    def outputs(self) -> np.ndarray:
+        """States (n+1, 6) or (N, n+1, 6), ``x``: the plant's output is its full state."""
+        return self.x
+
+    def __repr__(self) -> str:
+        batch = np.ndim(self.fell) > 0
+        n_runs = int(np.size(self.fell))
+        span = f"{len(self.t)} samples to t = {self.t[-1]:g} s" if len(self.t) else "no samples"
+        if batch:
+            fate = f"{int(np.sum(self.fell))} of {n_runs} fell"
+        else:
+            fate = f"fell at {self.fall_time:.4g} s" if self.fell else "stayed up"
+        ref = ", with a reference" if self.reference is not None else ""
+        return (f"Result({n_runs} trajector{'ies' if batch else 'y'}, {span}, {fate}{ref}; "
+                f"arrays t, x, u, sigma)")
 
     def to_dict(self) -> dict:
         """Named arrays with units (pandas-free): see :func:`twip_codegen.interop.result_to_dict`."""
@@ -315,7 +341,8 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         flags = [rk4_unstable(p, h) for p in plants]
         unstable[:] = flags if len(flags) == n_traj else flags[0]
     if single:
-        return Result(t, x[0], u[0], sigma[0], bool(fell[0]), float(fall_time[0]), int(status[0]),
+        return Result(t, x[0], u[0], sigma[0], bool(fell[0]), float(fall_time[0]) if fell[0] else None,
+                      int(status[0]),
                       None if ref_rows is None else (ref_rows if r_stride == 0 else ref_rows[0]),
                       bool(unstable[0]), substeps)
     if ref_rows is not None and r_stride == 0:

@@ -44,7 +44,6 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-import scipy.linalg
 
 from . import checks
 from .defaults import DEFAULT_RATE, DEFAULT_SPREAD, DEFAULT_X0
@@ -291,6 +290,8 @@ def sliding_poles_sampled(C, K, A, B, dt) -> np.ndarray:
     held without the reaching term); the other four, those of the loop restricted to
     ``C x = 0``, are the sampled sliding poles.
     """
+    import scipy.linalg
+
     Phi, G = zoh(A, B, dt)
     Acl = Phi - G @ K
     N = scipy.linalg.null_space(C)                  # (6, 4) basis of C x = 0
