@@ -88,6 +88,10 @@ def _print_matrix(name: str, M: np.ndarray, rows, cols) -> None:
 
 def cmd_robots(args) -> int:
     from .robot import load_robot, presets
+    if args.keys or args.template:
+        from .robot_keys import keys_text, template_text
+        print(keys_text() if args.keys else template_text(), end="")
+        return 0
     for name in presets():
         robot = load_robot(name)
         print(f"{name:12s} {robot.description}")
@@ -133,15 +137,23 @@ def cmd_rhs(args) -> int:
 
 
 def cmd_errata(args) -> int:
+    if args.full:
+        print((generated_dir() / "ERRATA.md").read_text(), end="")
+        return 0
     rows = json.loads((generated_dir() / "errata.json").read_text())
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0
     print(f"Errata: {len(rows)} places where the printed paper disagrees with the derivation "
-          f"(full evidence: generated/ERRATA.md)")
+          f"(full evidence: twip errata --full)")
     for r in rows:
         print(f"- {r['where']:<26} {r['kind']:<16} printed {r['printed']}")
         print(f"  {'':<26} {'':<16} derived {r['derived']}  ({r['cause']})")
+    return 0
+
+
+def cmd_model(args) -> int:
+    print((generated_dir() / "MODEL.md").read_text(), end="")
     return 0
 
 
@@ -253,13 +265,17 @@ def cmd_design(args) -> int:
     spread = DEFAULT_SPREAD if args.spread is None else args.spread
     x0 = parse_vector(args.x0, 6, "--x0")
     plant = Plant(args.robot, "physics-linear")
+    args.progress.stage(f"robust design over the +-{spread:g} box at {args.rate:g} Hz" if not distributions
+                        else f"robust design over the box of {args.distribution} at {args.rate:g} Hz")
     ctrl = SlidingMode.robust(plant, spread=spread, distributions=distributions, rate=args.rate,
                               voltage_limit=args.voltage_limit, x0=x0,
                               sampled=args.equivalent_control == "sampled")
     report = ctrl.design_report.summary()
     report["robot"] = plant.robot.name
     from .smc_design import check_design
+    args.progress.stage("checking the design on fresh robots")
     check = check_design(plant, ctrl.design_report, x0=x0)
+    args.progress.done()
     report["check"] = check
     if args.out:
         lines = [f"Robust sliding-mode surface for robot {plant.robot.name}, written by twip design",
@@ -441,7 +457,8 @@ def cmd_report(args) -> int:
     files.output_folder(args.out, "--out", owned=report_files(), force=args.force)
     data = write_report(robot, Path(args.out), tuple(x0), args.t_end, args.dt,
                         input_offset=parse_input_offset(args.input_offset), surface=args.surface,
-                        model=args.model, schedule=schedule)
+                        model=args.model, schedule=schedule, progress=args.progress)
+    args.progress.done()
     print(table_text(data))
     print(f"wrote {args.out}/report.md, report.json and figures")
     return 0
@@ -493,7 +510,7 @@ def cmd_margins(args) -> int:
     if args.voltage_limit is not None and not (math.isfinite(args.voltage_limit) and args.voltage_limit > 0):
         raise InputError(f"--voltage-limit = {args.voltage_limit:g} V must be a positive number")
     data = margins(args.robot, args.controller, args.surface, given_dt if sensors is not None else args.dt,
-                   args.voltage_limit, progress=sys.stderr.isatty() and not args.json, sensors=sensors,
+                   args.voltage_limit, progress=args.progress.enabled, sensors=sensors,
                    seed=args.seed)
     print(_json(data) if args.json else margins_text(data))
     return 0
@@ -544,8 +561,7 @@ def cmd_robustness(args) -> int:
         input_offset=_offset_tuple(args.input_offset),
         smc_reaching_gain=args.reaching_gain, smc_boundary_layer=args.boundary_layer,
         surface=args.surface, model=args.model, sensors=None if sensors is None else args.sensors)
-    data = run_study(robot, study, workers=args.workers, scheduler=args.scheduler,
-                     progress=sys.stderr.isatty() and not args.json)
+    data = run_study(robot, study, workers=args.workers, scheduler=args.scheduler, progress=args.progress)
     if args.out:
         with files.atomic_folder(Path(args.out)) as out:
             (out / "robustness.json").write_text(_json(data, indent=1) + "\n")
@@ -615,7 +631,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    sub.add_parser("robots", help="list the robot presets").set_defaults(func=cmd_robots)
+    p = sub.add_parser("robots", help="list the robot presets, the robot file's keys, or write a template")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--keys", action="store_true",
+                       help="every robot file key: unit, allowed range, default or default rule")
+    which.add_argument("--template", action="store_true",
+                       help="print a commented robot file (the default robot): twip robots --template > my.toml")
+    p.set_defaults(func=cmd_robots)
 
     p = sub.add_parser("linearize", help="print A and B of the linear model")
     p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
@@ -775,7 +797,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("errata", help="where the printed paper disagrees with the derivation")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--full", action="store_true", help="print ERRATA.md: every erratum with its evidence")
     p.set_defaults(func=cmd_errata)
+
+    p = sub.add_parser("model", help="print MODEL.md: the equations of every model, as derived")
+    p.set_defaults(func=cmd_model)
     return parser
 
 
@@ -784,8 +810,12 @@ def main(argv: list[str] | None = None) -> int:
     interrupted: 130 for Ctrl-C, 143 for SIGTERM)."""
     parser = build_parser()
     args = parser.parse_args(_join_negative_vectors(list(sys.argv[1:] if argv is None else argv)))
+    from .progress import first_build_notice, for_command
+    args.progress = for_command(args)       # stderr, quiet with --json or when not a terminal
     with files.signals_as_exceptions():
         try:
+            if args.command not in ("robots", "errata", "model"):
+                first_build_notice(args.progress)
             return args.func(args)
         except TwipError as err:
             print(f"twip {args.command}: error: {err}", file=sys.stderr)

@@ -477,7 +477,7 @@ def _driving_md(driving: dict, drive: dict, limits: dict, custom: bool) -> list[
     return [f"## Driving: speed and turn-rate commands on the {driving['model']} plant\n",
             f"Commands: {what}. Linear between points; every controller acts on the error to the "
             "reference state and adds the steady-state feed-forward of the planar linear model "
-            "(README, Driving). The controllers are designed on the planar linear model. Tracking "
+            "(`pydoc twip_codegen.reference`). The controllers are designed on the planar linear model. Tracking "
             f"errors from {driving['tracking_after']:g} s on (speed Xr_dot - v_ref, yaw rate "
             "delta_dot - w_ref); peak lean and voltage over the whole run. The highest turn "
             f"rate tracked (not survived): at {lim['cruise_speed']:g} m/s ({lim['profile']}), bisection over "
@@ -493,8 +493,10 @@ def _animated(runs: dict) -> str:
 
 def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T_END, dt: float = DEFAULT_DT,
                  input_offset=None, surface: str = "robust", box_samples: int = BOX_SAMPLES,
-                 model: str = "physics", schedule=None) -> dict:
+                 model: str = "physics", schedule=None, progress=None) -> dict:
     """Write ``report.md``, ``report.json`` and the PNG figures into ``out``; returns the JSON data.
+
+    ``progress``: a :class:`~twip_codegen.progress.Progress` told each stage (default: silent).
 
     Every number in ``report.md`` is one of ``report.json`` (a test checks it).  Everything is
     written into a temporary folder beside ``out`` first and moved into place at the end
@@ -505,24 +507,35 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
     from .comparison import run_box, run_margins, run_rates, run_scenarios, verdict
     from .metrics import CHATTER_CUTOFF
     require("matplotlib.figure", "the report's figures")   # before the simulations, not after
+    from .progress import NULL
+    stage = (progress or NULL).stage
     with atomic_folder(Path(out)) as tmp:
+        stage("designing the controllers and the comparison (Table II)")
         comparison = run_comparison(robot, x0, t_end, dt, input_offset, surface, model)
         runs = nonlinear_runs(comparison)
         ctrls = {name: run["controller"] for name, run in runs.items()}
-        extra = {"scenarios": run_scenarios(robot, ctrls, dt),
-                 "box": run_box(robot, surface, samples=box_samples, rate=1.0 / dt),
-                 "rates": run_rates(robot, x0, surface),
-                 "margins": run_margins(robot, ctrls, dt)}
+        stage("input offsets and a push")
+        extra = {"scenarios": run_scenarios(robot, ctrls, dt)}
+        stage("the parameter box")
+        extra["box"] = run_box(robot, surface, samples=box_samples, rate=1.0 / dt)
+        stage("control rates")
+        extra["rates"] = run_rates(robot, x0, surface)
+        stage("disturbance margins")
+        extra["margins"] = run_margins(robot, ctrls, dt)
         nominal = {name: run["metrics"] for name, run in runs.items()}
         extra["verdict"] = verdict(nominal, extra["scenarios"], extra["box"], extra["rates"], extra["margins"])
         tuning, tuning_lines = _tuning(comparison, robot)
+        stage("figures")
         figures = _figures(comparison, extra, tmp, robot.voltage_limit)
+        stage("driving: the figure-eight and the turn-rate limit")
         drive = run_figure_eight(robot, ctrls, dt, schedule)
         limits = turn_rate_limit(robot, ctrls, dt)
         figures += driving_figures(drive, tmp)
         driving = driving_json(drive, limits)
         from .sensor_run import sensor_level_report  # the rows at the sensor level (issue 21)
+        stage("the sensor level")
         sensor_level, sensor_md = sensor_level_report(robot, x0, t_end, surface, model)
+        stage("the robot animation")
         # The robust sliding mode on the nonlinear plant, side and top view.
         shown = _animated(runs)
         figures.append(animate(runs[shown]["result"], robot, tmp / "robot.gif",
@@ -567,7 +580,7 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
               f"{MARGIN_SETTINGS['candidates']} runs per round from a geometric first bracket: a matched step "
               f"offset on both motors from {MARGIN_SETTINGS['start']:g} s; a 50 ms and a 100 ms offset pulse; a "
               f"{MARGIN_SETTINGS['push_duration']:g} s push on the chassis; the initial tilt and the initial "
-              "speed from rest (README, Disturbance margins). Brackets in report.json.\n",
+              "speed from rest (the search: `pydoc twip_codegen.margins`). Brackets in report.json.\n",
               *_margins_table(extra["margins"]), "",
               "## Verdict (computed from this run)\n", *[f"- {line}" for line in extra["verdict"]], "",
               f"## Input offsets and a push (from rest, nonlinear plant, {SCENARIO_SETTINGS['t_end']:g} s)\n",

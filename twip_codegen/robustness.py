@@ -343,12 +343,13 @@ def max_workers() -> int:
 
 
 def run_study(robot: Robot, study: Study, workers: int | None = None, scheduler: str | None = None,
-              batch_size: int = BATCH_SIZE, progress: bool = False) -> dict:
+              batch_size: int = BATCH_SIZE, progress=False) -> dict:
     """Run a study in-process, on a local Dask cluster (``workers``) or on a scheduler.
 
     A study whose :func:`study_memory` exceeds :data:`~twip_codegen.checks.MEMORY_BUDGET` is
     refused before it starts; a scheduler that cannot be reached within
-    :data:`SCHEDULER_TIMEOUT` seconds is an :class:`InputError`.
+    :data:`SCHEDULER_TIMEOUT` seconds is an :class:`InputError`.  ``progress``: True (robots done
+    on stderr), False, or a :class:`~twip_codegen.progress.Progress`.
 
     Returns ``{"study": ..., "samples": [outcome, ...] (in sample order), "summary": ...}``.
     """
@@ -360,16 +361,16 @@ def run_study(robot: Robot, study: Study, workers: int | None = None, scheduler:
                   "t_end or a lower rate, or split the study by seed")
     laws, designs = _laws(robot, study)
     batches = _batches(study.samples, batch_size)
-    bar = None
-    if progress:
-        tqdm = require("tqdm", "the progress bar").tqdm
-        bar = tqdm(total=study.samples, unit="robot", desc="robustness", leave=False)
+    from .progress import Progress
+    bar = progress if isinstance(progress, Progress) else Progress("robustness", enabled=bool(progress))
+    bar.stage(f"{study.samples} robots of {study.t_end:g} s at {study.rate:g} Hz")
+    done = 0
     results: list[dict] = []
     if workers is None and scheduler is None:
         for batch in batches:
             results.extend(run_batch(robot, study, laws, batch))
-            if bar:
-                bar.update(len(batch))
+            done += len(batch)
+            bar.count(done, study.samples, "robots")
     else:
         distributed = require("dask.distributed", "--workers and --scheduler (Dask)")
         LocalCluster, as_completed = distributed.LocalCluster, distributed.as_completed
@@ -384,16 +385,15 @@ def run_study(robot: Robot, study: Study, workers: int | None = None, scheduler:
             for future in as_completed(futures):
                 part = future.result()
                 by_first[part[0]["sample"]] = part
-                if bar:
-                    bar.update(len(part))
+                done += len(part)
+                bar.count(done, study.samples, "robots")
             for b in batches:
                 results.extend(by_first[b[0]])
         finally:
             client.close()
             if cluster is not None:
                 cluster.close()
-    if bar:
-        bar.close()
+    bar.done()
     designs = {name: {k: v for k, v in d.items() if k not in ("A", "B")} for name, d in designs.items()}
     extra = {}
     if study.sensors:

@@ -207,7 +207,7 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
                       f"{r['pwm_peak']} | {cell(r['pwm_reversals_per_s'])} |")
     md += ["", f"Disturbance margins at the sensor level (sensors {base.name}, seed {seed}, nonlinear plant, "
                "the balancer starting with the run: for tilt and speed it starts believing the robot upright "
-               "at rest; README, Disturbance margins, for the search):\n",
+               "at rest; `pydoc twip_codegen.margins` for the search):\n",
            "| controller | " + " | ".join(f"{k} ({UNITS[k]})" for k in MARGINS) + " |",
            "|---|" + "---|" * len(MARGINS)]
     for row, m in held.items():
