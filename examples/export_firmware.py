@@ -17,6 +17,7 @@ def main(out="example-output"):
     bundle = Path(out) / "fw"
     if bundle.exists():
         shutil.rmtree(bundle)
+    bundle.parent.mkdir(parents=True, exist_ok=True)      # export() writes into an existing folder
     design = twip.Plant("nxtway-gs", "physics-linear")
     manifest = export(design.robot, twip.SlidingMode.design(design), bundle, precision="float",
                       rate=1000.0, t_end=4.0)

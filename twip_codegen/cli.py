@@ -79,6 +79,11 @@ def _outcome(res) -> dict:
             "controller_status": int(res.status), "substeps": int(res.substeps)}
 
 
+def _wrote(args, text: str) -> None:
+    """Say which file a command wrote: on stdout, or on stderr with --json (stdout is the JSON)."""
+    print(f"wrote {text}", file=sys.stderr if getattr(args, "json", False) else sys.stdout)
+
+
 def _print_matrix(name: str, M: np.ndarray, rows, cols) -> None:
     print(f"{name} =")
     print("  " + " ".join(f"{c:>13}" for c in [""] + list(cols)))
@@ -288,6 +293,8 @@ def cmd_design(args) -> int:
         write_surface(args.out, ctrl, "\n".join(lines))
     if args.json:
         print(json.dumps(json_safe(report)))
+        if args.out:
+            _wrote(args, f"{args.out}; use it with --surface {args.out}")
         return 0
     d = ctrl.design_report
     print(f"robust sliding-mode design for robot {plant.robot.name} at {args.rate:g} Hz "
@@ -393,6 +400,9 @@ def cmd_simulate(args) -> int:
         from .interop import save_mat
         save_mat(args.mat, results={"result": res}, plants={"design_model": design},
                  controllers={"controller": ctrl})
+    for path, what in ((args.csv, "t, x, u, sigma (CSV)"), (args.mat, "the result, A/B/E and the law (MATLAB)")):
+        if path:
+            _wrote(args, f"{path}: {what}")
     if args.json:
         summary = ctrl.summary()
         controller = {"name": ctrl.name, "C": summary.get("C"),
@@ -574,8 +584,8 @@ def cmd_robustness(args) -> int:
         print(_json(data))
     else:
         print(summary_table(data))
-        if args.out:
-            print(f"wrote {args.out}/robustness.md, robustness.json and histograms")
+    if args.out:
+        _wrote(args, f"{args.out}/robustness.md, robustness.json and histograms")
     return 0
 
 

@@ -74,7 +74,7 @@ def export_nxtosek(robot, controller, out: Path, sensors: SensorModel) -> dict:
     sensors : SensorModel
         The robot's sensors (``nxt`` for an NXTway-GS): scales, ranges, battery model, period.
     """
-    out = output_folder(out, "--out")
+    out = output_folder(out, "out")
     dt = sensors.period
     law = controller.law()
     if law.state_size and abs(law.dt - dt) > 1e-12 * dt:
