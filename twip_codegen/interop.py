@@ -140,7 +140,8 @@ def result_to_dict(result) -> dict:
     dict
         ``{"signals": {name: ndarray}, "units": {name: str}, "fell": ..., "fall_time": ...}`` with
         names ``t`` (n+1,), ``Xr ... delta_dot``, ``V_L, V_R``, ``sigma_1, sigma_2`` (each (n+1,), or
-        (N, n+1) for a batch); ``fell`` bool or (N,), ``fall_time`` s (NaN if it did not fall).
+        (N, n+1) for a batch); ``fell`` bool or (N,), ``fall_time`` s (None if it did not fall; a
+        batch: NaN where it did not; the .mat file has NaN).
     """
     x, u = np.asarray(result.x), np.asarray(result.u)
     sigma = np.asarray(result.sigma)
