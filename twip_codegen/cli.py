@@ -492,7 +492,9 @@ def cmd_export(args) -> int:
         args.rate = DEFAULT_RATE
     if not (np.isfinite(args.rate) and args.rate > 0):
         raise InputError(f"--rate = {args.rate:g} Hz must be a multiple of 100 Hz between 100 and 100000")
+    args.progress.stage(f"designing {args.controller} at {args.rate:g} Hz")
     ctrl = _build_controller(args.controller, plant, args.surface, 1.0 / args.rate)
+    args.progress.stage("writing the bundle and the host's reference run")
     data = export(plant.robot, ctrl, Path(args.out), precision=args.precision, rate=args.rate,
                   x0=x0, t_end=args.t_end, surface=args.surface, model=args.model)
     if not getattr(ctrl, "stable", True):
@@ -502,12 +504,14 @@ def cmd_export(args) -> int:
     print(f"wrote {args.out}/: {data['precision']} controller at {data['rate_hz']:g} Hz, "
           f"{data['n_steps']} steps; try: make -C {args.out} run check")
     if args.report:
+        args.progress.stage("building for the Cortex-M4F and counting instructions under QEMU")
         figures = budget(Path(args.out))
         data["budget"] = figures
         files.write_text(Path(args.out) / "manifest.json", _json(data, indent=2) + "\n")
         for part, f in figures.items():
             print(f"{part:11s} .text {f['text']:6d} B  .data {f['data']:4d} B  .bss {f['bss']:4d} B  "
                   f"stack <= {f['stack_upper_bound']:4d} B  {f['instructions_per_call']:8.1f} instructions/call")
+    args.progress.done()
     return 0
 
 
