@@ -293,8 +293,11 @@ def test_robustness_on_the_3d_plant_samples_the_same_robots_with_their_inertias(
     planar = run_study(NXTWAY, Study(**study))
     three_d = run_study(NXTWAY, Study(**study, model="physics-3d"))
     for a, b in zip(planar["samples"], three_d["samples"]):
-        # Same sampled robots (the 3-D inertias come from a stream of their own) ...
-        assert a["factors"] == b["factors"]
+        # Same sampled robots (the 3-D inertias come from a stream of their own, which the 3-D
+        # study draws again until the sample is a rigid body; the planar study never reads them) ...
+        three_d_keys = ("body_roll_inertia", "wheel_diametral_inertia")
+        assert ({k: v for k, v in a["factors"].items() if k not in three_d_keys}
+                == {k: v for k, v in b["factors"].items() if k not in three_d_keys})
         assert a["factors"]["body_roll_inertia"] != 1.0 and a["factors"]["wheel_diametral_inertia"] != 1.0
         # ... on another plant: turning at 2 rad/s changes the pitch response.
         assert a["lqr"]["peak_tilt"] != b["lqr"]["peak_tilt"]
