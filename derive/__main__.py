@@ -21,7 +21,7 @@ import jinja2
 import sympy
 
 from . import estimator
-from .codegen import build_functions, generate_c, lane_kernel
+from .codegen import SINCOS_HEADER, build_functions, generate_c, lane_kernel
 from .errata import errata_rows
 from .laws import LAWS
 from .render import errata_markdown, model_markdown
@@ -77,21 +77,14 @@ def _n_prepared(functions) -> int:
 def _lanes_c(functions) -> str:
     """twip_lanes.c: the body of rk4_step_prepared as a loop over lanes (declared in twip.h)."""
     (rk4,) = [f.function for f in functions if f.function.name().endswith("_rk4_step_prepared")]
-    return ("/* Compile with -O3 -fopenmp-simd -fno-math-errno (GCC) so that the lane loop is vectorised,\n"
-            " * sin and cos included (glibc's libmvec, linked through -lm); without those flags it is a\n"
-            " * plain loop.  libmvec's sin and cos differ from libm's by a few units in the last place, so\n"
-            " * the vectorised lanes agree with twip_rk4_step_prepared to rounding, not bit for bit;\n"
-            " * -DTWIP_NO_LIBMVEC keeps the scalar maths calls (then the loop is not vectorised). */\n"
-            "#include <math.h>\n#include \"twip.h\"\n\n"
-            "#if defined(__GNUC__)\n#pragma GCC diagnostic ignored \"-Wunknown-pragmas\"\n#endif\n"
-            "/* glibc's vector sin and cos (libmvec), declared under names that GCC does not merge into\n"
-            " * one sincos call (which has no vector form): glibc declares them only under -ffast-math. */\n"
-            "#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__GLIBC__) \\\n"
-            "    && !defined(TWIP_NO_LIBMVEC)\n"
-            "__attribute__((__simd__(\"notinbranch\"))) double twip_lanes_sin(double) __asm__(\"sin\");\n"
-            "__attribute__((__simd__(\"notinbranch\"))) double twip_lanes_cos(double) __asm__(\"cos\");\n"
-            "#else\n#define twip_lanes_sin sin\n#define twip_lanes_cos cos\n"
-            "#endif\n\n"
+    return ("/* Compile with -O3 -fopenmp-simd -fno-trapping-math -ffp-contract=off (GCC) so that the lane\n"
+            " * loop is vectorised, sin and cos included: twip_sin and twip_cos (twip_sincos.h) are inline and\n"
+            " * branch-free (-fno-trapping-math lets GCC turn their selects into vector blends; it changes no\n"
+            " * value), the same functions the scalar twip_rk4_step_prepared calls, so that every lane computes\n"
+            " * the scalar step's IEEE operations and its result bit for bit, at any vector width.  Without\n"
+            " * those flags it is a plain loop with the same results. */\n"
+            "#include \"twip.h\"\n#include \"twip_sincos.h\"\n\n"
+            "#if defined(__GNUC__)\n#pragma GCC diagnostic ignored \"-Wunknown-pragmas\"\n#endif\n\n"
             + lane_kernel(rk4, "twip_rk4_step_lanes", ["x", "u", "d", "q", "dt"], "x_next",
                           ["q", "x", "u", "d", "dt"]))
 
@@ -122,6 +115,10 @@ def generate(out: Path, log=print) -> None:
                           f"derive/templates/{template}", digest) + text)
         estimator.generate(c_dir, env, lambda what, src: _c_header(what, src, digest), real, prefix)
         log(f"  C, {real}: {time.perf_counter() - t0:.1f} s")
+    (c_dir / SINCOS_HEADER).write_text(_c_header(
+        f"{SINCOS_HEADER}: the sine and cosine of the double C (scalar and lanes), hand-written.",
+        f"derive/templates/{SINCOS_HEADER} (copied as it is)", digest)
+        + (HERE / "templates" / SINCOS_HEADER).read_text())
     (c_dir / "twip_lanes.c").write_text(_c_header(
         "twip_lanes.c: twip_rk4_step_lanes, the prepared RK4 step over lanes (structure of arrays), double.",
         "derive/codegen.py (lane_kernel around twip_cas_rk4_step_prepared)", digest) + _lanes_c(functions["double"]))

@@ -403,6 +403,19 @@ def to_single_precision(code: str) -> str:
     return _LITERAL.sub(r"\1f", code)
 
 
+SINCOS_HEADER = "twip_sincos.h"
+
+
+def one_sincos(code: str) -> str:
+    """Make CasADi's double C call ``twip_sin``/``twip_cos`` (``derive/templates/twip_sincos.h``).
+
+    The lane kernel (:func:`lane_kernel`) calls the same two functions, so that the scalar and the
+    vectorised steps compute the same numbers bit for bit (libm's and libmvec's differ).
+    """
+    code = re.sub(r"(?<![\w.])(sin|cos)\(", r"twip_\1(", code)
+    return code.replace("#include <math.h>\n", f'#include <math.h>\n#include "{SINCOS_HEADER}"\n', 1)
+
+
 def strict_c(code: str) -> str:
     """Make CasADi's C clean under ``-std=c99 -Wall -Wextra -pedantic -Werror``.
 
@@ -450,6 +463,8 @@ def generate_c(functions: list[CFunction], directory: Path, basename: str, real:
         code = path.read_text()
         if real == "float":
             code = to_single_precision(code)
+        elif suffix == ".c":
+            code = one_sincos(code)
         code = strict_c(code)
         path.write_text(header + code)
         written.append(path)
@@ -465,8 +480,9 @@ def lane_kernel(function: ca.Function, name: str, inputs: list[str], output: str
     loop over lanes ``k``: input ``i``'s entry ``j`` is read from ``inputs[i][j * ld + k]`` (an
     input of size 1 named ``dt`` is a scalar shared by all lanes), and output entry ``j`` is
     written to ``output[j * ld + k]``.  Every lane computes exactly the scalar function's
-    operations in the same order; ``sin`` and ``cos`` become ``twip_lanes_sin``/``twip_lanes_cos``,
-    which the file including this maps to the maths library.
+    operations in the same order; ``sin`` and ``cos`` become ``twip_sin``/``twip_cos``
+    (``twip_sincos.h``, branch-free and inlined), the functions the scalar code calls, so that
+    each lane's result equals the scalar function's bit for bit.
 
     Parameters
     ----------
@@ -482,7 +498,7 @@ def lane_kernel(function: ca.Function, name: str, inputs: list[str], output: str
     Returns
     -------
     str
-        The C definition (needs ``<math.h>``).
+        The C definition (needs ``twip_sincos.h``).
     """
     import tempfile
     with tempfile.TemporaryDirectory() as tmp:
@@ -503,8 +519,8 @@ def lane_kernel(function: ca.Function, name: str, inputs: list[str], output: str
     body = re.sub(r"arg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0", read, body)
     body = re.sub(r"if \(res\[0\]!=0\) res\[0\]\[(\d+)\]=", lambda m: f"{output}[{m.group(1)} * ld + k]=", body)
     body = re.sub(r"casadi_sq\((a\d+)\)", r"(\1*\1)", body)
-    # sin and cos through names the file maps to the vector maths library (see twip_lanes.c).
-    body = re.sub(r"(?<![\w.])(sin|cos)\(", r"twip_lanes_\1(", body)
+    # sin and cos: the scalar code's twip_sin and twip_cos (twip_sincos.h), inlined and vectorised.
+    body = re.sub(r"(?<![\w.])(sin|cos)\(", r"twip_\1(", body)
     if re.search(r"\b(arg|res|casadi_\w+)\b", body.replace("casadi_real", "")):
         raise RuntimeError(f"{name}: the CasADi body uses something the lane loop does not provide")
     body = body.replace("casadi_real", "double")

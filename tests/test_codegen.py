@@ -353,7 +353,7 @@ def _body(code: str, exported: str) -> str:
     return re.search(rf"^static int {inner}\(.*?^\}}", code, re.S | re.M).group(0)
 
 
-@pytest.mark.parametrize("cas, sin, cos", [("twip_cas", "sin", "cos"), ("twip_f32_cas", "sinf", "cosf")])
+@pytest.mark.parametrize("cas, sin, cos", [("twip_cas", "twip_sin", "twip_cos"), ("twip_f32_cas", "sinf", "cosf")])
 @pytest.mark.parametrize("function", ["rk4_step", "rk4_step_prepared"])
 def test_rk4_step_computes_sin_and_cos_of_the_pitch_once_per_stage(cas, sin, cos, function):
     body = _body((C_DIR / f"{cas}.c").read_text(), f"{cas}_{function}")
@@ -365,20 +365,35 @@ def test_rk4_step_computes_sin_and_cos_of_the_pitch_once_per_stage(cas, sin, cos
 def test_lane_kernel_vectorises_and_equals_the_scalar_prepared_step(tmp_path):
     """twip_rk4_step_lanes (tests/c/check_lanes.c: 37 lanes, each its own robot and state).
 
-    Compiled with -O3 -fopenmp-simd -fno-math-errno, GCC reports the lane loop vectorised; it then
-    calls glibc's vector sin and cos, which differ from the scalar ones by a few units in the last
-    place, so the lanes are asserted within 64 DBL_EPSILON of the step's largest entry (measured:
-    6.3).  Compiled at -O2 (no vectorisation, scalar maths) the lanes are bit-identical.
+    Every build of the runtime (native.lane_builds: baseline SSE2, AVX2, AVX-512), GCC reports the
+    lane loop vectorised, and the lanes equal the scalar twip_rk4_step_prepared (compiled with the
+    runtime's CFLAGS) bit for bit: both call twip_sin/twip_cos (twip_sincos.h) and make the same
+    IEEE operations.  A build the CPU cannot run is compiled and checked for vectorisation only.
+    A plain -O2 build of the lanes is bit-identical too.
     """
+    from twip_codegen.native import CFLAGS, lane_builds
     cc = require_tool("gcc")
     common = ["-std=c99", "-I", str(C_DIR)]
+    scalar_flags = [f for f in CFLAGS if f not in ("-shared", "-fPIC")]
     scalar = [str(C_DIR / s) for s in SOURCES["double"]]
     check = str(Path(__file__).parent / "c" / "check_lanes.c")
-    vec = run([cc, *STRICT, *common, "-O3", "-fopenmp-simd", "-fno-math-errno", "-fopt-info-vec-optimized",
-               "-c", str(C_DIR / "twip_lanes.c"), "-o", str(tmp_path / "lanes.o")])
-    assert "loop vectorized" in vec.stderr, vec.stderr
-    run([cc, *common, "-O2", check, str(tmp_path / "lanes.o"), *scalar, "-lm", "-o", str(tmp_path / "vec")])
-    print(run([str(tmp_path / "vec")]).stdout)
-    run([cc, *common, "-O2", "-DTWIP_LANES_TOL=0", check, str(C_DIR / "twip_lanes.c"), *scalar, "-lm",
-         "-o", str(tmp_path / "plain")])
+    cpu = " " + Path("/proc/cpuinfo").read_text().replace("\n", " ") + " "
+    runs = 0
+    for n, flags in enumerate(lane_builds()):
+        flags = [f for f in flags if not f.startswith("-Dtwip_rk4_step_lanes=")]
+        obj = str(tmp_path / f"lanes{n}.o")
+        vec = run([cc, *STRICT, *common, *flags, "-fopt-info-vec-optimized", "-c", str(C_DIR / "twip_lanes.c"),
+                   "-o", obj])
+        assert "loop vectorized" in vec.stderr, (flags, vec.stderr)
+        exe = str(tmp_path / f"vec{n}")
+        run([cc, *common, *scalar_flags, check, obj, *scalar, "-lm", "-o", exe])
+        isa = next((f[2:] for f in flags if f.startswith("-mavx")), None)
+        if isa and f" {isa} " not in cpu:
+            continue
+        out = run([exe])
+        print(flags, out.stdout)
+        assert "worst 0.0 " in out.stdout
+        runs += 1
+    assert runs >= 1
+    run([cc, *common, *scalar_flags, check, str(C_DIR / "twip_lanes.c"), *scalar, "-lm", "-o", str(tmp_path / "plain")])
     print(run([str(tmp_path / "plain")]).stdout)

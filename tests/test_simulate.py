@@ -225,7 +225,7 @@ def test_default_threads_follow_omp_num_threads(monkeypatch):
         default_threads()
 
 
-def test_lane_kernel_agrees_with_the_scalar_path_and_not_with_its_place_in_the_batch():
+def test_lane_kernel_equals_the_scalar_path_and_not_its_place_in_the_batch():
     # 13 trajectories: one block of 8 lanes and one of 5 (3 spare lanes); different robots,
     # controllers' inputs, noise and disturbances per trajectory, some fall.
     rng = np.random.default_rng(11)
@@ -244,11 +244,11 @@ def test_lane_kernel_agrees_with_the_scalar_path_and_not_with_its_place_in_the_b
     assert 0 < scalar.fell.sum() < n
     np.testing.assert_array_equal(lanes.fell, scalar.fell)
     np.testing.assert_array_equal(lanes.fall_time, scalar.fall_time)
-    # libmvec's sin and cos differ from libm's by a few ulps: over 1.5 s of closed loop the
-    # trajectories stay within 1e-9 of each signal's scale (measured: ~1e-14).
-    scale = np.nanmax(np.abs(scalar.x), axis=(0, 1))
-    np.testing.assert_allclose(lanes.x, scalar.x, rtol=0, atol=1e-9 * scale.max())
-    assert np.nanmax(np.abs(lanes.x - scalar.x) / scale) < 1e-9
+    # one sine and cosine (twip_sincos.h) and the same IEEE operations: bit for bit
+    for name in ("x", "u", "sigma", "status"):
+        np.testing.assert_array_equal(getattr(lanes, name), getattr(scalar, name), err_msg=name)
+    default = simulate(plants, ctrl, x0, **kw)                   # a batch: the lanes by default
+    np.testing.assert_array_equal(default.x, scalar.x)
     # A trajectory's numbers do not depend on its lane or block: reversed order, one alone
     rev = simulate(plants[::-1], ctrl, x0[::-1], lanes=True, t_end=kw["t_end"], noise=noise[::-1],
                    disturbance=dist[::-1], threads=3)
@@ -256,6 +256,9 @@ def test_lane_kernel_agrees_with_the_scalar_path_and_not_with_its_place_in_the_b
     alone = simulate(plants[9], ctrl, x0[9], lanes=True, t_end=kw["t_end"], noise=noise[9:10],
                      disturbance=dist[9])
     np.testing.assert_array_equal(alone.x, lanes.x[9])
+    split = [simulate(plants[a:b], ctrl, x0[a:b], t_end=kw["t_end"], noise=noise[a:b], disturbance=dist[a:b],
+                      threads=t) for a, b, t in ((0, 3, 1), (3, 12, 2), (12, 13, 1))]
+    np.testing.assert_array_equal(np.concatenate([r.x for r in split]), scalar.x)
 
 
 def test_the_vectorised_kernel_is_the_one_that_runs():

@@ -155,7 +155,9 @@ def export(robot: Robot, controller, out: Path, precision: str = "float", rate: 
 
     with atomic_folder(out) as tmp:      # built beside out, renamed into place at the end
         c_dir = generated_dir() / "c"
-        for name in (f"{api}.h", f"{api}.c", f"{cas}.h", f"{cas}.c"):
+        # the double C calls twip_sin/twip_cos (twip_sincos.h); the float C calls sinf/cosf
+        sincos = ("twip_sincos.h",) if cas == "twip_cas" else ()
+        for name in (f"{api}.h", f"{api}.c", f"{cas}.h", f"{cas}.c", *sincos):
             shutil.copyfile(c_dir / name, tmp / name)
         for name in ("startup.c", "mps2-an386.ld", "check.py"):
             shutil.copyfile(TEMPLATES / name, tmp / name)

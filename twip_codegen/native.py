@@ -56,7 +56,9 @@ __all__ = ["library", "library_path", "cache_dir", "c_sources", "verify_generate
            "PlantBlock", "CompiledLaw"]
 
 _CSRC = Path(str(files(__package__) / "csrc"))
-CFLAGS = ["-O2", "-std=c99", "-fPIC", "-shared", "-pthread"]
+# -ffp-contract=off: no FMA contraction, so that the scalar step and every lane build of the lane
+# kernel (lane_builds) execute the same IEEE operations and agree bit for bit.
+CFLAGS = ["-O2", "-std=c99", "-ffp-contract=off", "-fPIC", "-shared", "-pthread"]
 
 
 def c_sources() -> list[Path]:
@@ -188,13 +190,16 @@ def _cache_folder(folder: Path) -> None:
 
 def lane_builds() -> list[list[str]]:
     """Flags of each build of ``generated/c/twip_lanes.c`` (the vectorised RK4 over lanes): -O3
-    -fopenmp-simd -fno-math-errno so that GCC vectorises the lane loop with glibc's vector sin and
-    cos; on x86-64 also an AVX2 and an AVX-512 build under other names, which the runtime picks
-    by the CPU it runs on (``twip_rt_lanes_kernel``)."""
-    base = ["-O3", "-fopenmp-simd", "-fno-math-errno"]
+    -fopenmp-simd -fno-trapping-math so that GCC vectorises the lane loop, the inline branch-free
+    ``twip_sin`` and ``twip_cos`` (``twip_sincos.h``) included (-fno-trapping-math lets it turn
+    their selects into blends; no value changes), and -ffp-contract=off so that no build fuses a
+    multiply-add the scalar code does not (every build equals the scalar step bit for bit); on
+    x86-64 also an AVX2 and an AVX-512 build under other names, which the runtime picks by the
+    CPU it runs on (``twip_rt_lanes_kernel``)."""
+    base = ["-O3", "-fopenmp-simd", "-fno-trapping-math", "-ffp-contract=off"]
     builds = [base]
     if platform.machine().lower() in ("x86_64", "amd64"):
-        builds += [base + ["-mavx2", "-mfma", "-Dtwip_rk4_step_lanes=twip_rk4_step_lanes_avx2"],
+        builds += [base + ["-mavx2", "-Dtwip_rk4_step_lanes=twip_rk4_step_lanes_avx2"],
                    base + ["-mavx512f", "-Dtwip_rk4_step_lanes=twip_rk4_step_lanes_avx512"]]
     return builds
 
@@ -393,6 +398,7 @@ _SIGNATURES = {
     "twip_rt_n_prepared": ([], ctypes.c_int),
     "twip_rt_lanes_kernel": ([], ctypes.c_int),
     "twip_rt_prepare": ([_D, _D], None),
+    "twip_rt_sincos": ([ctypes.c_int, _D, _D, _D], None),
 }
 # The one-state entry points, called through fast_library() with raw addresses (ints).
 _FAST_SIGNATURES = {

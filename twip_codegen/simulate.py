@@ -180,7 +180,7 @@ def _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj):
 
 def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DEFAULT_DT, substeps: int | None = None,
              disturbance=None, noise=None, input_offset=None, threads: int | None = None,
-             lanes: bool = False, v_ref=None, yaw_rate_ref=None, reference=None) -> Result:
+             lanes: bool | None = None, v_ref=None, yaw_rate_ref=None, reference=None) -> Result:
     """Simulate the closed loop.
 
     Parameters
@@ -210,14 +210,14 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         Threads the trajectories of a batch run on, in the compiled loop with the GIL released
         (default: :func:`default_threads`).  Each trajectory is computed by one thread alone, so
         the result is the same bit for bit for any number of threads.
-    lanes : bool
+    lanes : bool, optional
         Integrate the physics plant 8 trajectories at a time with the vectorised lane kernel
-        (``twip_rk4_step_lanes``: SIMD registers, glibc's vector sin and cos), for large batches
-        (about 1.7x the steps per second here, ``make bench``).  A trajectory's result does not
-        depend on its place in the batch, the batch's size or the threads; against the default
-        scalar path the vector sin and cos differ in the last bits, and the trajectories by less
-        than 1e-9 of the signal scale (measured: 3e-14 over 1.5 s, ``tests/test_simulate.py``).
-        Off by default so that a result never depends on how a study splits its batches.
+        (``twip_rk4_step_lanes``: SIMD registers), about 3x the RK4 steps per second of the
+        one-at-a-time path (``make bench``).  Default (None): the lanes for any batch of more than
+        one trajectory, one at a time for one.  Both paths compute the same numbers bit for bit
+        (one sine and cosine for both, ``generated/c/twip_sincos.h``, and the same IEEE
+        operations; ``tests/test_simulate.py``), so a trajectory's result depends neither on this
+        choice nor on its place in the batch, the batch's size or the threads.
     v_ref, yaw_rate_ref : float, callable, or array (n+1,) or (n,), optional
         Forward-speed [m/s] and yaw-rate [rad/s] commands (a constant, a function of ``t`` in s,
         or a value per sample or per period): the controller acts on ``x - x_ref`` and adds the
@@ -231,8 +231,8 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     if substeps is not None:
         substeps = checks.whole(substeps, "substeps", 1, checks.MAX_SUBSTEPS)
     threads = default_threads() if threads is None else checks.whole(threads, "threads", 1, MAX_THREADS)
-    if not isinstance(lanes, (bool, np.bool_)):
-        raise InputError(f"lanes = {lanes!r} must be True or False")
+    if lanes is not None and not isinstance(lanes, (bool, np.bool_)):
+        raise InputError(f"lanes = {lanes!r} must be True, False or None (the lanes for a batch)")
     x0 = checks.array(x0, "x0", "SI units")
     single = x0.ndim == 1
     x0 = np.ascontiguousarray(np.atleast_2d(x0))
@@ -242,7 +242,7 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     if not np.all(np.isfinite(x0)):
         raise InputError("x0 must be finite")
     n_traj = len(x0)
-    lanes = bool(lanes)
+    lanes = n_traj > 1 if lanes is None else bool(lanes)
     if n_steps < 1:
         raise InputError(f"t_end = {t_end} s is shorter than one control period dt = {dt} s")
     if n_traj * (n_steps + 1) * 10 > MAX_SAMPLES:

@@ -12,7 +12,7 @@
 #include "twip.h"
 
 #ifndef TWIP_LANES_TOL
-#define TWIP_LANES_TOL 64
+#define TWIP_LANES_TOL 0
 #endif
 #define N 37
 #define LD 40

@@ -8,6 +8,7 @@
 #include <string.h>
 #include "twip.h"
 #include "twip_balance.h"
+#include "twip_sincos.h"
 #if defined(__SSE__) && (defined(__x86_64__) || defined(__i386__))
 #include <xmmintrin.h>
 #endif
@@ -195,6 +196,16 @@ void twip_rt_rk4_step(int n, const double *p, const double *x, const double *u, 
     }
 }
 
+/* twip_sin and twip_cos (twip_sincos.h, the generated double C's sine and cosine) of n values,
+ * for tests/test_sincos.py. */
+void twip_rt_sincos(int n, const double *x, double *s, double *c) {
+    int i;
+    for (i = 0; i < n; ++i) {
+        s[i] = twip_sin(x[i]);
+        c[i] = twip_cos(x[i]);
+    }
+}
+
 int twip_rt_n_prepared(void) { return TWIP_N_PREPARED; }
 
 /* The robot's derived constants (twip_prepare_vector) as TWIP_N_PREPARED doubles. */
@@ -359,13 +370,14 @@ static void simulate_trajectory(const twip_rt_simulation *sim, int i) {
 }
 
 /* The lane path: TWIP_RT_LANES trajectories advance together through twip_rk4_step_lanes
- * (generated/c/twip_lanes.c, structure of arrays, compiled with -O3 -fopenmp-simd -fno-math-errno
- * so that the lanes run in SIMD registers with glibc's vector sin and cos).  The controller stays
- * scalar per lane.  The kernel always gets all TWIP_RT_LANES lanes (unused ones hold a copy of
- * lane 0, fallen ones an upright state), so a trajectory's numbers do not depend on its place in
- * the batch or the batch's size: any split over threads gives the same result bit for bit.  Against
- * the scalar path (twip_rk4_step_prepared) the vector sin and cos differ by a few units in the last
- * place; tests/test_simulate.py states the tolerance. */
+ * (generated/c/twip_lanes.c, structure of arrays, compiled with -O3 -fopenmp-simd -ffp-contract=off
+ * so that the lanes run in SIMD registers).  The controller stays scalar per lane.  The kernel
+ * calls the same branch-free twip_sin and twip_cos (twip_sincos.h) as the scalar step and makes
+ * the same IEEE operations, so each lane's step equals twip_rk4_step_prepared bit for bit, at any
+ * vector width (tests/c/check_lanes.c, tests/test_simulate.py).  The kernel always gets all
+ * TWIP_RT_LANES lanes (unused ones hold a copy of lane 0, fallen ones an upright state), so that
+ * the unused lanes stay finite; a trajectory's numbers depend neither on its place in the batch,
+ * the batch's size, the threads, nor on taking this path or the scalar one. */
 #define TWIP_RT_LANES 8
 
 typedef void (*lanes_kernel)(int, int, const double *, const double *, const double *, const double *,
@@ -382,7 +394,7 @@ static lanes_kernel pick_lanes_kernel(void) {
 #if defined(TWIP_RT_LANE_VARIANTS) && defined(__GNUC__) && defined(__x86_64__)
     __builtin_cpu_init();
     if (__builtin_cpu_supports("avx512f")) return twip_rk4_step_lanes_avx512;
-    if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) return twip_rk4_step_lanes_avx2;
+    if (__builtin_cpu_supports("avx2")) return twip_rk4_step_lanes_avx2;
 #endif
     return twip_rk4_step_lanes;
 }
