@@ -40,8 +40,17 @@
 #define twip_cos cos
 #else
 
+/* Always inlined (GCC, clang): twip_sin(a) and twip_cos(a) of one argument then share the
+ * reduction and the polynomials (common subexpressions), which keeps the scalar step as fast as
+ * with libm's sincos. */
+#if defined(__GNUC__)
+#define TWIP_SINCOS_INLINE static inline __attribute__((__always_inline__))
+#else
+#define TWIP_SINCOS_INLINE static inline
+#endif
+
 /* r = x - n pi/2 as hi + lo, and n's remainder modulo 4 in -2 .. 2 (as a double). */
-static inline void twip_sincos_reduce(double x, double *hi, double *lo, double *quadrant) {
+TWIP_SINCOS_INLINE void twip_sincos_reduce(double x, double *hi, double *lo, double *quadrant) {
     const double two_over_pi = 6.36619772367581382433e-01;
     const double shifter = 6755399441055744.0;             /* 1.5 * 2^52 */
     const double p1 = 1.57079632673412561417e+00;           /* first 33 bits of pi/2 */
@@ -64,7 +73,7 @@ static inline void twip_sincos_reduce(double x, double *hi, double *lo, double *
 }
 
 /* sin(r) and cos(r) for r = hi + lo, |r| <= pi/4 (fdlibm's __kernel_sin, __kernel_cos). */
-static inline double twip_sincos_ksin(double x, double y) {
+TWIP_SINCOS_INLINE double twip_sincos_ksin(double x, double y) {
     const double s1 = -1.66666666666666324348e-01, s2 = 8.33333333332248946124e-03,
                  s3 = -1.98412698298579493134e-04, s4 = 2.75573137070700676789e-06,
                  s5 = -2.50507602534068634195e-08, s6 = 1.58969099521155010221e-10;
@@ -72,7 +81,7 @@ static inline double twip_sincos_ksin(double x, double y) {
     return x - ((z * (0.5 * y - v * r) - y) - v * s1);
 }
 
-static inline double twip_sincos_kcos(double x, double y) {
+TWIP_SINCOS_INLINE double twip_sincos_kcos(double x, double y) {
     const double c1 = 4.16666666666666019037e-02, c2 = -1.38888888888741095749e-03,
                  c3 = 2.48015872894767294178e-05, c4 = -2.75573143513906633035e-07,
                  c5 = 2.08757232129817482790e-09, c6 = -1.13596475577881948265e-11;
@@ -82,7 +91,7 @@ static inline double twip_sincos_kcos(double x, double y) {
 }
 
 /* sin(x), error below 1 ulp for |x| <= 2^20 pi/2. */
-static inline double twip_sin(double x) {
+TWIP_SINCOS_INLINE double twip_sin(double x) {
     double hi, lo, q, s, c, m;
     twip_sincos_reduce(x, &hi, &lo, &q);
     s = twip_sincos_ksin(hi, lo);
@@ -93,7 +102,7 @@ static inline double twip_sin(double x) {
 }
 
 /* cos(x), error below 1 ulp for |x| <= 2^20 pi/2. */
-static inline double twip_cos(double x) {
+TWIP_SINCOS_INLINE double twip_cos(double x) {
     double hi, lo, q, s, c, m;
     twip_sincos_reduce(x, &hi, &lo, &q);
     s = twip_sincos_ksin(hi, lo);
