@@ -41,6 +41,22 @@ ISSUE14 = {
 }
 
 
+# Issue 24: (figure, goal, before, higher is better).  "Before" is the issue's text (this machine,
+# quiet); the planar firmware step's "before" is the issue's 745 (the goal: unchanged or better).
+ISSUE24 = {
+    "batch_1000": ("batch, 1000 x 10 s, both cores, default options, RK4 steps/s (closed loop, SMC)",
+                   2e7, 6.0e6, True),
+    "robustness_s": ("`twip robustness --samples 1000 --spread 0.2 --seed 11` end to end, s", 6.0, 31.5, False),
+    "demo_s": ("`make demo` end to end (warm cache), s", 8.0, None, False),
+    "loop_ms": ("10 s closed loop at 1 kHz from Python, ms", 1.3, 2.15, False),
+    "m4f_3d": ("3-D plant step on the Cortex-M4F (float RK4 step of the exported closed loop, QEMU "
+               "icount), instructions", 800, 1354, False),
+    "m4f_planar": ("planar plant step on the Cortex-M4F (float RK4 step; goal: unchanged or better), "
+                   "instructions", 745, 745, False),
+    "derive_s": ("`make derive`, s", 6.0, 13.8, False),
+}
+
+
 def stats(samples) -> dict:
     s = np.asarray(samples, float)
     return {"median": float(np.median(s)), "min": float(s.min()), "max": float(s.max()), "n": len(s)}
@@ -274,6 +290,76 @@ def bench_dask(samples: int) -> dict:
         run_study(robot, study, workers=workers)
         out[name] = time.perf_counter() - t0
     return out
+
+
+def bench_issue24() -> dict:
+    """Issue 24's own cases: the 1000 x 10 s batch with default options (lanes, threads),
+    `twip robustness --samples 1000 --spread 0.2 --seed 11` and `make demo` end to end (each
+    in a child process; its exit status is kept: a failing command is reported, not timed as a
+    success), and the float exports' plant step (planar and 3-D) on the Cortex-M4F."""
+    import shutil
+    twip, plant, ctrl = setup()
+    rng = np.random.default_rng(0)
+    x0 = np.tile(X0, (1000, 1)) + rng.normal(0, 0.01, (1000, 6))
+    twip.simulate(plant, ctrl, x0[:16], 0.1, DT)           # the library built and loaded
+    times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        twip.simulate(plant, ctrl, x0, T_END, DT)
+        times.append(time.perf_counter() - t0)
+    out = {"batch_1000_rk4_steps_per_s": stats([1000 * N_STEPS / t for t in times])}
+    twip_cli = str(Path(sys.executable).parent / "twip")
+    for key, cmd in (("robustness", [twip_cli, "robustness", "--samples", "1000", "--spread", "0.2",
+                                     "--seed", "11"]),
+                     ("demo", ["make", "-s", "demo"])):
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            proc = subprocess.run(cmd, cwd=ROOT if key == "demo" else tmp, capture_output=True, text=True)
+            out[f"{key}_s"] = time.perf_counter() - t0
+            out[f"{key}_exit"] = proc.returncode
+            if proc.returncode != 0:
+                out[f"{key}_error"] = (proc.stderr.strip().splitlines() or ["no message"])[-1]
+    if shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm"):
+        from twip_codegen.export import budget, export
+        for model in ("physics", "physics-3d"):
+            with tempfile.TemporaryDirectory() as tmp:
+                export(plant.robot, ctrl, Path(tmp) / "fw", precision="float", rate=1000.0, model=model)
+                b = budget(Path(tmp) / "fw")
+            out[f"m4f_{model}_step_instructions"] = b["plant_step"]["instructions_per_call"]
+    return out
+
+
+def issue24(r: dict) -> dict:
+    """Issue 24's figures of this run: {key: (text, value)}; value None: not measured."""
+    g, s, d = r.get("issue24", {}), r["single_trajectory"], r["derive"]
+    loop = s["toolkit_simulate_s"]
+    out = {"loop_ms": (_span(loop, 1e3), loop["median"] * 1e3),
+           "derive_s": (_span(d["make_derive_end_to_end_s"]), d["make_derive_end_to_end_s"]["median"])}
+    if "batch_1000_rk4_steps_per_s" in g:
+        b = g["batch_1000_rk4_steps_per_s"]
+        out["batch_1000"] = (_span(b), b["median"])
+    for key in ("robustness", "demo"):
+        if f"{key}_s" in g:
+            ok = g[f"{key}_exit"] == 0
+            out[f"{key}_s"] = (f"{g[f'{key}_s']:.3g}" + ("" if ok else f" (failed: {g[f'{key}_error']})"),
+                               g[f"{key}_s"] if ok else None)
+    for key, model in (("m4f_3d", "physics-3d"), ("m4f_planar", "physics")):
+        n = g.get(f"m4f_{model}_step_instructions")
+        out[key] = (f"{n:.0f}" if n is not None else "-", n)
+    return out
+
+
+def table24(r: dict) -> str:
+    now = issue24(r)
+    out = ["| issue 24 | goal | before | now | |", "|---|---|---|---|---|"]
+    for key, (name, goal, before, higher) in ISSUE24.items():
+        text, value = now.get(key, ("not measured", None))
+        if value is None:
+            verdict = "missed (not measured)" if text == "not measured" else "missed"
+        else:
+            verdict = "met" if (value >= goal if higher else value <= goal) else "missed"
+        out.append(f"| {name} | {_fmt(goal)} | {_fmt(before)} | {text} | {verdict} |")
+    return "\n".join(out)
 
 
 def bench_firmware() -> dict:
@@ -530,10 +616,12 @@ def main() -> int:
         results["dask_error"] = f"{type(err).__name__}: {err}"
     print("firmware ...", flush=True)
     results["firmware"] = bench_firmware()
+    print("issue 24: batch with default options, robustness and demo end to end, 3-D firmware ...", flush=True)
+    results["issue24"] = bench_issue24()
     results["machine"]["load_average_at_end"] = os.getloadavg()
     results["bench_wall_s"] = time.perf_counter() - t_start
     (OUT / "results.json").write_text(json.dumps(results, indent=2) + "\n")
-    md = ("# Benchmarks (`make bench`)\n\n" + table(results) + "\n\n"
+    md = ("# Benchmarks (`make bench`)\n\n" + table(results) + "\n\n" + table24(results) + "\n\n"
           f"{results['machine']['affinity']} cores; load average {results['machine']['load_average_at_start'][0]:.1f} "
           f"at the start, {results['machine']['load_average_at_end'][0]:.1f} at the end; "
           f"the bench took {results['bench_wall_s']:.0f} s.\n")
