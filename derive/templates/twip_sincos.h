@@ -33,8 +33,12 @@
 
 #include <math.h>                                          /* fabs */
 
-#if defined(TWIP_SINCOS_LIBM)
-/* The maths library's sin and cos instead (for comparing with the former path only). */
+/* The maths library's sin and cos instead: with -DTWIP_SINCOS_LIBM (to compare with the former
+ * path), and on 32-bit ARM without a double-precision FPU (a Cortex-M4F: doubles in software),
+ * where inlining this into every call site costs more than the library (the double export's RK4
+ * step: 35163 instructions and 9888 bytes against 27881 and 4944 with newlib's, QEMU icount);
+ * the vectorised lanes, for which this header exists, do not run there. */
+#if defined(TWIP_SINCOS_LIBM) || (defined(__arm__) && !(defined(__ARM_FP) && (__ARM_FP & 8)))
 #include <math.h>
 #define twip_sin sin
 #define twip_cos cos
