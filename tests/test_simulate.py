@@ -88,10 +88,12 @@ def test_disturbance_impulse_response_in_the_linear_case():
 def test_batch_equals_single_runs(plant):
     ctrl = SlidingMode.design(plant)
     x0 = np.array([[0, 0.1, 0, 0, 0, 0], [0, -0.2, 0.05, 0, 0.1, 0], [0.1, 0, -0.1, 0.5, 0, 0]])
-    batch = simulate(plant, ctrl, x0, t_end=2.0, dt=1e-3)
+    batch = simulate(plant, ctrl, x0, t_end=2.0, dt=1e-3)                # the lanes (a batch's default)
+    scalar = simulate(plant, ctrl, x0, t_end=2.0, dt=1e-3, lanes=False)   # one at a time on the threads
     for i in range(3):
         one = simulate(plant, ctrl, x0[i], t_end=2.0, dt=1e-3)
         np.testing.assert_array_equal(batch.x[i], one.x)
+        np.testing.assert_array_equal(scalar.x[i], one.x)
 
 
 def test_fall_is_detected_and_not_integrated_through(plant):
@@ -225,7 +227,7 @@ def test_default_threads_follow_omp_num_threads(monkeypatch):
         default_threads()
 
 
-def test_lane_kernel_equals_the_scalar_path_and_not_its_place_in_the_batch():
+def test_lane_kernel_agrees_with_the_scalar_path_and_not_with_its_place_in_the_batch():
     # 13 trajectories: one block of 8 lanes and one of 5 (3 spare lanes); different robots,
     # controllers' inputs, noise and disturbances per trajectory, some fall.
     rng = np.random.default_rng(11)
