@@ -128,7 +128,7 @@ def test_report_sensor_level_margins(design):
                                                                             data["margins"].values())
                      for k in MARGINS) for row, m in data["margins"].items()}
     top = max(wins.values())
-    assert top > 0 and data["holds_most"] == [r for r, w in wins.items() if w == top]
+    assert top > 0 and sorted(data["holds_most"]) == sorted(r for r, w in wins.items() if w == top)
     text = "\n".join(md)
     assert f"At the sensor level {data['holds_most'][0]}" in text
     for row, m in data["margins"].items():
