@@ -454,3 +454,19 @@ def test_sensor_options_refuse_bad_input_in_one_line(args, words, tmp_path, monk
     monkeypatch.chdir(tmp_path)
     assert_usage_error([*args, "--t-end", "0.1"] if args[0] == "simulate" else args, words)
     assert not (tmp_path / "x").exists()
+
+
+def test_robustness_at_the_sensor_level_tells_a_fall_from_a_divergence(tmp_path):
+    # Before: every `twip robustness --sensors nxt` run stopped with a TypeError (the sensor-level
+    # batch gave no per-trajectory integration_unstable flags for the diverged column).
+    import json
+
+    from .test_cli import twip_cli
+    out = twip_cli("robustness", "--sensors", "nxt", "--samples", "3", "--spread", "0.2", "--seed", "11",
+                   "--t-end", "2", "--json")
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert data["sensors"]["sampled_uniform"]["gyro_offset_error"] == [-2.0, 2.0]
+    for sample in data["samples"]:
+        assert set(sample["sensor_errors"]) >= {"gyro_offset_error", "gyro_drift", "gyro_noise"}
+        assert sample["nxtosek"]["diverged"] is False and sample["uncontrolled"]["fell"] is True

@@ -482,6 +482,7 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
     from .plant import Plant
     from .reference import command_samples
     from .simulate import Result, _disturbance, _input_offset, default_threads
+    from .stability import unstable_flags
     models = list(sensors) if isinstance(sensors, (list, tuple)) else [sensors]
     dt = models[0].period if dt is None else float(dt)
     n_steps = checks.control_steps(t_end, dt)
@@ -574,11 +575,13 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
     _lib().twip_rt_simulate_sensors(ctypes.byref(sim), ctypes.byref(ss))
     fell = fell_step >= 0
     fall_time = np.where(fell, fell_step * dt, np.nan)
+    unstable = unstable_flags(plants, dt / substeps, fell)      # a fall told from a divergence
     if single:
         res = Result(t, x[0], u[0], sigma[0], bool(fell[0]),
-                     float(fall_time[0]) if fell[0] else None, int(status[0]), None)
+                     float(fall_time[0]) if fell[0] else None, int(status[0]), None, bool(unstable[0]), substeps)
         return SensorResult(res, x_hat[0], pwm[0], models[0])
-    return SensorResult(Result(t, x, u, sigma, fell, fall_time, status, None), x_hat, pwm, models)
+    return SensorResult(Result(t, x, u, sigma, fell, fall_time, status, None, unstable, substeps),
+                        x_hat, pwm, models)
 
 
 def read_sensors(plant, sensors: SensorModel, x, bias: float, accel_noise: float = 0.0) -> dict:

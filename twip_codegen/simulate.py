@@ -17,7 +17,7 @@ from .defaults import DEFAULT_DT, DEFAULT_T_END
 from .errors import InputError
 from .native import PLANT_KINDS, Simulation, as_double_ptr, library
 from .plant import Plant
-from .stability import rk4_substeps, rk4_unstable
+from .stability import rk4_substeps, unstable_flags
 
 __all__ = ["Result", "simulate", "default_threads"]
 
@@ -335,11 +335,7 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     library().twip_rt_simulate(ctypes.byref(sim))
     fell = fell_step >= 0
     fall_time = np.where(fell, fell_step * dt, np.nan)
-    unstable = np.zeros(n_traj, dtype=bool)
-    if fell.any():
-        h = dt / substeps
-        flags = [rk4_unstable(p, h) for p in plants]
-        unstable[:] = flags if len(flags) == n_traj else flags[0]
+    unstable = unstable_flags(plants, dt / substeps, fell)
     if single:
         return Result(t, x[0], u[0], sigma[0], bool(fell[0]), float(fall_time[0]) if fell[0] else None,
                       int(status[0]),

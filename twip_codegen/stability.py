@@ -29,7 +29,8 @@ import numpy as np
 
 from . import checks
 
-__all__ = ["RK4_BOUND", "fastest_eigenvalue", "rk4_substeps", "rk4_unstable", "outcome", "OUTCOMES"]
+__all__ = ["RK4_BOUND", "fastest_eigenvalue", "rk4_substeps", "rk4_unstable", "unstable_flags", "outcome",
+           "OUTCOMES"]
 
 RK4_BOUND = 2.5
 OUTCOMES = ("up", "fell", "diverged")
@@ -69,6 +70,18 @@ def rk4_unstable(plant, h: float) -> bool:
     lam = np.linalg.eigvals(A)
     stable = lam[lam.real < 0]
     return bool(np.any(_rk4_gain(h * stable) > 1 + 1e-12))
+
+
+def unstable_flags(plants, h: float, fell: np.ndarray) -> np.ndarray:
+    """:func:`rk4_unstable` per trajectory, (N,) bool: ``plants`` one per trajectory or one for all,
+    ``h`` the RK4 step (s), ``fell`` (N,); computed only when a trajectory fell (only a fall can be
+    a numeric divergence)."""
+    fell = np.asarray(fell, dtype=bool).reshape(-1)
+    unstable = np.zeros(fell.shape, dtype=bool)
+    if fell.any():
+        flags = [rk4_unstable(p, h) for p in plants]
+        unstable[:] = flags if len(flags) == len(fell) else flags[0]
+    return unstable
 
 
 def outcome(x: np.ndarray, fell: bool, integration_unstable: bool = False) -> str:
