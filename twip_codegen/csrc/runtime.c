@@ -298,6 +298,29 @@ void twip_rt_control_ref(int n, const twip_controller *c, int c_stride, twip_con
     }
 }
 
+/* One control period of the plant: `substeps` RK4 steps of h with the voltages `applied` and the
+ * disturbance `d` held, on the plant kind of `sim` (linear: A, B, E; physics-3d: p; physics: the
+ * prepared constants q).  x becomes the state at the period's end. */
+static void plant_period(const twip_rt_simulation *sim, const double *A, const double *B, const double *E,
+                         const double *p, const twip_prepared *q, double x[6], const double applied[2],
+                         const double *d, double h) {
+    double next[6];
+    int s;
+    for (s = 0; s < sim->substeps; ++s) {
+        switch (sim->plant) {
+        case TWIP_RT_PLANT_LINEAR:
+            twip_rk4_linear_step(A, B, E, x, applied, d, h, next);
+            break;
+        case TWIP_RT_PLANT_PHYSICS_3D:
+            twip_rk4_step_3d_vector(p, x, applied, d, h, next);
+            break;
+        default:
+            twip_rk4_step_prepared(q, x, applied, d, h, next);
+        }
+        memcpy(x, next, sizeof next);
+    }
+}
+
 /* Closed loop for n_traj trajectories of n_steps control periods of dt seconds each.  Each
  * trajectory has its own controller state, reset at its start.  The controller runs at the start
  * of every period on x + noise, with the sample's reference (x_ref, u_ff; none if NULL); the
@@ -310,7 +333,7 @@ static void simulate_trajectory(const twip_rt_simulation *sim, int i) {
     const double half_pi = 1.57079632679489661923;
     const int n_steps = sim->n_steps;
     const double h = sim->dt / sim->substeps;
-    int k, j, s;
+    int k, j;
     {
         twip_controller_state state;
         const twip_controller *c = sim->controller + i * sim->controller_stride;
@@ -333,7 +356,7 @@ static void simulate_trajectory(const twip_rt_simulation *sim, int i) {
         sim->status_out[i] = TWIP_OK;
         sim->fell_step[i] = -1;
         for (k = 0; k <= n_steps; ++k) {
-            double meas[6], x[6], next[6], applied[2];
+            double meas[6], x[6], applied[2];
             memcpy(x, xi + 6 * k, sizeof x);
             for (j = 0; j < 6; ++j) {
                 meas[j] = x[j] + (sim->noise
@@ -345,19 +368,7 @@ static void simulate_trajectory(const twip_rt_simulation *sim, int i) {
             if (k == n_steps) break;
             applied[0] = ui[2 * k] + (oi ? oi[2 * k] : 0.0);
             applied[1] = ui[2 * k + 1] + (oi ? oi[2 * k + 1] : 0.0);
-            for (s = 0; s < sim->substeps; ++s) {
-                switch (sim->plant) {
-                case TWIP_RT_PLANT_LINEAR:
-                    twip_rk4_linear_step(Ai, Bi, Ei, x, applied, di + 3 * k, h, next);
-                    break;
-                case TWIP_RT_PLANT_PHYSICS_3D:
-                    twip_rk4_step_3d_vector(p, x, applied, di + 3 * k, h, next);
-                    break;
-                default:
-                    twip_rk4_step_prepared(&q, x, applied, di + 3 * k, h, next);
-                }
-                memcpy(x, next, sizeof x);
-            }
+            plant_period(sim, Ai, Bi, Ei, p, &q, x, applied, di + 3 * k, h);
             memcpy(xi + 6 * (k + 1), x, sizeof x);
             if (!(fabs(x[2]) < half_pi)) {  /* also catches NaN */
                 sim->fell_step[i] = k + 1;
@@ -609,7 +620,7 @@ static void simulate_trajectory_sensors(const twip_rt_simulation *sim, const twi
     const int delay = m->delay < 0 ? 0 : (m->delay > TWIP_RT_MAX_DELAY ? TWIP_RT_MAX_DELAY : m->delay);
     twip_balancer bal;
     twip_prepared q;
-    int k, j, s;
+    int k, j;
     twip_prepare_vector(p, &q);
     sim->status_out[i] = twip_balancer_init(&bal, ss->config + i * ss->config_stride,
                                             sim->controller + i * sim->controller_stride);
@@ -617,7 +628,7 @@ static void simulate_trajectory_sensors(const twip_rt_simulation *sim, const twi
     memcpy(xi, sim->x0 + 6 * i, 6 * sizeof(double));
     sim->fell_step[i] = -1;
     for (k = 0; k <= n_steps; ++k) {
-        double x[6], next[6], applied[2];
+        double x[6], applied[2];
         twip_sensors sens;
         twip_commands cmd;
         twip_actuators act;
@@ -639,19 +650,7 @@ static void simulate_trajectory_sensors(const twip_rt_simulation *sim, const twi
         for (j = 0; j < 2; ++j) {
             applied[j] = (k >= delay ? queue[(k - delay) % (delay + 1)][j] : 0.0) + (oi ? oi[2 * k + j] : 0.0);
         }
-        for (s = 0; s < sim->substeps; ++s) {
-            switch (sim->plant) {
-            case TWIP_RT_PLANT_LINEAR:
-                twip_rk4_linear_step(Ai, Bi, Ei, x, applied, di + 3 * k, h, next);
-                break;
-            case TWIP_RT_PLANT_PHYSICS_3D:
-                twip_rk4_step_3d_vector(p, x, applied, di + 3 * k, h, next);
-                break;
-            default:
-                twip_rk4_step_prepared(&q, x, applied, di + 3 * k, h, next);
-            }
-            memcpy(x, next, sizeof x);
-        }
+        plant_period(sim, Ai, Bi, Ei, p, &q, x, applied, di + 3 * k, h);
         memcpy(xi + 6 * (k + 1), x, sizeof x);
         if (!(fabs(x[2]) < half_pi)) {  /* also catches NaN */
             sim->fell_step[i] = k + 1;
