@@ -204,6 +204,17 @@ def _run(cmd, cwd) -> str:
     return proc.stdout
 
 
+def stack_frames(folder: Path) -> dict[str, int]:
+    """Function name -> stack frame, bytes, from the ``*.su`` files GCC's ``-fstack-usage`` wrote
+    into ``folder``."""
+    frames = {}
+    for su in folder.glob("*.su"):
+        for line in su.read_text().splitlines():
+            where, nbytes, _kind = line.split("\t")
+            frames[where.rsplit(":", 1)[-1]] = int(nbytes)
+    return frames
+
+
 def budget(bundle: Path) -> dict:
     """Code size, stack and instruction counts of the controller call and of the plant RK4 step.
 
@@ -226,11 +237,7 @@ def budget(bundle: Path) -> dict:
             _run([gcc, *ARM, "-O2", "-std=c99", "-ffunction-sections", "-fdata-sections",
                   "-fstack-usage", "-I", str(bundle), "-c", str(bundle / src), "-o", str(obj)], tmp)
             objects.append(obj)
-        frames = {}
-        for su in tmp.glob("*.su"):
-            for line in su.read_text().splitlines():
-                where, nbytes, _kind = line.split("\t")
-                frames[where.rsplit(":", 1)[-1]] = int(nbytes)
+        frames = stack_frames(tmp)
         out = {}
         kind = meta["controller"]["kind"]
         plant_entry = meta.get("plant_step", f"{api}_rk4_step")

@@ -28,7 +28,7 @@ from string import Template
 
 from .controllers.nxtosek import K_THETADOT, NxtOsek
 from .errors import InputError
-from .export import ARM, _literal, _run, _tool, controller_initializer
+from .export import ARM, _literal, _run, _tool, controller_initializer, stack_frames
 from .files import atomic_folder, output_folder
 from .generated import generated_dir
 from .plant import Plant
@@ -121,11 +121,7 @@ def budget_nxtosek(folder: Path) -> dict:
             _run([gcc, *ARM, "-O2", "-std=c99", "-ffunction-sections", "-fdata-sections", "-fstack-usage",
                   "-Wall", "-Wextra", "-Werror", "-I", str(folder), "-c", str(src), "-o", str(obj)], tmp)
             objects.append(obj)
-        frames = {}
-        for su in tmp.glob("*.su"):
-            for line in su.read_text().splitlines():
-                where, nbytes, _kind = line.split("\t")
-                frames[where.rsplit(":", 1)[-1]] = int(nbytes)
+        frames = stack_frames(tmp)
         linked = tmp / "balance.o"
         entry = "balance_control"
         _run([ld, "-r", "--gc-sections", "-u", entry, "-u", "balance_init", "-e", entry,
