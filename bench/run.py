@@ -8,6 +8,7 @@ commit 243e2bb with this script) and this run's.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
@@ -629,10 +630,26 @@ def update_readme(r: dict, md: str) -> bool:
     return True
 
 
+PARTS = {"derive": lambda q: bench_derive(1 if q else 3), "single": bench_single,
+         "overhead": lambda q: bench_overhead(), "batch": lambda q: bench_batch(1000 if q else 10000, 500),
+         "dask": lambda q: bench_dask(50 if q else 100), "firmware": lambda q: bench_firmware(),
+         "startup": lambda q: bench_startup(3 if q else 10), "issue24": lambda q: bench_issue24()}
+
+
 def main() -> int:
-    quick = "--quick" in sys.argv
-    if "--startup" in sys.argv:           # this part alone: printed, nothing written
+    parser = argparse.ArgumentParser(description="make bench: the speed figures against their goals; "
+                                     "writes bench/results.json, bench/results.md and the README's section "
+                                     "(all parts only; one --part is printed, nothing written)")
+    parser.add_argument("--quick", action="store_true", help="fewer repeats and smaller batches")
+    parser.add_argument("--startup", action="store_true", help="the start-up part alone (= --part startup)")
+    parser.add_argument("--part", choices=sorted(PARTS), help="run this part alone and print its JSON")
+    args = parser.parse_args()
+    quick = args.quick
+    if args.startup:                      # this part alone: printed, nothing written
         print(startup_table(bench_startup(3 if quick else 10)))
+        return 0
+    if args.part:
+        print(json.dumps(PARTS[args.part](quick), indent=2))
         return 0
     t_start = time.perf_counter()
     results = {"machine": {"cpus": os.cpu_count(), "affinity": len(os.sched_getaffinity(0)),
