@@ -122,6 +122,9 @@ def generate(out: Path, log=print) -> None:
     (c_dir / "twip_lanes.c").write_text(_c_header(
         "twip_lanes.c: twip_rk4_step_lanes, the prepared RK4 step over lanes (structure of arrays), double.",
         "derive/codegen.py (lane_kernel around twip_cas_rk4_step_prepared)", digest) + _lanes_c(functions["double"]))
+    (c_dir / "twip_est_lanes.c").write_text(_c_header(
+        "twip_est_lanes.c: twip_estimator_step_lanes, the estimator step over lanes (structure of arrays), double.",
+        "derive/estimator.py (lane_kernel around twip_est_cas_estimator_step)", digest) + estimator.lanes_c())
     rows = errata_rows()
     (out / "ERRATA.md").write_text(errata_markdown(_md_header("derive/errata.py", digest), rows))
     (out / "errata.json").write_text(json.dumps([r.as_dict() for r in rows], indent=2) + "\n")

@@ -34,7 +34,7 @@ import casadi as ca
 import sympy as sp
 
 __all__ = ["ESTIMATOR_STATE", "ESTIMATOR_INPUTS", "ESTIMATOR_GAINS", "estimator_step", "functions",
-           "generate"]
+           "generate", "lanes_c"]
 
 #: estimator state z, in order, with units
 ESTIMATOR_STATE = (("psi", "rad"), ("gyro_offset", "count"), ("gyro_offset_rate", "count/s"),
@@ -140,3 +140,31 @@ def generate(c_dir: Path, env, header, real: str, prefix: str) -> None:
         (c_dir / (prefix + "_balance" + suffix)).write_text(
             header(f"{prefix}_balance{suffix}: sensor-level control, {real} precision.",
                    f"derive/templates/{template}") + text)
+
+
+def lanes_c() -> str:
+    """``twip_est_lanes.c``: ``twip_estimator_step_lanes``, the double estimator step over lanes
+    (structure of arrays, :func:`derive.codegen.lane_kernel`), for the runtime's sensor-level lane
+    loop.
+
+    The kernel is ``twip_est_cas_estimator_step`` with its two outputs stacked: for lane ``k`` of
+    ``n`` (row length ``ld``) it reads ``z[j * ld + k]`` (5), ``y`` (4), ``g`` (7) and the period
+    ``dt[k]`` (s, one per lane), and writes ``out[j * ld + k]``: ``z_next`` (rows 0-4), then
+    ``x_hat`` (rows 5-10, eq. 13 order).  It is the same CasADi expression graph as the scalar
+    step, so each lane makes the scalar step's IEEE operations and equals it bit for bit (with
+    ``-ffp-contract=off``, as the runtime is compiled).
+    """
+    from .codegen import lane_kernel, to_casadi
+    (step, _start) = functions("twip_est_cas_", to_casadi)
+    z, y, g, dt = ca.SX.sym("z", 5), ca.SX.sym("y", 4), ca.SX.sym("g", 7), ca.SX.sym("dt")
+    z_next, x_hat = step(z, y, g, dt)
+    stacked = ca.Function("twip_est_cas_estimator_step_stacked", [z, y, g, dt], [ca.vertcat(z_next, x_hat)])
+    # the period's input is not named "dt", so that lane_kernel reads it per lane (dt_lanes[k])
+    return ("/* The estimator step of twip_est_cas.c over lanes; see derive/estimator.py (lanes_c).\n"
+            " * Compiled with the runtime (-ffp-contract=off): each lane equals\n"
+            " * twip_est_cas_estimator_step bit for bit. */\n\n"
+            "#if defined(__GNUC__)\n#pragma GCC diagnostic ignored \"-Wunknown-pragmas\"\n#endif\n\n"
+            "void twip_estimator_step_lanes(int n, int ld, const double *z, const double *y, const double *g,\n"
+            "                               const double *dt_lanes, double *out);\n\n"
+            + lane_kernel(stacked, "twip_estimator_step_lanes", ["z", "y", "g", "dt_lanes"], "out",
+                          ["z", "y", "g", "dt_lanes"]))

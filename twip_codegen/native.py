@@ -70,7 +70,7 @@ def c_sources() -> list[Path]:
     """The C files compiled into the runtime library."""
     c_dir = generated_dir() / "c"
     return [c_dir / "twip_cas.c", c_dir / "twip.c", c_dir / "twip_est_cas.c", c_dir / "twip_balance.c",
-            _CSRC / "runtime.c"]
+            c_dir / "twip_est_lanes.c", _CSRC / "runtime.c"]
 
 
 def _listed_bytes(name: str, digest: str) -> bytes:

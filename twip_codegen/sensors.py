@@ -12,7 +12,8 @@ of the NXTway-GS) or ``ideal`` (the full state, as without sensors: ``None`` her
 ``twip_rt_simulate_sensors``): each period the true state becomes readings
 (``twip_rt_read_sensors``), ``twip_balancer_step`` (``generated/c/twip_balance.c``: the estimator of
 ``derive/estimator.py``, the controller's law, the battery compensation and the quantisation)
-gives PWM, and the plant gets its volts ``delay`` periods later.  Python samples the gyro's
+gives PWM, and the plant gets its volts ``delay`` periods later; a batch runs 8 trajectories
+together by default (the lanes: the same numbers bit for bit).  Python samples the gyro's
 noise and drift (numpy, one seed) and designs the estimator (:func:`estimator_design`).
 
 Estimator design rules (per robot and rate; stated, not tuned):
@@ -457,7 +458,7 @@ class SensorResult:
 def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float = 10.0, dt: float | None = None,
                      substeps: int = 1, disturbance=None, input_offset=None, seed: int = 0,
                      v_ref=None, yaw_rate_ref=None, threads: int | None = None,
-                     same_noise: bool = False) -> SensorResult:
+                     same_noise: bool = False, lanes: bool | None = None) -> SensorResult:
     """The closed loop at the sensor level (see the module docstring), in the compiled code.
 
     Parameters
@@ -477,6 +478,16 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
         default: one draw per trajectory, in order.
     v_ref, yaw_rate_ref : float or array (n+1,), optional
         Speed [m/s] and turn-rate [rad/s] commands (the balancer's reference).
+    threads : int, optional
+        Threads the trajectories run on (default: :func:`~twip_codegen.simulate.default_threads`).
+    lanes : bool, optional
+        On the ``physics`` plant, run 8 trajectories together (``simulate_sensor_lanes`` in
+        ``csrc/runtime.c``: the plant in the lane RK4 kernel ``twip_rk4_step_lanes``, the readings
+        and the estimator ``twip_estimator_step_lanes`` as structure-of-arrays loops, the law per
+        lane).  Default (None): the lanes for a batch of more than one trajectory, as
+        :func:`~twip_codegen.simulate.simulate`.  Both paths compute the same numbers bit for bit
+        (``tests/test_sensor_lanes.py``), so a trajectory's result depends neither on this choice
+        nor on its place in the batch, the batch's size or the threads.
     """
     from .native import PLANT_KINDS, Simulation, as_double_ptr
     from .plant import Plant
@@ -488,12 +499,15 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
     n_steps = checks.control_steps(t_end, dt)
     substeps = checks.whole(substeps, "substeps", 1, checks.MAX_SUBSTEPS)
     threads = default_threads() if threads is None else checks.whole(threads, "threads", 1, 256)
+    if lanes is not None and not isinstance(lanes, (bool, np.bool_)):
+        raise InputError(f"lanes = {lanes!r} must be True, False or None (the lanes for a batch)")
     x0 = np.asarray(x0, dtype=float)
     single = x0.ndim == 1
     x0 = np.ascontiguousarray(np.atleast_2d(x0))
     if x0.shape[1:] != (6,) or not np.all(np.isfinite(x0)):
         raise InputError(f"x0 must be 6 finite numbers or (N, 6), got shape {x0.shape}")
     n_traj = len(x0)
+    lanes = n_traj > 1 if lanes is None else bool(lanes)
     if n_traj * (n_steps + 1) * 16 > 2e8:
         raise InputError(f"{n_traj} trajectories of {n_steps} steps are too many at once; simulate in smaller batches")
     t = np.arange(n_steps + 1) * dt
@@ -559,7 +573,7 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
     fell_step = np.zeros(n_traj, dtype=np.int32)
     sim = Simulation(
         n_traj=n_traj, n_steps=n_steps, substeps=substeps, plant=PLANT_KINDS[plants[0].plant_kind],
-        n_threads=threads, lanes=0, dt=dt, p=as_double_ptr(params), p_stride=p_stride,
+        n_threads=threads, lanes=int(lanes), dt=dt, p=as_double_ptr(params), p_stride=p_stride,
         A=as_double_ptr(A), B=as_double_ptr(B), E=as_double_ptr(E), lin_stride=p_stride,
         controller=ctypes.cast(ctrl_array, ctypes.c_void_p), controller_stride=int(len(laws) > 1),
         x0=as_double_ptr(x0), disturbance=as_double_ptr(dist), disturbance_stride=d_stride,

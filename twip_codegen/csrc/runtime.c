@@ -550,7 +550,10 @@ int twip_rt_simulate(const twip_rt_simulation *sim) {
  * The controller sees no state: each period the true state is turned into raw readings (the
  * sensor model below), twip_balancer_step (generated/c/twip_balance.c) estimates the state, runs
  * the law and gives whole per cent PWM of the battery, and the plant gets the PWM's volts
- * `delay` periods later (zero before).  Scalar path only (no lanes). */
+ * `delay` periods later (zero before).  Two paths with the same numbers bit for bit: one
+ * trajectory at a time (simulate_trajectory_sensors) and TWIP_RT_LANES trajectories together
+ * (simulate_sensor_lanes, sim->lanes on the physics plant: the plant in twip_rk4_step_lanes, the
+ * readings and the estimator as structure-of-arrays loops, the law per lane). */
 
 /* One robot's sensors as they are (mirrored by sensors.SensorModelStruct). */
 typedef struct {
@@ -580,20 +583,69 @@ typedef struct {
 
 #define TWIP_RT_MAX_DELAY 16
 
-/* The readings of state x at sample k (floor for the encoders' whole counts, nearest for the
- * gyro's ADC, clamped to its range). */
+/* floor(v) for every double v (NaN, infinities and -0 included) by arithmetic and selects only,
+ * no branch and no libm call, so that the lanes' readings vectorise: v to the nearest whole
+ * number by adding and subtracting 2^52 (exact for |v| < 2^52 in round-to-nearest), one less
+ * where that lies above v; from 2^52 on every double is whole.  Both paths call it. */
+static double floor_select(double v) {
+    const double big = 4503599627370496.0;              /* 2^52 */
+    const double a = fabs(v);
+    const double r = copysign((a + big) - big, v);
+    const double f = r - (r > v ? 1.0 : 0.0);
+    return a < big ? f : v;
+}
+
+/* The sensor model of n lanes (structure of arrays; the scalar path is one lane). */
+typedef struct {
+    double gyro_scale[TWIP_RT_LANES], encoder_scale[TWIP_RT_LANES], gyro_min[TWIP_RT_LANES],
+        gyro_max[TWIP_RT_LANES], battery_mv[TWIP_RT_LANES], wheel_radius[TWIP_RT_LANES],
+        track_width[TWIP_RT_LANES], has_accel[TWIP_RT_LANES];
+} sensor_lanes;
+
+static void sensor_lane_set(sensor_lanes *s, int l, const twip_rt_sensor_model *m) {
+    s->gyro_scale[l] = m->gyro_scale;
+    s->encoder_scale[l] = m->encoder_scale;
+    s->gyro_min[l] = m->gyro_min;
+    s->gyro_max[l] = m->gyro_max;
+    s->battery_mv[l] = m->battery_mv;
+    s->wheel_radius[l] = m->wheel_radius;
+    s->track_width[l] = m->track_width;
+    s->has_accel[l] = m->has_accel ? 1.0 : 0.0;
+}
+
+/* The readings of n lanes' states x[j * ld + l] (floor for the encoders' whole counts, nearest for
+ * the gyro's ADC, clamped to its range; each a select): rd[0..4][l] = gyro [count], encoder
+ * left, right [count], battery [mV], accelerometer pitch [rad] (0 without one). */
+static void read_sensors_lanes(int n, int ld, const sensor_lanes *m, const double *x, const double *bias,
+                               const double *accel_noise, double *rd) {
+    int l;
+    for (l = 0; l < n; ++l) {
+        const double half = 0.5 * m->track_width[l];
+        const double th_l = (x[0 * ld + l] - half * x[4 * ld + l]) / m->wheel_radius[l];
+        const double th_r = (x[0 * ld + l] + half * x[4 * ld + l]) / m->wheel_radius[l];
+        double g = floor_select(m->gyro_scale[l] * x[3 * ld + l] + bias[l] + 0.5);
+        g = g < m->gyro_min[l] ? m->gyro_min[l] : g;
+        g = g > m->gyro_max[l] ? m->gyro_max[l] : g;
+        rd[0 * ld + l] = g;
+        rd[1 * ld + l] = floor_select(m->encoder_scale[l] * (th_l - x[2 * ld + l]));
+        rd[2 * ld + l] = floor_select(m->encoder_scale[l] * (th_r - x[2 * ld + l]));
+        rd[3 * ld + l] = m->battery_mv[l];
+        rd[4 * ld + l] = m->has_accel[l] != 0.0 ? x[2 * ld + l] + accel_noise[l] : 0.0;
+    }
+}
+
+/* The readings of state x at one sample (one lane of read_sensors_lanes). */
 void twip_rt_read_sensors(const twip_rt_sensor_model *m, const double x[6], double bias, double accel_noise,
                           twip_sensors *out) {
-    const double half = 0.5 * m->track_width;
-    const double th_l = (x[0] - half * x[4]) / m->wheel_radius, th_r = (x[0] + half * x[4]) / m->wheel_radius;
-    double g = floor(m->gyro_scale * x[3] + bias + 0.5);
-    if (g < m->gyro_min) g = m->gyro_min;
-    if (g > m->gyro_max) g = m->gyro_max;
-    out->gyro = g;
-    out->encoder[0] = floor(m->encoder_scale * (th_l - x[2]));
-    out->encoder[1] = floor(m->encoder_scale * (th_r - x[2]));
-    out->battery = m->battery_mv;
-    out->accel_pitch = m->has_accel ? x[2] + accel_noise : 0.0;
+    sensor_lanes one;
+    double rd[5];
+    sensor_lane_set(&one, 0, m);
+    read_sensors_lanes(1, 1, &one, x, &bias, &accel_noise, rd);
+    out->gyro = rd[0];
+    out->encoder[0] = rd[1];
+    out->encoder[1] = rd[2];
+    out->battery = rd[3];
+    out->accel_pitch = rd[4];
 }
 
 static void simulate_trajectory_sensors(const twip_rt_simulation *sim, const twip_rt_sensor_sim *ss, int i) {
@@ -662,31 +714,271 @@ static void simulate_trajectory_sensors(const twip_rt_simulation *sim, const twi
     }
 }
 
+/* The estimator step over lanes (generated/c/twip_est_lanes.c, derive/estimator.py lanes_c):
+ * z (5), y (4), g (7) and dt (1) per lane in, out = z_next (5) then x_hat (6) per lane. */
+void twip_estimator_step_lanes(int n, int ld, const double *z, const double *y, const double *g,
+                               const double *dt_lanes, double *out);
+
+/* to_pwm of twip_balance.c on the estimator path: volts in per cent of the battery -> whole per
+ * cent, within +-pwm_max, to the nearest. */
+static int pwm_nearest(double p, double pwm_max) {
+    if (!(p < pwm_max)) p = pwm_max;        /* also NaN -> clipped */
+    if (!(p > -pwm_max)) p = -pwm_max;
+    p += p >= 0 ? (double)0.5 : (double)-0.5;
+    return (int)p;
+}
+
+/* The balancers of TWIP_RT_LANES lanes, each a twip_balancer (its config, law, law state and
+ * estimator state), with the estimator's gains and period as structure of arrays. */
+typedef struct {
+    twip_balancer b[TWIP_RT_LANES];
+    double g[7][TWIP_RT_LANES], dt[TWIP_RT_LANES];
+} balancer_lanes;
+
+static int balancer_lane_init(balancer_lanes *bl, int l, const twip_balance_config *cfg, const twip_controller *law) {
+    const int status = twip_balancer_init(&bl->b[l], cfg, law);
+    bl->g[0][l] = cfg->gyro_scale; bl->g[1][l] = cfg->encoder_scale; bl->g[2][l] = cfg->wheel_radius;
+    bl->g[3][l] = cfg->track_width; bl->g[4][l] = cfg->speed_alpha; bl->g[5][l] = cfg->offset_wn;
+    bl->g[6][l] = cfg->has_accel ? cfg->accel_gain : 0;
+    bl->dt[l] = cfg->dt;
+    return status;
+}
+
+/* twip_balancer_step of each live lane on readings rd (read_sensors_lanes) and commands cmd[2][l]:
+ * the status to st[l], the PWM and volts to act[l].  A lane that runs the derived estimator and
+ * has started takes the structure-of-arrays path below, which is twip_balancer_step
+ * (derive/templates/twip_balance.c.j2) with its estimator call replaced by one
+ * twip_estimator_step_lanes for all lanes: the same reading checks, reference, law
+ * (twip_control_ref per lane), PWM and volts, in the same operations.  Any other lane (nxtOSEK's
+ * algorithm, the first period after a reset, which starts the estimator) calls
+ * twip_balancer_step itself.  tests/test_sensor_lanes.py holds the two paths equal bit for bit. */
+static void balancer_step_lanes(balancer_lanes *bl, const int live[TWIP_RT_LANES],
+                                const double rd[5][TWIP_RT_LANES], const double cmd[2][TWIP_RT_LANES],
+                                twip_actuators act[TWIP_RT_LANES], int st[TWIP_RT_LANES]) {
+    enum { L = TWIP_RT_LANES };
+    double z[TWIP_BAL_N_Z][L], y[4][L], out[TWIP_BAL_N_Z + 6][L], vbat[L];
+    int fused[L], any = 0, l, j;
+    for (l = 0; l < L; ++l) {
+        twip_balancer *b = &bl->b[l];
+        const twip_balance_config *g = &b->config;
+        int status = TWIP_OK;
+        fused[l] = 0;
+        y[0][l] = rd[0][l]; y[1][l] = rd[1][l]; y[2][l] = rd[2][l];
+        y[3][l] = g->has_accel ? rd[4][l] : 0;
+        for (j = 0; j < TWIP_BAL_N_Z; ++j) z[j][l] = b->z[j];
+        if (!live[l]) continue;
+        if (g->algorithm != TWIP_BAL_ESTIMATOR || !b->started) {
+            twip_sensors s;
+            twip_commands c;
+            s.gyro = rd[0][l]; s.encoder[0] = rd[1][l]; s.encoder[1] = rd[2][l];
+            s.battery = rd[3][l]; s.accel_pitch = rd[4][l];
+            c.speed = cmd[0][l]; c.turn_rate = cmd[1][l];
+            st[l] = twip_balancer_step(b, &s, &c, &act[l]);
+            continue;
+        }
+        vbat[l] = g->battery_gain * rd[3][l] - g->battery_offset;
+        if (!isfinite(y[0][l]) || !isfinite(y[1][l]) || !isfinite(y[2][l]) || !isfinite(y[3][l])
+            || !isfinite(rd[3][l]) || !isfinite(cmd[0][l]) || !isfinite(cmd[1][l])) {
+            status |= TWIP_BAL_SENSOR_NONFINITE;
+        } else {
+            if (!(y[0][l] > g->gyro_min && y[0][l] < g->gyro_max)) status |= TWIP_BAL_GYRO_SATURATED;
+            if (fabs(y[1][l] - b->encoder_prev[0]) > g->encoder_jump
+                || fabs(y[2][l] - b->encoder_prev[1]) > g->encoder_jump) {
+                status |= TWIP_BAL_ENCODER_JUMP;
+            }
+        }
+        if (!(vbat[l] >= g->battery_min)) status |= TWIP_BAL_BATTERY_LOW;
+        if (status != TWIP_OK) {
+            act[l].pwm[0] = act[l].pwm[1] = 0;
+            act[l].volts[0] = act[l].volts[1] = 0;
+            act[l].status = st[l] = status;
+            continue;
+        }
+        fused[l] = any = 1;
+    }
+    if (!any) return;
+    twip_estimator_step_lanes(L, L, &z[0][0], &y[0][0], &bl->g[0][0], bl->dt, &out[0][0]);
+    for (l = 0; l < L; ++l) {
+        twip_balancer *b = &bl->b[l];
+        const twip_balance_config *g = &b->config;
+        const double v = cmd[0][l], w = cmd[1][l];    /* speed [m/s], turn rate [rad/s] */
+        double u[2], sigma[2];
+        twip_reference r;
+        int status;
+        if (!fused[l]) continue;
+        b->encoder_prev[0] = y[1][l];
+        b->encoder_prev[1] = y[2][l];
+        for (j = 0; j < TWIP_BAL_N_Z; ++j) b->z[j] = out[j][l];
+        for (j = 0; j < 6; ++j) b->x_hat[j] = out[TWIP_BAL_N_Z + j][l];
+        r.x[0] = b->ref_pos[0];
+        r.x[1] = v;
+        r.x[2] = g->ref_gain[0][0] * v + g->ref_gain[0][1] * w;
+        r.x[3] = 0;
+        r.x[4] = b->ref_pos[1];
+        r.x[5] = w;
+        for (j = 0; j < 2; ++j) r.u[j] = g->ref_gain[1 + j][0] * v + g->ref_gain[1 + j][1] * w;
+        b->ref_pos[0] += g->dt * v;
+        b->ref_pos[1] += g->dt * w;
+        status = twip_control_ref(&b->law, &b->law_state, b->x_hat, &r, u, sigma);
+        if (status != TWIP_OK) {
+            act[l].pwm[0] = act[l].pwm[1] = 0;
+            act[l].volts[0] = act[l].volts[1] = 0;
+            act[l].status = st[l] = status;
+            continue;
+        }
+        act[l].pwm[0] = pwm_nearest(u[0] / vbat[l] * 100, g->pwm_max);
+        act[l].pwm[1] = pwm_nearest(u[1] / vbat[l] * 100, g->pwm_max);
+        act[l].status = st[l] = TWIP_OK;
+        act[l].volts[0] = (double)act[l].pwm[0] / 100 * vbat[l];
+        act[l].volts[1] = (double)act[l].pwm[1] / 100 * vbat[l];
+    }
+}
+
+/* TWIP_RT_LANES trajectories i0 .. i0 + nl - 1 of the sensor-level loop together: the readings
+ * (read_sensors_lanes), the balancers (balancer_step_lanes), the delay line per lane and the plant
+ * in the lane RK4 kernel, with the numbers of simulate_trajectory_sensors bit for bit.  Unused
+ * lanes hold a copy of lane 0's robot and an upright state, fallen lanes an upright state with no
+ * input, so that every lane the kernels compute stays finite. */
+static void simulate_sensor_lanes(const twip_rt_simulation *sim, const twip_rt_sensor_sim *ss, int i0, int nl,
+                                  lanes_kernel kernel) {
+    enum { L = TWIP_RT_LANES };
+    const double half_pi = 1.57079632679489661923;
+    const int n_steps = sim->n_steps;
+    const double h = sim->dt / sim->substeps;
+    double q[TWIP_N_PREPARED][L], x[6][L], next[6][L], u[2][L], d[3][L];
+    double queue[TWIP_RT_MAX_DELAY + 1][2][L];   /* volts issued, waiting `delay` periods */
+    sensor_lanes sm;
+    balancer_lanes bl;
+    const double *dl[L], *ol[L], *bl_bias[L], *anl[L], *cl[L];
+    double *xl[L], *ul[L], *sl[L], *xhl[L];
+    int *pwl[L], delay[L], alive[L], n_alive = nl, l, j, k, s;
+    memset(queue, 0, sizeof queue);
+    for (l = 0; l < L; ++l) {
+        const int i = i0 + (l < nl ? l : 0);        /* unused lanes: a copy of lane 0 */
+        const twip_rt_sensor_model *m = ss->model + i * ss->model_stride;
+        twip_prepared prepared;
+        int status;
+        twip_prepare_vector(sim->p + TWIP_N_PARAMETER * i * sim->p_stride, &prepared);
+        for (j = 0; j < TWIP_N_PREPARED; ++j) q[j][l] = prepared.c[j];
+        for (j = 0; j < 6; ++j) x[j][l] = l < nl ? sim->x0[6 * i + j] : 0.0;
+        for (j = 0; j < 2; ++j) u[j][l] = 0.0;
+        for (j = 0; j < 3; ++j) d[j][l] = 0.0;
+        sensor_lane_set(&sm, l, m);
+        delay[l] = m->delay < 0 ? 0 : (m->delay > TWIP_RT_MAX_DELAY ? TWIP_RT_MAX_DELAY : m->delay);
+        status = balancer_lane_init(&bl, l, ss->config + i * ss->config_stride,
+                                    sim->controller + i * sim->controller_stride);
+        alive[l] = l < nl;
+        dl[l] = sim->disturbance + (size_t)3 * n_steps * i * sim->disturbance_stride;
+        ol[l] = sim->input_offset ? sim->input_offset + (size_t)2 * n_steps * i * sim->input_offset_stride : NULL;
+        bl_bias[l] = ss->gyro_bias + (size_t)(n_steps + 1) * i;
+        anl[l] = ss->accel_noise ? ss->accel_noise + (size_t)(n_steps + 1) * i : NULL;
+        cl[l] = ss->commands ? ss->commands + (size_t)2 * (n_steps + 1) * i * ss->commands_stride : NULL;
+        xl[l] = sim->x_out + (size_t)6 * (n_steps + 1) * i;
+        ul[l] = sim->u_out + (size_t)2 * (n_steps + 1) * i;
+        sl[l] = sim->sigma_out + (size_t)2 * (n_steps + 1) * i;
+        xhl[l] = ss->x_hat_out + (size_t)6 * (n_steps + 1) * i;
+        pwl[l] = ss->pwm_out + (size_t)2 * (n_steps + 1) * i;
+        if (l < nl) {
+            memcpy(xl[l], sim->x0 + 6 * i, 6 * sizeof(double));
+            sim->status_out[i] = status;
+            sim->fell_step[i] = -1;
+        }
+    }
+    for (k = 0; k <= n_steps && n_alive > 0; ++k) {
+        double bias[L], an[L], rd[5][L], cmd[2][L];
+        twip_actuators act[L];
+        int st[L];
+        for (l = 0; l < L; ++l) {
+            bias[l] = alive[l] ? bl_bias[l][k] : 0.0;
+            an[l] = alive[l] && anl[l] ? anl[l][k] : 0.0;
+            cmd[0][l] = alive[l] && cl[l] ? cl[l][2 * k] : 0.0;
+            cmd[1][l] = alive[l] && cl[l] ? cl[l][2 * k + 1] : 0.0;
+        }
+        read_sensors_lanes(L, L, &sm, &x[0][0], bias, an, &rd[0][0]);
+        balancer_step_lanes(&bl, alive, (const double (*)[L])rd, (const double (*)[L])cmd, act, st);
+        for (l = 0; l < L; ++l) {
+            if (!alive[l]) continue;
+            sim->status_out[i0 + l] |= st[l];
+            memcpy(xhl[l] + 6 * k, bl.b[l].x_hat, 6 * sizeof(double));
+            pwl[l][2 * k] = act[l].pwm[0];
+            pwl[l][2 * k + 1] = act[l].pwm[1];
+            ul[l][2 * k] = act[l].volts[0];
+            ul[l][2 * k + 1] = act[l].volts[1];
+            sl[l][2 * k] = sl[l][2 * k + 1] = 0.0;
+            if (k == n_steps) continue;
+            queue[k % (delay[l] + 1)][0][l] = act[l].volts[0];
+            queue[k % (delay[l] + 1)][1][l] = act[l].volts[1];
+            /* the volts issued at k - delay (zero before the first) */
+            for (j = 0; j < 2; ++j) {
+                u[j][l] = (k >= delay[l] ? queue[(k - delay[l]) % (delay[l] + 1)][j][l] : 0.0)
+                    + (ol[l] ? ol[l][2 * k + j] : 0.0);
+            }
+            for (j = 0; j < 3; ++j) d[j][l] = dl[l][3 * k + j];
+        }
+        if (k == n_steps) break;
+        for (s = 0; s < sim->substeps; ++s) {
+            kernel(L, L, &q[0][0], &x[0][0], &u[0][0], &d[0][0], h, &next[0][0]);
+            memcpy(x, next, sizeof x);
+        }
+        for (l = 0; l < L; ++l) {
+            double *xi = xl[l];
+            if (!alive[l]) {              /* spare or fallen: upright, no input, stays finite */
+                for (j = 0; j < 6; ++j) x[j][l] = 0.0;
+                continue;
+            }
+            for (j = 0; j < 6; ++j) xi[6 * (k + 1) + j] = x[j][l];
+            if (!(fabs(x[2][l]) < half_pi)) {  /* also catches NaN */
+                sim->fell_step[i0 + l] = k + 1;
+                for (j = 6 * (k + 2); j < 6 * (n_steps + 1); ++j) xi[j] = NAN;
+                for (j = 6 * (k + 1); j < 6 * (n_steps + 1); ++j) xhl[l][j] = NAN;
+                for (j = 2 * (k + 1); j < 2 * (n_steps + 1); ++j) { ul[l][j] = NAN; sl[l][j] = NAN; pwl[l][j] = 0; }
+                alive[l] = 0;
+                --n_alive;
+                for (j = 0; j < 6; ++j) x[j][l] = 0.0;
+                u[0][l] = u[1][l] = 0.0;
+                d[0][l] = d[1][l] = d[2][l] = 0.0;
+            }
+        }
+    }
+}
+
 typedef struct {
     const twip_rt_simulation *sim;
     const twip_rt_sensor_sim *ss;
-    int next;
+    int next;                          /* the next trajectory to take (atomic) */
+    lanes_kernel kernel;               /* NULL: the scalar path */
 } sensor_queue;
 
 static void *simulate_sensor_worker(void *arg) {
     sensor_queue *q = arg;
     fp_mode mode = flush_subnormals();
     int i;
-    while ((i = __atomic_fetch_add(&q->next, 1, __ATOMIC_RELAXED)) < q->sim->n_traj) {
-        simulate_trajectory_sensors(q->sim, q->ss, i);
+    if (q->kernel) {
+        while ((i = __atomic_fetch_add(&q->next, TWIP_RT_LANES, __ATOMIC_RELAXED)) < q->sim->n_traj) {
+            const int left = q->sim->n_traj - i;
+            simulate_sensor_lanes(q->sim, q->ss, i, left < TWIP_RT_LANES ? left : TWIP_RT_LANES, q->kernel);
+        }
+    } else {
+        while ((i = __atomic_fetch_add(&q->next, 1, __ATOMIC_RELAXED)) < q->sim->n_traj) {
+            simulate_trajectory_sensors(q->sim, q->ss, i);
+        }
     }
     restore_fp_mode(mode);
     return NULL;
 }
 
-/* twip_rt_simulate at the sensor level (sim->noise, sim->reference and sim->lanes are not read).
- * Returns the number of threads used. */
+/* twip_rt_simulate at the sensor level (sim->noise and sim->reference are not read; sim->lanes
+ * takes the lane path on the physics plant).  Returns the number of threads used. */
 int twip_rt_simulate_sensors(const twip_rt_simulation *sim, const twip_rt_sensor_sim *ss) {
     enum { MAX_THREADS = 256 };
     pthread_t threads[MAX_THREADS];
-    sensor_queue q = {sim, ss, 0};
-    int n = sim->n_threads < 1 ? 1 : sim->n_threads, started = 0, t;
-    if (n > sim->n_traj) n = sim->n_traj;
+    sensor_queue q = {sim, ss, 0, NULL};
+    int n = sim->n_threads < 1 ? 1 : sim->n_threads, started = 0, t, units = sim->n_traj;
+    if (sim->lanes && sim->plant == TWIP_RT_PLANT_PHYSICS) {   /* the lane kernel is the physics model's */
+        q.kernel = pick_lanes_kernel();
+        units = (sim->n_traj + TWIP_RT_LANES - 1) / TWIP_RT_LANES;
+    }
+    if (n > units) n = units;
     if (n > MAX_THREADS) n = MAX_THREADS;
     for (t = 1; t < n; ++t) {
         if (pthread_create(&threads[started], NULL, simulate_sensor_worker, &q) != 0) break;
