@@ -152,19 +152,33 @@ def test_lanes_are_the_default_for_a_batch(plants, laws, monkeypatch):
     assert seen == [1, 0]
 
 
+def _same_floor(got, want):
+    return (got == want and np.signbit(got) == np.signbit(want)) or (math.isnan(got) and math.isnan(want))
+
+
 def test_the_readings_floor_is_numpys(plants):
     """The branch-free floor of the readings (floor_select in runtime.c) against numpy's floor:
-    the gyro reading at zero pitch rate is floor(bias + 0.5) with an unbounded range."""
+    the gyro reading at zero pitch rate is floor(bias + 0.5) with an unbounded range, an encoder
+    at zero pitch and yaw floor(K_e Xr / r)."""
     rng = np.random.default_rng(1)
     v = np.concatenate([rng.standard_normal(60) * 10.0 ** rng.integers(-3, 18, 60),
-                        np.arange(-4, 4.5, 0.5), [2.0**52 - 0.5, 2.0**52 + 1, -(2.0**52) + 0.5, 2.0**53 + 2,
-                                                 1e300, -1e300, 5e-324, -5e-324, 0.0, -0.0, 0.49999999999999994,
-                                                 math.inf, -math.inf, math.nan]])
+                        np.arange(-4, 4.5, 0.5), [2.0**52 - 0.5, 2.0**52 + 1, 2.0**52 + 3, -(2.0**52) - 1,
+                                                 -(2.0**52) + 0.5, 2.0**53 + 2, 1e300, -1e300, 5e-324, -5e-324,
+                                                 0.0, -0.0, 0.49999999999999994, math.inf, -math.inf, math.nan]])
+    v = np.concatenate([v, rng.uniform(2.0**52, 2.0**53, 20), -rng.uniform(2.0**52, 2.0**53, 20)])
     model = S.SensorModel(gyro_min=-math.inf, gyro_max=math.inf)
-    for bias in v:
-        got = S.read_sensors(plants[0], model, np.zeros(6), bias=float(bias))["gyro"]
-        want = np.floor(np.float64(bias) + 0.5)
-        assert (got == want and np.signbit(got) == np.signbit(want)) or (math.isnan(got) and math.isnan(want)), bias
+    r = plants[0].robot.parameters["wheel_radius"]
+    odd = 0
+    for value in v:
+        got = S.read_sensors(plants[0], model, np.zeros(6), bias=float(value))["gyro"]
+        assert _same_floor(got, np.floor(np.float64(value) + 0.5)), value
+        x_r = float(value) * r / model.encoder_scale if math.isfinite(value) else float(value)
+        # as runtime.c: theta_L,R = (Xr -+ D/2 delta) / r, relative to the body (pitch 0)
+        want = [np.floor(model.encoder_scale * ((np.float64(x_r) + sign * 0.0) / r - 0.0)) for sign in (-1, 1)]
+        odd += bool(math.isfinite(want[0]) and abs(want[0]) >= 2.0**52 and want[0] % 2 == 1)
+        got = S.read_sensors(plants[0], model, [x_r, 0, 0, 0, 0, 0], bias=600.0)["encoder"]
+        assert _same_floor(got[0], want[0]) and _same_floor(got[1], want[1]), value
+    assert odd > 5                                  # whole numbers the 2^52 rounding alone would miss
 
 
 def test_a_sensor_level_study_is_the_same_on_both_paths(nominal, monkeypatch):
