@@ -365,6 +365,35 @@ def bench_issue24() -> dict:
     return out
 
 
+def bench_sensors(quick: bool) -> dict:
+    """The sensor-level loop (nxt sensors, robust SMC at 4 ms, 4 RK4 steps of 1 ms per period, as
+    `twip robustness --sensors nxt`): 200 x 10 s (quick: 40), the scalar loop and the lanes, one
+    thread and default_threads(); RK4 steps per second of wall and of CPU time (all threads)."""
+    from twip_codegen.controllers import DesignOptions, build
+    from twip_codegen.plant import Plant
+    from twip_codegen.robot import load_robot
+    from twip_codegen.sensors import SENSOR_PRESETS, simulate_sensors
+    from twip_codegen.simulate import default_threads
+    robot, model = load_robot("nxtway-gs"), SENSOR_PRESETS["nxt"]
+    ctrl = build("smc", Plant(robot, "physics-linear"), DesignOptions(dt=model.period, surface="robust"))
+    plant, n, substeps = Plant(robot, "physics"), 40 if quick else 200, 4
+    x0 = np.tile(X0, (n, 1))
+    steps = n * round(T_END / model.period) * substeps
+    out = {"trajectories": n, "t_end_s": T_END, "substeps": substeps, "load_average_at_start": os.getloadavg()[0]}
+    for lanes in (False, True):
+        for threads in sorted({1, default_threads()}):
+            walls, cpus = [], []
+            for _ in range(1 if quick else 3):
+                w, c = time.perf_counter(), time.process_time()
+                simulate_sensors(plant, ctrl, x0, model, t_end=T_END, substeps=substeps, lanes=lanes, threads=threads)
+                walls.append(time.perf_counter() - w)
+                cpus.append(time.process_time() - c)
+            key = f"{'lanes' if lanes else 'scalar'}_{threads}_threads"
+            out[key + "_rk4_steps_per_s"] = stats([steps / t for t in walls])
+            out[key + "_rk4_steps_per_cpu_s"] = stats([steps / t for t in cpus])
+    return out
+
+
 def issue24(r: dict) -> dict:
     """Issue 24's figures of this run: {key: (text, value)}; value None: not measured."""
     g, s, d = r.get("issue24", {}), r["single_trajectory"], r["derive"]
@@ -633,7 +662,8 @@ def update_readme(r: dict, md: str) -> bool:
 PARTS = {"derive": lambda q: bench_derive(1 if q else 3), "single": bench_single,
          "overhead": lambda q: bench_overhead(), "batch": lambda q: bench_batch(1000 if q else 10000, 500),
          "dask": lambda q: bench_dask(50 if q else 100), "firmware": lambda q: bench_firmware(),
-         "startup": lambda q: bench_startup(3 if q else 10), "issue24": lambda q: bench_issue24()}
+         "startup": lambda q: bench_startup(3 if q else 10), "issue24": lambda q: bench_issue24(),
+         "sensors": bench_sensors}
 
 
 def main() -> int:
