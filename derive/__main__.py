@@ -21,7 +21,16 @@ import jinja2
 import sympy
 
 from . import estimator
-from .codegen import SINCOS_HEADER, build_functions, generate_c, lane_kernel
+from .codegen import (
+    LANE_HELPERS,
+    SINCOS_HEADER,
+    build_functions,
+    control_lanes,
+    generate_c,
+    lane_kernel,
+    lane_law_rows,
+    law_lane_kernel,
+)
 from .errata import errata_rows
 from .laws import LAWS
 from .render import errata_markdown, model_markdown
@@ -75,18 +84,29 @@ def _n_prepared(functions) -> int:
 
 
 def _lanes_c(functions) -> str:
-    """twip_lanes.c: the body of rk4_step_prepared as a loop over lanes (declared in twip.h)."""
-    (rk4,) = [f.function for f in functions if f.function.name().endswith("_rk4_step_prepared")]
-    return ("/* Compile with -O3 -fopenmp-simd -fno-trapping-math -ffp-contract=off (GCC) so that the lane\n"
-            " * loop is vectorised, sin and cos included: twip_sin and twip_cos (twip_sincos.h) are inline and\n"
-            " * branch-free (-fno-trapping-math lets GCC turn their selects into vector blends; it changes no\n"
-            " * value), the same functions the scalar twip_rk4_step_prepared calls, so that every lane computes\n"
-            " * the scalar step's IEEE operations and its result bit for bit, at any vector width.  Without\n"
-            " * those flags it is a plain loop with the same results. */\n"
-            "#include \"twip.h\"\n#include \"twip_sincos.h\"\n\n"
+    """twip_lanes.c: the body of rk4_step_prepared as a loop over lanes, and every law's control call
+    over lanes (twip_control_lanes), both declared in twip.h."""
+    by_name = {f.function.name(): f.function for f in functions}
+    (rk4,) = [f for name, f in by_name.items() if name.endswith("_rk4_step_prepared")]
+    rows = lane_law_rows(LAWS)
+    kernels = "".join(law_lane_kernel(law, by_name[f"twip_cas_{law.name}_law"],
+                                      by_name.get(f"twip_cas_{law.name}_start"), rows) + "\n" for law in LAWS)
+    return ("/* Compile with -O3 -fopenmp-simd -fno-trapping-math -fno-math-errno -fno-tree-pre -ffp-contract=off\n"
+            " * (GCC; -fno-tree-pre keeps the laws' selects from becoming branches again) so that the lane\n"
+            " * loops are vectorised, sin and cos included: twip_sin and twip_cos (twip_sincos.h) are inline and\n"
+            " * branch-free (-fno-trapping-math lets GCC turn their selects, and the laws' branches written as\n"
+            " * selects, into vector blends; it changes no value), the same functions the scalar\n"
+            " * twip_rk4_step_prepared calls, so that every lane computes the scalar step's and the scalar law's\n"
+            " * IEEE operations and their results bit for bit, at any vector width.  Without those flags they\n"
+            " * are plain loops with the same results. */\n"
+            "#include <math.h>\n#include \"twip.h\"\n#include \"twip_sincos.h\"\n\n"
             "#if defined(__GNUC__)\n#pragma GCC diagnostic ignored \"-Wunknown-pragmas\"\n#endif\n\n"
             + lane_kernel(rk4, "twip_rk4_step_lanes", ["x", "u", "d", "q", "dt"], "x_next",
-                          ["q", "x", "u", "d", "dt"]))
+                          ["q", "x", "u", "d", "dt"])
+            + "\n/* ---- The control laws over lanes (twip_control_lanes, declared in twip.h). */\n\n"
+            + "/* The controller rows this file's offsets assume: the constants, then u_max and dt. */\n"
+            + f"typedef char twip_lane_rows_match[(TWIP_LANE_CONTROLLER_ROWS == {rows + 2}) ? 1 : -1];\n\n"
+            + LANE_HELPERS + "\n" + control_lanes(LAWS, kernels))
 
 
 def generate(out: Path, log=print) -> None:
@@ -120,8 +140,10 @@ def generate(out: Path, log=print) -> None:
         f"derive/templates/{SINCOS_HEADER} (copied as it is)", digest)
         + (HERE / "templates" / SINCOS_HEADER).read_text())
     (c_dir / "twip_lanes.c").write_text(_c_header(
-        "twip_lanes.c: twip_rk4_step_lanes, the prepared RK4 step over lanes (structure of arrays), double.",
-        "derive/codegen.py (lane_kernel around twip_cas_rk4_step_prepared)", digest) + _lanes_c(functions["double"]))
+        "twip_lanes.c: twip_rk4_step_lanes and twip_control_lanes, the prepared RK4 step and the control laws over "
+        "lanes (structure of arrays), double.",
+        "derive/codegen.py (lane_kernel around twip_cas_rk4_step_prepared, law_lane_kernel around the laws)",
+        digest) + _lanes_c(functions["double"]))
     rows = errata_rows()
     (out / "ERRATA.md").write_text(errata_markdown(_md_header("derive/errata.py", digest), rows))
     (out / "errata.json").write_text(json.dumps([r.as_dict() for r in rows], indent=2) + "\n")

@@ -239,15 +239,23 @@ def lane_builds() -> list[list[str]]:
     -fopenmp-simd -fno-trapping-math so that GCC vectorises the lane loop, the inline branch-free
     ``twip_sin`` and ``twip_cos`` (``twip_sincos.h``) included (-fno-trapping-math lets it turn
     their selects into blends; no value changes), and -ffp-contract=off so that no build fuses a
-    multiply-add the scalar code does not (every build equals the scalar step bit for bit); on
+    multiply-add the scalar code does not (every build equals the scalar step bit for bit);
+    -fno-math-errno (sqrt without the errno branch) and -fno-tree-pre (partial redundancy
+    elimination would turn the laws' anti-windup selects back into branches, which stops the
+    vectoriser), neither of which changes a value, so that the laws' lane loops
+    (``twip_control_lanes``) vectorise too; on
     x86-64 also an AVX2 and an AVX-512 build under other names, which the runtime picks by the
     CPU it runs on (``twip_rt_lanes_kernel``)."""
-    base = ["-O3", "-fopenmp-simd", "-fno-trapping-math", "-ffp-contract=off"]
+    base = ["-O3", "-fopenmp-simd", "-fno-trapping-math", "-fno-math-errno", "-fno-tree-pre", "-ffp-contract=off"]
     builds = [base]
     if platform.machine().lower() in ("x86_64", "amd64"):
-        builds += [base + ["-mavx2", "-Dtwip_rk4_step_lanes=twip_rk4_step_lanes_avx2"],
-                   base + ["-mavx512f", "-Dtwip_rk4_step_lanes=twip_rk4_step_lanes_avx512"]]
+        builds += [base + ["-mavx2", *(f"-D{name}={name}_avx2" for name in LANE_SYMBOLS)],
+                   base + ["-mavx512f", *(f"-D{name}={name}_avx512" for name in LANE_SYMBOLS)]]
     return builds
+
+
+# The functions of generated/c/twip_lanes.c, renamed in its AVX2 and AVX-512 builds.
+LANE_SYMBOLS = ("twip_rk4_step_lanes", "twip_control_lanes")
 
 
 def _run_compiler(cc: list[str], cmd: list[str]) -> None:
@@ -442,6 +450,8 @@ _SIGNATURES = {
     "twip_rt_control": ([ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, _D, _D, _D, _I], None),
     "twip_rt_control_ref": ([ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, _D, _D, _D, _D, _I],
                             None),
+    "twip_rt_control_lanes": ([ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, _D, _D, _D, _D, _I],
+                              ctypes.c_int),
     "twip_rt_simulate": ([ctypes.POINTER(Simulation)], ctypes.c_int),
     "twip_rt_block_layout": ([ctypes.POINTER(ctypes.c_long), ctypes.c_int], ctypes.c_int),
     "twip_rt_n_prepared": ([], ctypes.c_int),

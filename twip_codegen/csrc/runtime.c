@@ -419,13 +419,88 @@ int twip_rt_lanes_kernel(void) {       /* which kernel runs: 0 baseline, 2 AVX2,
     return k == twip_rk4_step_lanes ? 0 : -1;
 }
 
-static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_kernel kernel) {
+/* The control laws over lanes (twip_control_lanes, generated/c/twip_lanes.c, in the same builds as
+ * the RK4 kernel): every kind, its state, the reference and feed-forward, the saturation and the
+ * NaN guard as one branch-free loop over the lanes, each lane equal to twip_control_ref bit for bit
+ * (tests/test_lane_laws.py). */
+typedef int (*lanes_law)(int, int, int, const double *, double *, int *, const double *, const double *,
+                         double *, double *, int *);
+#if defined(TWIP_RT_LANE_VARIANTS)
+int twip_control_lanes_avx2(int, int, int, const double *, double *, int *, const double *, const double *,
+                            double *, double *, int *);
+int twip_control_lanes_avx512(int, int, int, const double *, double *, int *, const double *, const double *,
+                              double *, double *, int *);
+#endif
+
+static lanes_law pick_lanes_law(void) {
+#if defined(TWIP_RT_LANE_VARIANTS) && defined(__GNUC__) && defined(__x86_64__)
+    __builtin_cpu_init();
+    if (__builtin_cpu_supports("avx512f")) return twip_control_lanes_avx512;
+    if (__builtin_cpu_supports("avx2")) return twip_control_lanes_avx2;
+#endif
+    return twip_control_lanes;
+}
+
+enum { LANE_ROWS = TWIP_LANE_CONTROLLER_ROWS };
+
+/* Controller c as lane l of the rows of twip_control_lanes (leading dimension ld): the constants
+ * of its law (the union, as doubles), u_max, dt. */
+static void controller_to_lanes(const twip_controller *c, double *rows, int l, int ld) {
+    double v[LANE_ROWS];
+    int j;
+    memcpy(v, &c->law, sizeof c->law);
+    v[LANE_ROWS - 2] = c->u_max;
+    v[LANE_ROWS - 1] = c->dt;
+    for (j = 0; j < LANE_ROWS; ++j) rows[j * ld + l] = v[j];
+}
+
+/* twip_rt_control_ref through the lane law (twip_control_lanes, the build the CPU runs), for the
+ * tests: n states, controller c[i * c_stride] (all of one kind), state s[i] advanced in place.
+ * Returns TWIP_ERR_KIND (nothing written) if the kinds differ or are unknown, else TWIP_OK. */
+int twip_rt_control_lanes(int n, const twip_controller *c, int c_stride, twip_controller_state *s,
+                          const double *x, const double *ref, double *u, double *sigma, int *status) {
+    enum { L = TWIP_RT_LANES };
+    const lanes_law law = pick_lanes_law();
+    double rows[LANE_ROWS][L], z[TWIP_MAX_CONTROLLER_STATE][L], xs[6][L], rs[8][L], us[2][L], ss[2][L];
+    int started[L], st[L], i0, l, j, i;
+    for (i = 0; i < n; ++i) {
+        if (c[i * c_stride].kind != c[0].kind) return TWIP_ERR_KIND;
+    }
+    for (i0 = 0; i0 < n; i0 += L) {
+        const int nl = n - i0 < L ? n - i0 : L;
+        for (l = 0; l < nl; ++l) {
+            i = i0 + l;
+            controller_to_lanes(c + i * c_stride, &rows[0][0], l, L);
+            for (j = 0; j < TWIP_MAX_CONTROLLER_STATE; ++j) z[j][l] = s[i].z[j];
+            started[l] = s[i].started;
+            for (j = 0; j < 6; ++j) xs[j][l] = x[6 * i + j];
+            for (j = 0; j < 8; ++j) rs[j][l] = ref ? ref[8 * i + j] : 0.0;
+        }
+        if (law(c[0].kind, nl, L, &rows[0][0], &z[0][0], started, &xs[0][0], ref ? &rs[0][0] : NULL,
+                &us[0][0], &ss[0][0], st) != TWIP_OK) return TWIP_ERR_KIND;
+        for (l = 0; l < nl; ++l) {
+            i = i0 + l;
+            for (j = 0; j < TWIP_MAX_CONTROLLER_STATE; ++j) s[i].z[j] = z[j][l];
+            s[i].started = started[l];
+            for (j = 0; j < 2; ++j) { u[2 * i + j] = us[j][l]; sigma[2 * i + j] = ss[j][l]; }
+            status[i] = st[l];
+        }
+    }
+    return TWIP_OK;
+}
+
+static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_kernel kernel, lanes_law law) {
     enum { L = TWIP_RT_LANES };
     const double half_pi = 1.57079632679489661923;
     const int n_steps = sim->n_steps;
     const double h = sim->dt / sim->substeps;
     double q[TWIP_N_PREPARED][L], x[6][L], next[6][L], u[2][L], d[3][L];
     twip_controller_state state[L];
+    /* the lane law's controllers, states and inputs (law NULL: the controllers' kinds differ, each
+       lane calls twip_control_ref) */
+    double rows[LANE_ROWS][L], z[TWIP_MAX_CONTROLLER_STATE][L], meas[6][L], ref[8][L], uc[2][L], sc[2][L];
+    int started[L], st[L];
+    const int kind = sim->controller[i0 * sim->controller_stride].kind;
     /* each lane's rows, found once */
     const twip_controller *cl[L];
     const double *dl[L], *ol[L], *nsl[L], *rl[L];
@@ -442,6 +517,10 @@ static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_
         alive[l] = l < nl;
         twip_reset(&state[l]);
         cl[l] = sim->controller + i * sim->controller_stride;
+        if (cl[l]->kind != kind) law = NULL;
+        controller_to_lanes(cl[l], &rows[0][0], l, L);
+        for (j = 0; j < TWIP_MAX_CONTROLLER_STATE; ++j) z[j][l] = 0.0;   /* twip_reset */
+        started[l] = 0;
         dl[l] = sim->disturbance + (size_t)3 * n_steps * i * sim->disturbance_stride;
         ol[l] = sim->input_offset ? sim->input_offset + (size_t)2 * n_steps * i * sim->input_offset_stride : NULL;
         nsl[l] = sim->noise ? sim->noise + (size_t)6 * n_steps * i : NULL;
@@ -455,14 +534,40 @@ static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_
             sim->fell_step[i] = -1;
         }
     }
+    if (law && law(kind, 0, L, &rows[0][0], &z[0][0], started, &x[0][0], NULL, &uc[0][0], &sc[0][0], st) != TWIP_OK) {
+        law = NULL;                        /* an unknown kind: twip_control_ref refuses it per lane */
+    }
     for (k = 0; k <= n_steps && n_alive > 0; ++k) {
-        for (l = 0; l < nl; ++l) {
-            double meas[6];
+        if (law) {                         /* the law on all lanes at once, then each live lane's rows */
+            const int kn = k < n_steps ? k : n_steps - 1;
+            for (l = 0; l < L; ++l) {
+                for (j = 0; j < 6; ++j) meas[j][l] = x[j][l] + (nsl[l] ? nsl[l][kn * 6 + j] : 0.0);
+                if (rl[l]) {
+                    for (j = 0; j < 8; ++j) ref[j][l] = rl[l][8 * k + j];
+                }
+            }
+            law(kind, L, L, &rows[0][0], &z[0][0], started, &meas[0][0], sim->reference ? &ref[0][0] : NULL,
+                &uc[0][0], &sc[0][0], st);
+            for (l = 0; l < nl; ++l) {
+                if (!alive[l]) continue;
+                sim->status_out[i0 + l] |= st[l];
+                ul[l][2 * k] = uc[0][l];
+                ul[l][2 * k + 1] = uc[1][l];
+                sl[l][2 * k] = sc[0][l];
+                sl[l][2 * k + 1] = sc[1][l];
+                if (k == n_steps) continue;
+                u[0][l] = uc[0][l] + (ol[l] ? ol[l][2 * k] : 0.0);
+                u[1][l] = uc[1][l] + (ol[l] ? ol[l][2 * k + 1] : 0.0);
+                for (j = 0; j < 3; ++j) d[j][l] = dl[l][3 * k + j];
+            }
+        }
+        for (l = 0; l < nl && !law; ++l) {
+            double meas1[6];
             if (!alive[l]) continue;
             for (j = 0; j < 6; ++j) {
-                meas[j] = x[j][l] + (nsl[l] ? nsl[l][(k < n_steps ? k : n_steps - 1) * 6 + j] : 0.0);
+                meas1[j] = x[j][l] + (nsl[l] ? nsl[l][(k < n_steps ? k : n_steps - 1) * 6 + j] : 0.0);
             }
-            sim->status_out[i0 + l] |= twip_control_ref(cl[l], &state[l], meas,
+            sim->status_out[i0 + l] |= twip_control_ref(cl[l], &state[l], meas1,
                                                         rl[l] ? (const twip_reference *)(rl[l] + 8 * k) : NULL,
                                                         ul[l] + 2 * k, sl[l] + 2 * k);
             if (k == n_steps) continue;
@@ -502,6 +607,7 @@ typedef struct {
     const twip_rt_simulation *sim;
     int next;                          /* the next trajectory to take (atomic) */
     lanes_kernel kernel;               /* NULL: the scalar path */
+    lanes_law law;                     /* the lane law (with kernel) */
 } work_queue;
 
 static void *simulate_worker(void *arg) {
@@ -511,7 +617,7 @@ static void *simulate_worker(void *arg) {
     if (q->kernel) {
         while ((i = __atomic_fetch_add(&q->next, TWIP_RT_LANES, __ATOMIC_RELAXED)) < q->sim->n_traj) {
             const int left = q->sim->n_traj - i;
-            simulate_lanes(q->sim, i, left < TWIP_RT_LANES ? left : TWIP_RT_LANES, q->kernel);
+            simulate_lanes(q->sim, i, left < TWIP_RT_LANES ? left : TWIP_RT_LANES, q->kernel, q->law);
         }
     } else {
         while ((i = __atomic_fetch_add(&q->next, 1, __ATOMIC_RELAXED)) < q->sim->n_traj) {
@@ -528,10 +634,11 @@ static void *simulate_worker(void *arg) {
 int twip_rt_simulate(const twip_rt_simulation *sim) {
     enum { MAX_THREADS = 256 };
     pthread_t threads[MAX_THREADS];
-    work_queue q = {sim, 0, NULL};
+    work_queue q = {sim, 0, NULL, NULL};
     int n = sim->n_threads < 1 ? 1 : sim->n_threads, started = 0, t, units = sim->n_traj;
     if (sim->lanes && sim->plant == TWIP_RT_PLANT_PHYSICS) {   /* the lane kernel is the physics model's */
         q.kernel = pick_lanes_kernel();
+        q.law = pick_lanes_law();
         units = (sim->n_traj + TWIP_RT_LANES - 1) / TWIP_RT_LANES;
     }
     if (n > units) n = units;
