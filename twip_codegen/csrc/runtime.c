@@ -540,9 +540,17 @@ static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_
     for (k = 0; k <= n_steps && n_alive > 0; ++k) {
         if (law) {                         /* the law on all lanes at once, then each live lane's rows */
             const int kn = k < n_steps ? k : n_steps - 1;
-            for (l = 0; l < L; ++l) {
-                for (j = 0; j < 6; ++j) meas[j][l] = x[j][l] + (nsl[l] ? nsl[l][kn * 6 + j] : 0.0);
-                if (rl[l]) {
+            if (sim->noise) {
+                for (l = 0; l < L; ++l) {
+                    for (j = 0; j < 6; ++j) meas[j][l] = x[j][l] + nsl[l][kn * 6 + j];
+                }
+            } else {                       /* + 0.0 as the scalar path: -0 becomes +0 there too */
+                for (j = 0; j < 6; ++j) {
+                    for (l = 0; l < L; ++l) meas[j][l] = x[j][l] + 0.0;
+                }
+            }
+            if (sim->reference) {
+                for (l = 0; l < L; ++l) {
                     for (j = 0; j < 8; ++j) ref[j][l] = rl[l][8 * k + j];
                 }
             }
@@ -555,10 +563,19 @@ static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_
                 ul[l][2 * k + 1] = uc[1][l];
                 sl[l][2 * k] = sc[0][l];
                 sl[l][2 * k + 1] = sc[1][l];
-                if (k == n_steps) continue;
-                u[0][l] = uc[0][l] + (ol[l] ? ol[l][2 * k] : 0.0);
-                u[1][l] = uc[1][l] + (ol[l] ? ol[l][2 * k + 1] : 0.0);
-                for (j = 0; j < 3; ++j) d[j][l] = dl[l][3 * k + j];
+            }
+            if (k < n_steps) {             /* the plant's inputs; spare and fallen lanes: none */
+                static const double no_offset[2] = {0.0, 0.0};
+                for (l = 0; l < L; ++l) {
+                    const double *dk = dl[l] + 3 * k, *ok = ol[l] ? ol[l] + 2 * k : no_offset;
+                    if (alive[l]) {        /* + 0.0 without an offset, as the scalar path */
+                        u[0][l] = uc[0][l] + ok[0];
+                        u[1][l] = uc[1][l] + ok[1];
+                        d[0][l] = dk[0];
+                        d[1][l] = dk[1];
+                        d[2][l] = dk[2];
+                    }
+                }
             }
         }
         for (l = 0; l < nl && !law; ++l) {
@@ -588,7 +605,11 @@ static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_
                 d[0][l] = d[1][l] = d[2][l] = 0.0;
                 continue;
             }
-            for (j = 0; j < 6; ++j) xi[6 * (k + 1) + j] = x[j][l];
+            {                              /* the lane's row of x_out, unrolled */
+                double *row = xi + 6 * (k + 1);
+                row[0] = x[0][l]; row[1] = x[1][l]; row[2] = x[2][l];
+                row[3] = x[3][l]; row[4] = x[4][l]; row[5] = x[5][l];
+            }
             if (!(fabs(x[2][l]) < half_pi)) {  /* also catches NaN */
                 sim->fell_step[i0 + l] = k + 1;
                 for (j = 6 * (k + 2); j < 6 * (n_steps + 1); ++j) xi[j] = NAN;
