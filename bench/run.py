@@ -302,7 +302,7 @@ def bench_batch(n_traj: int, chunk: int) -> dict:
     twip.simulate(plant, ctrl, x0[:n_traj // 10], T_END, DT, threads=1, lanes=True)
     one = time.perf_counter() - t1
     t1 = time.perf_counter()
-    twip.simulate(plant, ctrl, x0[:n_traj // 10], T_END, DT, threads=threads)
+    twip.simulate(plant, ctrl, x0[:n_traj // 10], T_END, DT, threads=threads, lanes=False)   # the lanes are the default
     scalar = time.perf_counter() - t1
     steps = n_traj * N_STEPS
     return {"trajectories": n_traj, "steps_per_trajectory": N_STEPS, "threads": threads, "chunk": chunk,

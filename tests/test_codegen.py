@@ -369,7 +369,8 @@ def test_lane_kernel_vectorises_and_equals_the_scalar_prepared_step(tmp_path):
     lane loop vectorised, and the lanes equal the scalar twip_rk4_step_prepared (compiled with the
     runtime's CFLAGS) bit for bit: both call twip_sin/twip_cos (twip_sincos.h) and make the same
     IEEE operations.  A build the CPU cannot run is compiled and checked for vectorisation only.
-    A plain -O2 build of the lanes is bit-identical too.
+    A plain -O2 build of the lanes is bit-identical too.  The same program checks twip_control_lanes
+    against twip_control_ref for every kind, bit for bit (exit status 2 otherwise).
     """
     from twip_codegen.native import CFLAGS, lane_builds
     cc = require_tool("gcc")
@@ -380,7 +381,7 @@ def test_lane_kernel_vectorises_and_equals_the_scalar_prepared_step(tmp_path):
     cpu = " " + Path("/proc/cpuinfo").read_text().replace("\n", " ") + " "
     runs = 0
     for n, flags in enumerate(lane_builds()):
-        flags = [f for f in flags if not f.startswith("-Dtwip_rk4_step_lanes=")]
+        flags = [f for f in flags if not f.startswith("-Dtwip_")]      # the C under its own names
         obj = str(tmp_path / f"lanes{n}.o")
         vec = run([cc, *STRICT, *common, *flags, "-fopt-info-vec-optimized", "-c", str(C_DIR / "twip_lanes.c"),
                    "-o", obj])
