@@ -463,6 +463,7 @@ int twip_rt_control_lanes(int n, const twip_controller *c, int c_stride, twip_co
     const lanes_law law = pick_lanes_law();
     double rows[LANE_ROWS][L], z[TWIP_MAX_CONTROLLER_STATE][L], xs[6][L], rs[8][L], us[2][L], ss[2][L];
     int started[L], st[L], i0, l, j, i;
+    if (n <= 0) return TWIP_OK;
     for (i = 0; i < n; ++i) {
         if (c[i * c_stride].kind != c[0].kind) return TWIP_ERR_KIND;
     }
