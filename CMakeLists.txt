@@ -31,11 +31,11 @@ endif()
 include("${spec_file}")
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${TWIP_SPEC_INPUTS})
 
-# The lane kernel, once per lane build, each with its own flags.
+# The lane kernels, once per lane build, each with its own flags.
 math(EXPR last_lane "${TWIP_LANE_BUILDS} - 1")
 set(lane_objects)
 foreach(n RANGE ${last_lane})
-  add_library(twip_lanes${n} OBJECT "${TWIP_LANES_SOURCE}")
+  add_library(twip_lanes${n} OBJECT ${TWIP_LANES_SOURCES})
   target_include_directories(twip_lanes${n} PRIVATE "${TWIP_INCLUDE}")
   target_compile_options(twip_lanes${n} PRIVATE ${TWIP_LANE_FLAGS_${n}})
   set_target_properties(twip_lanes${n} PROPERTIES POSITION_INDEPENDENT_CODE ON)

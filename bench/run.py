@@ -429,7 +429,7 @@ def bench_overhead() -> dict:
 
     def per_call(fn, number=20000):
         return stats([t / number * 1e6 for t in timeit.repeat(fn, number=number, repeat=7)])
-    out = {"ctypes_call_us": per_call(lambda: lib.twip_rt_dynamics(1, *ptrs)),
+    out = {"ctypes_call_us": per_call(lambda: lib.twip_rt_dynamics(native.PLANT_KINDS["physics"], 1, *ptrs)),
            "plant_rhs_python_us": per_call(lambda: plant.rhs(x, u)),
            "plant_jacobian_python_us": per_call(lambda: plant.jacobian(x, u)),
            "extension": native.fast_extension() is not None}

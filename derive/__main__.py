@@ -22,6 +22,7 @@ import sympy
 
 from . import estimator
 from .codegen import SINCOS_HEADER, build_functions, generate_c, lane_kernel
+from .codegen3d import lanes_3d_c
 from .errata import errata_rows
 from .laws import LAWS
 from .render import errata_markdown, model_markdown
@@ -68,9 +69,9 @@ def _law_context() -> list[dict]:
     return out
 
 
-def _n_prepared(functions) -> int:
-    """Number of derived constants of the prepared split (the output of ``prepare``)."""
-    (prepare,) = [f.function for f in functions if f.function.name().endswith("_prepare")]
+def _n_prepared(functions, name: str = "_prepare") -> int:
+    """Number of derived constants of a prepared split (the output of ``prepare`` or ``prepare_3d``)."""
+    (prepare,) = [f.function for f in functions if f.function.name().endswith(name)]
     return prepare.numel_out(0)
 
 
@@ -109,7 +110,7 @@ def generate(out: Path, log=print) -> None:
                 parameters=[dict(key=p.key, symbol=str(p.symbol), unit=p.unit,
                                  description=p.description) for p in PARAMETERS],
                 laws=_law_context(), max_state=max(1, max(law.state for law in LAWS)),
-                n_prepared=_n_prepared(fs))
+                n_prepared=_n_prepared(fs), n_prepared_3d=_n_prepared(fs, "_prepare_3d"))
             (c_dir / (prefix + suffix)).write_text(
                 _c_header(f"{prefix}{suffix}: readable {real} API of the TWIP model.",
                           f"derive/templates/{template}", digest) + text)
@@ -122,6 +123,10 @@ def generate(out: Path, log=print) -> None:
     (c_dir / "twip_lanes.c").write_text(_c_header(
         "twip_lanes.c: twip_rk4_step_lanes, the prepared RK4 step over lanes (structure of arrays), double.",
         "derive/codegen.py (lane_kernel around twip_cas_rk4_step_prepared)", digest) + _lanes_c(functions["double"]))
+    (c_dir / "twip_lanes_3d.c").write_text(_c_header(
+        "twip_lanes_3d.c: twip_rk4_step_3d_lanes, the prepared physics-3d RK4 step over lanes, double.",
+        "derive/codegen3d.py (lane_kernel around twip_cas_rk4_step_3d_prepared)", digest)
+        + lanes_3d_c(functions["double"]))
     rows = errata_rows()
     (out / "ERRATA.md").write_text(errata_markdown(_md_header("derive/errata.py", digest), rows))
     (out / "errata.json").write_text(json.dumps([r.as_dict() for r in rows], indent=2) + "\n")
@@ -144,6 +149,7 @@ def generate(out: Path, log=print) -> None:
         "controllers": [law.as_dict(kind) for kind, law in enumerate(LAWS)],
         "max_controller_state": max(1, max(law.state for law in LAWS)),
         "n_prepared": _n_prepared(functions["double"]),
+        "n_prepared_3d": _n_prepared(functions["double"], "_prepare_3d"),
         "functions": {f.function.name(): {"doc": f.doc, "sizes": f.shapes}
                       for f in functions["double"]},
         "files": {p.relative_to(out).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()

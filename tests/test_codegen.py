@@ -20,7 +20,7 @@ from derive.linearize import linear_model
 from derive.symbols import PARAMETERS, omega
 from twip_codegen.controllers import ControlLaw
 from twip_codegen.generated import generated_dir
-from twip_codegen.native import control_step
+from twip_codegen.native import PLANT_KINDS, control_step
 from twip_codegen.plant import Plant
 
 from .conftest import require_tool
@@ -139,7 +139,7 @@ def test_compiled_dynamics_agree_with_sympy(logs, x, u, d):
     p = robot_vector(logs)
     expected = np.array(sympy_rhs()(*x, *u, *d, *p))
     got = np.zeros(6)
-    double_lib().twip_rt_dynamics(1, as_double_ptr(p), as_double_ptr(np.array(x)),
+    double_lib().twip_rt_dynamics(PLANT_KINDS["physics"], 1, as_double_ptr(p), as_double_ptr(np.array(x)),
                                   as_double_ptr(np.array(u)), as_double_ptr(np.array(d)),
                                   as_double_ptr(got))
     # Relative 1e-10 of the entry, with a floor at 1e-10 of the vector's size for entries that
@@ -261,7 +261,8 @@ def test_rk4_step_agrees_with_rk4_over_sympy(nxtway):
         k4 = g(x + dt * k3)
         want = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         got = np.zeros(6)
-        double_lib().twip_rt_rk4_step(1, *(as_double_ptr(np.ascontiguousarray(a)) for a in (p, x, u, d)),
+        double_lib().twip_rt_rk4_step(PLANT_KINDS["physics"], 1,
+                                      *(as_double_ptr(np.ascontiguousarray(a)) for a in (p, x, u, d)),
                                       dt, as_double_ptr(got))
         np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
 

@@ -16,7 +16,7 @@ from derive.symbols import PARAMETERS
 from tests.conftest import IN_CI
 from twip_codegen import native
 from twip_codegen.controllers import SlidingMode
-from twip_codegen.native import CompiledLaw, as_double_ptr, control_step, library
+from twip_codegen.native import PLANT_KINDS, CompiledLaw, as_double_ptr, control_step, library
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +36,7 @@ def _batched_rhs(plant, x, u, d):
     n = len(x)
     out = np.zeros((n, 6))
     p = np.ascontiguousarray(np.tile(plant.parameter_vector, (n, 1)))
-    library().twip_rt_dynamics(n, as_double_ptr(p), as_double_ptr(x), as_double_ptr(u),
+    library().twip_rt_dynamics(PLANT_KINDS["physics"], n, as_double_ptr(p), as_double_ptr(x), as_double_ptr(u),
                                as_double_ptr(d), as_double_ptr(out))
     return out
 

@@ -26,7 +26,7 @@ from derive.kane3d import kane_model
 from derive.symbols import PARAMETERS
 from twip_codegen.controllers import ControlLaw
 from twip_codegen.generated import generated_dir
-from twip_codegen.native import as_double_ptr, library
+from twip_codegen.native import PLANT_KINDS, as_double_ptr, library
 from twip_codegen.plant import Plant
 from twip_codegen.robot import Robot
 
@@ -51,8 +51,9 @@ def random_points(seed: int, n: int):
 
 def compiled_3d(p, x, u, d) -> np.ndarray:
     out = np.zeros(6)
-    library().twip_rt_dynamics_3d(1, *(as_double_ptr(np.ascontiguousarray(a, dtype=float))
-                                       for a in (p, x, u, d)), as_double_ptr(out))
+    library().twip_rt_dynamics(PLANT_KINDS["physics-3d"], 1,
+                               *(as_double_ptr(np.ascontiguousarray(a, dtype=float)) for a in (p, x, u, d)),
+                               as_double_ptr(out))
     return out
 
 
@@ -261,7 +262,7 @@ def test_cli_simulate_on_the_3d_plant_reports_the_lean_and_the_floor_path(capsys
 
 @pytest.mark.parametrize("precision", ["double", "float"])
 def test_firmware_runs_the_3d_plant_under_qemu_like_the_host(precision, tmp_path):
-    # The exported bundle's closed loop integrates twip[_f32]_rk4_step_3d on the emulated
+    # The exported bundle's closed loop integrates twip[_f32]_rk4_step_3d_prepared on the emulated
     # Cortex-M4F; its rows must match the host's physics-3d run (not the planar one).
     from twip_codegen.export import TOLERANCE, export
 
@@ -273,7 +274,7 @@ def test_firmware_runs_the_3d_plant_under_qemu_like_the_host(precision, tmp_path
     out = tmp_path / "fw"
     data = export(NXTWAY, ctrl, out, precision=precision, rate=rate, x0=x0, t_end=t_end,
                   model="physics-3d")
-    assert data["model"] == "physics-3d" and data["plant_step"].endswith("_rk4_step_3d")
+    assert data["model"] == "physics-3d" and data["plant_step"].endswith("_rk4_step_3d_prepared")
     rows = qemu_rows(out)
     hosts = {}
     for model in ("physics-3d", "physics"):

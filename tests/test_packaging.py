@@ -147,6 +147,7 @@ def test_build_spec_is_native_py_run_without_the_package():
     assert spec["runtime"]["sources"] == [p.as_posix() for p in native.c_sources()]
     assert spec["runtime"]["flags"] == flags + native._lane_defines(native.lane_builds())
     assert spec["lanes"]["builds"] == [native._lane_flags(b) for b in native.lane_builds()]
+    assert spec["lanes"]["sources"] == [p.as_posix() for p in native.lane_sources()]
     assert spec["fastcall"] == {"sources": [p.as_posix() for p in native._fast_sources()], "flags": flags}
     assert "-O2" in flags and spec["include"] == (root / "generated" / "c").as_posix()
 

@@ -48,7 +48,7 @@ def spec() -> dict:
     return {
         "runtime": {"sources": [p.as_posix() for p in native.c_sources()],
                     "flags": [*flags, *native._lane_defines(builds)]},
-        "lanes": {"source": (c_dir / "twip_lanes.c").as_posix(),
+        "lanes": {"sources": [p.as_posix() for p in native.lane_sources()],
                   "builds": [native._lane_flags(b) for b in builds]},
         "fastcall": {"sources": [p.as_posix() for p in native._fast_sources()], "flags": flags},
         "include": c_dir.as_posix(),
@@ -67,7 +67,7 @@ def write_cmake(out: Path) -> None:
     s = spec()
     lines = [f"set(TWIP_RUNTIME_SOURCES {_cmake_list(s['runtime']['sources'])})",
              f"set(TWIP_RUNTIME_FLAGS {_cmake_list(s['runtime']['flags'])})",
-             f"set(TWIP_LANES_SOURCE {_cmake_list([s['lanes']['source']])})",
+             f"set(TWIP_LANES_SOURCES {_cmake_list(s['lanes']['sources'])})",
              f"set(TWIP_LANE_BUILDS {len(s['lanes']['builds'])})",
              *(f"set(TWIP_LANE_FLAGS_{n} {_cmake_list(b)})" for n, b in enumerate(s["lanes"]["builds"])),
              f"set(TWIP_FAST_SOURCES {_cmake_list(s['fastcall']['sources'])})",
@@ -83,6 +83,7 @@ def _inputs() -> list[str]:
     here = Path(native.__file__).parent
     return sorted({(here / "native.py").as_posix(), Path(__file__).resolve().as_posix(),
                    *(p.as_posix() for p in native.c_sources()), *(p.as_posix() for p in native._fast_sources()),
+                   *(p.as_posix() for p in native.lane_sources()),
                    (native.generated_dir() / "manifest.json").as_posix()})
 
 

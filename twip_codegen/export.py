@@ -40,8 +40,10 @@ TEMPLATES = Path(str(files(__package__) / "templates" / "firmware"))
 # measured here stays near 1e-5 of the scale: 1e-3 leaves a margin of about 100.
 TOLERANCE = {"double": 1e-9, "float": 1e-3}
 API = {"double": ("twip", "twip_cas"), "float": ("twip_f32", "twip_f32_cas")}
-# The firmware's plant step for each model it can run (suffix of the API's prefix).
-PLANT_STEP = {"physics": "_rk4_step", "physics-3d": "_rk4_step_3d"}
+# The firmware's plant for each model it can run (suffixes of the API's prefix): the prepared split,
+# its derived constants' type and the function computing them once, and the RK4 step taking them.
+PLANT_STEP = {"physics": "_rk4_step_prepared", "physics-3d": "_rk4_step_3d_prepared"}
+PLANT_PREPARE = {"physics": ("_prepared", "_prepare"), "physics-3d": ("_prepared_3d", "_prepare_3d")}
 ARM = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
 
 
@@ -115,8 +117,9 @@ def export(robot: Robot, controller, out: Path, precision: str = "float", rate: 
     t_end : float
         Duration, s.
     model : {"physics", "physics-3d"}
-        The plant the firmware's built-in closed loop integrates (``*_rk4_step`` or
-        ``*_rk4_step_3d``), and the host simulation it is checked against.
+        The plant the firmware's built-in closed loop integrates (``*_rk4_step_prepared`` or
+        ``*_rk4_step_3d_prepared``, after ``*_prepare`` or ``*_prepare_3d`` once), and the host
+        simulation it is checked against.
     """
     if model not in PLANT_STEP:
         raise InputError(f"--model must be one of {', '.join(PLANT_STEP)} for export, got {model!r}")
@@ -151,7 +154,8 @@ def export(robot: Robot, controller, out: Path, precision: str = "float", rate: 
                   dt=f"{dt:g}", dt_literal=_literal(dt, precision), n_steps=n_steps, t_end=f"{t_end:g}",
                   print_every=every, api=api, cas=cas, real=precision, robot_init=robot_init,
                   controller_init=controller_init, x0_init=_array(x0, precision), row_format=fmt,
-                  plant_step=api + PLANT_STEP[model])
+                  plant_step=api + PLANT_STEP[model], plant_prepared=api + PLANT_PREPARE[model][0],
+                  plant_prepare=api + PLANT_PREPARE[model][1])
 
     with atomic_folder(out) as tmp:      # built beside out, renamed into place at the end
         c_dir = generated_dir() / "c"
@@ -219,7 +223,7 @@ def budget(bundle: Path) -> dict:
     """Code size, stack and instruction counts of the controller call and of the plant RK4 step.
 
     Sizes: the objects are partially linked with ``--gc-sections`` keeping only what one entry
-    point (the bundle's ``*_<kind>_control`` or ``*_rk4_step``) reaches, then measured with ``arm-none-eabi-size``.
+    point (the bundle's ``*_<kind>_control`` or its plant step) reaches, then measured with ``arm-none-eabi-size``.
     Stack: the sum of ``-fstack-usage`` frames of every function so kept, an upper bound of the
     deepest call chain.  Instructions: ``make measure`` in QEMU with ``-icount shift=0``
     (averaged over 1000 calls, loop overhead subtracted).

@@ -234,8 +234,15 @@ def _lane_defines(builds: list[list[str]]) -> list[str]:
     return ["-DTWIP_RT_LANE_VARIANTS"] if len(builds) > 1 else []
 
 
+def lane_sources() -> list[Path]:
+    """The lane kernels (the vectorised RK4 over lanes), compiled once per :func:`lane_builds`:
+    ``twip_lanes.c`` (physics) and ``twip_lanes_3d.c`` (physics-3d)."""
+    c_dir = generated_dir() / "c"
+    return [c_dir / "twip_lanes.c", c_dir / "twip_lanes_3d.c"]
+
+
 def lane_builds() -> list[list[str]]:
-    """Flags of each build of ``generated/c/twip_lanes.c`` (the vectorised RK4 over lanes): -O3
+    """Flags of each build of the lane kernels (:func:`lane_sources`): -O3
     -fopenmp-simd -fno-trapping-math so that GCC vectorises the lane loop, the inline branch-free
     ``twip_sin`` and ``twip_cos`` (``twip_sincos.h``) included (-fno-trapping-math lets it turn
     their selects into blends; no value changes), and -ffp-contract=off so that no build fuses a
@@ -245,8 +252,10 @@ def lane_builds() -> list[list[str]]:
     base = ["-O3", "-fopenmp-simd", "-fno-trapping-math", "-ffp-contract=off"]
     builds = [base]
     if platform.machine().lower() in ("x86_64", "amd64"):
-        builds += [base + ["-mavx2", "-Dtwip_rk4_step_lanes=twip_rk4_step_lanes_avx2"],
-                   base + ["-mavx512f", "-Dtwip_rk4_step_lanes=twip_rk4_step_lanes_avx512"]]
+        builds += [base + ["-mavx2", "-Dtwip_rk4_step_lanes=twip_rk4_step_lanes_avx2",
+                           "-Dtwip_rk4_step_3d_lanes=twip_rk4_step_3d_lanes_avx2"],
+                   base + ["-mavx512f", "-Dtwip_rk4_step_lanes=twip_rk4_step_lanes_avx512",
+                           "-Dtwip_rk4_step_3d_lanes=twip_rk4_step_3d_lanes_avx512"]]
     return builds
 
 
@@ -283,10 +292,11 @@ def _build(target: Path, sources: list[Path] | None = None, extra: list[str] = (
             if runtime:
                 builds = lane_builds()
                 for n, flags in enumerate(builds):
-                    obj = str(Path(work) / f"lanes{n}.o")
-                    _run_compiler(cc, [*cc, *_lane_flags(flags), *include, "-c",
-                                       str(c_dir / "twip_lanes.c"), "-o", obj])
-                    lane_objects.append(obj)
+                    for src in lane_sources():
+                        obj = str(Path(work) / f"{src.stem}{n}.o")
+                        _run_compiler(cc, [*cc, *_lane_flags(flags), *include, "-c",
+                                           str(c_dir / src.name), "-o", obj])
+                        lane_objects.append(obj)
                 defines = _lane_defines(builds)
             copies = [str(_in_copy(Path(src), c_dir, csrc)) for src in sources]
             _run_compiler(cc, [*cc, *CFLAGS, *defines, *include, *extra, *copies, *lane_objects,
@@ -431,12 +441,11 @@ def layout(which: int) -> list[int]:
 _SIGNATURES = {
     "twip_rt_n_parameter": ([], ctypes.c_int),
     "twip_rt_layout": ([ctypes.c_int, ctypes.POINTER(ctypes.c_long), ctypes.c_int], ctypes.c_int),
-    "twip_rt_dynamics": ([ctypes.c_int, _D, _D, _D, _D, _D], None),
-    "twip_rt_jacobian": ([ctypes.c_int, _D, _D, _D, _D, _D, _D], None),
-    "twip_rt_dynamics_3d": ([ctypes.c_int, _D, _D, _D, _D, _D], None),
-    "twip_rt_jacobian_3d": ([ctypes.c_int, _D, _D, _D, _D, _D, _D, _D], None),
-    "twip_rt_energy": ([ctypes.c_int, ctypes.c_int, _D, _D, _D], None),
-    "twip_rt_rk4_step": ([ctypes.c_int, _D, _D, _D, _D, ctypes.c_double, _D], None),
+    # the plant's entry points: kind (PLANT_KINDS), n, then the arrays; -1 for a kind without them
+    "twip_rt_dynamics": ([ctypes.c_int, ctypes.c_int, _D, _D, _D, _D, _D], ctypes.c_int),
+    "twip_rt_jacobian": ([ctypes.c_int, ctypes.c_int, _D, _D, _D, _D, _D, _D, _D], ctypes.c_int),
+    "twip_rt_energy": ([ctypes.c_int, ctypes.c_int, _D, _D, _D], ctypes.c_int),
+    "twip_rt_rk4_step": ([ctypes.c_int, ctypes.c_int, _D, _D, _D, _D, ctypes.c_double, _D], ctypes.c_int),
     "twip_rt_linear": ([ctypes.c_int, _D, ctypes.c_double, _D, _D, _D], None),
     "twip_rt_smc_gains": ([_D, _D, _D, _D, _D], ctypes.c_int),
     "twip_rt_control": ([ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, _D, _D, _D, _I], None),
@@ -444,15 +453,15 @@ _SIGNATURES = {
                             None),
     "twip_rt_simulate": ([ctypes.POINTER(Simulation)], ctypes.c_int),
     "twip_rt_block_layout": ([ctypes.POINTER(ctypes.c_long), ctypes.c_int], ctypes.c_int),
-    "twip_rt_n_prepared": ([], ctypes.c_int),
+    "twip_rt_n_prepared": ([ctypes.c_int], ctypes.c_int),
     "twip_rt_lanes_kernel": ([], ctypes.c_int),
-    "twip_rt_prepare": ([_D, _D], None),
+    "twip_rt_prepare": ([ctypes.c_int, _D, _D], ctypes.c_int),
     "twip_rt_sincos": ([ctypes.c_int, _D, _D, _D], None),
 }
 # The one-state entry points, called through fast_library() with raw addresses (ints).
 _FAST_SIGNATURES = {
-    "twip_rt_block_dynamics": ([ctypes.c_void_p], None),
-    "twip_rt_block_jacobian": ([ctypes.c_void_p], None),
+    "twip_rt_block_dynamics": ([ctypes.c_int, ctypes.c_void_p], ctypes.c_int),
+    "twip_rt_block_jacobian": ([ctypes.c_int, ctypes.c_void_p], ctypes.c_int),
     "twip_rt_control_one": ([ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p], ctypes.c_int),
 }
 
@@ -542,36 +551,49 @@ def fast_extension():
 
 
 class PlantBlock:
-    """One-state calls of the physics model from Python without overhead.
+    """One-state calls of a nonlinear plant (``physics``, ``physics-3d``) from Python without overhead.
 
-    Holds the robot's prepared constants (``twip_prepare``, computed once here from the parameter
-    vector ``p``); ``rhs(x, u, d)`` and ``jacobian(x, u, d)`` take float64
-    arrays x (6,), u (2,), d (3,) or None, C-contiguous (the caller checked the shapes), and
-    return new arrays, or None when an array does not suit (the caller then takes its general
-    path).  Through :func:`fast_extension` when it is available (the arrays go to C by the buffer
-    protocol, no copies); else through ctypes on one preallocated block of doubles
-    (``twip_rt_block_layout``: parameters, x, u, d and the outputs, so that a call converts one
-    argument), copy in and out under a lock so that Python threads may share a plant.
+    Holds the robot's prepared constants of its kind (``twip_rt_prepare``: ``twip_prepare`` or
+    ``twip_prepare_3d``, computed once here from the parameter vector ``p``); ``rhs(x, u, d)``
+    and ``jacobian(x, u, d)`` take float64 arrays x (6,), u (2,), d (3,) or None, C-contiguous
+    (the caller checked the shapes), and return new arrays, or None when an array does not suit
+    (the caller then takes its general path).  For ``physics`` through :func:`fast_extension`
+    when it is available (the arrays go to C by the buffer protocol, no copies); else through
+    ctypes on one preallocated block of doubles (``twip_rt_block_layout``: the prepared
+    constants, x, u, d and the outputs, so that a call converts one argument), copy in and out
+    under a lock so that Python threads may share a plant.
+
+    Parameters
+    ----------
+    p : ndarray, shape (n_p,)
+        The robot's parameter vector.
+    kind : str
+        A nonlinear key of :data:`PLANT_KINDS`.
     """
 
-    def __init__(self, p: np.ndarray):
-        out = (ctypes.c_long * 8)()
-        library().twip_rt_block_layout(out, 8)
-        o_p, o_x, o_u, o_d, o_xdot, o_dfdx, o_dfdu, size = out
+    def __init__(self, p: np.ndarray, kind: str = "physics"):
+        out = (ctypes.c_long * 9)()
+        library().twip_rt_block_layout(out, 9)
+        o_p, o_x, o_u, o_d, o_xdot, o_dfdx, o_dfdu, o_dfdd, size = out
+        self.kind = PLANT_KINDS[kind]
         self.block = np.zeros(size)
         p = np.ascontiguousarray(p, dtype=float)
-        library().twip_rt_prepare(as_double_ptr(p), as_double_ptr(self.block[o_p:o_x]))
+        if library().twip_rt_prepare(self.kind, as_double_ptr(p), as_double_ptr(self.block[o_p:o_x])) < 0:
+            raise InputError(f"plant kind {kind!r} has no generated functions (the nonlinear ones: "
+                             "physics, physics-3d)")
         self.x, self.u, self.d = self.block[o_x:o_u], self.block[o_u:o_d], self.block[o_d:o_xdot]
         self.xdot = self.block[o_xdot:o_dfdx]
         self.dfdx = self.block[o_dfdx:o_dfdu].reshape(6, 6)
-        self.dfdu = self.block[o_dfdu:size].reshape(6, 2)
+        self.dfdu = self.block[o_dfdu:o_dfdd].reshape(6, 2)
+        self.dfdd = self.block[o_dfdd:size].reshape(6, 3)
         self.address = self.block.ctypes.data
         self.params_address = self.block[o_p:o_x].ctypes.data
         self.lock = threading.Lock()
         self.d_is_zero = True
         lib = fast_library()
         self._dynamics, self._jacobian = lib.twip_rt_block_dynamics, lib.twip_rt_block_jacobian
-        self.extension = fast_extension()
+        # the extension calls the physics model's prepared functions
+        self.extension = fast_extension() if kind == "physics" else None
 
     def _load(self, x, u, d) -> None:
         np.copyto(self.x, x)
@@ -595,7 +617,7 @@ class PlantBlock:
             return out
         with self.lock:
             self._load(x, u, d)
-            self._dynamics(self.address)
+            self._dynamics(self.kind, self.address)
             return self.xdot.copy()
 
     def jacobian(self, x, u, d):
@@ -610,7 +632,7 @@ class PlantBlock:
             return dfdx, dfdu
         with self.lock:
             self._load(x, u, d)
-            self._jacobian(self.address)
+            self._jacobian(self.kind, self.address)
             return self.dfdx.copy(), self.dfdu.copy()
 
 

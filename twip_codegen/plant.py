@@ -67,9 +67,9 @@ class Plant:
         if not all(np.all(np.isfinite(M)) for M in (self._A, self._B, self._E)):
             raise InputError(f"robot {self.robot.name}: the {model} model's linearisation is not "
                              "finite; check the parameters' magnitudes and units")
-        # One-state calls of the physics model: parameters in place, buffers preallocated
-        # (physics-3d takes the general path).
-        self._block = PlantBlock(self._p) if self.model == "physics" else None
+        # One-state calls of the nonlinear models: the prepared constants in place, buffers
+        # preallocated.
+        self._block = PlantBlock(self._p, self.model) if self.model in NONLINEAR else None
 
     def __repr__(self) -> str:
         return f"Plant({self.robot.name!r}, model={self.model!r})"
@@ -94,9 +94,9 @@ class Plant:
         if self.model == "physics-3d":
             # The generated Jacobian of the 3-D model about upright at rest (zero input).
             zero = np.zeros(6)
-            library().twip_rt_jacobian_3d(1, as_double_ptr(self._p), as_double_ptr(zero),
-                                          as_double_ptr(np.zeros(2)), as_double_ptr(np.zeros(3)),
-                                          as_double_ptr(A), as_double_ptr(B), as_double_ptr(E))
+            library().twip_rt_jacobian(PLANT_KINDS[self.model], 1, as_double_ptr(self._p), as_double_ptr(zero),
+                                       as_double_ptr(np.zeros(2)), as_double_ptr(np.zeros(3)),
+                                       as_double_ptr(A), as_double_ptr(B), as_double_ptr(E))
             return A, B, E
         library().twip_rt_linear(int(self.model == "paper"), as_double_ptr(self._p), self.omega,
                                  as_double_ptr(A), as_double_ptr(B), as_double_ptr(E))
@@ -143,9 +143,9 @@ class Plant:
     def rhs(self, x, u, d=None) -> np.ndarray:
         """``x_dot`` for one state (6,) or a batch (N, 6); u (2,) or (N, 2); d (3,) or (N, 3).
 
-        One state of the physics model given as float arrays (x (6,), u (2,), d None or (3,))
-        takes the fast path: one call of the compiled dynamics on preallocated buffers, a few
-        microseconds (``make bench``); anything else is checked and broadcast first.
+        One state of a nonlinear model given as float arrays (x (6,), u (2,), d None or (3,))
+        takes the fast path: one call of the compiled prepared dynamics on preallocated buffers, a
+        few microseconds (``make bench``); anything else is checked and broadcast first.
         """
         block = self._block
         if (block is not None and type(x) is np.ndarray and type(u) is np.ndarray
@@ -163,24 +163,14 @@ class Plant:
         else:
             out = np.zeros((n, 6))
             p = np.ascontiguousarray(np.broadcast_to(self._p, (n, self._p.size)))
-            dynamics = (library().twip_rt_dynamics_3d if self.model == "physics-3d"
-                        else library().twip_rt_dynamics)
-            dynamics(n, as_double_ptr(p), as_double_ptr(xs), as_double_ptr(us), as_double_ptr(ds),
-                     as_double_ptr(out))
+            library().twip_rt_dynamics(PLANT_KINDS[self.model], n, as_double_ptr(p), as_double_ptr(xs),
+                                       as_double_ptr(us), as_double_ptr(ds), as_double_ptr(out))
         return out[0] if np.ndim(x) == 1 and np.ndim(u) == 1 else out
 
     def jacobian(self, x, u, d=None) -> tuple[np.ndarray, np.ndarray]:
         """``(df/dx (6, 6), df/du (6, 2))`` at one point (from the generated Jacobian)."""
         if self.linear:
             return self._A.copy(), self._B.copy()
-        if self.model == "physics-3d":
-            x, u = as_vector(x, 6, "x"), as_vector(u, 2, "u")
-            d = np.zeros(3) if d is None else as_vector(d, 3, "d")
-            dfdx, dfdu = np.zeros((6, 6)), np.zeros((6, 2))
-            library().twip_rt_jacobian_3d(1, as_double_ptr(self._p), as_double_ptr(x), as_double_ptr(u),
-                                          as_double_ptr(d), as_double_ptr(dfdx), as_double_ptr(dfdu),
-                                          as_double_ptr(np.zeros((6, 3))))
-            return dfdx, dfdu
         block = self._block
         if not (type(x) is np.ndarray and type(u) is np.ndarray and x.shape == (6,) and u.shape == (2,)
                 and (d is None or (type(d) is np.ndarray and d.shape == (3,)))):

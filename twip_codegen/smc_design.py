@@ -49,7 +49,7 @@ from . import checks
 from .defaults import DEFAULT_RATE, DEFAULT_SPREAD, DEFAULT_X0
 from .errors import InputError
 from .law import ControlLaw
-from .native import as_double_ptr, library
+from .native import PLANT_KINDS, as_double_ptr, library
 from .plant import Plant
 from .robot import Robot
 from .simulate import simulate
@@ -253,7 +253,7 @@ def _dynamics(params: np.ndarray, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         us = np.ascontiguousarray(np.tile(u, (r, 1)))
         d = np.zeros((r * P, 3))
         res = np.empty((r * P, 6))
-        lib.twip_rt_dynamics(r * P, as_double_ptr(p), as_double_ptr(xs), as_double_ptr(us),
+        lib.twip_rt_dynamics(PLANT_KINDS["physics"], r * P, as_double_ptr(p), as_double_ptr(xs), as_double_ptr(us),
                              as_double_ptr(d), as_double_ptr(res))
         out[s:s + r] = res.reshape(r, P, 6)
     return out

@@ -57,9 +57,9 @@ static void params_from(const double *p, twip_params *out) { memcpy(out, p, size
 
 /* The plant a simulation integrates (mirrored by native.PLANT_KINDS). */
 enum twip_rt_plant {
-    TWIP_RT_PLANT_PHYSICS = 0,         /* the physics model, twip_rk4_step_vector */
+    TWIP_RT_PLANT_PHYSICS = 0,         /* the physics model, twip_rk4_step_prepared */
     TWIP_RT_PLANT_LINEAR = 1,          /* x_dot = A x + B u + E d, twip_rk4_linear_step */
-    TWIP_RT_PLANT_PHYSICS_3D = 2       /* the physics-3d model, twip_rk4_step_3d_vector */
+    TWIP_RT_PLANT_PHYSICS_3D = 2       /* the physics-3d model, twip_rk4_step_3d_prepared */
 };
 
 /* Everything a batched closed-loop simulation takes (mirrored by native.Simulation). */
@@ -69,8 +69,8 @@ typedef struct {
     int substeps;                      /* RK4 steps of dt/substeps per period */
     int plant;                         /* enum twip_rt_plant */
     int n_threads;                     /* threads to run the trajectories on (< 1: one) */
-    int lanes;                         /* 1: the physics plant TWIP_RT_LANES trajectories at a time
-                                          (twip_rk4_step_lanes, vectorised); 0: one at a time */
+    int lanes;                         /* 1: the physics or physics-3d plant TWIP_RT_LANES trajectories
+                                          at a time (twip_rk4_step[_3d]_lanes, vectorised); 0: one at a time */
     double dt;                         /* control period [s] */
     const double *p;                   /* (n_traj or 1, TWIP_N_PARAMETER) robot parameters */
     int p_stride;
@@ -134,66 +134,154 @@ int twip_rt_layout(int which, long *out, int n) {
     return k < n ? k : n;
 }
 
-void twip_rt_dynamics(int n, const double *p, const double *x, const double *u, const double *d,
-                      double *xdot) {
-    int i;
-    twip_params prm;
-    for (i = 0; i < n; ++i) {
-        params_from(p + TWIP_N_PARAMETER * i, &prm);
-        twip_dynamics(&prm, x + 6 * i, u + 2 * i, d + 3 * i, xdot + 6 * i);
-    }
+/* ---- The nonlinear plants' entry points -------------------------------------------------------
+ * One row per plant kind with generated functions (physics, physics-3d): its calls on the parameter
+ * vector p (TWIP_N_PARAMETER doubles, the layout of twip_params) and on its prepared constants q
+ * (n_prepared doubles, the layout of twip_prepared / twip_prepared_3d).  The entry points below
+ * take the kind once and go through this table; the adapters only map the generated API's types. */
+#define TWIP_RT_MAX_PREPARED (TWIP_N_PREPARED > TWIP_N_PREPARED_3D ? TWIP_N_PREPARED : TWIP_N_PREPARED_3D)
+
+typedef struct {
+    int n_prepared;
+    void (*prepare)(const double *p, double *q);
+    void (*dynamics)(const double *p, const double *x, const double *u, const double *d, double *xdot);
+    /* dfdx (6x6), dfdu (6x2) and, if the kind's Jacobian has it (physics-3d), dfdd (6x3) */
+    int (*jacobian)(const double *p, const double *x, const double *u, const double *d, double *dfdx,
+                    double *dfdu, double *dfdd);
+    void (*rk4)(const double *p, const double *x, const double *u, const double *d, double h, double *x_next);
+    double (*energy)(const double *p, const double *x);
+    void (*dynamics_q)(const double *q, const double *x, const double *u, const double *d, double *xdot);
+    int (*jacobian_q)(const double *q, const double *x, const double *u, const double *d, double *dfdx,
+                      double *dfdu, double *dfdd);
+    void (*rk4_q)(const double *q, const double *x, const double *u, const double *d, double h, double *x_next);
+} plant_functions;
+
+#define PRM(p) ((const twip_params *)(p))
+#define Q(q) ((const twip_prepared *)(q))
+#define Q3(q) ((const twip_prepared_3d *)(q))
+#define M6(a) ((double (*)[6])(a))
+#define M2(a) ((double (*)[2])(a))
+#define M3(a) ((double (*)[3])(a))
+
+static void prepare_physics(const double *p, double *q) { twip_prepare_vector(p, (twip_prepared *)q); }
+static void dynamics_physics(const double *p, const double *x, const double *u, const double *d, double *xdot) {
+    twip_dynamics(PRM(p), x, u, d, xdot);
+}
+static int jacobian_physics(const double *p, const double *x, const double *u, const double *d, double *dfdx,
+                            double *dfdu, double *dfdd) {
+    (void)dfdd;
+    twip_dynamics_jacobian(PRM(p), x, u, d, M6(dfdx), M2(dfdu));
+    return 2;
+}
+static void dynamics_q_physics(const double *q, const double *x, const double *u, const double *d, double *xdot) {
+    twip_dynamics_prepared(Q(q), x, u, d, xdot);
+}
+static int jacobian_q_physics(const double *q, const double *x, const double *u, const double *d, double *dfdx,
+                              double *dfdu, double *dfdd) {
+    (void)dfdd;
+    twip_dynamics_jacobian_prepared(Q(q), x, u, d, M6(dfdx), M2(dfdu));
+    return 2;
+}
+static void rk4_q_physics(const double *q, const double *x, const double *u, const double *d, double h, double *next) {
+    twip_rk4_step_prepared(Q(q), x, u, d, h, next);
+}
+static double energy_physics(const double *p, const double *x) { return twip_energy(PRM(p), x); }
+
+static void prepare_3d(const double *p, double *q) { twip_prepare_3d_vector(p, (twip_prepared_3d *)q); }
+static void dynamics_3d(const double *p, const double *x, const double *u, const double *d, double *xdot) {
+    twip_dynamics_3d(PRM(p), x, u, d, xdot);
+}
+static int jacobian_3d(const double *p, const double *x, const double *u, const double *d, double *dfdx,
+                       double *dfdu, double *dfdd) {
+    double scratch[18];
+    twip_dynamics_jacobian_3d(PRM(p), x, u, d, M6(dfdx), M2(dfdu), M3(dfdd ? dfdd : scratch));
+    return 3;
+}
+static void dynamics_q_3d(const double *q, const double *x, const double *u, const double *d, double *xdot) {
+    twip_dynamics_3d_prepared(Q3(q), x, u, d, xdot);
+}
+static int jacobian_q_3d(const double *q, const double *x, const double *u, const double *d, double *dfdx,
+                         double *dfdu, double *dfdd) {
+    double scratch[18];
+    twip_dynamics_jacobian_3d_prepared(Q3(q), x, u, d, M6(dfdx), M2(dfdu), M3(dfdd ? dfdd : scratch));
+    return 3;
+}
+static void rk4_q_3d(const double *q, const double *x, const double *u, const double *d, double h, double *next) {
+    twip_rk4_step_3d_prepared(Q3(q), x, u, d, h, next);
+}
+static double energy_3d(const double *p, const double *x) { return twip_energy_3d(PRM(p), x); }
+
+static const plant_functions PLANTS[] = {
+    /* TWIP_RT_PLANT_PHYSICS */
+    {TWIP_N_PREPARED, prepare_physics, dynamics_physics, jacobian_physics, twip_rk4_step_vector,
+     energy_physics, dynamics_q_physics, jacobian_q_physics, rk4_q_physics},
+    /* TWIP_RT_PLANT_LINEAR: no generated functions */
+    {0, NULL, NULL, NULL, NULL, NULL, NULL, NULL, NULL},
+    /* TWIP_RT_PLANT_PHYSICS_3D */
+    {TWIP_N_PREPARED_3D, prepare_3d, dynamics_3d, jacobian_3d, twip_rk4_step_3d_vector,
+     energy_3d, dynamics_q_3d, jacobian_q_3d, rk4_q_3d},
+};
+
+#undef PRM
+#undef Q
+#undef Q3
+#undef M6
+#undef M2
+#undef M3
+
+/* The row of a nonlinear plant kind, or NULL (the linear plant, an unknown kind). */
+static const plant_functions *plant_of(int kind) {
+    if (kind < 0 || kind >= (int)(sizeof PLANTS / sizeof PLANTS[0]) || !PLANTS[kind].prepare) return NULL;
+    return &PLANTS[kind];
 }
 
-void twip_rt_jacobian(int n, const double *p, const double *x, const double *u, const double *d,
-                      double *dfdx, double *dfdu) {
+/* The batched calls: n points, row i with parameters p (n, TWIP_N_PARAMETER), x (n, 6), u (n, 2),
+ * d (n, 3).  Each returns 0, or -1 (nothing written) for a kind without generated functions. */
+int twip_rt_dynamics(int kind, int n, const double *p, const double *x, const double *u, const double *d,
+                     double *xdot) {
+    const plant_functions *f = plant_of(kind);
     int i;
-    twip_params prm;
+    if (!f) return -1;
     for (i = 0; i < n; ++i) {
-        params_from(p + TWIP_N_PARAMETER * i, &prm);
-        twip_dynamics_jacobian(&prm, x + 6 * i, u + 2 * i, d + 3 * i,
-                               (double (*)[6])(dfdx + 36 * i), (double (*)[2])(dfdu + 12 * i));
+        f->dynamics(p + TWIP_N_PARAMETER * i, x + 6 * i, u + 2 * i, d + 3 * i, xdot + 6 * i);
     }
+    return 0;
 }
 
-void twip_rt_dynamics_3d(int n, const double *p, const double *x, const double *u, const double *d,
-                         double *xdot) {
-    int i;
-    twip_params prm;
+/* dfdx (n, 6, 6), dfdu (n, 6, 2) and dfdd (n, 6, 3) (NULL: not wanted; written for physics-3d
+ * only, whose generated Jacobian has it).  Returns the number of blocks per point written (2 or
+ * 3), or -1 for a kind without generated functions. */
+int twip_rt_jacobian(int kind, int n, const double *p, const double *x, const double *u, const double *d,
+                     double *dfdx, double *dfdu, double *dfdd) {
+    const plant_functions *f = plant_of(kind);
+    int i, blocks = -1;
+    if (!f) return -1;
     for (i = 0; i < n; ++i) {
-        params_from(p + TWIP_N_PARAMETER * i, &prm);
-        twip_dynamics_3d(&prm, x + 6 * i, u + 2 * i, d + 3 * i, xdot + 6 * i);
+        blocks = f->jacobian(p + TWIP_N_PARAMETER * i, x + 6 * i, u + 2 * i, d + 3 * i, dfdx + 36 * i,
+                             dfdu + 12 * i, dfdd ? dfdd + 18 * i : NULL);
     }
+    return n > 0 ? blocks : (kind == TWIP_RT_PLANT_PHYSICS_3D ? 3 : 2);
 }
 
-void twip_rt_jacobian_3d(int n, const double *p, const double *x, const double *u, const double *d,
-                         double *dfdx, double *dfdu, double *dfdd) {
+/* Energy [J] of n states x (n, 6), parameters p (n, TWIP_N_PARAMETER). */
+int twip_rt_energy(int kind, int n, const double *p, const double *x, double *energy) {
+    const plant_functions *f = plant_of(kind);
     int i;
-    twip_params prm;
-    for (i = 0; i < n; ++i) {
-        params_from(p + TWIP_N_PARAMETER * i, &prm);
-        twip_dynamics_jacobian_3d(&prm, x + 6 * i, u + 2 * i, d + 3 * i, (double (*)[6])(dfdx + 36 * i),
-                                  (double (*)[2])(dfdu + 12 * i), (double (*)[3])(dfdd + 18 * i));
-    }
+    if (!f) return -1;
+    for (i = 0; i < n; ++i) energy[i] = f->energy(p + TWIP_N_PARAMETER * i, x + 6 * i);
+    return 0;
 }
 
-/* Energy [J] of n states x (n, 6), parameters p (n, TWIP_N_PARAMETER): model 0 physics,
- * 2 physics-3d (enum twip_rt_plant). */
-void twip_rt_energy(int model, int n, const double *p, const double *x, double *energy) {
+/* One RK4 step of dt with u, d held, for each of the n points. */
+int twip_rt_rk4_step(int kind, int n, const double *p, const double *x, const double *u, const double *d,
+                     double dt, double *x_next) {
+    const plant_functions *f = plant_of(kind);
     int i;
-    twip_params prm;
+    if (!f) return -1;
     for (i = 0; i < n; ++i) {
-        params_from(p + TWIP_N_PARAMETER * i, &prm);
-        energy[i] = model == TWIP_RT_PLANT_PHYSICS_3D ? twip_energy_3d(&prm, x + 6 * i)
-                                                      : twip_energy(&prm, x + 6 * i);
+        f->rk4(p + TWIP_N_PARAMETER * i, x + 6 * i, u + 2 * i, d + 3 * i, dt, x_next + 6 * i);
     }
-}
-
-void twip_rt_rk4_step(int n, const double *p, const double *x, const double *u, const double *d,
-                      double dt, double *x_next) {
-    int i;
-    for (i = 0; i < n; ++i) {
-        twip_rk4_step_vector(p + TWIP_N_PARAMETER * i, x + 6 * i, u + 2 * i, d + 3 * i, dt, x_next + 6 * i);
-    }
+    return 0;
 }
 
 /* twip_sin and twip_cos (twip_sincos.h, the generated double C's sine and cosine) of n values,
@@ -206,50 +294,58 @@ void twip_rt_sincos(int n, const double *x, double *s, double *c) {
     }
 }
 
-int twip_rt_n_prepared(void) { return TWIP_N_PREPARED; }
-
-/* The robot's derived constants (twip_prepare_vector) as TWIP_N_PREPARED doubles. */
-void twip_rt_prepare(const double *p, double *q) {
-    twip_prepared prepared;
-    twip_prepare_vector(p, &prepared);
-    memcpy(q, prepared.c, sizeof prepared.c);
+/* The number of a kind's derived constants (TWIP_N_PREPARED, TWIP_N_PREPARED_3D), -1 if it has none. */
+int twip_rt_n_prepared(int kind) {
+    const plant_functions *f = plant_of(kind);
+    return f ? f->n_prepared : -1;
 }
 
-static void prepared_from(const double *q, twip_prepared *out) { memcpy(out->c, q, sizeof out->c); }
+/* The robot's derived constants of a kind (twip_prepare_vector, twip_prepare_3d_vector) into q;
+ * returns their number, or -1 (nothing written). */
+int twip_rt_prepare(int kind, const double *p, double *q) {
+    const plant_functions *f = plant_of(kind);
+    if (!f) return -1;
+    f->prepare(p, q);
+    return f->n_prepared;
+}
 
 /* One state, for the calls from Python (Plant.rhs, Plant.jacobian): everything in one block of
  * doubles, so that ctypes converts one argument.  Layout (twip_rt_block_layout, mirrored by
- * native.PlantBlock): the robot's prepared constants (twip_rt_prepare), x (6), u (2), d (3),
- * x_dot (6), df/dx (6x6 row-major), df/du (6x2). */
+ * native.PlantBlock): the robot's prepared constants of its kind (twip_rt_prepare), x (6), u (2),
+ * d (3), x_dot (6), df/dx (6x6 row-major), df/du (6x2), df/dd (6x3, physics-3d only). */
 enum {
     BLOCK_P = 0,
-    BLOCK_X = BLOCK_P + TWIP_N_PREPARED,
+    BLOCK_X = BLOCK_P + TWIP_RT_MAX_PREPARED,
     BLOCK_U = BLOCK_X + 6,
     BLOCK_D = BLOCK_U + 2,
     BLOCK_XDOT = BLOCK_D + 3,
     BLOCK_DFDX = BLOCK_XDOT + 6,
     BLOCK_DFDU = BLOCK_DFDX + 36,
-    BLOCK_SIZE = BLOCK_DFDU + 12
+    BLOCK_DFDD = BLOCK_DFDU + 12,
+    BLOCK_SIZE = BLOCK_DFDD + 18
 };
 
 int twip_rt_block_layout(long *out, int n) {
-    long v[8] = {BLOCK_P, BLOCK_X, BLOCK_U, BLOCK_D, BLOCK_XDOT, BLOCK_DFDX, BLOCK_DFDU, BLOCK_SIZE};
+    long v[9] = {BLOCK_P, BLOCK_X, BLOCK_U, BLOCK_D, BLOCK_XDOT, BLOCK_DFDX, BLOCK_DFDU, BLOCK_DFDD, BLOCK_SIZE};
     int i;
-    for (i = 0; i < 8 && i < n; ++i) out[i] = v[i];
+    for (i = 0; i < 9 && i < n; ++i) out[i] = v[i];
     return i;
 }
 
-void twip_rt_block_dynamics(double *b) {
-    twip_prepared q;
-    prepared_from(b + BLOCK_P, &q);
-    twip_dynamics_prepared(&q, b + BLOCK_X, b + BLOCK_U, b + BLOCK_D, b + BLOCK_XDOT);
+/* x_dot of the block's state; returns 0, or -1 for a kind without generated functions. */
+int twip_rt_block_dynamics(int kind, double *b) {
+    const plant_functions *f = plant_of(kind);
+    if (!f) return -1;
+    f->dynamics_q(b + BLOCK_P, b + BLOCK_X, b + BLOCK_U, b + BLOCK_D, b + BLOCK_XDOT);
+    return 0;
 }
 
-void twip_rt_block_jacobian(double *b) {
-    twip_prepared q;
-    prepared_from(b + BLOCK_P, &q);
-    twip_dynamics_jacobian_prepared(&q, b + BLOCK_X, b + BLOCK_U, b + BLOCK_D,
-                                    (double (*)[6])(b + BLOCK_DFDX), (double (*)[2])(b + BLOCK_DFDU));
+/* The Jacobians of the block's state; returns the number of blocks written (2 or 3), or -1. */
+int twip_rt_block_jacobian(int kind, double *b) {
+    const plant_functions *f = plant_of(kind);
+    if (!f) return -1;
+    return f->jacobian_q(b + BLOCK_P, b + BLOCK_X, b + BLOCK_U, b + BLOCK_D, b + BLOCK_DFDX, b + BLOCK_DFDU,
+                         b + BLOCK_DFDD);
 }
 
 /* One control call: io = x (6), then u (2) and sigma (2) written; returns the status. */
@@ -298,24 +394,31 @@ void twip_rt_control_ref(int n, const twip_controller *c, int c_stride, twip_con
     }
 }
 
+/* The nonlinear plant a simulation integrates (physics for an unknown kind), NULL for the linear one. */
+static const plant_functions *sim_plant(const twip_rt_simulation *sim) {
+    const plant_functions *f = plant_of(sim->plant);
+    return sim->plant == TWIP_RT_PLANT_LINEAR ? NULL : (f ? f : &PLANTS[TWIP_RT_PLANT_PHYSICS]);
+}
+
+/* A trajectory's robot p prepared for its plant kind into q (TWIP_RT_MAX_PREPARED doubles). */
+static void sim_prepare(const twip_rt_simulation *sim, const double *p, double *q) {
+    const plant_functions *f = sim_plant(sim);
+    if (f) f->prepare(p, q);
+}
+
 /* One control period of the plant: `substeps` RK4 steps of h with the voltages `applied` and the
- * disturbance `d` held, on the plant kind of `sim` (linear: A, B, E; physics-3d: p; physics: the
- * prepared constants q).  x becomes the state at the period's end. */
+ * disturbance `d` held, on the plant kind of `sim` (linear: A, B, E; physics, physics-3d: the
+ * prepared constants q of sim_prepare).  x becomes the state at the period's end. */
 static void plant_period(const twip_rt_simulation *sim, const double *A, const double *B, const double *E,
-                         const double *p, const twip_prepared *q, double x[6], const double applied[2],
-                         const double *d, double h) {
+                         const double *q, double x[6], const double applied[2], const double *d, double h) {
+    const plant_functions *f = sim_plant(sim);
     double next[6];
     int s;
     for (s = 0; s < sim->substeps; ++s) {
-        switch (sim->plant) {
-        case TWIP_RT_PLANT_LINEAR:
+        if (f) {
+            f->rk4_q(q, x, applied, d, h, next);
+        } else {
             twip_rk4_linear_step(A, B, E, x, applied, d, h, next);
-            break;
-        case TWIP_RT_PLANT_PHYSICS_3D:
-            twip_rk4_step_3d_vector(p, x, applied, d, h, next);
-            break;
-        default:
-            twip_rk4_step_prepared(q, x, applied, d, h, next);
         }
         memcpy(x, next, sizeof next);
     }
@@ -349,8 +452,8 @@ static void simulate_trajectory(const twip_rt_simulation *sim, int i) {
         double *xi = sim->x_out + (size_t)6 * (n_steps + 1) * i;
         double *ui = sim->u_out + (size_t)2 * (n_steps + 1) * i;
         double *si = sim->sigma_out + (size_t)2 * (n_steps + 1) * i;
-        twip_prepared q;                /* the robot's derived constants, once per trajectory */
-        twip_prepare_vector(p, &q);
+        double q[TWIP_RT_MAX_PREPARED];  /* the robot's derived constants, once per trajectory */
+        sim_prepare(sim, p, q);
         twip_reset(&state);
         memcpy(xi, sim->x0 + 6 * i, 6 * sizeof(double));
         sim->status_out[i] = TWIP_OK;
@@ -368,7 +471,7 @@ static void simulate_trajectory(const twip_rt_simulation *sim, int i) {
             if (k == n_steps) break;
             applied[0] = ui[2 * k] + (oi ? oi[2 * k] : 0.0);
             applied[1] = ui[2 * k + 1] + (oi ? oi[2 * k + 1] : 0.0);
-            plant_period(sim, Ai, Bi, Ei, p, &q, x, applied, di + 3 * k, h);
+            plant_period(sim, Ai, Bi, Ei, q, x, applied, di + 3 * k, h);
             memcpy(xi + 6 * (k + 1), x, sizeof x);
             if (!(fabs(x[2]) < half_pi)) {  /* also catches NaN */
                 sim->fell_step[i] = k + 1;
@@ -381,7 +484,7 @@ static void simulate_trajectory(const twip_rt_simulation *sim, int i) {
 }
 
 /* The lane path: TWIP_RT_LANES trajectories advance together through twip_rk4_step_lanes
- * (generated/c/twip_lanes.c, structure of arrays, compiled with -O3 -fopenmp-simd -ffp-contract=off
+ * (generated/c/twip_lanes.c; physics-3d: twip_rk4_step_3d_lanes, twip_lanes_3d.c), structure of arrays, compiled with -O3 -fopenmp-simd -ffp-contract=off
  * so that the lanes run in SIMD registers).  The controller stays scalar per lane.  The kernel
  * calls the same branch-free twip_sin and twip_cos (twip_sincos.h) as the scalar step and makes
  * the same IEEE operations, so each lane's step equals twip_rk4_step_prepared bit for bit, at any
@@ -394,24 +497,30 @@ static void simulate_trajectory(const twip_rt_simulation *sim, int i) {
 typedef void (*lanes_kernel)(int, int, const double *, const double *, const double *, const double *,
                              double, double *);
 #if defined(TWIP_RT_LANE_VARIANTS)
-/* The same kernel compiled for AVX2 and AVX-512 (native.py renames it on the command line). */
+/* The same kernels compiled for AVX2 and AVX-512 (native.py renames them on the command line). */
 void twip_rk4_step_lanes_avx2(int, int, const double *, const double *, const double *, const double *,
                               double, double *);
 void twip_rk4_step_lanes_avx512(int, int, const double *, const double *, const double *, const double *,
                                 double, double *);
+void twip_rk4_step_3d_lanes_avx2(int, int, const double *, const double *, const double *, const double *,
+                                 double, double *);
+void twip_rk4_step_3d_lanes_avx512(int, int, const double *, const double *, const double *, const double *,
+                                   double, double *);
 #endif
 
-static lanes_kernel pick_lanes_kernel(void) {
+/* The lane kernel of a plant kind (physics: twip_rk4_step_lanes, physics-3d: twip_rk4_step_3d_lanes). */
+static lanes_kernel pick_lanes_kernel(int plant) {
+    const int three_d = plant == TWIP_RT_PLANT_PHYSICS_3D;
 #if defined(TWIP_RT_LANE_VARIANTS) && defined(__GNUC__) && defined(__x86_64__)
     __builtin_cpu_init();
-    if (__builtin_cpu_supports("avx512f")) return twip_rk4_step_lanes_avx512;
-    if (__builtin_cpu_supports("avx2")) return twip_rk4_step_lanes_avx2;
+    if (__builtin_cpu_supports("avx512f")) return three_d ? twip_rk4_step_3d_lanes_avx512 : twip_rk4_step_lanes_avx512;
+    if (__builtin_cpu_supports("avx2")) return three_d ? twip_rk4_step_3d_lanes_avx2 : twip_rk4_step_lanes_avx2;
 #endif
-    return twip_rk4_step_lanes;
+    return three_d ? twip_rk4_step_3d_lanes : twip_rk4_step_lanes;
 }
 
 int twip_rt_lanes_kernel(void) {       /* which kernel runs: 0 baseline, 2 AVX2, 3 AVX-512 */
-    lanes_kernel k = pick_lanes_kernel();
+    lanes_kernel k = pick_lanes_kernel(TWIP_RT_PLANT_PHYSICS);
 #if defined(TWIP_RT_LANE_VARIANTS)
     if (k == twip_rk4_step_lanes_avx512) return 3;
     if (k == twip_rk4_step_lanes_avx2) return 2;
@@ -424,7 +533,7 @@ static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_
     const double half_pi = 1.57079632679489661923;
     const int n_steps = sim->n_steps;
     const double h = sim->dt / sim->substeps;
-    double q[TWIP_N_PREPARED][L], x[6][L], next[6][L], u[2][L], d[3][L];
+    double q[TWIP_RT_MAX_PREPARED][L], x[6][L], next[6][L], u[2][L], d[3][L];
     twip_controller_state state[L];
     /* each lane's rows, found once */
     const twip_controller *cl[L];
@@ -433,9 +542,9 @@ static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_
     int alive[L], n_alive = nl, l, j, k, s;
     for (l = 0; l < L; ++l) {
         const int i = i0 + (l < nl ? l : 0);        /* unused lanes: a copy of lane 0 */
-        twip_prepared prepared;
-        twip_prepare_vector(sim->p + TWIP_N_PARAMETER * i * sim->p_stride, &prepared);
-        for (j = 0; j < TWIP_N_PREPARED; ++j) q[j][l] = prepared.c[j];
+        double prepared[TWIP_RT_MAX_PREPARED];
+        sim_prepare(sim, sim->p + TWIP_N_PARAMETER * i * sim->p_stride, prepared);
+        for (j = 0; j < TWIP_RT_MAX_PREPARED; ++j) q[j][l] = j < sim_plant(sim)->n_prepared ? prepared[j] : 0.0;
         for (j = 0; j < 6; ++j) x[j][l] = sim->x0[6 * i + j];
         for (j = 0; j < 2; ++j) u[j][l] = 0.0;
         for (j = 0; j < 3; ++j) d[j][l] = 0.0;
@@ -530,8 +639,8 @@ int twip_rt_simulate(const twip_rt_simulation *sim) {
     pthread_t threads[MAX_THREADS];
     work_queue q = {sim, 0, NULL};
     int n = sim->n_threads < 1 ? 1 : sim->n_threads, started = 0, t, units = sim->n_traj;
-    if (sim->lanes && sim->plant == TWIP_RT_PLANT_PHYSICS) {   /* the lane kernel is the physics model's */
-        q.kernel = pick_lanes_kernel();
+    if (sim->lanes && (sim->plant == TWIP_RT_PLANT_PHYSICS || sim->plant == TWIP_RT_PLANT_PHYSICS_3D)) {
+        q.kernel = pick_lanes_kernel(sim->plant);
         units = (sim->n_traj + TWIP_RT_LANES - 1) / TWIP_RT_LANES;
     }
     if (n > units) n = units;
@@ -619,9 +728,9 @@ static void simulate_trajectory_sensors(const twip_rt_simulation *sim, const twi
     double queue[TWIP_RT_MAX_DELAY + 1][2];   /* volts issued, waiting `delay` periods */
     const int delay = m->delay < 0 ? 0 : (m->delay > TWIP_RT_MAX_DELAY ? TWIP_RT_MAX_DELAY : m->delay);
     twip_balancer bal;
-    twip_prepared q;
+    double q[TWIP_RT_MAX_PREPARED];
     int k, j;
-    twip_prepare_vector(p, &q);
+    sim_prepare(sim, p, q);
     sim->status_out[i] = twip_balancer_init(&bal, ss->config + i * ss->config_stride,
                                             sim->controller + i * sim->controller_stride);
     memset(queue, 0, sizeof queue);
@@ -650,7 +759,7 @@ static void simulate_trajectory_sensors(const twip_rt_simulation *sim, const twi
         for (j = 0; j < 2; ++j) {
             applied[j] = (k >= delay ? queue[(k - delay) % (delay + 1)][j] : 0.0) + (oi ? oi[2 * k + j] : 0.0);
         }
-        plant_period(sim, Ai, Bi, Ei, p, &q, x, applied, di + 3 * k, h);
+        plant_period(sim, Ai, Bi, Ei, q, x, applied, di + 3 * k, h);
         memcpy(xi + 6 * (k + 1), x, sizeof x);
         if (!(fabs(x[2]) < half_pi)) {  /* also catches NaN */
             sim->fell_step[i] = k + 1;
