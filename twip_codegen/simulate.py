@@ -237,8 +237,8 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         (default: :func:`default_threads`).  Each trajectory is computed by one thread alone, so
         the result is the same bit for bit for any number of threads.
     lanes : bool, optional
-        Integrate the physics plant 8 trajectories at a time with the vectorised lane kernel
-        (``twip_rk4_step_lanes``: SIMD registers), about 3x the RK4 steps per second of the
+        Integrate the physics or physics-3d plant 8 trajectories at a time with the vectorised
+        lane kernel (``twip_rk4_step_lanes``, ``twip_rk4_step_3d_lanes``: SIMD registers), about 3x the RK4 steps per second of the
         one-at-a-time path (``make bench``).  Default (None): the lanes for any batch of more than
         one trajectory, one at a time for one.  Both paths compute the same numbers bit for bit
         (one sine and cosine for both, ``generated/c/twip_sincos.h``, and the same IEEE
