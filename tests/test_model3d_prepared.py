@@ -11,6 +11,7 @@ presets and random physically consistent ones (``tests/test_model3d.random_robot
 from __future__ import annotations
 
 import ctypes
+import re
 import subprocess
 from functools import lru_cache
 from pathlib import Path
@@ -258,3 +259,13 @@ def test_runtime_entry_points_take_the_plant_kind(model):
     assert lib.twip_rt_n_prepared(linear) == -1 and lib.twip_rt_n_prepared(7) == -1
     with pytest.raises(twip.InputError, match="linear"):
         PlantBlock(p[0], "linear")
+
+
+@pytest.mark.parametrize("cas, sin, cos", [("twip_cas", "twip_sin", "twip_cos"), ("twip_f32_cas", "sinf", "cosf")])
+@pytest.mark.parametrize("function", ["rk4_step_3d", "rk4_step_3d_prepared"])
+def test_3d_rk4_step_computes_sin_and_cos_of_the_pitch_once_per_stage(cas, sin, cos, function):
+    from .test_codegen import _body
+    body = _body((C_DIR / f"{cas}.c").read_text(), f"{cas}_{function}")
+    calls = re.findall(r"\b(\w+)\(a\d+\)", body)
+    assert calls.count(sin) == 4 and calls.count(cos) == 4, {c: calls.count(c) for c in set(calls)}
+    assert not {c for c in calls if c not in (sin, cos, "casadi_sq")}

@@ -238,12 +238,13 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         the result is the same bit for bit for any number of threads.
     lanes : bool, optional
         Integrate the physics or physics-3d plant 8 trajectories at a time with the vectorised
-        lane kernel (``twip_rk4_step_lanes``, ``twip_rk4_step_3d_lanes``: SIMD registers), about 3x the RK4 steps per second of the
-        one-at-a-time path (``make bench``).  Default (None): the lanes for any batch of more than
-        one trajectory, one at a time for one.  Both paths compute the same numbers bit for bit
-        (one sine and cosine for both, ``generated/c/twip_sincos.h``, and the same IEEE
-        operations; ``tests/test_simulate.py``), so a trajectory's result depends neither on this
-        choice nor on its place in the batch, the batch's size or the threads.
+        lane kernel (``twip_rk4_step_lanes``, ``twip_rk4_step_3d_lanes``: SIMD registers), about
+        3x the RK4 steps per second of the one-at-a-time path (``make bench``).  Default (None):
+        the lanes for any batch of more than one trajectory, one at a time for one.  Both paths
+        compute the same numbers bit for bit (one sine and cosine for both,
+        ``generated/c/twip_sincos.h``, and the same IEEE operations; ``tests/test_simulate.py``),
+        so a trajectory's result depends neither on this choice nor on its place in the batch,
+        the batch's size or the threads.
     v_ref, yaw_rate_ref : float, callable, or array (n+1,) or (n,), optional
         Forward-speed [m/s] and yaw-rate [rad/s] commands (a constant, a function of ``t`` in s,
         or a value per sample or per period): the controller acts on ``x - x_ref`` and adds the
