@@ -20,6 +20,8 @@ whose last two entries only this model uses):
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import casadi as ca
 import sympy as sp
 
@@ -54,6 +56,7 @@ def _row_major(m: ca.SX) -> ca.SX:
     return ca.reshape(m.T, m.numel(), 1)
 
 
+@lru_cache(maxsize=None)
 def _pythagoras(expr: sp.Expr) -> sp.Expr:
     """``expr`` with ``sin^2 = 1 - cos^2`` or ``cos^2 = 1 - sin^2`` where that leaves fewer
     monomials in :data:`STATE_GENERATORS`."""
@@ -155,23 +158,38 @@ class _Factored:
         return out
 
 
+@lru_cache(maxsize=None)
+def _common_factors(expr: sp.Expr) -> sp.Expr:
+    return sp.factor_terms(sp.expand(expr))
+
+
+@lru_cache(maxsize=None)
+def _signed_terms(expr: sp.Expr, gens: tuple) -> tuple | None:
+    """``expr``'s terms in ``gens``, ``((powers, (coefficient up to sign, sign)), ...)`` sorted,
+    or None if it does not contain them (cached: the double and the float build share it)."""
+    expr = sp.expand(expr)
+    if not gens or not expr.has(*gens):
+        return None
+    terms = []
+    for powers, coeff in sorted(sp.Poly(expr, *gens).terms()):
+        sign = -1 if coeff.could_extract_minus_sign() else 1
+        terms.append((powers, (sign * coeff, sign)))
+    return tuple(terms)
+
+
 def factored(expr: sp.Expr, layers: list[tuple], translate, cache: dict | None = None) -> ca.SX:
     """``expr`` as nested sums of monomials: in ``layers[0]`` with coefficients that are such
     sums in ``layers[1]``, ..., down to parameter-only coefficients (one SymPy expression
     each, common factors taken out, taken whole by the prepared split)."""
     cache = {} if cache is None else cache
-    expr = sp.expand(expr)
     if not layers:
-        return translate(sp.factor_terms(expr))[0]
+        return translate(_common_factors(expr))[0]
     gens = layers[0]
-    if not gens or not expr.has(*gens):
+    terms = _signed_terms(expr, gens)
+    if terms is None:
         return factored(expr, layers[1:], translate, cache)
     if gens not in cache:
         cache[gens] = _Factored([translate(g)[0] for g in gens])
-    terms = []
-    for powers, coeff in sorted(sp.Poly(expr, *gens).terms()):
-        sign = -1 if coeff.could_extract_minus_sign() else 1
-        terms.append((powers, (sign * coeff, sign)))
     built: dict = {}
 
     def coefficient(key):
