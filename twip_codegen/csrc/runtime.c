@@ -137,8 +137,9 @@ int twip_rt_layout(int which, long *out, int n) {
 /* ---- The nonlinear plants' entry points -------------------------------------------------------
  * One row per plant kind with generated functions (physics, physics-3d): its calls on the parameter
  * vector p (TWIP_N_PARAMETER doubles, the layout of twip_params) and on its prepared constants q
- * (n_prepared doubles, the layout of twip_prepared / twip_prepared_3d).  The entry points below
- * take the kind once and go through this table; the adapters only map the generated API's types. */
+ * (n_prepared doubles, the layout of twip_prepared / twip_prepared_3d, whose c[] the generated
+ * functions read).  The entry points below take the kind once and go through this table; the
+ * adapters only map the generated API's types (p is copied into a twip_params, as before). */
 #define TWIP_RT_MAX_PREPARED (TWIP_N_PREPARED > TWIP_N_PREPARED_3D ? TWIP_N_PREPARED : TWIP_N_PREPARED_3D)
 
 typedef struct {
@@ -156,7 +157,6 @@ typedef struct {
     void (*rk4_q)(const double *q, const double *x, const double *u, const double *d, double h, double *x_next);
 } plant_functions;
 
-#define PRM(p) ((const twip_params *)(p))
 #define Q(q) ((const twip_prepared *)(q))
 #define Q3(q) ((const twip_prepared_3d *)(q))
 #define M6(a) ((double (*)[6])(a))
@@ -165,12 +165,16 @@ typedef struct {
 
 static void prepare_physics(const double *p, double *q) { twip_prepare_vector(p, (twip_prepared *)q); }
 static void dynamics_physics(const double *p, const double *x, const double *u, const double *d, double *xdot) {
-    twip_dynamics(PRM(p), x, u, d, xdot);
+    twip_params prm;
+    params_from(p, &prm);
+    twip_dynamics(&prm, x, u, d, xdot);
 }
 static int jacobian_physics(const double *p, const double *x, const double *u, const double *d, double *dfdx,
                             double *dfdu, double *dfdd) {
+    twip_params prm;
     (void)dfdd;
-    twip_dynamics_jacobian(PRM(p), x, u, d, M6(dfdx), M2(dfdu));
+    params_from(p, &prm);
+    twip_dynamics_jacobian(&prm, x, u, d, M6(dfdx), M2(dfdu));
     return 2;
 }
 static void dynamics_q_physics(const double *q, const double *x, const double *u, const double *d, double *xdot) {
@@ -185,16 +189,24 @@ static int jacobian_q_physics(const double *q, const double *x, const double *u,
 static void rk4_q_physics(const double *q, const double *x, const double *u, const double *d, double h, double *next) {
     twip_rk4_step_prepared(Q(q), x, u, d, h, next);
 }
-static double energy_physics(const double *p, const double *x) { return twip_energy(PRM(p), x); }
+static double energy_physics(const double *p, const double *x) {
+    twip_params prm;
+    params_from(p, &prm);
+    return twip_energy(&prm, x);
+}
 
 static void prepare_3d(const double *p, double *q) { twip_prepare_3d_vector(p, (twip_prepared_3d *)q); }
 static void dynamics_3d(const double *p, const double *x, const double *u, const double *d, double *xdot) {
-    twip_dynamics_3d(PRM(p), x, u, d, xdot);
+    twip_params prm;
+    params_from(p, &prm);
+    twip_dynamics_3d(&prm, x, u, d, xdot);
 }
 static int jacobian_3d(const double *p, const double *x, const double *u, const double *d, double *dfdx,
                        double *dfdu, double *dfdd) {
     double scratch[18];
-    twip_dynamics_jacobian_3d(PRM(p), x, u, d, M6(dfdx), M2(dfdu), M3(dfdd ? dfdd : scratch));
+    twip_params prm;
+    params_from(p, &prm);
+    twip_dynamics_jacobian_3d(&prm, x, u, d, M6(dfdx), M2(dfdu), M3(dfdd ? dfdd : scratch));
     return 3;
 }
 static void dynamics_q_3d(const double *q, const double *x, const double *u, const double *d, double *xdot) {
@@ -209,7 +221,11 @@ static int jacobian_q_3d(const double *q, const double *x, const double *u, cons
 static void rk4_q_3d(const double *q, const double *x, const double *u, const double *d, double h, double *next) {
     twip_rk4_step_3d_prepared(Q3(q), x, u, d, h, next);
 }
-static double energy_3d(const double *p, const double *x) { return twip_energy_3d(PRM(p), x); }
+static double energy_3d(const double *p, const double *x) {
+    twip_params prm;
+    params_from(p, &prm);
+    return twip_energy_3d(&prm, x);
+}
 
 static const plant_functions PLANTS[] = {
     /* TWIP_RT_PLANT_PHYSICS */
@@ -222,7 +238,6 @@ static const plant_functions PLANTS[] = {
      energy_3d, dynamics_q_3d, jacobian_q_3d, rk4_q_3d},
 };
 
-#undef PRM
 #undef Q
 #undef Q3
 #undef M6
