@@ -160,6 +160,7 @@ class _Factored:
 
 @lru_cache(maxsize=None)
 def _common_factors(expr: sp.Expr) -> sp.Expr:
+    """A parameter-only coefficient, expanded, with its common factors taken out (cached)."""
     return sp.factor_terms(sp.expand(expr))
 
 
