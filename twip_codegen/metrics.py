@@ -14,19 +14,28 @@ Chattering (both measures are 0 for a smooth voltage):
   sample gives about one per period; a transient a handful in all);
 - ``rms_above_cutoff``: rms of ``u`` after a zero-phase 4th-order Butterworth high-pass at
   :data:`CHATTER_CUTOFF` (or a quarter of the sample rate, if lower), V.
+
+The ``*_batch`` functions compute the same measures for a batch of records at once (numpy over
+the trajectory axis, one filter design per sample rate); the one-record functions are kept as
+the reference they are tested against (``tests/test_metrics.py``).
 """
 
 from __future__ import annotations
+
+from functools import lru_cache
 
 import numpy as np
 
 __all__ = ["settling_time", "peak", "control_effort", "sign_changes_per_s", "rms_above_cutoff",
            "chattering", "response_metrics", "outside_layer_fraction",
+           "settling_time_batch", "control_effort_batch", "sign_changes_per_s_batch",
+           "rms_above_cutoff_batch", "chattering_batch",
            "TAIL_FRACTION", "INCREMENT_THRESHOLD", "CHATTER_CUTOFF"]
 
 TAIL_FRACTION = 0.1          # of the record, for y_final when no equilibrium is given
 INCREMENT_THRESHOLD = 1e-3   # V per sample: smaller increments are not counted as chattering
 CHATTER_CUTOFF = 50.0        # Hz
+MIN_FILTER_SAMPLES = 30      # shorter finite records have no rms above the cutoff (0)
 
 
 def settling_time(t: np.ndarray, y: np.ndarray, band: float = 0.02, final: float | None = None) -> float:
@@ -96,20 +105,120 @@ def sign_changes_per_s(t: np.ndarray, u: np.ndarray, threshold: float = INCREMEN
 
 def rms_above_cutoff(t: np.ndarray, u: np.ndarray, cutoff: float = CHATTER_CUTOFF) -> float:
     """rms (V) of ``u`` above ``cutoff`` Hz (largest over the channels); see the module."""
-    from scipy.signal import butter, sosfiltfilt
+    from scipy.signal import sosfiltfilt
 
     t, u = _finite_prefix(t, u)
-    if len(t) < 30:
+    if len(t) < MIN_FILTER_SAMPLES:
         return 0.0
     fs = 1.0 / float(np.median(np.diff(t)))
-    sos = butter(4, min(cutoff, fs / 4), btype="highpass", fs=fs, output="sos")
-    high = sosfiltfilt(sos, u, axis=0)
+    high = sosfiltfilt(_highpass(cutoff, fs), u, axis=0)
     return float(np.sqrt(np.mean(high ** 2, axis=0)).max())
+
+
+def _highpass(cutoff: float, fs: float) -> np.ndarray:
+    """The 4th-order Butterworth high-pass (second-order sections, (2, 6)) at
+    ``min(cutoff, fs/4)`` Hz, designed once per ``(cutoff, fs)``; a copy of the cached design
+    (SciPy's filter needs a writable array)."""
+    return _highpass_design(float(cutoff), float(fs)).copy()
+
+
+@lru_cache(maxsize=64)
+def _highpass_design(cutoff: float, fs: float) -> np.ndarray:
+    from scipy.signal import butter
+    sos = butter(4, min(cutoff, fs / 4), btype="highpass", fs=fs, output="sos")
+    sos.setflags(write=False)
+    return sos
 
 
 def chattering(t: np.ndarray, u: np.ndarray) -> dict:
     """Both chattering measures of a voltage record."""
     return {"sign_changes_per_s": sign_changes_per_s(t, u), "rms_above_cutoff": rms_above_cutoff(t, u)}
+
+
+def _finite_ends(u: np.ndarray) -> np.ndarray:
+    """Per record of ``u`` (N, n+1, channels): the length of its finite prefix (n+1 if all finite)."""
+    bad = ~np.all(np.isfinite(u), axis=2)
+    return np.where(bad.any(axis=1), np.argmax(bad, axis=1), u.shape[1])
+
+
+def _batch_u(t, u):
+    t = np.asarray(t, float)
+    u = np.asarray(u, float)
+    return t, u.reshape(u.shape[0], len(t), -1)
+
+
+def settling_time_batch(t: np.ndarray, y: np.ndarray, band: float = 0.02,
+                        final: float | None = None) -> np.ndarray:
+    """:func:`settling_time` of each row of ``y`` (N, n+1) at times ``t`` (n+1,), s; array (N,)."""
+    t = np.asarray(t, float)
+    y = np.ascontiguousarray(y, dtype=float)
+    n_rec, m = y.shape
+    out = np.full(n_rec, np.inf)
+    ok = np.all(np.isfinite(y), axis=1)
+    if not ok.any():
+        return out
+    y = y[ok]
+    if final is None:
+        tail = max(1, int(round(m * TAIL_FRACTION)))
+        ends = np.mean(y[:, -tail:], axis=1)
+    else:
+        ends = np.full(len(y), float(final))
+    error = np.abs(y - ends[:, None])
+    scale = error.max(axis=1)
+    outside = error > band * scale[:, None]
+    last = m - 1 - np.argmax(outside[:, ::-1], axis=1)
+    res = np.where(last >= m - 1 - max(1, m // 20), np.inf, t[np.minimum(last + 1, m - 1)])
+    res = np.where(outside.any(axis=1), res, t[0])
+    out[ok] = np.where(scale == 0, 0.0, res)
+    return out
+
+
+def control_effort_batch(t: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """:func:`control_effort` of each record ``u`` (N, n+1, channels), V^2 s; array (N,)."""
+    t, u = _batch_u(t, u)
+    return np.nansum((u[:, :-1] ** 2).sum(axis=-1) * np.diff(t), axis=1)
+
+
+def sign_changes_per_s_batch(t: np.ndarray, u: np.ndarray,
+                             threshold: float = INCREMENT_THRESHOLD) -> np.ndarray:
+    """:func:`sign_changes_per_s` of each record ``u`` (N, n+1, channels), 1/s; array (N,)."""
+    t, u = _batch_u(t, u)
+    ends = _finite_ends(u)
+    du = np.diff(u, axis=1)
+    with np.errstate(invalid="ignore"):
+        big = np.abs(du) > threshold
+        reversals = (np.sign(du[:, 1:]) * np.sign(du[:, :-1]) < 0) & big[:, 1:] & big[:, :-1]
+    reversals &= (np.arange(du.shape[1] - 1)[None, :] < (ends - 2)[:, None])[:, :, None]
+    counts = reversals.sum(axis=1).max(axis=1)
+    span = t[np.maximum(ends - 1, 0)] - t[0]
+    good = (ends >= 3) & (span > 0)
+    return np.where(good, counts / np.where(good, span, 1.0), 0.0)
+
+
+def rms_above_cutoff_batch(t: np.ndarray, u: np.ndarray, cutoff: float = CHATTER_CUTOFF) -> np.ndarray:
+    """:func:`rms_above_cutoff` of each record ``u`` (N, n+1, channels), V; array (N,).
+
+    The records finite to their end are filtered together (one design, one call); a record cut
+    short by a fall (NaN) is filtered alone over its finite prefix, as :func:`rms_above_cutoff`.
+    """
+    from scipy.signal import sosfiltfilt
+    t, u = _batch_u(t, u)
+    ends = _finite_ends(u)
+    out = np.zeros(len(u))
+    whole = ends == len(t)
+    if whole.any() and len(t) >= MIN_FILTER_SAMPLES:
+        fs = 1.0 / float(np.median(np.diff(t)))
+        high = sosfiltfilt(_highpass(cutoff, fs), u[whole], axis=1)
+        out[whole] = np.sqrt(np.mean(high ** 2, axis=1)).max(axis=1)
+    for j in np.nonzero(~whole)[0]:
+        out[j] = rms_above_cutoff(t, u[j], cutoff)
+    return out
+
+
+def chattering_batch(t: np.ndarray, u: np.ndarray) -> dict:
+    """Both chattering measures of each record ``u`` (N, n+1, channels): arrays (N,)."""
+    return {"sign_changes_per_s": sign_changes_per_s_batch(t, u),
+            "rms_above_cutoff": rms_above_cutoff_batch(t, u)}
 
 
 def outside_layer_fraction(sigma: np.ndarray, layer: float | None) -> float | None:

@@ -32,7 +32,7 @@ from .defaults import (
 from .errors import InputError
 from .extras import require
 from .files import read_text
-from .metrics import chattering, control_effort, settling_time
+from .metrics import chattering_batch, control_effort_batch, settling_time_batch
 from .plant import NONLINEAR, Plant
 from .robot import Robot, inertias_consistent, rule_keys, validate_parameters
 from .simulate import simulate
@@ -320,18 +320,29 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
         else:
             res = simulate(plants, law, x0, t_end=n_steps * dt, dt=dt, substeps=substeps,
                            disturbance=dist, noise=noise, input_offset=_input_offset(study, t))
-        for j, out in enumerate(outcomes):
-            x, u = res.x[j], res.u[j]
-            fell = bool(res.fell[j])
-            pos = math.inf if fell else settling_time(t, x[:, 0])
-            ang = math.inf if fell else settling_time(t, x[:, 2])
-            out[name] = {"fell": fell, "diverged": outcome(x, fell, res.integration_unstable[j]) == "diverged",
-                         "position_settling_time": pos, "angle_settling_time": ang,
-                         "settled": (not fell) and max(pos, ang) <= study.settle_within,
-                         "peak_tilt": float(np.nanmax(np.abs(x[:, 2]))),
-                         "control_effort": control_effort(t, u),
-                         **{f"chattering_{k}": v for k, v in chattering(t, u).items()}}
+        _record(outcomes, name, res, t, study.settle_within)
     return outcomes
+
+
+def _record(outcomes: list[dict], name: str, res, t: np.ndarray, settle_within: float) -> None:
+    """Add controller ``name``'s metrics of the batch ``res`` (x (N, n+1, 6), u (N, n+1, 2)) to
+    each sample's outcome dict; the metrics computed over the batch at once (:mod:`.metrics`)."""
+    fell = np.asarray(res.fell, bool)
+    pos = np.where(fell, math.inf, settling_time_batch(t, res.x[:, :, 0]))
+    ang = np.where(fell, math.inf, settling_time_batch(t, res.x[:, :, 2]))
+    settled = ~fell & (np.maximum(pos, ang) <= settle_within)
+    tilt = np.nanmax(np.abs(res.x[:, :, 2]), axis=1)
+    effort = control_effort_batch(t, res.u)
+    chatter = chattering_batch(t, res.u)
+    reversals, rms = chatter["sign_changes_per_s"].tolist(), chatter["rms_above_cutoff"].tolist()
+    pos, ang, settled, tilt, effort = pos.tolist(), ang.tolist(), settled.tolist(), tilt.tolist(), effort.tolist()
+    for j, out in enumerate(outcomes):
+        f = bool(fell[j])
+        out[name] = {"fell": f,
+                     "diverged": f and outcome(res.x[j], f, bool(res.integration_unstable[j])) == "diverged",
+                     "position_settling_time": pos[j], "angle_settling_time": ang[j],
+                     "settled": settled[j], "peak_tilt": tilt[j], "control_effort": effort[j],
+                     "chattering_sign_changes_per_s": reversals[j], "chattering_rms_above_cutoff": rms[j]}
 
 
 def _batches(n: int, size: int) -> list[list[int]]:

@@ -1,0 +1,78 @@
+"""The batch metrics (numpy over the trajectory axis) against the one-record functions, record
+by record: on closed-loop batches where some robots fall (NaN tails) and on edge cases."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import twip_codegen as twip
+from twip_codegen.metrics import (
+    chattering,
+    chattering_batch,
+    control_effort,
+    control_effort_batch,
+    rms_above_cutoff,
+    rms_above_cutoff_batch,
+    settling_time,
+    settling_time_batch,
+    sign_changes_per_s,
+    sign_changes_per_s_batch,
+)
+
+# Relative tolerance between the two: the same IEEE operations in another loop order (a sum's
+# order can move the last bits); the settling times and the reversal counts are equal exactly.
+RTOL = 1e-12
+
+
+def _batch(name):
+    """Sampled robots from upright to falling (tilts up to 1.4 rad), 2 s at 1 kHz."""
+    rng = np.random.default_rng(5)
+    design = twip.Plant("nxtway-gs", "physics-linear")
+    ctrl = twip.SlidingMode.design(design) if name == "smc" else twip.LQR(design)
+    x0 = np.zeros((12, 6))
+    x0[:, 2] = np.linspace(0.0, 1.4, 12)
+    x0[:, 1] = rng.normal(0, 0.1, 12)
+    return twip.simulate(twip.Plant("nxtway-gs", "physics"), ctrl, x0, 2.0, 1e-3)
+
+
+@pytest.mark.parametrize("name", ["smc", "lqr"])
+def test_batch_metrics_equal_the_one_record_functions(name):
+    res = _batch(name)
+    assert res.fell.any() and not res.fell.all()          # both kinds of record in the batch
+    t = res.t
+    for k in (0, 2):
+        for final in (None, 0.0):
+            batch = settling_time_batch(t, res.x[:, :, k], final=final)
+            one = [settling_time(t, x[:, k], final=final) for x in res.x]
+            assert batch.tolist() == one
+    np.testing.assert_allclose(control_effort_batch(t, res.u), [control_effort(t, u) for u in res.u],
+                               rtol=RTOL)
+    assert sign_changes_per_s_batch(t, res.u).tolist() == [sign_changes_per_s(t, u) for u in res.u]
+    np.testing.assert_allclose(rms_above_cutoff_batch(t, res.u), [rms_above_cutoff(t, u) for u in res.u],
+                               rtol=RTOL, atol=0)
+    both = chattering_batch(t, res.u)
+    for j, u in enumerate(res.u):
+        one = chattering(t, u)
+        assert both["sign_changes_per_s"][j] == one["sign_changes_per_s"]
+        assert both["rms_above_cutoff"][j] == pytest.approx(one["rms_above_cutoff"], rel=RTOL, abs=0)
+
+
+def test_batch_metrics_on_edge_cases():
+    rng = np.random.default_rng(1)
+    t = np.arange(101) * 0.01
+    y = np.stack([np.zeros(101),                         # constant: settles at once (0)
+                  np.exp(-t),                             # settles
+                  np.sin(40 * t),                         # never settles
+                  np.where(t < 0.5, np.nan, 0.0),         # not finite: inf
+                  rng.normal(size=101)])
+    assert settling_time_batch(t, y).tolist() == [settling_time(t, r) for r in y]
+    u = rng.normal(size=(6, 101, 2))
+    u[1, 2:] = np.nan           # a fall after 2 samples: too short for either measure
+    u[2, 20:] = np.nan          # shorter than the filter needs, long enough for reversals
+    u[3, 60:, 1] = np.nan       # one channel
+    u[4, 0] = np.nan            # nothing finite
+    assert sign_changes_per_s_batch(t, u).tolist() == [sign_changes_per_s(t, r) for r in u]
+    np.testing.assert_allclose(rms_above_cutoff_batch(t, u), [rms_above_cutoff(t, r) for r in u], rtol=RTOL)
+    np.testing.assert_allclose(control_effort_batch(t, u), [control_effort(t, r) for r in u], rtol=RTOL)
+    assert rms_above_cutoff_batch(t, u)[[1, 2, 4]].tolist() == [0.0, 0.0, 0.0]
