@@ -20,8 +20,8 @@ from twip_codegen.metrics import (
     sign_changes_per_s_batch,
 )
 
-# Relative tolerance between the two: the same IEEE operations in another loop order (a sum's
-# order can move the last bits); the settling times and the reversal counts are equal exactly.
+# Relative tolerance for the control effort (a sum over the record in another loop order can move
+# the last bits); the settling times, reversal rates and filtered rms are equal bit for bit.
 RTOL = 1e-12
 
 
@@ -49,13 +49,13 @@ def test_batch_metrics_equal_the_one_record_functions(name):
     np.testing.assert_allclose(control_effort_batch(t, res.u), [control_effort(t, u) for u in res.u],
                                rtol=RTOL)
     assert sign_changes_per_s_batch(t, res.u).tolist() == [sign_changes_per_s(t, u) for u in res.u]
-    np.testing.assert_allclose(rms_above_cutoff_batch(t, res.u), [rms_above_cutoff(t, u) for u in res.u],
-                               rtol=RTOL, atol=0)
+    # the hand-written batch of scipy's sosfiltfilt: the same numbers bit for bit
+    assert rms_above_cutoff_batch(t, res.u).tolist() == [rms_above_cutoff(t, u) for u in res.u]
     both = chattering_batch(t, res.u)
     for j, u in enumerate(res.u):
         one = chattering(t, u)
         assert both["sign_changes_per_s"][j] == one["sign_changes_per_s"]
-        assert both["rms_above_cutoff"][j] == pytest.approx(one["rms_above_cutoff"], rel=RTOL, abs=0)
+        assert both["rms_above_cutoff"][j] == one["rms_above_cutoff"]
 
 
 def test_batch_metrics_on_edge_cases():
@@ -73,6 +73,18 @@ def test_batch_metrics_on_edge_cases():
     u[3, 60:, 1] = np.nan       # one channel
     u[4, 0] = np.nan            # nothing finite
     assert sign_changes_per_s_batch(t, u).tolist() == [sign_changes_per_s(t, r) for r in u]
-    np.testing.assert_allclose(rms_above_cutoff_batch(t, u), [rms_above_cutoff(t, r) for r in u], rtol=RTOL)
+    assert rms_above_cutoff_batch(t, u).tolist() == [rms_above_cutoff(t, r) for r in u]
     np.testing.assert_allclose(control_effort_batch(t, u), [control_effort(t, r) for r in u], rtol=RTOL)
     assert rms_above_cutoff_batch(t, u)[[1, 2, 4]].tolist() == [0.0, 0.0, 0.0]
+
+
+def test_rms_batch_on_uneven_times_groups_records_by_their_rate():
+    # jittered sample times: prefixes of other lengths have other median periods (other designs)
+    rng = np.random.default_rng(2)
+    t = np.concatenate([[0.0], np.cumsum(rng.uniform(0.9e-3, 1.1e-3, 400))])
+    u = rng.normal(size=(5, 401, 2))
+    for j, end in enumerate((401, 300, 120, 60, 31)):
+        u[j, end:] = np.nan
+    one = [rms_above_cutoff(t, r) for r in u]
+    assert len({1 / np.median(np.diff(t[:e])) for e in (401, 300, 120, 60, 31)}) > 1
+    assert rms_above_cutoff_batch(t, u).tolist() == one

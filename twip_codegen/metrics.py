@@ -137,8 +137,10 @@ def chattering(t: np.ndarray, u: np.ndarray) -> dict:
 
 def _finite_ends(u: np.ndarray) -> np.ndarray:
     """Per record of ``u`` (N, n+1, channels): the length of its finite prefix (n+1 if all finite)."""
-    bad = ~np.all(np.isfinite(u), axis=2)
-    return np.where(bad.any(axis=1), np.argmax(bad, axis=1), u.shape[1])
+    finite = np.isfinite(u[:, :, 0])
+    for ch in range(1, u.shape[2]):
+        finite &= np.isfinite(u[:, :, ch])
+    return np.where(finite.all(axis=1), u.shape[1], np.argmin(finite, axis=1))
 
 
 def _batch_u(t, u):
@@ -179,46 +181,80 @@ def control_effort_batch(t: np.ndarray, u: np.ndarray) -> np.ndarray:
     return np.nansum((u[:, :-1] ** 2).sum(axis=-1) * np.diff(t), axis=1)
 
 
-def sign_changes_per_s_batch(t: np.ndarray, u: np.ndarray,
-                             threshold: float = INCREMENT_THRESHOLD) -> np.ndarray:
-    """:func:`sign_changes_per_s` of each record ``u`` (N, n+1, channels), 1/s; array (N,)."""
+def sign_changes_per_s_batch(t: np.ndarray, u: np.ndarray, threshold: float = INCREMENT_THRESHOLD,
+                             ends: np.ndarray | None = None) -> np.ndarray:
+    """:func:`sign_changes_per_s` of each record ``u`` (N, n+1, channels), 1/s; array (N,).
+    ``ends``: each record's finite prefix length, if known."""
     t, u = _batch_u(t, u)
-    ends = _finite_ends(u)
+    ends = _finite_ends(u) if ends is None else ends
     du = np.diff(u, axis=1)
     with np.errstate(invalid="ignore"):
         big = np.abs(du) > threshold
-        reversals = (np.sign(du[:, 1:]) * np.sign(du[:, :-1]) < 0) & big[:, 1:] & big[:, :-1]
+        reversals = (np.signbit(du[:, 1:]) != np.signbit(du[:, :-1])) & big[:, 1:] & big[:, :-1]
     reversals &= (np.arange(du.shape[1] - 1)[None, :] < (ends - 2)[:, None])[:, :, None]
-    counts = reversals.sum(axis=1).max(axis=1)
+    counts = np.count_nonzero(reversals, axis=1).max(axis=1)
     span = t[np.maximum(ends - 1, 0)] - t[0]
     good = (ends >= 3) & (span > 0)
     return np.where(good, counts / np.where(good, span, 1.0), 0.0)
 
 
-def rms_above_cutoff_batch(t: np.ndarray, u: np.ndarray, cutoff: float = CHATTER_CUTOFF) -> np.ndarray:
+def rms_above_cutoff_batch(t: np.ndarray, u: np.ndarray, cutoff: float = CHATTER_CUTOFF,
+                           ends: np.ndarray | None = None) -> np.ndarray:
     """:func:`rms_above_cutoff` of each record ``u`` (N, n+1, channels), V; array (N,).
 
-    The records finite to their end are filtered together (one design, one call); a record cut
-    short by a fall (NaN) is filtered alone over its finite prefix, as :func:`rms_above_cutoff`.
+    Each record is filtered over its finite prefix (a fall ends it with NaN); the records whose
+    prefixes give the same sample rate share one design and one filter call
+    (:func:`_filtfilt_prefixes`).  ``ends``: the prefix lengths, if known.
     """
-    from scipy.signal import sosfiltfilt
     t, u = _batch_u(t, u)
-    ends = _finite_ends(u)
+    ends = _finite_ends(u) if ends is None else ends
     out = np.zeros(len(u))
-    whole = ends == len(t)
-    if whole.any() and len(t) >= MIN_FILTER_SAMPLES:
-        fs = 1.0 / float(np.median(np.diff(t)))
-        high = sosfiltfilt(_highpass(cutoff, fs), u[whole], axis=1)
-        out[whole] = np.sqrt(np.mean(high ** 2, axis=1)).max(axis=1)
-    for j in np.nonzero(~whole)[0]:
-        out[j] = rms_above_cutoff(t, u[j], cutoff)
+    rates: dict[int, float] = {}
+    for e in np.unique(ends[ends >= MIN_FILTER_SAMPLES]).tolist():
+        rates[e] = 1.0 / float(np.median(np.diff(t[:e])))
+    for fs in set(rates.values()):
+        rows = np.nonzero([rates.get(e) == fs for e in ends.tolist()])[0]
+        for j, high in zip(rows, _filtfilt_prefixes(_highpass(cutoff, fs), u[rows], ends[rows])):
+            out[j] = np.sqrt(np.mean(high ** 2, axis=0)).max()
     return out
+
+
+def _filtfilt_prefixes(sos: np.ndarray, u: np.ndarray, ends: np.ndarray) -> list[np.ndarray]:
+    """``scipy.signal.sosfiltfilt(sos, u[r, :ends[r]], axis=0)`` for every record ``r`` of
+    ``u`` (R, m, channels), with two ``sosfilt`` calls for all of them.
+
+    Hand-written because SciPy filters records of one length only: this is its algorithm (odd
+    extension by ``3 * ntaps``, initial conditions ``sosfilt_zi`` times the first sample, forward,
+    then backward from each record's own end), the same operations in the same order on each
+    record, so the results are SciPy's bit for bit (``tests/test_metrics_batch.py``).  Each
+    record is left-aligned in one array; the filter is causal, so what lies beyond a record's
+    end does not reach it.
+    """
+    from scipy.signal import sosfilt, sosfilt_zi
+    n_sections = sos.shape[0]
+    ntaps = 2 * n_sections + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum())
+    edge = 3 * ntaps
+    lengths = ends + 2 * edge
+    ext = np.zeros((len(u), int(lengths.max()), u.shape[2]))
+    for r, e in enumerate(ends.tolist()):
+        x = u[r, :e]
+        ext[r, :e + 2 * edge] = np.concatenate((2 * x[0:1] - x[edge:0:-1], x,
+                                                2 * x[-1:] - x[-2:-(edge + 2):-1]), axis=0)
+    zi = sosfilt_zi(sos).reshape(n_sections, 1, 2, 1)
+    y, _ = sosfilt(sos, ext, axis=1, zi=zi * ext[:, :1])
+    rows = np.arange(len(u))[:, None]
+    back = np.maximum(lengths[:, None] - 1 - np.arange(ext.shape[1])[None, :], 0)
+    y0 = y[np.arange(len(u)), lengths - 1][:, None]
+    y, _ = sosfilt(sos, y[rows, back], axis=1, zi=zi * y0)
+    return [y[r, :n][::-1][edge:n - edge] for r, n in enumerate(lengths.tolist())]
 
 
 def chattering_batch(t: np.ndarray, u: np.ndarray) -> dict:
     """Both chattering measures of each record ``u`` (N, n+1, channels): arrays (N,)."""
-    return {"sign_changes_per_s": sign_changes_per_s_batch(t, u),
-            "rms_above_cutoff": rms_above_cutoff_batch(t, u)}
+    t, u = _batch_u(t, u)
+    ends = _finite_ends(u)
+    return {"sign_changes_per_s": sign_changes_per_s_batch(t, u, ends=ends),
+            "rms_above_cutoff": rms_above_cutoff_batch(t, u, ends=ends)}
 
 
 def outside_layer_fraction(sigma: np.ndarray, layer: float | None) -> float | None:
