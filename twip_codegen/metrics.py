@@ -178,7 +178,11 @@ def settling_time_batch(t: np.ndarray, y: np.ndarray, band: float = 0.02,
 def control_effort_batch(t: np.ndarray, u: np.ndarray) -> np.ndarray:
     """:func:`control_effort` of each record ``u`` (N, n+1, channels), V^2 s; array (N,)."""
     t, u = _batch_u(t, u)
-    return np.nansum((u[:, :-1] ** 2).sum(axis=-1) * np.diff(t), axis=1)
+    power = u[:, :-1, 0] ** 2
+    for ch in range(1, u.shape[2]):
+        power += u[:, :-1, ch] ** 2
+    power *= np.diff(t)
+    return np.nansum(power, axis=1)
 
 
 def sign_changes_per_s_batch(t: np.ndarray, u: np.ndarray, threshold: float = INCREMENT_THRESHOLD,
@@ -188,11 +192,13 @@ def sign_changes_per_s_batch(t: np.ndarray, u: np.ndarray, threshold: float = IN
     t, u = _batch_u(t, u)
     ends = _finite_ends(u) if ends is None else ends
     du = np.diff(u, axis=1)
+    # -1, 0, +1: the increment's sign where it is larger than the threshold (NaN: 0); a reversal
+    # is a step of 2 between neighbours
     with np.errstate(invalid="ignore"):
-        big = np.abs(du) > threshold
-        reversals = (np.signbit(du[:, 1:]) != np.signbit(du[:, :-1])) & big[:, 1:] & big[:, :-1]
-    reversals &= (np.arange(du.shape[1] - 1)[None, :] < (ends - 2)[:, None])[:, :, None]
-    counts = np.count_nonzero(reversals, axis=1).max(axis=1)
+        q = (du > threshold).view(np.int8) - (du < -threshold).view(np.int8)
+    for r in np.nonzero(ends < u.shape[1])[0].tolist():
+        q[r, max(ends[r] - 1, 0):] = 0          # only the finite prefix counts
+    counts = np.count_nonzero(np.abs(np.diff(q, axis=1)) == 2, axis=1).max(axis=1)
     span = t[np.maximum(ends - 1, 0)] - t[0]
     good = (ends >= 3) & (span > 0)
     return np.where(good, counts / np.where(good, span, 1.0), 0.0)
@@ -214,6 +220,8 @@ def rms_above_cutoff_batch(t: np.ndarray, u: np.ndarray, cutoff: float = CHATTER
         rates[e] = 1.0 / float(np.median(np.diff(t[:e])))
     for fs in set(rates.values()):
         rows = np.nonzero([rates.get(e) == fs for e in ends.tolist()])[0]
+        # one record at a time: the reduction of rms_above_cutoff, so a record's figure does not
+        # depend on the others in its batch
         for j, high in zip(rows, _filtfilt_prefixes(_highpass(cutoff, fs), u[rows], ends[rows])):
             out[j] = np.sqrt(np.mean(high ** 2, axis=0)).max()
     return out
@@ -242,10 +250,14 @@ def _filtfilt_prefixes(sos: np.ndarray, u: np.ndarray, ends: np.ndarray) -> list
                                                 2 * x[-1:] - x[-2:-(edge + 2):-1]), axis=0)
     zi = sosfilt_zi(sos).reshape(n_sections, 1, 2, 1)
     y, _ = sosfilt(sos, ext, axis=1, zi=zi * ext[:, :1])
-    rows = np.arange(len(u))[:, None]
-    back = np.maximum(lengths[:, None] - 1 - np.arange(ext.shape[1])[None, :], 0)
     y0 = y[np.arange(len(u)), lengths - 1][:, None]
-    y, _ = sosfilt(sos, y[rows, back], axis=1, zi=zi * y0)
+    if np.all(lengths == ext.shape[1]):
+        back = y[:, ::-1]
+    else:
+        back = np.zeros_like(y)
+        for r, n in enumerate(lengths.tolist()):
+            back[r, :n] = y[r, n - 1::-1]
+    y, _ = sosfilt(sos, back, axis=1, zi=zi * y0)
     return [y[r, :n][::-1][edge:n - edge] for r, n in enumerate(lengths.tolist())]
 
 

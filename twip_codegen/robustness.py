@@ -311,16 +311,26 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
         drawn = [sample_sensor_errors(base, np.random.default_rng([study.seed, i, 7])) for i in indices]
         for out, (_, draw) in zip(outcomes, drawn):
             out["sensor_errors"] = draw
-    for name, law in laws.items():
-        if study.sensors:
-            from .sensors import simulate_sensors
-            res = simulate_sensors(plants, law, x0, [m for m, _ in drawn], t_end=n_steps * dt, dt=dt,
-                                   substeps=substeps, disturbance=dist, input_offset=_input_offset(study, t),
-                                   seed=study.seed * 1000003 + indices[0]).result
-        else:
-            res = simulate(plants, law, x0, t_end=n_steps * dt, dt=dt, substeps=substeps,
-                           disturbance=dist, noise=noise, input_offset=_input_offset(study, t))
-        _record(outcomes, name, res, t, study.settle_within)
+    # The metrics of one controller's batch are computed in a thread while the next controller
+    # simulates (the compiled loop releases the GIL); at most one result waits, so two are held.
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        pending = None
+        for name, law in laws.items():
+            if study.sensors:
+                from .sensors import simulate_sensors
+                res = simulate_sensors(plants, law, x0, [m for m, _ in drawn], t_end=n_steps * dt, dt=dt,
+                                       substeps=substeps, disturbance=dist, input_offset=_input_offset(study, t),
+                                       seed=study.seed * 1000003 + indices[0]).result
+            else:
+                res = simulate(plants, law, x0, t_end=n_steps * dt, dt=dt, substeps=substeps,
+                               disturbance=dist, noise=noise, input_offset=_input_offset(study, t))
+            if pending is not None:
+                pending.result()
+            pending = pool.submit(_record, outcomes, name, res, t, study.settle_within)
+            del res
+        if pending is not None:
+            pending.result()
     return outcomes
 
 
