@@ -88,3 +88,27 @@ def test_rms_batch_on_uneven_times_groups_records_by_their_rate():
     one = [rms_above_cutoff(t, r) for r in u]
     assert len({1 / np.median(np.diff(t[:e])) for e in (401, 300, 120, 60, 31)}) > 1
     assert rms_above_cutoff_batch(t, u).tolist() == one
+
+
+def test_robustness_outcomes_equal_the_one_record_computation():
+    # what robustness._record writes per sample against the per-trajectory loop it replaced
+    from twip_codegen.robustness import _record
+    from twip_codegen.stability import outcome
+    res = _batch("smc")
+    t = res.t
+    outcomes = [{"sample": j} for j in range(len(res.x))]
+    _record(outcomes, "smc", res, t, 1.5)
+    for j, out in enumerate(outcomes):
+        x, u, fell = res.x[j], res.u[j], bool(res.fell[j])
+        pos = np.inf if fell else settling_time(t, x[:, 0])
+        ang = np.inf if fell else settling_time(t, x[:, 2])
+        want = {"fell": fell, "diverged": outcome(x, fell, res.integration_unstable[j]) == "diverged",
+                "position_settling_time": pos, "angle_settling_time": ang,
+                "settled": (not fell) and max(pos, ang) <= 1.5,
+                "peak_tilt": float(np.nanmax(np.abs(x[:, 2]))),
+                "control_effort": control_effort(t, u),
+                **{f"chattering_{k}": v for k, v in chattering(t, u).items()}}
+        got = out["smc"]
+        assert got.keys() == want.keys()
+        assert got.pop("control_effort") == pytest.approx(want.pop("control_effort"), rel=RTOL)
+        assert got == want
