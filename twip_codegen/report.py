@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import background
 from .animation import animate
 from .comparison import BOX_SAMPLES, BOX_SPREAD, BRYSON, SCENARIO_SETTINGS, SCENARIOS
 from .controllers import comparison_rows
@@ -499,12 +500,24 @@ def _animated(runs: dict) -> str:
     return next((n for n in ("smc-robust", "smc-designed") if n in runs), next(iter(runs)))
 
 
+def _figures_and_animation(comparison: dict, extra: dict, out: Path, robot: Robot, shown: str) -> tuple:
+    """The comparison's figures and the animation of run ``shown`` (side and top view) in ``out``:
+    ``(figure file names, animation file name)``."""
+    files = _figures(comparison, extra, out, robot.voltage_limit)
+    gif = animate(nonlinear_runs(comparison)[shown]["result"], robot, out / "robot.gif",
+                  title=f"{shown} on the nonlinear plant, robot {robot.name}")
+    return files, gif.name
+
+
 def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T_END, dt: float = DEFAULT_DT,
                  input_offset=None, surface: str = "robust", box_samples: int = BOX_SAMPLES,
-                 model: str = "physics", schedule=None, progress=None) -> dict:
+                 model: str = "physics", schedule=None, progress=None, draw_in_background: bool = True) -> dict:
     """Write ``report.md``, ``report.json`` and the PNG figures into ``out``; returns the JSON data.
 
     ``progress``: a :class:`~twip_codegen.progress.Progress` told each stage (default: silent).
+    ``draw_in_background``: draw the comparison's figures and the animation in a child process
+    while the driving and sensor-level scenarios run (:mod:`twip_codegen.background`; Linux);
+    False: in this process, in order.
 
     Every number in ``report.md`` is one of ``report.json`` (a test checks it).  Everything is
     written into a temporary folder beside ``out`` first and moved into place at the end
@@ -533,21 +546,27 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
         nominal = {name: run["metrics"] for name, run in runs.items()}
         extra["verdict"] = verdict(nominal, extra["scenarios"], extra["box"], extra["rates"], extra["margins"])
         tuning, tuning_lines = _tuning(comparison, robot)
-        stage("figures")
-        figures = _figures(comparison, extra, tmp, robot.voltage_limit)
-        stage("driving: the figure-eight and the turn-rate limit")
-        drive = run_figure_eight(robot, ctrls, dt, schedule)
-        limits = turn_rate_limit(robot, ctrls, dt)
-        figures += driving_figures(drive, tmp)
-        driving = driving_json(drive, limits)
-        from .sensor_run import sensor_level_report  # the rows at the sensor level (issue 21)
-        stage("the sensor level")
-        sensor_level, sensor_md = sensor_level_report(robot, x0, t_end, surface, model)
-        stage("the robot animation")
-        # The robust sliding mode on the nonlinear plant, side and top view.
+        stage("figures and the robot animation (in the background)")
+        # Drawn in a child process while the driving and sensor-level scenarios simulate
+        # (twip_codegen.background); the same files as drawn here.
         shown = _animated(runs)
-        figures.append(animate(runs[shown]["result"], robot, tmp / "robot.gif",
-                               title=f"{shown} on the nonlinear plant, robot {robot.name}").name)
+        drawing = background.start(_figures_and_animation, comparison, extra, tmp, robot, shown,
+                                   enabled=draw_in_background)
+        try:
+            stage("driving: the figure-eight and the turn-rate limit")
+            drive = run_figure_eight(robot, ctrls, dt, schedule)
+            limits = turn_rate_limit(robot, ctrls, dt)
+            driving_files_drawn = driving_figures(drive, tmp)
+            driving = driving_json(drive, limits)
+            from .sensor_run import sensor_level_report  # the rows at the sensor level (issue 21)
+            stage("the sensor level")
+            sensor_level, sensor_md = sensor_level_report(robot, x0, t_end, surface, model)
+            stage("waiting for the figures")
+            comparison_files, animation_file = drawing.result()
+        except BaseException:
+            drawing.cancel()           # nothing goes on writing into the folder being removed
+            raise
+        figures = comparison_files + driving_files_drawn + [animation_file]
         data = {"robot": robot.name, "model": model, "x0": [float(v) for v in x0], "t_end": t_end, "dt": dt,
                 "voltage_limit": robot.voltage_limit, "band": 0.02, "tail_fraction_not_settled": 0.05,
                 "settling_convention": "first time after which |y - y_final| stays within 2 % of "
