@@ -511,13 +511,14 @@ def _figures_and_animation(comparison: dict, extra: dict, out: Path, robot: Robo
 
 def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T_END, dt: float = DEFAULT_DT,
                  input_offset=None, surface: str = "robust", box_samples: int = BOX_SAMPLES,
-                 model: str = "physics", schedule=None, progress=None, draw_in_background: bool = True) -> dict:
+                 model: str = "physics", schedule=None, progress=None, parallel: bool = True) -> dict:
     """Write ``report.md``, ``report.json`` and the PNG figures into ``out``; returns the JSON data.
 
     ``progress``: a :class:`~twip_codegen.progress.Progress` told each stage (default: silent).
-    ``draw_in_background``: draw the comparison's figures and the animation in a child process
-    while the driving and sensor-level scenarios run (:mod:`twip_codegen.background`; Linux);
-    False: in this process, in order.
+    ``parallel``: run the parameter box in a child process while the rates and margins are
+    computed, and draw the comparison's figures and the animation in another while the driving
+    and sensor-level scenarios run (:mod:`twip_codegen.background`, Linux; the same results);
+    False: everything in this process, in order.
 
     Every number in ``report.md`` is one of ``report.json`` (a test checks it).  Everything is
     written into a temporary folder beside ``out`` first and moved into place at the end
@@ -536,13 +537,17 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
         runs = nonlinear_runs(comparison)
         ctrls = {name: run["controller"] for name, run in runs.items()}
         stage("input offsets and a push")
-        extra = {"scenarios": run_scenarios(robot, ctrls, dt)}
-        stage("the parameter box")
-        extra["box"] = run_box(robot, surface, samples=box_samples, rate=1.0 / dt)
-        stage("control rates")
-        extra["rates"] = run_rates(robot, x0, surface)
-        stage("disturbance margins")
-        extra["margins"] = run_margins(robot, ctrls, dt)
+        scenarios = run_scenarios(robot, ctrls, dt)
+        stage("the parameter box (in the background), control rates and disturbance margins")
+        boxing = background.start(run_box, robot, surface, samples=box_samples, rate=1.0 / dt,
+                                  enabled=parallel)
+        try:
+            rates = run_rates(robot, x0, surface)
+            margins = run_margins(robot, ctrls, dt)
+            extra = {"scenarios": scenarios, "box": boxing.result(), "rates": rates, "margins": margins}
+        except BaseException:
+            boxing.cancel()
+            raise
         nominal = {name: run["metrics"] for name, run in runs.items()}
         extra["verdict"] = verdict(nominal, extra["scenarios"], extra["box"], extra["rates"], extra["margins"])
         tuning, tuning_lines = _tuning(comparison, robot)
@@ -551,7 +556,7 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
         # (twip_codegen.background); the same files as drawn here.
         shown = _animated(runs)
         drawing = background.start(_figures_and_animation, comparison, extra, tmp, robot, shown,
-                                   enabled=draw_in_background)
+                                   enabled=parallel)
         try:
             stage("driving: the figure-eight and the turn-rate limit")
             drive = run_figure_eight(robot, ctrls, dt, schedule)

@@ -298,7 +298,8 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
         params = validate_parameters({k: robot.parameters[k] * fk for k, fk in zip(keys, f)}, f"sample {i}")
         plants.append(Plant(Robot(f"{robot.name}#{i}", params, robot.voltage_limit),
                             study.model))
-        noise.append(rng.standard_normal((n_steps, 6)) * np.asarray(study.noise))
+        if any(study.noise):    # the sample's last draw: skipping it without noise changes nothing
+            noise.append(rng.standard_normal((n_steps, 6)) * np.asarray(study.noise))
     noise = np.ascontiguousarray(noise) if any(study.noise) else None
     # at most plant_dt per RK4 step, and stable for the batch's fastest eigenvalue
     substeps = max(math.ceil(dt / study.plant_dt - 1e-9), rk4_substeps(plants, dt))
