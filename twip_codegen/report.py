@@ -63,9 +63,19 @@ def report_memory(n_steps: int) -> float:
     again; the interpreter with numpy, matplotlib and python-control is about 150 MB.  Measured
     peaks with the 4 rows of that time: 1.43 GB at 1e6 steps (``--t-end 100 --dt 1e-4``,
     estimate 1.43 GB) and 12.7 GB at 1e7 steps (``--t-end 1000 --dt 1e-4``, issue 13; estimate
-    12.95 GB); the estimate scales with the number of comparison rows.
+    12.95 GB); the estimate scales with the number of comparison rows.  The parameter box runs
+    in a child process beside the rest (``write_report(parallel=True)``): its study's memory
+    (:func:`~twip_codegen.robustness.study_memory` at the box's size and the default rate) and
+    :data:`CHILD_BYTES` for the child's own interpreter pages are added.
     """
-    return 2.0 * len(MODELS) * len(comparison_rows()) * (n_steps + 1) * 10 * 8 + 150e6
+    from .robustness import Study, study_memory
+    return (2.0 * len(MODELS) * len(comparison_rows()) * (n_steps + 1) * 10 * 8 + 150e6
+            + study_memory(Study(samples=BOX_SAMPLES)) + CHILD_BYTES)
+
+
+# Private pages of a forked child (the pages it writes: matplotlib's drawing, the study's
+# Python objects); its arrays are counted on their own.  A round estimate, not measured apart.
+CHILD_BYTES = 100e6
 
 
 def json_safe(value):
