@@ -548,12 +548,16 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
         ctrls = {name: run["controller"] for name, run in runs.items()}
         stage("input offsets and a push")
         scenarios = run_scenarios(robot, ctrls, dt)
-        stage("the parameter box (in the background), control rates and disturbance margins")
+        stage("the parameter box (in the background), control rates, disturbance margins")
         boxing = background.start(run_box, robot, surface, samples=box_samples, rate=1.0 / dt,
                                   enabled=parallel)
         try:
             rates = run_rates(robot, x0, surface)
             margins = run_margins(robot, ctrls, dt)
+            stage("driving: the figure-eight and the turn-rate limit")
+            drive = run_figure_eight(robot, ctrls, dt, schedule)
+            limits = turn_rate_limit(robot, ctrls, dt)
+            stage("waiting for the parameter box")
             extra = {"scenarios": scenarios, "box": boxing.result(), "rates": rates, "margins": margins}
         except BaseException:
             boxing.cancel()
@@ -568,9 +572,7 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
         drawing = background.start(_figures_and_animation, comparison, extra, tmp, robot, shown,
                                    enabled=parallel)
         try:
-            stage("driving: the figure-eight and the turn-rate limit")
-            drive = run_figure_eight(robot, ctrls, dt, schedule)
-            limits = turn_rate_limit(robot, ctrls, dt)
+            stage("driving figures")
             driving_files_drawn = driving_figures(drive, tmp)
             driving = driving_json(drive, limits)
             from .sensor_run import sensor_level_report  # the rows at the sensor level (issue 21)
