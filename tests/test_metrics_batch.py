@@ -112,3 +112,40 @@ def test_robustness_outcomes_equal_the_one_record_computation():
         assert got.keys() == want.keys()
         assert got.pop("control_effort") == pytest.approx(want.pop("control_effort"), rel=RTOL)
         assert got == want
+
+
+def _old_record(outcomes, name, res, t, settle_within):
+    """The per-trajectory loop robustness.run_batch ran before the batch metrics."""
+    from twip_codegen.stability import outcome
+    for j, out in enumerate(outcomes):
+        x, u = res.x[j], res.u[j]
+        fell = bool(res.fell[j])
+        pos = np.inf if fell else settling_time(t, x[:, 0])
+        ang = np.inf if fell else settling_time(t, x[:, 2])
+        out[name] = {"fell": fell, "diverged": outcome(x, fell, res.integration_unstable[j]) == "diverged",
+                     "position_settling_time": pos, "angle_settling_time": ang,
+                     "settled": (not fell) and max(pos, ang) <= settle_within,
+                     "peak_tilt": float(np.nanmax(np.abs(x[:, 2]))),
+                     "control_effort": control_effort(t, u),
+                     **{f"chattering_{k}": v for k, v in chattering(t, u).items()}}
+
+
+def test_a_small_study_equals_the_per_trajectory_computation(monkeypatch):
+    from twip_codegen import robustness
+    robot = twip.load_robot("nxtway-gs")
+    study = robustness.Study(samples=5, spread=0.2, seed=11, t_end=3.0, voltage_limit=robot.voltage_limit,
+                             push=(1.0, 1.0, 0.1))
+    new = robustness.run_study(robot, study, batch_size=3)
+    monkeypatch.setattr(robustness, "_record", _old_record)
+    old = robustness.run_study(robot, study, batch_size=3)
+    assert [s["sample"] for s in new["samples"]] == list(range(5))
+    for a, b in zip(new["samples"], old["samples"]):
+        assert list(a) == list(b)                            # the rows in the same order
+        for name in robustness.controller_rows():
+            ra, rb = dict(a[name]), dict(b[name])
+            assert ra.pop("control_effort") == pytest.approx(rb.pop("control_effort"), rel=RTOL)
+            assert ra == rb, name
+    assert any(s["uncontrolled"]["fell"] for s in new["samples"])
+    for name, m in new["summary"].items():
+        for key, value in m.items():
+            assert value == pytest.approx(old["summary"][name][key], rel=RTOL), (name, key)
