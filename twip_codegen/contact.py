@@ -21,9 +21,9 @@ MAX_FRICTION = 1.0
 
 
 def _function():
-    fn = library().twip_contact_3d_vector
-    fn.argtypes = [ctypes.POINTER(ctypes.c_double)] * 6
-    fn.restype = None
+    # Its own handle on the symbol (addresses as integers: one call per sample without building
+    # six ctypes pointers for it; the arrays are C-contiguous float64, checked by as_double_ptr).
+    fn = ctypes.CFUNCTYPE(None, *[ctypes.c_void_p] * 6)(("twip_contact_3d_vector", library()))
     return fn
 
 
@@ -57,7 +57,12 @@ def contact_forces(plant, x, u, d=None) -> tuple[np.ndarray, np.ndarray]:
     fn = _function()
     p = np.ascontiguousarray(plant._p, dtype=float)
     normal, friction = np.zeros((n, 2)), np.zeros((n, 2))
+    arrays = (x, u, d, normal, friction)
+    for a in (p, *arrays):
+        as_double_ptr(a)                    # C-contiguous float64, or a TypeError
+    base = [a.ctypes.data for a in arrays]
+    step = [a.strides[0] for a in arrays]
+    address = p.ctypes.data
     for i in range(n):
-        fn(as_double_ptr(p), as_double_ptr(x[i]), as_double_ptr(u[i]), as_double_ptr(d[i]),
-           as_double_ptr(normal[i]), as_double_ptr(friction[i]))
+        fn(address, *(b + i * s for b, s in zip(base, step)))
     return normal, friction
