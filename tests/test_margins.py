@@ -82,3 +82,18 @@ def test_simulate_reads_the_robustness_studys_disturbance_options_and_reports_th
     assert 0 < frac < 0.05      # the push leaves the layer briefly
     lqr = json.loads(twip_cli("simulate", "--controller", "lqr", "--t-end", "1", "--json").stdout)
     assert lqr["sliding"]["outside_layer_fraction"] is None
+
+
+def test_margins_in_lockstep_equal_one_controller_at_a_time():
+    # margins_of runs every controller's search of a margin in one batch per round; each
+    # search must take the same path as margins() alone (same brackets, same number of runs)
+    import twip_codegen as twip
+    from twip_codegen.comparison import controllers
+    from twip_codegen.margins import margins_of
+    robot = twip.load_robot("nxtway-gs")
+    ctrls = {k: v for k, v in controllers(twip.Plant(robot, "physics-linear")).items()
+             if k in ("smc-robust", "lqr", "sta", "nxtosek")}
+    together = margins_of(robot, ctrls, 1e-3)
+    alone = {name: margins(robot, name, dt=1e-3, ctrl=ctrl) for name, ctrl in ctrls.items()}
+    assert together == alone
+    assert list(together["lqr"]["margins"]) == list(MARGINS)

@@ -114,9 +114,8 @@ def run_scenarios(robot: Robot, ctrls: dict, dt: float = DEFAULT_DT) -> dict:
 
 def run_margins(robot: Robot, ctrls: dict, dt: float) -> dict:
     """The disturbance margins (:mod:`twip_codegen.margins`) of every controller but no control."""
-    from .margins import margins
-    return {name: margins(robot, name, dt=dt, ctrl=ctrl) for name, ctrl in ctrls.items()
-            if name != "uncontrolled"}
+    from .margins import margins_of
+    return margins_of(robot, {name: ctrl for name, ctrl in ctrls.items() if name != "uncontrolled"}, dt)
 
 
 def run_box(robot: Robot, surface: str = DEFAULT_SURFACE, samples: int = BOX_SAMPLES,

@@ -48,7 +48,7 @@ from .plant import Plant
 from .robot import Robot, load_robot
 from .simulate import simulate
 
-__all__ = ["MARGINS", "margins", "held", "UNITS"]
+__all__ = ["MARGINS", "margins", "margins_of", "held", "UNITS"]
 
 MARGINS = ("step_offset_V", "pulse_50ms_V", "pulse_100ms_V", "push_N", "tilt0_rad", "speed0_mps")
 UNITS = {"step_offset_V": "V", "pulse_50ms_V": "V", "pulse_100ms_V": "V", "push_N": "N",
@@ -114,7 +114,10 @@ def held(plant: Plant, controller, key: str, values, dt: float = DEFAULT_DT,
     return ~np.asarray(res.fell) & finite
 
 
-def _search(plant, controller, key, u_max, dt, settings, progress, sensors=None, seed=0):
+def _bisection(key, u_max, settings, progress=False):
+    """The search of one margin (see the module) as a generator: it yields each round's
+    candidates, is sent whether each held (bool array), and returns ``{"value", "bracket",
+    "runs", "rounds", "capped"}``."""
     h0, cap = _start_and_cap(key, u_max)
     c, tol = int(settings["candidates"]), float(settings["tolerance"])
     lo, hi, runs, rounds = 0.0, None, 0, 0
@@ -124,7 +127,7 @@ def _search(plant, controller, key, u_max, dt, settings, progress, sensors=None,
             cand = np.unique(np.minimum(grid, cap))
         else:
             cand = lo + (hi - lo) * np.arange(1, c + 1) / (c + 1)
-        ok = held(plant, controller, key, cand, dt, settings, sensors, seed)
+        ok = yield cand
         runs, rounds = runs + len(cand), rounds + 1
         fallen = cand[~ok]
         if len(fallen):
@@ -145,6 +148,64 @@ def _search(plant, controller, key, u_max, dt, settings, progress, sensors=None,
     if progress:
         print(file=sys.stderr)
     return {"value": lo, "bracket": [lo, hi], "runs": runs, "rounds": rounds, "capped": hi is None}
+
+
+def _search(plant, controller, key, u_max, dt, settings, progress, sensors=None, seed=0):
+    search = _bisection(key, u_max, settings, progress)
+    cand = next(search)
+    while True:
+        try:
+            cand = search.send(held(plant, controller, key, cand, dt, settings, sensors, seed))
+        except StopIteration as done:
+            return done.value
+
+
+def _header(robot: Robot, controller: str, ctrl, surface: str, dt: float, settings: dict) -> dict:
+    return {"robot": robot.name, "controller": controller, "name": getattr(ctrl, "name", controller),
+            "surface": surface, "rate_hz": 1.0 / dt, "voltage_limit": ctrl.law().u_max,
+            "settings": {k: list(v) if isinstance(v, tuple) else v for k, v in settings.items()},
+            "units": dict(UNITS), "margins": {}, "brackets": {}, "runs": 0}
+
+
+def _limit(ctrl, robot: Robot) -> float:
+    limit = ctrl.law().u_max
+    return limit if math.isfinite(limit) else robot.voltage_limit
+
+
+def margins_of(robot: Robot, ctrls: dict, dt: float = DEFAULT_DT, keys=MARGINS,
+               settings: dict | None = None, surface: str = DEFAULT_SURFACE) -> dict:
+    """:func:`margins` of several designed controllers (name -> Controller) on one robot, the
+    same results: the searches of one margin run in lockstep, each round one batched simulation
+    of every controller's candidates (a trajectory's result does not depend on its batch)."""
+    settings = {**MARGIN_SETTINGS, **(settings or {})}
+    plant = Plant(robot, "physics")
+    out = {name: _header(robot, name, ctrl, surface, dt, settings) for name, ctrl in ctrls.items()}
+    n = int(round(settings["t_end"] / dt))
+    t = np.arange(n + 1) * dt
+    substeps = max(1, math.ceil(dt / 1e-3 - 1e-9))
+    for key in keys:
+        searches = {name: _bisection(key, _limit(ctrl, robot), settings) for name, ctrl in ctrls.items()}
+        cands = {name: next(search) for name, search in searches.items()}
+        while cands:
+            names = list(cands)
+            values = np.concatenate([cands[name] for name in names])
+            x0, dist, offset = _inputs(key, values, t, settings)
+            laws = [ctrls[name] for name in names for _ in cands[name]]
+            res = simulate(plant, laws, x0, t_end=n * dt, dt=dt, substeps=substeps, disturbance=dist,
+                           input_offset=offset)
+            ok = ~np.asarray(res.fell) & np.all(np.isfinite(res.x[:, -1, :]), axis=1)
+            start = 0
+            for name in names:
+                part = ok[start:start + len(cands[name])]
+                start += len(cands[name])
+                try:
+                    cands[name] = searches[name].send(part)
+                except StopIteration as done:
+                    del cands[name]
+                    out[name]["margins"][key] = done.value["value"]
+                    out[name]["brackets"][key] = done.value["bracket"]
+                    out[name]["runs"] += done.value["runs"]
+    return out
 
 
 def margins(robot: Robot | str, controller: str, surface: str = DEFAULT_SURFACE, dt: float | None = DEFAULT_DT,
@@ -193,13 +254,9 @@ def margins(robot: Robot | str, controller: str, surface: str = DEFAULT_SURFACE,
     design = Plant(robot, "physics-linear")
     if ctrl is None:
         ctrl = build(controller, design, DesignOptions(surface=surface, dt=dt, u_max=u_max))
-    limit = ctrl.law().u_max
-    limit = limit if math.isfinite(limit) else robot.voltage_limit
+    limit = _limit(ctrl, robot)
     plant = Plant(robot, "physics")
-    out = {"robot": robot.name, "controller": controller, "name": getattr(ctrl, "name", controller),
-           "surface": surface, "rate_hz": 1.0 / dt, "voltage_limit": ctrl.law().u_max,
-           "settings": {k: list(v) if isinstance(v, tuple) else v for k, v in settings.items()},
-           "units": dict(UNITS), "margins": {}, "brackets": {}, "runs": 0}
+    out = _header(robot, controller, ctrl, surface, dt, settings)
     if sensors is not None:
         out.update(sensors=sensors.summary(), seed=int(seed))
     for key in keys:
