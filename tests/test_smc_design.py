@@ -17,7 +17,11 @@ from twip_codegen.robot import Robot, validate_parameters
 from twip_codegen.smc_design import (
     GAIN_FLOOR,
     RATE_RATIO,
+    _box_robots,
     _expm,
+    _linear_models,
+    _mismatch_ratio,
+    _null_space,
     design_robust,
     parameter_box,
     response_points,
@@ -90,6 +94,56 @@ def test_batched_exponential_equals_scipy():
     for ours, theirs in zip(_expm(M), M):
         ref = scipy.linalg.expm(theirs)
         np.testing.assert_allclose(ours, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+
+
+def test_batched_linear_models_equal_each_plants_linearisation(design_plant):
+    # One compiled call for the whole box (twip_rt_linear_batch) against Plant.linearize robot by
+    # robot: the same numbers bit for bit, on the box's corners and random robots.
+    robot = design_plant.robot
+    params = _box_robots(robot, parameter_box(robot, 0.3), samples=20, seed=5)[::997]
+    A, B = _linear_models(params)
+    keys = list(robot.parameters)
+    for j, p in enumerate(params):
+        At, Bt = twip.Plant(Robot(f"r{j}", dict(zip(keys, p.tolist())), robot.voltage_limit),
+                            "physics-linear").linearize()
+        assert np.array_equal(A[j], At) and np.array_equal(B[j], Bt)
+
+
+def test_mismatch_ratio_does_not_depend_on_its_chunks(design_plant, robust, monkeypatch):
+    # The robots are evaluated a block at a time (memory): blocks of 7 and of all robots agree
+    # bit for bit.
+    import twip_codegen.smc_design as sd
+    robot = design_plant.robot
+    params = _box_robots(robot, parameter_box(robot, 0.2), samples=30, seed=1)[:100]
+    Ab, Bb = _linear_models(params)
+    rng = np.random.default_rng(2)
+    x = rng.normal(0, 0.05, (40, 6))
+    gains = rng.uniform(0.8, 1.2, (len(params), 2))
+    law = robust.law()
+    runs = []
+    for chunk in (7, 10**6):
+        monkeypatch.setattr(sd, "_CHUNK", chunk)
+        runs.append(_mismatch_ratio(law.C, law.K, Ab, Bb, params, x, gains))
+    assert np.array_equal(runs[0], runs[1])
+    # and against Delta = C (A x + B u) written out robot by robot (linear part)
+    u = -x @ law.K.T
+    lin = np.array([(np.abs((x @ a.T + u @ b.T) @ law.C.T).max(axis=0) / g).max()
+                    for a, b, g in zip(Ab, Bb, gains)])
+    assert np.all(runs[0] >= lin * (1 - 1e-12))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_null_space_equals_scipy(seed):
+    rng = np.random.default_rng(seed)
+    C = rng.normal(size=(2, 6))
+    if seed == 2:
+        C[1] = 2 * C[0]                        # rank 1: a 5-dimensional null space
+    ours, theirs = _null_space(C), scipy.linalg.null_space(C)
+    assert ours.shape == theirs.shape
+    np.testing.assert_allclose(ours.T @ ours, np.eye(ours.shape[1]), atol=1e-12)
+    np.testing.assert_allclose(C @ ours, 0, atol=1e-12)
+    # the same subspace: the projectors agree
+    np.testing.assert_allclose(ours @ ours.T, theirs @ theirs.T, atol=1e-12)
 
 
 def test_sampled_equivalent_control_moves_sigma_by_exactly_the_reaching_step(design_plant, robust):

@@ -438,6 +438,7 @@ _SIGNATURES = {
     "twip_rt_energy": ([ctypes.c_int, ctypes.c_int, _D, _D, _D], None),
     "twip_rt_rk4_step": ([ctypes.c_int, _D, _D, _D, _D, ctypes.c_double, _D], None),
     "twip_rt_linear": ([ctypes.c_int, _D, ctypes.c_double, _D, _D, _D], None),
+    "twip_rt_linear_batch": ([ctypes.c_int, ctypes.c_int, _D, ctypes.c_double, _D, _D, _D], None),
     "twip_rt_smc_gains": ([_D, _D, _D, _D, _D], ctypes.c_int),
     "twip_rt_control": ([ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, _D, _D, _D, _I], None),
     "twip_rt_control_ref": ([ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, _D, _D, _D, _D, _I],

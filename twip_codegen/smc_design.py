@@ -230,13 +230,13 @@ def _box_robots(robot: Robot, box: dict, samples: int, seed: int) -> np.ndarray:
 
 
 def _linear_models(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    n = len(params)
-    A, B, E = np.zeros((n, 6, 6)), np.zeros((n, 6, 2)), np.zeros((6, 3))
-    lib = library()
-    for i in range(n):
-        p = np.ascontiguousarray(params[i])
-        lib.twip_rt_linear(0, as_double_ptr(p), 1.0, as_double_ptr(A[i]), as_double_ptr(B[i]),
-                           as_double_ptr(E))
+    """Every robot's compiled physics linearisation ``(A, B)``, (R, 6, 6) and (R, 6, 2), in one
+    compiled call (``twip_rt_linear_batch``: the same ``twip_linear_physics`` per robot as
+    :meth:`Plant.linearize`)."""
+    p = np.ascontiguousarray(params, dtype=float)
+    n = len(p)
+    A, B = np.zeros((n, 6, 6)), np.zeros((n, 6, 2))
+    library().twip_rt_linear_batch(n, 0, as_double_ptr(p), 1.0, as_double_ptr(A), as_double_ptr(B), None)
     return A, B
 
 
@@ -283,6 +283,14 @@ def _gains(C, A, B, dt, sampled):
     return np.linalg.solve(CB, C @ A), np.linalg.inv(CB)
 
 
+def _null_space(C: np.ndarray) -> np.ndarray:
+    """Orthonormal basis (n, n - rank) of ``C x = 0`` from the SVD, with ``scipy.linalg.null_space``'s
+    rank rule (singular values above ``max(s) * eps * max(C.shape)``), without importing SciPy."""
+    _, s, vh = np.linalg.svd(C, full_matrices=True)
+    tol = (s.max() if s.size else 0.0) * np.finfo(float).eps * max(C.shape)
+    return vh[int(np.sum(s > tol)):].T.conj()
+
+
 def sliding_poles_sampled(C, K, A, B, dt) -> np.ndarray:
     """Eigenvalues (z-plane, 4) of the nominal sampled loop ``Phi - Gamma K`` on ``sigma = 0``.
 
@@ -290,11 +298,9 @@ def sliding_poles_sampled(C, K, A, B, dt) -> np.ndarray:
     held without the reaching term); the other four, those of the loop restricted to
     ``C x = 0``, are the sampled sliding poles.
     """
-    import scipy.linalg
-
     Phi, G = zoh(A, B, dt)
     Acl = Phi - G @ K
-    N = scipy.linalg.null_space(C)                  # (6, 4) basis of C x = 0
+    N = _null_space(C)                              # (6, 4) basis of C x = 0
     restricted = np.linalg.lstsq(N, Acl @ N, rcond=None)[0]
     return np.sort_complex(np.linalg.eigvals(restricted))
 
@@ -315,6 +321,9 @@ class _Refused(Exception):
         self.kind = kind
 
 
+_CHUNK = 1024             # robots per block of the mismatch evaluation (memory, not results)
+
+
 def _mismatch_ratio(C, K, Ab, Bb, params, x, gains) -> np.ndarray:
     """Per robot, ``max over the points x of |Delta_i| / G_ii`` (R,), Delta = C f_true(x, -K x).
 
@@ -323,8 +332,12 @@ def _mismatch_ratio(C, K, Ab, Bb, params, x, gains) -> np.ndarray:
     """
     u = -x @ K.T
     CA, CB = C @ Ab, C @ Bb                                                       # (R, 2, 6), (R, 2, 2)
-    delta = (CA @ x.T + CB @ u.T).transpose(0, 2, 1)                              # (R, P, 2)
-    ratio = (np.abs(delta).max(axis=1) / gains).max(axis=1)
+    peak = np.empty((len(Ab), 2))                                                 # max over P of |Delta_i|
+    for s in range(0, len(Ab), _CHUNK):           # Delta (r, 2, P) a chunk of robots at a time, in cache
+        delta = CA[s:s + _CHUNK] @ x.T
+        delta += CB[s:s + _CHUNK] @ u.T
+        np.abs(delta, out=delta).max(axis=2, out=peak[s:s + _CHUNK])
+    ratio = (peak / gains).max(axis=1)
     top = np.argsort(ratio)[-NONLINEAR_CHECKS:]
     f = _dynamics(params[top], x, u)                                              # (T, P, 6)
     nonlinear = (np.abs(f @ C.T).max(axis=1) / gains[top]).max(axis=1)

@@ -267,6 +267,17 @@ void twip_rt_linear(int paper, const double *p, double omega, double *A, double 
     }
 }
 
+/* twip_rt_linear for n robots, p (n, n_parameter): A (n, 6, 6), B (n, 6, 2), E (n, 6, 3) or NULL
+ * (not wanted); one call for the robust design's thousands of robots (smc_design.py). */
+void twip_rt_linear_batch(int n, int paper, const double *p, double omega, double *A, double *B, double *E) {
+    double scratch[18];
+    int i;
+    for (i = 0; i < n; ++i) {
+        twip_rt_linear(paper, p + (size_t)TWIP_N_PARAMETER * i, omega, A + (size_t)36 * i, B + (size_t)12 * i,
+                       E ? E + (size_t)18 * i : scratch);
+    }
+}
+
 int twip_rt_smc_gains(const double *C, const double *A, const double *B, double *K, double *M) {
     twip_controller c;
     int status = twip_smc_init(&c, C, A, B, 1.0, 1.0, INFINITY);
