@@ -42,6 +42,37 @@ def test_light_paths_do_not_import_heavy_modules(code, tmp_path):
     assert _loaded(code, tmp_path) == []
 
 
+@pytest.mark.parametrize("argv", [["robots"], ["robots", "--keys"], ["robots", "--template"]])
+def test_twip_robots_runs_without_numpy(argv, tmp_path):
+    # `twip robots` lists the presets from their TOML files: numpy is not imported at all.
+    code = ("import contextlib, io, json, sys\nfrom twip_codegen.cli import main\n"
+            f"with contextlib.redirect_stdout(io.StringIO()) as out:\n    assert main({argv!r}) == 0\n"
+            "print(json.dumps([out.getvalue(), 'numpy' in sys.modules]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path)
+    text, numpy_loaded = json.loads(out.stdout.strip().splitlines()[-1])
+    assert not numpy_loaded
+    assert ("nxtway-gs" in text) if argv == ["robots"] else text.strip()
+    # the same output as with numpy loaded first (the probe can fail)
+    import contextlib
+    import io
+
+    from twip_codegen.cli import main
+    with contextlib.redirect_stdout(io.StringIO()) as again:
+        assert main(list(argv)) == 0
+    assert again.getvalue() == text
+
+
+def test_booleans_are_not_numbers_with_or_without_numpy():
+    # checks.is_real and checks.whole refuse numpy's bool_ as they refuse bool (numpy loaded here).
+    from twip_codegen import checks
+    from twip_codegen.errors import InputError
+    assert not checks.is_real(np.bool_(True)) and not checks.is_real(True)
+    assert checks.is_real(np.float32(1.5)) and checks.is_real(np.int64(2)) and checks.is_real(3)
+    with pytest.raises(InputError):
+        checks.whole(np.bool_(True), "n")
+    assert checks.whole(np.int64(4), "n") == 4
+
+
 def test_the_probe_sees_a_heavy_import(tmp_path):
     # The check above can fail: a command that plots loads matplotlib, and the probe says so.
     assert "matplotlib" in _loaded("import matplotlib.figure", tmp_path)

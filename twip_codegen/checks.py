@@ -10,10 +10,13 @@ from __future__ import annotations
 
 import math
 import numbers
-
-import numpy as np
+import sys
+from typing import TYPE_CHECKING
 
 from .errors import InputError
+
+if TYPE_CHECKING:                 # numpy is imported on use (robot files load without it)
+    import numpy as np
 
 __all__ = ["is_real", "real", "positive", "whole", "voltage_limit", "control_steps",
            "conjugate_poles", "memory", "sampled_keys", "array", "MEMORY_BUDGET", "MAX_STEPS", "MAX_SUBSTEPS"]
@@ -27,9 +30,16 @@ MAX_STEPS = 2**31 - 2
 MAX_SUBSTEPS = 10**6
 
 
+def _is_bool(value) -> bool:
+    """``bool`` or numpy's ``bool_`` (which exists only once numpy is imported: this module does not
+    import it, so that robot files load without numpy, e.g. ``twip robots``)."""
+    np = sys.modules.get("numpy")
+    return isinstance(value, bool) or (np is not None and isinstance(value, np.bool_))
+
+
 def is_real(value) -> bool:
     """True for a real number of any numeric type, False for booleans and everything else."""
-    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+    return isinstance(value, numbers.Real) and not _is_bool(value)
 
 
 def _unit(unit: str) -> str:
@@ -76,7 +86,7 @@ def positive(value, name: str, unit: str = "") -> float:
 
 def whole(value, name: str, minimum: int | None = None, maximum: int | None = None) -> int:
     """A whole number (``int`` or numpy integer, not a bool) in ``[minimum, maximum]``."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+    if _is_bool(value) or not isinstance(value, numbers.Integral):
         raise InputError(f"{name} = {value!r} must be a whole number")
     value = int(value)
     if (minimum is not None and value < minimum) or (maximum is not None and value > maximum):
@@ -125,6 +135,7 @@ def conjugate_poles(poles, count: int, name: str = "poles", unit: str = "1/s") -
     A real polynomial (a real surface) can only have such a set: a complex pole without its
     conjugate would have its imaginary part dropped silently.
     """
+    import numpy as np
     try:
         values = np.asarray(poles, dtype=complex).reshape(-1)
     except (TypeError, ValueError):
@@ -170,6 +181,7 @@ def sampled_keys(distributions: dict, parameters: dict, fixed) -> None:
 def array(value, name: str, unit: str = "", finite: bool = False) -> np.ndarray:
     """``value`` as a float array if it holds real numbers only (integers and floats of any
     type; not booleans, text, complex numbers or objects), finite if ``finite``."""
+    import numpy as np
     what = f"real numbers{f' in {unit}' if unit else ''}"
     if isinstance(value, (str, bytes)):
         raise InputError(f"{name} = {value!r} is text; give {what}")

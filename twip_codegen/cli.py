@@ -11,8 +11,6 @@ import json
 import math
 import sys
 
-import numpy as np
-
 from . import checks, files
 from .defaults import (
     DEFAULT_BOUNDARY_LAYER,
@@ -27,10 +25,19 @@ from .defaults import (
 )
 from .errors import InputError, TwipError
 from .generated import INPUT_NAMES, STATE_NAMES, generated_dir
-from .plant import MODELS as PLANT_MODELS
-from .plant import NONLINEAR as NONLINEAR_MODELS
 
 __all__ = ["main"]
+
+
+class _Numpy:
+    """numpy, imported on first use: `twip robots` (and `--help`, `--version`) start without it."""
+
+    def __getattr__(self, name):
+        import numpy
+        return getattr(numpy, name)
+
+
+np = _Numpy()
 
 X0_TEXT = ",".join(f"{v:g}" for v in DEFAULT_X0)
 VECTOR_OPTIONS = ("--x0", "--x", "--u", "--d", "--push", "--wheel-force", "--noise", "--input-offset")
@@ -638,9 +645,10 @@ def controller_help() -> str:
     return "; ".join(f"{name}: {entry.help}" for name, entry in registered().items())
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The command line's parser; ``command="robots"``: that command's alone (it needs neither
+    numpy nor the other commands' choices, which load the controllers)."""
     from . import __version__
-    from .driving import TRACKING_AFTER
     parser = _Parser(prog="twip", description="Two-wheeled inverted pendulum toolkit.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -652,6 +660,11 @@ def build_parser() -> argparse.ArgumentParser:
     which.add_argument("--template", action="store_true",
                        help="print a commented robot file (the default robot): twip robots --template > my.toml")
     p.set_defaults(func=cmd_robots)
+    if command == "robots":
+        return parser
+    from .driving import TRACKING_AFTER
+    from .plant import MODELS as PLANT_MODELS
+    from .plant import NONLINEAR as NONLINEAR_MODELS
 
     p = sub.add_parser("linearize", help="print A and B of the linear model")
     p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
@@ -822,8 +835,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run one command; returns the exit status (0, 2 on bad input, 128 + the signal number when
     interrupted: 130 for Ctrl-C, 143 for SIGTERM)."""
-    parser = build_parser()
-    args = parser.parse_args(_join_negative_vectors(list(sys.argv[1:] if argv is None else argv)))
+    argv = _join_negative_vectors(list(sys.argv[1:] if argv is None else argv))
+    parser = build_parser(argv[0] if argv[:1] == ["robots"] else None)
+    args = parser.parse_args(argv)
     from .progress import first_build_notice, for_command
     args.progress = for_command(args)       # stderr, quiet with --json or when not a terminal
     with files.signals_as_exceptions():

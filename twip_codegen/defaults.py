@@ -12,9 +12,8 @@ are, the boundary layer and the reaching gain of the reaching law (22), and uses
 
 from __future__ import annotations
 
-import numpy as np
-
-__all__ = ["PAPER_SURFACE", "PAPER_BOUNDARY_LAYER", "PAPER_REACHING_GAIN", "DEFAULT_X0",
+__all__ = ["PAPER_SURFACE",  # noqa: F822 (made on first use by __getattr__)
+           "PAPER_BOUNDARY_LAYER", "PAPER_REACHING_GAIN", "DEFAULT_X0",
            "DEFAULT_POLES", "DEFAULT_YAW_POLE", "DEFAULT_REACHING_GAIN", "DEFAULT_BOUNDARY_LAYER",
            "DEFAULT_DT", "DEFAULT_RATE", "DEFAULT_SURFACE", "DEFAULT_SPREAD", "DEFAULT_T_END",
            "REPORT_T_END", "SURFACES", "LQR_STATE_SCALE", "LQR_INTEGRAL_SCALE", "LQR_INTEGRAL_TIME",
@@ -23,8 +22,10 @@ __all__ = ["PAPER_SURFACE", "PAPER_BOUNDARY_LAYER", "PAPER_REACHING_GAIN", "DEFA
 
 # Section III of the paper, as printed: the sliding surface C = [Ca; Cb] and the reaching law's
 # constants with their printed (wrong) signs.
-PAPER_SURFACE = np.array([[7.7265, 1.3914, 14.2175, 0.5106, -93.6363, 57.3035],
-                          [12.0834, 2.3828, 38.8247, 1.6601, -446.5253, 150.5571]])
+# PAPER_SURFACE, the (2, 6) numpy array, is made on first use (see __getattr__ at the end): this
+# module does not import numpy, so that `twip robots` starts without it.
+_PAPER_SURFACE = ((7.7265, 1.3914, 14.2175, 0.5106, -93.6363, 57.3035),
+                  (12.0834, 2.3828, 38.8247, 1.6601, -446.5253, 150.5571))
 PAPER_BOUNDARY_LAYER = -0.4376   # the paper's "delta"
 PAPER_REACHING_GAIN = -0.1710    # the paper's "rho"
 
@@ -75,3 +76,11 @@ NOISE = (1e-4, 1e-3, 1e-3, 1e-2, 1e-3, 1e-2)
 # `candidates` runs per round (one batch).
 MARGIN_SETTINGS = {"start": 1.0, "t_end": 6.0, "push_duration": 0.1, "pulses": (0.05, 0.1),
                    "tolerance": 0.01, "candidates": 8}
+
+
+def __getattr__(name: str):
+    if name == "PAPER_SURFACE":
+        import numpy as np
+        value = globals()[name] = np.array(_PAPER_SURFACE)
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

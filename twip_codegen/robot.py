@@ -13,14 +13,16 @@ import math
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from . import checks
 from .checks import is_real
 from .errors import RobotError
 from .files import read_text
 from .generated import parameter_specs
+
+if TYPE_CHECKING:                 # numpy is imported on use: `twip robots` starts without it
+    import numpy as np
 
 __all__ = ["Robot", "load_robot", "presets", "PRESET_DIR"]
 
@@ -55,6 +57,7 @@ class Robot:
 
     def vector(self) -> np.ndarray:
         """Parameters as the generated functions' vector ``p``, shape (n_parameters,)."""
+        import numpy as np
         return np.array([self.parameters[s["key"]] for s in parameter_specs()], dtype=float)
 
     def scaled(self, factors: dict) -> "Robot":
