@@ -394,7 +394,7 @@ class Simulation(ctypes.Structure):
                 ("input_offset", _D), ("input_offset_stride", ctypes.c_int),
                 ("reference", _D), ("reference_stride", ctypes.c_int), ("noise", _D),
                 ("x_out", _D), ("u_out", _D), ("sigma_out", _D),
-                ("status_out", _I), ("fell_step", _I)]
+                ("status_out", _I), ("fell_step", _I), ("record", ctypes.c_int)]
 
 
 @lru_cache(maxsize=None)

@@ -206,7 +206,7 @@ def _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj):
 
 def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DEFAULT_DT, substeps: int | None = None,
              disturbance=None, noise=None, input_offset=None, threads: int | None = None,
-             lanes: bool | None = None, v_ref=None, yaw_rate_ref=None, reference=None) -> Result:
+             lanes: bool | None = None, v_ref=None, yaw_rate_ref=None, reference=None, record: int = 1) -> Result:
     """Simulate the closed loop.
 
     Parameters
@@ -251,6 +251,12 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         model).  None (both): regulate to zero.
     reference : array (n+1, 8) or (N, n+1, 8), optional
         The reference rows ``[x_ref (6), u_ff (2)]`` per sample directly (instead of the commands).
+    record : int
+        Keep every ``record``-th sample (``t``, ``x``, ``u``, ``sigma``, ``reference``: samples 0,
+        record, 2 record, ... up to ``n``), equal to the full record sliced ``[::record]``; every
+        period is still computed and checked for a fall (``fell``, ``fall_time`` and ``status``
+        are the full run's).  The one-at-a-time path stores only these samples; the lanes store
+        every sample and the result is sliced.  Default 1: every sample.
     """
     n_steps = checks.control_steps(t_end, dt)          # t_end a whole number of periods dt
     t_end, dt = float(t_end), float(dt)
@@ -271,9 +277,13 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     lanes = n_traj > 1 if lanes is None else bool(lanes)
     if n_steps < 1:
         raise InputError(f"t_end = {t_end} s is shorter than one control period dt = {dt} s")
-    if n_traj * (n_steps + 1) * 10 > MAX_SAMPLES:
-        raise InputError(f"{n_traj} trajectories of {n_steps} steps would hold "
-                         f"{n_traj * (n_steps + 1) * 80 / 1e9:.1f} GB; simulate in smaller batches")
+    record = checks.whole(record, "record", 1, checks.MAX_STEPS)
+    stride = 1 if lanes else record                # the lanes store every sample (sliced below)
+    rows = n_steps // stride + 1
+    if n_traj * rows * 10 > MAX_SAMPLES:
+        raise InputError(f"{n_traj} trajectories of {rows} samples would hold "
+                         f"{n_traj * rows * 80 / 1e9:.1f} GB; simulate in smaller batches"
+                         + ("" if stride > 1 else " or keep every k-th sample (record=k)"))
     t = np.arange(n_steps + 1) * dt
 
     plants = list(plant) if isinstance(plant, (list, tuple)) else [plant]
@@ -315,9 +325,9 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         if noise.shape != (n_traj, n_steps, 6):
             raise InputError(f"noise must have shape ({n_traj}, {n_steps}, 6), got {noise.shape}")
 
-    x = np.empty((n_traj, n_steps + 1, 6))
-    u = np.empty((n_traj, n_steps + 1, 2))
-    sigma = np.empty((n_traj, n_steps + 1, 2))
+    x = np.empty((n_traj, rows, 6))
+    u = np.empty((n_traj, rows, 2))
+    sigma = np.empty((n_traj, rows, 2))
     status = np.zeros(n_traj, dtype=np.int32)
     fell_step = np.zeros(n_traj, dtype=np.int32)
     ip = ctypes.POINTER(ctypes.c_int)
@@ -331,8 +341,14 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         input_offset=as_double_ptr(offset), input_offset_stride=o_stride,
         reference=as_double_ptr(ref_rows), reference_stride=r_stride, noise=as_double_ptr(noise),
         x_out=as_double_ptr(x), u_out=as_double_ptr(u), sigma_out=as_double_ptr(sigma),
-        status_out=status.ctypes.data_as(ip), fell_step=fell_step.ctypes.data_as(ip))
+        status_out=status.ctypes.data_as(ip), fell_step=fell_step.ctypes.data_as(ip), record=stride)
     library().twip_rt_simulate(ctypes.byref(sim))
+    if record > 1:
+        t = t[::record].copy()
+        if stride == 1:
+            x, u, sigma = (np.ascontiguousarray(a[:, ::record]) for a in (x, u, sigma))
+        if ref_rows is not None:
+            ref_rows = np.ascontiguousarray(ref_rows[..., ::record, :])
     fell = fell_step >= 0
     fall_time = np.where(fell, fell_step * dt, np.nan)
     unstable = unstable_flags(plants, dt / substeps, fell)

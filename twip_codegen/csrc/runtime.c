@@ -91,6 +91,9 @@ typedef struct {
     double *sigma_out;                 /* (n_traj, n_steps + 1, 2) */
     int *status_out;                   /* (n_traj) OR of the controller's statuses */
     int *fell_step;                    /* (n_traj) period index of a fall, -1 if none */
+    int record;                        /* the one-at-a-time path stores every record-th sample (< 2:
+                                          every one): x_out, u_out, sigma_out hold n_steps / record + 1
+                                          rows; the lane and the sensor paths store every sample */
 } twip_rt_simulation;
 
 int twip_rt_n_parameter(void) { return TWIP_N_PARAMETER; }
@@ -119,6 +122,7 @@ int twip_rt_layout(int which, long *out, int n) {
         PUT(offsetof(twip_rt_simulation, noise)); PUT(offsetof(twip_rt_simulation, x_out));
         PUT(offsetof(twip_rt_simulation, u_out)); PUT(offsetof(twip_rt_simulation, sigma_out));
         PUT(offsetof(twip_rt_simulation, status_out)); PUT(offsetof(twip_rt_simulation, fell_step));
+        PUT(offsetof(twip_rt_simulation, record));
     } else if (which == 1) {
         twip_controller c;
         PUT(sizeof(twip_controller));
@@ -338,11 +342,14 @@ static void plant_period(const twip_rt_simulation *sim, const double *A, const d
  * plant takes `substeps` RK4 steps of dt/substeps with the controller's u plus the period's input offset, and the period's disturbance, held.  A
  * trajectory whose |theta_p| reaches pi/2 has fallen: fell_step gets the period index, and its
  * remaining samples are NaN.  The last u and sigma are the control the final state would get.
+ * Samples k = 0, record, 2 record, ... are stored (row k / record); every period is computed
+ * and checked for a fall the same way whatever the stride, so the rows equal the full record's.
  * simulate_trajectory runs trajectory i; it reads only its own rows and writes only its own
  * outputs, so trajectories may run in any order on any thread with the same result. */
 static void simulate_trajectory(const twip_rt_simulation *sim, int i) {
     const double half_pi = 1.57079632679489661923;
-    const int n_steps = sim->n_steps;
+    const int n_steps = sim->n_steps, record = sim->record > 1 ? sim->record : 1;
+    const size_t rows = (size_t)(n_steps / record) + 1;
     const double h = sim->dt / sim->substeps;
     int k, j;
     {
@@ -357,37 +364,52 @@ static void simulate_trajectory(const twip_rt_simulation *sim, int i) {
             ? sim->input_offset + (size_t)2 * n_steps * i * sim->input_offset_stride : NULL;
         const double *ri = sim->reference
             ? sim->reference + (size_t)8 * (n_steps + 1) * i * sim->reference_stride : NULL;
-        double *xi = sim->x_out + (size_t)6 * (n_steps + 1) * i;
-        double *ui = sim->u_out + (size_t)2 * (n_steps + 1) * i;
-        double *si = sim->sigma_out + (size_t)2 * (n_steps + 1) * i;
+        const double *ni = sim->noise ? sim->noise + (size_t)6 * n_steps * i : NULL;
+        double *xi = sim->x_out + 6 * rows * i;
+        double *ui = sim->u_out + 2 * rows * i;
+        double *si = sim->sigma_out + 2 * rows * i;
+        double x[6], u[2], sigma[2];
+        int status = TWIP_OK, phase = 0;  /* phase = k % record; the sample's row is `row` */
+        size_t row = 0;
         twip_prepared q;                /* the robot's derived constants, once per trajectory */
         twip_prepare_vector(p, &q);
         twip_reset(&state);
-        memcpy(xi, sim->x0 + 6 * i, 6 * sizeof(double));
-        sim->status_out[i] = TWIP_OK;
+        memcpy(x, sim->x0 + 6 * i, sizeof x);
+        memcpy(xi, x, sizeof x);
         sim->fell_step[i] = -1;
-        for (k = 0; k <= n_steps; ++k) {
-            double meas[6], x[6], applied[2];
-            memcpy(x, xi + 6 * k, sizeof x);
-            for (j = 0; j < 6; ++j) {
-                meas[j] = x[j] + (sim->noise
-                    ? sim->noise[((size_t)i * n_steps + (k < n_steps ? k : n_steps - 1)) * 6 + j] : 0.0);
+        for (k = 0; ; ++k) {
+            double meas[6], applied[2];
+            if (ni) {
+                const double *nk = ni + 6 * (k < n_steps ? k : n_steps - 1);
+                for (j = 0; j < 6; ++j) meas[j] = x[j] + nk[j];
+            } else {
+                for (j = 0; j < 6; ++j) meas[j] = x[j] + 0.0;   /* as with noise 0: -0.0 becomes 0.0 */
             }
-            sim->status_out[i] |= twip_control_ref(c, &state, meas,
-                                                   ri ? (const twip_reference *)(ri + 8 * k) : NULL,
-                                                   ui + 2 * k, si + 2 * k);
+            status |= twip_control_ref(c, &state, meas, ri ? (const twip_reference *)(ri + 8 * k) : NULL,
+                                       u, sigma);
+            if (phase == 0) {
+                memcpy(ui + 2 * row, u, sizeof u);
+                memcpy(si + 2 * row, sigma, sizeof sigma);
+            }
             if (k == n_steps) break;
-            applied[0] = ui[2 * k] + (oi ? oi[2 * k] : 0.0);
-            applied[1] = ui[2 * k + 1] + (oi ? oi[2 * k + 1] : 0.0);
+            applied[0] = u[0] + (oi ? oi[2 * k] : 0.0);
+            applied[1] = u[1] + (oi ? oi[2 * k + 1] : 0.0);
             plant_period(sim, Ai, Bi, Ei, p, &q, x, applied, di + 3 * k, h);
-            memcpy(xi + 6 * (k + 1), x, sizeof x);
+            if (++phase == record) {      /* sample k + 1 is stored */
+                phase = 0;
+                memcpy(xi + 6 * ++row, x, sizeof x);
+            }
             if (!(fabs(x[2]) < half_pi)) {  /* also catches NaN */
+                /* NaN: x after sample k + 1, u and sigma from it on (the rows stored of them) */
+                const size_t first_u = phase == 0 ? row : row + 1;
+                size_t m;
                 sim->fell_step[i] = k + 1;
-                for (j = 6 * (k + 2); j < 6 * (n_steps + 1); ++j) xi[j] = NAN;
-                for (j = 2 * (k + 1); j < 2 * (n_steps + 1); ++j) { ui[j] = NAN; si[j] = NAN; }
+                for (m = 6 * (row + 1); m < 6 * rows; ++m) xi[m] = NAN;
+                for (m = 2 * first_u; m < 2 * rows; ++m) { ui[m] = NAN; si[m] = NAN; }
                 break;
             }
         }
+        sim->status_out[i] = status;
     }
 }
 
