@@ -39,6 +39,8 @@ def _is_bool(value) -> bool:
 
 def is_real(value) -> bool:
     """True for a real number of any numeric type, False for booleans and everything else."""
+    if type(value) is float or type(value) is int:     # the common case, without the ABC check
+        return True
     return isinstance(value, numbers.Real) and not _is_bool(value)
 
 

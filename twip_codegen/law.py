@@ -7,8 +7,10 @@ simulates laws without importing :mod:`twip_codegen.controllers`, which builds o
 
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -25,6 +27,12 @@ def kind_info(kind: str) -> dict:
     if kind not in kinds:
         raise InputError(f"unknown controller kind {kind!r}; the generated laws are {', '.join(kinds)}")
     return kinds[kind][1]
+
+
+@lru_cache(maxsize=None)
+def _shapes(kind: str) -> dict:
+    """Parameter name -> (rows, cols) of a generated law, in the manifest's order."""
+    return {p["name"]: (p["rows"], p["cols"]) for p in kind_info(kind)["parameters"]}
 
 
 @dataclass(frozen=True)
@@ -50,9 +58,10 @@ class ControlLaw:
     dt: float = 0.0
 
     def __post_init__(self):
-        info = kind_info(self.kind)
         given = dict(self.constants)
-        wanted = {p["name"]: (p["rows"], p["cols"]) for p in info["parameters"]}
+        if not isinstance(self.kind, str):
+            kind_info(self.kind)             # refuses it: the kinds are names
+        wanted = _shapes(self.kind)
         if set(given) != set(wanted):
             raise InputError(f"controller kind {self.kind!r} takes constants {sorted(wanted)}, "
                              f"got {sorted(given)}")
@@ -62,7 +71,7 @@ class ControlLaw:
             if arr.size != shape[0] * shape[1]:
                 raise InputError(f"{self.kind} constant {name} must have {shape[0]}x{shape[1]} entries, "
                                  f"got shape {arr.shape}")
-            if not np.all(np.isfinite(arr)):
+            if not np.isfinite(arr).all():
                 raise InputError(f"{self.kind} constant {name} must be finite, got {arr.tolist()}")
             if shape == (1, 1):
                 clean[name] = float(arr.reshape(-1)[0])
@@ -100,6 +109,12 @@ class ControlLaw:
             member = getattr(c.law, self.kind)
             for name, value in self.constants.items():
                 target = getattr(member, name)
-                for i, v in enumerate(np.atleast_1d(value).reshape(-1)):
-                    target[i] = v
+                if isinstance(value, float):
+                    target[0] = value
+                    continue
+                arr = np.ascontiguousarray(value, dtype=float)   # as __post_init__ made it
+                if arr.nbytes != ctypes.sizeof(target):
+                    raise InputError(f"{self.kind} constant {name} has {arr.size} entries, the law "
+                                     f"takes {ctypes.sizeof(target) // 8}")
+                ctypes.memmove(target, arr.ctypes.data, arr.nbytes)
         return c

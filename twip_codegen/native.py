@@ -397,6 +397,31 @@ class Simulation(ctypes.Structure):
                 ("status_out", _I), ("fell_step", _I), ("record", ctypes.c_int)]
 
 
+_POINTER_SLOTS = {name: (getattr(Simulation, name).offset // ctypes.sizeof(ctypes.c_void_p),
+                         np.int32 if kind is _I else np.float64)
+                  for name, kind in Simulation._fields_ if kind in (_D, _I)}
+
+
+def simulation(arrays: dict, controller, **values) -> Simulation:
+    """A :class:`Simulation` with the scalar fields ``values``, the controller array ``controller``
+    (a ctypes array of ``Controller``) and the array fields from ``arrays`` (name -> C-contiguous
+    float64, or int32 for ``status_out`` and ``fell_step``; None or absent: NULL).  The addresses
+    are written into the struct as integers (a ctypes pointer object per field costs more than
+    the rest of a one-period simulation's Python side)."""
+    sim = Simulation(**values)
+    words = (ctypes.c_void_p * (ctypes.sizeof(Simulation) // ctypes.sizeof(ctypes.c_void_p))).from_buffer(sim)
+    for name, a in arrays.items():
+        if a is None:
+            continue
+        slot, dtype = _POINTER_SLOTS[name]
+        if a.dtype != dtype or not a.flags.c_contiguous:
+            raise TypeError(f"internal: {name} must be a C-contiguous {np.dtype(dtype).name} array")
+        words[slot] = a.ctypes.data
+    sim.controller = ctypes.addressof(controller)
+    sim._keep = (arrays, controller)          # the memory stays alive as long as the struct
+    return sim
+
+
 @lru_cache(maxsize=None)
 def controller_types():
     """``(Controller, ControllerState, kinds)``: ctypes mirrors of the generated ``twip_controller``

@@ -15,7 +15,7 @@ import numpy as np
 from . import checks
 from .defaults import DEFAULT_DT, DEFAULT_T_END
 from .errors import InputError
-from .native import PLANT_KINDS, Simulation, as_double_ptr, library
+from .native import PLANT_KINDS, library, simulation
 from .plant import Plant
 from .stability import rk4_substeps, unstable_flags
 
@@ -271,7 +271,7 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     if x0.ndim != 2 or x0.shape[1] != 6:
         raise InputError(f"x0 must have 6 entries [Xr, Xr_dot, theta_p, theta_p_dot, delta, delta_dot] "
                          f"or shape (N, 6); got shape {x0.shape}")
-    if not np.all(np.isfinite(x0)):
+    if not np.isfinite(x0).all():
         raise InputError("x0 must be finite")
     n_traj = len(x0)
     lanes = n_traj > 1 if lanes is None else bool(lanes)
@@ -330,18 +330,13 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     sigma = np.empty((n_traj, rows, 2))
     status = np.zeros(n_traj, dtype=np.int32)
     fell_step = np.zeros(n_traj, dtype=np.int32)
-    ip = ctypes.POINTER(ctypes.c_int)
-    sim = Simulation(
-        n_traj=n_traj, n_steps=n_steps, substeps=substeps,
+    sim = simulation(
+        dict(p=params, A=A, B=B, E=E, x0=x0, disturbance=dist, input_offset=offset, reference=ref_rows,
+             noise=noise, x_out=x, u_out=u, sigma_out=sigma, status_out=status, fell_step=fell_step),
+        ctrl_array, n_traj=n_traj, n_steps=n_steps, substeps=substeps,
         plant=PLANT_KINDS[plants[0].plant_kind], n_threads=threads, lanes=int(lanes), dt=dt,
-        p=as_double_ptr(params), p_stride=p_stride,
-        A=as_double_ptr(A), B=as_double_ptr(B), E=as_double_ptr(E), lin_stride=p_stride,
-        controller=ctypes.cast(ctrl_array, ctypes.c_void_p), controller_stride=c_stride,
-        x0=as_double_ptr(x0), disturbance=as_double_ptr(dist), disturbance_stride=d_stride,
-        input_offset=as_double_ptr(offset), input_offset_stride=o_stride,
-        reference=as_double_ptr(ref_rows), reference_stride=r_stride, noise=as_double_ptr(noise),
-        x_out=as_double_ptr(x), u_out=as_double_ptr(u), sigma_out=as_double_ptr(sigma),
-        status_out=status.ctypes.data_as(ip), fell_step=fell_step.ctypes.data_as(ip), record=stride)
+        p_stride=p_stride, lin_stride=p_stride, controller_stride=c_stride, disturbance_stride=d_stride,
+        input_offset_stride=o_stride, reference_stride=r_stride, record=stride)
     library().twip_rt_simulate(ctypes.byref(sim))
     if record > 1:
         t = t[::record].copy()
