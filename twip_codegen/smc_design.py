@@ -430,8 +430,16 @@ def design_robust(plant: Plant, spread: float = DEFAULT_SPREAD, distributions: d
            None if poles is None else tuple(np.asarray(poles, complex).tolist()), yaw_pole,
            tuple(checks.array(x0, "x0", "SI units").reshape(-1).tolist()), sampled, margin, samples, seed, horizon)
     if key not in _CACHE:
-        _CACHE[key] = _design(plant, spread, distributions, rate, voltage_limit, poles, yaw_pole, x0,
-                              sampled, margin, samples, seed, horizon)
+        from . import design_cache
+        fields = ("robot", "model", "robot_voltage_limit", "spread", "distributions", "rate", "voltage_limit",
+                  "poles", "yaw_pole", "x0", "sampled", "margin", "samples", "seed", "horizon")
+        inputs = dict(zip(fields, key))
+        found = design_cache.load(inputs, RobustDesign)        # on disk: see design_cache
+        if found is None:
+            found = _design(plant, spread, distributions, rate, voltage_limit, poles, yaw_pole, x0,
+                            sampled, margin, samples, seed, horizon)
+            design_cache.store(inputs, found)
+        _CACHE[key] = found
         while len(_CACHE) > 32:
             _CACHE.pop(next(iter(_CACHE)))
     return replace(_CACHE[key])
@@ -478,13 +486,13 @@ def _design(plant, spread, distributions, rate, voltage_limit, poles, yaw_pole, 
             found = _evaluate(robot, A, B, Ab, Bb, Gb, params, cand_poles, cand_yaw, dt, sampled, x0,
                               margin, limit, horizon)
         except _Refused as why:
-            searched.append({"poles": [[z.real, z.imag] for z in cand_poles], "refused": str(why),
+            searched.append({"poles": [[float(z.real), float(z.imag)] for z in cand_poles], "refused": str(why),
                              "check": why.kind, "w": float(abs(cand_poles).min())})
             continue
-        searched.append({"poles": [[z.real, z.imag] for z in cand_poles], "refused": None,
+        searched.append({"poles": [[float(z.real), float(z.imag)] for z in cand_poles], "refused": None,
                          "check": None, "w": float(abs(cand_poles).min())})
         zs = sliding_poles_sampled(found["C"], found["K"], A, B, dt)
-        return RobustDesign(poles=np.asarray(cand_poles, complex), yaw_pole=cand_yaw,
+        return RobustDesign(poles=np.asarray(cand_poles, complex), yaw_pole=float(cand_yaw),
                             sampled_poles=zs, sampled_poles_s=np.sort_complex(np.log(zs.astype(complex)) / dt),
                             rate=float(rate), sampled=sampled, margin=float(margin), box=box,
                             robots=len(params), searched=searched, voltage_limit=limit, **found)
