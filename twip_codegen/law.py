@@ -67,7 +67,14 @@ class ControlLaw:
                              f"got {sorted(given)}")
         clean = {}
         for name, shape in wanted.items():
-            arr = np.array(given[name], dtype=float)
+            value = given[name]
+            if shape == (1, 1) and checks.is_real(value):          # a number: no array needed
+                value = float(value)
+                if not math.isfinite(value):
+                    raise InputError(f"{self.kind} constant {name} must be finite, got {value}")
+                clean[name] = value
+                continue
+            arr = np.array(value, dtype=float)
             if arr.size != shape[0] * shape[1]:
                 raise InputError(f"{self.kind} constant {name} must have {shape[0]}x{shape[1]} entries, "
                                  f"got shape {arr.shape}")
@@ -100,10 +107,11 @@ class ControlLaw:
         """A law is its own controller: it can be passed to :func:`~twip_codegen.simulate` directly."""
         return self
 
-    def to_struct(self):
-        """The ctypes mirror of the generated ``twip_controller`` holding this law."""
+    def to_struct(self, into=None):
+        """The ctypes mirror of the generated ``twip_controller`` holding this law: ``into`` (a
+        zeroed ``Controller``, e.g. an element of a ctypes array, filled in place) or a new one."""
         controller, _, kinds = controller_types()
-        c = controller()
+        c = controller() if into is None else into
         c.kind, c.u_max, c.dt = kinds[self.kind][0], self.u_max, self.dt
         if self.constants:
             member = getattr(c.law, self.kind)

@@ -15,7 +15,7 @@ import numpy as np
 from . import checks
 from .defaults import DEFAULT_DT, DEFAULT_T_END
 from .errors import InputError
-from .native import PLANT_KINDS, library, simulation
+from .native import PLANT_KINDS, controller_types, library, simulation
 from .plant import Plant
 from .stability import rk4_substeps, unstable_flags
 
@@ -314,8 +314,9 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
             raise InputError(f"the {law.kind} controller integrates with dt = {law.dt:g} s but the "
                              f"simulation's control period is dt = {dt:g} s; design it with the same dt")
     c_stride = int(len(laws) > 1)
-    structs = [law.to_struct() for law in laws]
-    ctrl_array = (type(structs[0]) * len(structs))(*structs)
+    ctrl_array = (controller_types()[0] * len(laws))()
+    for law, c in zip(laws, ctrl_array):          # filled in place (the elements share its memory)
+        law.to_struct(c)
 
     dist, d_stride = _disturbance(disturbance, t, n_traj)
     offset, o_stride = _input_offset(input_offset, t, n_traj)
@@ -344,14 +345,14 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
             x, u, sigma = (np.ascontiguousarray(a[:, ::record]) for a in (x, u, sigma))
         if ref_rows is not None:
             ref_rows = np.ascontiguousarray(ref_rows[..., ::record, :])
+    if single:                                    # plain Python numbers (the same values)
+        step = int(fell_step[0])
+        return Result(t, x[0], u[0], sigma[0], step >= 0, step * dt if step >= 0 else None, int(status[0]),
+                      None if ref_rows is None else (ref_rows if r_stride == 0 else ref_rows[0]),
+                      step >= 0 and bool(unstable_flags(plants, dt / substeps, [True])[0]), substeps)
     fell = fell_step >= 0
     fall_time = np.where(fell, fell_step * dt, np.nan)
     unstable = unstable_flags(plants, dt / substeps, fell)
-    if single:
-        return Result(t, x[0], u[0], sigma[0], bool(fell[0]), float(fall_time[0]) if fell[0] else None,
-                      int(status[0]),
-                      None if ref_rows is None else (ref_rows if r_stride == 0 else ref_rows[0]),
-                      bool(unstable[0]), substeps)
     if ref_rows is not None and r_stride == 0:
         ref_rows = np.broadcast_to(ref_rows, (n_traj, *ref_rows.shape))
     return Result(t, x, u, sigma, fell, fall_time, status, ref_rows, unstable, substeps)
