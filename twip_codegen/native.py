@@ -410,7 +410,32 @@ class Simulation(ctypes.Structure):
                 ("input_offset", _D), ("input_offset_stride", ctypes.c_int),
                 ("reference", _D), ("reference_stride", ctypes.c_int), ("noise", _D),
                 ("x_out", _D), ("u_out", _D), ("sigma_out", _D),
-                ("status_out", _I), ("fell_step", _I)]
+                ("status_out", _I), ("fell_step", _I), ("record", ctypes.c_int)]
+
+
+_POINTER_SLOTS = {name: (getattr(Simulation, name).offset // ctypes.sizeof(ctypes.c_void_p),
+                         np.int32 if kind is _I else np.float64)
+                  for name, kind in Simulation._fields_ if kind in (_D, _I)}
+
+
+def simulation(arrays: dict, controller, **values) -> Simulation:
+    """A :class:`Simulation` with the scalar fields ``values``, the controller array ``controller``
+    (a ctypes array of ``Controller``) and the array fields from ``arrays`` (name -> C-contiguous
+    float64, or int32 for ``status_out`` and ``fell_step``; None or absent: NULL).  The addresses
+    are written into the struct as integers (a ctypes pointer object per field costs more than
+    the rest of a one-period simulation's Python side)."""
+    sim = Simulation(**values)
+    words = (ctypes.c_void_p * (ctypes.sizeof(Simulation) // ctypes.sizeof(ctypes.c_void_p))).from_buffer(sim)
+    for name, a in arrays.items():
+        if a is None:
+            continue
+        slot, dtype = _POINTER_SLOTS[name]
+        if a.dtype != dtype or not a.flags.c_contiguous:
+            raise TypeError(f"internal: {name} must be a C-contiguous {np.dtype(dtype).name} array")
+        words[slot] = a.ctypes.data
+    sim.controller = ctypes.addressof(controller)
+    sim._keep = (arrays, controller)          # the memory stays alive as long as the struct
+    return sim
 
 
 @lru_cache(maxsize=None)
@@ -453,6 +478,7 @@ _SIGNATURES = {
     "twip_rt_energy": ([ctypes.c_int, ctypes.c_int, _D, _D, _D], ctypes.c_int),
     "twip_rt_rk4_step": ([ctypes.c_int, ctypes.c_int, _D, _D, _D, _D, ctypes.c_double, _D], ctypes.c_int),
     "twip_rt_linear": ([ctypes.c_int, _D, ctypes.c_double, _D, _D, _D], None),
+    "twip_rt_linear_batch": ([ctypes.c_int, ctypes.c_int, _D, ctypes.c_double, _D, _D, _D], None),
     "twip_rt_smc_gains": ([_D, _D, _D, _D, _D], ctypes.c_int),
     "twip_rt_control": ([ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, _D, _D, _D, _I], None),
     "twip_rt_control_ref": ([ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, _D, _D, _D, _D, _I],

@@ -15,7 +15,7 @@ import numpy as np
 from . import checks
 from .defaults import DEFAULT_DT, DEFAULT_T_END
 from .errors import InputError
-from .native import PLANT_KINDS, Simulation, as_double_ptr, library
+from .native import PLANT_KINDS, controller_types, library, simulation
 from .plant import Plant
 from .stability import rk4_substeps, unstable_flags
 
@@ -206,7 +206,7 @@ def _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj):
 
 def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DEFAULT_DT, substeps: int | None = None,
              disturbance=None, noise=None, input_offset=None, threads: int | None = None,
-             lanes: bool | None = None, v_ref=None, yaw_rate_ref=None, reference=None) -> Result:
+             lanes: bool | None = None, v_ref=None, yaw_rate_ref=None, reference=None, record: int = 1) -> Result:
     """Simulate the closed loop.
 
     Parameters
@@ -252,6 +252,12 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         model).  None (both): regulate to zero.
     reference : array (n+1, 8) or (N, n+1, 8), optional
         The reference rows ``[x_ref (6), u_ff (2)]`` per sample directly (instead of the commands).
+    record : int
+        Keep every ``record``-th sample (``t``, ``x``, ``u``, ``sigma``, ``reference``: samples 0,
+        record, 2 record, ... up to ``n``), equal to the full record sliced ``[::record]``; every
+        period is still computed and checked for a fall (``fell``, ``fall_time`` and ``status``
+        are the full run's).  The one-at-a-time path stores only these samples; the lanes store
+        every sample and the result is sliced.  Default 1: every sample.
     """
     n_steps = checks.control_steps(t_end, dt)          # t_end a whole number of periods dt
     t_end, dt = float(t_end), float(dt)
@@ -266,15 +272,19 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     if x0.ndim != 2 or x0.shape[1] != 6:
         raise InputError(f"x0 must have 6 entries [Xr, Xr_dot, theta_p, theta_p_dot, delta, delta_dot] "
                          f"or shape (N, 6); got shape {x0.shape}")
-    if not np.all(np.isfinite(x0)):
+    if not np.isfinite(x0).all():
         raise InputError("x0 must be finite")
     n_traj = len(x0)
     lanes = n_traj > 1 if lanes is None else bool(lanes)
     if n_steps < 1:
         raise InputError(f"t_end = {t_end} s is shorter than one control period dt = {dt} s")
-    if n_traj * (n_steps + 1) * 10 > MAX_SAMPLES:
-        raise InputError(f"{n_traj} trajectories of {n_steps} steps would hold "
-                         f"{n_traj * (n_steps + 1) * 80 / 1e9:.1f} GB; simulate in smaller batches")
+    record = checks.whole(record, "record", 1, checks.MAX_STEPS)
+    stride = 1 if lanes else record                # the lanes store every sample (sliced below)
+    rows = n_steps // stride + 1
+    if n_traj * rows * 10 > MAX_SAMPLES:
+        raise InputError(f"{n_traj} trajectories of {rows} samples would hold "
+                         f"{n_traj * rows * 80 / 1e9:.1f} GB; simulate in smaller batches"
+                         + ("" if stride > 1 else " or keep every k-th sample (record=k)"))
     t = np.arange(n_steps + 1) * dt
 
     plants = list(plant) if isinstance(plant, (list, tuple)) else [plant]
@@ -305,8 +315,9 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
             raise InputError(f"the {law.kind} controller integrates with dt = {law.dt:g} s but the "
                              f"simulation's control period is dt = {dt:g} s; design it with the same dt")
     c_stride = int(len(laws) > 1)
-    structs = [law.to_struct() for law in laws]
-    ctrl_array = (type(structs[0]) * len(structs))(*structs)
+    ctrl_array = (controller_types()[0] * len(laws))()
+    for law, c in zip(laws, ctrl_array):          # filled in place (the elements share its memory)
+        law.to_struct(c)
 
     dist, d_stride = _disturbance(disturbance, t, n_traj)
     offset, o_stride = _input_offset(input_offset, t, n_traj)
@@ -316,32 +327,33 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         if noise.shape != (n_traj, n_steps, 6):
             raise InputError(f"noise must have shape ({n_traj}, {n_steps}, 6), got {noise.shape}")
 
-    x = np.empty((n_traj, n_steps + 1, 6))
-    u = np.empty((n_traj, n_steps + 1, 2))
-    sigma = np.empty((n_traj, n_steps + 1, 2))
+    x = np.empty((n_traj, rows, 6))
+    u = np.empty((n_traj, rows, 2))
+    sigma = np.empty((n_traj, rows, 2))
     status = np.zeros(n_traj, dtype=np.int32)
     fell_step = np.zeros(n_traj, dtype=np.int32)
-    ip = ctypes.POINTER(ctypes.c_int)
-    sim = Simulation(
-        n_traj=n_traj, n_steps=n_steps, substeps=substeps,
+    sim = simulation(
+        dict(p=params, A=A, B=B, E=E, x0=x0, disturbance=dist, input_offset=offset, reference=ref_rows,
+             noise=noise, x_out=x, u_out=u, sigma_out=sigma, status_out=status, fell_step=fell_step),
+        ctrl_array, n_traj=n_traj, n_steps=n_steps, substeps=substeps,
         plant=PLANT_KINDS[plants[0].plant_kind], n_threads=threads, lanes=int(lanes), dt=dt,
-        p=as_double_ptr(params), p_stride=p_stride,
-        A=as_double_ptr(A), B=as_double_ptr(B), E=as_double_ptr(E), lin_stride=p_stride,
-        controller=ctypes.cast(ctrl_array, ctypes.c_void_p), controller_stride=c_stride,
-        x0=as_double_ptr(x0), disturbance=as_double_ptr(dist), disturbance_stride=d_stride,
-        input_offset=as_double_ptr(offset), input_offset_stride=o_stride,
-        reference=as_double_ptr(ref_rows), reference_stride=r_stride, noise=as_double_ptr(noise),
-        x_out=as_double_ptr(x), u_out=as_double_ptr(u), sigma_out=as_double_ptr(sigma),
-        status_out=status.ctypes.data_as(ip), fell_step=fell_step.ctypes.data_as(ip))
+        p_stride=p_stride, lin_stride=p_stride, controller_stride=c_stride, disturbance_stride=d_stride,
+        input_offset_stride=o_stride, reference_stride=r_stride, record=stride)
     library().twip_rt_simulate(ctypes.byref(sim))
+    if record > 1:
+        t = t[::record].copy()
+        if stride == 1:
+            x, u, sigma = (np.ascontiguousarray(a[:, ::record]) for a in (x, u, sigma))
+        if ref_rows is not None:
+            ref_rows = np.ascontiguousarray(ref_rows[..., ::record, :])
+    if single:                                    # plain Python numbers (the same values)
+        step = int(fell_step[0])
+        return Result(t, x[0], u[0], sigma[0], step >= 0, step * dt if step >= 0 else None, int(status[0]),
+                      None if ref_rows is None else (ref_rows if r_stride == 0 else ref_rows[0]),
+                      step >= 0 and bool(unstable_flags(plants, dt / substeps, [True])[0]), substeps)
     fell = fell_step >= 0
     fall_time = np.where(fell, fell_step * dt, np.nan)
     unstable = unstable_flags(plants, dt / substeps, fell)
-    if single:
-        return Result(t, x[0], u[0], sigma[0], bool(fell[0]), float(fall_time[0]) if fell[0] else None,
-                      int(status[0]),
-                      None if ref_rows is None else (ref_rows if r_stride == 0 else ref_rows[0]),
-                      bool(unstable[0]), substeps)
     if ref_rows is not None and r_stride == 0:
         ref_rows = np.broadcast_to(ref_rows, (n_traj, *ref_rows.shape))
     return Result(t, x, u, sigma, fell, fall_time, status, ref_rows, unstable, substeps)

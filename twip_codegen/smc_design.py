@@ -230,13 +230,13 @@ def _box_robots(robot: Robot, box: dict, samples: int, seed: int) -> np.ndarray:
 
 
 def _linear_models(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    n = len(params)
-    A, B, E = np.zeros((n, 6, 6)), np.zeros((n, 6, 2)), np.zeros((6, 3))
-    lib = library()
-    for i in range(n):
-        p = np.ascontiguousarray(params[i])
-        lib.twip_rt_linear(0, as_double_ptr(p), 1.0, as_double_ptr(A[i]), as_double_ptr(B[i]),
-                           as_double_ptr(E))
+    """Every robot's compiled physics linearisation ``(A, B)``, (R, 6, 6) and (R, 6, 2), in one
+    compiled call (``twip_rt_linear_batch``: the same ``twip_linear_physics`` per robot as
+    :meth:`Plant.linearize`)."""
+    p = np.ascontiguousarray(params, dtype=float)
+    n = len(p)
+    A, B = np.zeros((n, 6, 6)), np.zeros((n, 6, 2))
+    library().twip_rt_linear_batch(n, 0, as_double_ptr(p), 1.0, as_double_ptr(A), as_double_ptr(B), None)
     return A, B
 
 
@@ -283,6 +283,14 @@ def _gains(C, A, B, dt, sampled):
     return np.linalg.solve(CB, C @ A), np.linalg.inv(CB)
 
 
+def _null_space(C: np.ndarray) -> np.ndarray:
+    """Orthonormal basis (n, n - rank) of ``C x = 0`` from the SVD, with ``scipy.linalg.null_space``'s
+    rank rule (singular values above ``max(s) * eps * max(C.shape)``), without importing SciPy."""
+    _, s, vh = np.linalg.svd(C, full_matrices=True)
+    tol = (s.max() if s.size else 0.0) * np.finfo(float).eps * max(C.shape)
+    return vh[int(np.sum(s > tol)):].T.conj()
+
+
 def sliding_poles_sampled(C, K, A, B, dt) -> np.ndarray:
     """Eigenvalues (z-plane, 4) of the nominal sampled loop ``Phi - Gamma K`` on ``sigma = 0``.
 
@@ -290,11 +298,9 @@ def sliding_poles_sampled(C, K, A, B, dt) -> np.ndarray:
     held without the reaching term); the other four, those of the loop restricted to
     ``C x = 0``, are the sampled sliding poles.
     """
-    import scipy.linalg
-
     Phi, G = zoh(A, B, dt)
     Acl = Phi - G @ K
-    N = scipy.linalg.null_space(C)                  # (6, 4) basis of C x = 0
+    N = _null_space(C)                              # (6, 4) basis of C x = 0
     restricted = np.linalg.lstsq(N, Acl @ N, rcond=None)[0]
     return np.sort_complex(np.linalg.eigvals(restricted))
 
@@ -315,6 +321,9 @@ class _Refused(Exception):
         self.kind = kind
 
 
+_CHUNK = 1024             # robots per block of the mismatch evaluation (memory, not results)
+
+
 def _mismatch_ratio(C, K, Ab, Bb, params, x, gains) -> np.ndarray:
     """Per robot, ``max over the points x of |Delta_i| / G_ii`` (R,), Delta = C f_true(x, -K x).
 
@@ -323,8 +332,12 @@ def _mismatch_ratio(C, K, Ab, Bb, params, x, gains) -> np.ndarray:
     """
     u = -x @ K.T
     CA, CB = C @ Ab, C @ Bb                                                       # (R, 2, 6), (R, 2, 2)
-    delta = (CA @ x.T + CB @ u.T).transpose(0, 2, 1)                              # (R, P, 2)
-    ratio = (np.abs(delta).max(axis=1) / gains).max(axis=1)
+    peak = np.empty((len(Ab), 2))                                                 # max over P of |Delta_i|
+    for s in range(0, len(Ab), _CHUNK):           # Delta (r, 2, P) a chunk of robots at a time, in cache
+        delta = CA[s:s + _CHUNK] @ x.T
+        delta += CB[s:s + _CHUNK] @ u.T
+        np.abs(delta, out=delta).max(axis=2, out=peak[s:s + _CHUNK])
+    ratio = (peak / gains).max(axis=1)
     top = np.argsort(ratio)[-NONLINEAR_CHECKS:]
     f = _dynamics(params[top], x, u)                                              # (T, P, 6)
     nonlinear = (np.abs(f @ C.T).max(axis=1) / gains[top]).max(axis=1)
@@ -417,8 +430,16 @@ def design_robust(plant: Plant, spread: float = DEFAULT_SPREAD, distributions: d
            None if poles is None else tuple(np.asarray(poles, complex).tolist()), yaw_pole,
            tuple(checks.array(x0, "x0", "SI units").reshape(-1).tolist()), sampled, margin, samples, seed, horizon)
     if key not in _CACHE:
-        _CACHE[key] = _design(plant, spread, distributions, rate, voltage_limit, poles, yaw_pole, x0,
-                              sampled, margin, samples, seed, horizon)
+        from . import design_cache
+        fields = ("robot", "model", "robot_voltage_limit", "spread", "distributions", "rate", "voltage_limit",
+                  "poles", "yaw_pole", "x0", "sampled", "margin", "samples", "seed", "horizon")
+        inputs = dict(zip(fields, key))
+        found = design_cache.load(inputs, RobustDesign)        # on disk: see design_cache
+        if found is None:
+            found = _design(plant, spread, distributions, rate, voltage_limit, poles, yaw_pole, x0,
+                            sampled, margin, samples, seed, horizon)
+            design_cache.store(inputs, found)
+        _CACHE[key] = found
         while len(_CACHE) > 32:
             _CACHE.pop(next(iter(_CACHE)))
     return replace(_CACHE[key])
@@ -465,13 +486,13 @@ def _design(plant, spread, distributions, rate, voltage_limit, poles, yaw_pole, 
             found = _evaluate(robot, A, B, Ab, Bb, Gb, params, cand_poles, cand_yaw, dt, sampled, x0,
                               margin, limit, horizon)
         except _Refused as why:
-            searched.append({"poles": [[z.real, z.imag] for z in cand_poles], "refused": str(why),
+            searched.append({"poles": [[float(z.real), float(z.imag)] for z in cand_poles], "refused": str(why),
                              "check": why.kind, "w": float(abs(cand_poles).min())})
             continue
-        searched.append({"poles": [[z.real, z.imag] for z in cand_poles], "refused": None,
+        searched.append({"poles": [[float(z.real), float(z.imag)] for z in cand_poles], "refused": None,
                          "check": None, "w": float(abs(cand_poles).min())})
         zs = sliding_poles_sampled(found["C"], found["K"], A, B, dt)
-        return RobustDesign(poles=np.asarray(cand_poles, complex), yaw_pole=cand_yaw,
+        return RobustDesign(poles=np.asarray(cand_poles, complex), yaw_pole=float(cand_yaw),
                             sampled_poles=zs, sampled_poles_s=np.sort_complex(np.log(zs.astype(complex)) / dt),
                             rate=float(rate), sampled=sampled, margin=float(margin), box=box,
                             robots=len(params), searched=searched, voltage_limit=limit, **found)
