@@ -18,7 +18,7 @@ from pathlib import Path
 import casadi as ca
 import sympy as sp
 
-from . import smc
+from . import rational, smc
 from .codegen3d import functions_3d
 from .eliminate import DIST, U, X, nonlinear_state_space
 from .laws import LAWS
@@ -132,7 +132,7 @@ def collected(expr: sp.Expr, generators: list, mapping: dict, cache: dict) -> ca
         for g, k in zip(gens, powers):
             for _ in range(k):
                 term = g if term is None else term * g
-        c = to_casadi(sp.factor(coeff), mapping, cache)
+        c = to_casadi(rational.factor(coeff), mapping, cache)
         out = out + (c if term is None else term * c)
     return out
 
@@ -172,7 +172,7 @@ def solved_dynamics(ss, mapping: dict, cache: dict) -> ca.SX:
     inv_det = 1 / (m[0][0] * m[1][1] - m[0][1] * m[1][0])
     xr_dd = (m[1][1] * f[0] - m[0][1] * f[1]) * inv_det
     pitch_dd = (m[0][0] * f[1] - m[1][0] * f[0]) * inv_det
-    yaw_dd = f[2] * to_casadi(sp.factor(1 / M[2, 2]), mapping, cache)
+    yaw_dd = f[2] * to_casadi(rational.factor(1 / M[2, 2]), mapping, cache)
     x = [mapping[s] for s in X]
     return ca.vertcat(x[1], xr_dd, x[3], pitch_dd, x[5], yaw_dd)
 

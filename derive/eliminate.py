@@ -11,6 +11,7 @@ from functools import cached_property, lru_cache
 import sympy as sp
 
 from . import freebody as fb
+from . import rational
 from .assumptions import MODELS
 from .symbols import t
 
@@ -119,17 +120,19 @@ def nonlinear_state_space(name: str = "physics") -> StateSpace:
     mass, forcing = sp.linear_eq_to_matrix(remaining, list(_ACCELERATIONS))
     sin, cos = sp.sin(X[2]), sp.cos(X[2])
     # sin^2 + cos^2 = 1 is the only trigonometric identity the entries need (exact).
-    mass = mass.applyfunc(lambda e: sp.factor(sp.expand(e).subs(sin**2, 1 - cos**2)))
-    if not _nonzero_somewhere(mass.det(method="berkowitz"), sin, cos):
+    mass = mass.applyfunc(lambda e: rational.factor(sp.expand(e).subs(sin**2, 1 - cos**2)))
+    if not _nonsingular_somewhere(mass, sin, cos):
         raise RuntimeError(f"model {name!r}: the mass matrix is singular (its determinant "
                            "vanishes at the test point)")
     return StateSpace(name, reactions=reactions, mass_matrix=mass, forcing=forcing)
 
 
-def _nonzero_somewhere(expr, sin, cos) -> bool:
-    """True if ``expr`` is nonzero at one exact rational point, which proves it is not
+def _nonsingular_somewhere(mass: sp.Matrix, sin, cos) -> bool:
+    """True if ``det(mass)`` is nonzero at one exact rational point, which proves that it is not
     identically zero; the point has ``sin, cos = 4/5, 3/5`` (on the unit circle) and every other
-    symbol a positive rational.  Exact arithmetic: no rounding can make a zero look nonzero."""
-    on_circle = expr.subs({sin: sp.Rational(4, 5), cos: sp.Rational(3, 5)})
+    symbol a positive rational.  Exact arithmetic: no rounding can make a zero look nonzero.
+    The determinant of the matrix at the point is the determinant at the point (no symbolic
+    determinant is needed)."""
+    on_circle = mass.subs({sin: sp.Rational(4, 5), cos: sp.Rational(3, 5)})
     others = sorted(on_circle.free_symbols, key=str)
-    return on_circle.subs({s: sp.Rational(7 + 3 * i, 5 + 2 * i) for i, s in enumerate(others)}) != 0
+    return on_circle.subs({s: sp.Rational(7 + 3 * i, 5 + 2 * i) for i, s in enumerate(others)}).det() != 0

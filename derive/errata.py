@@ -13,6 +13,7 @@ from functools import lru_cache
 
 import numpy as np
 import sympy as sp
+from sympy.core.sorting import _nodes, default_sort_key, ordered
 
 from . import paper
 from .linearize import closed_form, linear_model, substitute_definitions
@@ -20,7 +21,7 @@ from .reference import NXTWAY_GS
 from .symbols import PARAMETERS, omega
 from .units import DimensionError, dimension
 
-__all__ = ["Row", "errata_rows", "reference_robot", "ENTRY_INDEX", "expected_dimension"]
+__all__ = ["Row", "errata_rows", "reference_robot", "ENTRY_INDEX", "expected_dimension", "at_values"]
 
 # Where each coefficient sits in A or B of eq. (14).
 ENTRY_INDEX = {"A22": ("A", 1, 1), "A23": ("A", 1, 2), "A42": ("A", 3, 1), "A43": ("A", 3, 2),
@@ -73,12 +74,25 @@ def _units_evidence(key: str) -> str:
     return f"printed reading has the right unit ({want})"
 
 
+def at_values(expr, values: dict):
+    """``expr.subs(values)`` for symbols -> floats, the same numbers bit for bit, about ten times faster.
+
+    ``subs`` puts the symbols in one order (:func:`sympy.core.sorting.ordered` on node count, then
+    ``default_sort_key``) and substitutes them one after another, rounding each partial evaluation;
+    here each substitution is one ``xreplace`` in that order, without ``subs``'s pattern matching.
+    (All at once would round differently: the errata's A23 = -18.3938 would print as -18.3937.)
+    """
+    for symbol in ordered(values, default=False, keys=(lambda s: -_nodes(s), default_sort_key)):
+        expr = expr.xreplace({symbol: sp.sympify(values[symbol])})
+    return expr
+
+
 @lru_cache(maxsize=None)
 def _numeric_paper(omega_value: float = 1.0):
     subs = reference_robot()
     subs[omega] = omega_value
     lm = linear_model("paper")
-    return (np.array(lm.A.subs(subs), dtype=float), np.array(lm.B.subs(subs), dtype=float))
+    return np.array(at_values(lm.A, subs), dtype=float), np.array(at_values(lm.B, subs), dtype=float)
 
 
 def sliding_eigenvalues(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
@@ -99,7 +113,10 @@ def _coefficient_rows() -> list[Row]:
     for key, kind, printed, derived, cause in paper.REPAIRS:
         matrix, i, j = ENTRY_INDEX[key]
         derived_cf = (cf.A if matrix == "A" else cf.B)[i, j]
-        equal = sp.simplify(derived_cf - paper.REPAIRED[key]) == 0
+        difference = derived_cf - paper.REPAIRED[key]
+        # Both are rational functions of the symbols: cancel makes the difference 0 exactly when it
+        # is identically zero (so simplify does too); simplify only for a form cancel cannot decide.
+        equal = sp.cancel(difference) == 0 or sp.simplify(difference) == 0
         evidence = [f"derived closed form {'equals' if equal else 'DIFFERS FROM'} the repair "
                     f"(simplify(derived - repaired) {'== 0' if equal else '!= 0'})"]
         if kind in ("OCR", "missing factor", "inconsistency"):
@@ -125,8 +142,8 @@ def _model_rows() -> list[Row]:
     C = np.array([paper.PRINTED_GAINS["Ca"], paper.PRINTED_GAINS["Cb"]])
     physics = linear_model("physics")
     subs = reference_robot()
-    Ap = np.array(physics.A.subs(subs), dtype=float)
-    Bp = np.array(physics.B.subs(subs), dtype=float)
+    Ap = np.array(at_values(physics.A, subs), dtype=float)
+    Bp = np.array(at_values(physics.B, subs), dtype=float)
     ev_physics = sliding_eigenvalues(Ap, Bp, C)
     ev_paper = sliding_eigenvalues(A, B, C)
     fmt = lambda ev: ", ".join(f"{z.real:.3g}{z.imag:+.3g}j" for z in ev)  # noqa: E731

@@ -17,6 +17,7 @@ Forces
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import sympy as sp
 
@@ -122,9 +123,15 @@ def free_body_equations(model: Assumptions) -> list[sp.Eq]:
         Left wheel (1), (3); right wheel (1), (3); chassis (8)-(11).  Eight equations, linear in
         the five reaction forces and the three accelerations.
     """
+    return list(_free_body_equations(model))
+
+
+@lru_cache(maxsize=None)
+def _free_body_equations(model: Assumptions) -> tuple[sp.Eq, ...]:
+    # Made once per model and run: the elimination and MODEL.md both need them.
     c = coordinates(model)
     C_L = drivetrain_torque(model, V_L, c.x_L / r)
     C_R = drivetrain_torque(model, V_R, c.x_R / r)
-    return (wheel_equations(model, c.x_L, C_L, H_L, H_TL, F_L)
-            + wheel_equations(model, c.x_R, C_R, H_R, H_TR, F_R)
-            + chassis_equations(c, C_L, C_R))
+    return tuple(wheel_equations(model, c.x_L, C_L, H_L, H_TL, F_L)
+                 + wheel_equations(model, c.x_R, C_R, H_R, H_TR, F_R)
+                 + chassis_equations(c, C_L, C_R))

@@ -14,6 +14,7 @@ from functools import lru_cache
 import sympy as sp
 
 from . import freebody as fb
+from . import rational
 from .eliminate import DIST, U, X, nonlinear_state_space
 from .symbols import Mwe, alpha, beta, gamma, omega
 
@@ -64,7 +65,7 @@ def linear_model(name: str = "physics") -> LinearModel:
     return LinearModel(name, *linearize_mass_form(ss.mass_matrix, ss.forcing))
 
 
-def linearize_mass_form(mass: sp.Matrix, forcing: sp.Matrix, simplify=sp.factor
+def linearize_mass_form(mass: sp.Matrix, forcing: sp.Matrix, simplify=rational.factor
                         ) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
     """A, B, E of ``M(x) qddot = b(x, u, d)`` about :data:`OPERATING_POINT`, exactly.
 
@@ -77,8 +78,9 @@ def linearize_mass_form(mass: sp.Matrix, forcing: sp.Matrix, simplify=sp.factor
     mass : sympy.Matrix, shape (3, 3)
     forcing : sympy.Matrix, shape (3, 1)
     simplify : callable
-        Applied to each entry after ``sympy.cancel`` (``sympy.factor``: the form MODEL.md prints; ``sympy.cancel`` is
-        cheaper and enough to compare).
+        Applied to each entry, a reduced fraction (:func:`derive.rational.solve`); the default,
+        ``sympy.factor``'s form (:func:`derive.rational.factor`), is what MODEL.md prints;
+        ``sympy.cancel`` is cheaper and enough to compare.
 
     Returns
     -------
@@ -90,13 +92,13 @@ def linearize_mass_form(mass: sp.Matrix, forcing: sp.Matrix, simplify=sp.factor
     m0 = mass.subs(OPERATING_POINT)
     out = []
     for variables in (X, U, DIST):
-        acc = m0.LUsolve(forcing.jacobian(sp.Matrix(variables)).subs(OPERATING_POINT))
+        acc = rational.solve(m0, forcing.jacobian(sp.Matrix(variables)).subs(OPERATING_POINT))
         jac = sp.zeros(6, len(variables))
         for k in range(3):
             jac[2 * k + 1, :] = acc[k, :]
             if variables is X:
                 jac[2 * k, 2 * k + 1] = 1
-        out.append(jac.applyfunc(lambda e: simplify(sp.cancel(e))))
+        out.append(jac.applyfunc(simplify))
     return tuple(out)
 
 
@@ -117,11 +119,13 @@ def closed_form() -> LinearModel:
         [fb.Mp * fb.l, gamma, 0],
         [fb.D * Mwe * (1 - omega) / 2, 0, fb.Jpd],
     ])
-    mismatch = (mass - structured.applyfunc(substitute_definitions)).applyfunc(sp.simplify)
+    # Rational functions: zero exactly when sympy.cancel makes them 0.
+    mismatch = (mass - structured.applyfunc(substitute_definitions)).applyfunc(sp.cancel)
     if mismatch != sp.zeros(3, 3):
-        raise RuntimeError(f"paper form's mass matrix does not have the (12a)-(13a) structure: {mismatch}")
+        raise RuntimeError(f"paper form's mass matrix does not have the (12a)-(13a) structure: "
+                           f"{mismatch.applyfunc(sp.simplify)}")
     determinant = fb.Mp * beta * gamma - (fb.Mp * fb.l) ** 2
-    if sp.simplify(substitute_definitions(determinant - fb.Mp * beta * gamma * alpha)) != 0:
+    if sp.cancel(substitute_definitions(determinant - fb.Mp * beta * gamma * alpha)) != 0:
         raise RuntimeError("forward/pitch determinant is not Mp beta gamma alpha")
     # Linear forcing b = Kx x + Ku u + Kd d about the operating point.
     variables = X + U + DIST
@@ -133,6 +137,6 @@ def closed_form() -> LinearModel:
     rhs = sp.Matrix([X[1], forward_pitch[0], X[3], forward_pitch[1], X[5], yaw])
 
     def jac(v):
-        return rhs.jacobian(sp.Matrix(v)).applyfunc(sp.factor)
+        return rhs.jacobian(sp.Matrix(v)).applyfunc(rational.factor)
 
     return LinearModel("paper (closed form)", jac(X), jac(U), jac(DIST))

@@ -85,6 +85,7 @@ import numpy as np
 import sympy as sp
 
 from . import freebody as fb
+from . import rational
 from .assumptions import MODELS
 from .eliminate import DIST, StateSpace, U, X
 from .symbols import PARAMETERS, Parameter, t
@@ -492,7 +493,7 @@ def report_terms() -> dict:
     def new(row):
         terms = [term for term in sp.Add.make_args(sp.expand(row))
                  if term.has(X[5]) and sp.Poly(term, *velocities).total_degree() == 2]
-        return sp.factor(sp.Add(*terms))
+        return rational.factor(sp.Add(*terms))
 
     return dict(mass_matrix=ss.mass_matrix, yaw_inertia=ss.mass_matrix[2, 2],
                 forward_new=new(ss.forcing[0]), pitch_new=new(ss.forcing[1]),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import sympy as sp
 
 from . import freebody as fb
+from . import rational
 from .assumptions import MODELS
 from .eliminate import nonlinear_state_space
 from .errata import Row, reference_robot
@@ -67,7 +68,7 @@ def model_markdown(header: str) -> str:
                    r"$M(\theta_p)\,\ddot q = b(x, u, d)$, "
                    r"$\ddot q = [\ddot X_r, \ddot\theta_p, \ddot\delta]$:" "\n")
         out.append("```math\nM = " + _latex(ss.mass_matrix) + "\n```\n")
-        out.append("```math\nb = " + _latex(ss.forcing.applyfunc(sp.factor)) + "\n```\n")
+        out.append("```math\nb = " + _latex(ss.forcing.applyfunc(rational.factor)) + "\n```\n")
         if name != "paper-independent":
             lm = linear_model(name)
             out.append("Linearised about upright, eq. (14), the nonzero entries of A and B:\n")
