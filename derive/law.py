@@ -64,6 +64,20 @@ SURFACE_PARAMETERS = (
 )
 
 
+def _abs(expr):
+    """``sympy.Abs(expr)``, with each ``Min``/``Max`` in ``expr`` a placeholder symbol while SymPy
+    evaluates it: Abs's sign rules rebuild the whole expression, and rebuilding a ``Min``/``Max``
+    compares its arguments (most of the time the super-twisting law took to derive).  Where the
+    evaluation gives more than one ``Abs`` of the argument, the plain ``sympy.Abs(expr)``."""
+    parts = sorted(expr.atoms(sp.Min, sp.Max), key=sp.default_sort_key)
+    placeholders = {part: sp.Dummy(real=True) for part in parts}
+    evaluated = sp.Abs(expr.xreplace(placeholders))
+    if not parts or not isinstance(evaluated, sp.Abs):
+        return evaluated if not parts else sp.Abs(expr)
+    back = {s: part for part, s in placeholders.items()}
+    return sp.Abs(evaluated.args[0].xreplace(back), evaluate=False)
+
+
 def conditional_integration(u, u_ff, z, z_next, G, u_max):
     """Anti-windup by conditional integration (clamping): the integrators' step, or none.
 
@@ -91,5 +105,5 @@ def conditional_integration(u, u_ff, z, z_next, G, u_max):
         ``z_next`` or ``z``, as a ``Piecewise`` of the condition.
     """
     v, dv = u + u_ff, G * (z_next - z)
-    winding = sp.Or(*[sp.And(sp.Abs(v[i]) > u_max, v[i] * dv[i] > 0) for i in range(v.rows)])
+    winding = sp.Or(*[sp.And(_abs(v[i]) > u_max, v[i] * dv[i] > 0) for i in range(v.rows)])
     return sp.Matrix(z.rows, 1, lambda i, _: sp.Piecewise((z[i], winding), (z_next[i], True)))
