@@ -76,12 +76,15 @@ class StateSpace:
         return self.rhs.jacobian(sp.Matrix(DIST)).applyfunc(sp.cancel)
 
 
+_TIME_SYMBOLS = {}
+for _q, _x, _xd, _xdd in zip((fb.Xr, fb.theta_p, fb.delta), X[0::2], X[1::2], _ACCELERATIONS):
+    _TIME_SYMBOLS.update({sp.diff(_q, t, 2): _xdd, sp.diff(_q, t): _xd, _q: _x})
+
+
 def _to_symbols(expr):
-    """Replace the time functions and their derivatives by plain symbols."""
-    out = expr
-    for q, (x, xd), xdd in zip((fb.Xr, fb.theta_p, fb.delta), zip(X[0::2], X[1::2]), _ACCELERATIONS):
-        out = out.subs({sp.diff(q, t, 2): xdd}).subs({sp.diff(q, t): xd}).subs({q: x})
-    return out
+    """Replace the time functions and their derivatives by plain symbols (by structure:
+    ``xreplace`` meets a derivative before the function inside it)."""
+    return expr.xreplace(_TIME_SYMBOLS)
 
 
 def _solve_linear(equation, unknown):

@@ -69,7 +69,7 @@ def _units_evidence(key: str) -> str:
     except DimensionError as err:
         return f"printed reading is dimensionally inconsistent: {err}"
     want = expected_dimension(key)
-    if sp.simplify(found / want) != 1:
+    if found / want != 1:               # monomials in kg, m, s, A (derive/units.py)
         return f"printed reading has unit {found}, the entry needs {want}"
     return f"printed reading has the right unit ({want})"
 

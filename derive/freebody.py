@@ -26,7 +26,7 @@ from .symbols import PARAMETER_SYMBOLS as P
 from .symbols import omega, t
 
 __all__ = ["Coordinates", "coordinates", "drivetrain_torque", "wheel_equations",
-           "chassis_equations", "REACTIONS"]
+           "chassis_equations", "REACTIONS", "equation"]
 
 g, Mp, Jp, Jpd, l = (P[k] for k in ("gravity", "body_mass", "body_pitch_inertia",
                                      "body_yaw_inertia", "com_distance"))
@@ -93,24 +93,30 @@ def drivetrain_torque(model: Assumptions, voltage: sp.Symbol, wheel_angle: sp.Ex
     return torque if model.drivetrain_losses else torque.subs(NO_LOSSES)
 
 
+def equation(lhs, rhs) -> sp.Eq:
+    """``sympy.Eq(lhs, rhs)`` unevaluated: SymPy cannot decide these equations, and trying took
+    most of the time of writing them down."""
+    return sp.Eq(lhs, rhs, evaluate=False)
+
+
 def wheel_equations(model: Assumptions, x_w, torque, H, H_T, F_d) -> list[sp.Eq]:
     """Eqs. (1), (3), (4) for one wheel: translation and rotation, rolling without slip."""
     theta_w = x_w / r                                                       # (4)
     friction = fw * sp.diff(theta_w, t) if model.drivetrain_losses else 0
     return [
-        sp.Eq(Mw * sp.diff(x_w, t, 2), H_T - H + F_d),                      # (1)
-        sp.Eq(Jw * sp.diff(theta_w, t, 2), torque - H_T * r - friction),    # (3)
+        equation(Mw * sp.diff(x_w, t, 2), H_T - H + F_d),                   # (1)
+        equation(Jw * sp.diff(theta_w, t, 2), torque - H_T * r - friction),  # (3)
     ]
 
 
 def chassis_equations(c: Coordinates, C_L, C_R) -> list[sp.Eq]:
     """Eqs. (8)-(11) for the chassis (the external force F_p acts at its centre of mass)."""
     return [
-        sp.Eq(Mp * sp.diff(c.x_p, t, 2), H_L + H_R + F_p),                               # (8)
-        sp.Eq(Mp * sp.diff(c.y_p, t, 2), N - Mp * g),                                    # (9)
-        sp.Eq(Jp * sp.diff(theta_p, t, 2),
-              N * l * sp.sin(theta_p) - (H_L + H_R) * l * sp.cos(theta_p) - (C_L + C_R)),  # (10)
-        sp.Eq(Jpd * sp.diff(delta, t, 2), (H_R - H_L) * D / 2),                          # (11)
+        equation(Mp * sp.diff(c.x_p, t, 2), H_L + H_R + F_p),                                 # (8)
+        equation(Mp * sp.diff(c.y_p, t, 2), N - Mp * g),                                      # (9)
+        equation(Jp * sp.diff(theta_p, t, 2),
+                 N * l * sp.sin(theta_p) - (H_L + H_R) * l * sp.cos(theta_p) - (C_L + C_R)),  # (10)
+        equation(Jpd * sp.diff(delta, t, 2), (H_R - H_L) * D / 2),                            # (11)
     ]
 
 

@@ -248,22 +248,22 @@ def free_body_equations_3d() -> dict:
         contact_force = sp.Matrix([traction[side], sp.Symbol(f"S_{side}"), sp.Symbol(f"Nc_{side}")])
         moment = (sp.Matrix([0, torque[side] - fb.fw * w["spin"], -bearing[side]])
                   + contact_arm.cross(contact_force))
-        eqs[f"wheel {side} (1)"] = sp.Eq(fb.Mw * w["a"][0], traction[side] - axle[side][0] + force[side])
-        eqs[f"wheel {side} (3)"] = sp.Eq(dL_w[1], moment[1])
-        eqs[f"wheel {side} yaw"] = sp.Eq(dL_w[2], moment[2])
+        eqs[f"wheel {side} (1)"] = fb.equation(fb.Mw * w["a"][0], traction[side] - axle[side][0] + force[side])
+        eqs[f"wheel {side} (3)"] = fb.equation(dL_w[1], moment[1])
+        eqs[f"wheel {side} yaw"] = fb.equation(dL_w[2], moment[2])
     total_axle = axle["L"] + axle["R"]
     a_G = k["a_G"]
-    eqs["chassis (8)"] = sp.Eq(fb.Mp * a_G[0], total_axle[0] + fb.F_p)
-    eqs["chassis lateral"] = sp.Eq(fb.Mp * a_G[1], total_axle[1])
-    eqs["chassis (9)"] = sp.Eq(fb.Mp * a_G[2], total_axle[2] - fb.Mp * fb.g)
+    eqs["chassis (8)"] = fb.equation(fb.Mp * a_G[0], total_axle[0] + fb.F_p)
+    eqs["chassis lateral"] = fb.equation(fb.Mp * a_G[1], total_axle[1])
+    eqs["chassis (9)"] = fb.equation(fb.Mp * a_G[2], total_axle[2] - fb.Mp * fb.g)
     L_G = k["inertia_B"] * k["omega_B"]
     dL_G = _transport(L_G, k["yaw_rate"])
     moment_G = sp.Matrix([0, -(torque["L"] + torque["R"]), bearing["L"] + bearing["R"]])
     for side, sign in _SIDES.items():
         arm = sp.Matrix([0, sign * fb.D / 2, 0]) - k["r_OG"]          # from G to the wheel centre
         moment_G += arm.cross(axle[side])
-    eqs["chassis (10)"] = sp.Eq(dL_G[1], moment_G[1])
-    eqs["chassis (11)"] = sp.Eq(dL_G[2], moment_G[2])
+    eqs["chassis (10)"] = fb.equation(dL_G[1], moment_G[1])
+    eqs["chassis (11)"] = fb.equation(dL_G[2], moment_G[2])
     return eqs
 
 

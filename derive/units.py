@@ -93,7 +93,7 @@ def dimension(expr: sp.Expr, dims: dict[sp.Symbol, sp.Expr] | None = None) -> sp
         found = [dimension(term, dims) for term in expr.args]
         first = found[0]
         for term, dim in zip(expr.args[1:], found[1:]):
-            if sp.simplify(dim / first) != 1:
+            if dim / first != 1:        # monomials in kg, m, s, A: the quotient is 1 or not, as made
                 raise DimensionError(
                     f"adds {expr.args[0]} [{first}] to {term} [{dim}] in {expr}")
         return first
