@@ -70,6 +70,24 @@ def factor_list(poly: sp.Poly) -> tuple[sp.Expr, list[tuple[sp.Poly, int]]]:
              for f, k in factors])
 
 
+def _is_polynomial_power(part) -> bool:
+    """``part`` is a number, or an integer power of a polynomial with integer or rational
+    coefficients in symbols and sines and cosines (nothing that ``together`` would rewrite)."""
+    if part.is_Number:
+        return True
+    base = part.base if part.is_Pow and part.exp.is_Integer else part
+    for node in sp.preorder_traversal(base):
+        if node.is_Pow:
+            if not (node.exp.is_Integer and node.exp > 0):
+                return False
+        elif isinstance(node, (sp.sin, sp.cos)):
+            if not all(a.is_Symbol for a in node.args):
+                return False
+        elif not (node.is_Add or node.is_Mul or node.is_Symbol or node.is_Integer or node.is_Rational):
+            return False
+    return True
+
+
 def _factor_part(part) -> tuple[sp.Expr, list]:
     """``sympy.polys.polytools._symbolic_factor_list(part)`` for one multiplicative part, with
     :func:`factor_list` for the polynomial's factorisation."""
@@ -110,8 +128,14 @@ def factor(expr) -> sp.Expr:
     expr = sp.sympify(expr)
     if not isinstance(expr, sp.Expr) or hasattr(expr, "_eval_factor"):
         return sp.factor(expr)
+    # A product of integer powers of polynomials (a reduced fraction p/q, say) is factored part by
+    # part as it is: together() would only pull common terms out of each sum (gcd_terms, most of
+    # the time), and the factorisation of the product is the same either way.
+    parts = sp.Mul.make_args(expr)
+    if not all(_is_polynomial_power(part) for part in parts):
+        parts = sp.Mul.make_args(sp.together(expr))
     coeff, factors = sp.S.One, {}
-    for part in sp.Mul.make_args(sp.together(expr)):
+    for part in parts:
         if part not in _PARTS:
             _PARTS[part] = _factor_part(part)
         part_coeff, part_factors = _PARTS[part]

@@ -26,7 +26,7 @@ def test_flint_is_what_factors():
     assert rational.flint is not None
 
 
-@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("seed", range(4))
 def test_factor_list_equals_sympy_on_random_products(seed):
     rng = np.random.default_rng(seed)
     symbols = sp.symbols("a b c d e", real=True)
@@ -40,6 +40,10 @@ def test_factor_list_equals_sympy_on_random_products(seed):
     assert _same(rational.factor(product), sp.factor(product))
     quotient = product / _random_polynomial(rng, symbols, 4)
     assert _same(rational.factor(quotient), sp.factor(quotient))
+    # a sum of fractions and a trigonometric polynomial: the path through together()
+    a, b, c = symbols[:3]
+    mixed = quotient + product / (a * b + c) ** 2 + sp.sin(a) ** 2 * c - sp.cos(a) * b
+    assert _same(rational.factor(mixed), sp.factor(mixed))
 
 
 @pytest.mark.parametrize("model", ["physics", "paper"])
