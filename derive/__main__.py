@@ -10,10 +10,12 @@ import argparse
 import filecmp
 import hashlib
 import json
+import multiprocessing
 import shutil
 import sys
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import casadi
@@ -24,6 +26,8 @@ from . import estimator
 from .codegen import SINCOS_HEADER, build_functions, generate_c, lane_kernel
 from .errata import errata_rows
 from .laws import LAWS
+from .linearize import linear_model
+from .model3d import state_space_3d
 from .render import errata_markdown, model_markdown
 from .symbols import DISTURBANCE, INPUT, PARAMETERS, STATE, rule_terms
 
@@ -89,10 +93,50 @@ def _lanes_c(functions) -> str:
                           ["q", "x", "u", "d", "dt"]))
 
 
-def generate(out: Path, log=print) -> None:
-    """Write the whole generated tree into ``out`` (which should be empty)."""
+def _documents(digest: str) -> tuple[str, str, str]:
+    """The texts of ERRATA.md, errata.json and MODEL.md (SymPy only, no file written)."""
+    rows = errata_rows()
+    return (errata_markdown(_md_header("derive/errata.py", digest), rows),
+            json.dumps([r.as_dict() for r in rows], indent=2) + "\n",
+            model_markdown(_md_header("derive/render.py", digest)))
+
+
+class _Documents:
+    """:func:`_documents` in a forked process beside the C generation, where the platform forks.
+
+    Started after what both need (the planar and 3-D models and their linearisations, which the
+    child inherits); the two halves then take about as long as each other.  The child computes
+    exactly what the parent would (the same code on the same inherited state), so the files do
+    not depend on it; without ``fork`` (or with ``parallel=False``) the parent computes them itself.
+    """
+
+    def __init__(self, digest: str, parallel: bool):
+        self.digest, self.pool, self.future = digest, None, None
+        if parallel and "fork" in multiprocessing.get_all_start_methods():
+            for name in ("physics", "paper"):
+                linear_model(name)
+            state_space_3d()
+            self.pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork"))
+            self.future = self.pool.submit(_documents, digest)
+
+    def result(self) -> tuple[str, str, str]:
+        if self.future is None:
+            return _documents(self.digest)
+        try:
+            return self.future.result()
+        finally:
+            self.pool.shutdown()
+
+
+def generate(out: Path, log=print, parallel: bool = True) -> None:
+    """Write the whole generated tree into ``out`` (which should be empty).
+
+    ``parallel``: write the documents (ERRATA.md, errata.json, MODEL.md) in a second process
+    while this one writes the C (the same files either way).
+    """
     digest = input_hash()
     t0 = time.perf_counter()
+    documents = _Documents(digest, parallel)
     c_dir = out / "c"
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(HERE / "templates"),
                              keep_trailing_newline=True, undefined=jinja2.StrictUndefined)
@@ -122,12 +166,11 @@ def generate(out: Path, log=print) -> None:
     (c_dir / "twip_lanes.c").write_text(_c_header(
         "twip_lanes.c: twip_rk4_step_lanes, the prepared RK4 step over lanes (structure of arrays), double.",
         "derive/codegen.py (lane_kernel around twip_cas_rk4_step_prepared)", digest) + _lanes_c(functions["double"]))
-    rows = errata_rows()
-    (out / "ERRATA.md").write_text(errata_markdown(_md_header("derive/errata.py", digest), rows))
-    (out / "errata.json").write_text(json.dumps([r.as_dict() for r in rows], indent=2) + "\n")
-    log(f"  errata: {time.perf_counter() - t0:.1f} s")
-    (out / "MODEL.md").write_text(model_markdown(_md_header("derive/render.py", digest)))
-    log(f"  MODEL.md: {time.perf_counter() - t0:.1f} s")
+    errata_md, errata_json, model_md = documents.result()
+    (out / "ERRATA.md").write_text(errata_md)
+    (out / "errata.json").write_text(errata_json)
+    (out / "MODEL.md").write_text(model_md)
+    log(f"  ERRATA.md, errata.json, MODEL.md: {time.perf_counter() - t0:.1f} s")
     files = sorted(p for p in out.rglob("*") if p.is_file())
     manifest = {
         "generator": "twip-codegen derive",
