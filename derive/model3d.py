@@ -79,7 +79,7 @@ symbols (eq. (13)'s state, ``theta_p > 0`` forward, ``delta > 0`` counter-clockw
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 import sympy as sp
@@ -312,7 +312,7 @@ def state_space_3d() -> StateSpace:
     reactions[N_total] = _solve_linear(eqs["chassis (9)"], N_total)
     reactions[Y_total] = _solve_linear(eqs["chassis lateral"], Y_total)
     pitch_about_axle = eqs["chassis (10)"] + fb.l * sp.cos(X[2]) * eqs["chassis (8)"]
-    remaining = [sp.expand(e.subs(reactions)) for e in
+    remaining = [sp.expand(e.xreplace(reactions)) for e in
                  (eqs["chassis (8)"], pitch_about_axle, eqs["chassis (11)"])]
     leftover = set().union(*(e.free_symbols for e in remaining)) & {Y_L, N_L}
     if leftover:
@@ -327,9 +327,20 @@ def state_space_3d() -> StateSpace:
     pitch = (mass[0, 0] * forcing[1] - mass[1, 0] * forcing[0]) / det
     yaw = forcing[2] / mass[2, 2]
     rhs = sp.Matrix([X[1], forward, X[3], pitch, X[5], yaw])
-    zero = {s: 0 for s in U + DIST}
-    return StateSpace(MODEL_NAME, rhs, rhs.subs(zero), rhs.jacobian(sp.Matrix(U)),
-                      rhs.jacobian(sp.Matrix(DIST)), reactions, mass, forcing)
+    return _StateSpace3D(MODEL_NAME, rhs, reactions=reactions, mass_matrix=mass, forcing=forcing)
+
+
+class _StateSpace3D(StateSpace):
+    """``f``, ``g``, ``h`` of ``physics-3d`` on first use, as derivatives of ``rhs`` (not cancelled:
+    the solved fractions are large), since code generation needs only ``rhs``."""
+
+    @cached_property
+    def input_matrix(self) -> sp.Matrix:
+        return self.rhs.jacobian(sp.Matrix(U))
+
+    @cached_property
+    def disturbance_matrix(self) -> sp.Matrix:
+        return self.rhs.jacobian(sp.Matrix(DIST))
 
 
 @lru_cache(maxsize=None)
