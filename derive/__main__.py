@@ -7,6 +7,7 @@ with ``generated/``; generating and checking share this one code path.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import filecmp
 import hashlib
 import json
@@ -93,6 +94,25 @@ def _lanes_c(functions) -> str:
                           ["q", "x", "u", "d", "dt"]))
 
 
+def renamed(functions: list, old: str, new: str) -> list:
+    """The same CasADi functions with the prefix ``old`` of their names made ``new``.
+
+    The two precisions differ only in the names and in ``casadi_real``: the float build renames the
+    double build's functions (each re-made from its own algorithm, ``f.call(f.sx_in())``, which
+    CasADi writes out as the same C; ``tests/test_derive_orchestration.py`` compares it with a build
+    of its own) instead of deriving and translating everything again.
+    """
+    out = []
+    for cf in functions:
+        f = cf.function
+        if not f.name().startswith(old):
+            raise ValueError(f"{f.name()} does not start with {old!r}")
+        inputs = f.sx_in()
+        out.append(dataclasses.replace(cf, function=casadi.Function(
+            new + f.name()[len(old):], inputs, f.call(inputs), f.name_in(), f.name_out())))
+    return out
+
+
 def _documents(digest: str) -> tuple[str, str, str]:
     """The texts of ERRATA.md, errata.json and MODEL.md (SymPy only, no file written)."""
     rows = errata_rows()
@@ -142,7 +162,7 @@ def generate(out: Path, log=print, parallel: bool = True) -> None:
                              keep_trailing_newline=True, undefined=jinja2.StrictUndefined)
     functions = {}
     for real, cas, prefix in (("double", "twip_cas", "twip"), ("float", "twip_f32_cas", "twip_f32")):
-        fs = build_functions(cas + "_")
+        fs = build_functions(cas + "_") if not functions else renamed(functions["double"], "twip_cas_", cas + "_")
         functions[real] = fs
         generate_c(fs, c_dir, cas, real, _c_header(
             f"{cas}: CasADi functions of the TWIP model, {real} precision.",
