@@ -7,13 +7,16 @@ with ``generated/``; generating and checking share this one code path.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import filecmp
 import hashlib
 import json
+import multiprocessing
 import shutil
 import sys
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import casadi
@@ -34,6 +37,8 @@ from .codegen import (
 from .codegen3d import lanes_3d_c
 from .errata import errata_rows
 from .laws import LAWS
+from .linearize import linear_model
+from .model3d import state_space_3d
 from .render import errata_markdown, model_markdown
 from .symbols import DISTURBANCE, INPUT, PARAMETERS, STATE, rule_terms
 
@@ -110,16 +115,75 @@ def _lanes_c(functions) -> str:
             + LANE_HELPERS + "\n" + control_lanes(LAWS, kernels))
 
 
-def generate(out: Path, log=print) -> None:
-    """Write the whole generated tree into ``out`` (which should be empty)."""
+def renamed(functions: list, old: str, new: str) -> list:
+    """The same CasADi functions with the prefix ``old`` of their names made ``new``.
+
+    The two precisions differ only in the names and in ``casadi_real``: the float build renames the
+    double build's functions (each re-made from its own algorithm, ``f.call(f.sx_in())``, which
+    CasADi writes out as the same C; ``tests/test_derive_orchestration.py`` compares it with a build
+    of its own) instead of deriving and translating everything again.
+    """
+    out = []
+    for cf in functions:
+        f = cf.function
+        if not f.name().startswith(old):
+            raise ValueError(f"{f.name()} does not start with {old!r}")
+        inputs = f.sx_in()
+        out.append(dataclasses.replace(cf, function=casadi.Function(
+            new + f.name()[len(old):], inputs, f.call(inputs), f.name_in(), f.name_out())))
+    return out
+
+
+def _documents(digest: str) -> tuple[str, str, str]:
+    """The texts of ERRATA.md, errata.json and MODEL.md (SymPy only, no file written)."""
+    rows = errata_rows()
+    return (errata_markdown(_md_header("derive/errata.py", digest), rows),
+            json.dumps([r.as_dict() for r in rows], indent=2) + "\n",
+            model_markdown(_md_header("derive/render.py", digest)))
+
+
+class _Documents:
+    """:func:`_documents` in a forked process beside the C generation, where the platform forks.
+
+    Started after what both need (the planar and 3-D models and their linearisations, which the
+    child inherits); the two halves then take about as long as each other.  The child computes
+    exactly what the parent would (the same code on the same inherited state), so the files do
+    not depend on it; without ``fork`` (or with ``parallel=False``) the parent computes them itself.
+    """
+
+    def __init__(self, digest: str, parallel: bool):
+        self.digest, self.pool, self.future = digest, None, None
+        if parallel and "fork" in multiprocessing.get_all_start_methods():
+            for name in ("physics", "paper"):
+                linear_model(name)
+            state_space_3d()
+            self.pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork"))
+            self.future = self.pool.submit(_documents, digest)
+
+    def result(self) -> tuple[str, str, str]:
+        if self.future is None:
+            return _documents(self.digest)
+        try:
+            return self.future.result()
+        finally:
+            self.pool.shutdown()
+
+
+def generate(out: Path, log=print, parallel: bool = True) -> None:
+    """Write the whole generated tree into ``out`` (which should be empty).
+
+    ``parallel``: write the documents (ERRATA.md, errata.json, MODEL.md) in a second process
+    while this one writes the C (the same files either way).
+    """
     digest = input_hash()
     t0 = time.perf_counter()
+    documents = _Documents(digest, parallel)
     c_dir = out / "c"
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(HERE / "templates"),
                              keep_trailing_newline=True, undefined=jinja2.StrictUndefined)
     functions = {}
     for real, cas, prefix in (("double", "twip_cas", "twip"), ("float", "twip_f32_cas", "twip_f32")):
-        fs = build_functions(cas + "_")
+        fs = build_functions(cas + "_") if not functions else renamed(functions["double"], "twip_cas_", cas + "_")
         functions[real] = fs
         generate_c(fs, c_dir, cas, real, _c_header(
             f"{cas}: CasADi functions of the TWIP model, {real} precision.",
@@ -152,12 +216,11 @@ def generate(out: Path, log=print) -> None:
         "twip_lanes_3d.c: twip_rk4_step_3d_lanes, the prepared physics-3d RK4 step over lanes, double.",
         "derive/codegen3d.py (lane_kernel around twip_cas_rk4_step_3d_prepared)", digest)
         + lanes_3d_c(functions["double"]))
-    rows = errata_rows()
-    (out / "ERRATA.md").write_text(errata_markdown(_md_header("derive/errata.py", digest), rows))
-    (out / "errata.json").write_text(json.dumps([r.as_dict() for r in rows], indent=2) + "\n")
-    log(f"  errata: {time.perf_counter() - t0:.1f} s")
-    (out / "MODEL.md").write_text(model_markdown(_md_header("derive/render.py", digest)))
-    log(f"  MODEL.md: {time.perf_counter() - t0:.1f} s")
+    errata_md, errata_json, model_md = documents.result()
+    (out / "ERRATA.md").write_text(errata_md)
+    (out / "errata.json").write_text(errata_json)
+    (out / "MODEL.md").write_text(model_md)
+    log(f"  ERRATA.md, errata.json, MODEL.md: {time.perf_counter() - t0:.1f} s")
     files = sorted(p for p in out.rglob("*") if p.is_file())
     manifest = {
         "generator": "twip-codegen derive",

@@ -11,6 +11,7 @@ from functools import cached_property, lru_cache
 import sympy as sp
 
 from . import freebody as fb
+from . import rational
 from .assumptions import MODELS
 from .symbols import t
 
@@ -75,12 +76,15 @@ class StateSpace:
         return self.rhs.jacobian(sp.Matrix(DIST)).applyfunc(sp.cancel)
 
 
+_TIME_SYMBOLS = {}
+for _q, _x, _xd, _xdd in zip((fb.Xr, fb.theta_p, fb.delta), X[0::2], X[1::2], _ACCELERATIONS):
+    _TIME_SYMBOLS.update({sp.diff(_q, t, 2): _xdd, sp.diff(_q, t): _xd, _q: _x})
+
+
 def _to_symbols(expr):
-    """Replace the time functions and their derivatives by plain symbols."""
-    out = expr
-    for q, (x, xd), xdd in zip((fb.Xr, fb.theta_p, fb.delta), zip(X[0::2], X[1::2]), _ACCELERATIONS):
-        out = out.subs({sp.diff(q, t, 2): xdd}).subs({sp.diff(q, t): xd}).subs({q: x})
-    return out
+    """Replace the time functions and their derivatives by plain symbols (by structure:
+    ``xreplace`` meets a derivative before the function inside it)."""
+    return expr.xreplace(_TIME_SYMBOLS)
 
 
 def _solve_linear(equation, unknown):
@@ -119,17 +123,19 @@ def nonlinear_state_space(name: str = "physics") -> StateSpace:
     mass, forcing = sp.linear_eq_to_matrix(remaining, list(_ACCELERATIONS))
     sin, cos = sp.sin(X[2]), sp.cos(X[2])
     # sin^2 + cos^2 = 1 is the only trigonometric identity the entries need (exact).
-    mass = mass.applyfunc(lambda e: sp.factor(sp.expand(e).subs(sin**2, 1 - cos**2)))
-    if not _nonzero_somewhere(mass.det(method="berkowitz"), sin, cos):
+    mass = mass.applyfunc(lambda e: rational.factor(sp.expand(e).subs(sin**2, 1 - cos**2)))
+    if not _nonsingular_somewhere(mass, sin, cos):
         raise RuntimeError(f"model {name!r}: the mass matrix is singular (its determinant "
                            "vanishes at the test point)")
     return StateSpace(name, reactions=reactions, mass_matrix=mass, forcing=forcing)
 
 
-def _nonzero_somewhere(expr, sin, cos) -> bool:
-    """True if ``expr`` is nonzero at one exact rational point, which proves it is not
+def _nonsingular_somewhere(mass: sp.Matrix, sin, cos) -> bool:
+    """True if ``det(mass)`` is nonzero at one exact rational point, which proves that it is not
     identically zero; the point has ``sin, cos = 4/5, 3/5`` (on the unit circle) and every other
-    symbol a positive rational.  Exact arithmetic: no rounding can make a zero look nonzero."""
-    on_circle = expr.subs({sin: sp.Rational(4, 5), cos: sp.Rational(3, 5)})
+    symbol a positive rational.  Exact arithmetic: no rounding can make a zero look nonzero.
+    The determinant of the matrix at the point is the determinant at the point (no symbolic
+    determinant is needed)."""
+    on_circle = mass.subs({sin: sp.Rational(4, 5), cos: sp.Rational(3, 5)})
     others = sorted(on_circle.free_symbols, key=str)
-    return on_circle.subs({s: sp.Rational(7 + 3 * i, 5 + 2 * i) for i, s in enumerate(others)}) != 0
+    return on_circle.subs({s: sp.Rational(7 + 3 * i, 5 + 2 * i) for i, s in enumerate(others)}).det() != 0

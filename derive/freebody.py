@@ -17,6 +17,7 @@ Forces
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import sympy as sp
 
@@ -25,7 +26,7 @@ from .symbols import PARAMETER_SYMBOLS as P
 from .symbols import omega, t
 
 __all__ = ["Coordinates", "coordinates", "drivetrain_torque", "wheel_equations",
-           "chassis_equations", "REACTIONS"]
+           "chassis_equations", "REACTIONS", "equation"]
 
 g, Mp, Jp, Jpd, l = (P[k] for k in ("gravity", "body_mass", "body_pitch_inertia",
                                      "body_yaw_inertia", "com_distance"))
@@ -92,24 +93,30 @@ def drivetrain_torque(model: Assumptions, voltage: sp.Symbol, wheel_angle: sp.Ex
     return torque if model.drivetrain_losses else torque.subs(NO_LOSSES)
 
 
+def equation(lhs, rhs) -> sp.Eq:
+    """``sympy.Eq(lhs, rhs)`` unevaluated: SymPy cannot decide these equations, and trying took
+    most of the time of writing them down."""
+    return sp.Eq(lhs, rhs, evaluate=False)
+
+
 def wheel_equations(model: Assumptions, x_w, torque, H, H_T, F_d) -> list[sp.Eq]:
     """Eqs. (1), (3), (4) for one wheel: translation and rotation, rolling without slip."""
     theta_w = x_w / r                                                       # (4)
     friction = fw * sp.diff(theta_w, t) if model.drivetrain_losses else 0
     return [
-        sp.Eq(Mw * sp.diff(x_w, t, 2), H_T - H + F_d),                      # (1)
-        sp.Eq(Jw * sp.diff(theta_w, t, 2), torque - H_T * r - friction),    # (3)
+        equation(Mw * sp.diff(x_w, t, 2), H_T - H + F_d),                   # (1)
+        equation(Jw * sp.diff(theta_w, t, 2), torque - H_T * r - friction),  # (3)
     ]
 
 
 def chassis_equations(c: Coordinates, C_L, C_R) -> list[sp.Eq]:
     """Eqs. (8)-(11) for the chassis (the external force F_p acts at its centre of mass)."""
     return [
-        sp.Eq(Mp * sp.diff(c.x_p, t, 2), H_L + H_R + F_p),                               # (8)
-        sp.Eq(Mp * sp.diff(c.y_p, t, 2), N - Mp * g),                                    # (9)
-        sp.Eq(Jp * sp.diff(theta_p, t, 2),
-              N * l * sp.sin(theta_p) - (H_L + H_R) * l * sp.cos(theta_p) - (C_L + C_R)),  # (10)
-        sp.Eq(Jpd * sp.diff(delta, t, 2), (H_R - H_L) * D / 2),                          # (11)
+        equation(Mp * sp.diff(c.x_p, t, 2), H_L + H_R + F_p),                                 # (8)
+        equation(Mp * sp.diff(c.y_p, t, 2), N - Mp * g),                                      # (9)
+        equation(Jp * sp.diff(theta_p, t, 2),
+                 N * l * sp.sin(theta_p) - (H_L + H_R) * l * sp.cos(theta_p) - (C_L + C_R)),  # (10)
+        equation(Jpd * sp.diff(delta, t, 2), (H_R - H_L) * D / 2),                            # (11)
     ]
 
 
@@ -122,9 +129,15 @@ def free_body_equations(model: Assumptions) -> list[sp.Eq]:
         Left wheel (1), (3); right wheel (1), (3); chassis (8)-(11).  Eight equations, linear in
         the five reaction forces and the three accelerations.
     """
+    return list(_free_body_equations(model))
+
+
+@lru_cache(maxsize=None)
+def _free_body_equations(model: Assumptions) -> tuple[sp.Eq, ...]:
+    # Made once per model and run: the elimination and MODEL.md both need them.
     c = coordinates(model)
     C_L = drivetrain_torque(model, V_L, c.x_L / r)
     C_R = drivetrain_torque(model, V_R, c.x_R / r)
-    return (wheel_equations(model, c.x_L, C_L, H_L, H_TL, F_L)
-            + wheel_equations(model, c.x_R, C_R, H_R, H_TR, F_R)
-            + chassis_equations(c, C_L, C_R))
+    return tuple(wheel_equations(model, c.x_L, C_L, H_L, H_TL, F_L)
+                 + wheel_equations(model, c.x_R, C_R, H_R, H_TR, F_R)
+                 + chassis_equations(c, C_L, C_R))

@@ -79,12 +79,13 @@ symbols (eq. (13)'s state, ``theta_p > 0`` forward, ``delta > 0`` counter-clockw
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 import sympy as sp
 
 from . import freebody as fb
+from . import rational
 from .assumptions import MODELS
 from .eliminate import DIST, StateSpace, U, X
 from .symbols import PARAMETERS, Parameter, t
@@ -247,22 +248,22 @@ def free_body_equations_3d() -> dict:
         contact_force = sp.Matrix([traction[side], sp.Symbol(f"S_{side}"), sp.Symbol(f"Nc_{side}")])
         moment = (sp.Matrix([0, torque[side] - fb.fw * w["spin"], -bearing[side]])
                   + contact_arm.cross(contact_force))
-        eqs[f"wheel {side} (1)"] = sp.Eq(fb.Mw * w["a"][0], traction[side] - axle[side][0] + force[side])
-        eqs[f"wheel {side} (3)"] = sp.Eq(dL_w[1], moment[1])
-        eqs[f"wheel {side} yaw"] = sp.Eq(dL_w[2], moment[2])
+        eqs[f"wheel {side} (1)"] = fb.equation(fb.Mw * w["a"][0], traction[side] - axle[side][0] + force[side])
+        eqs[f"wheel {side} (3)"] = fb.equation(dL_w[1], moment[1])
+        eqs[f"wheel {side} yaw"] = fb.equation(dL_w[2], moment[2])
     total_axle = axle["L"] + axle["R"]
     a_G = k["a_G"]
-    eqs["chassis (8)"] = sp.Eq(fb.Mp * a_G[0], total_axle[0] + fb.F_p)
-    eqs["chassis lateral"] = sp.Eq(fb.Mp * a_G[1], total_axle[1])
-    eqs["chassis (9)"] = sp.Eq(fb.Mp * a_G[2], total_axle[2] - fb.Mp * fb.g)
+    eqs["chassis (8)"] = fb.equation(fb.Mp * a_G[0], total_axle[0] + fb.F_p)
+    eqs["chassis lateral"] = fb.equation(fb.Mp * a_G[1], total_axle[1])
+    eqs["chassis (9)"] = fb.equation(fb.Mp * a_G[2], total_axle[2] - fb.Mp * fb.g)
     L_G = k["inertia_B"] * k["omega_B"]
     dL_G = _transport(L_G, k["yaw_rate"])
     moment_G = sp.Matrix([0, -(torque["L"] + torque["R"]), bearing["L"] + bearing["R"]])
     for side, sign in _SIDES.items():
         arm = sp.Matrix([0, sign * fb.D / 2, 0]) - k["r_OG"]          # from G to the wheel centre
         moment_G += arm.cross(axle[side])
-    eqs["chassis (10)"] = sp.Eq(dL_G[1], moment_G[1])
-    eqs["chassis (11)"] = sp.Eq(dL_G[2], moment_G[2])
+    eqs["chassis (10)"] = fb.equation(dL_G[1], moment_G[1])
+    eqs["chassis (11)"] = fb.equation(dL_G[2], moment_G[2])
     return eqs
 
 
@@ -311,7 +312,7 @@ def state_space_3d() -> StateSpace:
     reactions[N_total] = _solve_linear(eqs["chassis (9)"], N_total)
     reactions[Y_total] = _solve_linear(eqs["chassis lateral"], Y_total)
     pitch_about_axle = eqs["chassis (10)"] + fb.l * sp.cos(X[2]) * eqs["chassis (8)"]
-    remaining = [sp.expand(e.subs(reactions)) for e in
+    remaining = [sp.expand(e.xreplace(reactions)) for e in
                  (eqs["chassis (8)"], pitch_about_axle, eqs["chassis (11)"])]
     leftover = set().union(*(e.free_symbols for e in remaining)) & {Y_L, N_L}
     if leftover:
@@ -326,9 +327,20 @@ def state_space_3d() -> StateSpace:
     pitch = (mass[0, 0] * forcing[1] - mass[1, 0] * forcing[0]) / det
     yaw = forcing[2] / mass[2, 2]
     rhs = sp.Matrix([X[1], forward, X[3], pitch, X[5], yaw])
-    zero = {s: 0 for s in U + DIST}
-    return StateSpace(MODEL_NAME, rhs, rhs.subs(zero), rhs.jacobian(sp.Matrix(U)),
-                      rhs.jacobian(sp.Matrix(DIST)), reactions, mass, forcing)
+    return _StateSpace3D(MODEL_NAME, rhs, reactions=reactions, mass_matrix=mass, forcing=forcing)
+
+
+class _StateSpace3D(StateSpace):
+    """``f``, ``g``, ``h`` of ``physics-3d`` on first use, as derivatives of ``rhs`` (not cancelled:
+    the solved fractions are large), since code generation needs only ``rhs``."""
+
+    @cached_property
+    def input_matrix(self) -> sp.Matrix:
+        return self.rhs.jacobian(sp.Matrix(U))
+
+    @cached_property
+    def disturbance_matrix(self) -> sp.Matrix:
+        return self.rhs.jacobian(sp.Matrix(DIST))
 
 
 @lru_cache(maxsize=None)
@@ -492,7 +504,7 @@ def report_terms() -> dict:
     def new(row):
         terms = [term for term in sp.Add.make_args(sp.expand(row))
                  if term.has(X[5]) and sp.Poly(term, *velocities).total_degree() == 2]
-        return sp.factor(sp.Add(*terms))
+        return rational.factor(sp.Add(*terms))
 
     return dict(mass_matrix=ss.mass_matrix, yaw_inertia=ss.mass_matrix[2, 2],
                 forward_new=new(ss.forcing[0]), pitch_new=new(ss.forcing[1]),
