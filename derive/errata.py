@@ -142,7 +142,7 @@ def _model_rows() -> list[Row]:
             f"{fmt(printed_open)}", "yes"),
         Row("(5)", "OCR", "y_p_dot = -theta_p_ddot L sin(theta_p_dot)",
             "y_p_dot = -theta_p_dot l sin(theta_p)", "dots misplaced by the OCR",
-            "the derivation differentiates y_p = l cos(theta_p) (derive/freebody.py)", "yes"),
+            "the derivation differentiates y_p = l cos(theta_p) (free-body eqs. (8), (9) in `twip model`)", "yes"),
         Row("(7)", "inconsistency", "delta_dot = (x_RL_dot + x_RR_dot)/2f",
             "delta_dot = (x_RR_dot - x_RL_dot)/D",
             "a sum of wheel speeds is the forward speed, not the yaw rate; D is the track width",

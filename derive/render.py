@@ -39,7 +39,8 @@ def _matrix_entries(name: str, M: sp.Matrix) -> str:
 def model_markdown(header: str) -> str:
     """MODEL.md: free-body equations, equations of motion, linear models, closed forms."""
     out = [header, "# The derived TWIP model\n",
-           "Written by `make derive` from `derive/`. State (eq. 13), input and disturbance:\n",
+           "`twip model` prints this file; `twip errata --full` the errata. State (eq. 13), input and "
+           "disturbance:\n",
            "| vector | entries |", "|---|---|",
            "| x | " + ", ".join(f"`{n}` [{u}]" for n, u in STATE) + " |",
            "| u | " + ", ".join(f"`{n}` [{u}]" for n, u in INPUT) + " |",
@@ -92,11 +93,13 @@ def _model_3d() -> list[str]:
     preset = {p.key: reference_robot()[p.symbol] for p in PARAMETERS_3D}
     out = ["## Model `physics-3d`\n",
            "The chassis and both wheels as rigid bodies in 3-D, the wheels rolling without slipping "
-           "(nonholonomic), the drivetrain of `physics`. Newton-Euler in `derive/model3d.py`, "
-           "checked against Kane's method in `derive/kane3d.py` (`tests/test_model3d.py`). "
-           "Anchors: Kim, Kim and Kwak, J. Intelligent and Robotic Systems 44 (2005) 25-46; Pathak, "
-           "Franch and Agrawal, IEEE T-RO 21(3) (2005); what is taken from each, and the modelling "
-           "choices to check when comparing, are in the docstring of `derive/model3d.py`. `Xr` is the distance "
+           "(nonholonomic), the drivetrain of `physics`: derived by Newton-Euler and checked against an "
+           "independent derivation by Kane's method (the test suite compares the two). "
+           "Anchors: Kim, Kim and Kwak, J. Intelligent and Robotic Systems 44 (2005) 25-46 (the "
+           "modelling frame: forward motion, pitch and yaw under nonholonomic rolling); Pathak, "
+           "Franch and Agrawal, IEEE T-RO 21(3) (2005) (the reduced state, with the position on the "
+           "floor by quadrature). Neither paper's equations are transcribed; when comparing, check "
+           "first that the inputs here are motor voltages through the `physics` drivetrain. `Xr` is the distance "
            "travelled along the path; on the floor $\\dot x = \\dot X_r \\cos\\delta$, "
            "$\\dot y = \\dot X_r \\sin\\delta$ (by quadrature). Generated into C as "
            "`twip_dynamics_3d`, `twip_dynamics_jacobian_3d`, `twip_rk4_step_3d` and "
@@ -127,7 +130,7 @@ def _controllers_markdown() -> str:
     """The generated control laws (derive/laws.py): kind, equation, constants, state."""
     from .laws import LAWS
     out = ["## Controllers\n",
-           "One generated law per kind (`derive/laws.py`); each returns the voltage before the "
+           "One generated law per kind (the table below); each returns the voltage before the "
            "symmetric limit `|u_i| <= u_max`, which the C wrapper applies after checking that the "
            "value is finite. Integrators are forward Euler at the control period `dt`.\n",
            "References (speed and turn-rate commands): every kind also has `twip_<kind>_control_ref` "
@@ -153,7 +156,8 @@ def errata_markdown(header: str, rows: tuple[Row, ...]) -> str:
         return text.replace("|", "\\|").replace("\n", " ")
 
     out = [header, "# Errata: the printed paper against the derivation\n",
-           "Written by `make derive` (`derive/errata.py`); machine-readable in `errata.json`. "
+           "`twip errata --full` prints this file (`twip errata`: the short table); machine-readable in the "
+           "packaged `errata.json`. "
            "Classes: OCR, sign, missing factor, missing formula, inconsistency.\n",
            f"{len(rows)} rows.\n",
            "| where | class | printed | derived | cause | evidence | confirmed |",
