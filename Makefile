@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 APT_PACKAGES := gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: setup tools derive check-generated test lint demo bench mutation clean
+.PHONY: setup tools derive check-generated test test-full lint demo bench mutation clean
 
 setup: $(STAMP)
 
@@ -34,11 +34,18 @@ derive: setup
 check-generated: setup
 	$(PY) -m derive --check
 
-# Tests run on every core (pytest-xdist); a file's tests stay on one worker, so its module fixtures
-# (the wheel install, the report) run once.
+# Tests run on every core (pytest-xdist), test by test, except that the tests sharing an expensive
+# module fixture (the wheel install, the report, the firmware bundles) stay on one worker and start
+# first (tests/conftest.py); the firmware tests under QEMU sample the controller x precision matrix.
+PYTEST_XDIST := -n auto --dist loadgroup --no-loadscope-reorder
 test: setup tools
 	$(VENV)/bin/ruff check derive twip_codegen tests bench examples _build
-	$(PY) -m pytest -q -n auto --dist loadfile
+	$(PY) -m pytest -q $(PYTEST_XDIST)
+
+# The same with the whole controller x precision matrix under QEMU (TWIP_FULL_MATRIX=1).
+test-full: setup tools
+	$(VENV)/bin/ruff check derive twip_codegen tests bench examples _build
+	TWIP_FULL_MATRIX=1 $(PY) -m pytest -q $(PYTEST_XDIST)
 
 lint: setup
 	$(VENV)/bin/ruff check derive twip_codegen tests bench examples _build

@@ -2,16 +2,32 @@
 
 Tests that need a tool (a C compiler, the ARM cross-compiler, QEMU) skip when it is missing on a
 developer's machine, but fail in CI (``CI=true``), where `make test` must have installed it.
+
+One library cache serves the whole session: under pytest-xdist the controller compiles the runtime
+library and the one-state extension once, in the background while the workers start and collect,
+and each worker's first test waits for it (a shared lock), instead of every worker compiling them.
+
+``TWIP_FULL_MATRIX=1`` (``make test-full``) runs the whole controller x precision matrix of the
+firmware tests under QEMU; by default :func:`matrix` samples it (every controller once, every
+precision at least once).
 """
 
 from __future__ import annotations
 
+import fcntl
 import os
 import shutil
+import subprocess
+import sys
+import threading
+from pathlib import Path
 
 import pytest
 
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
+FULL_MATRIX = os.environ.get("TWIP_FULL_MATRIX", "").lower() in ("1", "true", "yes")
+PRECISIONS = ("double", "float")
+_LOCK_ENV = "TWIP_TEST_PREBUILD_LOCK"
 
 
 def require_tool(name: str) -> str:
@@ -25,6 +41,98 @@ def require_tool(name: str) -> str:
     return path
 
 
+def matrix(names, offset: int = 0, precisions=PRECISIONS) -> list[tuple[str, str]]:
+    """``(name, precision)`` pairs for a firmware test: every name in every precision with
+    ``TWIP_FULL_MATRIX=1``, else each name once, in ``precisions`` taken in turn from ``offset``
+    (both occur when there are two names or more; different offsets let the tests of a file pair
+    them differently)."""
+    names = list(names)
+    if FULL_MATRIX:
+        return [(n, p) for n in names for p in PRECISIONS]
+    return [(n, precisions[(i + offset) % len(precisions)]) for i, n in enumerate(names)]
+
+
+# Started first: the longest single piece of the suite (the wheel built and installed into a venv).
+FIRST = ("test_install.py",)
+# Module-scoped fixtures that take seconds to make (a wheel install, a report, firmware bundles,
+# a library build, studies): the tests of a module that uses one stay on one worker.
+KEEP_TOGETHER = {"installed", "report", "bundle", "libm_library", "study_data", "found", "dropin", "robust"}
+
+
+def _module(item) -> str:
+    return item.nodeid.split("::")[0]
+
+
+@pytest.hookimpl(tryfirst=True)            # before xdist's own hook reads the groups
+def pytest_collection_modifyitems(config, items):
+    # `make test` distributes single tests (`--dist loadgroup`), except the tests that use one of
+    # their module's KEEP_TOGETHER fixtures: those form one group per module (one worker, so the
+    # fixture is made once), handed out first (`--no-loadscope-reorder` keeps this order); the
+    # single tests fill in after them.  A cheap module fixture is made at most once per worker.
+    grouped = set()
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        if info is None:
+            continue
+        if any(name in KEEP_TOGETHER and any(d.scope == "module" and d.baseid == _module(item) for d in defs)
+               for name, defs in info.name2fixturedefs.items()):
+            item.add_marker(pytest.mark.xdist_group(Path(_module(item)).stem))
+            grouped.add(item.nodeid)
+    items.sort(key=lambda item: (Path(_module(item)).name not in FIRST, item.nodeid not in grouped))
+
+
+def _cache_for(config) -> Path:
+    given = os.environ.get("TWIP_TEST_CACHE")
+    return Path(given) if given else config._tmp_path_factory.getbasetemp() / "twip-cache"
+
+
+def pytest_sessionstart(session):
+    # The xdist controller (its own pytest_sessionstart, which starts the workers, runs after this
+    # one): compile the library into the session's cache while the workers start; they inherit
+    # TWIP_TEST_CACHE and the lock's path, and wait on the lock (``_prebuilt_library``).
+    config = session.config
+    if os.environ.get("PYTEST_XDIST_WORKER") or not getattr(config.option, "numprocesses", None):
+        return
+    cache = _cache_for(config)
+    lock_path = cache.parent / "twip-prebuild.lock"
+    lock = open(lock_path, "w")
+    fcntl.flock(lock, fcntl.LOCK_EX)
+    os.environ["TWIP_TEST_CACHE"] = str(cache)
+    os.environ[_LOCK_ENV] = str(lock_path)
+    env = {**os.environ, "TWIP_CACHE": str(cache)}
+    # Also byte-compile the package once: the CLI runs of the tests are fresh processes, which
+    # under PYTHONDONTWRITEBYTECODE=1 would each compile every module they import (0.25 s CPU).
+    code = ("import compileall, pathlib, twip_codegen as t; "
+            "compileall.compile_dir(pathlib.Path(t.__file__).parent, quiet=1); "
+            "from twip_codegen import native; native.library(); native.fast_extension()")
+
+    def build():
+        try:
+            # A failure here is not reported: the tests then compile at first use and say why.
+            subprocess.run([sys.executable, "-c", code], env=env, capture_output=True)
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+            lock.close()
+
+    config._twip_prebuild = threading.Thread(target=build, daemon=True)
+    config._twip_prebuild.start()
+
+
+def pytest_sessionfinish(session):
+    thread = getattr(session.config, "_twip_prebuild", None)
+    if thread is not None:
+        thread.join()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _prebuilt_library():
+    lock_path = os.environ.get(_LOCK_ENV)
+    if lock_path and Path(lock_path).exists():
+        with open(lock_path) as lock:
+            fcntl.flock(lock, fcntl.LOCK_SH)      # returns once the controller's build is done
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
 @pytest.fixture(scope="session")
 def nxtway():
     import twip_codegen as twip
@@ -34,6 +142,7 @@ def nxtway():
 @pytest.fixture(autouse=True)
 def _isolated_cache(tmp_path_factory, monkeypatch):
     # One library cache per test session, outside the working tree (``TWIP_TEST_CACHE``: a given
-    # folder instead, which the mutation runner seeds with the unmutated tree's library).
+    # folder instead, which the mutation runner seeds with the unmutated tree's library, and which
+    # the xdist controller sets for its workers).
     cache = os.environ.get("TWIP_TEST_CACHE") or tmp_path_factory.getbasetemp() / "twip-cache"
     monkeypatch.setenv("TWIP_CACHE", str(cache))

@@ -11,7 +11,7 @@ import pytest
 import twip_codegen as twip
 from twip_codegen.export import TOLERANCE, budget, export
 
-from .conftest import require_tool
+from .conftest import matrix, require_tool
 from .test_cli import assert_usage_error, twip_cli
 
 
@@ -135,8 +135,12 @@ def test_export_refuses_a_non_empty_folder(tmp_path):
     assert (tmp_path / "keep.txt").read_text() == "mine"
 
 
-@pytest.mark.parametrize("precision", ["double", "float"])
-@pytest.mark.parametrize("name", ["ismc", "sta", "lqi", "lqr"])
+# The controller x precision matrices under QEMU are sampled (tests/conftest.py, `matrix`); `make
+# test-full` (TWIP_FULL_MATRIX=1) runs them whole.  Here every controller in float, whose build
+# must call no double helper (the SMC in both precisions through `bundle` above); the tests below
+# take each controller once with the precisions in turn, pairing them differently, so that in
+# double smc, ismc, sta and lqi run on the target (lqr, u = -K x, in float only).
+@pytest.mark.parametrize("name, precision", matrix(["ismc", "sta", "lqi", "lqr"], precisions=("float",)))
 def test_every_controller_runs_on_the_target_like_on_the_host(name, precision, tmp_path, design):
     from twip_codegen.controllers import build
     tools()
@@ -194,8 +198,7 @@ def test_check_py_compares_a_zero_column_in_absolute_terms(tmp_path, design):
         assert subprocess.run(check, capture_output=True, text=True).returncode == want
 
 
-@pytest.mark.parametrize("controller, precision", [("smc", "float"), ("smc", "double"), ("ismc", "float"),
-                                                   ("ismc", "double"), ("sta", "float"), ("sta", "double")])
+@pytest.mark.parametrize("controller, precision", matrix(["smc", "ismc", "sta"]))
 def test_export_and_simulate_with_default_flags_run_the_same_closed_loop(tmp_path, controller, precision):
     # `twip export` and `twip simulate` read one set of defaults (robust surface, 1 kHz, x0): the
     # firmware under QEMU follows what simulate printed, to the bundle's tolerance.
@@ -241,8 +244,7 @@ SATURATING_X0 = {"ismc": (0.0, 0.0, 0.45, 0.0, 0.0, 0.0), "sta": (0.0, 0.0, 0.4,
                  "lqi": (0.0, 0.0, 0.35, 0.0, 0.0, 0.0)}
 
 
-@pytest.mark.parametrize("precision", ["double", "float"])
-@pytest.mark.parametrize("name", sorted(SATURATING_X0))
+@pytest.mark.parametrize("name, precision", matrix(sorted(SATURATING_X0), offset=1))
 def test_saturated_controller_runs_on_the_target_like_on_the_host(name, precision, tmp_path, design):
     from twip_codegen.controllers import build
     tools()

@@ -88,10 +88,12 @@ def installed(tmp_path_factory):
     (sdist,) = (work / "sdist").glob("twip_codegen-*.tar.gz")
     _ok(_run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", work / "dist", sdist], work, env))
     (wheel,) = (work / "dist").glob("twip_codegen-*.whl")
-    _ok(_run([sys.executable, "-m", "venv", work / "venv"], work, env))
+    # A venv without pip of its own (ensurepip would install one), filled by this pip (--python).
+    _ok(_run([sys.executable, "-m", "venv", "--without-pip", work / "venv"], work, env))
     bin_dir = work / "venv" / "bin"
     env["PATH"] = _no_compiler_path(work / "tools", bin_dir)
-    _ok(_run([bin_dir / "python", "-m", "pip", "install", "--quiet", f"{wheel}[plot]"], work, env))
+    _ok(_run([sys.executable, "-m", "pip", "--python", bin_dir / "python", "install", "--quiet",
+              f"{wheel}[plot]"], work, env))
     outside = work / "user"
     outside.mkdir()
     return wheel, bin_dir, outside, env

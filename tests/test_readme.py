@@ -1,0 +1,175 @@
+"""The README stays true (issue 23, item 4): the command lines of its code blocks run (the cheap
+ones, in one process) or parse with the command line's own parser (the expensive ones, which other
+tests run: ``twip report`` in tests/test_report.py, ``twip export`` under QEMU in tests/test_export.py),
+its make targets and pip extras exist, and every file it names is in the repository, is written by
+the code (its name is in the source that writes it) or is made by one of its own command lines."""
+
+from __future__ import annotations
+
+import contextlib
+import fnmatch
+import io
+import re
+import shlex
+import subprocess
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from twip_codegen import cli
+
+ROOT = Path(__file__).resolve().parent.parent
+README = (ROOT / "README.md").read_text()
+# Commands whose run is another test's job (minutes of CPU here): only parsed.
+PARSED_ONLY = {"report": "tests/test_report.py", "export": "tests/test_export.py"}
+
+
+def code_blocks(language: str) -> list[str]:
+    return re.findall(rf"^```{language}\n(.*?)^```", README, re.S | re.M)
+
+
+def command_lines() -> list[str]:
+    """Every line of the ``sh`` blocks, comments removed, split at ``;`` and ``&&``."""
+    commands = []
+    for block in code_blocks("sh"):
+        for line in block.splitlines():
+            lexer = shlex.shlex(line, posix=True, punctuation_chars=";&|>")
+            lexer.whitespace_split = True
+            words, current = [], []
+            for token in lexer:
+                if token in (";", "&&"):
+                    words.append(current)
+                    current = []
+                else:
+                    current.append(token)
+            words.append(current)
+            commands += [w for w in words if w]
+    return commands
+
+
+def _twip_commands() -> list[list[str]]:
+    """The arguments of every ``twip`` line, up to a ``>`` redirection."""
+    return [words[1:words.index(">")] if ">" in words else words[1:] for words in command_lines()
+            if words[0] == "twip"]
+
+
+def test_the_readme_has_the_command_lines_this_file_checks():
+    kinds = {words[0] for words in command_lines()}
+    assert {"twip", "make", "pip"} <= kinds, kinds
+    assert not kinds - {"twip", "make", "pip", "printf"}, f"a kind of command line no test checks: {kinds}"
+    assert len(_twip_commands()) >= 20
+
+
+@pytest.mark.parametrize("argv", [a for a in _twip_commands() if a[0] in PARSED_ONLY],
+                         ids=lambda argv: " ".join(argv)[:60])
+def test_the_expensive_command_lines_parse(argv):
+    # The flags and choices exist and the values convert (what argparse checks); the run is the
+    # job of the test named in PARSED_ONLY.
+    parsed = cli.build_parser().parse_args(cli._join_negative_vectors(argv))
+    assert parsed.command == argv[0] and parsed.func.__name__ == f"cmd_{argv[0]}"
+
+
+def _run_in_process(argv: list[str]) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            status = cli.main(argv)
+        except SystemExit as done:          # --version and --help
+            status = done.code or 0
+    return status, out.getvalue(), err.getvalue()
+
+
+def test_the_cheap_command_lines_run_in_order(tmp_path, monkeypatch):
+    # In order, in one folder: a later line reads what an earlier one wrote (my.toml, robust.toml,
+    # drive.csv). `twip --version; twip simulate --help` etc. run in this process (cli.main).
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    ran = []
+    for words in command_lines():
+        if words[0] == "printf":
+            assert subprocess.run(shlex.join(words[:words.index(">")]) + f" > {shlex.quote(words[-1])}",
+                                  shell=True, cwd=tmp_path).returncode == 0
+        elif words[0] == "twip" and words[1] not in PARSED_ONLY:
+            argv, target = words[1:], None
+            if ">" in argv:
+                argv, target = argv[:argv.index(">")], argv[argv.index(">") + 1]
+            status, stdout, stderr = _run_in_process(argv)
+            assert status == 0, f"twip {shlex.join(argv)}: exit {status}: {stderr[-1000:]}"
+            if target:
+                (tmp_path / target).write_text(stdout)
+            ran.append(argv[0])
+    assert {"simulate", "design", "margins", "robots", "errata", "model"} <= set(ran), ran
+    assert (tmp_path / "robust.toml").is_file() and (tmp_path / "lqr.mat").stat().st_size > 1000
+
+
+def _make_targets(makefile: Path) -> set[str]:
+    return set(re.findall(r"^([\w.-]+):", makefile.read_text(), re.M))
+
+
+def test_make_targets_and_pip_extras_exist():
+    checked = 0
+    for words in command_lines():
+        if words[0] == "make":
+            folder = words[words.index("-C") + 1] if "-C" in words else None
+            targets = [w for w in words[1:] if not w.startswith("-") and w != folder]
+            # `make -C fw ...` is the firmware bundle's Makefile, written by `twip export`.
+            makefile = ROOT / ("twip_codegen/templates/firmware/Makefile" if folder else "Makefile")
+            assert set(targets) <= _make_targets(makefile), (words, makefile)
+            checked += 1
+        elif words[0] == "pip" and words[1] == "install":
+            extras = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"])
+            for spec in words[2:]:
+                found = re.search(r"\[([\w,]+)\]", spec)
+                if found:
+                    assert set(found.group(1).split(",")) <= extras, spec
+                    checked += 1
+    assert checked >= 3
+
+
+# Named in the README but not files of this repository: sources elsewhere, a hypothetical file.
+NOT_HERE = {"k_sin.c": "FreeBSD msun's source, cited for its polynomials",
+            "k_cos.c": "FreeBSD msun's source, cited for its polynomials",
+            "dynamics.hpp": "the Caltech simulator's source", "main.launch": "the Caltech simulator's source",
+            "c/math.h": "the example of a file a user's tree might hold, which never takes part"}
+FILE = re.compile(r"[\w.-]+(/[\w.*-]+)*/?")
+EXTENSIONS = (".py", ".c", ".h", ".toml", ".md", ".json", ".j2", ".txt", ".ld", ".csv", ".mat", ".gif",
+              ".png", ".so", ".elf", ".hpp", ".launch", ".yml", ".cfg", ".sh")
+
+
+def named_files() -> set[str]:
+    """Code spans of the README that are file names: with a known extension, or a path whose first
+    part is a folder of the repository (``derive/``, ``twip_codegen/csrc``)."""
+    tops = {p.name for p in ROOT.iterdir()}
+    names = set()
+    for span in re.findall(r"`([^`\n]+)`", README):
+        if not FILE.fullmatch(span) or span.startswith("."):
+            continue
+        if span.endswith(EXTENSIONS) or span.endswith("/") or span.split("/")[0] in tops:
+            names.add(span)
+    return names
+
+
+def test_every_file_the_readme_names_exists_or_is_written_by_the_code():
+    tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True).stdout.split()
+    assert tracked, "not a git checkout"
+    # What writes files: the package (its templates too), the benchmark, the mutation runner, the build.
+    writers = [ROOT / "Makefile", ROOT / "CMakeLists.txt", ROOT / "bench" / "run.py",
+               ROOT / "tests" / "mutation" / "run.py"]
+    writers += [p for p in (ROOT / "twip_codegen").rglob("*") if p.is_file() and p.suffix in (".py", ".c", ".h", "")]
+    writers = "\n".join(p.read_text(errors="replace") for p in writers if "__pycache__" not in p.parts)
+    made = {w for words in command_lines() for w in words if "." in w and not w.startswith("-")}
+
+    def in_repo(name: str) -> bool:
+        name = name.rstrip("/")
+        return any(t == name or fnmatch.fnmatch(t, name) or fnmatch.fnmatch(t, "*/" + name)
+                   or ("/" + name + "/") in ("/" + t) for t in tracked)
+
+    missing = []
+    for name in sorted(named_files()):
+        base = name.rstrip("/").split("/")[-1]
+        written = re.search(rf"(?<![\w.-]){re.escape(base)}(?![\w-])", writers)
+        if name in NOT_HERE or in_repo(name) or name in made or written:
+            continue
+        missing.append(name)
+    assert not missing, f"the README names files that are neither here nor written by the code: {missing}"
