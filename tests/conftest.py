@@ -57,6 +57,9 @@ FIRST = ("test_install.py",)
 # Module-scoped fixtures that take seconds to make (a wheel install, a report, firmware bundles,
 # a library build, studies): the tests of a module that uses one stay on one worker.
 KEEP_TOGETHER = {"installed", "report", "bundle", "libm_library", "study_data", "found", "dropin", "robust"}
+# Modules whose tests mostly run the SymPy derivation: one group, so that derive's caches
+# (lru_cache of the models, linearisations, errata) are computed once, not once per worker.
+DERIVE_GROUP = {"test_derivation.py", "test_generated_drift.py", "test_model3d.py", "test_reference.py"}
 
 
 def _module(item) -> str:
@@ -67,10 +70,15 @@ def _module(item) -> str:
 def pytest_collection_modifyitems(config, items):
     # `make test` distributes single tests (`--dist loadgroup`), except the tests that use one of
     # their module's KEEP_TOGETHER fixtures: those form one group per module (one worker, so the
-    # fixture is made once), handed out first (`--no-loadscope-reorder` keeps this order); the
+    # fixture is made once), and the DERIVE_GROUP modules, one group.  Groups are handed out
+    # first (`--no-loadscope-reorder` keeps this order), the wheel install before everything; the
     # single tests fill in after them.  A cheap module fixture is made at most once per worker.
     grouped = set()
     for item in items:
+        if Path(_module(item)).name in DERIVE_GROUP:
+            item.add_marker(pytest.mark.xdist_group("derive"))
+            grouped.add(item.nodeid)
+            continue
         info = getattr(item, "_fixtureinfo", None)
         if info is None:
             continue
