@@ -57,9 +57,11 @@ FIRST = ("test_install.py",)
 # Module-scoped fixtures that take seconds to make (a wheel install, a report, firmware bundles,
 # a library build, studies): the tests of a module that uses one stay on one worker.
 KEEP_TOGETHER = {"installed", "report", "bundle", "libm_library", "study_data", "found", "dropin", "robust"}
-# Modules whose tests mostly run the SymPy derivation: one group, so that derive's caches
-# (lru_cache of the models, linearisations, errata) are computed once, not once per worker.
-DERIVE_GROUP = {"test_derivation.py", "test_generated_drift.py", "test_model3d.py", "test_reference.py"}
+# Modules whose tests mostly run the SymPy derivation (test_codegen: compiled vs SymPy): one
+# group, so that derive's caches (lru_cache of the models, linearisations, errata) are computed
+# once, not once per worker.
+DERIVE_GROUP = {"test_derivation.py", "test_generated_drift.py", "test_model3d.py", "test_reference.py",
+                "test_codegen.py"}
 
 
 def _module(item) -> str:
