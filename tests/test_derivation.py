@@ -49,11 +49,16 @@ def test_closed_form_equals_full_linearisation(key):
 def test_whole_paper_matrices_match_closed_form_numerically():
     rng = np.random.default_rng(1)
     lm, cf = linear_model("paper"), closed_form()
+    # Both sides as float64 functions of the robot (sp.lambdify: 0.3 s for the 20 robots, where
+    # .subs took 14 s CPU; measured worst relative difference 5e-15).
+    symbols = sorted(random_point(np.random.default_rng(1)), key=str)
+    pairs = [(sp.lambdify(symbols, M, "numpy"), sp.lambdify(symbols, N.applyfunc(substitute_definitions), "numpy"))
+             for M, N in ((lm.A, cf.A), (lm.B, cf.B), (lm.E, cf.E))]
     for _ in range(20):
         point = random_point(rng)
-        for M, N in ((lm.A, cf.A), (lm.B, cf.B), (lm.E, cf.E)):
-            a = np.array(M.subs(point), dtype=float)
-            b = np.array(N.applyfunc(substitute_definitions).subs(point), dtype=float)
+        values = [point[s] for s in symbols]
+        for full, closed in pairs:
+            a, b = np.array(full(*values), dtype=float), np.array(closed(*values), dtype=float)
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(a).max())
 
 
