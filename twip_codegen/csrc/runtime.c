@@ -1005,15 +1005,6 @@ static void simulate_trajectory_sensors(const twip_rt_simulation *sim, const twi
 void twip_estimator_step_lanes(int n, int ld, const double *z, const double *y, const double *g,
                                const double *dt_lanes, double *out);
 
-/* to_pwm of twip_balance.c on the estimator path: volts in per cent of the battery -> whole per
- * cent, within +-pwm_max, to the nearest. */
-static int pwm_nearest(double p, double pwm_max) {
-    if (!(p < pwm_max)) p = pwm_max;        /* also NaN -> clipped */
-    if (!(p > -pwm_max)) p = -pwm_max;
-    p += p >= 0 ? (double)0.5 : (double)-0.5;
-    return (int)p;
-}
-
 /* The balancers of TWIP_RT_LANES lanes, each a twip_balancer (its config, law, law state and
  * estimator state), with the estimator's gains and period as structure of arrays. */
 typedef struct {
@@ -1023,100 +1014,69 @@ typedef struct {
 
 static int balancer_lane_init(balancer_lanes *bl, int l, const twip_balance_config *cfg, const twip_controller *law) {
     const int status = twip_balancer_init(&bl->b[l], cfg, law);
-    bl->g[0][l] = cfg->gyro_scale; bl->g[1][l] = cfg->encoder_scale; bl->g[2][l] = cfg->wheel_radius;
-    bl->g[3][l] = cfg->track_width; bl->g[4][l] = cfg->speed_alpha; bl->g[5][l] = cfg->offset_wn;
-    bl->g[6][l] = cfg->has_accel ? cfg->accel_gain : 0;
+    double gains[7];
+    int j;
+    twip_balancer_gains(cfg, gains);
+    for (j = 0; j < 7; ++j) bl->g[j][l] = gains[j];
     bl->dt[l] = cfg->dt;
     return status;
 }
 
 /* twip_balancer_step of each live lane on readings rd (read_sensors_lanes) and commands cmd[2][l]:
  * the status to st[l], the PWM and volts to act[l].  A lane that runs the derived estimator and
- * has started takes the structure-of-arrays path below, which is twip_balancer_step
- * (derive/templates/twip_balance.c.j2) with its estimator call replaced by one
- * twip_estimator_step_lanes for all lanes: the same reading checks, reference, law
- * (twip_control_ref per lane), PWM and volts, in the same operations.  Any other lane (nxtOSEK's
- * algorithm, the first period after a reset, which starts the estimator) calls
+ * has started takes the structure-of-arrays path: twip_balancer_step's own parts
+ * (twip_balancer_check, then one twip_estimator_step_lanes for all lanes in place of the scalar
+ * estimator call, then twip_balancer_act: reference, law, PWM and volts; generated from
+ * derive/templates/twip_balance.c.j2), so the two paths make the same operations.  Any other lane
+ * (nxtOSEK's algorithm, the first period after a reset, which starts the estimator) calls
  * twip_balancer_step itself.  tests/test_sensor_lanes.py holds the two paths equal bit for bit. */
 static void balancer_step_lanes(balancer_lanes *bl, const int live[TWIP_RT_LANES],
                                 const double rd[5][TWIP_RT_LANES], const double cmd[2][TWIP_RT_LANES],
                                 twip_actuators act[TWIP_RT_LANES], int st[TWIP_RT_LANES]) {
     enum { L = TWIP_RT_LANES };
-    double z[TWIP_BAL_N_Z][L], y[4][L], out[TWIP_BAL_N_Z + 6][L], vbat[L];
+    double z[TWIP_BAL_N_Z][L], y[4][L], out[TWIP_BAL_N_Z + 6][L], vbat[L], command[2][L];
     int fused[L], any = 0, l, j;
     for (l = 0; l < L; ++l) {
         twip_balancer *b = &bl->b[l];
-        const twip_balance_config *g = &b->config;
-        int status = TWIP_OK;
+        twip_sensors s;
+        twip_commands c;
+        double yl[4], cl[2];
         fused[l] = 0;
-        y[0][l] = rd[0][l]; y[1][l] = rd[1][l]; y[2][l] = rd[2][l];
-        y[3][l] = g->has_accel ? rd[4][l] : 0;
         for (j = 0; j < TWIP_BAL_N_Z; ++j) z[j][l] = b->z[j];
+        for (j = 0; j < 4; ++j) y[j][l] = 0.0;
         if (!live[l]) continue;
-        if (g->algorithm != TWIP_BAL_ESTIMATOR || !b->started) {
-            twip_sensors s;
-            twip_commands c;
-            s.gyro = rd[0][l]; s.encoder[0] = rd[1][l]; s.encoder[1] = rd[2][l];
-            s.battery = rd[3][l]; s.accel_pitch = rd[4][l];
-            c.speed = cmd[0][l]; c.turn_rate = cmd[1][l];
+        s.gyro = rd[0][l]; s.encoder[0] = rd[1][l]; s.encoder[1] = rd[2][l];
+        s.battery = rd[3][l]; s.accel_pitch = rd[4][l];
+        c.speed = cmd[0][l]; c.turn_rate = cmd[1][l];
+        if (b->config.algorithm != TWIP_BAL_ESTIMATOR || !b->started) {   /* nxtOSEK, or the estimator's start */
             st[l] = twip_balancer_step(b, &s, &c, &act[l]);
             continue;
         }
-        vbat[l] = g->battery_gain * rd[3][l] - g->battery_offset;
-        if (!isfinite(y[0][l]) || !isfinite(y[1][l]) || !isfinite(y[2][l]) || !isfinite(y[3][l])
-            || !isfinite(rd[3][l]) || !isfinite(cmd[0][l]) || !isfinite(cmd[1][l])) {
-            status |= TWIP_BAL_SENSOR_NONFINITE;
-        } else {
-            if (!(y[0][l] > g->gyro_min && y[0][l] < g->gyro_max)) status |= TWIP_BAL_GYRO_SATURATED;
-            if (fabs(y[1][l] - b->encoder_prev[0]) > g->encoder_jump
-                || fabs(y[2][l] - b->encoder_prev[1]) > g->encoder_jump) {
-                status |= TWIP_BAL_ENCODER_JUMP;
-            }
-        }
-        if (!(vbat[l] >= g->battery_min)) status |= TWIP_BAL_BATTERY_LOW;
-        if (status != TWIP_OK) {
+        st[l] = twip_balancer_check(b, &s, &c, yl, cl, &vbat[l]);
+        if (st[l] != TWIP_OK) {
             act[l].pwm[0] = act[l].pwm[1] = 0;
             act[l].volts[0] = act[l].volts[1] = 0;
-            act[l].status = st[l] = status;
+            act[l].status = st[l];
             continue;
         }
+        for (j = 0; j < 4; ++j) y[j][l] = yl[j];
+        command[0][l] = cl[0];
+        command[1][l] = cl[1];
         fused[l] = any = 1;
     }
     if (!any) return;
     twip_estimator_step_lanes(L, L, &z[0][0], &y[0][0], &bl->g[0][0], bl->dt, &out[0][0]);
     for (l = 0; l < L; ++l) {
         twip_balancer *b = &bl->b[l];
-        const twip_balance_config *g = &b->config;
-        const double v = cmd[0][l], w = cmd[1][l];    /* speed [m/s], turn rate [rad/s] */
-        double u[2], sigma[2];
-        twip_reference r;
-        int status;
+        double cl[2];
         if (!fused[l]) continue;
         b->encoder_prev[0] = y[1][l];
         b->encoder_prev[1] = y[2][l];
         for (j = 0; j < TWIP_BAL_N_Z; ++j) b->z[j] = out[j][l];
         for (j = 0; j < 6; ++j) b->x_hat[j] = out[TWIP_BAL_N_Z + j][l];
-        r.x[0] = b->ref_pos[0];
-        r.x[1] = v;
-        r.x[2] = g->ref_gain[0][0] * v + g->ref_gain[0][1] * w;
-        r.x[3] = 0;
-        r.x[4] = b->ref_pos[1];
-        r.x[5] = w;
-        for (j = 0; j < 2; ++j) r.u[j] = g->ref_gain[1 + j][0] * v + g->ref_gain[1 + j][1] * w;
-        b->ref_pos[0] += g->dt * v;
-        b->ref_pos[1] += g->dt * w;
-        status = twip_control_ref(&b->law, &b->law_state, b->x_hat, &r, u, sigma);
-        if (status != TWIP_OK) {
-            act[l].pwm[0] = act[l].pwm[1] = 0;
-            act[l].volts[0] = act[l].volts[1] = 0;
-            act[l].status = st[l] = status;
-            continue;
-        }
-        act[l].pwm[0] = pwm_nearest(u[0] / vbat[l] * 100, g->pwm_max);
-        act[l].pwm[1] = pwm_nearest(u[1] / vbat[l] * 100, g->pwm_max);
-        act[l].status = st[l] = TWIP_OK;
-        act[l].volts[0] = (double)act[l].pwm[0] / 100 * vbat[l];
-        act[l].volts[1] = (double)act[l].pwm[1] / 100 * vbat[l];
+        cl[0] = command[0][l];
+        cl[1] = command[1][l];
+        st[l] = twip_balancer_act(b, cl, vbat[l], &act[l]);
     }
 }
 
