@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 import subprocess
 import sys
 import unittest.mock
@@ -140,7 +141,19 @@ print(json.dumps([d.reaching_gain.hex(), d.boundary_layer.hex(), [v.hex() for v 
 """
 
 
+def _with_compiled_code(folder):
+    """The session's compiled library and extension (and their sidecars) copied into ``folder``, so
+    that the children only design (each would otherwise compile the library first)."""
+    from twip_codegen import native
+    native.library()
+    for path in (native.library_path(), native.fast_extension_path()):
+        for p in (path, path.with_name(path.name + ".sha256")):
+            if p.exists():
+                shutil.copy2(p, folder / p.name)
+
+
 def test_processes_designing_at_once_agree_and_leave_one_whole_file(tmp_path):
+    _with_compiled_code(tmp_path)
     env = {**os.environ, "TWIP_CACHE": str(tmp_path)}
     procs = [subprocess.Popen([sys.executable, "-c", CHILD, json.dumps(BOX)], stdout=subprocess.PIPE, text=True,
                               env=env, cwd=tmp_path) for _ in range(3)]
