@@ -105,29 +105,81 @@ def sign_changes_per_s(t: np.ndarray, u: np.ndarray, threshold: float = INCREMEN
 
 def rms_above_cutoff(t: np.ndarray, u: np.ndarray, cutoff: float = CHATTER_CUTOFF) -> float:
     """rms (V) of ``u`` above ``cutoff`` Hz (largest over the channels); see the module."""
-    from scipy.signal import sosfiltfilt
-
     t, u = _finite_prefix(t, u)
     if len(t) < MIN_FILTER_SAMPLES:
         return 0.0
     fs = 1.0 / float(np.median(np.diff(t)))
-    high = sosfiltfilt(_highpass(cutoff, fs), u, axis=0)
+    high = _filtfilt_prefixes(_highpass(cutoff, fs), u[None], np.array([len(t)]))[0]
     return float(np.sqrt(np.mean(high ** 2, axis=0)).max())
 
 
 def _highpass(cutoff: float, fs: float) -> np.ndarray:
     """The 4th-order Butterworth high-pass (second-order sections, (2, 6)) at
-    ``min(cutoff, fs/4)`` Hz, designed once per ``(cutoff, fs)``; a copy of the cached design
-    (SciPy's filter needs a writable array)."""
-    return _highpass_design(float(cutoff), float(fs)).copy()
+    ``min(cutoff, fs/4)`` Hz, designed once per ``(cutoff, fs)`` (:func:`butter_highpass_sos`);
+    a read-only array."""
+    return _highpass_design(float(cutoff), float(fs))
 
 
 @lru_cache(maxsize=64)
 def _highpass_design(cutoff: float, fs: float) -> np.ndarray:
-    from scipy.signal import butter
-    sos = butter(4, min(cutoff, fs / 4), btype="highpass", fs=fs, output="sos")
+    sos = butter_highpass_sos(min(cutoff, fs / 4), fs)
     sos.setflags(write=False)
     return sos
+
+
+def butter_highpass_sos(cutoff: float, fs: float, order: int = 4) -> np.ndarray:
+    """Digital Butterworth high-pass of even ``order`` as second-order sections, (order/2, 6).
+
+    ``scipy.signal.butter(order, cutoff, btype="highpass", fs=fs, output="sos")`` by the same
+    steps (analog prototype poles ``-exp(i pi m / (2 order))``, the pre-warped high-pass transform
+    ``s -> wo/s`` with ``wo = 4 tan(pi cutoff/fs)`` on SciPy's normalised rate 2, the bilinear
+    transform at ``fs = 2``, the zeros (all at ``z = 1``) and the pole pairs grouped into sections
+    as SciPy's ``zpk2sos(pairing="nearest")`` does: the pair nearest the unit circle last, the gain
+    in the first section).  Written in numpy so that the start-up path does not import
+    scipy.signal (0.8 s); tested against SciPy to 1e-12 (``tests/test_metrics_design.py``).
+
+    Parameters
+    ----------
+    cutoff : float
+        -3 dB frequency, Hz, ``0 < cutoff < fs/2``.
+    fs : float
+        Sample rate, Hz.
+    order : int
+        Even filter order.
+    """
+    if order < 2 or order % 2 or not 0 < cutoff < fs / 2:
+        raise ValueError(f"butter_highpass_sos needs an even order >= 2 and 0 < cutoff < fs/2, "
+                         f"got order {order}, cutoff {cutoff} Hz, fs {fs} Hz")
+    m = np.arange(-order + 1, order, 2, dtype=float)
+    p = -np.exp(1j * np.pi * m / (2 * order))                 # analog prototype (buttap)
+    wo = 2 * 2.0 * np.tan(np.pi * (2 * cutoff / fs) / 2.0)    # pre-warped, normalised fs = 2
+    p_hp = wo / p                                             # lp2hp_zpk: zeros at s = 0
+    k_hp = np.real(1.0 / np.prod(-p))
+    fs2 = 2 * 2.0
+    p_d = (fs2 + p_hp) / (fs2 - p_hp)                         # bilinear_zpk: zeros at z = 1
+    k_d = k_hp * np.real(fs2 ** order / np.prod(fs2 - p_hp))
+    upper = p_d[p_d.imag > 0]
+    upper = upper[np.argsort(np.abs(1 - np.abs(upper)))[::-1]]   # nearest the unit circle last
+    sos = np.zeros((order // 2, 6))
+    sos[:, :3] = [1.0, -2.0, 1.0]
+    sos[:, 3] = 1.0
+    sos[:, 4] = -2 * upper.real
+    sos[:, 5] = upper.real ** 2 + upper.imag ** 2
+    sos[0, :3] *= k_d
+    return sos
+
+
+def sosfilt_zi(sos: np.ndarray) -> np.ndarray:
+    """``scipy.signal.sosfilt_zi``: each section's steady-state initial conditions of the step
+    response (``lfilter_zi`` of the section times the DC gain of the sections before it), (n, 2)."""
+    zi = np.empty((sos.shape[0], 2))
+    scale = 1.0
+    for s, (b, a) in enumerate(zip(sos[:, :3], sos[:, 3:])):
+        b, a = b / a[0], a / a[0]
+        companion = np.array([[-a[1], -a[2]], [1.0, 0.0]])
+        zi[s] = scale * np.linalg.solve(np.eye(2) - companion.T, b[1:] - a[1:] * b[0])
+        scale *= b.sum() / a.sum()
+    return zi
 
 
 def chattering(t: np.ndarray, u: np.ndarray) -> dict:
@@ -229,36 +281,36 @@ def rms_above_cutoff_batch(t: np.ndarray, u: np.ndarray, cutoff: float = CHATTER
 
 def _filtfilt_prefixes(sos: np.ndarray, u: np.ndarray, ends: np.ndarray) -> list[np.ndarray]:
     """``scipy.signal.sosfiltfilt(sos, u[r, :ends[r]], axis=0)`` for every record ``r`` of
-    ``u`` (R, m, channels), with two ``sosfilt`` calls for all of them.
+    ``u`` (R, m, channels), by the runtime's ``twip_rt_sosfiltfilt`` (one C call, no GIL).
 
-    Hand-written because SciPy filters records of one length only: this is its algorithm (odd
-    extension by ``3 * ntaps``, initial conditions ``sosfilt_zi`` times the first sample, forward,
-    then backward from each record's own end), the same operations in the same order on each
-    record, so the results are SciPy's bit for bit (``tests/test_metrics_batch.py``).  Each
-    record is left-aligned in one array; the filter is causal, so what lies beyond a record's
-    end does not reach it.
+    Hand-written because SciPy filters records of one length only (and importing scipy.signal
+    costs 0.8 s of start-up): SciPy's algorithm (odd extension by ``3 * ntaps``, initial
+    conditions :func:`sosfilt_zi` times the first sample, forward, then backward from each
+    record's own end), the same operations in the same order on each record, so the results are
+    SciPy's bit for bit (``tests/test_metrics_batch.py``, ``tests/test_metrics_design.py``).
+    Returns the filtered prefixes, arrays (ends[r], channels).
     """
-    from scipy.signal import sosfilt, sosfilt_zi
+    import ctypes
+
+    from .native import library
+    sos = np.ascontiguousarray(sos, dtype=float)
     n_sections = sos.shape[0]
     ntaps = 2 * n_sections + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum())
     edge = 3 * ntaps
-    lengths = ends + 2 * edge
-    ext = np.zeros((len(u), int(lengths.max()), u.shape[2]))
-    for r, e in enumerate(ends.tolist()):
-        x = u[r, :e]
-        ext[r, :e + 2 * edge] = np.concatenate((2 * x[0:1] - x[edge:0:-1], x,
-                                                2 * x[-1:] - x[-2:-(edge + 2):-1]), axis=0)
-    zi = sosfilt_zi(sos).reshape(n_sections, 1, 2, 1)
-    y, _ = sosfilt(sos, ext, axis=1, zi=zi * ext[:, :1])
-    y0 = y[np.arange(len(u)), lengths - 1][:, None]
-    if np.all(lengths == ext.shape[1]):
-        back = y[:, ::-1]
-    else:
-        back = np.zeros_like(y)
-        for r, n in enumerate(lengths.tolist()):
-            back[r, :n] = y[r, n - 1::-1]
-    y, _ = sosfilt(sos, back, axis=1, zi=zi * y0)
-    return [y[r, :n][::-1][edge:n - edge] for r, n in enumerate(lengths.tolist())]
+    u = np.ascontiguousarray(u, dtype=float)
+    ends = np.ascontiguousarray(ends, dtype=np.intc)
+    zi = np.ascontiguousarray(sosfilt_zi(sos))
+    out = np.zeros_like(u)
+    work = np.empty(2 * (u.shape[1] + 2 * edge))
+    D = ctypes.POINTER(ctypes.c_double)
+    status = library().twip_rt_sosfiltfilt(
+        len(u), u.shape[1], u.shape[2], n_sections, sos.ctypes.data_as(D), zi.ctypes.data_as(D), edge,
+        ends.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), u.ctypes.data_as(D), work.ctypes.data_as(D),
+        out.ctypes.data_as(D))
+    if status:
+        raise ValueError(f"records of {ends.min()}..{ends.max()} samples cannot be filtered "
+                         f"(more than {edge} and at most {u.shape[1]} needed)")
+    return [out[r, :e] for r, e in enumerate(ends.tolist())]
 
 
 def chattering_batch(t: np.ndarray, u: np.ndarray) -> dict:

@@ -491,6 +491,8 @@ _SIGNATURES = {
     "twip_rt_lanes_kernel": ([], ctypes.c_int),
     "twip_rt_prepare": ([ctypes.c_int, _D, _D], ctypes.c_int),
     "twip_rt_sincos": ([ctypes.c_int, _D, _D, _D], None),
+    # metrics.py's zero-phase high-pass: n_rec, m, channels, n_sections, sos, zi, edge, ends, u, work, out
+    "twip_rt_sosfiltfilt": ([ctypes.c_int] * 4 + [_D, _D, ctypes.c_int, _I, _D, _D, _D], ctypes.c_int),
 }
 # The one-state entry points, called through fast_library() with raw addresses (ints).
 _FAST_SIGNATURES = {

@@ -1,7 +1,9 @@
 """Linear-quadratic regulators designed for the run's controller rate and voltage limit: LQR
-``u = -K x`` and LQR with integral action on position and heading (LQI), by python-control's
-``dlqr`` on the zero-order-hold model at ``dt`` (the law is sampled and held, as the sliding-mode
-laws are redesigned per rate); and ``smc-linear``, the robust sliding mode's inner linear law.
+``u = -K x`` and LQR with integral action on position and heading (LQI), by the discrete Riccati
+equation on the zero-order-hold model at ``dt`` (:func:`dlqr`: python-control's ``dlqr`` by
+SciPy's ``solve_discrete_are``, tested against it; importing python-control costs 1.5 s of
+start-up) (the law is sampled and held, as the sliding-mode laws are redesigned per rate); and
+``smc-linear``, the robust sliding mode's inner linear law.
 
 Weights follow Bryson's rule: ``Q = diag(1 / LQR_STATE_SCALE^2)`` (``defaults.py``), the input's
 ``R = I / u_max^2`` from the voltage limit the law is designed for.  The LQI's ``z = [int Xr,
@@ -25,7 +27,20 @@ from ..smc_design import zoh
 from .base import ControlLaw, register
 from .smc import surface
 
-__all__ = ["LQR", "LQI", "InnerLinear", "bryson_r"]
+__all__ = ["LQR", "LQI", "InnerLinear", "bryson_r", "dlqr"]
+
+
+def dlqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray):
+    """Discrete LQR: ``(K, P, z)`` minimising ``sum x'Qx + u'Ru`` for ``x[k+1] = A x[k] + B u[k]``.
+
+    ``P`` (n, n) solves the discrete algebraic Riccati equation (SciPy's ``solve_discrete_are``),
+    ``K = (R + B'PB)^-1 B'PA`` (m, n), ``z`` the closed-loop eigenvalues of ``A - B K``: what
+    ``control.dlqr`` returns (``tests/test_lqr_dare.py`` compares them).
+    """
+    from scipy.linalg import solve_discrete_are
+    P = solve_discrete_are(A, B, Q, R)
+    K = np.linalg.solve(B.T @ P @ B + R, B.T @ P @ A)
+    return K, P, np.linalg.eigvals(A - B @ K)
 
 
 def _limit(plant: Plant, u_max) -> float:
@@ -64,7 +79,6 @@ class LQR:
     rule = "discrete LQR (dlqr on the ZOH model at dt), Bryson: Q = diag(1/scale^2), R = I/u_max^2"
 
     def __init__(self, plant: Plant, dt: float = DEFAULT_DT, Q=None, R=None, u_max: float | None = None):
-        import control
         A, B = plant.linearize()
         self.u_max = _limit(plant, u_max)
         self.dt = _dt(dt)
@@ -73,7 +87,7 @@ class LQR:
         if Q.shape != (6, 6) or R.shape != (2, 2):
             raise InputError(f"LQR needs Q 6x6 and R 2x2, got {Q.shape} and {R.shape}")
         Phi, Gamma = zoh(A, B, self.dt)
-        K, _, z = control.dlqr(Phi, Gamma, Q, R)
+        K, _, z = dlqr(Phi, Gamma, Q, R)
         self.plant, self.K, self.A, self.B, self.name = plant, np.asarray(K), A, B, "lqr"
         self.Q, self.R = Q, R
         self.eigenvalues_z = np.sort_complex(np.asarray(z, complex))
@@ -111,7 +125,6 @@ class LQI:
             "Q = diag(1/scale^2) with the integrals' scales, R = I/u_max^2")
 
     def __init__(self, plant: Plant, dt: float, Q=None, R=None, u_max: float | None = None):
-        import control
         A, B = plant.linearize()
         self.u_max = _limit(plant, u_max)
         self.dt = _dt(dt)
@@ -125,7 +138,7 @@ class LQI:
         R = bryson_r(self.u_max, plant) if R is None else np.asarray(R, float)
         if Q.shape != (8, 8) or R.shape != (2, 2):
             raise InputError(f"LQI needs Q 8x8 (state and the two integrals) and R 2x2, got {Q.shape} and {R.shape}")
-        Ka, _, z = control.dlqr(Pa, Ga, Q, R)
+        Ka, _, z = dlqr(Pa, Ga, Q, R)
         Ka = np.asarray(Ka)
         self.plant, self.A, self.B, self.name = plant, A, B, "lqi"
         self.K, self.Ki, self.R = Ka[:, :6], Ka[:, 6:], R
@@ -185,7 +198,7 @@ def _inner(plant, options):
 
 
 register("lqr", lambda plant, o: LQR(plant, o.dt, u_max=o.u_max),
-         "discrete linear-quadratic regulator for the run's rate and voltage limit (python-control dlqr)")
+         "discrete linear-quadratic regulator for the run's rate and voltage limit (discrete Riccati equation)")
 register("lqi", lambda plant, o: LQI(plant, o.dt, u_max=o.u_max),
          "discrete LQR with integral action on position and heading")
 register("smc-linear", _inner, "the sliding mode's inner linear law K + (k/phi) M C on --surface, "

@@ -1310,3 +1310,57 @@ int twip_rt_balancer_step(twip_balancer *b, const twip_sensors *s, const twip_co
     memcpy(x_hat, b->x_hat, sizeof b->x_hat);
     return status;
 }
+
+/* Zero-phase filtering of records of different lengths by a cascade of second-order sections,
+ * scipy.signal.sosfiltfilt's algorithm (padtype "odd", padlen = edge) on each record's finite
+ * prefix: odd extension by `edge` samples at both ends, the forward pass from the initial
+ * conditions zi * (first sample), the backward pass from zi * (last output), each section in
+ * direct form II transposed with SciPy's operation order (scipy/signal/_sosfilt.pyx), so the
+ * results are SciPy's bit for bit when compiled without floating-point contraction.
+ * u, out: (n_rec, m, channels) row-major; ends[r] (edge < ends[r] <= m): the samples of record r
+ * filtered (out[r, :ends[r]]; the rest of out[r] is left as it was).  sos (n_sections, 6) with
+ * a0 = 1, zi (n_sections, 2): sosfilt_zi(sos).  work: 2 * (m + 2 * edge) doubles.
+ * Returns 0, or -1 if a record is too short or too long. */
+static void sos_pass(int n_sections, const double *sos, const double *zi, double *x, int n) {
+    double z[2 * 64];
+    int s, k;
+    for (s = 0; s < n_sections; ++s) {
+        z[2 * s] = zi[2 * s] * x[0];
+        z[2 * s + 1] = zi[2 * s + 1] * x[0];
+    }
+    for (k = 0; k < n; ++k) {
+        double x_cur = x[k];
+        for (s = 0; s < n_sections; ++s) {
+            const double *c = sos + 6 * s;
+            double x_new = c[0] * x_cur + z[2 * s];
+            z[2 * s] = c[1] * x_cur - c[4] * x_new + z[2 * s + 1];
+            z[2 * s + 1] = c[2] * x_cur - c[5] * x_new;
+            x_cur = x_new;
+        }
+        x[k] = x_cur;
+    }
+}
+
+int twip_rt_sosfiltfilt(int n_rec, int m, int channels, int n_sections, const double *sos, const double *zi,
+                        int edge, const int *ends, const double *u, double *work, double *out) {
+    int r, ch, j;
+    if (n_sections < 1 || n_sections > 64) return -1;
+    for (r = 0; r < n_rec; ++r)
+        if (ends[r] <= edge || ends[r] > m) return -1;
+    for (r = 0; r < n_rec; ++r) {
+        const int e = ends[r], n = e + 2 * edge;
+        for (ch = 0; ch < channels; ++ch) {
+            const double *x = u + (size_t)r * m * channels + ch;
+            double *y = out + (size_t)r * m * channels + ch, *a = work, *b = work + n;
+            const double first = x[0], last = x[(size_t)(e - 1) * channels];
+            for (j = 0; j < edge; ++j) a[j] = 2 * first - x[(size_t)(edge - j) * channels];
+            for (j = 0; j < e; ++j) a[edge + j] = x[(size_t)j * channels];
+            for (j = 0; j < edge; ++j) a[edge + e + j] = 2 * last - x[(size_t)(e - 2 - j) * channels];
+            sos_pass(n_sections, sos, zi, a, n);
+            for (j = 0; j < n; ++j) b[j] = a[n - 1 - j];
+            sos_pass(n_sections, sos, zi, b, n);
+            for (j = 0; j < e; ++j) y[(size_t)j * channels] = b[n - 1 - edge - j];
+        }
+    }
+    return 0;
+}
