@@ -73,4 +73,4 @@ def test_filter_equals_scipy_sosfiltfilt_on_closed_loop_records_with_falls(name)
         assert np.array_equal(high, reference), r
         if ends[r] >= 30:
             rms = float(np.sqrt(np.mean(reference ** 2, axis=0)).max())
-            assert rms_above_cutoff(res.t, res.u[r]) == pytest.approx(rms, rel=1e-12, abs=0)
+            assert rms_above_cutoff(res.t, res.u[r]) == rms     # the same sums in the same order

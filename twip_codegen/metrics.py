@@ -288,7 +288,8 @@ def _filtfilt_prefixes(sos: np.ndarray, u: np.ndarray, ends: np.ndarray) -> list
     conditions :func:`sosfilt_zi` times the first sample, forward, then backward from each
     record's own end), the same operations in the same order on each record, so the results are
     SciPy's bit for bit (``tests/test_metrics_batch.py``, ``tests/test_metrics_design.py``).
-    Returns the filtered prefixes, arrays (ends[r], channels).
+    Returns the filtered prefixes, arrays (ends[r], channels) (views, each channel contiguous as
+    SciPy's result is, so that the rms sums in SciPy's order).
     """
     import ctypes
 
@@ -300,7 +301,7 @@ def _filtfilt_prefixes(sos: np.ndarray, u: np.ndarray, ends: np.ndarray) -> list
     u = np.ascontiguousarray(u, dtype=float)
     ends = np.ascontiguousarray(ends, dtype=np.intc)
     zi = np.ascontiguousarray(sosfilt_zi(sos))
-    out = np.zeros_like(u)
+    out = np.zeros((u.shape[0], u.shape[2], u.shape[1]))     # (R, channels, m): SciPy's layout
     work = np.empty(2 * (u.shape[1] + 2 * edge))
     D = ctypes.POINTER(ctypes.c_double)
     status = library().twip_rt_sosfiltfilt(
@@ -310,7 +311,7 @@ def _filtfilt_prefixes(sos: np.ndarray, u: np.ndarray, ends: np.ndarray) -> list
     if status:
         raise ValueError(f"records of {ends.min()}..{ends.max()} samples cannot be filtered "
                          f"(more than {edge} and at most {u.shape[1]} needed)")
-    return [out[r, :e] for r, e in enumerate(ends.tolist())]
+    return [out[r, :, :e].T for r, e in enumerate(ends.tolist())]
 
 
 def chattering_batch(t: np.ndarray, u: np.ndarray) -> dict:

@@ -1317,8 +1317,10 @@ int twip_rt_balancer_step(twip_balancer *b, const twip_sensors *s, const twip_co
  * conditions zi * (first sample), the backward pass from zi * (last output), each section in
  * direct form II transposed with SciPy's operation order (scipy/signal/_sosfilt.pyx), so the
  * results are SciPy's bit for bit when compiled without floating-point contraction.
- * u, out: (n_rec, m, channels) row-major; ends[r] (edge < ends[r] <= m): the samples of record r
- * filtered (out[r, :ends[r]]; the rest of out[r] is left as it was).  sos (n_sections, 6) with
+ * u (n_rec, m, channels), out (n_rec, channels, m) row-major (each channel's samples contiguous,
+ * the layout SciPy returns along axis 0, so that numpy's reductions over them add in the same
+ * order); ends[r] (edge < ends[r] <= m): the samples of record r filtered (out[r, :, :ends[r]];
+ * the rest of out[r] is left as it was).  sos (n_sections, 6) with
  * a0 = 1, zi (n_sections, 2): sosfilt_zi(sos).  work: 2 * (m + 2 * edge) doubles.
  * Returns 0, or -1 if a record is too short or too long. */
 static void sos_pass(int n_sections, const double *sos, const double *zi, double *x, int n) {
@@ -1351,7 +1353,7 @@ int twip_rt_sosfiltfilt(int n_rec, int m, int channels, int n_sections, const do
         const int e = ends[r], n = e + 2 * edge;
         for (ch = 0; ch < channels; ++ch) {
             const double *x = u + (size_t)r * m * channels + ch;
-            double *y = out + (size_t)r * m * channels + ch, *a = work, *b = work + n;
+            double *y = out + ((size_t)r * channels + ch) * m, *a = work, *b = work + n;
             const double first = x[0], last = x[(size_t)(e - 1) * channels];
             for (j = 0; j < edge; ++j) a[j] = 2 * first - x[(size_t)(edge - j) * channels];
             for (j = 0; j < e; ++j) a[edge + j] = x[(size_t)j * channels];
@@ -1359,7 +1361,7 @@ int twip_rt_sosfiltfilt(int n_rec, int m, int channels, int n_sections, const do
             sos_pass(n_sections, sos, zi, a, n);
             for (j = 0; j < n; ++j) b[j] = a[n - 1 - j];
             sos_pass(n_sections, sos, zi, b, n);
-            for (j = 0; j < e; ++j) y[(size_t)j * channels] = b[n - 1 - edge - j];
+            for (j = 0; j < e; ++j) y[j] = b[n - 1 - edge - j];
         }
     }
     return 0;
