@@ -302,7 +302,7 @@ def _filtfilt_prefixes(sos: np.ndarray, u: np.ndarray, ends: np.ndarray) -> list
     ends = np.ascontiguousarray(ends, dtype=np.intc)
     zi = np.ascontiguousarray(sosfilt_zi(sos))
     out = np.zeros((u.shape[0], u.shape[2], u.shape[1]))     # (R, channels, m): SciPy's layout
-    work = np.empty(2 * (u.shape[1] + 2 * edge))
+    work = np.empty(2 * 4 * (u.shape[1] + 2 * edge))          # 2 passes x SOS_LANES signals
     D = ctypes.POINTER(ctypes.c_double)
     status = library().twip_rt_sosfiltfilt(
         len(u), u.shape[1], u.shape[2], n_sections, sos.ctypes.data_as(D), zi.ctypes.data_as(D), edge,

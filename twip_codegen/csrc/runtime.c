@@ -1321,48 +1321,75 @@ int twip_rt_balancer_step(twip_balancer *b, const twip_sensors *s, const twip_co
  * the layout SciPy returns along axis 0, so that numpy's reductions over them add in the same
  * order); ends[r] (edge < ends[r] <= m): the samples of record r filtered (out[r, :, :ends[r]];
  * the rest of out[r] is left as it was).  sos (n_sections, 6) with
- * a0 = 1, zi (n_sections, 2): sosfilt_zi(sos).  work: 2 * (m + 2 * edge) doubles.
+ * a0 = 1 (n_sections <= 16), zi (n_sections, 2): sosfilt_zi(sos).  work: 8 * (m + 2 * edge) doubles.
  * Returns 0, or -1 if a record is too short or too long. */
+#define SOS_LANES 4        /* signals filtered together (independent chains: the CPU overlaps them) */
+#define SOS_MAX_SECTIONS 16
+
+/* One pass over SOS_LANES interleaved signals x[k * SOS_LANES + l] of n samples each, from the
+ * initial conditions zi * x[0]; each lane's operations are those of SciPy's loop, in its order. */
 static void sos_pass(int n_sections, const double *sos, const double *zi, double *x, int n) {
-    double z[2 * 64];
-    int s, k;
-    for (s = 0; s < n_sections; ++s) {
-        z[2 * s] = zi[2 * s] * x[0];
-        z[2 * s + 1] = zi[2 * s + 1] * x[0];
-    }
+    double z0[SOS_MAX_SECTIONS][SOS_LANES], z1[SOS_MAX_SECTIONS][SOS_LANES];
+    int s, k, l;
+    for (s = 0; s < n_sections; ++s)
+        for (l = 0; l < SOS_LANES; ++l) {
+            z0[s][l] = zi[2 * s] * x[l];
+            z1[s][l] = zi[2 * s + 1] * x[l];
+        }
     for (k = 0; k < n; ++k) {
-        double x_cur = x[k];
+        double x_cur[SOS_LANES];
+        for (l = 0; l < SOS_LANES; ++l) x_cur[l] = x[(size_t)k * SOS_LANES + l];
         for (s = 0; s < n_sections; ++s) {
             const double *c = sos + 6 * s;
-            double x_new = c[0] * x_cur + z[2 * s];
-            z[2 * s] = c[1] * x_cur - c[4] * x_new + z[2 * s + 1];
-            z[2 * s + 1] = c[2] * x_cur - c[5] * x_new;
-            x_cur = x_new;
+            for (l = 0; l < SOS_LANES; ++l) {
+                double x_new = c[0] * x_cur[l] + z0[s][l];
+                z0[s][l] = c[1] * x_cur[l] - c[4] * x_new + z1[s][l];
+                z1[s][l] = c[2] * x_cur[l] - c[5] * x_new;
+                x_cur[l] = x_new;
+            }
         }
-        x[k] = x_cur;
+        for (l = 0; l < SOS_LANES; ++l) x[(size_t)k * SOS_LANES + l] = x_cur[l];
     }
 }
 
 int twip_rt_sosfiltfilt(int n_rec, int m, int channels, int n_sections, const double *sos, const double *zi,
                         int edge, const int *ends, const double *u, double *work, double *out) {
-    int r, ch, j;
-    if (n_sections < 1 || n_sections > 64) return -1;
+    int r, j, l, first_signal, n_signals = n_rec * channels;
+    if (n_sections < 1 || n_sections > SOS_MAX_SECTIONS) return -1;
     for (r = 0; r < n_rec; ++r)
         if (ends[r] <= edge || ends[r] > m) return -1;
-    for (r = 0; r < n_rec; ++r) {
-        const int e = ends[r], n = e + 2 * edge;
-        for (ch = 0; ch < channels; ++ch) {
-            const double *x = u + (size_t)r * m * channels + ch;
-            double *y = out + ((size_t)r * channels + ch) * m, *a = work, *b = work + n;
-            const double first = x[0], last = x[(size_t)(e - 1) * channels];
-            for (j = 0; j < edge; ++j) a[j] = 2 * first - x[(size_t)(edge - j) * channels];
-            for (j = 0; j < e; ++j) a[edge + j] = x[(size_t)j * channels];
-            for (j = 0; j < edge; ++j) a[edge + e + j] = 2 * last - x[(size_t)(e - 2 - j) * channels];
-            sos_pass(n_sections, sos, zi, a, n);
-            for (j = 0; j < n; ++j) b[j] = a[n - 1 - j];
-            sos_pass(n_sections, sos, zi, b, n);
-            for (j = 0; j < e; ++j) y[j] = b[n - 1 - edge - j];
+    /* signals (record, channel) in order, SOS_LANES consecutive ones of one length at a time */
+    for (first_signal = 0; first_signal < n_signals;) {
+        const int e = ends[first_signal / channels], n = e + 2 * edge;
+        int lanes = 0;
+        double *a = work, *b = work + (size_t)n * SOS_LANES;
+        while (lanes < SOS_LANES && first_signal + lanes < n_signals
+               && ends[(first_signal + lanes) / channels] == e) ++lanes;
+        for (l = 0; l < SOS_LANES; ++l) {
+            if (l >= lanes) {               /* an idle lane: zeros stay zeros */
+                for (j = 0; j < n; ++j) a[(size_t)j * SOS_LANES + l] = 0.0;
+                continue;
+            }
+            {
+                const int sig = first_signal + l;
+                const double *x = u + (size_t)(sig / channels) * m * channels + sig % channels;
+                const double x0 = x[0], x_end = x[(size_t)(e - 1) * channels];
+                for (j = 0; j < edge; ++j) a[(size_t)j * SOS_LANES + l] = 2 * x0 - x[(size_t)(edge - j) * channels];
+                for (j = 0; j < e; ++j) a[(size_t)(edge + j) * SOS_LANES + l] = x[(size_t)j * channels];
+                for (j = 0; j < edge; ++j)
+                    a[(size_t)(edge + e + j) * SOS_LANES + l] = 2 * x_end - x[(size_t)(e - 2 - j) * channels];
+            }
         }
+        sos_pass(n_sections, sos, zi, a, n);
+        for (j = 0; j < n; ++j)
+            for (l = 0; l < SOS_LANES; ++l) b[(size_t)j * SOS_LANES + l] = a[(size_t)(n - 1 - j) * SOS_LANES + l];
+        sos_pass(n_sections, sos, zi, b, n);
+        for (l = 0; l < lanes; ++l) {
+            const int sig = first_signal + l;
+            double *y = out + ((size_t)(sig / channels) * channels + sig % channels) * m;
+            for (j = 0; j < e; ++j) y[j] = b[(size_t)(n - 1 - edge - j) * SOS_LANES + l];
+        }
+        first_signal += lanes;
     }
     return 0;
 }
