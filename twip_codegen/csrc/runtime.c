@@ -1270,3 +1270,86 @@ int twip_rt_balancer_step(twip_balancer *b, const twip_sensors *s, const twip_co
     memcpy(x_hat, b->x_hat, sizeof b->x_hat);
     return status;
 }
+
+/* Zero-phase filtering of records of different lengths by a cascade of second-order sections,
+ * scipy.signal.sosfiltfilt's algorithm (padtype "odd", padlen = edge) on each record's finite
+ * prefix: odd extension by `edge` samples at both ends, the forward pass from the initial
+ * conditions zi * (first sample), the backward pass from zi * (last output), each section in
+ * direct form II transposed with SciPy's operation order (scipy/signal/_sosfilt.pyx), so the
+ * results are SciPy's bit for bit when compiled without floating-point contraction.
+ * u (n_rec, m, channels), out (n_rec, channels, m) row-major (each channel's samples contiguous,
+ * the layout SciPy returns along axis 0, so that numpy's reductions over them add in the same
+ * order); ends[r] (edge < ends[r] <= m): the samples of record r filtered (out[r, :, :ends[r]];
+ * the rest of out[r] is left as it was).  sos (n_sections, 6) with
+ * a0 = 1 (n_sections <= 16), zi (n_sections, 2): sosfilt_zi(sos).  work: 8 * (m + 2 * edge) doubles.
+ * Returns 0, or -1 if a record is too short or too long. */
+#define SOS_LANES 4        /* signals filtered together (independent chains: the CPU overlaps them) */
+#define SOS_MAX_SECTIONS 16
+
+/* One pass over SOS_LANES interleaved signals x[k * SOS_LANES + l] of n samples each, from the
+ * initial conditions zi * x[0]; each lane's operations are those of SciPy's loop, in its order. */
+static void sos_pass(int n_sections, const double *sos, const double *zi, double *x, int n) {
+    double z0[SOS_MAX_SECTIONS][SOS_LANES], z1[SOS_MAX_SECTIONS][SOS_LANES];
+    int s, k, l;
+    for (s = 0; s < n_sections; ++s)
+        for (l = 0; l < SOS_LANES; ++l) {
+            z0[s][l] = zi[2 * s] * x[l];
+            z1[s][l] = zi[2 * s + 1] * x[l];
+        }
+    for (k = 0; k < n; ++k) {
+        double x_cur[SOS_LANES];
+        for (l = 0; l < SOS_LANES; ++l) x_cur[l] = x[(size_t)k * SOS_LANES + l];
+        for (s = 0; s < n_sections; ++s) {
+            const double *c = sos + 6 * s;
+            for (l = 0; l < SOS_LANES; ++l) {
+                double x_new = c[0] * x_cur[l] + z0[s][l];
+                z0[s][l] = c[1] * x_cur[l] - c[4] * x_new + z1[s][l];
+                z1[s][l] = c[2] * x_cur[l] - c[5] * x_new;
+                x_cur[l] = x_new;
+            }
+        }
+        for (l = 0; l < SOS_LANES; ++l) x[(size_t)k * SOS_LANES + l] = x_cur[l];
+    }
+}
+
+int twip_rt_sosfiltfilt(int n_rec, int m, int channels, int n_sections, const double *sos, const double *zi,
+                        int edge, const int *ends, const double *u, double *work, double *out) {
+    int r, j, l, first_signal, n_signals = n_rec * channels;
+    if (n_sections < 1 || n_sections > SOS_MAX_SECTIONS) return -1;
+    for (r = 0; r < n_rec; ++r)
+        if (ends[r] <= edge || ends[r] > m) return -1;
+    /* signals (record, channel) in order, SOS_LANES consecutive ones of one length at a time */
+    for (first_signal = 0; first_signal < n_signals;) {
+        const int e = ends[first_signal / channels], n = e + 2 * edge;
+        int lanes = 0;
+        double *a = work, *b = work + (size_t)n * SOS_LANES;
+        while (lanes < SOS_LANES && first_signal + lanes < n_signals
+               && ends[(first_signal + lanes) / channels] == e) ++lanes;
+        for (l = 0; l < SOS_LANES; ++l) {
+            if (l >= lanes) {               /* an idle lane: zeros stay zeros */
+                for (j = 0; j < n; ++j) a[(size_t)j * SOS_LANES + l] = 0.0;
+                continue;
+            }
+            {
+                const int sig = first_signal + l;
+                const double *x = u + (size_t)(sig / channels) * m * channels + sig % channels;
+                const double x0 = x[0], x_end = x[(size_t)(e - 1) * channels];
+                for (j = 0; j < edge; ++j) a[(size_t)j * SOS_LANES + l] = 2 * x0 - x[(size_t)(edge - j) * channels];
+                for (j = 0; j < e; ++j) a[(size_t)(edge + j) * SOS_LANES + l] = x[(size_t)j * channels];
+                for (j = 0; j < edge; ++j)
+                    a[(size_t)(edge + e + j) * SOS_LANES + l] = 2 * x_end - x[(size_t)(e - 2 - j) * channels];
+            }
+        }
+        sos_pass(n_sections, sos, zi, a, n);
+        for (j = 0; j < n; ++j)
+            for (l = 0; l < SOS_LANES; ++l) b[(size_t)j * SOS_LANES + l] = a[(size_t)(n - 1 - j) * SOS_LANES + l];
+        sos_pass(n_sections, sos, zi, b, n);
+        for (l = 0; l < lanes; ++l) {
+            const int sig = first_signal + l;
+            double *y = out + ((size_t)(sig / channels) * channels + sig % channels) * m;
+            for (j = 0; j < e; ++j) y[j] = b[(size_t)(n - 1 - edge - j) * SOS_LANES + l];
+        }
+        first_signal += lanes;
+    }
+    return 0;
+}
