@@ -12,9 +12,10 @@ import pytest
 
 import twip_codegen as twip
 from twip_codegen import cli, files
+from twip_codegen import robot as twip_robot
 from twip_codegen.errors import InputError
 
-NOMINAL = Path(twip.robot.PRESET_DIR / "nxtway-gs.toml").read_text()
+NOMINAL = Path(twip_robot.PRESET_DIR / "nxtway-gs.toml").read_text()
 FAST = ["--t-end", "0.05", "--dt", "0.01"]
 
 
