@@ -39,20 +39,22 @@ check-generated: setup
 # first (tests/conftest.py); the firmware tests under QEMU sample the controller x precision matrix.
 PYTEST_XDIST := -n auto --dist loadgroup --no-loadscope-reorder
 test: setup tools
-	$(VENV)/bin/ruff check derive twip_codegen tests bench examples _build
+	$(VENV)/bin/ruff check derive twip_codegen tests bench examples _build tools
 	$(PY) -m pytest -q $(PYTEST_XDIST)
 
 # The same with the whole controller x precision matrix under QEMU (TWIP_FULL_MATRIX=1).
 test-full: setup tools
-	$(VENV)/bin/ruff check derive twip_codegen tests bench examples _build
+	$(VENV)/bin/ruff check derive twip_codegen tests bench examples _build tools
 	TWIP_FULL_MATRIX=1 $(PY) -m pytest -q $(PYTEST_XDIST)
 
 lint: setup
-	$(VENV)/bin/ruff check derive twip_codegen tests bench examples _build
+	$(VENV)/bin/ruff check derive twip_codegen tests bench examples _build tools
 
-# The main job: the paper's comparison (Table II, figures, errata) on the default robot, into out/.
+# The main job: the paper's comparison (Table II, figures, errata) on the default robot, into out/;
+# then the README's comparison block is rewritten from out/report.md (tools/readme_report.py).
 demo: setup
 	$(VENV)/bin/twip report --robot nxtway-gs --out out
+	$(PY) tools/readme_report.py out/report.md README.md
 
 # Speed against what users would write instead; writes bench/results.json and bench/results.md.
 bench: setup

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import re
 import struct
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +14,8 @@ import twip_codegen as twip
 from twip_codegen.report import write_report
 
 from .test_cli import assert_usage_error, twip_cli
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def strict_json(text):
@@ -244,3 +247,39 @@ def test_report_shows_the_margins_the_companion_table_and_each_columns_numbers(r
     last = c["verdict"][-1]
     for name, keys in won.items():
         assert f"{name} wins {len(keys)} ({', '.join(keys)})" in last
+
+
+def _readme_report():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("readme_report", ROOT / "tools" / "readme_report.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_make_demo_writes_the_readmes_block_from_the_report(report, tmp_path):
+    tool = _readme_report()
+    out, _ = report
+    text = (out / "report.md").read_text()
+    block = tool.render(text)
+    assert block.startswith(tool.BEGIN) and block.endswith(tool.END)
+    for part in ("## Table II", "## Disturbance margins", "## Verdict"):     # each part as the report wrote it
+        body = text.split(part, 1)[1].split("\n## ", 1)[0]
+        rows = [line for line in body.splitlines() if line.startswith("| ") or line.startswith("- ")]
+        assert rows and all(row in block for row in rows), part
+    readme = tmp_path / "README.md"
+    readme.write_text(f"before\n{tool.BEGIN}\nstale\n{tool.END}\nafter\n")
+    assert tool.main([str(out / "report.md"), str(readme)]) == 0
+    assert readme.read_text() == f"before\n{block}\nafter\n"
+    readme.write_text("no markers\n")
+    assert tool.main([str(out / "report.md"), str(readme)]) == 2
+    assert readme.read_text() == "no markers\n"                             # nothing written
+
+
+def test_the_readmes_comparison_block_has_the_reports_layout():
+    tool = _readme_report()
+    text = (ROOT / "README.md").read_text()
+    block = text[text.index(tool.BEGIN):text.index(tool.END) + len(tool.END)]
+    headers = [line for line in block.splitlines() if line.startswith("| controller |")
+               or line.startswith("| settling time")]
+    assert len(headers) == 3                                                # Table II, companion, margins
