@@ -160,7 +160,7 @@ def lanes_c() -> str:
     z_next, x_hat = step(z, y, g, dt)
     stacked = ca.Function("twip_est_cas_estimator_step_stacked", [z, y, g, dt], [ca.vertcat(z_next, x_hat)])
     # the period's input is not named "dt", so that lane_kernel reads it per lane (dt_lanes[k])
-    return ("/* The estimator step of twip_est_cas.c over lanes; see derive/estimator.py (lanes_c).\n"
+    return ("/* The estimator step of twip_est_cas.c over lanes; the same derived estimator.\n"
             " * Compiled with the runtime (-ffp-contract=off): each lane equals\n"
             " * twip_est_cas_estimator_step bit for bit. */\n\n"
             "#if defined(__GNUC__)\n#pragma GCC diagnostic ignored \"-Wunknown-pragmas\"\n#endif\n\n"

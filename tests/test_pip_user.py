@@ -108,11 +108,11 @@ def _body(text: str) -> str:
     return text
 
 
-@pytest.mark.parametrize("name", ["ERRATA.md", "MODEL.md", "errata.json", "c/twip_balance.c",
-                                  "c/twip_f32_balance.c"])
+@pytest.mark.parametrize("name", ["ERRATA.md", "MODEL.md", "errata.json"]
+                         + sorted(f"c/{p.name}" for p in (generated_dir() / "c").iterdir()))
 def test_generated_text_names_commands_not_checkout_paths(name):
-    # What `twip errata --full` and `twip model` print, and the sensor-level C a user copies into
-    # firmware: their references are commands or packaged files.
+    # What `twip errata --full` and `twip model` print, and every generated C file a user copies
+    # into firmware: their references are commands or packaged files.
     text = (generated_dir() / name).read_text()
     body = _body(text)
     assert body != text or not name.endswith((".md", ".c"))     # the header was found and removed

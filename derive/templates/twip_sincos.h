@@ -23,7 +23,7 @@
  *     rounding adds at most half an ulp.
  *  4. sin(x) and cos(x) are +-sin(r) or +-cos(r) by the quadrant, chosen by selects.
  * Error bound: below 1 ulp for |x| <= 2^20 * pi/2 (about 1.6e6 rad), checked against 50-digit
- * arithmetic (mpmath) in tests/test_sincos.py (the plant sees |theta_p| < pi/2 and stage values
+ * arithmetic (mpmath) by the project's test suite (the plant sees |theta_p| < pi/2 and stage values
  * slightly beyond; the test covers [-8, 8] densely, 1e5 rad randomly, and the doubles nearest to
  * multiples of pi/2).  Beyond 2^20 * pi/2 the reduction loses accuracy (the result stays within
  * [-1, 1]); infinities and NaN give NaN, as libm.
