@@ -257,29 +257,35 @@ def _readme_report():
     return module
 
 
-def test_make_demo_writes_the_readmes_block_from_the_report(report, tmp_path):
+def test_make_demo_writes_the_readmes_blocks_from_the_report(report, tmp_path):
     tool = _readme_report()
     out, _ = report
     text = (out / "report.md").read_text()
-    block = tool.render(text)
-    assert block.startswith(tool.BEGIN) and block.endswith(tool.END)
-    for part in ("## Table II", "## Disturbance margins", "## Verdict"):     # each part as the report wrote it
-        body = text.split(part, 1)[1].split("\n## ", 1)[0]
-        rows = [line for line in body.splitlines() if line.startswith("| ") or line.startswith("- ")]
-        assert rows and all(row in block for row in rows), part
+    parts = {"comparison": ("## Table II", "## Disturbance margins", "## Verdict"),
+             "driving": ("## Driving",), "sensors": ("## Sensor level",)}
+    assert set(parts) == set(tool.BLOCKS)
+    blocks = {name: tool.render(text, name) for name in tool.BLOCKS}
+    for name, block in blocks.items():
+        assert block.startswith(tool.begin(name)) and block.endswith(tool.end(name))
+        for part in parts[name]:                                            # as the report wrote it
+            body = text.split(part, 1)[1].split("\n## ", 1)[0]
+            rows = [line for line in body.splitlines() if line.startswith("| ") or line.startswith("- ")]
+            assert rows and all(row in block for row in rows), (name, part)
     readme = tmp_path / "README.md"
-    readme.write_text(f"before\n{tool.BEGIN}\nstale\n{tool.END}\nafter\n")
+    stale = "".join(f"text {name}\n{tool.begin(name)}\nstale\n{tool.end(name)}\n" for name in tool.BLOCKS)
+    readme.write_text(stale + "after\n")
     assert tool.main([str(out / "report.md"), str(readme)]) == 0
-    assert readme.read_text() == f"before\n{block}\nafter\n"
-    readme.write_text("no markers\n")
+    assert readme.read_text() == "".join(f"text {n}\n{b}\n" for n, b in blocks.items()) + "after\n"
+    readme.write_text(stale.replace(tool.end("sensors"), ""))              # a pair of markers missing
     assert tool.main([str(out / "report.md"), str(readme)]) == 2
-    assert readme.read_text() == "no markers\n"                             # nothing written
+    assert readme.read_text() == stale.replace(tool.end("sensors"), "")    # nothing written
 
 
-def test_the_readmes_comparison_block_has_the_reports_layout():
+def test_the_readmes_report_blocks_have_the_reports_layout():
     tool = _readme_report()
     text = (ROOT / "README.md").read_text()
-    block = text[text.index(tool.BEGIN):text.index(tool.END) + len(tool.END)]
-    headers = [line for line in block.splitlines() if line.startswith("| controller |")
-               or line.startswith("| settling time")]
-    assert len(headers) == 3                                                # Table II, companion, margins
+    headers = {"comparison": 3, "driving": 1, "sensors": 2}                 # tables in each block
+    for name, n in headers.items():
+        block = text[text.index(tool.begin(name)):text.index(tool.end(name))]
+        assert sum(line.startswith("| controller |") or line.startswith("| settling time")
+                   for line in block.splitlines()) == n, name

@@ -1,12 +1,18 @@
-"""Writes the README's comparison figures from a report (``make demo`` runs it after ``twip report``).
+"""Writes the README's report figures from a report (``make demo`` runs it after ``twip report``).
 
-``python tools/readme_report.py out/report.md README.md`` replaces the text between
-``<!-- report:begin ... -->`` and ``<!-- report:end -->`` with these parts of ``report.md``, as the
-report wrote them: Table II, its companion (how hard each controller works), the disturbance
-margins, and the verdict computed from the run.  So the README's comparison figures are the last
-``make demo``'s, as the benchmark section is the last ``make bench``'s (``bench/run.py``).
-A README without the markers, or a report without one of the parts, is an error (exit 2) and
-nothing is written.
+``python tools/readme_report.py out/report.md README.md`` replaces the text between each pair of
+markers ``<!-- report:NAME:begin ... -->`` and ``<!-- report:NAME:end -->`` with parts of
+``report.md``, as the report wrote them:
+
+- ``comparison``: Table II, its companion (how hard each controller works), the disturbance
+  margins and the verdict computed from the run;
+- ``driving``: the speed and turn-rate commands on the 3-D plant (tracking errors, the highest
+  turn rate tracked);
+- ``sensors``: the sensor-level table and margins (gyro counts, encoders, battery, PWM).
+
+So the README's report figures are the last ``make demo``'s, as the benchmark section is the last
+``make bench``'s (``bench/run.py``).  A README without every pair of markers, or a report without
+one of the parts, is an error (exit 2) and nothing is written.
 """
 
 from __future__ import annotations
@@ -14,9 +20,15 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-BEGIN = "<!-- report:begin (make demo writes this section from out/report.md: tools/readme_report.py) -->"
-END = "<!-- report:end -->"
 COMPANION = "Table II's companion"
+
+
+def begin(name: str) -> str:
+    return f"<!-- report:{name}:begin (make demo writes this block from out/report.md: tools/readme_report.py) -->"
+
+
+def end(name: str) -> str:
+    return f"<!-- report:{name}:end -->"
 
 
 def _section(report: str, heading: str) -> tuple[str, str]:
@@ -28,30 +40,43 @@ def _section(report: str, heading: str) -> tuple[str, str]:
     raise ValueError(f"report.md has no section '## {heading}...'")
 
 
-def render(report: str) -> str:
-    """The README block (markers included) of report.md's text ``report``."""
+def _comparison(report: str) -> str:
     _, table2 = _section(report, "Table II")
-    if COMPANION not in table2:
-        raise ValueError(f"report.md's Table II has no paragraph '{COMPANION}'")
-    settling = table2[:table2.index("\n\n")] if table2.startswith("|") else ""
-    if not settling:
-        raise ValueError("report.md's Table II does not start with its table")
+    if not table2.startswith("|") or COMPANION not in table2:
+        raise ValueError(f"report.md's Table II does not start with its table and have '{COMPANION}'")
+    settling = table2[:table2.index("\n\n")]
     companion = table2[table2.index(COMPANION):]
     margins = _section(report, "Disturbance margins")
     verdict = _section(report, "Verdict")
-    return "\n\n".join([BEGIN, "**Table II** (settling times, s; the paper's values in its last columns):", settling,
-                        companion, f"**{margins[0]}.** {margins[1]}", f"**{verdict[0]}:**", verdict[1],
-                        END])
+    return "\n\n".join(["**Table II** (settling times, s; the paper's values in its last columns):", settling,
+                        companion, f"**{margins[0]}.** {margins[1]}", f"**{verdict[0]}:**", verdict[1]])
+
+
+def _whole(heading: str):
+    def render(report: str) -> str:
+        title, body = _section(report, heading)
+        return f"**{title}.** {body}"
+    return render
+
+
+BLOCKS = {"comparison": _comparison, "driving": _whole("Driving"), "sensors": _whole("Sensor level")}
+
+
+def render(report: str, name: str = "comparison") -> str:
+    """Block ``name`` of the README (markers included) from report.md's text ``report``."""
+    return f"{begin(name)}\n\n{BLOCKS[name](report)}\n\n{end(name)}"
 
 
 def update(report_md: Path, readme: Path) -> None:
     text = readme.read_text()
-    if BEGIN not in text or END not in text:
-        raise ValueError(f"{readme} has no '{BEGIN}' ... '{END}' markers")
-    block = render(report_md.read_text())
-    head, rest = text.split(BEGIN, 1)
-    tail = rest.split(END, 1)[1]
-    readme.write_text(head + block + tail)
+    report = report_md.read_text()
+    for name in BLOCKS:
+        if begin(name) not in text or end(name) not in text:
+            raise ValueError(f"{readme} has no '{begin(name)}' ... '{end(name)}' markers")
+    for name in BLOCKS:
+        head, rest = text.split(begin(name), 1)
+        text = head + render(report, name) + rest.split(end(name), 1)[1]
+    readme.write_text(text)
 
 
 def main(argv: list[str]) -> int:
@@ -63,7 +88,7 @@ def main(argv: list[str]) -> int:
     except (OSError, ValueError) as err:
         print(f"readme_report: {err}", file=sys.stderr)
         return 2
-    print(f"updated the comparison section of {argv[1]} from {argv[0]}")
+    print(f"updated the report blocks ({', '.join(BLOCKS)}) of {argv[1]} from {argv[0]}")
     return 0
 
 
