@@ -10,6 +10,7 @@ import argparse
 import json
 import math
 import sys
+from typing import TYPE_CHECKING
 
 from . import checks, files
 from .defaults import (
@@ -26,18 +27,14 @@ from .defaults import (
 from .errors import InputError, TwipError
 from .generated import INPUT_NAMES, STATE_NAMES, generated_dir
 
+if TYPE_CHECKING:
+    import numpy as np
+
 __all__ = ["main"]
 
+# numpy is imported in the functions that use it, not here: `twip robots` (and `--help`,
+# `--version`) start without it (tests/test_startup.py).
 
-class _Numpy:
-    """numpy, imported on first use: `twip robots` (and `--help`, `--version`) start without it."""
-
-    def __getattr__(self, name):
-        import numpy
-        return getattr(numpy, name)
-
-
-np = _Numpy()
 
 X0_TEXT = ",".join(f"{v:g}" for v in DEFAULT_X0)
 VECTOR_OPTIONS = ("--x0", "--x", "--u", "--d", "--push", "--wheel-force", "--noise", "--input-offset")
@@ -45,6 +42,7 @@ VECTOR_OPTIONS = ("--x0", "--x", "--u", "--d", "--push", "--wheel-force", "--noi
 
 def parse_vector(text: str, length: int, name: str) -> np.ndarray:
     """``"a,b,c"`` -> float array of ``length`` entries, or :class:`InputError`."""
+    import numpy as np
     parts = [p.strip() for p in text.split(",")]
     try:
         values = [float(p) for p in parts]
@@ -130,6 +128,8 @@ def cmd_linearize(args) -> int:
 
 
 def cmd_rhs(args) -> int:
+    import numpy as np
+
     from .plant import Plant
     x = parse_vector(args.x, 6, "--x")
     u = parse_vector(args.u, 2, "--u")
@@ -171,6 +171,7 @@ def cmd_model(args) -> int:
 
 def parse_input_offset(text: str | None):
     """``--input-offset VL,VR[,T[,D]]`` -> a function of t (V from T s on, for D s), or None."""
+    import numpy as np
     if not text:
         return None
     parts = text.split(",")
@@ -197,6 +198,7 @@ def parse_forces(push: str | None, wheel_force: str | None) -> tuple[tuple, tupl
 
 def parse_noise(text: str | None) -> tuple:
     """``--noise``: six non-negative standard deviations (SI units, state order); none: zeros."""
+    import numpy as np
     if not text:
         return (0.0,) * 6
     noise = parse_vector(text, 6, "--noise")
@@ -325,6 +327,7 @@ def cmd_design(args) -> int:
 
 
 def _poles_text(poles) -> str:
+    import numpy as np
     return ", ".join(f"{z.real:.4g}{z.imag:+.4g}j" if abs(z.imag) > 1e-9 else f"{z.real:.4g}"
                      for z in np.asarray(poles, complex))
 
@@ -333,6 +336,8 @@ def _lean_and_path(res, model: str) -> dict:
     """``peak_lean`` (max |theta_p| over the run, rad, up to a fall) and, for ``physics-3d``,
     ``path``: the axle midpoint on the floor, ``x``/``y`` in m from (0, 0) by quadrature of
     ``Xr_dot`` along the heading ``delta`` (:func:`twip_codegen.animation.planar_path`)."""
+    import numpy as np
+
     from .animation import planar_path
     ok = np.all(np.isfinite(res.x), axis=1)
     out = {"peak_lean": float(np.max(np.abs(res.x[ok, 2]))) if ok.any() else None}
@@ -349,6 +354,8 @@ def _layer(ctrl) -> float | None:
 
 
 def cmd_simulate(args) -> int:
+    import numpy as np
+
     from .driving import tracking_metrics
     from .metrics import outside_layer_fraction, response_metrics
     from .plant import Plant
@@ -483,6 +490,8 @@ def cmd_report(args) -> int:
 
 def cmd_export(args) -> int:
     from pathlib import Path
+
+    import numpy as np
 
     from .export import budget, export
     from .plant import Plant
