@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 APT_PACKAGES := gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: setup tools derive check-generated test test-full lint demo bench mutation clean
+.PHONY: setup tools derive check-generated test test-full lint demo readme bench mutation clean
 
 setup: $(STAMP)
 
@@ -55,6 +55,12 @@ lint: setup
 demo: setup
 	$(VENV)/bin/twip report --robot nxtway-gs --out out
 	$(PY) tools/readme_report.py out/report.md README.md
+
+# The README's generated blocks from the commands that compute them (tools/readme_blocks.py): the
+# 1000-sample study, the Caltech report and the timed runs included (minutes); written at once or
+# not at all. make demo writes the report's blocks, make bench its section.
+readme: setup
+	$(PY) tools/readme_blocks.py README.md
 
 # Speed against what users would write instead; writes bench/results.json and bench/results.md.
 bench: setup

@@ -12,6 +12,7 @@ import io
 import re
 import shlex
 import subprocess
+import sys
 import tomllib
 from pathlib import Path
 
@@ -173,3 +174,97 @@ def test_every_file_the_readme_names_exists_or_is_written_by_the_code():
             continue
         missing.append(name)
     assert not missing, f"the README names files that are neither here nor written by the code: {missing}"
+
+
+# Generated blocks (tools/readme_blocks.py, `make readme`): every figure of the README is in a
+# block a command writes, or in a section listed as hand-written with the reason.
+sys.path.insert(0, str(ROOT / "tools"))
+import readme_blocks  # noqa: E402  (tools/ is not a package)
+
+CHEAP = [name for name, block in readme_blocks.BLOCKS.items() if block.cost == "cheap"]
+
+
+def test_every_generated_block_is_known_and_its_marker_names_its_commands():
+    begins = re.findall(r"<!-- gen:([\w-]+):begin", README)
+    assert sorted(begins) == sorted(readme_blocks.BLOCKS), "a block in the README that no writer knows, or one missing"
+    for name, block in readme_blocks.BLOCKS.items():
+        assert README.count(block.begin()) == 1 and README.count(block.end()) == 1, name
+        assert README.index(block.begin()) < README.index(block.end()), name
+        assert all(c.split()[0] in ("twip", "python") for c in block.commands), block.commands
+    # and the other writers' blocks: make demo's (tools/readme_report.py) and make bench's
+    for name in readme_report_blocks():
+        assert README.count(f"<!-- report:{name}:begin") == 1, name
+    assert README.count("<!-- bench:begin (bench/run.py writes this section) -->") == 1
+
+
+def readme_report_blocks() -> list[str]:
+    return list(readme_blocks.readme_report.BLOCKS)
+
+
+def test_every_section_with_figures_outside_a_generated_block_is_listed_as_hand_written():
+    found = readme_blocks.figures_by_section(README)
+    unlisted = {h: f[:8] for h, f in found.items() if h not in readme_blocks.HAND_WRITTEN}
+    stale = set(readme_blocks.HAND_WRITTEN) - set(found)
+    assert not unlisted, f"figures no command writes, in sections not listed in HAND_WRITTEN: {unlisted}"
+    assert not stale, f"HAND_WRITTEN lists sections with no figures left (or renamed): {stale}"
+    assert all(len(reason) > 20 for reason in readme_blocks.HAND_WRITTEN.values())
+
+
+def test_the_figure_finder_finds_figures_and_skips_names_and_code():
+    text = ("## A\n\nIt took 3.5 s (issue 23, eq. (13)); `--t-end 10` and twip_f32 at c3b868a.\n\n"
+            "<!-- gen:x:begin (y) -->\n\n42 V\n\n<!-- gen:x:end -->\n\n```sh\ntwip simulate --t-end 20\n```\n"
+            "## B\n\nNo figure here, x86-64 only.\n")
+    assert readme_blocks.figures_by_section(text) == {"A": ["3.5"]}
+
+
+@pytest.mark.parametrize("name", CHEAP)
+def test_a_cheap_block_is_what_its_commands_print_now(name, monkeypatch, tmp_path):
+    monkeypatch.chdir(tmp_path)
+    assert readme_blocks.blocks_in(README)[name] == readme_blocks.render(name), (
+        f"the README's block {name} is stale: run `python tools/readme_blocks.py README.md --only {name}`")
+
+
+def _up(xr):
+    return {"outcome": "up", "fall_time": None, "final": {"Xr": xr, "theta_p": 0.0}}
+
+
+def test_result_sentences_follow_the_numbers():
+    # Swap the numbers and the sentence names the other controller: nothing is typed.
+    fell = {"outcome": "fell", "fall_time": 1.2, "final": {"Xr": None, "theta_p": None}}
+    one = readme_blocks.render_offsets({"a": _up(1e-3), "b": _up(-1e-6), "c": fell})
+    two = readme_blocks.render_offsets({"a": _up(1e-6), "b": _up(-1e-3), "c": fell})
+    assert "Smallest position offset left: `b`" in one and "Smallest position offset left: `a`" in two
+    assert "`c` falls." in one
+
+    def row(up, settled, median):
+        return {"stay_up": up, "settle_within": settled, "angle_settling_time_median": median,
+                "angle_settling_time_p90": median}
+    study = {"study": {"samples": 10, "settle_within": 10.0},
+             "summary": {"p": row(1.0, 1.0, 2.0), "q": row(1.0, 1.0, 1.0), "r": row(0.5, 0.1, 3.0)}}
+    text = readme_blocks.render_study(study, None)
+    assert "2 of 3 rows keep all 10 robots up (p, q)" in text and "q has the shortest median" in text
+    study["summary"]["p"]["angle_settling_time_median"] = 0.5
+    assert "p has the shortest median" in readme_blocks.render_study(study, None)
+
+    def tracking(speed, yaw):
+        return {"outcome": "up", "peak_lean": 0.1,
+                "tracking": {"speed_error_max": speed, "speed_error_max_relative": speed,
+                             "yaw_rate_error_max": yaw, "yaw_rate_error_max_relative": yaw}}
+    runs = {readme_blocks.TRACKING[0]: tracking(1e-3, 1e-9), readme_blocks.TRACKING[1]: tracking(1e-2, 1e-2)}
+    best = "closest tracking (largest relative error of the two): designed surface"
+    assert best in readme_blocks.render_tracking(runs)
+
+
+def test_the_readme_is_left_as_it_was_when_a_block_cannot_be_made(tmp_path, monkeypatch):
+    readme = tmp_path / "README.md"
+    block = readme_blocks.BLOCKS["design"]
+    readme.write_text(f"# x\n\n{block.begin()}\n\nold\n\n{block.end()}\n")
+    before = readme.read_bytes()
+
+    def fail(block, tmp):
+        raise RuntimeError("twip design: exit 2: refused")
+    monkeypatch.setattr(block, "render", fail)
+    assert readme_blocks.main([str(readme), "--only", "design"]) == 2
+    assert readme.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["README.md"]
+    assert readme_blocks.main([str(readme), "--only", "offsets"]) == 2     # no markers: nothing written
+    assert readme.read_bytes() == before
