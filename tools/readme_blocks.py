@@ -60,6 +60,18 @@ def twip_json(command: str) -> dict:
     return json.loads(out.getvalue())
 
 
+def twip_refusal(command: str) -> str:
+    """The one-line error of ``twip ARGS`` that must exit 2 (checked before any work)."""
+    from twip_codegen import cli
+    argv = shlex.split(command)
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        status = cli.main(argv[1:])
+    if status != 2:
+        raise RuntimeError(f"{command}: exit {status}, not the refusal (2)")
+    return err.getvalue().strip()
+
+
 def machine() -> str:
     """The machine a timing was measured on: cores and CPU model."""
     model = platform.processor() or "unknown CPU"
@@ -496,6 +508,35 @@ def render_firmware(out: dict) -> str:
     return "\n".join(text)
 
 
+SENSOR_MARGINS = ("twip margins --controller smc --dt 0.004 --json", "twip margins --controller smc --sensors nxt --json",
+                  "twip margins --controller smc --surface designed --dt 0.004 --json",
+                  "twip margins --controller smc --surface paper --dt 0.004 --json")
+
+
+def _sensor_margins(block: Block, tmp: Path) -> str:
+    return render_sensor_margins({c: twip_json(c)["margins"] for c in block.commands})
+
+
+def render_sensor_margins(m: dict) -> str:
+    full, sensed = m[SENSOR_MARGINS[0]], m[SENSOR_MARGINS[1]]
+    kept = {k: sensed[k] / full[k] for k in full if full[k] > 0}
+    lo, hi = min(kept, key=kept.get), max(kept, key=kept.get)
+    rows = [[k, g(full[k]), g(sensed[k]), pct(kept[k]) if k in kept else "-"] for k in full]
+    return (table(["`smc` (robust) margin", "full state, 4 ms", "sensor level (nxt)", "kept"], rows)
+            + f"\n\nThe robust SMC keeps {pct(kept[lo])} ({lo}) to {pct(kept[hi])} ({hi}) of its full-state "
+            f"margins at the sensor level. On the full state at 4 ms the designed and printed surfaces hold "
+            f"{g(m[SENSOR_MARGINS[2]]['tilt0_rad'], 2)} and {g(m[SENSOR_MARGINS[3]]['tilt0_rad'], 2)} rad of "
+            "initial tilt.")
+
+
+def _memory(block: Block, tmp: Path) -> str:
+    lines = []
+    for c in block.commands:
+        message = twip_refusal(c)
+        lines.append(f"- `{c}`: exit 2, \"{message}\"")
+    return "\n".join(lines)
+
+
 BLOCKS = {b.name: b for b in [
     Block("design", ["twip design --robot nxtway-gs --spread 0.2 --rate 1000 --json"], "cheap", _design),
     Block("offsets", ["twip simulate --controller C --x0=0,0.1,0,0,0,0 --input-offset=1,1,1 --t-end 20 --json"],
@@ -510,6 +551,9 @@ BLOCKS = {b.name: b for b in [
           + [f"twip simulate --sensors nxt --controller {c} {HARD} --t-end 20 --json" for c in SENSOR_HARD_ROWS],
           "cheap", _sensor_runs, over=SENSOR_ROWS),
     Block("tracking", list(TRACKING), "cheap", _tracking),
+    Block("memory", ["twip report --t-end 1000 --dt 1e-4 --out big", "twip simulate --json --t-end 3000"],
+          "cheap", _memory),
+    Block("sensor-margins", list(SENSOR_MARGINS), "cheap", _sensor_margins),
     Block("sensor-lanes", ["python bench/run.py --part sensors"], "expensive", _sensor_lanes),
     Block("firmware", list(FIRMWARE + FIRMWARE_3D + (DROP_IN,)), "expensive", _firmware),
     Block("robustness", ["twip robustness --samples 1000 --spread 0.2 --seed 11 --json"], "expensive", _study),
