@@ -294,8 +294,8 @@ def _cost(block: Block, tmp: Path) -> str:
     return "\n".join([table(["command (from an empty folder, warm cache)", "wall (s)", "CPU (s)",
                              "load average before / after"], rows), "",
                       f"Measured by `make readme` on {machine()}, one command after the other; CPU time is "
-                      "user + system of the command and its children. The goals (6 s and 8 s on a quiet "
-                      "machine) are `make bench`'s (`bench/run.py --part issue24`)."])
+                      "user + system of the command and its children. The figures against the goals, on a "
+                      "quiet machine, are `make bench`'s (`bench/run.py --part issue24`)."])
 
 
 def _saturation(block: Block, tmp: Path) -> str:
@@ -508,7 +508,8 @@ def render_firmware(out: dict) -> str:
     return "\n".join(text)
 
 
-SENSOR_MARGINS = ("twip margins --controller smc --dt 0.004 --json", "twip margins --controller smc --sensors nxt --json",
+SENSOR_MARGINS = ("twip margins --controller smc --dt 0.004 --json",
+                  "twip margins --controller smc --sensors nxt --json",
                   "twip margins --controller smc --surface designed --dt 0.004 --json",
                   "twip margins --controller smc --surface paper --dt 0.004 --json")
 
@@ -537,6 +538,23 @@ def _memory(block: Block, tmp: Path) -> str:
     return "\n".join(lines)
 
 
+def _casadi(block: Block, tmp: Path) -> str:
+    argv = shlex.split(block.commands[0])
+    done = subprocess.run([sys.executable, *argv[1:]], cwd=ROOT, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"{block.commands[0]}: exit {done.returncode}: {done.stderr.strip()[-500:]}")
+    return render_casadi(json.loads(done.stdout))
+
+
+def render_casadi(n: dict) -> str:
+    rows = []
+    for name in ("dynamics", "dynamics_jacobian", "rk4_step"):
+        rows.append([name, f"{n[name]} ({n[name + '_prepared']} prepared)",
+                     f"{n[name + '_3d']} ({n[name + '_3d_prepared']} prepared)"])
+    rows.append(["prepare (once per robot)", str(n["prepare"]), str(n["prepare_3d"])])
+    return table(["CasADi operations", "`physics`", "`physics-3d`"], rows)
+
+
 BLOCKS = {b.name: b for b in [
     Block("design", ["twip design --robot nxtway-gs --spread 0.2 --rate 1000 --json"], "cheap", _design),
     Block("offsets", ["twip simulate --controller C --x0=0,0.1,0,0,0,0 --input-offset=1,1,1 --t-end 20 --json"],
@@ -556,6 +574,7 @@ BLOCKS = {b.name: b for b in [
     Block("sensor-margins", list(SENSOR_MARGINS), "cheap", _sensor_margins),
     Block("sensor-lanes", ["python bench/run.py --part sensors"], "expensive", _sensor_lanes),
     Block("firmware", list(FIRMWARE + FIRMWARE_3D + (DROP_IN,)), "expensive", _firmware),
+    Block("casadi", ["python tools/casadi_counts.py"], "expensive", _casadi),
     Block("robustness", ["twip robustness --samples 1000 --spread 0.2 --seed 11 --json"], "expensive", _study),
     Block("sensor-robustness", ["twip robustness --sensors nxt --samples 200 --spread 0.2 --seed 11 --json"],
           "expensive", _study),
@@ -578,8 +597,8 @@ GENERATED = [re.compile(r"<!-- (gen|report):([\w-]+):begin.*?<!-- \1:\2:end -->"
 # A number in prose: not part of a name (twip_f32, c3b868a, x86-64, 2^14 stays a figure), not a
 # reference to an issue, item or equation.
 FIGURE = re.compile(r"(?<![\w.^/-])[-+]?\d[\d,]*(\.\d+)?(e[-+]?\d+)?(?![\w.-]*[a-zA-Z_/])")
-REFERENCE = re.compile(r"\((issues?|items?|eqs?\.) [\d, and-]+\)|issues? \d+( and \d+)?|items? [\d-]+( and \d+)?"
-                       r"|eqs?\. \(?[\d)(-]+")
+REFERENCE = re.compile(r"\((issues?|items?|eqs?\.) [\d, and-]+\)|issues? \d+( and \d+)?,?|items? [\d-]+( and \d+)?"
+                       r"|eqs?\. \(?[\d)(-]+", re.I)
 
 
 def figures_by_section(text: str) -> dict[str, list[str]]:
