@@ -555,6 +555,17 @@ def render_casadi(n: dict) -> str:
     return table(["CasADi operations", "`physics`", "`physics-3d`"], rows)
 
 
+def _feedforward(block: Block, tmp: Path) -> str:
+    speed, turn = (twip_json(c)["reference"] for c in block.commands)
+    theta = speed["x_ref"][0][2]
+    u_v, u_w = speed["u_ff"][0], turn["u_ff"][0]
+    level = "zero to rounding" if abs(theta) < 1e-12 else "not zero"
+    per_speed = (u_v[0] + u_v[1]) / 2
+    return (f"For the NXTway-GS: `theta_ss` = {g(theta, 2)} rad at 1 m/s ({level}), `u_ff` = {g(per_speed, 4)} "
+            "V per m/s on both "
+            f"motors and -+{g(abs(u_w[1] - u_w[0]) / 2, 2)} V per rad/s between them.")
+
+
 BLOCKS = {b.name: b for b in [
     Block("design", ["twip design --robot nxtway-gs --spread 0.2 --rate 1000 --json"], "cheap", _design),
     Block("offsets", ["twip simulate --controller C --x0=0,0.1,0,0,0,0 --input-offset=1,1,1 --t-end 20 --json"],
@@ -569,6 +580,9 @@ BLOCKS = {b.name: b for b in [
           + [f"twip simulate --sensors nxt --controller {c} {HARD} --t-end 20 --json" for c in SENSOR_HARD_ROWS],
           "cheap", _sensor_runs, over=SENSOR_ROWS),
     Block("tracking", list(TRACKING), "cheap", _tracking),
+    Block("feedforward", ["twip simulate --controller lqr --v-ref 1 --t-end 0.002 --json",
+                          "twip simulate --controller lqr --yaw-rate-ref 1 --t-end 0.002 --json"],
+          "cheap", _feedforward),
     Block("memory", ["twip report --t-end 1000 --dt 1e-4 --out big", "twip simulate --json --t-end 3000"],
           "cheap", _memory),
     Block("sensor-margins", list(SENSOR_MARGINS), "cheap", _sensor_margins),
@@ -586,7 +600,60 @@ BLOCKS = {b.name: b for b in [
 
 # Sections of the README (their heading) that hold figures outside any generated block, and why.
 # tests/test_readme.py fails when a section with such figures is missing here or an entry is stale.
-HAND_WRITTEN: dict[str, str] = {}
+SPEC = "settings, rules and limits the code states (inputs, not results)"
+HAND_WRITTEN: dict[str, str] = {
+    "Quick start (fresh Debian/Ubuntu machine)":
+        "make test's time and test count: the lead's `.ci/run` from a fresh clone on a quiet machine (the "
+        "whole suite, minutes of both cores: not run by make readme); the 4-minute goal is issue 23's",
+    "Installing": "the wheel configuration's Python versions and platforms (pyproject.toml), the CMake and "
+                  "auditwheel versions required, tests/test_install.py's tolerance and the numbered reasons: " + SPEC,
+    "What is where": "the defaults (twip_codegen/defaults.py) and the numbered steps of adding a controller: " + SPEC,
+    "The model": "robot-key ranges and default rules (derive/symbols.py), the preset's inertias (its file), the "
+                 "tolerances tests/test_model3d_runtime.py asserts: " + SPEC,
+    "Bad input, outputs and interruptions": "exit statuses, permissions, size limits, the memory limit: " + SPEC,
+    "Integration: substeps and `diverged`":
+        "the substep rule's constants (tests/test_reliability.py checks the half-disk); the stiff robot's "
+        "eigenvalue moduli, 4 substeps and the fall time at 1 substep are not regenerated: that robot file is "
+        "written by tests/test_reliability.py, not shipped",
+    "The compiled code on disk": "the self-test's status and volts, the scheduler time-out: " + SPEC,
+    "Python": "arguments of the example code and examples/python_control_interop.py's tolerance: " + SPEC,
+    "The paper's comparison on the NXTway-GS (`make demo`)":
+        "the settling convention, the run's settings and tests/test_lqr_dare.py's tolerance: " + SPEC,
+    "Disturbance margins (`twip margins`)": "the search's settings (twip_codegen/margins.py) and tests: " + SPEC,
+    "The robust sliding-mode design (`twip design`, `SlidingMode.robust`)":
+        "the design rule's constants and the check's initial states (twip_codegen/smc_design.py): " + SPEC,
+    "Firmware on an emulated Cortex-M4F": "the check's tolerances (twip_codegen/export.py TOLERANCE): " + SPEC,
+    "Saturation: anti-windup, the implicit super-twisting, the ISMC surface rate (issue 20)":
+        "the rules' constants, a citation's year and the tests' sample counts: " + SPEC,
+    "Driving: forward speed and turn rate (issue 15)":
+        "the reference rules, the figure-eight's schedule and the turn-rate search (twip_codegen/driving.py); "
+        "the NXTway-GS's lateral acceleration at 4.8 rad/s (1.4 m/s^2, a friction share of about 0.15) is "
+        "arithmetic on the driving block's turn rate, typed",
+    "A second robot: the Caltech AMBER Segway (`--robot caltech-segway`, issue 20)":
+        "the preset's values and their published sources (tests/test_caltech.py checks the file against them)",
+    "Sensor-level control: gyro, encoders and battery in, PWM out (issue 21)":
+        "the nxt sensor model's constants (twip_codegen/sensors.py), status bits, nxtOSEK's gains, the study's "
+        "draws and the tests' bounds: " + SPEC + "; the estimator's values at 4 ms (7.44 1/s, 0.253, 0.297 "
+        "rad/s) are typed from `twip simulate --sensors nxt --json`'s `sensors.estimator`",
+    "The sensor-level loop on lanes (issue 24)": "lane count, delays and the seed rule: " + SPEC,
+    "Generated C for firmware": "a status value (0 V): " + SPEC,
+    "The prepared split, the solved mass matrix, lanes":
+        "the parameter and prepared-constant counts (generated/c/twip.h), the tests' robot counts and "
+        "tolerances, vector widths: " + SPEC,
+    "The 3-D plant prepared and in the lanes (issue 24)":
+        "the prepared-constant count, the mass matrix's zeros and the tests' tolerances: " + SPEC,
+    "One numerical path (issue 24)":
+        "the sine's construction (33-bit parts, 60 lines), the bounds and argument sets tests/test_sincos.py "
+        "asserts, the lane tests' sizes: " + SPEC,
+    "Robustness: what the paper's title promises":
+        "the study's settings, the STA's gain rule and the samples tests/test_sta_box.py runs: " + SPEC,
+    "What a study and the report cost (issue 24)":
+        "the tolerances of tests/test_metrics_batch.py and tests/test_metrics_design.py, the filter's order "
+        "and import cost: " + SPEC,
+    "Benchmarks (`make bench`, this 2-core machine)": "the bench's running time, typed; the rest is bench/run.py's",
+    "Tests": "the tolerances tests/test_independent_physics.py asserts: " + SPEC + "; make mutation's result "
+             "(89 of 89, 583 s): the lead's run on main (about 10 minutes; mutation.json is not committed)",
+}
 
 
 # ---------------------------------------------------------------------------------------------
