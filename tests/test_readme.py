@@ -156,7 +156,7 @@ def test_every_file_the_readme_names_exists_or_is_written_by_the_code():
     assert tracked, "not a git checkout"
     # What writes files: the package (its templates too), the benchmark, the mutation runner, the build.
     writers = [ROOT / "Makefile", ROOT / "CMakeLists.txt", ROOT / "bench" / "run.py",
-               ROOT / "tests" / "mutation" / "run.py"]
+               ROOT / "tests" / "mutation" / "run.py", *sorted((ROOT / "tools").glob("*.py"))]
     writers += [p for p in (ROOT / "twip_codegen").rglob("*") if p.is_file() and p.suffix in (".py", ".c", ".h", "")]
     writers = "\n".join(p.read_text(errors="replace") for p in writers if "__pycache__" not in p.parts)
     made = {w for words in command_lines() for w in words if "." in w and not w.startswith("-")}
@@ -185,10 +185,10 @@ CHEAP = [name for name, block in readme_blocks.BLOCKS.items() if block.cost == "
 
 
 def test_every_generated_block_is_known_and_its_marker_names_its_commands():
-    begins = re.findall(r"<!-- gen:([\w-]+):begin", README)
+    begins = re.findall(r"^<!-- gen:([\w-]+):begin", README, re.M)
     assert sorted(begins) == sorted(readme_blocks.BLOCKS), "a block in the README that no writer knows, or one missing"
     for name, block in readme_blocks.BLOCKS.items():
-        assert README.count(block.begin()) == 1 and README.count(block.end()) == 1, name
+        assert README.count("\n" + block.begin()) == 1 and README.count("\n" + block.end()) == 1, name
         assert README.index(block.begin()) < README.index(block.end()), name
         assert all(c.split()[0] in ("twip", "python") for c in block.commands), block.commands
     # and the other writers' blocks: make demo's (tools/readme_report.py) and make bench's

@@ -502,9 +502,11 @@ def render_firmware(out: dict) -> str:
         steps.append(f"{label} {', '.join(parts)}")
     text.append("The RK4 plant step of the exported closed loop (the prepared step): " + "; ".join(steps) + ".")
     drop = json.loads(out[DROP_IN].strip().splitlines()[-1])
+    commands = re.search(r"cmd_forward 100 = .*", out[DROP_IN])
     text.append(f"\n`{DROP_IN}`: `{drop['entry']}` (Cortex-M4F, -O2, `--gc-sections`) .text {drop['text']} B, "
                 f".data {drop['data']} B, .bss {drop['bss']} B, stack <= {drop['stack_upper_bound']} B, calls "
-                f"{', '.join(f'`{s}`' for s in drop['undefined_symbols'])} only.")
+                f"{', '.join(f'`{s}`' for s in drop['undefined_symbols'])} only"
+                + (f"; it prints {commands.group(0).strip()}." if commands else "."))
     return "\n".join(text)
 
 
@@ -566,6 +568,58 @@ def _feedforward(block: Block, tmp: Path) -> str:
             f"motors and -+{g(abs(u_w[1] - u_w[0]) / 2, 2)} V per rad/s between them.")
 
 
+def _twip_stdout(command: str) -> str:
+    from twip_codegen import cli
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        status = cli.main(shlex.split(command)[1:])
+    if status != 0:
+        raise RuntimeError(f"{command}: exit {status}: {err.getvalue().strip()[-500:]}")
+    return out.getvalue()
+
+
+STIFF = {"floor_friction": "1", "motor_friction": "0.3"}
+
+
+def stiff_robot(template: str) -> str:
+    """``twip robots --template`` with the stiff robot's two keys (``STIFF``) changed."""
+    lines = []
+    for line in template.splitlines():
+        key = line.split("=")[0].strip()
+        if key in STIFF and not line.lstrip().startswith("#"):
+            line = f"{key} = {STIFF[key]}" + (f"   #{line.split('#', 1)[1]}" if "#" in line else "")
+        lines.append(line)
+    return "\n".join(lines) + "\n"
+
+
+def _substeps(block: Block, tmp: Path) -> str:
+    import numpy as np
+
+    from twip_codegen.stability import RK4_BOUND
+    with contextlib.chdir(tmp):
+        (tmp / "stiff.toml").write_text(stiff_robot(_twip_stdout(block.commands[0].split(" >")[0])))
+        lam = {}
+        for c in block.commands[1:3]:
+            lam[c] = float(np.max(np.abs(np.linalg.eigvals(np.array(twip_json(c)["A"])))))
+        runs = [twip_json(c) for c in block.commands[3:]]
+    nominal, stiff = lam.values()
+    text = (f"The nominal NXTway-GS (`|lambda|max` = {nominal:.0f} /s) keeps 1 substep up to dt = "
+            f"{1000 * RK4_BOUND / nominal:.1f} ms; a stiff robot within the allowed ranges (`stiff.toml`: the "
+            f"template with {', '.join(f'`{k} = {v}`' for k, v in STIFF.items())}; {stiff:.0f} /s) gets "
+            f"{runs[0]['substeps']} at 1 kHz: `outcome` `{runs[0]['outcome']}`; with `--substeps 1` it is "
+            f"`{runs[1]['outcome']}`" + (f" at {g(runs[1]['fall_time'])} s." if runs[1]["fall_time"] else "."))
+    return text
+
+
+def _estimator(block: Block, tmp: Path) -> str:
+    d = twip_json(block.commands[0])
+    e, period = d["sensors"]["estimator"], d["sensors"]["model"]["period"]
+    return (f"The estimator of the NXTway-GS at {g(period * 1000)} ms (nxt sensors): `p_u` = "
+            f"{g(e['unstable_pole'])} 1/s, `w_c` = {g(e['bandwidth'])} rad/s, `tau_v` = {g(e['speed_tau'] * 1000)} ms, "
+            f"`a` = {g(e['speed_alpha'])}, `w_b` = {g(e['offset_wn'])} rad/s, `k_a` = {g(e['accel_gain'])}"
+            + ("" if d["sensors"]["model"]["accelerometer"] else " (no accelerometer)") + ".")
+
+
 BLOCKS = {b.name: b for b in [
     Block("design", ["twip design --robot nxtway-gs --spread 0.2 --rate 1000 --json"], "cheap", _design),
     Block("offsets", ["twip simulate --controller C --x0=0,0.1,0,0,0,0 --input-offset=1,1,1 --t-end 20 --json"],
@@ -580,6 +634,12 @@ BLOCKS = {b.name: b for b in [
           + [f"twip simulate --sensors nxt --controller {c} {HARD} --t-end 20 --json" for c in SENSOR_HARD_ROWS],
           "cheap", _sensor_runs, over=SENSOR_ROWS),
     Block("tracking", list(TRACKING), "cheap", _tracking),
+    Block("estimator", ["twip simulate --sensors nxt --controller smc --t-end 0.004 --json"], "cheap", _estimator),
+    Block("substeps", ["twip robots --template > stiff.toml", "twip linearize --robot nxtway-gs --json",
+                       "twip linearize --robot stiff.toml --json",
+                       "twip simulate --robot stiff.toml --controller lqr --t-end 2 --json",
+                       "twip simulate --robot stiff.toml --controller lqr --t-end 2 --substeps 1 --json"],
+          "cheap", _substeps),
     Block("feedforward", ["twip simulate --controller lqr --v-ref 1 --t-end 0.002 --json",
                           "twip simulate --controller lqr --yaw-rate-ref 1 --t-end 0.002 --json"],
           "cheap", _feedforward),
@@ -612,9 +672,7 @@ HAND_WRITTEN: dict[str, str] = {
                  "tolerances tests/test_model3d_runtime.py asserts: " + SPEC,
     "Bad input, outputs and interruptions": "exit statuses, permissions, size limits, the memory limit: " + SPEC,
     "Integration: substeps and `diverged`":
-        "the substep rule's constants (tests/test_reliability.py checks the half-disk); the stiff robot's "
-        "eigenvalue moduli, 4 substeps and the fall time at 1 substep are not regenerated: that robot file is "
-        "written by tests/test_reliability.py, not shipped",
+        "the substep rule's constants (tests/test_reliability.py checks the half-disk): " + SPEC,
     "The compiled code on disk": "the self-test's status and volts, the scheduler time-out: " + SPEC,
     "Python": "arguments of the example code and examples/python_control_interop.py's tolerance: " + SPEC,
     "The paper's comparison on the NXTway-GS (`make demo`)":
@@ -626,15 +684,13 @@ HAND_WRITTEN: dict[str, str] = {
     "Saturation: anti-windup, the implicit super-twisting, the ISMC surface rate (issue 20)":
         "the rules' constants, a citation's year and the tests' sample counts: " + SPEC,
     "Driving: forward speed and turn rate (issue 15)":
-        "the reference rules, the figure-eight's schedule and the turn-rate search (twip_codegen/driving.py); "
-        "the NXTway-GS's lateral acceleration at 4.8 rad/s (1.4 m/s^2, a friction share of about 0.15) is "
-        "arithmetic on the driving block's turn rate, typed",
+        "the reference rules, the figure-eight's schedule and the turn-rate search (twip_codegen/driving.py), "
+        "tests/test_contact.py's tolerance: " + SPEC,
     "A second robot: the Caltech AMBER Segway (`--robot caltech-segway`, issue 20)":
         "the preset's values and their published sources (tests/test_caltech.py checks the file against them)",
     "Sensor-level control: gyro, encoders and battery in, PWM out (issue 21)":
         "the nxt sensor model's constants (twip_codegen/sensors.py), status bits, nxtOSEK's gains, the study's "
-        "draws and the tests' bounds: " + SPEC + "; the estimator's values at 4 ms (7.44 1/s, 0.253, 0.297 "
-        "rad/s) are typed from `twip simulate --sensors nxt --json`'s `sensors.estimator`",
+        "draws and the tests' bounds: " + SPEC,
     "The sensor-level loop on lanes (issue 24)": "lane count, delays and the seed rule: " + SPEC,
     "Generated C for firmware": "a status value (0 V): " + SPEC,
     "The prepared split, the solved mass matrix, lanes":
@@ -659,8 +715,9 @@ HAND_WRITTEN: dict[str, str] = {
 # ---------------------------------------------------------------------------------------------
 # Finding figures outside the generated blocks
 
-GENERATED = [re.compile(r"<!-- (gen|report):([\w-]+):begin.*?<!-- \1:\2:end -->", re.S),
-             re.compile(r"<!-- bench:begin.*?<!-- bench:end -->", re.S)]
+# A block's markers start their lines (a marker quoted in prose, in a code span, is not one).
+GENERATED = [re.compile(r"^<!-- (gen|report):([\w-]+):begin.*?^<!-- \1:\2:end -->", re.S | re.M),
+             re.compile(r"^<!-- bench:begin.*?^<!-- bench:end -->", re.S | re.M)]
 # A number in prose: not part of a name (twip_f32, c3b868a, x86-64, 2^14 stays a figure), not a
 # reference to an issue, item or equation.
 FIGURE = re.compile(r"(?<![\w.^/-])[-+]?\d[\d,]*(\.\d+)?(e[-+]?\d+)?(?![\w.-]*[a-zA-Z_/])")
@@ -699,9 +756,9 @@ def blocks_in(text: str) -> dict[str, str]:
     """The README's generated blocks by name, markers included."""
     found = {}
     for name, block in BLOCKS.items():
-        head = f"<!-- gen:{name}:begin "
+        head = f"\n<!-- gen:{name}:begin "
         if head in text:
-            start = text.index(head)
+            start = text.index(head) + 1
             stop = text.index(block.end(), start) + len(block.end())
             found[name] = text[start:stop]
     return found
