@@ -180,6 +180,7 @@ def test_every_file_the_readme_names_exists_or_is_written_by_the_code():
 # block a command writes, or in a section listed as hand-written with the reason.
 sys.path.insert(0, str(ROOT / "tools"))
 import readme_blocks  # noqa: E402  (tools/ is not a package)
+import readme_render  # noqa: E402
 
 CHEAP = [name for name, block in readme_blocks.BLOCKS.items() if block.cost == "cheap"]
 
@@ -198,7 +199,7 @@ def test_every_generated_block_is_known_and_its_marker_names_its_commands():
 
 
 def readme_report_blocks() -> list[str]:
-    return list(readme_blocks.readme_report.BLOCKS)
+    return list(readme_render.readme_report.BLOCKS)
 
 
 def test_every_section_with_figures_outside_a_generated_block_is_listed_as_hand_written():
@@ -231,8 +232,8 @@ def _up(xr):
 def test_result_sentences_follow_the_numbers():
     # Swap the numbers and the sentence names the other controller: nothing is typed.
     fell = {"outcome": "fell", "fall_time": 1.2, "final": {"Xr": None, "theta_p": None}}
-    one = readme_blocks.render_offsets({"a": _up(1e-3), "b": _up(-1e-6), "c": fell})
-    two = readme_blocks.render_offsets({"a": _up(1e-6), "b": _up(-1e-3), "c": fell})
+    one = readme_render.render_offsets({"a": _up(1e-3), "b": _up(-1e-6), "c": fell})
+    two = readme_render.render_offsets({"a": _up(1e-6), "b": _up(-1e-3), "c": fell})
     assert "Smallest position offset left: `b`" in one and "Smallest position offset left: `a`" in two
     assert "`c` falls." in one
 
@@ -241,18 +242,18 @@ def test_result_sentences_follow_the_numbers():
                 "angle_settling_time_p90": median}
     study = {"study": {"samples": 10, "settle_within": 10.0},
              "summary": {"p": row(1.0, 1.0, 2.0), "q": row(1.0, 1.0, 1.0), "r": row(0.5, 0.1, 3.0)}}
-    text = readme_blocks.render_study(study, None)
+    text = readme_render.render_study(study, None)
     assert "2 of 3 rows keep all 10 robots up (p, q)" in text and "q has the shortest median" in text
     study["summary"]["p"]["angle_settling_time_median"] = 0.5
-    assert "p has the shortest median" in readme_blocks.render_study(study, None)
+    assert "p has the shortest median" in readme_render.render_study(study, None)
 
     def tracking(speed, yaw):
         return {"outcome": "up", "peak_lean": 0.1,
                 "tracking": {"speed_error_max": speed, "speed_error_max_relative": speed,
                              "yaw_rate_error_max": yaw, "yaw_rate_error_max_relative": yaw}}
-    runs = {readme_blocks.TRACKING[0]: tracking(1e-3, 1e-9), readme_blocks.TRACKING[1]: tracking(1e-2, 1e-2)}
+    runs = {readme_render.TRACKING[0]: tracking(1e-3, 1e-9), readme_render.TRACKING[1]: tracking(1e-2, 1e-2)}
     best = "closest tracking (largest relative error of the two): designed surface"
-    assert best in readme_blocks.render_tracking(runs)
+    assert best in readme_render.render_tracking(runs)
 
 
 def test_the_readme_is_left_as_it_was_when_a_block_cannot_be_made(tmp_path, monkeypatch):
