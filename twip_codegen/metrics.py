@@ -17,7 +17,9 @@ Chattering (both measures are 0 for a smooth voltage):
 
 The ``*_batch`` functions compute the same measures for a batch of records at once (numpy over
 the trajectory axis, one filter design per sample rate); the one-record functions are kept as
-the reference they are tested against (``tests/test_metrics.py``).
+the reference they are tested against (``tests/test_metrics.py``).  :func:`study_metrics_batch`
+computes the robustness study's set of them in one compiled pass per record (``csrc/metrics.c``),
+equal to the numpy ``*_batch`` functions bit for bit (``tests/test_metrics_study.py``).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ import numpy as np
 __all__ = ["settling_time", "peak", "control_effort", "sign_changes_per_s", "rms_above_cutoff",
            "chattering", "response_metrics", "outside_layer_fraction",
            "settling_time_batch", "control_effort_batch", "sign_changes_per_s_batch",
-           "rms_above_cutoff_batch", "chattering_batch",
+           "rms_above_cutoff_batch", "chattering_batch", "study_metrics_batch",
            "TAIL_FRACTION", "INCREMENT_THRESHOLD", "CHATTER_CUTOFF"]
 
 TAIL_FRACTION = 0.1          # of the record, for y_final when no equilibrium is given
@@ -320,6 +322,106 @@ def chattering_batch(t: np.ndarray, u: np.ndarray) -> dict:
     ends = _finite_ends(u)
     return {"sign_changes_per_s": sign_changes_per_s_batch(t, u, ends=ends),
             "rms_above_cutoff": rms_above_cutoff_batch(t, u, ends=ends)}
+
+
+def _prefix_rates(t: np.ndarray, ends: list[int]) -> dict[int, float]:
+    """``1 / median(diff(t[:e]))`` (Hz) for each prefix length ``e`` of ``ends``, as
+    :func:`rms_above_cutoff_batch` finds each record's rate; kept per times ``t`` (a study's
+    batches share them) in :data:`_RATES`."""
+    import hashlib
+    key = hashlib.blake2b(t.tobytes(), digest_size=16).digest()
+    known = _RATES.setdefault(key, {}) if len(_RATES) < 64 or key in _RATES else {}
+    for e in ends:
+        if e not in known:
+            known[e] = 1.0 / float(np.median(np.diff(t[:e])))
+    return {e: known[e] for e in ends}
+
+
+_RATES: dict[bytes, dict[int, float]] = {}
+
+
+@lru_cache(maxsize=64)
+def _highpass_zi(cutoff: float, fs: float) -> np.ndarray:
+    """:func:`sosfilt_zi` of :func:`_highpass`, read-only."""
+    zi = np.ascontiguousarray(sosfilt_zi(_highpass(cutoff, fs)))
+    zi.setflags(write=False)
+    return zi
+
+
+def study_metrics_batch(t: np.ndarray, x: np.ndarray, u: np.ndarray, band: float = 0.02,
+                        threshold: float = INCREMENT_THRESHOLD, cutoff: float = CHATTER_CUTOFF) -> dict:
+    """The robustness study's metrics of each record, one compiled pass per record
+    (``twip_rt_study_metrics`` and ``twip_rt_study_rms``, ``csrc/metrics.c``; the GIL released).
+
+    Equal bit for bit to the numpy functions: ``position_settling_time`` and
+    ``angle_settling_time`` are :func:`settling_time_batch` of ``x[:, :, 0]`` and ``x[:, :, 2]``
+    (``final`` None: the mean of the last :data:`TAIL_FRACTION`), ``peak_tilt`` is
+    ``np.nanmax(np.abs(x[:, :, 2]), axis=1)`` (rad), ``control_effort`` :func:`control_effort_batch`
+    (V^2 s), ``sign_changes_per_s`` and ``rms_above_cutoff`` :func:`chattering_batch`'s (1/s, V).
+
+    Parameters
+    ----------
+    t : array (m,)
+        Sample times, s.
+    x : array (N, m, 6)
+        States ``[Xr, Xr_dot, theta_p, theta_p_dot, delta, delta_dot]``.
+    u : array (N, m, 2)
+        Voltages ``[V_L, V_R]``, V; NaN after a fall.
+    band, threshold, cutoff : float
+        As :func:`settling_time_batch`, :func:`sign_changes_per_s_batch`, :func:`rms_above_cutoff_batch`.
+
+    Returns
+    -------
+    dict of arrays (N,): the six figures above, and ``ends`` (int): each record's finite prefix of ``u``.
+    """
+    import ctypes
+
+    from .native import library
+    t = np.ascontiguousarray(t, dtype=float)
+    x = np.ascontiguousarray(x, dtype=float)
+    u = np.ascontiguousarray(u, dtype=float)
+    n, m = len(x), len(t)
+    if x.shape != (n, m, 6) or u.shape != (n, m, 2) or m < 2:
+        raise ValueError(f"study_metrics_batch needs x (N, m, 6) and u (N, m, 2) at m >= 2 times t (m,); "
+                         f"got x {x.shape}, u {u.shape}, t {t.shape}")
+    D, Int = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
+    names = ("position_settling_time", "angle_settling_time", "peak_tilt", "control_effort", "sign_changes_per_s")
+    out = {name: np.empty(n) for name in names}
+    ends = np.empty(n, dtype=np.intc)
+    work = np.empty(3 * m)
+    lib = library()
+    status = lib.twip_rt_study_metrics(
+        n, m, t.ctypes.data_as(D), x.ctypes.data_as(D), u.ctypes.data_as(D), float(band),
+        max(1, int(round(m * TAIL_FRACTION))), float(threshold), *(out[k].ctypes.data_as(D) for k in names),
+        ends.ctypes.data_as(Int), work.ctypes.data_as(D))
+    if status:
+        raise ValueError(f"study_metrics_batch: records of {m} samples cannot be measured")
+    # one filter design per prefix rate, grouped by its edge (3 x its taps), as _filtfilt_prefixes
+    rates = _prefix_rates(t, sorted(set(ends[ends >= MIN_FILTER_SAMPLES].tolist())))
+    designs = sorted(set(rates.values()))
+    rms = np.zeros(n)
+    by_edge: dict[tuple[int, int], list[int]] = {}
+    for d, fs in enumerate(designs):
+        sos = _highpass(cutoff, fs)
+        ntaps = 2 * sos.shape[0] + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum())
+        by_edge.setdefault((3 * int(ntaps), sos.shape[0]), []).append(d)
+    for (edge, n_sections), members in by_edge.items():
+        sos = np.ascontiguousarray([_highpass(cutoff, designs[d]) for d in members])
+        zi = np.ascontiguousarray([_highpass_zi(cutoff, designs[d]) for d in members])
+        index = {designs[d]: j for j, d in enumerate(members)}
+        design = np.array([index.get(rates.get(e, -1.0), -1) for e in ends.tolist()], dtype=np.intc)
+        part = np.zeros(n)
+        status = lib.twip_rt_study_rms(n, m, u.ctypes.data_as(D), ends.ctypes.data_as(Int),
+                                       design.ctypes.data_as(Int), n_sections, sos.ctypes.data_as(D),
+                                       zi.ctypes.data_as(D), edge, part.ctypes.data_as(D))
+        if status:
+            raise (MemoryError if status == -2 else ValueError)(
+                f"study_metrics_batch: records of {ends.min()}..{ends.max()} samples cannot be filtered "
+                f"(more than {edge} and at most {m} needed)")
+        rms = np.where(design >= 0, part, rms)
+    out["rms_above_cutoff"] = rms
+    out["ends"] = ends.astype(int)
+    return out
 
 
 def outside_layer_fraction(sigma: np.ndarray, layer: float | None) -> float | None:

@@ -70,7 +70,7 @@ def c_sources() -> list[Path]:
     """The C files compiled into the runtime library."""
     c_dir = generated_dir() / "c"
     return [c_dir / "twip_cas.c", c_dir / "twip.c", c_dir / "twip_est_cas.c", c_dir / "twip_balance.c",
-            c_dir / "twip_est_lanes.c", _CSRC / "runtime.c"]
+            c_dir / "twip_est_lanes.c", _CSRC / "runtime.c", _CSRC / "metrics.c"]
 
 
 def _listed_bytes(name: str, digest: str) -> bytes:
@@ -493,6 +493,12 @@ _SIGNATURES = {
     "twip_rt_sincos": ([ctypes.c_int, _D, _D, _D], None),
     # metrics.py's zero-phase high-pass: n_rec, m, channels, n_sections, sos, zi, edge, ends, u, work, out
     "twip_rt_sosfiltfilt": ([ctypes.c_int] * 4 + [_D, _D, ctypes.c_int, _I, _D, _D, _D], ctypes.c_int),
+    # metrics.py's study_metrics_batch (csrc/metrics.c): n_rec, m, t, x, u, band, tail, threshold,
+    # position and angle settling, peak tilt, effort, sign changes, ends, work; then the rms
+    "twip_rt_study_metrics": ([ctypes.c_int, ctypes.c_int, _D, _D, _D, ctypes.c_double, ctypes.c_int,
+                               ctypes.c_double, _D, _D, _D, _D, _D, _I, _D], ctypes.c_int),
+    "twip_rt_study_rms": ([ctypes.c_int, ctypes.c_int, _D, _I, _I, ctypes.c_int, _D, _D, ctypes.c_int, _D],
+                          ctypes.c_int),
 }
 # The one-state entry points, called through fast_library() with raw addresses (ints).
 _FAST_SIGNATURES = {

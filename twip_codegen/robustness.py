@@ -32,7 +32,7 @@ from .defaults import (
 from .errors import InputError
 from .extras import require
 from .files import read_text
-from .metrics import chattering_batch, control_effort_batch, settling_time_batch
+from .metrics import study_metrics_batch
 from .plant import NONLINEAR, Plant
 from .robot import Robot, inertias_consistent, rule_keys, validate_parameters
 from .simulate import simulate
@@ -337,15 +337,16 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
 
 def _record(outcomes: list[dict], name: str, res, t: np.ndarray, settle_within: float) -> None:
     """Add controller ``name``'s metrics of the batch ``res`` (x (N, n+1, 6), u (N, n+1, 2)) to
-    each sample's outcome dict; the metrics computed over the batch at once (:mod:`.metrics`)."""
+    each sample's outcome dict; the metrics computed over the batch at once, in one compiled pass
+    per record (:func:`~twip_codegen.metrics.study_metrics_batch`, equal to the numpy ``*_batch``
+    functions bit for bit)."""
     fell = np.asarray(res.fell, bool)
-    pos = np.where(fell, math.inf, settling_time_batch(t, res.x[:, :, 0]))
-    ang = np.where(fell, math.inf, settling_time_batch(t, res.x[:, :, 2]))
+    m = study_metrics_batch(t, res.x, res.u)
+    pos = np.where(fell, math.inf, m["position_settling_time"])
+    ang = np.where(fell, math.inf, m["angle_settling_time"])
     settled = ~fell & (np.maximum(pos, ang) <= settle_within)
-    tilt = np.nanmax(np.abs(res.x[:, :, 2]), axis=1)
-    effort = control_effort_batch(t, res.u)
-    chatter = chattering_batch(t, res.u)
-    reversals, rms = chatter["sign_changes_per_s"].tolist(), chatter["rms_above_cutoff"].tolist()
+    tilt, effort = m["peak_tilt"], m["control_effort"]
+    reversals, rms = m["sign_changes_per_s"].tolist(), m["rms_above_cutoff"].tolist()
     pos, ang, settled, tilt, effort = pos.tolist(), ang.tolist(), settled.tolist(), tilt.tolist(), effort.tolist()
     for j, out in enumerate(outcomes):
         f = bool(fell[j])

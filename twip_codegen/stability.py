@@ -36,15 +36,26 @@ RK4_BOUND = 2.5
 OUTCOMES = ("up", "fell", "diverged")
 
 
+def _eigenvalues(plant) -> np.ndarray:
+    """The eigenvalues (1/s) of ``plant``'s linearisation about upright, found once per plant
+    (a Plant's model does not change; a study asks for them once per controller)."""
+    lam = plant.__dict__.get("_eigenvalues")
+    if lam is None:
+        A, _ = plant.linearize()
+        lam = np.linalg.eigvals(A)
+        lam.setflags(write=False)
+        plant.__dict__["_eigenvalues"] = lam
+    return lam
+
+
 def fastest_eigenvalue(plants) -> float:
     """``|lambda|max`` (1/s) of the plants' linearisations about upright (``Plant.linearize``)."""
     plants = plants if isinstance(plants, (list, tuple)) else [plants]
     fastest = 0.0
     for plant in plants:
-        value = plant.__dict__.get("_fastest_eigenvalue")      # a Plant's model does not change
+        value = plant.__dict__.get("_fastest_eigenvalue")
         if value is None:
-            A, _ = plant.linearize()
-            value = float(np.max(np.abs(np.linalg.eigvals(A))))
+            value = float(np.max(np.abs(_eigenvalues(plant))))
             plant.__dict__["_fastest_eigenvalue"] = value
         fastest = max(fastest, value)
     return fastest
@@ -66,8 +77,7 @@ def _rk4_gain(z: np.ndarray) -> np.ndarray:
 def rk4_unstable(plant, h: float) -> bool:
     """True if RK4 with step ``h`` (s) amplifies a stable mode of ``plant``'s linearisation:
     ``|R(h lambda)| > 1`` for an eigenvalue with ``Re lambda < 0``."""
-    A, _ = plant.linearize()
-    lam = np.linalg.eigvals(A)
+    lam = _eigenvalues(plant)
     stable = lam[lam.real < 0]
     return bool(np.any(_rk4_gain(h * stable) > 1 + 1e-12))
 
