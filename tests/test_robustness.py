@@ -120,3 +120,41 @@ def test_cli_writes_summary_json_and_histograms(tmp_path):
     assert len({s["factors"]["com_distance"] for s in data["samples"]}) == 8
     for name in ("robustness.md", "robustness.json", "fractions.png", "settling_time.png", "peak_tilt.png"):
         assert (tmp_path / "out" / name).is_file()
+
+
+SUBSTEPS = dict(samples=40, spread=0.1, seed=5, t_end=3.0, rate=100.0, plant_dt=0.01)
+# The summary against the earlier rule (every sample of a batch at the batch's largest substep
+# count): fractions within 3 robots of 40, medians within 5 % (measured: 2 robots, 3.1 %).
+FRACTION_TOL, MEDIAN_RTOL = 3 / 40, 0.05
+
+
+def test_each_sample_has_its_own_substeps(robot):
+    """At 100 Hz the RK4 rule (stability.rk4_substeps) gives some of these robots 1 substep and
+    others 2 (the nominal robot's fastest eigenvalue, 241 /s, is near the rule's edge at 250 /s):
+    a sample's figures are its own, however the samples are batched."""
+    from twip_codegen.plant import Plant
+    from twip_codegen.robot import Robot
+    from twip_codegen.stability import rk4_substeps
+    one = run_study(robot, Study(**SUBSTEPS), batch_size=1)
+    counts = {rk4_substeps(Plant(Robot("s", {k: v * s["factors"][k] for k, v in robot.parameters.items()},
+                                       robot.voltage_limit)), 0.01) for s in one["samples"]}
+    assert counts == {1, 2}
+    assert dump(one) == dump(run_study(robot, Study(**SUBSTEPS), batch_size=40))
+    assert dump(one) == dump(run_study(robot, Study(**SUBSTEPS), batch_size=7))
+
+
+def test_own_substeps_against_the_batch_maximum(robot):
+    """The change of the substep rule, bounded: every sample at the batch's largest count (2, as
+    plant_dt = 5 ms gives) against each at its own."""
+    own = run_study(robot, Study(**SUBSTEPS))["summary"]
+    batch_max = run_study(robot, Study(**{**SUBSTEPS, "plant_dt": 0.005}))["summary"]
+    assert own != batch_max                      # the rule did change numbers here
+    for name, new in own.items():
+        old = batch_max[name]
+        for key in ("stay_up", "settle_within", "diverged"):
+            assert abs(new[key] - old[key]) <= FRACTION_TOL + 1e-12, (name, key)
+        for key in ("angle_settling_time_median", "peak_tilt_median", "control_effort_median"):
+            if old[key] is None or new[key] is None:
+                assert old[key] == new[key], (name, key)
+            else:
+                assert new[key] == pytest.approx(old[key], rel=MEDIAN_RTOL, abs=1e-9), (name, key)

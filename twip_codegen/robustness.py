@@ -54,7 +54,9 @@ def controller_rows() -> tuple[str, ...]:
 ROBUSTNESS_FILES = ("robustness.json", "robustness.md", "fractions.png", "settling_time.png", "peak_tilt.png")
 # Seconds to wait for a Dask scheduler given by address before giving up with one line.
 SCHEDULER_TIMEOUT = 10.0
-BATCH_SIZE = 50
+# Samples simulated together: a multiple of the compiled loop's 8 lanes (TWIP_RT_LANES) and of
+# its 2 threads on this machine, so that no lane runs empty but in the study's last batch.
+BATCH_SIZE = 64
 # Bytes kept per sample after its batch: the outcome dicts (factors and every controller's
 # metrics, measured about 5 kB) and its share of the JSON text; a generous round figure.
 BYTES_PER_SAMPLE = 16e3
@@ -301,10 +303,15 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
         if any(study.noise):    # the sample's last draw: skipping it without noise changes nothing
             noise.append(rng.standard_normal((n_steps, 6)) * np.asarray(study.noise))
     noise = np.ascontiguousarray(noise) if any(study.noise) else None
-    # at most plant_dt per RK4 step, and stable for the batch's fastest eigenvalue
-    substeps = max(math.ceil(dt / study.plant_dt - 1e-9), rk4_substeps(plants, dt))
-    x0 = np.tile(np.asarray(study.x0, float), (len(indices), 1))
+    # Each sample's RK4 substeps: at most plant_dt per step and stable for its own fastest
+    # eigenvalue (stability.rk4_substeps), not its batch's, so that its figures do not depend on
+    # the other samples of its batch; the samples of one substep count are simulated together.
+    floor = math.ceil(dt / study.plant_dt - 1e-9)
+    need = [max(floor, rk4_substeps(p, dt)) for p in plants]
+    groups = [(value, [j for j, v in enumerate(need) if v == value]) for value in sorted(set(need))]
+    x0 = np.asarray(study.x0, float)
     dist = _disturbance(study, t)
+    offset = _input_offset(study, t)
     outcomes = [{"sample": i, "factors": dict(zip(keys, f.tolist()))} for i, f in zip(indices, factors)]
     if study.sensors:
         from .sensors import load_sensors, sample_sensor_errors
@@ -318,18 +325,24 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
     with ThreadPoolExecutor(max_workers=1) as pool:
         pending = None
         for name, law in laws.items():
-            if study.sensors:
-                from .sensors import simulate_sensors
-                res = simulate_sensors(plants, law, x0, [m for m, _ in drawn], t_end=n_steps * dt, dt=dt,
-                                       substeps=substeps, disturbance=dist, input_offset=_input_offset(study, t),
-                                       seed=study.seed * 1000003 + indices[0]).result
-            else:
-                res = simulate(plants, law, x0, t_end=n_steps * dt, dt=dt, substeps=substeps,
-                               disturbance=dist, noise=noise, input_offset=_input_offset(study, t))
-            if pending is not None:
-                pending.result()
-            pending = pool.submit(_record, outcomes, name, res, t, study.settle_within)
-            del res
+            for substeps, rows in groups:
+                whole = len(rows) == len(plants)
+                group = plants if whole else [plants[j] for j in rows]
+                starts = np.tile(x0, (len(rows), 1))
+                if study.sensors:
+                    from .sensors import simulate_sensors
+                    res = simulate_sensors(group, law, starts, [drawn[j][0] for j in rows], t_end=n_steps * dt,
+                                           dt=dt, substeps=substeps, disturbance=dist, input_offset=offset,
+                                           seed=study.seed * 1000003 + indices[rows[0]]).result
+                else:
+                    res = simulate(group, law, starts, t_end=n_steps * dt, dt=dt, substeps=substeps,
+                                   disturbance=dist, noise=noise if noise is None or whole else noise[rows],
+                                   input_offset=offset)
+                if pending is not None:
+                    pending.result()
+                pending = pool.submit(_record, outcomes if whole else [outcomes[j] for j in rows], name, res, t,
+                                      study.settle_within)
+                del res
         if pending is not None:
             pending.result()
     return outcomes
