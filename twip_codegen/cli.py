@@ -584,13 +584,19 @@ def cmd_robustness(args) -> int:
         surface=args.surface, model=args.model, sensors=None if sensors is None else args.sensors)
     data = run_study(robot, study, workers=args.workers, scheduler=args.scheduler, progress=args.progress)
     if args.out:
+        from .background import start
         with files.atomic_folder(Path(args.out)) as out:
-            (out / "robustness.json").write_text(_json(data, indent=1) + "\n")
-            (out / "robustness.md").write_text(
-                "# Robustness study\n\n" + summary_table(data) + "\n\n"
-                "![stay-up and settled fractions](fractions.png)\n\n"
-                "![settling time](settling_time.png)\n\n![peak tilt](peak_tilt.png)\n")
-            histograms(data, out)
+            figures = start(histograms, data, out)     # in a forked child while the JSON is written
+            try:
+                (out / "robustness.json").write_text(_json(data, indent=1) + "\n")
+                (out / "robustness.md").write_text(
+                    "# Robustness study\n\n" + summary_table(data) + "\n\n"
+                    "![stay-up and settled fractions](fractions.png)\n\n"
+                    "![settling time](settling_time.png)\n\n![peak tilt](peak_tilt.png)\n")
+            except BaseException:
+                figures.cancel()
+                raise
+            figures.result()
     if args.json:
         print(_json(data))
     else:

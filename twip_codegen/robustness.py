@@ -272,6 +272,21 @@ def _input_offset(study: Study, t: np.ndarray) -> np.ndarray | None:
 
 def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> list[dict]:
     """Simulate samples ``indices`` under every controller; one outcome dict per sample."""
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        outcomes, pending = _start_batch(robot, study, laws, indices, pool)
+        if pending is not None:
+            pending.result()
+    return outcomes
+
+
+def _start_batch(robot: Robot, study: Study, laws: dict, indices: list[int], pool, pending=None):
+    """:func:`run_batch` with the metrics in ``pool`` (one thread), which may still be computing
+    the last controller's when this returns: ``(outcomes, future)``, the outcome dicts complete
+    once ``future`` (None: nothing pending) is done.  ``pending``: the previous batch's future,
+    waited for before this batch's first metrics are submitted (so that at most one simulation
+    result waits for its metrics, while the next one is computed), and its metrics overlap this
+    batch's sampling and first simulation."""
     keys = list(robot.parameters)
     dt = 1.0 / study.rate
     n_steps = int(round(study.t_end / dt))
@@ -321,31 +336,26 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
             out["sensor_errors"] = draw
     # The metrics of one controller's batch are computed in a thread while the next controller
     # simulates (the compiled loop releases the GIL); at most one result waits, so two are held.
-    from concurrent.futures import ThreadPoolExecutor
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        pending = None
-        for name, law in laws.items():
-            for substeps, rows in groups:
-                whole = len(rows) == len(plants)
-                group = plants if whole else [plants[j] for j in rows]
-                starts = np.tile(x0, (len(rows), 1))
-                if study.sensors:
-                    from .sensors import simulate_sensors
-                    res = simulate_sensors(group, law, starts, [drawn[j][0] for j in rows], t_end=n_steps * dt,
-                                           dt=dt, substeps=substeps, disturbance=dist, input_offset=offset,
-                                           seed=study.seed * 1000003 + indices[rows[0]]).result
-                else:
-                    res = simulate(group, law, starts, t_end=n_steps * dt, dt=dt, substeps=substeps,
-                                   disturbance=dist, noise=noise if noise is None or whole else noise[rows],
-                                   input_offset=offset)
-                if pending is not None:
-                    pending.result()
-                pending = pool.submit(_record, outcomes if whole else [outcomes[j] for j in rows], name, res, t,
-                                      study.settle_within)
-                del res
-        if pending is not None:
-            pending.result()
-    return outcomes
+    for name, law in laws.items():
+        for substeps, rows in groups:
+            whole = len(rows) == len(plants)
+            group = plants if whole else [plants[j] for j in rows]
+            starts = np.tile(x0, (len(rows), 1))
+            if study.sensors:
+                from .sensors import simulate_sensors
+                res = simulate_sensors(group, law, starts, [drawn[j][0] for j in rows], t_end=n_steps * dt,
+                                       dt=dt, substeps=substeps, disturbance=dist, input_offset=offset,
+                                       seed=study.seed * 1000003 + indices[rows[0]]).result
+            else:
+                res = simulate(group, law, starts, t_end=n_steps * dt, dt=dt, substeps=substeps,
+                               disturbance=dist, noise=noise if noise is None or whole else noise[rows],
+                               input_offset=offset)
+            if pending is not None:
+                pending.result()
+            pending = pool.submit(_record, outcomes if whole else [outcomes[j] for j in rows], name, res, t,
+                                  study.settle_within)
+            del res
+    return outcomes, pending
 
 
 def _record(outcomes: list[dict], name: str, res, t: np.ndarray, settle_within: float) -> None:
@@ -406,10 +416,17 @@ def run_study(robot: Robot, study: Study, workers: int | None = None, scheduler:
     done = 0
     results: list[dict] = []
     if workers is None and scheduler is None:
-        for batch in batches:
-            results.extend(run_batch(robot, study, laws, batch))
-            done += len(batch)
-            bar.count(done, study.samples, "robots")
+        # one metrics thread for the whole study: a batch's last metrics overlap the next batch
+        from concurrent.futures import ThreadPoolExecutor
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            pending = None
+            for batch in batches:
+                part, pending = _start_batch(robot, study, laws, batch, pool, pending)
+                results.extend(part)
+                done += len(batch)
+                bar.count(done, study.samples, "robots")
+            if pending is not None:
+                pending.result()
     else:
         distributed = require("dask.distributed", "--workers and --scheduler (Dask)")
         LocalCluster, as_completed = distributed.LocalCluster, distributed.as_completed
