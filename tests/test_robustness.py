@@ -158,3 +158,62 @@ def test_own_substeps_against_the_batch_maximum(robot):
                 assert old[key] == new[key], (name, key)
             else:
                 assert new[key] == pytest.approx(old[key], rel=MEDIAN_RTOL, abs=1e-9), (name, key)
+
+
+SENSOR_STUDY = dict(samples=24, spread=0.1, seed=2, t_end=3.0, rate=250.0, sensors="nxt")
+
+
+def test_sensor_level_study_does_not_depend_on_its_batches(robot):
+    """At the sensor level each sample's gyro and accelerometer noise is its own stream
+    ([seed, i, 11]), so its figures are the same in any batch (the noise was drawn from one
+    stream per batch before: a sample's noise depended on its place in its batch)."""
+    small = {**SENSOR_STUDY, "samples": 5, "t_end": 0.5}
+    one = run_study(robot, Study(**small), batch_size=1)
+    assert dump(one) == dump(run_study(robot, Study(**small), batch_size=5))
+    assert dump(one) == dump(run_study(robot, Study(**small), batch_size=2))
+
+
+def test_per_trajectory_seeds_draw_what_each_trajectory_draws_alone():
+    from twip_codegen.sensors import load_sensors, simulate_sensors
+    robot = twip.load_robot("nxtway-gs")
+    plant, model = twip.Plant(robot, "physics"), load_sensors("nxt", robot)
+    ctrl = twip.LQR(twip.Plant(robot, "physics-linear"), dt=model.period)
+    x0 = np.array([[0, 0, 0.05, 0, 0, 0], [0, 0.1, -0.02, 0, 0, 0], [0, 0, 0.1, 0, 0, 0]])
+    seeds = [[3, 0, 11], [3, 1, 11], 17]
+    batch = simulate_sensors(plant, ctrl, x0, model, t_end=0.5, seed=seeds)
+    for i, seed in enumerate(seeds):
+        alone = simulate_sensors(plant, ctrl, x0[i:i + 1], model, t_end=0.5, seed=[seed])
+        assert batch.result.x[i].tobytes() == alone.result.x[0].tobytes()
+    # an int among them draws what the one-seed path draws for a trajectory alone
+    plain = simulate_sensors(plant, ctrl, x0[2], model, t_end=0.5, seed=17)
+    assert batch.result.x[2].tobytes() == plain.result.x.tobytes()
+    with pytest.raises(twip.InputError, match="one per trajectory"):
+        simulate_sensors(plant, ctrl, x0, model, t_end=0.5, seed=seeds[:2])
+
+
+# The sensor-level summary with each sample's own noise stream against the earlier draws (one
+# stream per batch, seeded seed * 1000003 + its first sample): other draws of the same noise, so
+# fractions within 3 robots of 24, the medians of the peak tilt within 10 % and of the effort,
+# where most robots stay up, within 20 % (measured: 2 robots, 7 %, 12 %).
+SENSOR_FRACTION_TOL, SENSOR_TILT_RTOL, SENSOR_EFFORT_RTOL = 3 / 24, 0.10, 0.20
+
+
+def test_sensor_noise_streams_against_the_batch_stream(robot, monkeypatch):
+    import twip_codegen.sensors as sensors
+    new = run_study(robot, Study(**SENSOR_STUDY))["summary"]
+    simulate_sensors = sensors.simulate_sensors
+
+    def batch_stream(*args, seed, **kwargs):           # the earlier seeding, for the batch of 24
+        return simulate_sensors(*args, seed=SENSOR_STUDY["seed"] * 1000003 + seed[0][1], **kwargs)
+
+    monkeypatch.setattr(sensors, "simulate_sensors", batch_stream)
+    old = run_study(robot, Study(**SENSOR_STUDY))["summary"]
+    assert new != old
+    for name, a in new.items():
+        b = old[name]
+        for key in ("stay_up", "settle_within", "diverged"):
+            assert abs(a[key] - b[key]) <= SENSOR_FRACTION_TOL + 1e-12, (name, key)
+        assert a["peak_tilt_median"] == pytest.approx(b["peak_tilt_median"], rel=SENSOR_TILT_RTOL), name
+        if min(a["stay_up"], b["stay_up"]) > 0.5:
+            assert a["control_effort_median"] == pytest.approx(b["control_effort_median"],
+                                                               rel=SENSOR_EFFORT_RTOL), name

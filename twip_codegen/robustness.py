@@ -3,8 +3,11 @@ study's box), LQR and no control under disturbances, parameter error, a voltage 
 sampling rate and sensor noise.
 
 Every sample ``i`` draws its parameter factors and its sensor noise from
-``numpy.random.default_rng([seed, i])``, so a study is reproducible from its seed and identical,
-bit for bit, however its samples are split into batches or spread over Dask workers.
+``numpy.random.default_rng([seed, i])`` (its 3-D inertias from ``[seed, i, 3]``; at the sensor
+level its sensors' errors from ``[seed, i, 7]`` and the gyro's and accelerometer's noise from
+``[seed, i, 11]``) and is integrated at its own RK4 substeps, so a study is reproducible from its
+seed and identical, bit for bit, however its samples are split into batches or spread over Dask
+workers.
 Controllers are designed on the nominal robot; each sample's plant is the sampled robot.
 """
 
@@ -345,7 +348,7 @@ def _start_batch(robot: Robot, study: Study, laws: dict, indices: list[int], poo
                 from .sensors import simulate_sensors
                 res = simulate_sensors(group, law, starts, [drawn[j][0] for j in rows], t_end=n_steps * dt,
                                        dt=dt, substeps=substeps, disturbance=dist, input_offset=offset,
-                                       seed=study.seed * 1000003 + indices[rows[0]]).result
+                                       seed=[[study.seed, indices[j], 11] for j in rows]).result
             else:
                 res = simulate(group, law, starts, t_end=n_steps * dt, dt=dt, substeps=substeps,
                                disturbance=dist, noise=noise if noise is None or whole else noise[rows],

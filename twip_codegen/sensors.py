@@ -470,8 +470,9 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
     sensors : SensorModel or sequence of SensorModel (one per trajectory)
     dt : float, optional
         Control period, s (default: the sensor model's).
-    seed : int
-        Seed of the gyro's noise and random walk.
+    seed : int or sequence of seeds
+        Seed of the gyro's noise and random walk (and the accelerometer's noise); or one seed
+        (anything ``numpy.random.default_rng`` takes) per trajectory, each its own stream.
     same_noise : bool
         Every trajectory gets the first one's draw of the gyro's noise and walk (and the
         accelerometer's noise), e.g. a margin's candidates that differ only in the disturbance;
@@ -539,8 +540,18 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
     cfgs = (BalanceConfig * n_cfg)(*[balance_config(pick(plants, i), pick(controllers, i), pick(models, i), dt)
                                      for i in range(n_cfg)])
     mstructs = (SensorModelStruct * n_cfg)(*[_model_struct(pick(plants, i), pick(models, i)) for i in range(n_cfg)])
-    rng = np.random.default_rng(seed)
-    if same_noise:
+    rngs = None
+    if isinstance(seed, (list, tuple)):
+        # one seed per trajectory: trajectory i draws what it would alone with seed[i] (a study's
+        # sample then gets its noise whatever its batch)
+        if len(seed) != n_traj or same_noise:
+            raise InputError(f"seed: one seed, or one per trajectory ({n_traj}) without same_noise; "
+                             f"got {len(seed)} seeds")
+        rngs = [np.random.default_rng(s) for s in seed]
+    rng = np.random.default_rng(seed if rngs is None else 0)
+    if rngs is not None:
+        bias = np.ascontiguousarray(np.vstack([gyro_bias(pick(models, i), t, 1, rngs[i]) for i in range(n_traj)]))
+    elif same_noise:
         state = rng.bit_generator.state
         draws = []
         for i in range(n_traj):
@@ -556,7 +567,7 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
         for i in range(n_traj):
             if same_noise:
                 rng.bit_generator.state = state
-            rows.append(rng.standard_normal((1, len(t))) * pick(models, i).accel_noise)
+            rows.append((rng if rngs is None else rngs[i]).standard_normal((1, len(t))) * pick(models, i).accel_noise)
         accel = np.ascontiguousarray(np.vstack(rows))
     commands = None
     if v_ref is not None or yaw_rate_ref is not None:
