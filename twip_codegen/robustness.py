@@ -376,8 +376,10 @@ def _record(outcomes: list[dict], name: str, res, t: np.ndarray, settle_within: 
     pos, ang, settled, tilt, effort = pos.tolist(), ang.tolist(), settled.tolist(), tilt.tolist(), effort.tolist()
     for j, out in enumerate(outcomes):
         f = bool(fell[j])
+        # a fall's outcome from the record up to its fall (the first state past pi/2 is there)
+        end = int(round(res.fall_time[j] / (t[1] - t[0]))) + 1 if f else 0
         out[name] = {"fell": f,
-                     "diverged": f and outcome(res.x[j], f, bool(res.integration_unstable[j])) == "diverged",
+                     "diverged": f and outcome(res.x[j, :end], f, bool(res.integration_unstable[j])) == "diverged",
                      "position_settling_time": pos[j], "angle_settling_time": ang[j],
                      "settled": settled[j], "peak_tilt": tilt[j], "control_effort": effort[j],
                      "chattering_sign_changes_per_s": reversals[j], "chattering_rms_above_cutoff": rms[j]}

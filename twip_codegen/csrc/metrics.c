@@ -275,16 +275,15 @@ int twip_rt_study_rms(int n_rec, int m, const double *u, const int *ends, const 
             }
         for (l = 0; l < GROUP; ++l)    /* an idle lane filters zeros (a copy of signal 0's rows, zeroed) */
             x[l] = u + (size_t)(members[l < lanes ? l : 0] / 2) * m * 2 + members[l < lanes ? l : 0] % 2;
-        for (j = 0; j < n; ++j) {      /* the odd extension, row by row */
-            double *row = a + (size_t)j * GROUP;
-            for (l = 0; l < GROUP; ++l) {
-                const double *xl = x[l];
-                row[l] = j < edge ? 2 * xl[0] - xl[(size_t)(edge - j) * 2]
-                       : j < edge + e ? xl[(size_t)(j - edge) * 2]
-                       : 2 * xl[(size_t)(e - 1) * 2] - xl[(size_t)(2 * e + edge - 2 - j) * 2];
-                if (l >= lanes) row[l] = 0.0;
-            }
-        }
+        for (j = 0; j < edge; ++j)     /* the odd extension, row by row: the head, the signal, the tail */
+            for (l = 0; l < GROUP; ++l) a[(size_t)j * GROUP + l] = 2 * x[l][0] - x[l][(size_t)(edge - j) * 2];
+        for (j = 0; j < e; ++j)
+            for (l = 0; l < GROUP; ++l) a[(size_t)(edge + j) * GROUP + l] = x[l][(size_t)j * 2];
+        for (j = 0; j < edge; ++j)
+            for (l = 0; l < GROUP; ++l)
+                a[(size_t)(edge + e + j) * GROUP + l] = 2 * x[l][(size_t)(e - 1) * 2] - x[l][(size_t)(e - 2 - j) * 2];
+        for (j = 0; j < n && lanes < GROUP; ++j)
+            for (l = lanes; l < GROUP; ++l) a[(size_t)j * GROUP + l] = 0.0;
         sos_pass(n_sections, sos + (size_t)6 * n_sections * d, zi + (size_t)2 * n_sections * d, a, n, GROUP);
         sos_pass(n_sections, sos + (size_t)6 * n_sections * d, zi + (size_t)2 * n_sections * d,
                  a + (size_t)(n - 1) * GROUP, n, -GROUP);
