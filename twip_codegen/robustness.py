@@ -3,8 +3,11 @@ study's box), LQR and no control under disturbances, parameter error, a voltage 
 sampling rate and sensor noise.
 
 Every sample ``i`` draws its parameter factors and its sensor noise from
-``numpy.random.default_rng([seed, i])``, so a study is reproducible from its seed and identical,
-bit for bit, however its samples are split into batches or spread over Dask workers.
+``numpy.random.default_rng([seed, i])`` (its 3-D inertias from ``[seed, i, 3]``; at the sensor
+level its sensors' errors from ``[seed, i, 7]`` and the gyro's and accelerometer's noise from
+``[seed, i, 11]``) and is integrated at its own RK4 substeps, so a study is reproducible from its
+seed and identical, bit for bit, however its samples are split into batches or spread over Dask
+workers.
 Controllers are designed on the nominal robot; each sample's plant is the sampled robot.
 """
 
@@ -32,7 +35,7 @@ from .defaults import (
 from .errors import InputError
 from .extras import require
 from .files import read_text
-from .metrics import chattering_batch, control_effort_batch, settling_time_batch
+from .metrics import study_metrics_batch
 from .plant import NONLINEAR, Plant
 from .robot import Robot, inertias_consistent, rule_keys, validate_parameters
 from .simulate import simulate
@@ -54,7 +57,9 @@ def controller_rows() -> tuple[str, ...]:
 ROBUSTNESS_FILES = ("robustness.json", "robustness.md", "fractions.png", "settling_time.png", "peak_tilt.png")
 # Seconds to wait for a Dask scheduler given by address before giving up with one line.
 SCHEDULER_TIMEOUT = 10.0
-BATCH_SIZE = 50
+# Samples simulated together: a multiple of the compiled loop's 8 lanes (TWIP_RT_LANES) and of
+# its 2 threads on this machine, so that no lane runs empty but in the study's last batch.
+BATCH_SIZE = 64
 # Bytes kept per sample after its batch: the outcome dicts (factors and every controller's
 # metrics, measured about 5 kB) and its share of the JSON text; a generous round figure.
 BYTES_PER_SAMPLE = 16e3
@@ -270,6 +275,21 @@ def _input_offset(study: Study, t: np.ndarray) -> np.ndarray | None:
 
 def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> list[dict]:
     """Simulate samples ``indices`` under every controller; one outcome dict per sample."""
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        outcomes, pending = _start_batch(robot, study, laws, indices, pool)
+        if pending is not None:
+            pending.result()
+    return outcomes
+
+
+def _start_batch(robot: Robot, study: Study, laws: dict, indices: list[int], pool, pending=None):
+    """:func:`run_batch` with the metrics in ``pool`` (one thread), which may still be computing
+    the last controller's when this returns: ``(outcomes, future)``, the outcome dicts complete
+    once ``future`` (None: nothing pending) is done.  ``pending``: the previous batch's future,
+    waited for before this batch's first metrics are submitted (so that at most one simulation
+    result waits for its metrics, while the next one is computed), and its metrics overlap this
+    batch's sampling and first simulation."""
     keys = list(robot.parameters)
     dt = 1.0 / study.rate
     n_steps = int(round(study.t_end / dt))
@@ -301,10 +321,15 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
         if any(study.noise):    # the sample's last draw: skipping it without noise changes nothing
             noise.append(rng.standard_normal((n_steps, 6)) * np.asarray(study.noise))
     noise = np.ascontiguousarray(noise) if any(study.noise) else None
-    # at most plant_dt per RK4 step, and stable for the batch's fastest eigenvalue
-    substeps = max(math.ceil(dt / study.plant_dt - 1e-9), rk4_substeps(plants, dt))
-    x0 = np.tile(np.asarray(study.x0, float), (len(indices), 1))
+    # Each sample's RK4 substeps: at most plant_dt per step and stable for its own fastest
+    # eigenvalue (stability.rk4_substeps), not its batch's, so that its figures do not depend on
+    # the other samples of its batch; the samples of one substep count are simulated together.
+    floor = math.ceil(dt / study.plant_dt - 1e-9)
+    need = [max(floor, rk4_substeps(p, dt)) for p in plants]
+    groups = [(value, [j for j, v in enumerate(need) if v == value]) for value in sorted(set(need))]
+    x0 = np.asarray(study.x0, float)
     dist = _disturbance(study, t)
+    offset = _input_offset(study, t)
     outcomes = [{"sample": i, "factors": dict(zip(keys, f.tolist()))} for i, f in zip(indices, factors)]
     if study.sensors:
         from .sensors import load_sensors, sample_sensor_errors
@@ -314,43 +339,47 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
             out["sensor_errors"] = draw
     # The metrics of one controller's batch are computed in a thread while the next controller
     # simulates (the compiled loop releases the GIL); at most one result waits, so two are held.
-    from concurrent.futures import ThreadPoolExecutor
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        pending = None
-        for name, law in laws.items():
+    for name, law in laws.items():
+        for substeps, rows in groups:
+            whole = len(rows) == len(plants)
+            group = plants if whole else [plants[j] for j in rows]
+            starts = np.tile(x0, (len(rows), 1))
             if study.sensors:
                 from .sensors import simulate_sensors
-                res = simulate_sensors(plants, law, x0, [m for m, _ in drawn], t_end=n_steps * dt, dt=dt,
-                                       substeps=substeps, disturbance=dist, input_offset=_input_offset(study, t),
-                                       seed=study.seed * 1000003 + indices[0]).result
+                res = simulate_sensors(group, law, starts, [drawn[j][0] for j in rows], t_end=n_steps * dt,
+                                       dt=dt, substeps=substeps, disturbance=dist, input_offset=offset,
+                                       seed=[[study.seed, indices[j], 11] for j in rows]).result
             else:
-                res = simulate(plants, law, x0, t_end=n_steps * dt, dt=dt, substeps=substeps,
-                               disturbance=dist, noise=noise, input_offset=_input_offset(study, t))
+                res = simulate(group, law, starts, t_end=n_steps * dt, dt=dt, substeps=substeps,
+                               disturbance=dist, noise=noise if noise is None or whole else noise[rows],
+                               input_offset=offset)
             if pending is not None:
                 pending.result()
-            pending = pool.submit(_record, outcomes, name, res, t, study.settle_within)
+            pending = pool.submit(_record, outcomes if whole else [outcomes[j] for j in rows], name, res, t,
+                                  study.settle_within)
             del res
-        if pending is not None:
-            pending.result()
-    return outcomes
+    return outcomes, pending
 
 
 def _record(outcomes: list[dict], name: str, res, t: np.ndarray, settle_within: float) -> None:
     """Add controller ``name``'s metrics of the batch ``res`` (x (N, n+1, 6), u (N, n+1, 2)) to
-    each sample's outcome dict; the metrics computed over the batch at once (:mod:`.metrics`)."""
+    each sample's outcome dict; the metrics computed over the batch at once, in one compiled pass
+    per record (:func:`~twip_codegen.metrics.study_metrics_batch`, equal to the numpy ``*_batch``
+    functions bit for bit)."""
     fell = np.asarray(res.fell, bool)
-    pos = np.where(fell, math.inf, settling_time_batch(t, res.x[:, :, 0]))
-    ang = np.where(fell, math.inf, settling_time_batch(t, res.x[:, :, 2]))
+    m = study_metrics_batch(t, res.x, res.u)
+    pos = np.where(fell, math.inf, m["position_settling_time"])
+    ang = np.where(fell, math.inf, m["angle_settling_time"])
     settled = ~fell & (np.maximum(pos, ang) <= settle_within)
-    tilt = np.nanmax(np.abs(res.x[:, :, 2]), axis=1)
-    effort = control_effort_batch(t, res.u)
-    chatter = chattering_batch(t, res.u)
-    reversals, rms = chatter["sign_changes_per_s"].tolist(), chatter["rms_above_cutoff"].tolist()
+    tilt, effort = m["peak_tilt"], m["control_effort"]
+    reversals, rms = m["sign_changes_per_s"].tolist(), m["rms_above_cutoff"].tolist()
     pos, ang, settled, tilt, effort = pos.tolist(), ang.tolist(), settled.tolist(), tilt.tolist(), effort.tolist()
     for j, out in enumerate(outcomes):
         f = bool(fell[j])
+        # a fall's outcome from the record up to its fall (the first state past pi/2 is there)
+        end = int(round(res.fall_time[j] / (t[1] - t[0]))) + 1 if f else 0
         out[name] = {"fell": f,
-                     "diverged": f and outcome(res.x[j], f, bool(res.integration_unstable[j])) == "diverged",
+                     "diverged": f and outcome(res.x[j, :end], f, bool(res.integration_unstable[j])) == "diverged",
                      "position_settling_time": pos[j], "angle_settling_time": ang[j],
                      "settled": settled[j], "peak_tilt": tilt[j], "control_effort": effort[j],
                      "chattering_sign_changes_per_s": reversals[j], "chattering_rms_above_cutoff": rms[j]}
@@ -392,10 +421,17 @@ def run_study(robot: Robot, study: Study, workers: int | None = None, scheduler:
     done = 0
     results: list[dict] = []
     if workers is None and scheduler is None:
-        for batch in batches:
-            results.extend(run_batch(robot, study, laws, batch))
-            done += len(batch)
-            bar.count(done, study.samples, "robots")
+        # one metrics thread for the whole study: a batch's last metrics overlap the next batch
+        from concurrent.futures import ThreadPoolExecutor
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            pending = None
+            for batch in batches:
+                part, pending = _start_batch(robot, study, laws, batch, pool, pending)
+                results.extend(part)
+                done += len(batch)
+                bar.count(done, study.samples, "robots")
+            if pending is not None:
+                pending.result()
     else:
         distributed = require("dask.distributed", "--workers and --scheduler (Dask)")
         LocalCluster, as_completed = distributed.LocalCluster, distributed.as_completed
