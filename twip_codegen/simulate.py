@@ -256,8 +256,7 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         Keep every ``record``-th sample (``t``, ``x``, ``u``, ``sigma``, ``reference``: samples 0,
         record, 2 record, ... up to ``n``), equal to the full record sliced ``[::record]``; every
         period is still computed and checked for a fall (``fell``, ``fall_time`` and ``status``
-        are the full run's).  The one-at-a-time path stores only these samples; the lanes store
-        every sample and the result is sliced.  Default 1: every sample.
+        are the full run's).  Both paths store only these samples.  Default 1: every sample.
     """
     n_steps = checks.control_steps(t_end, dt)          # t_end a whole number of periods dt
     t_end, dt = float(t_end), float(dt)
@@ -279,12 +278,11 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     if n_steps < 1:
         raise InputError(f"t_end = {t_end} s is shorter than one control period dt = {dt} s")
     record = checks.whole(record, "record", 1, checks.MAX_STEPS)
-    stride = 1 if lanes else record                # the lanes store every sample (sliced below)
-    rows = n_steps // stride + 1
+    rows = n_steps // record + 1
     if n_traj * rows * 10 > MAX_SAMPLES:
         raise InputError(f"{n_traj} trajectories of {rows} samples would hold "
                          f"{n_traj * rows * 80 / 1e9:.1f} GB; simulate in smaller batches"
-                         + ("" if stride > 1 else " or keep every k-th sample (record=k)"))
+                         + ("" if record > 1 else " or keep every k-th sample (record=k)"))
     t = np.arange(n_steps + 1) * dt
 
     plants = list(plant) if isinstance(plant, (list, tuple)) else [plant]
@@ -338,12 +336,10 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         ctrl_array, n_traj=n_traj, n_steps=n_steps, substeps=substeps,
         plant=PLANT_KINDS[plants[0].plant_kind], n_threads=threads, lanes=int(lanes), dt=dt,
         p_stride=p_stride, lin_stride=p_stride, controller_stride=c_stride, disturbance_stride=d_stride,
-        input_offset_stride=o_stride, reference_stride=r_stride, record=stride)
+        input_offset_stride=o_stride, reference_stride=r_stride, record=record)
     library().twip_rt_simulate(ctypes.byref(sim))
     if record > 1:
         t = t[::record].copy()
-        if stride == 1:
-            x, u, sigma = (np.ascontiguousarray(a[:, ::record]) for a in (x, u, sigma))
         if ref_rows is not None:
             ref_rows = np.ascontiguousarray(ref_rows[..., ::record, :])
     if single:                                    # plain Python numbers (the same values)

@@ -91,9 +91,9 @@ typedef struct {
     double *sigma_out;                 /* (n_traj, n_steps + 1, 2) */
     int *status_out;                   /* (n_traj) OR of the controller's statuses */
     int *fell_step;                    /* (n_traj) period index of a fall, -1 if none */
-    int record;                        /* the one-at-a-time path stores every record-th sample (< 2:
-                                          every one): x_out, u_out, sigma_out hold n_steps / record + 1
-                                          rows; the lane and the sensor paths store every sample */
+    int record;                        /* store every record-th sample (< 2: every one): x_out, u_out,
+                                          sigma_out hold n_steps / record + 1 rows (the one-at-a-time and
+                                          the lane paths); the sensor paths store every sample */
 } twip_rt_simulation;
 
 int twip_rt_n_parameter(void) { return TWIP_N_PARAMETER; }
@@ -647,136 +647,231 @@ int twip_rt_control_lanes(int n, const twip_controller *c, int c_stride, twip_co
     return TWIP_OK;
 }
 
-static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_kernel kernel, lanes_law law) {
+/* out[j] = a[j] + 0.0 for n doubles (n even): the scalar path's measured state without noise
+ * (-0 becomes +0), two at a time with GCC's and clang's vector extension (the same IEEE additions). */
+static void plus_zero(double *out, const double *a, int n) {
+    int j;
+#if defined(__GNUC__)
+    typedef double pair __attribute__((vector_size(16), aligned(8), may_alias));
+    const pair zero = {0.0, 0.0};
+    for (j = 0; j + 1 < n; j += 2) *(pair *)(out + j) = *(const pair *)(a + j) + zero;
+    for (; j < n; ++j) out[j] = a[j] + 0.0;
+#else
+    for (j = 0; j < n; ++j) out[j] = a[j] + 0.0;
+#endif
+}
+
+/* The plant of TWIP_RT_LANES trajectories i0 .. i0 + nl - 1 advancing together in the lane
+ * kernel, and each lane's records: shared by the closed loop (simulate_lanes) and the
+ * sensor-level loop (simulate_sensor_lanes).  The kernel always gets all TWIP_RT_LANES lanes:
+ * unused lanes hold a copy of lane 0's robot and an upright state, fallen lanes an upright state
+ * with no input, so that every lane the kernel computes stays finite. */
+typedef struct {
+    double q[TWIP_RT_MAX_PREPARED][TWIP_RT_LANES];   /* each lane's prepared constants (sim_prepare) */
+    double buf[2][6][TWIP_RT_LANES];                 /* the state and the kernel's output, in turn */
+    double (*x)[TWIP_RT_LANES];                      /* the current state: buf[0] or buf[1] */
+    double u[2][TWIP_RT_LANES], d[3][TWIP_RT_LANES]; /* the plant's inputs, held over a period */
+    int alive[TWIP_RT_LANES], n_alive, i0, nl;
+    size_t rows;                                     /* rows of each trajectory's records */
+    double *x_out[TWIP_RT_LANES], *u_out[TWIP_RT_LANES], *sigma_out[TWIP_RT_LANES];
+    double *x_hat_out[TWIP_RT_LANES];                /* sensor level (else NULL) */
+    int *pwm_out[TWIP_RT_LANES];
+} plant_lanes;
+
+/* The lanes' robots prepared for the simulation's plant kind, their initial states, the records'
+ * first rows (x at row 0), fell_step -1. */
+static void plant_lanes_init(plant_lanes *pl, const twip_rt_simulation *sim, int i0, int nl, size_t rows) {
+    const plant_functions *f = sim_plant(sim);
+    int l, j;
+    pl->x = pl->buf[0];
+    pl->n_alive = nl;
+    pl->i0 = i0;
+    pl->nl = nl;
+    pl->rows = rows;
+    for (l = 0; l < TWIP_RT_LANES; ++l) {
+        const int i = i0 + (l < nl ? l : 0);        /* unused lanes: a copy of lane 0 */
+        double prepared[TWIP_RT_MAX_PREPARED];
+        sim_prepare(sim, sim->p + TWIP_N_PARAMETER * i * sim->p_stride, prepared);
+        for (j = 0; j < TWIP_RT_MAX_PREPARED; ++j) pl->q[j][l] = j < f->n_prepared ? prepared[j] : 0.0;
+        for (j = 0; j < 6; ++j) pl->x[j][l] = l < nl ? sim->x0[6 * i + j] : 0.0;
+        pl->u[0][l] = pl->u[1][l] = 0.0;
+        pl->d[0][l] = pl->d[1][l] = pl->d[2][l] = 0.0;
+        pl->alive[l] = l < nl;
+        pl->x_out[l] = sim->x_out + 6 * rows * i;
+        pl->u_out[l] = sim->u_out + 2 * rows * i;
+        pl->sigma_out[l] = sim->sigma_out + 2 * rows * i;
+        pl->x_hat_out[l] = NULL;
+        pl->pwm_out[l] = NULL;
+        if (l < nl) {
+            memcpy(pl->x_out[l], sim->x0 + 6 * i, 6 * sizeof(double));
+            sim->fell_step[i] = -1;
+        }
+    }
+}
+
+/* One control period k of the plant on every lane: `substeps` kernel steps of h with u and d
+ * held.  Then each live lane's new state is stored (as row `row` if `stored`: sample k + 1 is
+ * kept) and checked for a fall (|theta_p| >= pi/2 or NaN): fell_step = k + 1, NaN in x after
+ * the last row stored and in u, sigma (x_hat; pwm 0) from the first row of sample k + 1 on, and
+ * the lane becomes upright with no input.  Lanes that are not alive are set upright. */
+static void plant_lanes_period(plant_lanes *pl, const twip_rt_simulation *sim, lanes_kernel kernel, int k,
+                               int stored, size_t row) {
     enum { L = TWIP_RT_LANES };
     const double half_pi = 1.57079632679489661923;
-    const int n_steps = sim->n_steps;
     const double h = sim->dt / sim->substeps;
-    double q[TWIP_RT_MAX_PREPARED][L], x[6][L], next[6][L], u[2][L], d[3][L];
+    double (*x)[L] = pl->x;
+    int l, j, s;
+    for (s = 0; s < sim->substeps; ++s) {
+        double (*next)[L] = x == pl->buf[0] ? pl->buf[1] : pl->buf[0];
+        kernel(L, L, &pl->q[0][0], &x[0][0], &pl->u[0][0], &pl->d[0][0], h, &next[0][0]);
+        x = next;
+    }
+    pl->x = x;
+    for (l = 0; l < L; ++l) {
+        if (!pl->alive[l]) {              /* spare or fallen: upright, no input, stays finite */
+            for (j = 0; j < 6; ++j) x[j][l] = 0.0;
+            continue;
+        }
+        if (stored) {                     /* the lane's row of x_out, unrolled */
+            double *r = pl->x_out[l] + 6 * row;
+            r[0] = x[0][l]; r[1] = x[1][l]; r[2] = x[2][l];
+            r[3] = x[3][l]; r[4] = x[4][l]; r[5] = x[5][l];
+        }
+        if (!(fabs(x[2][l]) < half_pi)) {  /* also catches NaN */
+            const size_t first_u = stored ? row : row + 1, rows = pl->rows;
+            double *xo = pl->x_out[l], *uo = pl->u_out[l], *so = pl->sigma_out[l];
+            size_t m;
+            sim->fell_step[pl->i0 + l] = k + 1;
+            for (m = 6 * (row + 1); m < 6 * rows; ++m) xo[m] = NAN;
+            for (m = 2 * first_u; m < 2 * rows; ++m) { uo[m] = NAN; so[m] = NAN; }
+            if (pl->x_hat_out[l]) {
+                for (m = 6 * first_u; m < 6 * rows; ++m) pl->x_hat_out[l][m] = NAN;
+                for (m = 2 * first_u; m < 2 * rows; ++m) pl->pwm_out[l][m] = 0;
+            }
+            pl->alive[l] = 0;
+            --pl->n_alive;
+            for (j = 0; j < 6; ++j) x[j][l] = 0.0;
+            pl->u[0][l] = pl->u[1][l] = 0.0;
+            pl->d[0][l] = pl->d[1][l] = pl->d[2][l] = 0.0;
+        }
+    }
+}
+
+/* The closed loop of TWIP_RT_LANES trajectories i0 .. i0 + nl - 1 together (plant_lanes): the law
+ * on all lanes at once (twip_control_lanes; law NULL or the controllers' kinds differ: each live
+ * lane calls twip_control_ref), then the plant's period.  Samples 0, record, 2 record, ... are
+ * stored, as simulate_trajectory does, with the same numbers bit for bit. */
+static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_kernel kernel, lanes_law law) {
+    enum { L = TWIP_RT_LANES };
+    static const double no_offset[2] = {0.0, 0.0};
+    const int n_steps = sim->n_steps, record = sim->record > 1 ? sim->record : 1;
+    const size_t rows = (size_t)(n_steps / record) + 1;
+    plant_lanes pl;
     twip_controller_state state[L];
-    /* the lane law's controllers, states and inputs (law NULL: the controllers' kinds differ, each
-       lane calls twip_control_ref) */
-    double rows[LANE_ROWS][L], z[TWIP_MAX_CONTROLLER_STATE][L], meas[6][L], ref[8][L], uc[2][L], sc[2][L];
-    int started[L], st[L];
+    /* the lane law's controllers, states and inputs */
+    double rows_c[LANE_ROWS][L], z[TWIP_MAX_CONTROLLER_STATE][L], meas[6][L], ref[8][L], uc[2][L], sc[2][L];
+    int started[L], st[L], status[L];
     const int kind = sim->controller[i0 * sim->controller_stride].kind;
     /* each lane's rows, found once */
     const twip_controller *cl[L];
     const double *dl[L], *ol[L], *nsl[L], *rl[L];
-    double *xl[L], *ul[L], *sl[L];
-    int alive[L], n_alive = nl, l, j, k, s;
+    const int offset_step = sim->input_offset ? 2 : 0;   /* no offset: no_offset stays */
+    int l, j, k, phase = 0;              /* phase = k % record; sample k's row is `row` */
+    size_t row = 0;
+    plant_lanes_init(&pl, sim, i0, nl, rows);
     for (l = 0; l < L; ++l) {
         const int i = i0 + (l < nl ? l : 0);        /* unused lanes: a copy of lane 0 */
-        double prepared[TWIP_RT_MAX_PREPARED];
-        sim_prepare(sim, sim->p + TWIP_N_PARAMETER * i * sim->p_stride, prepared);
-        for (j = 0; j < TWIP_RT_MAX_PREPARED; ++j) q[j][l] = j < sim_plant(sim)->n_prepared ? prepared[j] : 0.0;
-        for (j = 0; j < 6; ++j) x[j][l] = sim->x0[6 * i + j];
-        for (j = 0; j < 2; ++j) u[j][l] = 0.0;
-        for (j = 0; j < 3; ++j) d[j][l] = 0.0;
-        alive[l] = l < nl;
         twip_reset(&state[l]);
         cl[l] = sim->controller + i * sim->controller_stride;
         if (cl[l]->kind != kind) law = NULL;
-        controller_to_lanes(cl[l], &rows[0][0], l, L);
+        controller_to_lanes(cl[l], &rows_c[0][0], l, L);
         for (j = 0; j < TWIP_MAX_CONTROLLER_STATE; ++j) z[j][l] = 0.0;   /* twip_reset */
         started[l] = 0;
+        status[l] = st[l] = TWIP_OK;
         dl[l] = sim->disturbance + (size_t)3 * n_steps * i * sim->disturbance_stride;
-        ol[l] = sim->input_offset ? sim->input_offset + (size_t)2 * n_steps * i * sim->input_offset_stride : NULL;
+        ol[l] = sim->input_offset ? sim->input_offset + (size_t)2 * n_steps * i * sim->input_offset_stride
+                                  : no_offset;
         nsl[l] = sim->noise ? sim->noise + (size_t)6 * n_steps * i : NULL;
         rl[l] = sim->reference ? sim->reference + (size_t)8 * (n_steps + 1) * i * sim->reference_stride : NULL;
-        xl[l] = sim->x_out + (size_t)6 * (n_steps + 1) * i;
-        ul[l] = sim->u_out + (size_t)2 * (n_steps + 1) * i;
-        sl[l] = sim->sigma_out + (size_t)2 * (n_steps + 1) * i;
-        if (l < nl) {
-            memcpy(xl[l], sim->x0 + 6 * i, 6 * sizeof(double));
-            sim->status_out[i] = TWIP_OK;
-            sim->fell_step[i] = -1;
-        }
     }
-    if (law && law(kind, 0, L, &rows[0][0], &z[0][0], started, &x[0][0], NULL, &uc[0][0], &sc[0][0], st) != TWIP_OK) {
+    if (law && law(kind, 0, L, &rows_c[0][0], &z[0][0], started, &pl.x[0][0], NULL, &uc[0][0], &sc[0][0], st)
+               != TWIP_OK) {
         law = NULL;                        /* an unknown kind: twip_control_ref refuses it per lane */
     }
-    for (k = 0; k <= n_steps && n_alive > 0; ++k) {
-        if (law) {                         /* the law on all lanes at once, then each live lane's rows */
-            const int kn = k < n_steps ? k : n_steps - 1;
+    /* In each period the inputs are written well before they are read (the measured state, then
+       the disturbance and the reference before the law; the voltages, then the records before the
+       kernel), so that the loads of the vectorised kernels find them in the cache rather than
+       waiting on the narrower stores to forward. */
+    for (k = 0; ; ++k) {
+        const int kn = k < n_steps ? k : n_steps - 1;
+        double (*x)[L] = pl.x;
+        if (law) {                         /* the measured state of the law on all lanes */
             if (sim->noise) {
                 for (l = 0; l < L; ++l) {
                     for (j = 0; j < 6; ++j) meas[j][l] = x[j][l] + nsl[l][kn * 6 + j];
                 }
             } else {                       /* + 0.0 as the scalar path: -0 becomes +0 there too */
-                for (j = 0; j < 6; ++j) {
-                    for (l = 0; l < L; ++l) meas[j][l] = x[j][l] + 0.0;
+                plus_zero(&meas[0][0], &x[0][0], 6 * L);
+            }
+        }
+        if (k < n_steps) {                 /* the period's disturbance; spare and fallen lanes: none */
+            for (l = 0; l < L; ++l) {
+                const double *dk = dl[l];
+                dl[l] = dk + 3;            /* the next period's row */
+                if (pl.alive[l]) {
+                    pl.d[0][l] = dk[0];
+                    pl.d[1][l] = dk[1];
+                    pl.d[2][l] = dk[2];
                 }
             }
+        }
+        if (law) {                         /* the law on all lanes at once */
             if (sim->reference) {
                 for (l = 0; l < L; ++l) {
                     for (j = 0; j < 8; ++j) ref[j][l] = rl[l][8 * k + j];
                 }
             }
-            law(kind, L, L, &rows[0][0], &z[0][0], started, &meas[0][0], sim->reference ? &ref[0][0] : NULL,
+            law(kind, L, L, &rows_c[0][0], &z[0][0], started, &meas[0][0], sim->reference ? &ref[0][0] : NULL,
                 &uc[0][0], &sc[0][0], st);
+        } else {                           /* each live lane's own call */
             for (l = 0; l < nl; ++l) {
-                if (!alive[l]) continue;
-                sim->status_out[i0 + l] |= st[l];
-                ul[l][2 * k] = uc[0][l];
-                ul[l][2 * k + 1] = uc[1][l];
-                sl[l][2 * k] = sc[0][l];
-                sl[l][2 * k + 1] = sc[1][l];
+                double meas1[6], u1[2], s1[2];
+                if (!pl.alive[l]) continue;
+                for (j = 0; j < 6; ++j) meas1[j] = x[j][l] + (nsl[l] ? nsl[l][kn * 6 + j] : 0.0);
+                st[l] = twip_control_ref(cl[l], &state[l], meas1,
+                                         rl[l] ? (const twip_reference *)(rl[l] + 8 * k) : NULL, u1, s1);
+                uc[0][l] = u1[0]; uc[1][l] = u1[1];
+                sc[0][l] = s1[0]; sc[1][l] = s1[1];
             }
-            if (k < n_steps) {             /* the plant's inputs; spare and fallen lanes: none */
-                static const double no_offset[2] = {0.0, 0.0};
-                for (l = 0; l < L; ++l) {
-                    const double *dk = dl[l] + 3 * k, *ok = ol[l] ? ol[l] + 2 * k : no_offset;
-                    if (alive[l]) {        /* + 0.0 without an offset, as the scalar path */
-                        u[0][l] = uc[0][l] + ok[0];
-                        u[1][l] = uc[1][l] + ok[1];
-                        d[0][l] = dk[0];
-                        d[1][l] = dk[1];
-                        d[2][l] = dk[2];
-                    }
+        }
+        if (k < n_steps) {                 /* the plant's voltages; spare and fallen lanes: none */
+            for (l = 0; l < L; ++l) {
+                const double *ok = ol[l];
+                ol[l] = ok + offset_step;  /* the next period's row (none: no_offset stays) */
+                if (pl.alive[l]) {         /* + 0.0 without an offset, as the scalar path */
+                    pl.u[0][l] = uc[0][l] + ok[0];
+                    pl.u[1][l] = uc[1][l] + ok[1];
                 }
             }
         }
-        for (l = 0; l < nl && !law; ++l) {
-            double meas1[6];
-            if (!alive[l]) continue;
-            for (j = 0; j < 6; ++j) {
-                meas1[j] = x[j][l] + (nsl[l] ? nsl[l][(k < n_steps ? k : n_steps - 1) * 6 + j] : 0.0);
+        for (l = 0; l < L; ++l) status[l] |= st[l] & -pl.alive[l];   /* the live lanes' */
+        if (phase == 0) {                  /* sample k is stored: each live lane's u, sigma */
+            for (l = 0; l < nl; ++l) {
+                double *ur = pl.u_out[l] + 2 * row, *sr = pl.sigma_out[l] + 2 * row;
+                if (!pl.alive[l]) continue;
+                ur[0] = uc[0][l]; ur[1] = uc[1][l];
+                sr[0] = sc[0][l]; sr[1] = sc[1][l];
             }
-            sim->status_out[i0 + l] |= twip_control_ref(cl[l], &state[l], meas1,
-                                                        rl[l] ? (const twip_reference *)(rl[l] + 8 * k) : NULL,
-                                                        ul[l] + 2 * k, sl[l] + 2 * k);
-            if (k == n_steps) continue;
-            u[0][l] = ul[l][2 * k] + (ol[l] ? ol[l][2 * k] : 0.0);
-            u[1][l] = ul[l][2 * k + 1] + (ol[l] ? ol[l][2 * k + 1] : 0.0);
-            for (j = 0; j < 3; ++j) d[j][l] = dl[l][3 * k + j];
         }
         if (k == n_steps) break;
-        for (s = 0; s < sim->substeps; ++s) {
-            kernel(L, L, &q[0][0], &x[0][0], &u[0][0], &d[0][0], h, &next[0][0]);
-            memcpy(x, next, sizeof x);
+        if (++phase == record) {           /* sample k + 1 is stored */
+            phase = 0;
+            ++row;
         }
-        for (l = 0; l < L; ++l) {
-            double *xi = xl[l];
-            if (!alive[l]) {              /* spare or fallen: upright, no input, stays finite */
-                for (j = 0; j < 6; ++j) x[j][l] = 0.0;
-                u[0][l] = u[1][l] = 0.0;
-                d[0][l] = d[1][l] = d[2][l] = 0.0;
-                continue;
-            }
-            {                              /* the lane's row of x_out, unrolled */
-                double *row = xi + 6 * (k + 1);
-                row[0] = x[0][l]; row[1] = x[1][l]; row[2] = x[2][l];
-                row[3] = x[3][l]; row[4] = x[4][l]; row[5] = x[5][l];
-            }
-            if (!(fabs(x[2][l]) < half_pi)) {  /* also catches NaN */
-                sim->fell_step[i0 + l] = k + 1;
-                for (j = 6 * (k + 2); j < 6 * (n_steps + 1); ++j) xi[j] = NAN;
-                for (j = 2 * (k + 1); j < 2 * (n_steps + 1); ++j) { ul[l][j] = NAN; sl[l][j] = NAN; }
-                alive[l] = 0;
-                --n_alive;
-            }
-        }
+        plant_lanes_period(&pl, sim, kernel, k, phase == 0, row);
+        if (pl.n_alive == 0) break;
     }
+    for (l = 0; l < nl; ++l) sim->status_out[i0 + l] = status[l];
 }
 
 /* Worker threads take trajectories from a shared counter (a fallen trajectory ends early, so a
@@ -1082,55 +1177,40 @@ static void balancer_step_lanes(balancer_lanes *bl, const int live[TWIP_RT_LANES
 
 /* TWIP_RT_LANES trajectories i0 .. i0 + nl - 1 of the sensor-level loop together: the readings
  * (read_sensors_lanes), the balancers (balancer_step_lanes), the delay line per lane and the plant
- * in the lane RK4 kernel, with the numbers of simulate_trajectory_sensors bit for bit.  Unused
- * lanes hold a copy of lane 0's robot and an upright state, fallen lanes an upright state with no
- * input, so that every lane the kernels compute stays finite. */
+ * in the lane kernel (plant_lanes, as simulate_lanes), with the numbers of
+ * simulate_trajectory_sensors bit for bit. */
 static void simulate_sensor_lanes(const twip_rt_simulation *sim, const twip_rt_sensor_sim *ss, int i0, int nl,
                                   lanes_kernel kernel) {
     enum { L = TWIP_RT_LANES };
-    const double half_pi = 1.57079632679489661923;
     const int n_steps = sim->n_steps;
-    const double h = sim->dt / sim->substeps;
-    double q[TWIP_N_PREPARED][L], x[6][L], next[6][L], u[2][L], d[3][L];
+    const size_t rows = (size_t)n_steps + 1;
     double queue[TWIP_RT_MAX_DELAY + 1][2][L];   /* volts issued, waiting `delay` periods */
+    plant_lanes pl;
     sensor_lanes sm;
     balancer_lanes bl;
     const double *dl[L], *ol[L], *bl_bias[L], *anl[L], *cl[L];
-    double *xl[L], *ul[L], *sl[L], *xhl[L];
-    int *pwl[L], delay[L], alive[L], n_alive = nl, l, j, k, s;
+    int delay[L], l, j, k;
     memset(queue, 0, sizeof queue);
+    plant_lanes_init(&pl, sim, i0, nl, rows);
     for (l = 0; l < L; ++l) {
         const int i = i0 + (l < nl ? l : 0);        /* unused lanes: a copy of lane 0 */
         const twip_rt_sensor_model *m = ss->model + i * ss->model_stride;
-        twip_prepared prepared;
         int status;
-        twip_prepare_vector(sim->p + TWIP_N_PARAMETER * i * sim->p_stride, &prepared);
-        for (j = 0; j < TWIP_N_PREPARED; ++j) q[j][l] = prepared.c[j];
-        for (j = 0; j < 6; ++j) x[j][l] = l < nl ? sim->x0[6 * i + j] : 0.0;
-        for (j = 0; j < 2; ++j) u[j][l] = 0.0;
-        for (j = 0; j < 3; ++j) d[j][l] = 0.0;
         sensor_lane_set(&sm, l, m);
         delay[l] = m->delay < 0 ? 0 : (m->delay > TWIP_RT_MAX_DELAY ? TWIP_RT_MAX_DELAY : m->delay);
         status = balancer_lane_init(&bl, l, ss->config + i * ss->config_stride,
                                     sim->controller + i * sim->controller_stride);
-        alive[l] = l < nl;
         dl[l] = sim->disturbance + (size_t)3 * n_steps * i * sim->disturbance_stride;
         ol[l] = sim->input_offset ? sim->input_offset + (size_t)2 * n_steps * i * sim->input_offset_stride : NULL;
-        bl_bias[l] = ss->gyro_bias + (size_t)(n_steps + 1) * i;
-        anl[l] = ss->accel_noise ? ss->accel_noise + (size_t)(n_steps + 1) * i : NULL;
-        cl[l] = ss->commands ? ss->commands + (size_t)2 * (n_steps + 1) * i * ss->commands_stride : NULL;
-        xl[l] = sim->x_out + (size_t)6 * (n_steps + 1) * i;
-        ul[l] = sim->u_out + (size_t)2 * (n_steps + 1) * i;
-        sl[l] = sim->sigma_out + (size_t)2 * (n_steps + 1) * i;
-        xhl[l] = ss->x_hat_out + (size_t)6 * (n_steps + 1) * i;
-        pwl[l] = ss->pwm_out + (size_t)2 * (n_steps + 1) * i;
-        if (l < nl) {
-            memcpy(xl[l], sim->x0 + 6 * i, 6 * sizeof(double));
-            sim->status_out[i] = status;
-            sim->fell_step[i] = -1;
-        }
+        bl_bias[l] = ss->gyro_bias + rows * i;
+        anl[l] = ss->accel_noise ? ss->accel_noise + rows * i : NULL;
+        cl[l] = ss->commands ? ss->commands + 2 * rows * i * ss->commands_stride : NULL;
+        pl.x_hat_out[l] = ss->x_hat_out + 6 * rows * i;
+        pl.pwm_out[l] = ss->pwm_out + 2 * rows * i;
+        if (l < nl) sim->status_out[i] = status;
     }
-    for (k = 0; k <= n_steps && n_alive > 0; ++k) {
+    for (k = 0; k <= n_steps && pl.n_alive > 0; ++k) {
+        const int *alive = pl.alive;
         double bias[L], an[L], rd[5][L], cmd[2][L];
         twip_actuators act[L];
         int st[L];
@@ -1140,51 +1220,29 @@ static void simulate_sensor_lanes(const twip_rt_simulation *sim, const twip_rt_s
             cmd[0][l] = alive[l] && cl[l] ? cl[l][2 * k] : 0.0;
             cmd[1][l] = alive[l] && cl[l] ? cl[l][2 * k + 1] : 0.0;
         }
-        read_sensors_lanes(L, L, &sm, &x[0][0], bias, an, &rd[0][0]);
+        read_sensors_lanes(L, L, &sm, &pl.x[0][0], bias, an, &rd[0][0]);
         balancer_step_lanes(&bl, alive, (const double (*)[L])rd, (const double (*)[L])cmd, act, st);
         for (l = 0; l < L; ++l) {
             if (!alive[l]) continue;
             sim->status_out[i0 + l] |= st[l];
-            memcpy(xhl[l] + 6 * k, bl.b[l].x_hat, 6 * sizeof(double));
-            pwl[l][2 * k] = act[l].pwm[0];
-            pwl[l][2 * k + 1] = act[l].pwm[1];
-            ul[l][2 * k] = act[l].volts[0];
-            ul[l][2 * k + 1] = act[l].volts[1];
-            sl[l][2 * k] = sl[l][2 * k + 1] = 0.0;
+            memcpy(pl.x_hat_out[l] + 6 * k, bl.b[l].x_hat, 6 * sizeof(double));
+            pl.pwm_out[l][2 * k] = act[l].pwm[0];
+            pl.pwm_out[l][2 * k + 1] = act[l].pwm[1];
+            pl.u_out[l][2 * k] = act[l].volts[0];
+            pl.u_out[l][2 * k + 1] = act[l].volts[1];
+            pl.sigma_out[l][2 * k] = pl.sigma_out[l][2 * k + 1] = 0.0;
             if (k == n_steps) continue;
             queue[k % (delay[l] + 1)][0][l] = act[l].volts[0];
             queue[k % (delay[l] + 1)][1][l] = act[l].volts[1];
             /* the volts issued at k - delay (zero before the first) */
             for (j = 0; j < 2; ++j) {
-                u[j][l] = (k >= delay[l] ? queue[(k - delay[l]) % (delay[l] + 1)][j][l] : 0.0)
+                pl.u[j][l] = (k >= delay[l] ? queue[(k - delay[l]) % (delay[l] + 1)][j][l] : 0.0)
                     + (ol[l] ? ol[l][2 * k + j] : 0.0);
             }
-            for (j = 0; j < 3; ++j) d[j][l] = dl[l][3 * k + j];
+            for (j = 0; j < 3; ++j) pl.d[j][l] = dl[l][3 * k + j];
         }
         if (k == n_steps) break;
-        for (s = 0; s < sim->substeps; ++s) {
-            kernel(L, L, &q[0][0], &x[0][0], &u[0][0], &d[0][0], h, &next[0][0]);
-            memcpy(x, next, sizeof x);
-        }
-        for (l = 0; l < L; ++l) {
-            double *xi = xl[l];
-            if (!alive[l]) {              /* spare or fallen: upright, no input, stays finite */
-                for (j = 0; j < 6; ++j) x[j][l] = 0.0;
-                continue;
-            }
-            for (j = 0; j < 6; ++j) xi[6 * (k + 1) + j] = x[j][l];
-            if (!(fabs(x[2][l]) < half_pi)) {  /* also catches NaN */
-                sim->fell_step[i0 + l] = k + 1;
-                for (j = 6 * (k + 2); j < 6 * (n_steps + 1); ++j) xi[j] = NAN;
-                for (j = 6 * (k + 1); j < 6 * (n_steps + 1); ++j) xhl[l][j] = NAN;
-                for (j = 2 * (k + 1); j < 2 * (n_steps + 1); ++j) { ul[l][j] = NAN; sl[l][j] = NAN; pwl[l][j] = 0; }
-                alive[l] = 0;
-                --n_alive;
-                for (j = 0; j < 6; ++j) x[j][l] = 0.0;
-                u[0][l] = u[1][l] = 0.0;
-                d[0][l] = d[1][l] = d[2][l] = 0.0;
-            }
-        }
+        plant_lanes_period(&pl, sim, kernel, k, 1, (size_t)k + 1);
     }
 }
 
