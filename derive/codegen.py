@@ -167,6 +167,10 @@ def solved_dynamics(ss, mapping: dict, cache: dict) -> ca.SX:
     # sine (inf * 0 = NaN) instead of being zeroed by it, as in the solved model's fractions.
     generators = [X[1], X[3], X[5], *U, *DIST, sp.sin(X[2]), sp.cos(X[2])]
     m = [[collected(M[i, j], generators, mapping, cache) for j in range(2)] for i in range(2)]
+    if sp.expand(M[0, 1] - M[1, 0]) == 0:
+        # symmetric (Lagrange's mass matrix): m21 is m12's expression, written once (the same
+        # operations on the same values, so the same numbers, with fewer of them per stage)
+        m[1][0] = m[0][1]
     f = [collected(b[i], generators, mapping, cache) for i in range(3)]
     if any((M[2, 2].has(g) for g in generators)):
         raise ValueError(f"model {ss.model!r}: m33 depends on the state")
@@ -414,7 +418,16 @@ def one_sincos(code: str) -> str:
     vectorised steps compute the same numbers bit for bit (libm's and libmvec's differ).
     """
     code = re.sub(r"(?<![\w.])(sin|cos)\(", r"twip_\1(", code)
-    return code.replace("#include <math.h>\n", f'#include <math.h>\n#include "{SINCOS_HEADER}"\n', 1)
+    # TWIP_SINCOS_SCALAR: the scalar code's shortcut near zero (the same values; see the header).
+    return code.replace("#include <math.h>\n", f'#include <math.h>\n#define TWIP_SINCOS_SCALAR 1\n'
+                        f'#include "{SINCOS_HEADER}"\n', 1)
+
+
+def required_inputs(code: str) -> str:
+    """CasADi's reads of an input, ``arg[i]? arg[i][j] : 0`` (a NULL input reads as zeros), as
+    ``arg[i][j]``: the readable wrappers (``twip.c``) pass every input, and the test of each read
+    costs about 7 % of the scalar closed-loop step.  The values read are the same."""
+    return re.sub(r"arg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0", r"arg[\1][\2]", code)
 
 
 def strict_c(code: str) -> str:
@@ -470,7 +483,7 @@ def generate_c(functions: list[CFunction], directory: Path, basename: str, real:
         if real == "float":
             code = to_single_precision(code)
         elif suffix == ".c":
-            code = one_sincos(code)
+            code = required_inputs(one_sincos(code))
         code = strict_c(code)
         path.write_text(header + code)
         written.append(path)

@@ -272,3 +272,23 @@ def test_the_vectorised_kernel_is_the_one_that_runs():
         flags = open("/proc/cpuinfo").read() if platform.system() == "Linux" else ""
         want = 3 if " avx512f" in flags else 2 if (" avx2" in flags and " fma" in flags) else 0
         assert kernel == want
+
+
+@pytest.mark.parametrize("model", ["physics", "physics-3d", "physics-linear"])
+def test_no_disturbance_equals_explicit_zero_rows_on_every_path(model):
+    # disturbance=None passes NULL to the C loop (its own zero row); an array of zeros, shared or
+    # per trajectory, is read row by row: the same numbers bit for bit, one at a time and in lanes.
+    plant = twip.Plant("nxtway-gs", model)
+    ctrl = SlidingMode.design(twip.Plant("nxtway-gs", "physics-linear"))
+    x0 = np.tile([0, 0.1, 0, 0, 0, 0.0], (11, 1))
+    x0[:, 2] = np.linspace(-0.9, 0.9, 11)               # some fall
+    n = 300
+    for lanes in (False, True):
+        none = simulate(plant, ctrl, x0, n * 1e-3, 1e-3, lanes=lanes, record=3)
+        assert none.fell.any() and not none.fell.all()
+        for zeros in (np.zeros((n, 3)), np.zeros((11, n, 3))):
+            got = simulate(plant, ctrl, x0, n * 1e-3, 1e-3, lanes=lanes, record=3, disturbance=zeros)
+            for name in ("x", "u", "sigma"):
+                a, b = getattr(none, name), getattr(got, name)
+                assert np.array_equal(a.view(np.uint64), b.view(np.uint64)), (lanes, name)
+            assert np.array_equal(none.fell, got.fell) and np.array_equal(none.status, got.status)

@@ -262,7 +262,8 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     t_end, dt = float(t_end), float(dt)
     if substeps is not None:
         substeps = checks.whole(substeps, "substeps", 1, checks.MAX_SUBSTEPS)
-    threads = default_threads() if threads is None else checks.whole(threads, "threads", 1, MAX_THREADS)
+    if threads is not None:
+        threads = checks.whole(threads, "threads", 1, MAX_THREADS)
     if lanes is not None and not isinstance(lanes, (bool, np.bool_)):
         raise InputError(f"lanes = {lanes!r} must be True, False or None (the lanes for a batch)")
     x0 = checks.array(x0, "x0", "SI units")
@@ -274,6 +275,8 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     if not np.isfinite(x0).all():
         raise InputError("x0 must be finite")
     n_traj = len(x0)
+    if threads is None:                            # one trajectory runs on one thread
+        threads = default_threads() if n_traj > 1 else 1
     lanes = n_traj > 1 if lanes is None else bool(lanes)
     if n_steps < 1:
         raise InputError(f"t_end = {t_end} s is shorter than one control period dt = {dt} s")
@@ -317,7 +320,8 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     for law, c in zip(laws, ctrl_array):          # filled in place (the elements share its memory)
         law.to_struct(c)
 
-    dist, d_stride = _disturbance(disturbance, t, n_traj)
+    # none: NULL, the C loop's zero rows (no array of zeros to allocate and read)
+    dist, d_stride = (None, 0) if disturbance is None else _disturbance(disturbance, t, n_traj)
     offset, o_stride = _input_offset(input_offset, t, n_traj)
     ref_rows, r_stride = _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj)
     if noise is not None:

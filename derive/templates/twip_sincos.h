@@ -94,9 +94,26 @@ TWIP_SINCOS_INLINE double twip_sincos_kcos(double x, double y) {
     return v + (((1.0 - v) - hz) + (z * r - x * y));
 }
 
+#if defined(TWIP_SINCOS_SCALAR)
+/* The scalar code's shortcut (the generated scalar C defines TWIP_SINCOS_SCALAR; the lane kernels
+ * do not: a branch would stop the vectoriser).  Where the nearest multiple of pi/2 is n = 0
+ * (|x| <= pi/4 about: the plant's pitch), the reduction above leaves hi = x + 0.0 (x itself, +0
+ * for -0), lo = +0 and the quadrant +0 exactly, and the selects pick sin r and cos r: so sin and
+ * cos are the kernels of (x + 0.0, 0.0), the same operations on the same values as the branch-free
+ * path, bit for bit (checked by the project's tests over the reduction's edges). */
+TWIP_SINCOS_INLINE int twip_sincos_n_is_zero(double x) {
+    const double two_over_pi = 6.36619772367581382433e-01;
+    const double shifter = 6755399441055744.0;             /* 1.5 * 2^52, as twip_sincos_reduce */
+    return (x * two_over_pi + shifter) - shifter == 0.0;
+}
+#endif
+
 /* sin(x), error below 1 ulp for |x| <= 2^20 pi/2. */
 TWIP_SINCOS_INLINE double twip_sin(double x) {
     double hi, lo, q, s, c, m;
+#if defined(TWIP_SINCOS_SCALAR)
+    if (twip_sincos_n_is_zero(x)) return twip_sincos_ksin(x + 0.0, 0.0);
+#endif
     twip_sincos_reduce(x, &hi, &lo, &q);
     s = twip_sincos_ksin(hi, lo);
     c = twip_sincos_kcos(hi, lo);
@@ -108,6 +125,9 @@ TWIP_SINCOS_INLINE double twip_sin(double x) {
 /* cos(x), error below 1 ulp for |x| <= 2^20 pi/2. */
 TWIP_SINCOS_INLINE double twip_cos(double x) {
     double hi, lo, q, s, c, m;
+#if defined(TWIP_SINCOS_SCALAR)
+    if (twip_sincos_n_is_zero(x)) return twip_sincos_kcos(x + 0.0, 0.0);
+#endif
     twip_sincos_reduce(x, &hi, &lo, &q);
     s = twip_sincos_ksin(hi, lo);
     c = twip_sincos_kcos(hi, lo);

@@ -79,7 +79,7 @@ typedef struct {
     const twip_controller *controller; /* n_traj or 1 */
     int controller_stride;
     const double *x0;                  /* (n_traj, 6) */
-    const double *disturbance;         /* (n_traj or 1, n_steps, 3) [N] */
+    const double *disturbance;         /* (n_traj or 1, n_steps, 3) [N]; NULL: zero */
     int disturbance_stride;
     const double *input_offset;        /* (n_traj or 1, n_steps, 2) [V] added after the saturation; NULL: none */
     int input_offset_stride;
@@ -436,15 +436,24 @@ static void sim_prepare(const twip_rt_simulation *sim, const double *p, double *
     if (f) f->prepare(p, q);
 }
 
+/* Zero disturbance rows, for sim->disturbance NULL: each period reads the same row (step 0). */
+static const double no_disturbance[3] = {0.0, 0.0, 0.0};
+
+/* Trajectory i's disturbance rows (its first period's), or no_disturbance. */
+static const double *sim_disturbance(const twip_rt_simulation *sim, int i) {
+    return sim->disturbance ? sim->disturbance + (size_t)3 * sim->n_steps * i * sim->disturbance_stride
+                            : no_disturbance;
+}
+
 /* One control period of the plant: `substeps` RK4 steps of h with the voltages `applied` and the
- * disturbance `d` held, on the plant kind of `sim` (linear: A, B, E; physics, physics-3d: the
- * prepared constants q of sim_prepare).  x becomes the state at the period's end. */
-static void plant_period(const twip_rt_simulation *sim, const double *A, const double *B, const double *E,
-                         const double *q, double x[6], const double applied[2], const double *d, double h) {
-    const plant_functions *f = sim_plant(sim);
+ * disturbance `d` held, on the plant f (sim_plant: physics, physics-3d, with the prepared constants
+ * q of sim_prepare; NULL: the linear plant A, B, E).  x becomes the state at the period's end. */
+static void plant_period(const plant_functions *f, int substeps, const double *A, const double *B,
+                         const double *E, const double *q, double x[6], const double applied[2], const double *d,
+                         double h) {
     double next[6];
     int s;
-    for (s = 0; s < sim->substeps; ++s) {
+    for (s = 0; s < substeps; ++s) {
         if (f) {
             f->rk4_q(q, x, applied, d, h, next);
         } else {
@@ -477,7 +486,8 @@ static void simulate_trajectory(const twip_rt_simulation *sim, int i) {
         const double *Ai = sim->A ? sim->A + 36 * i * sim->lin_stride : NULL;
         const double *Bi = sim->B ? sim->B + 12 * i * sim->lin_stride : NULL;
         const double *Ei = sim->E ? sim->E + 18 * i * sim->lin_stride : NULL;
-        const double *di = sim->disturbance + (size_t)3 * n_steps * i * sim->disturbance_stride;
+        const double *di = sim_disturbance(sim, i);
+        const int d_step = sim->disturbance ? 3 : 0;
         const double *oi = sim->input_offset
             ? sim->input_offset + (size_t)2 * n_steps * i * sim->input_offset_stride : NULL;
         const double *ri = sim->reference
@@ -490,6 +500,8 @@ static void simulate_trajectory(const twip_rt_simulation *sim, int i) {
         int status = TWIP_OK, phase = 0;  /* phase = k % record; the sample's row is `row` */
         size_t row = 0;
         double q[TWIP_RT_MAX_PREPARED];  /* the robot's derived constants, once per trajectory */
+        const plant_functions *f = sim_plant(sim);
+        const int substeps = sim->substeps;
         sim_prepare(sim, p, q);
         twip_reset(&state);
         memcpy(x, sim->x0 + 6 * i, sizeof x);
@@ -512,7 +524,7 @@ static void simulate_trajectory(const twip_rt_simulation *sim, int i) {
             if (k == n_steps) break;
             applied[0] = u[0] + (oi ? oi[2 * k] : 0.0);
             applied[1] = u[1] + (oi ? oi[2 * k + 1] : 0.0);
-            plant_period(sim, Ai, Bi, Ei, q, x, applied, di + 3 * k, h);
+            plant_period(f, substeps, Ai, Bi, Ei, q, x, applied, di + d_step * k, h);
             if (++phase == record) {      /* sample k + 1 is stored */
                 phase = 0;
                 memcpy(xi + 6 * ++row, x, sizeof x);
@@ -776,6 +788,7 @@ static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_
     const twip_controller *cl[L];
     const double *dl[L], *ol[L], *nsl[L], *rl[L];
     const int offset_step = sim->input_offset ? 2 : 0;   /* no offset: no_offset stays */
+    const int d_step = sim->disturbance ? 3 : 0;
     int l, j, k, phase = 0;              /* phase = k % record; sample k's row is `row` */
     size_t row = 0;
     plant_lanes_init(&pl, sim, i0, nl, rows);
@@ -788,7 +801,7 @@ static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_
         for (j = 0; j < TWIP_MAX_CONTROLLER_STATE; ++j) z[j][l] = 0.0;   /* twip_reset */
         started[l] = 0;
         status[l] = st[l] = TWIP_OK;
-        dl[l] = sim->disturbance + (size_t)3 * n_steps * i * sim->disturbance_stride;
+        dl[l] = sim_disturbance(sim, i);
         ol[l] = sim->input_offset ? sim->input_offset + (size_t)2 * n_steps * i * sim->input_offset_stride
                                   : no_offset;
         nsl[l] = sim->noise ? sim->noise + (size_t)6 * n_steps * i : NULL;
@@ -817,7 +830,7 @@ static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_
         if (k < n_steps) {                 /* the period's disturbance; spare and fallen lanes: none */
             for (l = 0; l < L; ++l) {
                 const double *dk = dl[l];
-                dl[l] = dk + 3;            /* the next period's row */
+                dl[l] = dk + d_step;       /* the next period's row (none: no_disturbance stays) */
                 if (pl.alive[l]) {
                     pl.d[0][l] = dk[0];
                     pl.d[1][l] = dk[1];
@@ -1038,7 +1051,8 @@ static void simulate_trajectory_sensors(const twip_rt_simulation *sim, const twi
     const double *Ai = sim->A ? sim->A + 36 * i * sim->lin_stride : NULL;
     const double *Bi = sim->B ? sim->B + 12 * i * sim->lin_stride : NULL;
     const double *Ei = sim->E ? sim->E + 18 * i * sim->lin_stride : NULL;
-    const double *di = sim->disturbance + (size_t)3 * n_steps * i * sim->disturbance_stride;
+    const double *di = sim_disturbance(sim, i);
+    const int d_step = sim->disturbance ? 3 : 0;
     const double *oi = sim->input_offset
         ? sim->input_offset + (size_t)2 * n_steps * i * sim->input_offset_stride : NULL;
     const double *bias = ss->gyro_bias + (size_t)(n_steps + 1) * i;
@@ -1083,7 +1097,7 @@ static void simulate_trajectory_sensors(const twip_rt_simulation *sim, const twi
         for (j = 0; j < 2; ++j) {
             applied[j] = (k >= delay ? queue[(k - delay) % (delay + 1)][j] : 0.0) + (oi ? oi[2 * k + j] : 0.0);
         }
-        plant_period(sim, Ai, Bi, Ei, q, x, applied, di + 3 * k, h);
+        plant_period(sim_plant(sim), sim->substeps, Ai, Bi, Ei, q, x, applied, di + d_step * k, h);
         memcpy(xi + 6 * (k + 1), x, sizeof x);
         if (!(fabs(x[2]) < half_pi)) {  /* also catches NaN */
             sim->fell_step[i] = k + 1;
@@ -1200,7 +1214,7 @@ static void simulate_sensor_lanes(const twip_rt_simulation *sim, const twip_rt_s
         delay[l] = m->delay < 0 ? 0 : (m->delay > TWIP_RT_MAX_DELAY ? TWIP_RT_MAX_DELAY : m->delay);
         status = balancer_lane_init(&bl, l, ss->config + i * ss->config_stride,
                                     sim->controller + i * sim->controller_stride);
-        dl[l] = sim->disturbance + (size_t)3 * n_steps * i * sim->disturbance_stride;
+        dl[l] = sim_disturbance(sim, i);
         ol[l] = sim->input_offset ? sim->input_offset + (size_t)2 * n_steps * i * sim->input_offset_stride : NULL;
         bl_bias[l] = ss->gyro_bias + rows * i;
         anl[l] = ss->accel_noise ? ss->accel_noise + rows * i : NULL;
@@ -1239,7 +1253,7 @@ static void simulate_sensor_lanes(const twip_rt_simulation *sim, const twip_rt_s
                 pl.u[j][l] = (k >= delay[l] ? queue[(k - delay[l]) % (delay[l] + 1)][j][l] : 0.0)
                     + (ol[l] ? ol[l][2 * k + j] : 0.0);
             }
-            for (j = 0; j < 3; ++j) pl.d[j][l] = dl[l][3 * k + j];
+            for (j = 0; j < 3; ++j) pl.d[j][l] = dl[l][(sim->disturbance ? 3 * k : 0) + j];
         }
         if (k == n_steps) break;
         plant_lanes_period(&pl, sim, kernel, k, 1, (size_t)k + 1);
