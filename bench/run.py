@@ -338,12 +338,16 @@ def bench_issue24() -> dict:
     rng = np.random.default_rng(0)
     x0 = np.tile(X0, (1000, 1)) + rng.normal(0, 0.01, (1000, 6))
     twip.simulate(plant, ctrl, x0[:16], 0.1, DT)           # the library built and loaded
-    times = []
+    times, cpu = [], []
     for _ in range(3):
-        t0 = time.perf_counter()
+        r0, t0 = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
         twip.simulate(plant, ctrl, x0, T_END, DT)
         times.append(time.perf_counter() - t0)
-    out = {"batch_1000_rk4_steps_per_s": stats([1000 * N_STEPS / t for t in times])}
+        r1 = resource.getrusage(resource.RUSAGE_SELF)
+        # user: the loop's arithmetic; system: mostly the first touch of the 800 MB of output pages
+        cpu.append({"user_s": r1.ru_utime - r0.ru_utime, "system_s": r1.ru_stime - r0.ru_stime})
+    out = {"batch_1000_rk4_steps_per_s": stats([1000 * N_STEPS / t for t in times]),
+           "batch_1000_first_call_rk4_steps_per_s": 1000 * N_STEPS / times[0], "batch_1000_cpu_per_call": cpu}
     twip_cli = str(Path(sys.executable).parent / "twip")
     for key, cmd in (("robustness", [twip_cli, "robustness", "--samples", "1000", "--spread", "0.2",
                                      "--seed", "11"]),

@@ -1,5 +1,5 @@
 """``simulate(record=k)``: every k-th sample, equal to the full record sliced ``[::k]`` bit for bit
-(the C loop stores only those rows on the one-at-a-time path; the lanes' result is sliced), with
+(the C loop stores only those rows, one trajectory at a time and in the lanes alike), with
 the fall, the status and the NaN rows after a fall the full run's."""
 
 from __future__ import annotations
@@ -69,6 +69,13 @@ def test_record_on_the_linear_and_3d_plants(setup):
         plant = twip.Plant("nxtway-gs", model)
         full = twip.simulate(plant, ctrl, X0, 1.0, 1e-3)
         _check(full, twip.simulate(plant, ctrl, X0, 1.0, 1e-3, record=4), 4)
+    # a batch of 9 (the lanes on physics-3d: a full group of 8 and one), some falling
+    x0 = np.tile(X0, (9, 1))
+    x0[:, 2] = np.linspace(-0.9, 0.9, 9)
+    plant = twip.Plant("nxtway-gs", "physics-3d")
+    full = twip.simulate(plant, ctrl, x0, 1.0, 1e-3, lanes=True)
+    assert full.fell.any() and not full.fell.all()
+    _check(full, twip.simulate(plant, ctrl, x0, 1.0, 1e-3, lanes=True, record=6), 6)
 
 
 @pytest.mark.parametrize("record", [0, -1, 1.5, True, "2"])
