@@ -418,6 +418,15 @@ _POINTER_SLOTS = {name: (getattr(Simulation, name).offset // ctypes.sizeof(ctype
                   for name, kind in Simulation._fields_ if kind in (_D, _I)}
 
 
+def _address(a: np.ndarray) -> int:
+    """The address of ``a``'s data: through the buffer protocol (a quarter of the cost of
+    ``a.ctypes.data``, which builds an object per call), or ctypes' for a read-only or empty array."""
+    try:
+        return ctypes.addressof(ctypes.c_char.from_buffer(a))
+    except (TypeError, ValueError):
+        return a.ctypes.data
+
+
 def simulation(arrays: dict, controller, **values) -> Simulation:
     """A :class:`Simulation` with the scalar fields ``values``, the controller array ``controller``
     (a ctypes array of ``Controller``) and the array fields from ``arrays`` (name -> C-contiguous
@@ -432,7 +441,7 @@ def simulation(arrays: dict, controller, **values) -> Simulation:
         slot, dtype = _POINTER_SLOTS[name]
         if a.dtype != dtype or not a.flags.c_contiguous:
             raise TypeError(f"internal: {name} must be a C-contiguous {np.dtype(dtype).name} array")
-        words[slot] = a.ctypes.data
+        words[slot] = _address(a)
     sim.controller = ctypes.addressof(controller)
     sim._keep = (arrays, controller)          # the memory stays alive as long as the struct
     return sim
