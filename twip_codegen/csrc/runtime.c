@@ -811,10 +811,6 @@ static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_
                != TWIP_OK) {
         law = NULL;                        /* an unknown kind: twip_control_ref refuses it per lane */
     }
-    /* In each period the inputs are written well before they are read (the measured state, then
-       the disturbance and the reference before the law; the voltages, then the records before the
-       kernel), so that the loads of the vectorised kernels find them in the cache rather than
-       waiting on the narrower stores to forward. */
     for (k = 0; ; ++k) {
         const int kn = k < n_steps ? k : n_steps - 1;
         double (*x)[L] = pl.x;
@@ -825,17 +821,6 @@ static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_
                 }
             } else {                       /* + 0.0 as the scalar path: -0 becomes +0 there too */
                 plus_zero(&meas[0][0], &x[0][0], 6 * L);
-            }
-        }
-        if (k < n_steps) {                 /* the period's disturbance; spare and fallen lanes: none */
-            for (l = 0; l < L; ++l) {
-                const double *dk = dl[l];
-                dl[l] = dk + d_step;       /* the next period's row (none: no_disturbance stays) */
-                if (pl.alive[l]) {
-                    pl.d[0][l] = dk[0];
-                    pl.d[1][l] = dk[1];
-                    pl.d[2][l] = dk[2];
-                }
             }
         }
         if (law) {                         /* the law on all lanes at once */
@@ -857,16 +842,6 @@ static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_
                 sc[0][l] = s1[0]; sc[1][l] = s1[1];
             }
         }
-        if (k < n_steps) {                 /* the plant's voltages; spare and fallen lanes: none */
-            for (l = 0; l < L; ++l) {
-                const double *ok = ol[l];
-                ol[l] = ok + offset_step;  /* the next period's row (none: no_offset stays) */
-                if (pl.alive[l]) {         /* + 0.0 without an offset, as the scalar path */
-                    pl.u[0][l] = uc[0][l] + ok[0];
-                    pl.u[1][l] = uc[1][l] + ok[1];
-                }
-            }
-        }
         for (l = 0; l < L; ++l) status[l] |= st[l] & -pl.alive[l];   /* the live lanes' */
         if (phase == 0) {                  /* sample k is stored: each live lane's u, sigma */
             for (l = 0; l < nl; ++l) {
@@ -877,6 +852,18 @@ static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_
             }
         }
         if (k == n_steps) break;
+        for (l = 0; l < L; ++l) {          /* the plant's inputs; spare and fallen lanes: none */
+            const double *dk = dl[l], *ok = ol[l];
+            dl[l] = dk + d_step;           /* the next period's rows (none: the zero rows stay) */
+            ol[l] = ok + offset_step;
+            if (pl.alive[l]) {             /* + 0.0 without an offset, as the scalar path */
+                pl.u[0][l] = uc[0][l] + ok[0];
+                pl.u[1][l] = uc[1][l] + ok[1];
+                pl.d[0][l] = dk[0];
+                pl.d[1][l] = dk[1];
+                pl.d[2][l] = dk[2];
+            }
+        }
         if (++phase == record) {           /* sample k + 1 is stored */
             phase = 0;
             ++row;
