@@ -256,14 +256,14 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         Keep every ``record``-th sample (``t``, ``x``, ``u``, ``sigma``, ``reference``: samples 0,
         record, 2 record, ... up to ``n``), equal to the full record sliced ``[::record]``; every
         period is still computed and checked for a fall (``fell``, ``fall_time`` and ``status``
-        are the full run's).  The one-at-a-time path stores only these samples; the lanes store
-        every sample and the result is sliced.  Default 1: every sample.
+        are the full run's).  Both paths store only these samples.  Default 1: every sample.
     """
     n_steps = checks.control_steps(t_end, dt)          # t_end a whole number of periods dt
     t_end, dt = float(t_end), float(dt)
     if substeps is not None:
         substeps = checks.whole(substeps, "substeps", 1, checks.MAX_SUBSTEPS)
-    threads = default_threads() if threads is None else checks.whole(threads, "threads", 1, MAX_THREADS)
+    if threads is not None:
+        threads = checks.whole(threads, "threads", 1, MAX_THREADS)
     if lanes is not None and not isinstance(lanes, (bool, np.bool_)):
         raise InputError(f"lanes = {lanes!r} must be True, False or None (the lanes for a batch)")
     x0 = checks.array(x0, "x0", "SI units")
@@ -275,16 +275,17 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     if not np.isfinite(x0).all():
         raise InputError("x0 must be finite")
     n_traj = len(x0)
+    if threads is None:                            # one trajectory runs on one thread
+        threads = default_threads() if n_traj > 1 else 1
     lanes = n_traj > 1 if lanes is None else bool(lanes)
     if n_steps < 1:
         raise InputError(f"t_end = {t_end} s is shorter than one control period dt = {dt} s")
     record = checks.whole(record, "record", 1, checks.MAX_STEPS)
-    stride = 1 if lanes else record                # the lanes store every sample (sliced below)
-    rows = n_steps // stride + 1
+    rows = n_steps // record + 1
     if n_traj * rows * 10 > MAX_SAMPLES:
         raise InputError(f"{n_traj} trajectories of {rows} samples would hold "
                          f"{n_traj * rows * 80 / 1e9:.1f} GB; simulate in smaller batches"
-                         + ("" if stride > 1 else " or keep every k-th sample (record=k)"))
+                         + ("" if record > 1 else " or keep every k-th sample (record=k)"))
     t = np.arange(n_steps + 1) * dt
 
     plants = list(plant) if isinstance(plant, (list, tuple)) else [plant]
@@ -319,7 +320,8 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     for law, c in zip(laws, ctrl_array):          # filled in place (the elements share its memory)
         law.to_struct(c)
 
-    dist, d_stride = _disturbance(disturbance, t, n_traj)
+    # none: NULL, the C loop's zero rows (no array of zeros to allocate and read)
+    dist, d_stride = (None, 0) if disturbance is None else _disturbance(disturbance, t, n_traj)
     offset, o_stride = _input_offset(input_offset, t, n_traj)
     ref_rows, r_stride = _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj)
     if noise is not None:
@@ -338,12 +340,10 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         ctrl_array, n_traj=n_traj, n_steps=n_steps, substeps=substeps,
         plant=PLANT_KINDS[plants[0].plant_kind], n_threads=threads, lanes=int(lanes), dt=dt,
         p_stride=p_stride, lin_stride=p_stride, controller_stride=c_stride, disturbance_stride=d_stride,
-        input_offset_stride=o_stride, reference_stride=r_stride, record=stride)
+        input_offset_stride=o_stride, reference_stride=r_stride, record=record)
     library().twip_rt_simulate(ctypes.byref(sim))
     if record > 1:
         t = t[::record].copy()
-        if stride == 1:
-            x, u, sigma = (np.ascontiguousarray(a[:, ::record]) for a in (x, u, sigma))
         if ref_rows is not None:
             ref_rows = np.ascontiguousarray(ref_rows[..., ::record, :])
     if single:                                    # plain Python numbers (the same values)
