@@ -174,6 +174,18 @@ def test_planar_path_of_a_constant_turn_is_a_circle():
     np.testing.assert_allclose(py, v / w * (1 - np.cos(w * t)), atol=tol)
 
 
+def test_planar_path_is_scipys_trapezoid_bit_for_bit():
+    """planar_path's own sum against scipy.integrate.cumulative_trapezoid: the same numbers,
+    bit for bit, on a random trajectory with uneven steps."""
+    from scipy.integrate import cumulative_trapezoid
+    rng = np.random.default_rng(5)
+    t = np.cumsum(rng.uniform(1e-4, 2e-3, 3001))
+    x = rng.standard_normal((t.size, 6))
+    px, py = planar_path(t, x)
+    np.testing.assert_array_equal(px, cumulative_trapezoid(x[:, 1] * np.cos(x[:, 4]), t, initial=0.0))
+    np.testing.assert_array_equal(py, cumulative_trapezoid(x[:, 1] * np.sin(x[:, 4]), t, initial=0.0))
+
+
 def test_animation_gif_frames(tmp_path, result, design):
     from PIL import Image
     path = animate(result, design.robot, tmp_path / "robot.gif", fps=10, max_frames=12)

@@ -26,14 +26,17 @@ def planar_path(t, x) -> tuple[np.ndarray, np.ndarray]:
     """Position of the axle's midpoint on the floor, m, shapes (n+1,) each.
 
     ``p_x' = Xr_dot cos(delta)``, ``p_y' = Xr_dot sin(delta)`` from ``(0, 0)``, integrated by the
-    trapezoidal rule (:func:`scipy.integrate.cumulative_trapezoid`).
+    trapezoidal rule: the same operations in the same order as
+    :func:`scipy.integrate.cumulative_trapezoid` (``initial=0``), so the same numbers bit for bit
+    (a test compares them), without importing ``scipy.integrate`` (about 0.25 s) for one sum.
     """
-    from scipy.integrate import cumulative_trapezoid
     t, x = np.asarray(t, float), np.asarray(x, float)
     speed, heading = x[:, 1], x[:, 4]
-    px = cumulative_trapezoid(speed * np.cos(heading), t, initial=0.0)
-    py = cumulative_trapezoid(speed * np.sin(heading), t, initial=0.0)
-    return px, py
+    d = np.diff(t)
+
+    def cumulative(y):
+        return np.concatenate([[0.0], np.cumsum(d * (y[1:] + y[:-1]) / 2.0)])
+    return cumulative(speed * np.cos(heading)), cumulative(speed * np.sin(heading))
 
 
 def frame_indices(t, fell_index: int, fps: float, speed: float, max_frames: int) -> np.ndarray:
@@ -72,7 +75,6 @@ def animate(result, robot, path, fps: float = 15.0, speed: float = 1.0, max_fram
         The file written.
     """
     require("matplotlib.figure", "the robot animation")
-    from matplotlib import animation
     from matplotlib.figure import Figure
     from matplotlib.patches import Circle
 
@@ -83,6 +85,7 @@ def animate(result, robot, path, fps: float = 15.0, speed: float = 1.0, max_fram
     suffix = path.suffix.lower()
     writer = None
     if suffix == ".mp4":
+        from matplotlib import animation  # only here: its import costs about 0.25 s
         if not animation.writers.is_available("ffmpeg"):
             raise InputError(f"{path}: MP4 needs ffmpeg on the PATH; write a .gif instead")
         writer = animation.FFMpegWriter(fps=fps)

@@ -63,18 +63,23 @@ def report_memory(n_steps: int) -> float:
     again; the interpreter with numpy, matplotlib and python-control is about 150 MB.  Measured
     peaks with the 4 rows of that time: 1.43 GB at 1e6 steps (``--t-end 100 --dt 1e-4``,
     estimate 1.43 GB) and 12.7 GB at 1e7 steps (``--t-end 1000 --dt 1e-4``, issue 13; estimate
-    12.95 GB); the estimate scales with the number of comparison rows.  The parameter box runs
-    in a child process beside the rest (``write_report(parallel=True)``): its study's memory
-    (:func:`~twip_codegen.robustness.study_memory` at the box's size and the default rate) and
-    :data:`CHILD_BYTES` for the child's own interpreter pages are added.
+    12.95 GB); the estimate scales with the number of comparison rows.  Three child processes run
+    beside the rest (``write_report(parallel=True)``): the parameter box, whose study's memory
+    (:func:`~twip_codegen.robustness.study_memory` at the box's size and the default rate) is
+    added, the sensor level (batches of a few 6 s runs) and the drawing of Table II's figures,
+    which reads the parent's trajectories (shared pages, not copied); the children's own pages
+    are :data:`CHILD_BYTES` twice.
     """
     from .robustness import Study, study_memory
     return (2.0 * len(MODELS) * len(comparison_rows()) * (n_steps + 1) * 10 * 8 + 150e6
-            + study_memory(Study(samples=BOX_SAMPLES)) + CHILD_BYTES)
+            + study_memory(Study(samples=BOX_SAMPLES)) + 2 * CHILD_BYTES)
 
 
 # Private pages of a forked child (the pages it writes: matplotlib's drawing, the study's
-# Python objects); its arrays are counted on their own.  A round estimate, not measured apart.
+# Python objects); the study's arrays are counted on their own.  A round figure: the private
+# pages (Private_Clean + Private_Dirty of /proc/PID/smaps_rollup, largest seen, default report)
+# were 86 MB for the drawing child, 46 MB for the box's child beyond its study's arrays and
+# 26 MB for the sensor level's: 158 MB for the three, counted as two of these.
 CHILD_BYTES = 100e6
 
 
@@ -171,18 +176,26 @@ def _layer_of(ctrl) -> float | None:
     return float(constants["boundary_layer"]) if "boundary_layer" in constants else None
 
 
+def _styles(runs: dict) -> tuple[dict, dict]:
+    """Line style and colour of each run (cycled: any number of registered rows)."""
+    styles = dict(zip(runs, itertools.cycle(["-", "-", "--", "-", ":", "-.", (0, (5, 2)), (0, (3, 1, 1, 1))])))
+    return styles, {name: f"C{i % 10}" for i, name in enumerate(runs)}
+
+
 def _figures(comparison: dict, extra: dict, out: Path, u_max: float) -> list[str]:
+    """Every figure of the comparison: :func:`_comparison_figures` then :func:`_study_figures`."""
+    return _comparison_figures(comparison, out, u_max) + _study_figures(comparison, extra, out)
+
+
+def _comparison_figures(comparison: dict, out: Path, u_max: float) -> list[str]:
     """Time responses (each panel scaled to the controllers that stay up; a falling one clipped,
     with a marker at its fall; each trace's own 2 % settling band and settling time; the paper's
     settling times and its 0.018 m position peak marked); both wheels' voltages with the +-u_max
-    lines; sigma / layer with the +-1 band (laws with a boundary layer); the margins; the box's
-    up and settled counts and the settling-time spread (box plots over at least 10 robots)."""
+    lines; sigma / layer with the +-1 band (laws with a layer).  Needs only Table II's runs."""
     Figure = require("matplotlib.figure", "the report's figures").Figure
 
     runs = nonlinear_runs(comparison)
-    # cycled: any number of registered rows
-    styles = dict(zip(runs, itertools.cycle(["-", "-", "--", "-", ":", "-.", (0, (5, 2)), (0, (3, 1, 1, 1))])))
-    colors = {name: f"C{i % 10}" for i, name in enumerate(runs)}
+    styles, colors = _styles(runs)
     files = []
     for quantity, k, label in QUANTITIES:
         fig = Figure(figsize=(9, 4.4), layout="constrained")
@@ -262,6 +275,15 @@ def _figures(comparison: dict, extra: dict, out: Path, u_max: float) -> list[str
     axes[0].legend(fontsize=6)
     fig.savefig(out / "sigma.png", dpi=110)
     files.append("sigma.png")
+    return files
+
+
+def _study_figures(comparison: dict, extra: dict, out: Path) -> list[str]:
+    """The disturbance margins (bars) and the box's up and settled counts and the settling-time
+    spread (box plots over at least :data:`MIN_BOX_ROBOTS` robots)."""
+    Figure = require("matplotlib.figure", "the report's figures").Figure
+    _, colors = _styles(nonlinear_runs(comparison))
+    files = []
     margins = extra.get("margins")
     if margins:
         from .margins import MARGINS, UNITS
@@ -510,10 +532,10 @@ def _animated(runs: dict) -> str:
     return next((n for n in ("smc-robust", "smc-designed") if n in runs), next(iter(runs)))
 
 
-def _figures_and_animation(comparison: dict, extra: dict, out: Path, robot: Robot, shown: str) -> tuple:
-    """The comparison's figures and the animation of run ``shown`` (side and top view) in ``out``:
-    ``(figure file names, animation file name)``."""
-    files = _figures(comparison, extra, out, robot.voltage_limit)
+def _figures_and_animation(comparison: dict, out: Path, robot: Robot, shown: str) -> tuple:
+    """Table II's figures (:func:`_comparison_figures`) and the animation of run ``shown`` (side
+    and top view) in ``out``: ``(figure file names, animation file name)``."""
+    files = _comparison_figures(comparison, out, robot.voltage_limit)
     gif = animate(nonlinear_runs(comparison)[shown]["result"], robot, out / "robot.gif",
                   title=f"{shown} on the nonlinear plant, robot {robot.name}")
     return files, gif.name
@@ -525,10 +547,11 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
     """Write ``report.md``, ``report.json`` and the PNG figures into ``out``; returns the JSON data.
 
     ``progress``: a :class:`~twip_codegen.progress.Progress` told each stage (default: silent).
-    ``parallel``: run the parameter box in a child process while the rates and margins are
-    computed, and draw the comparison's figures and the animation in another while the driving
-    and sensor-level scenarios run (:mod:`twip_codegen.background`, Linux; the same results);
-    False: everything in this process, in order.
+    ``parallel``: run the parameter box and the sensor level in two child processes from the
+    start, and once Table II's runs are done draw their figures and the animation in a third,
+    while this process runs the scenarios, rates, margins and driving and draws the driving,
+    margin and box figures (:mod:`twip_codegen.background`, Linux; the same results); False:
+    everything in this process, in order.
 
     Every number in ``report.md`` is one of ``report.json`` (a test checks it).  Everything is
     written into a temporary folder beside ``out`` first and moved into place at the end
@@ -538,51 +561,63 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
     """
     from .comparison import run_box, run_margins, run_rates, run_scenarios, verdict
     from .metrics import CHATTER_CUTOFF
-    require("matplotlib.figure", "the report's figures")   # before the simulations, not after
     from .progress import NULL
+    from .sensor_run import sensor_level_report  # the rows at the sensor level (issue 21)
     stage = (progress or NULL).stage
+    if not (parallel and background.forking()):
+        require("matplotlib.figure", "the report's figures")   # before the simulations, not after
     with atomic_folder(Path(out)) as tmp:
-        stage("designing the controllers and the comparison (Table II)")
-        comparison = run_comparison(robot, x0, t_end, dt, input_offset, surface, model)
-        runs = nonlinear_runs(comparison)
-        ctrls = {name: run["controller"] for name, run in runs.items()}
-        stage("input offsets and a push")
-        scenarios = run_scenarios(robot, ctrls, dt)
-        stage("the parameter box (in the background), control rates, disturbance margins")
-        boxing = background.start(run_box, robot, surface, samples=box_samples, rate=1.0 / dt,
-                                  enabled=parallel)
+        # Three children beside this process (twip_codegen.background): the parameter box and the
+        # sensor level need only the robot and start at once, Table II's figures and the
+        # animation need only its runs; this process meanwhile runs the other scenarios and draws
+        # the driving figures and, with the box, the figures of the margins and the box.
+        jobs = []
         try:
+            stage("the parameter box and the sensor level (in the background)")
+            jobs.append(background.start(run_box, robot, surface, samples=box_samples, rate=1.0 / dt,
+                                         enabled=parallel))
+            jobs.append(background.start(sensor_level_report, robot, x0, t_end, surface, model,
+                                         enabled=parallel))
+            boxing, sensing = jobs
+            require("matplotlib.figure", "the report's figures")   # an error here ends the children
+            stage("designing the controllers and the comparison (Table II)")
+            comparison = run_comparison(robot, x0, t_end, dt, input_offset, surface, model)
+            runs = nonlinear_runs(comparison)
+            ctrls = {name: run["controller"] for name, run in runs.items()}
+            stage("Table II's figures and the animation (in the background)")
+            shown = _animated(runs)
+            jobs.append(background.start(_figures_and_animation, comparison, tmp, robot, shown,
+                                         enabled=parallel))
+            drawing = jobs[-1]
+            stage("input offsets and a push")
+            scenarios = run_scenarios(robot, ctrls, dt)
+            stage("control rates")
             rates = run_rates(robot, x0, surface)
+            stage("disturbance margins")
             margins = run_margins(robot, ctrls, dt)
             stage("driving: the figure-eight and the turn-rate limit")
             drive = run_figure_eight(robot, ctrls, dt, schedule)
             limits = turn_rate_limit(robot, ctrls, dt)
+            driving = driving_json(drive, limits)
+            stage("the controllers' tuning and the robust design's certificate")
+            tuning, tuning_lines = _tuning(comparison, robot)
+            stage("driving figures")
+            driving_files_drawn = driving_figures(drive, tmp)
             stage("waiting for the parameter box")
             extra = {"scenarios": scenarios, "box": boxing.result(), "rates": rates, "margins": margins}
+            stage("the margins' and the box's figures")
+            study_files = _study_figures(comparison, extra, tmp)
+            stage("waiting for the sensor level")
+            sensor_level, sensor_md = sensing.result()
+            stage("waiting for Table II's figures and the animation")
+            comparison_files, animation_file = drawing.result()
         except BaseException:
-            boxing.cancel()
+            for job in jobs:
+                job.cancel()           # nothing goes on writing into the folder being removed
             raise
         nominal = {name: run["metrics"] for name, run in runs.items()}
         extra["verdict"] = verdict(nominal, extra["scenarios"], extra["box"], extra["rates"], extra["margins"])
-        tuning, tuning_lines = _tuning(comparison, robot)
-        stage("figures and the robot animation (in the background)")
-        # Drawn in a child process while the driving and sensor-level scenarios simulate
-        # (twip_codegen.background); the same files as drawn here.
-        shown = _animated(runs)
-        drawing = background.start(_figures_and_animation, comparison, extra, tmp, robot, shown,
-                                   enabled=parallel)
-        try:
-            stage("driving figures")
-            driving_files_drawn = driving_figures(drive, tmp)
-            driving = driving_json(drive, limits)
-            from .sensor_run import sensor_level_report  # the rows at the sensor level (issue 21)
-            stage("the sensor level")
-            sensor_level, sensor_md = sensor_level_report(robot, x0, t_end, surface, model)
-            stage("waiting for the figures")
-            comparison_files, animation_file = drawing.result()
-        except BaseException:
-            drawing.cancel()           # nothing goes on writing into the folder being removed
-            raise
+        comparison_files = comparison_files + study_files
         figures = comparison_files + driving_files_drawn + [animation_file]
         data = {"robot": robot.name, "model": model, "x0": [float(v) for v in x0], "t_end": t_end, "dt": dt,
                 "voltage_limit": robot.voltage_limit, "band": 0.02, "tail_fraction_not_settled": 0.05,
