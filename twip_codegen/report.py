@@ -187,6 +187,17 @@ def _figures(comparison: dict, extra: dict, out: Path, u_max: float) -> list[str
     return _comparison_figures(comparison, out, u_max) + _study_figures(comparison, extra, out)
 
 
+SIGNAL_SECONDS = 5.0   # the voltage and sigma figures show the first this many seconds
+
+
+def _shown(t: np.ndarray) -> int:
+    """How many samples the voltage and sigma figures draw: up to the first one past
+    :data:`SIGNAL_SECONDS` (the rest lies beyond the axes' right edge, where the line is clipped;
+    drawing it cost 0.4 s of the 3 s of the comparison's figures and changes no pixel).  The y axis is
+    still scaled to the whole run (``update_datalim``), as when every sample was drawn."""
+    return int(np.searchsorted(t, SIGNAL_SECONDS, side="right")) + 1
+
+
 def _comparison_figures(comparison: dict, out: Path, u_max: float) -> list[str]:
     """Time responses (each panel scaled to the controllers that stay up; a falling one clipped,
     with a marker at its fall; each trace's own 2 % settling band and settling time; the paper's
@@ -241,15 +252,17 @@ def _comparison_figures(comparison: dict, out: Path, u_max: float) -> list[str]:
             r = run["result"]
             if ctrl == "uncontrolled":
                 continue
-            ax.plot(r.t, r.u[:, j], linestyle=styles[ctrl], color=colors[ctrl], linewidth=1,
+            k = _shown(r.t)
+            ax.plot(r.t[:k], r.u[:k, j], linestyle=styles[ctrl], color=colors[ctrl], linewidth=1,
                     label=ctrl + (" (falls)" if r.fell else ""))
+            ax.update_datalim(np.column_stack([r.t, r.u[:, j]]))     # the y range of the whole run
         for sign in (1, -1):
             ax.axhline(sign * u_max, color="r", linewidth=1, linestyle="--",
                        label=f"+-u_max = {u_max:g} V" if sign == 1 else None)
         ax.set_ylabel(("V_L", "V_R")[j] + " (V)")
         ax.grid(True, alpha=0.3)
-    axes[0].set_title("both wheels' voltages, nonlinear plant (first 5 s)")
-    axes[1].set_xlim(0, min(r.t[-1], 5.0))
+    axes[0].set_title(f"both wheels' voltages, nonlinear plant (first {SIGNAL_SECONDS:g} s)")
+    axes[1].set_xlim(0, min(r.t[-1], SIGNAL_SECONDS))
     axes[1].set_xlabel("t (s)")
     axes[0].legend(fontsize=6, ncol=3)
     fig.savefig(out / "voltage.png", dpi=110)
@@ -263,14 +276,16 @@ def _comparison_figures(comparison: dict, out: Path, u_max: float) -> list[str]:
             if layer is None:
                 continue
             r = run["result"]
-            ax.plot(r.t, r.sigma[:, j] / layer, linestyle=styles[ctrl], color=colors[ctrl], linewidth=1,
+            k, y = _shown(r.t), r.sigma[:, j] / layer
+            ax.plot(r.t[:k], y[:k], linestyle=styles[ctrl], color=colors[ctrl], linewidth=1,
                     label=f"{ctrl} (layer {layer:.3g})" + (" (falls)" if r.fell else ""))
+            ax.update_datalim(np.column_stack([r.t, y]))     # the y range of the whole run
         ax.axhspan(-1, 1, color="0.85", label="boundary layer |sigma| <= phi")
         ax.set_ylabel(f"sigma_{j + 1} / phi")
         ax.set_yscale("symlog", linthresh=1.0)
         ax.grid(True, alpha=0.3)
-    axes[0].set_title("sliding variable over its boundary layer, laws with a layer (first 5 s)")
-    axes[1].set_xlim(0, min(r.t[-1], 5.0))
+    axes[0].set_title(f"sliding variable over its boundary layer, laws with a layer (first {SIGNAL_SECONDS:g} s)")
+    axes[1].set_xlim(0, min(r.t[-1], SIGNAL_SECONDS))
     axes[1].set_xlabel("t (s)")
     axes[0].legend(fontsize=6)
     fig.savefig(out / "sigma.png", dpi=110)
