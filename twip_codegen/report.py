@@ -63,12 +63,13 @@ def report_memory(n_steps: int) -> float:
     again; the interpreter with numpy, matplotlib and python-control is about 150 MB.  Measured
     peaks with the 4 rows of that time: 1.43 GB at 1e6 steps (``--t-end 100 --dt 1e-4``,
     estimate 1.43 GB) and 12.7 GB at 1e7 steps (``--t-end 1000 --dt 1e-4``, issue 13; estimate
-    12.95 GB); the estimate scales with the number of comparison rows.  Three child processes run
-    beside the rest (``write_report(parallel=True)``): the parameter box, whose study's memory
-    (:func:`~twip_codegen.robustness.study_memory` at the box's size and the default rate) is
-    added, the sensor level (batches of a few 6 s runs) and the drawing of Table II's figures,
-    which reads the parent's trajectories (shared pages, not copied); the children's own pages
-    are :data:`CHILD_BYTES` twice.
+    12.95 GB); the estimate scales with the number of comparison rows.  At most three child
+    processes run beside the rest at once (``write_report(parallel=True)``): the parameter box,
+    whose study's memory (:func:`~twip_codegen.robustness.study_memory` at the box's size and
+    the default rate) is added, the sensor level (batches of a few 6 s runs) and the drawing of
+    Table II's figures, which reads the parent's trajectories (shared pages, not copied); the
+    margins' and box's figures are drawn in a fourth after the box's has ended.  The children's
+    own pages are :data:`CHILD_BYTES` twice.
     """
     from .robustness import Study, study_memory
     return (2.0 * len(MODELS) * len(comparison_rows()) * (n_steps + 1) * 10 * 8 + 150e6
@@ -77,9 +78,10 @@ def report_memory(n_steps: int) -> float:
 
 # Private pages of a forked child (the pages it writes: matplotlib's drawing, the study's
 # Python objects); the study's arrays are counted on their own.  A round figure: the private
-# pages (Private_Clean + Private_Dirty of /proc/PID/smaps_rollup, largest seen, default report)
-# were 86 MB for the drawing child, 46 MB for the box's child beyond its study's arrays and
-# 26 MB for the sensor level's: 158 MB for the three, counted as two of these.
+# pages (Private_Clean + Private_Dirty of /proc/PID/smaps_rollup, largest seen, default report,
+# two runs) were 86-99 MB for Table II's drawing, 32-46 MB for the box's child beyond its study's
+# arrays and 15-61 MB for the sensor level's (about 200 MB for the three, which run at once),
+# counted as two of these; the margins' and box's figures (a fourth, after the box's) 44 MB.
 CHILD_BYTES = 100e6
 
 
@@ -563,10 +565,11 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
 
     ``progress``: a :class:`~twip_codegen.progress.Progress` told each stage (default: silent).
     ``parallel``: run the parameter box and the sensor level in two child processes from the
-    start, and once Table II's runs are done draw their figures and the animation in a third,
-    while this process runs the scenarios, rates, margins and driving and draws the driving,
-    margin and box figures (:mod:`twip_codegen.background`, Linux; the same results); False:
-    everything in this process, in order.
+    start, draw Table II's figures and the animation in a third once its runs are done and the
+    margins' and the box's figures in a fourth once the box is back, while this process runs
+    the scenarios, rates, margins, driving and tuning and draws the driving figures
+    (:mod:`twip_codegen.background`, Linux; the same results); False: everything in this
+    process, in order.
 
     Every number in ``report.md`` is one of ``report.json`` (a test checks it).  Everything is
     written into a temporary folder beside ``out`` first and moved into place at the end
@@ -582,12 +585,14 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
     if not (parallel and background.forking()):
         require("matplotlib.figure", "the report's figures")   # before the simulations, not after
     with atomic_folder(Path(out)) as tmp:
-        # Three children beside this process (twip_codegen.background): the parameter box and the
+        # Children beside this process (twip_codegen.background): the parameter box and the
         # sensor level need only the robot and start at once, Table II's figures and the
-        # animation need only its runs; this process meanwhile runs the other scenarios and draws
-        # the driving figures and, with the box, the figures of the margins and the box.
+        # animation need only its runs, the figures of the margins and the box start when the
+        # box is back (its child has ended); this process meanwhile runs the other scenarios and
+        # draws the driving figures.
         jobs = []
         try:
+            import scipy.linalg  # noqa: F401 -- every process designs with it: imported once, before the forks
             stage("the parameter box and the sensor level (in the background)")
             jobs.append(background.start(run_box, robot, surface, samples=box_samples, rate=1.0 / dt,
                                          enabled=parallel))
@@ -616,16 +621,17 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
             driving = driving_json(drive, limits)
             stage("the controllers' tuning and the robust design's certificate")
             tuning, tuning_lines = _tuning(comparison, robot)
-            stage("driving figures")
-            driving_files_drawn = driving_figures(drive, tmp)
             stage("waiting for the parameter box")
             extra = {"scenarios": scenarios, "box": boxing.result(), "rates": rates, "margins": margins}
-            stage("the margins' and the box's figures")
-            study_files = _study_figures(comparison, extra, tmp)
+            stage("the margins' and the box's figures (in the background) and the driving figures")
+            jobs.append(background.start(_study_figures, comparison, extra, tmp, enabled=parallel))
+            study_drawing = jobs[-1]
+            driving_files_drawn = driving_figures(drive, tmp)
             stage("waiting for the sensor level")
             sensor_level, sensor_md = sensing.result()
-            stage("waiting for Table II's figures and the animation")
+            stage("waiting for the figures and the animation")
             comparison_files, animation_file = drawing.result()
+            study_files = study_drawing.result()
         except BaseException:
             for job in jobs:
                 job.cancel()           # nothing goes on writing into the folder being removed
