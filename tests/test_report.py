@@ -309,3 +309,21 @@ def test_voltage_and_sigma_figures_draw_only_their_window_and_show_the_same(tmp_
         with Image.open(tmp_path / "window" / name) as a, Image.open(tmp_path / "all" / name) as b:
             assert a.size == b.size
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_the_comparison_batch_gives_each_controller_its_single_run_bit_for_bit():
+    """run_comparison simulates every controller in one batch per plant: each trajectory is the
+    single simulate call's, bit for bit (x, u, sigma, the fall), on both plants."""
+    from twip_codegen import report
+    robot = twip.load_robot("nxtway-gs")
+    x0 = np.array([0.0, 0.1, 0.05, 0.0, 0.0, 0.0])
+    comparison = report.run_comparison(robot, x0, t_end=3.0)
+    for model, runs in comparison.items():
+        plant = twip.Plant(robot, model)
+        for name, run in runs.items():
+            single = twip.simulate(plant, run["controller"], x0, t_end=3.0, dt=1e-3)
+            res = run["result"]
+            for key in ("x", "u", "sigma"):
+                np.testing.assert_array_equal(getattr(res, key), getattr(single, key), err_msg=f"{model} {name} {key}")
+            assert (res.fell, res.fall_time, res.status) == (single.fell, single.fall_time, single.status)
+            assert res.integration_unstable == single.integration_unstable

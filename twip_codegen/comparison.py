@@ -157,20 +157,20 @@ def run_rates(robot: Robot, x0, surface: str = DEFAULT_SURFACE, t_end: float = 1
         substeps = max(math.ceil(dt / 1e-3 - 1e-9), rk4_substeps(plant, dt))    # <= 1 ms, stable
         rng = np.random.default_rng(seed)
         noise = rng.standard_normal((1, n, 6)) * np.asarray(NOISE)
-        rows = {}
-        for name, ctrl in controllers(design, rate, surface, own_rate_only=True).items():
-            if name == "uncontrolled":
-                continue
-            row = {}
-            for label, eta in (("clean", None), ("noisy", noise)):
-                res = simulate(plant, ctrl, np.atleast_2d(np.asarray(x0, float)), t_end=n * dt, dt=dt,
-                               substeps=substeps, noise=eta)
-                fell = bool(res.fell[0])
-                ch = chattering(res.t, res.u[0])
-                angle = math.inf if fell else settling_time(res.t, res.x[0, :, 2], final=0.0)
-                row[label] = {"fell": fell, **ch, "angle_settling_time": angle,
-                              "diverged": outcome(res.x[0], fell, bool(res.integration_unstable[0])) == "diverged"}
-            rows[name] = row
+        ctrls = {name: ctrl for name, ctrl in controllers(design, rate, surface, own_rate_only=True).items()
+                 if name != "uncontrolled"}
+        rows = {name: {} for name in ctrls}
+        x0s = np.tile(np.asarray(x0, float), (len(ctrls), 1))
+        # One batch per rate and case, every controller a trajectory (a trajectory's result does
+        # not depend on its batch: the same numbers as one run per controller).
+        for label, eta in (("clean", None), ("noisy", np.repeat(noise, len(ctrls), axis=0))):
+            res = simulate(plant, list(ctrls.values()), x0s, t_end=n * dt, dt=dt, substeps=substeps, noise=eta)
+            for i, name in enumerate(ctrls):
+                fell = bool(res.fell[i])
+                ch = chattering(res.t, res.u[i])
+                angle = math.inf if fell else settling_time(res.t, res.x[i, :, 2], final=0.0)
+                diverged = outcome(res.x[i], fell, bool(res.integration_unstable[i])) == "diverged"
+                rows[name][label] = {"fell": fell, **ch, "angle_settling_time": angle, "diverged": diverged}
         out[f"{rate:g}"] = rows
     return {"rates_hz": list(RATES), "noise_std": list(NOISE), "t_end": t_end, "controllers": out}
 

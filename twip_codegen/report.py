@@ -123,14 +123,30 @@ def run_comparison(robot: Robot, x0=DEFAULT_X0, t_end: float = REPORT_T_END, dt:
     out = {}
     design = Plant(robot, "physics-linear")
     controllers = controllers_for(design, surface, dt)
+    names = list(controllers)
     for plant_model in (model, *MODELS[1:]):
         plant = Plant(robot, plant_model)
+        # One batch per plant, a controller per trajectory (a trajectory's result does not depend
+        # on its batch: the same numbers as one simulate call per controller).
+        batch = simulate(plant, [controllers[name] for name in names],
+                         np.tile(np.asarray(x0, float), (len(names), 1)), t_end=t_end, dt=dt,
+                         input_offset=input_offset)
         runs = {}
-        for name, ctrl in controllers.items():
-            res = simulate(plant, ctrl, np.asarray(x0, float), t_end=t_end, dt=dt, input_offset=input_offset)
-            runs[name] = {"result": res, "metrics": response_metrics(res), "controller": ctrl}
+        for i, name in enumerate(names):
+            res = _one_run(batch, i)
+            runs[name] = {"result": res, "metrics": response_metrics(res), "controller": controllers[name]}
         out[plant_model] = runs
     return out
+
+
+def _one_run(batch, i: int):
+    """Trajectory ``i`` of a batch as a single run's Result (plain numbers, x of shape (n+1, 6))."""
+    from .simulate import Result
+    fell = bool(batch.fell[i])
+    return Result(batch.t, batch.x[i], batch.u[i], batch.sigma[i], fell,
+                  float(batch.fall_time[i]) if fell else None, int(batch.status[i]),
+                  None if batch.reference is None else batch.reference[i],
+                  fell and bool(batch.integration_unstable[i]), batch.substeps)
 
 
 def nonlinear_runs(comparison: dict) -> dict:
