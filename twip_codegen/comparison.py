@@ -93,21 +93,24 @@ def run_scenarios(robot: Robot, ctrls: dict, dt: float = DEFAULT_DT) -> dict:
     n = int(round(SCENARIO_T_END / dt))
     t = np.arange(n + 1) * dt
     out = {}
+    names = list(ctrls)
+    tail = t >= SCENARIO_T_END - SCENARIO_SETTINGS["tail"]
     for scenario in SCENARIOS:
         dist, offset = _scenario_inputs(scenario, t)
+        # one batch per scenario, a controller per trajectory (the same numbers as one run each)
+        batch = simulate(plant, [ctrls[name] for name in names], np.zeros((len(names), 6)), t_end=n * dt,
+                         dt=dt, disturbance=dist, input_offset=offset)
         rows = {}
-        for name, ctrl in ctrls.items():
-            res = simulate(plant, ctrl, np.zeros(6), t_end=n * dt, dt=dt, disturbance=dist,
-                           input_offset=offset)
-            tail = t >= SCENARIO_T_END - SCENARIO_SETTINGS["tail"]
+        for i, name in enumerate(names):
+            x, u, fell = batch.x[i], batch.u[i], bool(batch.fell[i])
             rows[name] = {
-                "fell": bool(res.fell),
-                "diverged": outcome(res.x, bool(res.fell), bool(res.integration_unstable)) == "diverged",
-                "position_peak": float(np.nanmax(np.abs(res.x[:, 0]))),
-                "tilt_peak": float(np.nanmax(np.abs(res.x[:, 2]))),
-                "position_offset": math.inf if res.fell else float(np.mean(res.x[tail, 0])),
-                "position_rms_tail": math.inf if res.fell else float(np.sqrt(np.mean(res.x[tail, 0] ** 2))),
-                "max_voltage": float(np.nanmax(np.abs(res.u)))}
+                "fell": fell,
+                "diverged": outcome(x, fell, fell and bool(batch.integration_unstable[i])) == "diverged",
+                "position_peak": float(np.nanmax(np.abs(x[:, 0]))),
+                "tilt_peak": float(np.nanmax(np.abs(x[:, 2]))),
+                "position_offset": math.inf if fell else float(np.mean(x[tail, 0])),
+                "position_rms_tail": math.inf if fell else float(np.sqrt(np.mean(x[tail, 0] ** 2))),
+                "max_voltage": float(np.nanmax(np.abs(u)))}
         out[scenario] = rows
     return out
 
