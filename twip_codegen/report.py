@@ -200,11 +200,6 @@ def _styles(runs: dict) -> tuple[dict, dict]:
     return styles, {name: f"C{i % 10}" for i, name in enumerate(runs)}
 
 
-def _figures(comparison: dict, extra: dict, out: Path, u_max: float) -> list[str]:
-    """Every figure of the comparison: :func:`_comparison_figures` then :func:`_study_figures`."""
-    return _comparison_figures(comparison, out, u_max) + _study_figures(comparison, extra, out)
-
-
 SIGNAL_SECONDS = 5.0   # the voltage and sigma figures show the first this many seconds
 
 
