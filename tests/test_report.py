@@ -289,3 +289,41 @@ def test_the_readmes_report_blocks_have_the_reports_layout():
         block = text[text.index(tool.begin(name)):text.index(tool.end(name))]
         assert sum(line.startswith("| controller |") or line.startswith("| settling time")
                    for line in block.splitlines()) == n, name
+
+
+@pytest.mark.parametrize("robot", ["nxtway-gs", "caltech-segway"])
+def test_voltage_and_sigma_figures_draw_only_their_window_and_show_the_same(tmp_path, monkeypatch, robot):
+    """The voltage and sigma figures draw the samples up to just past their 5 s window
+    (report._shown) and scale y to the whole run: the same pixels as drawing every sample."""
+    from PIL import Image
+
+    from twip_codegen import report
+    comparison = report.run_comparison(twip.load_robot(robot), t_end=8.0)
+    u_max = twip.load_robot(robot).voltage_limit
+    (tmp_path / "window").mkdir()
+    (tmp_path / "all").mkdir()
+    report._comparison_figures(comparison, tmp_path / "window", u_max)
+    monkeypatch.setattr(report, "_shown", lambda t: len(t))
+    report._comparison_figures(comparison, tmp_path / "all", u_max)
+    for name in ("voltage.png", "sigma.png"):
+        with Image.open(tmp_path / "window" / name) as a, Image.open(tmp_path / "all" / name) as b:
+            assert a.size == b.size
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_the_comparison_batch_gives_each_controller_its_single_run_bit_for_bit():
+    """run_comparison simulates every controller in one batch per plant: each trajectory is the
+    single simulate call's, bit for bit (x, u, sigma, the fall), on both plants."""
+    from twip_codegen import report
+    robot = twip.load_robot("nxtway-gs")
+    x0 = np.array([0.0, 0.1, 0.05, 0.0, 0.0, 0.0])
+    comparison = report.run_comparison(robot, x0, t_end=3.0)
+    for model, runs in comparison.items():
+        plant = twip.Plant(robot, model)
+        for name, run in runs.items():
+            single = twip.simulate(plant, run["controller"], x0, t_end=3.0, dt=1e-3)
+            res = run["result"]
+            for key in ("x", "u", "sigma"):
+                np.testing.assert_array_equal(getattr(res, key), getattr(single, key), err_msg=f"{model} {name} {key}")
+            assert (res.fell, res.fall_time, res.status) == (single.fell, single.fall_time, single.status)
+            assert res.integration_unstable == single.integration_unstable

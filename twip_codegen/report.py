@@ -63,18 +63,25 @@ def report_memory(n_steps: int) -> float:
     again; the interpreter with numpy, matplotlib and python-control is about 150 MB.  Measured
     peaks with the 4 rows of that time: 1.43 GB at 1e6 steps (``--t-end 100 --dt 1e-4``,
     estimate 1.43 GB) and 12.7 GB at 1e7 steps (``--t-end 1000 --dt 1e-4``, issue 13; estimate
-    12.95 GB); the estimate scales with the number of comparison rows.  The parameter box runs
-    in a child process beside the rest (``write_report(parallel=True)``): its study's memory
-    (:func:`~twip_codegen.robustness.study_memory` at the box's size and the default rate) and
-    :data:`CHILD_BYTES` for the child's own interpreter pages are added.
+    12.95 GB); the estimate scales with the number of comparison rows.  At most three child
+    processes run beside the rest at once (``write_report(parallel=True)``): the parameter box,
+    whose study's memory (:func:`~twip_codegen.robustness.study_memory` at the box's size and
+    the default rate) is added, the sensor level (batches of a few 6 s runs) and the drawing of
+    Table II's figures, which reads the parent's trajectories (shared pages, not copied); the
+    margins' and box's figures are drawn in a fourth after the box's has ended.  The children's
+    own pages are :data:`CHILD_BYTES` twice.
     """
     from .robustness import Study, study_memory
     return (2.0 * len(MODELS) * len(comparison_rows()) * (n_steps + 1) * 10 * 8 + 150e6
-            + study_memory(Study(samples=BOX_SAMPLES)) + CHILD_BYTES)
+            + study_memory(Study(samples=BOX_SAMPLES)) + 2 * CHILD_BYTES)
 
 
 # Private pages of a forked child (the pages it writes: matplotlib's drawing, the study's
-# Python objects); its arrays are counted on their own.  A round estimate, not measured apart.
+# Python objects); the study's arrays are counted on their own.  A round figure: the private
+# pages (Private_Clean + Private_Dirty of /proc/PID/smaps_rollup, largest seen, default report,
+# two runs) were 86-99 MB for Table II's drawing, 32-46 MB for the box's child beyond its study's
+# arrays and 15-61 MB for the sensor level's (about 200 MB for the three, which run at once),
+# counted as two of these; the margins' and box's figures (a fourth, after the box's) 44 MB.
 CHILD_BYTES = 100e6
 
 
@@ -116,14 +123,30 @@ def run_comparison(robot: Robot, x0=DEFAULT_X0, t_end: float = REPORT_T_END, dt:
     out = {}
     design = Plant(robot, "physics-linear")
     controllers = controllers_for(design, surface, dt)
+    names = list(controllers)
     for plant_model in (model, *MODELS[1:]):
         plant = Plant(robot, plant_model)
+        # One batch per plant, a controller per trajectory (a trajectory's result does not depend
+        # on its batch: the same numbers as one simulate call per controller).
+        batch = simulate(plant, [controllers[name] for name in names],
+                         np.tile(np.asarray(x0, float), (len(names), 1)), t_end=t_end, dt=dt,
+                         input_offset=input_offset)
         runs = {}
-        for name, ctrl in controllers.items():
-            res = simulate(plant, ctrl, np.asarray(x0, float), t_end=t_end, dt=dt, input_offset=input_offset)
-            runs[name] = {"result": res, "metrics": response_metrics(res), "controller": ctrl}
+        for i, name in enumerate(names):
+            res = _one_run(batch, i)
+            runs[name] = {"result": res, "metrics": response_metrics(res), "controller": controllers[name]}
         out[plant_model] = runs
     return out
+
+
+def _one_run(batch, i: int):
+    """Trajectory ``i`` of a batch as a single run's Result (plain numbers, x of shape (n+1, 6))."""
+    from .simulate import Result
+    fell = bool(batch.fell[i])
+    return Result(batch.t, batch.x[i], batch.u[i], batch.sigma[i], fell,
+                  float(batch.fall_time[i]) if fell else None, int(batch.status[i]),
+                  None if batch.reference is None else batch.reference[i],
+                  fell and bool(batch.integration_unstable[i]), batch.substeps)
 
 
 def nonlinear_runs(comparison: dict) -> dict:
@@ -171,18 +194,32 @@ def _layer_of(ctrl) -> float | None:
     return float(constants["boundary_layer"]) if "boundary_layer" in constants else None
 
 
-def _figures(comparison: dict, extra: dict, out: Path, u_max: float) -> list[str]:
+def _styles(runs: dict) -> tuple[dict, dict]:
+    """Line style and colour of each run (cycled: any number of registered rows)."""
+    styles = dict(zip(runs, itertools.cycle(["-", "-", "--", "-", ":", "-.", (0, (5, 2)), (0, (3, 1, 1, 1))])))
+    return styles, {name: f"C{i % 10}" for i, name in enumerate(runs)}
+
+
+SIGNAL_SECONDS = 5.0   # the voltage and sigma figures show the first this many seconds
+
+
+def _shown(t: np.ndarray) -> int:
+    """How many samples the voltage and sigma figures draw: up to the first one past
+    :data:`SIGNAL_SECONDS` (the rest lies beyond the axes' right edge, where the line is clipped;
+    drawing it cost 0.4 s of the 3 s of the comparison's figures and changes no pixel).  The y axis is
+    still scaled to the whole run (``update_datalim``), as when every sample was drawn."""
+    return int(np.searchsorted(t, SIGNAL_SECONDS, side="right")) + 1
+
+
+def _comparison_figures(comparison: dict, out: Path, u_max: float) -> list[str]:
     """Time responses (each panel scaled to the controllers that stay up; a falling one clipped,
     with a marker at its fall; each trace's own 2 % settling band and settling time; the paper's
     settling times and its 0.018 m position peak marked); both wheels' voltages with the +-u_max
-    lines; sigma / layer with the +-1 band (laws with a boundary layer); the margins; the box's
-    up and settled counts and the settling-time spread (box plots over at least 10 robots)."""
+    lines; sigma / layer with the +-1 band (laws with a layer).  Needs only Table II's runs."""
     Figure = require("matplotlib.figure", "the report's figures").Figure
 
     runs = nonlinear_runs(comparison)
-    # cycled: any number of registered rows
-    styles = dict(zip(runs, itertools.cycle(["-", "-", "--", "-", ":", "-.", (0, (5, 2)), (0, (3, 1, 1, 1))])))
-    colors = {name: f"C{i % 10}" for i, name in enumerate(runs)}
+    styles, colors = _styles(runs)
     files = []
     for quantity, k, label in QUANTITIES:
         fig = Figure(figsize=(9, 4.4), layout="constrained")
@@ -228,15 +265,17 @@ def _figures(comparison: dict, extra: dict, out: Path, u_max: float) -> list[str
             r = run["result"]
             if ctrl == "uncontrolled":
                 continue
-            ax.plot(r.t, r.u[:, j], linestyle=styles[ctrl], color=colors[ctrl], linewidth=1,
+            k = _shown(r.t)
+            ax.plot(r.t[:k], r.u[:k, j], linestyle=styles[ctrl], color=colors[ctrl], linewidth=1,
                     label=ctrl + (" (falls)" if r.fell else ""))
+            ax.update_datalim(np.column_stack([r.t, r.u[:, j]]))     # the y range of the whole run
         for sign in (1, -1):
             ax.axhline(sign * u_max, color="r", linewidth=1, linestyle="--",
                        label=f"+-u_max = {u_max:g} V" if sign == 1 else None)
         ax.set_ylabel(("V_L", "V_R")[j] + " (V)")
         ax.grid(True, alpha=0.3)
-    axes[0].set_title("both wheels' voltages, nonlinear plant (first 5 s)")
-    axes[1].set_xlim(0, min(r.t[-1], 5.0))
+    axes[0].set_title(f"both wheels' voltages, nonlinear plant (first {SIGNAL_SECONDS:g} s)")
+    axes[1].set_xlim(0, min(r.t[-1], SIGNAL_SECONDS))
     axes[1].set_xlabel("t (s)")
     axes[0].legend(fontsize=6, ncol=3)
     fig.savefig(out / "voltage.png", dpi=110)
@@ -250,18 +289,29 @@ def _figures(comparison: dict, extra: dict, out: Path, u_max: float) -> list[str
             if layer is None:
                 continue
             r = run["result"]
-            ax.plot(r.t, r.sigma[:, j] / layer, linestyle=styles[ctrl], color=colors[ctrl], linewidth=1,
+            k, y = _shown(r.t), r.sigma[:, j] / layer
+            ax.plot(r.t[:k], y[:k], linestyle=styles[ctrl], color=colors[ctrl], linewidth=1,
                     label=f"{ctrl} (layer {layer:.3g})" + (" (falls)" if r.fell else ""))
+            ax.update_datalim(np.column_stack([r.t, y]))     # the y range of the whole run
         ax.axhspan(-1, 1, color="0.85", label="boundary layer |sigma| <= phi")
         ax.set_ylabel(f"sigma_{j + 1} / phi")
         ax.set_yscale("symlog", linthresh=1.0)
         ax.grid(True, alpha=0.3)
-    axes[0].set_title("sliding variable over its boundary layer, laws with a layer (first 5 s)")
-    axes[1].set_xlim(0, min(r.t[-1], 5.0))
+    axes[0].set_title(f"sliding variable over its boundary layer, laws with a layer (first {SIGNAL_SECONDS:g} s)")
+    axes[1].set_xlim(0, min(r.t[-1], SIGNAL_SECONDS))
     axes[1].set_xlabel("t (s)")
     axes[0].legend(fontsize=6)
     fig.savefig(out / "sigma.png", dpi=110)
     files.append("sigma.png")
+    return files
+
+
+def _study_figures(comparison: dict, extra: dict, out: Path) -> list[str]:
+    """The disturbance margins (bars) and the box's up and settled counts and the settling-time
+    spread (box plots over at least :data:`MIN_BOX_ROBOTS` robots)."""
+    Figure = require("matplotlib.figure", "the report's figures").Figure
+    _, colors = _styles(nonlinear_runs(comparison))
+    files = []
     margins = extra.get("margins")
     if margins:
         from .margins import MARGINS, UNITS
@@ -510,10 +560,10 @@ def _animated(runs: dict) -> str:
     return next((n for n in ("smc-robust", "smc-designed") if n in runs), next(iter(runs)))
 
 
-def _figures_and_animation(comparison: dict, extra: dict, out: Path, robot: Robot, shown: str) -> tuple:
-    """The comparison's figures and the animation of run ``shown`` (side and top view) in ``out``:
-    ``(figure file names, animation file name)``."""
-    files = _figures(comparison, extra, out, robot.voltage_limit)
+def _figures_and_animation(comparison: dict, out: Path, robot: Robot, shown: str) -> tuple:
+    """Table II's figures (:func:`_comparison_figures`) and the animation of run ``shown`` (side
+    and top view) in ``out``: ``(figure file names, animation file name)``."""
+    files = _comparison_figures(comparison, out, robot.voltage_limit)
     gif = animate(nonlinear_runs(comparison)[shown]["result"], robot, out / "robot.gif",
                   title=f"{shown} on the nonlinear plant, robot {robot.name}")
     return files, gif.name
@@ -525,10 +575,12 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
     """Write ``report.md``, ``report.json`` and the PNG figures into ``out``; returns the JSON data.
 
     ``progress``: a :class:`~twip_codegen.progress.Progress` told each stage (default: silent).
-    ``parallel``: run the parameter box in a child process while the rates and margins are
-    computed, and draw the comparison's figures and the animation in another while the driving
-    and sensor-level scenarios run (:mod:`twip_codegen.background`, Linux; the same results);
-    False: everything in this process, in order.
+    ``parallel``: run the parameter box and the sensor level in two child processes from the
+    start, draw Table II's figures and the animation in a third once its runs are done and the
+    margins' and the box's figures in a fourth once the box is back, while this process runs
+    the scenarios, rates, margins, driving and tuning and draws the driving figures
+    (:mod:`twip_codegen.background`, Linux; the same results); False: everything in this
+    process, in order.
 
     Every number in ``report.md`` is one of ``report.json`` (a test checks it).  Everything is
     written into a temporary folder beside ``out`` first and moved into place at the end
@@ -538,51 +590,66 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
     """
     from .comparison import run_box, run_margins, run_rates, run_scenarios, verdict
     from .metrics import CHATTER_CUTOFF
-    require("matplotlib.figure", "the report's figures")   # before the simulations, not after
     from .progress import NULL
+    from .sensor_run import sensor_level_report  # the rows at the sensor level (issue 21)
     stage = (progress or NULL).stage
+    if not (parallel and background.forking()):
+        require("matplotlib.figure", "the report's figures")   # before the simulations, not after
     with atomic_folder(Path(out)) as tmp:
-        stage("designing the controllers and the comparison (Table II)")
-        comparison = run_comparison(robot, x0, t_end, dt, input_offset, surface, model)
-        runs = nonlinear_runs(comparison)
-        ctrls = {name: run["controller"] for name, run in runs.items()}
-        stage("input offsets and a push")
-        scenarios = run_scenarios(robot, ctrls, dt)
-        stage("the parameter box (in the background), control rates, disturbance margins")
-        boxing = background.start(run_box, robot, surface, samples=box_samples, rate=1.0 / dt,
-                                  enabled=parallel)
+        # Children beside this process (twip_codegen.background): the parameter box and the
+        # sensor level need only the robot and start at once, Table II's figures and the
+        # animation need only its runs, the figures of the margins and the box start when the
+        # box is back (its child has ended); this process meanwhile runs the other scenarios and
+        # draws the driving figures.
+        jobs = []
         try:
+            import scipy.linalg  # noqa: F401 -- every process designs with it: imported once, before the forks
+            stage("the parameter box and the sensor level (in the background)")
+            jobs.append(background.start(run_box, robot, surface, samples=box_samples, rate=1.0 / dt,
+                                         enabled=parallel))
+            jobs.append(background.start(sensor_level_report, robot, x0, t_end, surface, model,
+                                         enabled=parallel))
+            boxing, sensing = jobs
+            require("matplotlib.figure", "the report's figures")   # an error here ends the children
+            stage("designing the controllers and the comparison (Table II)")
+            comparison = run_comparison(robot, x0, t_end, dt, input_offset, surface, model)
+            runs = nonlinear_runs(comparison)
+            ctrls = {name: run["controller"] for name, run in runs.items()}
+            stage("Table II's figures and the animation (in the background)")
+            shown = _animated(runs)
+            jobs.append(background.start(_figures_and_animation, comparison, tmp, robot, shown,
+                                         enabled=parallel))
+            drawing = jobs[-1]
+            stage("input offsets and a push")
+            scenarios = run_scenarios(robot, ctrls, dt)
+            stage("control rates")
             rates = run_rates(robot, x0, surface)
+            stage("disturbance margins")
             margins = run_margins(robot, ctrls, dt)
             stage("driving: the figure-eight and the turn-rate limit")
             drive = run_figure_eight(robot, ctrls, dt, schedule)
             limits = turn_rate_limit(robot, ctrls, dt)
+            driving = driving_json(drive, limits)
+            stage("the controllers' tuning and the robust design's certificate")
+            tuning, tuning_lines = _tuning(comparison, robot)
             stage("waiting for the parameter box")
             extra = {"scenarios": scenarios, "box": boxing.result(), "rates": rates, "margins": margins}
+            stage("the margins' and the box's figures (in the background) and the driving figures")
+            jobs.append(background.start(_study_figures, comparison, extra, tmp, enabled=parallel))
+            study_drawing = jobs[-1]
+            driving_files_drawn = driving_figures(drive, tmp)
+            stage("waiting for the sensor level")
+            sensor_level, sensor_md = sensing.result()
+            stage("waiting for the figures and the animation")
+            comparison_files, animation_file = drawing.result()
+            study_files = study_drawing.result()
         except BaseException:
-            boxing.cancel()
+            for job in jobs:
+                job.cancel()           # nothing goes on writing into the folder being removed
             raise
         nominal = {name: run["metrics"] for name, run in runs.items()}
         extra["verdict"] = verdict(nominal, extra["scenarios"], extra["box"], extra["rates"], extra["margins"])
-        tuning, tuning_lines = _tuning(comparison, robot)
-        stage("figures and the robot animation (in the background)")
-        # Drawn in a child process while the driving and sensor-level scenarios simulate
-        # (twip_codegen.background); the same files as drawn here.
-        shown = _animated(runs)
-        drawing = background.start(_figures_and_animation, comparison, extra, tmp, robot, shown,
-                                   enabled=parallel)
-        try:
-            stage("driving figures")
-            driving_files_drawn = driving_figures(drive, tmp)
-            driving = driving_json(drive, limits)
-            from .sensor_run import sensor_level_report  # the rows at the sensor level (issue 21)
-            stage("the sensor level")
-            sensor_level, sensor_md = sensor_level_report(robot, x0, t_end, surface, model)
-            stage("waiting for the figures")
-            comparison_files, animation_file = drawing.result()
-        except BaseException:
-            drawing.cancel()           # nothing goes on writing into the folder being removed
-            raise
+        comparison_files = comparison_files + study_files
         figures = comparison_files + driving_files_drawn + [animation_file]
         data = {"robot": robot.name, "model": model, "x0": [float(v) for v in x0], "t_end": t_end, "dt": dt,
                 "voltage_limit": robot.voltage_limit, "band": 0.02, "tail_fraction_not_settled": 0.05,
