@@ -62,6 +62,10 @@ KEEP_TOGETHER = {"installed", "report", "bundle", "libm_library", "study_data", 
 # once, not once per worker.
 DERIVE_GROUP = {"test_derivation.py", "test_generated_drift.py", "test_model3d.py", "test_reference.py",
                 "test_codegen.py"}
+# Session fixtures whose users join one group, so that the fixture is made once: ``lane_objects``
+# (twip_lanes.c in every lane build, the longest compiles of the suite), used by test_codegen.py
+# (in the derive group) and test_lane_laws.py.
+SESSION_GROUPS = {"lane_objects": "derive"}
 
 
 def _module(item) -> str:
@@ -77,11 +81,13 @@ def pytest_collection_modifyitems(config, items):
     # single tests fill in after them.  A cheap module fixture is made at most once per worker.
     grouped = set()
     for item in items:
-        if Path(_module(item)).name in DERIVE_GROUP:
-            item.add_marker(pytest.mark.xdist_group("derive"))
+        info = getattr(item, "_fixtureinfo", None)
+        session_group = next((SESSION_GROUPS[name] for name in getattr(info, "names_closure", ())
+                              if name in SESSION_GROUPS), None)
+        if Path(_module(item)).name in DERIVE_GROUP or session_group:
+            item.add_marker(pytest.mark.xdist_group(session_group or "derive"))
             grouped.add(item.nodeid)
             continue
-        info = getattr(item, "_fixtureinfo", None)
         if info is None:
             continue
         if any(name in KEEP_TOGETHER and any(d.scope == "module" and d.baseid == _module(item) for d in defs)
@@ -141,6 +147,13 @@ def _prebuilt_library():
         with open(lock_path) as lock:
             fcntl.flock(lock, fcntl.LOCK_SH)      # returns once the controller's build is done
             fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+@pytest.fixture(scope="session")
+def lane_objects(tmp_path_factory):
+    """``twip_lanes.c`` in every lane build (tests/ccompile.py, ``lane_objects``)."""
+    from .ccompile import lane_objects
+    return lane_objects(str(tmp_path_factory.mktemp("lanes")))
 
 
 @pytest.fixture(scope="session")

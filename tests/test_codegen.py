@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import ctypes
 import re
-import subprocess
 from functools import lru_cache
 from pathlib import Path
 
@@ -19,22 +18,13 @@ from derive.errata import reference_robot
 from derive.linearize import linear_model
 from derive.symbols import PARAMETERS, omega
 from twip_codegen.controllers import ControlLaw
-from twip_codegen.generated import generated_dir
 from twip_codegen.native import PLANT_KINDS, control_step
 from twip_codegen.plant import Plant
 
+from .ccompile import C_DIR, SOURCES, STRICT, run, shim_library
 from .conftest import require_tool
 
-C_DIR = generated_dir() / "c"
-STRICT = ["-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror"]
 M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
-SOURCES = {"double": ["twip_cas.c", "twip.c"], "float": ["twip_f32_cas.c", "twip_f32.c"]}
-
-
-def run(cmd, **kw):
-    proc = subprocess.run(cmd, capture_output=True, text=True, **kw)
-    assert proc.returncode == 0, f"{' '.join(map(str, cmd))}\n{proc.stdout}\n{proc.stderr}"
-    return proc
 
 
 @pytest.mark.parametrize("name", sorted(p.name for p in C_DIR.glob("*.c")))
@@ -306,15 +296,7 @@ void prepared_rk4(const real *p, const real *x, const real *u, const real *d, re
 
 @lru_cache(maxsize=None)
 def prepared_lib(tmp: str, precision: str):
-    cc = require_tool("gcc")
-    real, pre, h = (("double", "twip_", "twip.h") if precision == "double"
-                    else ("float", "twip_f32_", "twip_f32.h"))
-    shim = Path(tmp) / f"prepared_{precision}.c"
-    shim.write_text(PREPARED_SHIM.format(real=real, pre=pre, h=h))
-    so = Path(tmp) / f"libprepared_{precision}.so"
-    run([cc, "-O2", "-std=c99", "-shared", "-fPIC", "-I", str(C_DIR), str(shim),
-         *[str(C_DIR / s) for s in SOURCES[precision]], "-lm", "-o", str(so)])
-    return ctypes.CDLL(str(so))
+    return shim_library(PREPARED_SHIM, "prepared", tmp, precision)
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])
@@ -363,32 +345,33 @@ def test_rk4_step_computes_sin_and_cos_of_the_pitch_once_per_stage(cas, sin, cos
     assert not {c for c in calls if c not in (sin, cos, "casadi_sq")}
 
 
-def test_lane_kernel_vectorises_and_equals_the_scalar_prepared_step(tmp_path):
+def test_lane_kernel_vectorises_and_equals_the_scalar_prepared_step(tmp_path, lane_objects):
     """twip_rk4_step_lanes (tests/c/check_lanes.c: 37 lanes, each its own robot and state).
 
-    Every build of the runtime (native.lane_builds: baseline SSE2, AVX2, AVX-512), GCC reports the
-    lane loop vectorised, and the lanes equal the scalar twip_rk4_step_prepared (compiled with the
-    runtime's CFLAGS) bit for bit: both call twip_sin/twip_cos (twip_sincos.h) and make the same
-    IEEE operations.  A build the CPU cannot run is compiled and checked for vectorisation only.
-    A plain -O2 build of the lanes is bit-identical too.  The same program checks twip_control_lanes
-    against twip_control_ref for every kind, bit for bit (exit status 2 otherwise).
+    Every build of the runtime (native.lane_builds: baseline SSE2, AVX2, AVX-512, compiled as the
+    runtime compiles them: tests/ccompile.py), GCC reports the lane loop vectorised, and the lanes
+    equal the scalar twip_rk4_step_prepared (compiled with the runtime's CFLAGS) bit for bit: both
+    call twip_sin/twip_cos (twip_sincos.h) and make the same IEEE operations.  A build the CPU
+    cannot run is compiled and checked for vectorisation only.  A plain -O2 build of the lanes is
+    bit-identical too.  The same program checks twip_control_lanes against twip_control_ref for
+    every kind, bit for bit (exit status 2 otherwise).
     """
-    from twip_codegen.native import CFLAGS, lane_builds
+    from twip_codegen.native import CFLAGS
     cc = require_tool("gcc")
     common = ["-std=c99", "-I", str(C_DIR)]
     scalar_flags = [f for f in CFLAGS if f not in ("-shared", "-fPIC")]
-    scalar = [str(C_DIR / s) for s in SOURCES["double"]]
+    scalar = []                                          # compiled once for every link below
+    for s in SOURCES["double"]:
+        scalar.append(str(tmp_path / f"{Path(s).stem}.o"))
+        run([cc, *common, *scalar_flags, "-c", str(C_DIR / s), "-o", scalar[-1]])
     check = str(Path(__file__).parent / "c" / "check_lanes.c")
     cpu = " " + Path("/proc/cpuinfo").read_text().replace("\n", " ") + " "
     runs = 0
-    for n, flags in enumerate(lane_builds()):
-        flags = [f for f in flags if not f.startswith("-Dtwip_")]      # the C under its own names
-        obj = str(tmp_path / f"lanes{n}.o")
-        vec = run([cc, *STRICT, *common, *flags, "-fopt-info-vec-optimized", "-c", str(C_DIR / "twip_lanes.c"),
-                   "-o", obj])
-        assert "loop vectorized" in vec.stderr, (flags, vec.stderr)
+    for n, (flags, obj, report) in enumerate(lane_objects):
+        assert "loop vectorized" in report, (flags, report)
+        renames = [f for f in flags if f.startswith("-Dtwip_")]     # the build's names of its kernels
         exe = str(tmp_path / f"vec{n}")
-        run([cc, *common, *scalar_flags, check, obj, *scalar, "-lm", "-o", exe])
+        run([cc, *common, *scalar_flags, *renames, check, str(obj), *scalar, "-lm", "-o", exe])
         isa = next((f[2:] for f in flags if f.startswith("-mavx")), None)
         if isa and f" {isa} " not in cpu:
             continue

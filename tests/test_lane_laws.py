@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import ctypes
 import re
-import subprocess
 
 import numpy as np
 import pytest
@@ -22,8 +21,6 @@ from twip_codegen import native
 from twip_codegen.controllers import LQI, LQR, IntegralSlidingMode, SlidingMode, SuperTwisting, Uncontrolled
 from twip_codegen.generated import generated_dir
 from twip_codegen.law import ControlLaw
-
-from .conftest import require_tool
 
 KINDS = [law["name"] for law in native.manifest()["controllers"]]
 
@@ -163,25 +160,23 @@ def test_a_batch_of_mixed_kinds_equals_the_scalar_path():
         np.testing.assert_array_equal(getattr(lanes, name), getattr(scalar, name), err_msg=name)
 
 
-def test_every_lane_loop_vectorises_in_every_lane_build(tmp_path):
+def test_every_lane_loop_vectorises_in_every_lane_build(lane_objects):
     """GCC reports each ``#pragma omp simd`` loop of twip_lanes.c (the RK4 step and every law's
     body, inlined into the dispatch) vectorised in the AVX2 and AVX-512 builds of
-    native.lane_builds(): the laws' selects must stay selects (-fno-tree-pre) and sqrt free of
-    errno (-fno-math-errno).  The baseline build (SSE2) vectorises the RK4 loop only: SSE2 has no
-    narrowing of a double comparison's mask to the int status (the laws run as plain loops
-    there, with the same results)."""
-    cc = require_tool("gcc")
+    native.lane_builds() (compiled as the runtime compiles them, once for this test and
+    tests/test_codegen.py: tests/ccompile.py): the laws' selects must stay selects (-fno-tree-pre)
+    and sqrt free of errno (-fno-math-errno).  The baseline build (SSE2) vectorises the RK4 loop
+    only: SSE2 has no narrowing of a double comparison's mask to the int status (the laws run as
+    plain loops there, with the same results)."""
     source = generated_dir() / "c" / "twip_lanes.c"
     lines = source.read_text().splitlines()
     # each loop's lines (1-based): from its pragma to the end of its function
     loops = [(i + 1, next(j for j in range(i, len(lines)) if lines[j] == "}") + 1)
              for i, line in enumerate(lines) if line.strip() == "#pragma omp simd"]
     assert len(loops) == 1 + len(KINDS)
-    for flags in native.lane_builds():
-        proc = subprocess.run([cc, "-std=c99", "-I", str(source.parent), *flags, "-fopt-info-vec-optimized",
-                               "-c", str(source), "-o", str(tmp_path / "lanes.o")], capture_output=True, text=True)
-        assert proc.returncode == 0, proc.stderr
-        done = {int(m) for m in re.findall(r"twip_lanes\.c:(\d+):\d+: optimized: loop vectorized", proc.stderr)}
+    assert [list(flags) for flags, _, _ in lane_objects] == native.lane_builds()
+    for flags, _, report in lane_objects:
+        done = {int(m) for m in re.findall(r"twip_lanes\.c:(\d+):\d+: optimized: loop vectorized", report)}
         want = loops if any(f.startswith("-mavx") for f in flags) else loops[:1]
         missed = [(a, b) for a, b in want if not any(a < line < b for line in done)]
         assert not missed, (flags, missed)

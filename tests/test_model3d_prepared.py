@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import ctypes
 import re
-import subprocess
 from functools import lru_cache
 from pathlib import Path
 
@@ -23,15 +22,14 @@ import twip_codegen as twip
 from derive import model3d
 from derive.symbols import PARAMETERS
 from twip_codegen.controllers import SlidingMode
-from twip_codegen.generated import generated_dir, manifest
+from twip_codegen.generated import manifest
 from twip_codegen.native import PLANT_KINDS, PlantBlock, as_double_ptr, library
 
+from .ccompile import C_DIR, SOURCES, run, shim_library
 from .conftest import require_tool
 from .test_model3d import random_robot
 
-C_DIR = generated_dir() / "c"
 KEYS = [p.key for p in PARAMETERS]
-SOURCES = {"double": ["twip_cas.c", "twip.c"], "float": ["twip_f32_cas.c", "twip_f32.c"]}
 PRESETS = sorted(p.stem for p in (Path(twip.__file__).parent / "robots").glob("*.toml"))
 
 SHIM = """
@@ -69,23 +67,9 @@ void prepared_rk4(const real *p, const real *x, const real *u, const real *d, re
 """
 
 
-def run(cmd):
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    assert proc.returncode == 0, f"{' '.join(map(str, cmd))}\n{proc.stdout}\n{proc.stderr}"
-    return proc
-
-
 @lru_cache(maxsize=None)
 def shim_lib(tmp: str, precision: str):
-    cc = require_tool("gcc")
-    real, pre, h = (("double", "twip_", "twip.h") if precision == "double"
-                    else ("float", "twip_f32_", "twip_f32.h"))
-    shim = Path(tmp) / f"prepared3d_{precision}.c"
-    shim.write_text(SHIM.format(real=real, pre=pre, h=h))
-    so = Path(tmp) / f"libprepared3d_{precision}.so"
-    run([cc, "-O2", "-std=c99", "-ffp-contract=off", "-shared", "-fPIC", "-I", str(C_DIR), str(shim),
-         *[str(C_DIR / s) for s in SOURCES[precision]], "-lm", "-o", str(so)])
-    return ctypes.CDLL(str(so))
+    return shim_library(SHIM, "prepared3d", tmp, precision)
 
 
 def robots(seed: int, n: int):
@@ -147,7 +131,7 @@ def test_3d_lane_kernel_vectorises_and_equals_the_scalar_prepared_step(tmp_path)
     x[:, :n] = rng.uniform([-1, -2, -1.2, -5, -3, -5], [1, 2, 1.2, 5, 3, 5], (n, 6)).T
     u[:, :n] = rng.uniform(-8, 8, (n, 2)).T
     d[:, :n] = rng.uniform(-1, 1, (n, 3)).T
-    runs = 0
+    runs, scalar = 0, []
     for k, flags in enumerate(lane_builds()):
         name = next((f.split("=")[1] for f in flags if f.startswith("-Dtwip_rk4_step_3d_lanes=")),
                     "twip_rk4_step_3d_lanes")
@@ -158,9 +142,12 @@ def test_3d_lane_kernel_vectorises_and_equals_the_scalar_prepared_step(tmp_path)
         isa = next((f[2:] for f in flags if f.startswith("-mavx")), None)
         if isa and f" {isa} " not in cpu:
             continue
+        if not scalar:                                # compiled once for every build's library
+            for s in SOURCES["double"]:
+                scalar.append(str(tmp_path / f"{Path(s).stem}.o"))
+                run([cc, *scalar_flags, "-I", str(C_DIR), "-c", str(C_DIR / s), "-o", scalar[-1]])
         so = tmp_path / f"liblanes3d{k}.so"
-        run([cc, *scalar_flags, "-shared", "-I", str(C_DIR), str(obj),
-             *[str(C_DIR / s) for s in SOURCES["double"]], "-lm", "-o", str(so)])
+        run([cc, *scalar_flags, "-shared", str(obj), *scalar, "-lm", "-o", str(so)])
         lib = ctypes.CDLL(str(so))
         for lane, p in enumerate(params):
             prepared = np.zeros(n_q)

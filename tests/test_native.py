@@ -50,12 +50,34 @@ def test_missing_compiler_is_a_clear_error(tmp_path, monkeypatch):
 
 
 def test_library_is_cached_by_source_hash(tmp_path, monkeypatch):
+    # The baseline lane build only (TWIP_LANE_BUILDS, a cache key of its own): the caching is the
+    # same for every choice of lane builds; the session's library has them all.
+    import ctypes
     monkeypatch.setenv("TWIP_CACHE", str(tmp_path))
+    every = native.library_path()
+    monkeypatch.setenv("TWIP_LANE_BUILDS", "baseline")
     path = native.library_path()
     assert path.parent == tmp_path and not path.exists()
+    assert (path != every) == (len(native.lane_builds()) > 1)
     native._build(path)
     assert path.is_file() and not list(tmp_path.glob("*.tmp"))
     assert native.library_path() == path
+    assert ctypes.CDLL(str(path)).twip_rt_lanes_kernel() == 0        # the baseline kernel runs
+
+
+@pytest.mark.parametrize("value, builds", [("", "every"), ("all", "every"), (" Baseline ", "first"),
+                                           ("avx2", None), ("none", None)])
+def test_lane_builds_are_chosen_by_twip_lane_builds(monkeypatch, value, builds):
+    monkeypatch.setenv("TWIP_LANE_BUILDS", value)
+    if builds is None:
+        with pytest.raises(twip.BuildError, match=f"TWIP_LANE_BUILDS='{value}'.*'all'.*'baseline'"):
+            native.chosen_lane_builds()
+        return
+    want = native.lane_builds() if builds == "every" else native.lane_builds()[:1]
+    assert native.chosen_lane_builds() == want
+    keys = native.prebuilt_keys()                  # a wheel's library holds every lane build
+    monkeypatch.delenv("TWIP_LANE_BUILDS")
+    assert native.prebuilt_keys() == keys
 
 
 def test_statespace_and_nlsys_interop():

@@ -28,7 +28,10 @@ STUDY = dict(samples=16, spread=0.2, seed=11, t_end=3.0, push=(0.5, 0.5, 0.1), n
 @pytest.fixture(scope="module")
 def libm_library(tmp_path_factory):
     path = tmp_path_factory.mktemp("libm") / "libtwip-libm.so"
-    native._build(path, extra=["-DTWIP_SINCOS_LIBM"])
+    # The former path is scalar (lanes=False below): the baseline lane build only.
+    with pytest.MonkeyPatch.context() as m:
+        m.setenv("TWIP_LANE_BUILDS", "baseline")
+        native._build(path, extra=["-DTWIP_SINCOS_LIBM"])
     lib = ctypes.CDLL(str(path))
     for name, (args, res) in native._SIGNATURES.items():
         fn = getattr(lib, name)

@@ -87,6 +87,7 @@ def test_cc_that_fails_is_one_line(tmp_path, monkeypatch):
 def test_cc_with_flags_is_split_like_a_shell(tmp_path, monkeypatch):
     gcc = require_tool("gcc")
     monkeypatch.setenv("TWIP_CACHE", str(tmp_path))
+    monkeypatch.setenv("TWIP_LANE_BUILDS", "baseline")     # every compile goes through $CC all the same
     monkeypatch.setenv("CC", f"{gcc} -DTWIP_UNUSED_MACRO=1")
     path = native.library_path()
     monkeypatch.setenv("CC", gcc)

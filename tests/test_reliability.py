@@ -306,7 +306,7 @@ def _one_line_build_error(call, *words):
     return text
 
 
-def test_a_damaged_cached_library_is_rebuilt_with_one_line(tmp_path):
+def test_a_damaged_cached_library_is_rebuilt_with_one_line(tmp_path, monkeypatch):
     # Before: a truncated library gave SIGBUS (exit 135, no message), a foreign file a traceback.
     import shutil
     import subprocess
@@ -320,9 +320,13 @@ def test_a_damaged_cached_library_is_rebuilt_with_one_line(tmp_path):
     assert native._damage(lib) is None
     cache = tmp_path / "cache"
     cache.mkdir()
-    for f in (lib, native._sidecar(lib)):
-        shutil.copy(f, cache / f.name)
-    copy = cache / lib.name
+    # It is damaged under the name of the baseline-only library (TWIP_LANE_BUILDS), which the
+    # command then rebuilds: a quarter of the compile of every lane build.
+    monkeypatch.setenv("TWIP_CACHE", str(cache))
+    monkeypatch.setenv("TWIP_LANE_BUILDS", "baseline")
+    copy = native.library_path()
+    shutil.copy(lib, copy)
+    shutil.copy(native._sidecar(lib), native._sidecar(copy))
     with open(copy, "r+b") as fh:
         fh.truncate(1000)
     assert "1000 bytes" in native._damage(copy)
@@ -429,6 +433,7 @@ def test_a_cc_that_breaks_the_nan_guard_is_refused(tmp_path, monkeypatch):
     # Before: CC="cc -ffast-math" removed the guard (u = [8, nan], status OK).
     from twip_codegen import native
     monkeypatch.setenv("TWIP_CACHE", str(tmp_path))
+    monkeypatch.setenv("TWIP_LANE_BUILDS", "baseline")       # the guard is the scalar law's
     monkeypatch.setenv("CC", f"{native._compiler()[0]} -ffast-math")
     text = _one_line_build_error(lambda: native._build(native.library_path()), "NaN-guard self-test",
                                  "-ffast-math")

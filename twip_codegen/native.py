@@ -179,7 +179,7 @@ def _key(parts: list[str], compiler: str | None = None) -> str:
 
 def library_path() -> Path:
     """Where the library for the current sources lives (built or not)."""
-    return cache_dir() / f"libtwip-{_key([*CFLAGS, *(flag for build in lane_builds() for flag in build)])}.so"
+    return cache_dir() / f"libtwip-{_key([*CFLAGS, *(flag for build in chosen_lane_builds() for flag in build)])}.so"
 
 
 def prebuilt_keys() -> dict[str, str]:
@@ -265,6 +265,22 @@ def lane_builds() -> list[list[str]]:
 LANE_SYMBOLS = ("twip_rk4_step_lanes", "twip_rk4_step_3d_lanes", "twip_control_lanes")
 
 
+def chosen_lane_builds() -> list[list[str]]:
+    """The lane builds a first-use compile makes (part of the cache key): all of :func:`lane_builds`,
+    or with ``TWIP_LANE_BUILDS=baseline`` the first only (about 5 s of compiling instead of 19 s on
+    x86-64, for a ``TWIP_GENERATED`` tree being iterated on; the lane loops then run in the
+    baseline build, with the same numbers bit for bit).  ``TWIP_LANE_BUILDS=all`` or unset: all.
+    A wheel's library always holds all of them (:func:`prebuilt_keys`)."""
+    builds = lane_builds()
+    value = os.environ.get("TWIP_LANE_BUILDS", "").strip().lower()
+    if value in ("", "all"):
+        return builds
+    if value == "baseline":
+        return builds[:1]
+    raise BuildError(f"TWIP_LANE_BUILDS={os.environ['TWIP_LANE_BUILDS']!r} is not a choice of lane builds: "
+                     "use 'all' (the default: every build the platform has) or 'baseline' (the first only)")
+
+
 def _run_compiler(cc: list[str], cmd: list[str]) -> None:
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -276,6 +292,22 @@ def _run_compiler(cc: list[str], cmd: list[str]) -> None:
         first = next((line for line in lines if "error" in line), lines[0])
         raise BuildError(f"compiling the generated C with {shlex.join(cc)} failed "
                          f"(exit {proc.returncode}): {first}; command: {shlex.join(cmd)}")
+
+
+def _run_compilers(cc: list[str], commands: list[list[str]], start: list[int]) -> None:
+    """Run the compile ``commands`` at once on the CPUs this process may use, started in the order
+    of the indices ``start``; the first failure in the order of ``commands`` is raised as
+    :func:`_run_compiler` says it."""
+    from concurrent.futures import ThreadPoolExecutor
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    with ThreadPoolExecutor(max(1, min(len(commands), cpus))) as pool:
+        futures = {i: pool.submit(_run_compiler, cc, commands[i]) for i in start}
+        try:
+            for i in range(len(commands)):
+                futures[i].result()
+        except BaseException:
+            pool.shutdown(cancel_futures=True)         # the compiles not yet started
+            raise
 
 
 def _build(target: Path, sources: list[Path] | None = None, extra: list[str] = ()) -> None:
@@ -294,19 +326,25 @@ def _build(target: Path, sources: list[Path] | None = None, extra: list[str] = (
                 tempfile.TemporaryDirectory() as work:
             c_dir, csrc = _private_copy(Path(work))
             include = ["-I", str(c_dir)]
-            lane_objects, defines = [], []
+            lane_objects, defines, jobs = [], [], []
             if runtime:
-                builds = lane_builds()
+                builds = chosen_lane_builds()
                 for n, flags in enumerate(builds):
                     for src in lane_sources():
                         obj = str(Path(work) / f"{src.stem}{n}.o")
-                        _run_compiler(cc, [*cc, *_lane_flags(flags), *include, "-c",
-                                           str(c_dir / src.name), "-o", obj])
+                        jobs.append([*cc, *_lane_flags(flags), *include, "-c", str(c_dir / src.name), "-o", obj])
                         lane_objects.append(obj)
                 defines = _lane_defines(builds)
-            copies = [str(_in_copy(Path(src), c_dir, csrc)) for src in sources]
-            _run_compiler(cc, [*cc, *CFLAGS, *defines, *include, *extra, *copies, *lane_objects,
-                               "-lm", "-o", str(tmp)])
+            # Every source to its own object, on every core (the lane builds take most of the time),
+            # then one link: the same objects, in the same order, as one compile-and-link command.
+            objects = []
+            for n, src in enumerate(sources):
+                objects.append(str(Path(work) / f"src{n}_{Path(src).stem}.o"))
+                jobs.append([*cc, *(f for f in CFLAGS if f != "-shared"), *defines, *include, *extra, "-c",
+                             str(_in_copy(Path(src), c_dir, csrc)), "-o", objects[-1]])
+            lanes = len(lane_objects)            # the widest lane builds, the longest compiles, first
+            _run_compilers(cc, jobs, [*range(lanes)][::-1] + [*range(lanes, len(jobs))])
+            _run_compiler(cc, [*cc, *CFLAGS, *extra, *objects, *lane_objects, "-lm", "-o", str(tmp)])
             if runtime:
                 _self_test(tmp, cc)
             _write_sidecar(target, tmp.read_bytes())

@@ -1,0 +1,63 @@
+"""Compiling the generated C in the tests: the shim libraries of the prepared-path tests and the
+lane builds of ``twip_lanes.c``, each made once per test process.
+
+``shim_library`` serves tests/test_codegen.py (``physics``) and tests/test_model3d_prepared.py
+(``physics-3d``): a C shim of ``full_*`` and ``prepared_*`` functions over the same arguments,
+compiled with the generated C of one precision.  ``lane_objects`` serves the two tests that need
+``twip_lanes.c`` in every build of :func:`twip_codegen.native.lane_builds` (GCC's vectorisation
+report and the objects): tests/test_codegen.py and tests/test_lane_laws.py, in one xdist group
+(tests/conftest.py) so that the slowest compiles of the suite are made once.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import subprocess
+from functools import lru_cache
+from pathlib import Path
+
+from twip_codegen import native
+from twip_codegen.generated import generated_dir
+
+from .conftest import require_tool
+
+C_DIR = generated_dir() / "c"
+STRICT = ["-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror"]
+SOURCES = {"double": ["twip_cas.c", "twip.c"], "float": ["twip_f32_cas.c", "twip_f32.c"]}
+
+
+def run(cmd, **kw):
+    """Run ``cmd``; its output, after asserting that it succeeded."""
+    proc = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, **kw)
+    assert proc.returncode == 0, f"{' '.join(map(str, cmd))}\n{proc.stdout}\n{proc.stderr}"
+    return proc
+
+
+def shim_library(template: str, stem: str, tmp: str, precision: str) -> ctypes.CDLL:
+    """``template`` (C, formatted with ``real``, ``pre`` (``twip_`` or ``twip_f32_``) and ``h``
+    (its header)) compiled at -O2 with the generated C of ``precision`` into ``tmp/lib<stem>_<precision>.so``."""
+    cc = require_tool("gcc")
+    real, pre, h = (("double", "twip_", "twip.h") if precision == "double"
+                    else ("float", "twip_f32_", "twip_f32.h"))
+    shim = Path(tmp) / f"{stem}_{precision}.c"
+    shim.write_text(template.format(real=real, pre=pre, h=h))
+    so = Path(tmp) / f"lib{stem}_{precision}.so"
+    run([cc, "-O2", "-std=c99", "-ffp-contract=off", "-shared", "-fPIC", "-I", str(C_DIR), str(shim),
+         *[str(C_DIR / s) for s in SOURCES[precision]], "-lm", "-o", str(so)])
+    return ctypes.CDLL(str(so))
+
+
+@lru_cache(maxsize=None)
+def lane_objects(folder: str) -> tuple[tuple[tuple[str, ...], Path, str], ...]:
+    """``twip_lanes.c`` compiled once per build of :func:`native.lane_builds`, with the build's
+    flags (``native._lane_flags``, its renaming ``-D``s included, as the runtime library has it), strictly (``STRICT``:
+    warnings are errors) and with GCC's report of the vectorised loops: ``(flags, object, report)``
+    for each build, in order."""
+    cc = require_tool("gcc")
+    out = []
+    for n, flags in enumerate(native.lane_builds()):
+        obj = Path(folder) / f"lanes{n}.o"
+        proc = run([cc, *STRICT, "-I", str(C_DIR), *native._lane_flags(flags), "-fopt-info-vec-optimized", "-c",
+                    str(C_DIR / "twip_lanes.c"), "-o", str(obj)])
+        out.append((tuple(flags), obj, proc.stderr))
+    return tuple(out)
