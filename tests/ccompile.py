@@ -3,10 +3,12 @@ lane builds of ``twip_lanes.c``, each made once per test process.
 
 ``shim_library`` serves tests/test_codegen.py (``physics``) and tests/test_model3d_prepared.py
 (``physics-3d``): a C shim of ``full_*`` and ``prepared_*`` functions over the same arguments,
-compiled with the generated C of one precision.  ``lane_objects`` serves the two tests that need
+compiled with the generated C of one precision.  ``sanitized_objects`` (the generated C of one
+precision under ASan and UBSan) serves the C programs of tests/test_codegen.py and
+tests/test_controllers.py.  ``lane_objects`` serves the two tests that need
 ``twip_lanes.c`` in every build of :func:`twip_codegen.native.lane_builds` (GCC's vectorisation
-report and the objects): tests/test_codegen.py and tests/test_lane_laws.py, in one xdist group
-(tests/conftest.py) so that the slowest compiles of the suite are made once.
+report and the objects): tests/test_codegen.py and tests/test_lane_laws.py.  The tests that use
+either are in one xdist group (tests/conftest.py), so that these slow compiles are made once.
 """
 
 from __future__ import annotations
@@ -24,6 +26,12 @@ from .conftest import require_tool
 C_DIR = generated_dir() / "c"
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror"]
 SOURCES = {"double": ["twip_cas.c", "twip.c"], "float": ["twip_f32_cas.c", "twip_f32.c"]}
+
+
+def sanitize_flags(precision: str) -> list[str]:
+    """The flags of the sanitized builds of the generated C (ASan, UBSan, warnings as errors)."""
+    return [*STRICT, "-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
+            *(["-DTWIP_TEST_F32"] if precision == "float" else []), "-I", str(C_DIR)]
 
 
 def run(cmd, **kw):
@@ -61,3 +69,15 @@ def lane_objects(folder: str) -> tuple[tuple[tuple[str, ...], Path, str], ...]:
                     str(C_DIR / "twip_lanes.c"), "-o", str(obj)])
         out.append((tuple(flags), obj, proc.stderr))
     return tuple(out)
+
+
+@lru_cache(maxsize=None)
+def sanitized_objects(folder: str, precision: str) -> tuple[str, ...]:
+    """The generated C of ``precision`` (``SOURCES``) compiled once with :func:`sanitize_flags`:
+    the object files, for the C programs of the tests to link."""
+    cc = require_tool("gcc")
+    objects = []
+    for src in SOURCES[precision]:
+        objects.append(str(Path(folder) / f"{precision}_{src}.o"))
+        run([cc, *sanitize_flags(precision), "-c", str(C_DIR / src), "-o", objects[-1]])
+    return tuple(objects)

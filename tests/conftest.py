@@ -64,8 +64,9 @@ DERIVE_GROUP = {"test_derivation.py", "test_generated_drift.py", "test_model3d.p
                 "test_codegen.py"}
 # Session fixtures whose users join one group, so that the fixture is made once: ``lane_objects``
 # (twip_lanes.c in every lane build, the longest compiles of the suite), used by test_codegen.py
-# (in the derive group) and test_lane_laws.py.
-SESSION_GROUPS = {"lane_objects": "derive"}
+# (in the derive group) and test_lane_laws.py; ``sanitized_objects`` (the generated C under ASan
+# and UBSan), used by test_codegen.py and test_controllers.py.
+SESSION_GROUPS = {"lane_objects": "derive", "sanitized_objects": "derive"}
 
 
 def _module(item) -> str:
@@ -154,6 +155,15 @@ def lane_objects(tmp_path_factory):
     """``twip_lanes.c`` in every lane build (tests/ccompile.py, ``lane_objects``)."""
     from .ccompile import lane_objects
     return lane_objects(str(tmp_path_factory.mktemp("lanes")))
+
+
+@pytest.fixture(scope="session")
+def sanitized_objects(tmp_path_factory):
+    """``precision -> object files`` of the generated C under ASan and UBSan (tests/ccompile.py)."""
+    from functools import partial
+
+    from .ccompile import sanitized_objects
+    return partial(sanitized_objects, str(tmp_path_factory.mktemp("sanitized")))
 
 
 @pytest.fixture(scope="session")

@@ -21,7 +21,7 @@ from twip_codegen.controllers import ControlLaw
 from twip_codegen.native import PLANT_KINDS, control_step
 from twip_codegen.plant import Plant
 
-from .ccompile import C_DIR, SOURCES, STRICT, run, shim_library
+from .ccompile import C_DIR, SOURCES, STRICT, run, sanitize_flags, shim_library
 from .conftest import require_tool
 
 M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
@@ -35,13 +35,11 @@ def test_generated_c_compiles_strictly(name, opt, tmp_path):
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])
-def test_c_program_under_sanitizers(precision, tmp_path):
+def test_c_program_under_sanitizers(precision, tmp_path, sanitized_objects):
     cc = require_tool("gcc")
     exe = tmp_path / "check"
-    flags = ["-DTWIP_TEST_F32"] if precision == "float" else []
-    run([cc, *STRICT, "-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
-         *flags, "-I", str(C_DIR), str(Path(__file__).parent / "c" / "check_generated.c"),
-         *[str(C_DIR / s) for s in SOURCES[precision]], "-lm", "-o", str(exe)])
+    run([cc, *sanitize_flags(precision), str(Path(__file__).parent / "c" / "check_generated.c"),
+         *sanitized_objects(precision), "-lm", "-o", str(exe)])
     proc = run([str(exe)])
     assert "all checks passed" in proc.stdout
 

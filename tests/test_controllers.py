@@ -36,6 +36,7 @@ from twip_codegen.generated import generated_dir
 from twip_codegen.native import Simulation, control_step, controller_types, layout
 from twip_codegen.robot import Robot, validate_parameters
 
+from .ccompile import sanitize_flags
 from .conftest import require_tool
 
 DT = 1e-3
@@ -152,22 +153,13 @@ def _controllers_header(precision: str, design) -> str:
             f"{body}\n}};\nstatic const char *TWIP_TEST_NAMES[] = {{{names}}};\n")
 
 
-def build_checks(precision: str, design, tmp_path, checks: tuple[str, ...]) -> dict:
-    """Compile the generated C of ``precision`` once (ASan, UBSan, -Werror) and link each of the
-    ``checks`` (tests/c/NAME.c, with controllers.h of the registered designs) against it; returns
-    ``{name: executable}``."""
+def build_checks(precision: str, design, tmp_path, checks: tuple[str, ...], objects) -> dict:
+    """Link each of the ``checks`` (tests/c/NAME.c, with controllers.h of the registered designs)
+    against ``objects``, the generated C of ``precision`` under ASan, UBSan and -Werror (the
+    session's ``sanitized_objects``, compiled once); returns ``{name: executable}``."""
     cc = require_tool("gcc")
     (tmp_path / "controllers.h").write_text(_controllers_header(precision, design))
-    sources = ["twip_cas.c", "twip.c"] if precision == "double" else ["twip_f32_cas.c", "twip_f32.c"]
-    flags = ["-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-O1", "-g",
-             "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
-             *(["-DTWIP_TEST_F32"] if precision == "float" else []), "-I", str(tmp_path), "-I", str(C_DIR)]
-    objects = []
-    for src in sources:
-        obj = tmp_path / (src + ".o")
-        proc = subprocess.run([cc, *flags, "-c", str(C_DIR / src), "-o", str(obj)], capture_output=True, text=True)
-        assert proc.returncode == 0, proc.stderr
-        objects.append(str(obj))
+    flags = [*sanitize_flags(precision), "-I", str(tmp_path)]
     out = {}
     for name in checks:
         exe = tmp_path / name
@@ -179,10 +171,11 @@ def build_checks(precision: str, design, tmp_path, checks: tuple[str, ...]) -> d
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])
-def test_every_controller_refuses_huge_infinite_and_nan_states(precision, design, tmp_path):
+def test_every_controller_refuses_huge_infinite_and_nan_states(precision, design, tmp_path, sanitized_objects):
     # Also the reference input of every controller (tests/c/check_reference.c, issue 15): built
     # on the same objects, so that the sanitized build of the generated C is paid once.
-    exes = build_checks(precision, design, tmp_path, ("check_nonfinite", "check_reference"))
+    exes = build_checks(precision, design, tmp_path, ("check_nonfinite", "check_reference"),
+                        sanitized_objects(precision))
     for exe in exes.values():
         run = subprocess.run([str(exe)], capture_output=True, text=True)
         assert run.returncode == 0 and "all checks passed" in run.stdout, run.stdout + run.stderr

@@ -11,7 +11,9 @@ PYTHON  = python3
 ARCH    = -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16
 CFLAGS  = $$(ARCH) -O2 -std=c99 -Wall -Wextra -Werror -ffunction-sections -fdata-sections -fstack-usage
 LDFLAGS = $$(ARCH) --specs=rdimon.specs -nostartfiles -T mps2-an386.ld -Wl,--gc-sections
-SOURCES = main.c startup.c $api.c $cas.c
+SOURCES = main.c startup.c
+# The generated C, compiled once for app.elf and measure.elf (only main.c reads TWIP_MEASURE).
+OBJECTS = $api.o $cas.o
 QEMU_RUN = $$(QEMU) -M mps2-an386 -nographic -monitor none -serial none \
            -semihosting-config enable=on,target=native -icount shift=0 -kernel
 
@@ -19,11 +21,14 @@ QEMU_RUN = $$(QEMU) -M mps2-an386 -nographic -monitor none -serial none \
 
 all: app.elf
 
-app.elf: $$(SOURCES) twip_config.h $api.h $cas.h mps2-an386.ld
-	$$(CC) $$(CFLAGS) $$(SOURCES) $$(LDFLAGS) -lm -o $$@
+%.o: %.c twip_config.h $api.h $cas.h
+	$$(CC) $$(CFLAGS) -c $$< -o $$@
 
-measure.elf: $$(SOURCES) twip_config.h $api.h $cas.h mps2-an386.ld
-	$$(CC) $$(CFLAGS) -DTWIP_MEASURE $$(SOURCES) $$(LDFLAGS) -lm -o $$@
+app.elf: $$(SOURCES) $$(OBJECTS) twip_config.h $api.h $cas.h mps2-an386.ld
+	$$(CC) $$(CFLAGS) $$(SOURCES) $$(OBJECTS) $$(LDFLAGS) -lm -o $$@
+
+measure.elf: $$(SOURCES) $$(OBJECTS) twip_config.h $api.h $cas.h mps2-an386.ld
+	$$(CC) $$(CFLAGS) -DTWIP_MEASURE $$(SOURCES) $$(OBJECTS) $$(LDFLAGS) -lm -o $$@
 
 run: app.elf
 	@$$(QEMU_RUN) app.elf
