@@ -117,11 +117,14 @@ def pytest_sessionstart(session):
     os.environ["TWIP_TEST_CACHE"] = str(cache)
     os.environ[_LOCK_ENV] = str(lock_path)
     env = {**os.environ, "TWIP_CACHE": str(cache)}
+    # The library's compile runs on every core (native._build), the extension's beside it.
     # Also byte-compile the package once: the CLI runs of the tests are fresh processes, which
     # under PYTHONDONTWRITEBYTECODE=1 would each compile every module they import (0.25 s CPU).
     code = ("import compileall, pathlib, twip_codegen as t; "
             "compileall.compile_dir(pathlib.Path(t.__file__).parent, quiet=1); "
-            "from twip_codegen import native; native.library(); native.fast_extension()")
+            "import threading; from twip_codegen import native; "
+            "extension = threading.Thread(target=native.fast_extension); extension.start(); "
+            "native.library(); extension.join()")
 
     def build():
         try:

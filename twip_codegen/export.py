@@ -208,11 +208,11 @@ def _run(cmd, cwd) -> str:
     return proc.stdout
 
 
-def stack_frames(folder: Path) -> dict[str, int]:
+def stack_frames(folder: Path, stems: tuple[str, ...] | None = None) -> dict[str, int]:
     """Function name -> stack frame, bytes, from the ``*.su`` files GCC's ``-fstack-usage`` wrote
-    into ``folder``."""
+    into ``folder`` (those of the sources ``stems`` only, if given)."""
     frames = {}
-    for su in folder.glob("*.su"):
+    for su in (folder.glob("*.su") if stems is None else (folder / f"{stem}.su" for stem in stems)):
         for line in su.read_text().splitlines():
             where, nbytes, _kind = line.split("\t")
             frames[where.rsplit(":", 1)[-1]] = int(nbytes)
@@ -222,26 +222,23 @@ def stack_frames(folder: Path) -> dict[str, int]:
 def budget(bundle: Path) -> dict:
     """Code size, stack and instruction counts of the controller call and of the plant RK4 step.
 
-    Sizes: the objects are partially linked with ``--gc-sections`` keeping only what one entry
+    Sizes: the bundle's objects of the generated C (its Makefile's, compiled once for ``app.elf``
+    and ``measure.elf``) are partially linked with ``--gc-sections`` keeping only what one entry
     point (the bundle's ``*_<kind>_control`` or its plant step) reaches, then measured with ``arm-none-eabi-size``.
     Stack: the sum of ``-fstack-usage`` frames of every function so kept, an upper bound of the
     deepest call chain.  Instructions: ``make measure`` in QEMU with ``-icount shift=0``
     (averaged over 1000 calls, loop overhead subtracted).
     """
-    bundle = Path(bundle).resolve()   # the compiler runs in a temporary folder: no relative paths
+    bundle = Path(bundle).resolve()   # the linker runs in a temporary folder: no relative paths
     meta = json.loads((bundle / "manifest.json").read_text())
     api, cas = API[meta["precision"]]
-    gcc, ld, size = _tool("arm-none-eabi-gcc"), _tool("arm-none-eabi-ld"), _tool("arm-none-eabi-size")
-    nm = _tool("arm-none-eabi-nm")
+    _tool("arm-none-eabi-gcc")
+    ld, size, nm = _tool("arm-none-eabi-ld"), _tool("arm-none-eabi-size"), _tool("arm-none-eabi-nm")
+    _run(["make", "-s", f"{api}.o", f"{cas}.o"], bundle)          # with their -fstack-usage files
+    objects = [bundle / f"{api}.o", bundle / f"{cas}.o"]
+    frames = stack_frames(bundle, (api, cas))
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        objects = []
-        for src in (f"{api}.c", f"{cas}.c"):
-            obj = tmp / (src[:-2] + ".o")
-            _run([gcc, *ARM, "-O2", "-std=c99", "-ffunction-sections", "-fdata-sections",
-                  "-fstack-usage", "-I", str(bundle), "-c", str(bundle / src), "-o", str(obj)], tmp)
-            objects.append(obj)
-        frames = stack_frames(tmp)
         out = {}
         kind = meta["controller"]["kind"]
         plant_entry = meta.get("plant_step", f"{api}_rk4_step")
