@@ -24,6 +24,12 @@ from pathlib import Path
 
 import pytest
 
+# One OpenBLAS thread per process: the suite runs a test per core (pytest-xdist) and the matrices
+# are small; OpenBLAS's threads on top of that compete for the same cores, spinning while they wait
+# (scipy.linalg.expm of 6x6 matrices: 25 times the CPU time of one thread with the machine busy).
+# Set before numpy is imported by a test, inherited by the workers and the CLI runs.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 FULL_MATRIX = os.environ.get("TWIP_FULL_MATRIX", "").lower() in ("1", "true", "yes")
 PRECISIONS = ("double", "float")
