@@ -24,6 +24,12 @@ from pathlib import Path
 
 import pytest
 
+# One OpenBLAS thread per process: the suite runs a test per core (pytest-xdist) and the matrices
+# are small; OpenBLAS's threads on top of that compete for the same cores, spinning while they wait
+# (scipy.linalg.expm of 6x6 matrices: 25 times the CPU time of one thread with the machine busy).
+# Set before numpy is imported by a test, inherited by the workers and the CLI runs.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 FULL_MATRIX = os.environ.get("TWIP_FULL_MATRIX", "").lower() in ("1", "true", "yes")
 PRECISIONS = ("double", "float")
@@ -62,6 +68,11 @@ KEEP_TOGETHER = {"installed", "report", "bundle", "libm_library", "study_data", 
 # once, not once per worker.
 DERIVE_GROUP = {"test_derivation.py", "test_generated_drift.py", "test_model3d.py", "test_reference.py",
                 "test_codegen.py"}
+# Session fixtures whose users join one group, so that the fixture is made once: ``lane_objects``
+# (twip_lanes.c in every lane build, the longest compiles of the suite), used by test_codegen.py
+# (in the derive group) and test_lane_laws.py; ``sanitized_objects`` (the generated C under ASan
+# and UBSan), used by test_codegen.py and test_controllers.py.
+SESSION_GROUPS = {"lane_objects": "derive", "sanitized_objects": "derive"}
 
 
 def _module(item) -> str:
@@ -77,11 +88,13 @@ def pytest_collection_modifyitems(config, items):
     # single tests fill in after them.  A cheap module fixture is made at most once per worker.
     grouped = set()
     for item in items:
-        if Path(_module(item)).name in DERIVE_GROUP:
-            item.add_marker(pytest.mark.xdist_group("derive"))
+        info = getattr(item, "_fixtureinfo", None)
+        session_group = next((SESSION_GROUPS[name] for name in getattr(info, "names_closure", ())
+                              if name in SESSION_GROUPS), None)
+        if Path(_module(item)).name in DERIVE_GROUP or session_group:
+            item.add_marker(pytest.mark.xdist_group(session_group or "derive"))
             grouped.add(item.nodeid)
             continue
-        info = getattr(item, "_fixtureinfo", None)
         if info is None:
             continue
         if any(name in KEEP_TOGETHER and any(d.scope == "module" and d.baseid == _module(item) for d in defs)
@@ -110,11 +123,14 @@ def pytest_sessionstart(session):
     os.environ["TWIP_TEST_CACHE"] = str(cache)
     os.environ[_LOCK_ENV] = str(lock_path)
     env = {**os.environ, "TWIP_CACHE": str(cache)}
+    # The library's compile runs on every core (native._build), the extension's beside it.
     # Also byte-compile the package once: the CLI runs of the tests are fresh processes, which
     # under PYTHONDONTWRITEBYTECODE=1 would each compile every module they import (0.25 s CPU).
     code = ("import compileall, pathlib, twip_codegen as t; "
             "compileall.compile_dir(pathlib.Path(t.__file__).parent, quiet=1); "
-            "from twip_codegen import native; native.library(); native.fast_extension()")
+            "import threading; from twip_codegen import native; "
+            "extension = threading.Thread(target=native.fast_extension); extension.start(); "
+            "native.library(); extension.join()")
 
     def build():
         try:
@@ -141,6 +157,22 @@ def _prebuilt_library():
         with open(lock_path) as lock:
             fcntl.flock(lock, fcntl.LOCK_SH)      # returns once the controller's build is done
             fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+@pytest.fixture(scope="session")
+def lane_objects(tmp_path_factory):
+    """``twip_lanes.c`` in every lane build (tests/ccompile.py, ``lane_objects``)."""
+    from .ccompile import lane_objects
+    return lane_objects(str(tmp_path_factory.mktemp("lanes")))
+
+
+@pytest.fixture(scope="session")
+def sanitized_objects(tmp_path_factory):
+    """``precision -> object files`` of the generated C under ASan and UBSan (tests/ccompile.py)."""
+    from functools import partial
+
+    from .ccompile import sanitized_objects
+    return partial(sanitized_objects, str(tmp_path_factory.mktemp("sanitized")))
 
 
 @pytest.fixture(scope="session")
