@@ -217,3 +217,38 @@ def test_sensor_noise_streams_against_the_batch_stream(robot, monkeypatch):
         if min(a["stay_up"], b["stay_up"]) > 0.5:
             assert a["control_effort_median"] == pytest.approx(b["control_effort_median"],
                                                                rel=SENSOR_EFFORT_RTOL), name
+
+
+def test_reused_result_arrays_give_the_fresh_arrays_numbers(robot):
+    """A study run in-process writes its simulations into reused arrays (robustness._Buffers):
+    bit for bit what the fresh arrays of run_batch give (its samples with falls, noise and a push
+    among them), and simulate(out=...) over arrays full of other numbers equals a fresh call."""
+    from twip_codegen.robustness import _Buffers, _laws, run_batch
+    study = Study(**SMALL)
+    laws, _ = _laws(robot, study)
+    fresh = run_batch(robot, study, laws, list(range(SMALL["samples"])))
+    reused = run_study(robot, study, batch_size=8)       # three batches through the same arrays
+    assert dump(reused["samples"]) == dump(fresh)
+    assert any(s["uncontrolled"]["fell"] for s in fresh) and not all(s["lqr"]["fell"] for s in fresh)
+    plants = [twip.Plant(robot, "physics")] * 3
+    x0 = np.array([[0, 0, 0.1, 0, 0, 0], [0, 0, 1.2, 0, 0, 0], [0, 0, -0.05, 0, 0, 0]])
+    ctrl = twip.SlidingMode.design(twip.Plant(robot, "physics-linear"))
+    want = twip.simulate(plants, ctrl, x0, t_end=0.5, dt=1e-3)
+    buffers = _Buffers()
+    out = buffers.take(3, 501)
+    for a in out:
+        a.fill(7.0)
+    got = twip.simulate(plants, ctrl, x0, t_end=0.5, dt=1e-3, out=out)
+    assert got.x is out[0] and got.fell.any() and not got.fell.all()
+    for name in ("x", "u", "sigma"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(want, name))
+    assert buffers.take(3, 501) is out                   # nothing pending: the same set again
+
+
+def test_simulate_out_must_fit():
+    plant = twip.Plant(twip.load_robot("nxtway-gs"), "physics")
+    ctrl = twip.LQR(twip.Plant(plant.robot, "physics-linear"))
+    x0 = np.zeros((2, 6))
+    with pytest.raises(twip.InputError, match="out must be"):
+        twip.simulate(plant, ctrl, x0, t_end=0.1, dt=1e-2,
+                      out=(np.empty((2, 11, 6)), np.empty((2, 11, 2)), np.empty((2, 10, 2))))

@@ -283,13 +283,41 @@ def run_batch(robot: Robot, study: Study, laws: dict, indices: list[int]) -> lis
     return outcomes
 
 
-def _start_batch(robot: Robot, study: Study, laws: dict, indices: list[int], pool, pending=None):
+class _Buffers:
+    """Result arrays ``(x, u, sigma)`` reused by the simulations of a study run in-process, two
+    sets per batch size (the one whose metrics may still be computing, and the next): the compiled
+    loop writes every element (NaN after a fall), so a reused set gives a fresh set's numbers bit
+    for bit (``tests/test_robustness.py``) without fresh pages to fault in and zero (51 MB a
+    controller for a batch of 64 samples of 10 s at 1 kHz).  A new batch size drops the sets of
+    the previous one, so at most two results are held, as :func:`study_memory` counts."""
+
+    def __init__(self):
+        self.sets: dict[tuple[int, int], list[tuple]] = {}
+
+    def take(self, n: int, rows: int, pending=None) -> tuple:
+        """A set for ``n`` trajectories of ``rows`` samples that ``pending`` (the future of the
+        metrics not yet waited for, with its ``buffers``) does not read."""
+        key = (n, rows)
+        if key not in self.sets:
+            self.sets = {key: []}
+        busy = getattr(pending, "buffers", None) if pending is not None and not pending.done() else None
+        free = [b for b in self.sets[key] if b is not busy]
+        if free:
+            return free[0]
+        fresh = (np.empty((n, rows, 6)), np.empty((n, rows, 2)), np.empty((n, rows, 2)))
+        self.sets[key].append(fresh)
+        return fresh
+
+
+def _start_batch(robot: Robot, study: Study, laws: dict, indices: list[int], pool, pending=None,
+                 buffers: _Buffers | None = None):
     """:func:`run_batch` with the metrics in ``pool`` (one thread), which may still be computing
     the last controller's when this returns: ``(outcomes, future)``, the outcome dicts complete
     once ``future`` (None: nothing pending) is done.  ``pending``: the previous batch's future,
     waited for before this batch's first metrics are submitted (so that at most one simulation
     result waits for its metrics, while the next one is computed), and its metrics overlap this
-    batch's sampling and first simulation."""
+    batch's sampling and first simulation.  ``buffers``: the study's :class:`_Buffers` (None: fresh
+    arrays for each simulation)."""
     keys = list(robot.parameters)
     dt = 1.0 / study.rate
     n_steps = int(round(study.t_end / dt))
@@ -344,19 +372,22 @@ def _start_batch(robot: Robot, study: Study, laws: dict, indices: list[int], poo
             whole = len(rows) == len(plants)
             group = plants if whole else [plants[j] for j in rows]
             starts = np.tile(x0, (len(rows), 1))
+            bufs = None
             if study.sensors:
                 from .sensors import simulate_sensors
                 res = simulate_sensors(group, law, starts, [drawn[j][0] for j in rows], t_end=n_steps * dt,
                                        dt=dt, substeps=substeps, disturbance=dist, input_offset=offset,
                                        seed=[[study.seed, indices[j], 11] for j in rows]).result
             else:
+                bufs = None if buffers is None else buffers.take(len(rows), n_steps + 1, pending)
                 res = simulate(group, law, starts, t_end=n_steps * dt, dt=dt, substeps=substeps,
                                disturbance=dist, noise=noise if noise is None or whole else noise[rows],
-                               input_offset=offset)
+                               input_offset=offset, out=bufs)
             if pending is not None:
                 pending.result()
             pending = pool.submit(_record, outcomes if whole else [outcomes[j] for j in rows], name, res, t,
                                   study.settle_within)
+            pending.buffers = bufs
             del res
     return outcomes, pending
 
@@ -424,9 +455,9 @@ def run_study(robot: Robot, study: Study, workers: int | None = None, scheduler:
         # one metrics thread for the whole study: a batch's last metrics overlap the next batch
         from concurrent.futures import ThreadPoolExecutor
         with ThreadPoolExecutor(max_workers=1) as pool:
-            pending = None
+            pending, buffers = None, _Buffers()
             for batch in batches:
-                part, pending = _start_batch(robot, study, laws, batch, pool, pending)
+                part, pending = _start_batch(robot, study, laws, batch, pool, pending, buffers)
                 results.extend(part)
                 done += len(batch)
                 bar.count(done, study.samples, "robots")

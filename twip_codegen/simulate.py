@@ -204,9 +204,23 @@ def _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj):
     return np.ascontiguousarray(rows), 1
 
 
+def _outputs(out, n_traj: int, rows: int) -> tuple:
+    """The record's arrays ``(x, u, sigma)``: fresh, or ``out`` checked (see :func:`simulate`)."""
+    shapes = ((n_traj, rows, 6), (n_traj, rows, 2), (n_traj, rows, 2))
+    if out is None:
+        return tuple(np.empty(shape) for shape in shapes)
+    if not (isinstance(out, (tuple, list)) and len(out) == 3 and all(
+            isinstance(a, np.ndarray) and a.shape == shape and a.dtype == np.float64 and a.flags.c_contiguous
+            and a.flags.writeable for a, shape in zip(out, shapes))):
+        raise InputError(f"out must be (x, u, sigma): writable C-contiguous float64 arrays of shapes "
+                         f"{shapes[0]}, {shapes[1]}, {shapes[2]}")
+    return tuple(out)
+
+
 def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DEFAULT_DT, substeps: int | None = None,
              disturbance=None, noise=None, input_offset=None, threads: int | None = None,
-             lanes: bool | None = None, v_ref=None, yaw_rate_ref=None, reference=None, record: int = 1) -> Result:
+             lanes: bool | None = None, v_ref=None, yaw_rate_ref=None, reference=None, record: int = 1,
+             out=None) -> Result:
     """Simulate the closed loop.
 
     Parameters
@@ -257,6 +271,12 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         record, 2 record, ... up to ``n``), equal to the full record sliced ``[::record]``; every
         period is still computed and checked for a fall (``fell``, ``fall_time`` and ``status``
         are the full run's).  Both paths store only these samples.  Default 1: every sample.
+    out : tuple of 3 arrays, optional
+        ``(x, u, sigma)`` to write the record into, C-contiguous float64 of shapes
+        ``(N, rows, 6)``, ``(N, rows, 2)``, ``(N, rows, 2)`` (``rows = n // record + 1``; N is 1
+        for a single ``x0``), returned as the result's ``x``, ``u``, ``sigma``.  The compiled loop
+        writes every element (NaN after a fall), so the result does not depend on what they held:
+        a study reuses one set for many batches instead of fresh pages each time.
     """
     n_steps = checks.control_steps(t_end, dt)          # t_end a whole number of periods dt
     t_end, dt = float(t_end), float(dt)
@@ -329,9 +349,7 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         if noise.shape != (n_traj, n_steps, 6):
             raise InputError(f"noise must have shape ({n_traj}, {n_steps}, 6), got {noise.shape}")
 
-    x = np.empty((n_traj, rows, 6))
-    u = np.empty((n_traj, rows, 2))
-    sigma = np.empty((n_traj, rows, 2))
+    x, u, sigma = _outputs(out, n_traj, rows)
     status = np.zeros(n_traj, dtype=np.int32)
     fell_step = np.zeros(n_traj, dtype=np.int32)
     sim = simulation(
