@@ -56,17 +56,28 @@ def shim_library(template: str, stem: str, tmp: str, precision: str) -> ctypes.C
 
 
 @lru_cache(maxsize=None)
-def lane_objects(folder: str) -> tuple[tuple[tuple[str, ...], Path, str], ...]:
-    """``twip_lanes.c`` compiled once per build of :func:`native.lane_builds`, with the build's
-    flags (``native._lane_flags``, its renaming ``-D``s included, as the runtime library has it), strictly (``STRICT``:
-    warnings are errors) and with GCC's report of the vectorised loops: ``(flags, object, report)``
-    for each build, in order."""
+def lane_objects(folder: str, prebuilt: str = "", source: str = "twip_lanes.c"
+                 ) -> tuple[tuple[tuple[str, ...], Path, str], ...]:
+    """``source`` (a file of :func:`native.lane_sources`) in every build of :func:`native.lane_builds`,
+    with the build's flags (``native._lane_flags``, its renaming ``-D``s included, as the runtime
+    library has it), strictly (``STRICT``: warnings are errors) and with GCC's report of the
+    vectorised loops: ``(flags, object, report)`` for each build, in order.
+
+    The objects of the runtime library itself when the session's prebuild (tests/conftest.py)
+    kept them in ``prebuilt`` (``native._build``'s ``keep_lanes``, compiled with these report
+    flags); else (a run without xdist, a warm cache, a prebuild that failed) compiled here
+    into ``folder``, with the same flags."""
+    stem = Path(source).stem
+    builds = native.lane_builds()
+    kept = [(Path(prebuilt) / f"{stem}{n}.o", Path(prebuilt) / f"{stem}{n}.txt") for n in range(len(builds))]
+    if prebuilt and native.chosen_lane_builds() == builds and all(o.exists() and t.exists() for o, t in kept):
+        return tuple((tuple(flags), obj, text.read_text()) for flags, (obj, text) in zip(builds, kept))
     cc = require_tool("gcc")
     out = []
-    for n, flags in enumerate(native.lane_builds()):
-        obj = Path(folder) / f"lanes{n}.o"
-        proc = run([cc, *STRICT, "-I", str(C_DIR), *native._lane_flags(flags), "-fopt-info-vec-optimized", "-c",
-                    str(C_DIR / "twip_lanes.c"), "-o", str(obj)])
+    for n, flags in enumerate(builds):
+        obj = Path(folder) / f"{stem}{n}.o"
+        proc = run([cc, *native._lane_flags(flags), *STRICT, "-fopt-info-vec-optimized", "-I", str(C_DIR), "-c",
+                    str(C_DIR / source), "-o", str(obj)])
         out.append((tuple(flags), obj, proc.stderr))
     return tuple(out)
 

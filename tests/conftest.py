@@ -34,6 +34,7 @@ IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 FULL_MATRIX = os.environ.get("TWIP_FULL_MATRIX", "").lower() in ("1", "true", "yes")
 PRECISIONS = ("double", "float")
 _LOCK_ENV = "TWIP_TEST_PREBUILD_LOCK"
+_LANES_ENV = "TWIP_TEST_PREBUILT_LANES"
 
 
 def require_tool(name: str) -> str:
@@ -122,14 +123,24 @@ def pytest_sessionstart(session):
     fcntl.flock(lock, fcntl.LOCK_EX)
     os.environ["TWIP_TEST_CACHE"] = str(cache)
     os.environ[_LOCK_ENV] = str(lock_path)
+    lanes = cache.parent / "twip-lanes"
+    lanes.mkdir(exist_ok=True)
+    os.environ[_LANES_ENV] = str(lanes)
     env = {**os.environ, "TWIP_CACHE": str(cache)}
     # The library's compile runs on every core (native._build), the extension's beside it.
     # Also byte-compile the package once: the CLI runs of the tests are fresh processes, which
     # under PYTHONDONTWRITEBYTECODE=1 would each compile every module they import (0.25 s CPU).
+    # The library's lane objects, with GCC's vectorisation report and warnings as errors, are
+    # kept for the tests of the lane kernels (tests/ccompile.py, ``lane_objects``): the very
+    # objects of the library, not a second compile of them.
+    from .ccompile import STRICT
     code = ("import compileall, pathlib, twip_codegen as t; "
             "compileall.compile_dir(pathlib.Path(t.__file__).parent, quiet=1); "
             "import threading; from twip_codegen import native; "
             "extension = threading.Thread(target=native.fast_extension); extension.start(); "
+            "path = native.library_path(); "
+            f"native._cached(path, lambda: native._build(path, keep_lanes={str(lanes)!r}, "
+            f"lane_report={[*STRICT, '-fopt-info-vec-optimized']!r})); "
             "native.library(); extension.join()")
 
     def build():
@@ -160,10 +171,13 @@ def _prebuilt_library():
 
 
 @pytest.fixture(scope="session")
-def lane_objects(tmp_path_factory):
-    """``twip_lanes.c`` in every lane build (tests/ccompile.py, ``lane_objects``)."""
+def lane_objects(tmp_path_factory, _prebuilt_library):
+    """``source name -> `` ``twip_lanes.c`` or ``twip_lanes_3d.c`` in every lane build
+    (tests/ccompile.py, ``lane_objects``): the prebuild's objects if it kept them, else compiled."""
+    from functools import partial
+
     from .ccompile import lane_objects
-    return lane_objects(str(tmp_path_factory.mktemp("lanes")))
+    return partial(lane_objects, str(tmp_path_factory.mktemp("lanes")), os.environ.get(_LANES_ENV, ""))
 
 
 @pytest.fixture(scope="session")

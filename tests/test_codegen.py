@@ -365,7 +365,7 @@ def test_lane_kernel_vectorises_and_equals_the_scalar_prepared_step(tmp_path, la
     check = str(Path(__file__).parent / "c" / "check_lanes.c")
     cpu = " " + Path("/proc/cpuinfo").read_text().replace("\n", " ") + " "
     runs = 0
-    for n, (flags, obj, report) in enumerate(lane_objects):
+    for n, (flags, obj, report) in enumerate(lane_objects()):
         assert "loop vectorized" in report, (flags, report)
         renames = [f for f in flags if f.startswith("-Dtwip_")]     # the build's names of its kernels
         exe = str(tmp_path / f"vec{n}")

@@ -174,8 +174,8 @@ def test_every_lane_loop_vectorises_in_every_lane_build(lane_objects):
     loops = [(i + 1, next(j for j in range(i, len(lines)) if lines[j] == "}") + 1)
              for i, line in enumerate(lines) if line.strip() == "#pragma omp simd"]
     assert len(loops) == 1 + len(KINDS)
-    assert [list(flags) for flags, _, _ in lane_objects] == native.lane_builds()
-    for flags, _, report in lane_objects:
+    assert [list(flags) for flags, _, _ in lane_objects()] == native.lane_builds()
+    for flags, _, report in lane_objects():
         done = {int(m) for m in re.findall(r"twip_lanes\.c:(\d+):\d+: optimized: loop vectorized", report)}
         want = loops if any(f.startswith("-mavx") for f in flags) else loops[:1]
         missed = [(a, b) for a, b in want if not any(a < line < b for line in done)]

@@ -11,6 +11,7 @@ presets and random physically consistent ones (``tests/test_model3d.random_robot
 from __future__ import annotations
 
 import ctypes
+import os
 import re
 from functools import lru_cache
 from pathlib import Path
@@ -25,8 +26,8 @@ from twip_codegen.controllers import SlidingMode
 from twip_codegen.generated import manifest
 from twip_codegen.native import PLANT_KINDS, PlantBlock, as_double_ptr, library
 
-from .ccompile import C_DIR, SOURCES, run, shim_library
-from .conftest import require_tool
+from .ccompile import C_DIR, SOURCES, lane_objects, run, shim_library
+from .conftest import _LANES_ENV, require_tool
 from .test_model3d import random_robot
 
 KEYS = [p.key for p in PARAMETERS]
@@ -132,13 +133,13 @@ def test_3d_lane_kernel_vectorises_and_equals_the_scalar_prepared_step(tmp_path)
     u[:, :n] = rng.uniform(-8, 8, (n, 2)).T
     d[:, :n] = rng.uniform(-1, 1, (n, 3)).T
     runs, scalar = 0, []
-    for k, flags in enumerate(lane_builds()):
+    # The runtime library's own objects, kept by the session's prebuild, or compiled with its flags.
+    built = lane_objects(str(tmp_path), os.environ.get(_LANES_ENV, ""), "twip_lanes_3d.c")
+    assert [list(flags) for flags, _, _ in built] == lane_builds()
+    for k, (flags, obj, report) in enumerate(built):
         name = next((f.split("=")[1] for f in flags if f.startswith("-Dtwip_rk4_step_3d_lanes=")),
                     "twip_rk4_step_3d_lanes")
-        obj = tmp_path / f"lanes3d{k}.o"
-        vec = run([cc, *flags, "-std=c99", "-fPIC", "-I", str(C_DIR), "-fopt-info-vec-optimized", "-c",
-                   str(C_DIR / "twip_lanes_3d.c"), "-o", str(obj)])
-        assert "loop vectorized" in vec.stderr, (flags, vec.stderr)
+        assert "loop vectorized" in report, (flags, report)
         isa = next((f[2:] for f in flags if f.startswith("-mavx")), None)
         if isa and f" {isa} " not in cpu:
             continue

@@ -281,7 +281,8 @@ def chosen_lane_builds() -> list[list[str]]:
                      "use 'all' (the default: every build the platform has) or 'baseline' (the first only)")
 
 
-def _run_compiler(cc: list[str], cmd: list[str]) -> None:
+def _run_compiler(cc: list[str], cmd: list[str]) -> str:
+    """Run one compile ``cmd``; the compiler's messages (stderr), or :class:`BuildError`."""
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True)
     except OSError as err:
@@ -292,28 +293,35 @@ def _run_compiler(cc: list[str], cmd: list[str]) -> None:
         first = next((line for line in lines if "error" in line), lines[0])
         raise BuildError(f"compiling the generated C with {shlex.join(cc)} failed "
                          f"(exit {proc.returncode}): {first}; command: {shlex.join(cmd)}")
+    return proc.stderr
 
 
-def _run_compilers(cc: list[str], commands: list[list[str]], start: list[int]) -> None:
+def _run_compilers(cc: list[str], commands: list[list[str]], start: list[int]) -> list[str]:
     """Run the compile ``commands`` at once on the CPUs this process may use, started in the order
-    of the indices ``start``; the first failure in the order of ``commands`` is raised as
-    :func:`_run_compiler` says it."""
+    of the indices ``start``; their messages, in the order of ``commands``; the first failure in
+    that order is raised as :func:`_run_compiler` says it."""
     from concurrent.futures import ThreadPoolExecutor
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     with ThreadPoolExecutor(max(1, min(len(commands), cpus))) as pool:
         futures = {i: pool.submit(_run_compiler, cc, commands[i]) for i in start}
         try:
-            for i in range(len(commands)):
-                futures[i].result()
+            return [futures[i].result() for i in range(len(commands))]
         except BaseException:
             pool.shutdown(cancel_futures=True)         # the compiles not yet started
             raise
 
 
-def _build(target: Path, sources: list[Path] | None = None, extra: list[str] = ()) -> None:
+def _build(target: Path, sources: list[Path] | None = None, extra: list[str] = (),
+           keep_lanes: Path | None = None, lane_report: list[str] = ()) -> None:
     """Compile ``sources`` (default: the runtime library's, with the lane kernel's builds) into
     the shared library ``target``, atomically, from a private copy of the listed files; the
-    runtime library must pass :func:`_self_test` first.  Writes the sidecar of ``target``."""
+    runtime library must pass :func:`_self_test` first.  Writes the sidecar of ``target``.
+
+    For the tests only (tests/conftest.py's prebuild): ``keep_lanes``, a folder that receives a
+    copy of every lane object, ``<stem><n>.o`` for lane build ``n``, and the compiler's messages
+    of it, ``<stem><n>.txt``; ``lane_report``, flags added to the lane compiles that report and
+    do not change the code (GCC's ``-fopt-info-vec-optimized``, warnings as errors), so that the
+    tests check the very objects of the library."""
     cc = _compiler()
     runtime = sources is None
     sources = c_sources() if runtime else sources
@@ -332,7 +340,8 @@ def _build(target: Path, sources: list[Path] | None = None, extra: list[str] = (
                 for n, flags in enumerate(builds):
                     for src in lane_sources():
                         obj = str(Path(work) / f"{src.stem}{n}.o")
-                        jobs.append([*cc, *_lane_flags(flags), *include, "-c", str(c_dir / src.name), "-o", obj])
+                        jobs.append([*cc, *_lane_flags(flags), *lane_report, *include, "-c", str(c_dir / src.name),
+                                     "-o", obj])
                         lane_objects.append(obj)
                 defines = _lane_defines(builds)
             # Every source to its own object, on every core (the lane builds take most of the time),
@@ -343,7 +352,11 @@ def _build(target: Path, sources: list[Path] | None = None, extra: list[str] = (
                 jobs.append([*cc, *(f for f in CFLAGS if f != "-shared"), *defines, *include, *extra, "-c",
                              str(_in_copy(Path(src), c_dir, csrc)), "-o", objects[-1]])
             lanes = len(lane_objects)            # the widest lane builds, the longest compiles, first
-            _run_compilers(cc, jobs, [*range(lanes)][::-1] + [*range(lanes, len(jobs))])
+            messages = _run_compilers(cc, jobs, [*range(lanes)][::-1] + [*range(lanes, len(jobs))])
+            if keep_lanes is not None:
+                for obj, text in zip(lane_objects, messages):
+                    shutil.copyfile(obj, Path(keep_lanes) / Path(obj).name)
+                    Path(keep_lanes, Path(obj).stem + ".txt").write_text(text)
             _run_compiler(cc, [*cc, *CFLAGS, *extra, *objects, *lane_objects, "-lm", "-o", str(tmp)])
             if runtime:
                 _self_test(tmp, cc)
