@@ -3,7 +3,8 @@ lane builds of ``twip_lanes.c``, each made once per test process.
 
 ``shim_library`` serves tests/test_codegen.py (``physics``) and tests/test_model3d_prepared.py
 (``physics-3d``): a C shim of ``full_*`` and ``prepared_*`` functions over the same arguments,
-compiled with the generated C of one precision.  ``sanitized_objects`` (the generated C of one
+linked with the generated C of one precision, which ``scalar_objects`` compiles once per process
+for every shim and C program of the tests.  ``sanitized_objects`` (the generated C of one
 precision under ASan and UBSan) serves the C programs of tests/test_codegen.py and
 tests/test_controllers.py.  ``lane_objects`` serves the two tests that need
 ``twip_lanes.c`` in every build of :func:`twip_codegen.native.lane_builds` (GCC's vectorisation
@@ -13,8 +14,11 @@ either are in one xdist group (tests/conftest.py), so that these slow compiles a
 
 from __future__ import annotations
 
+import atexit
 import ctypes
+import shutil
 import subprocess
+import tempfile
 from functools import lru_cache
 from pathlib import Path
 
@@ -41,18 +45,40 @@ def run(cmd, **kw):
     return proc
 
 
+@lru_cache(maxsize=None)
+def scalar_objects(precision: str) -> tuple[str, ...]:
+    """The generated C of ``precision`` (``SOURCES``) compiled once per test process with the
+    runtime library's flags (``native.CFLAGS`` without ``-shared``: -O2, -ffp-contract=off, -fPIC):
+    the object files, which every shim library and C program of the tests links (a private
+    folder, removed at exit)."""
+    cc = require_tool("gcc")
+    folder = tempfile.mkdtemp(prefix=f"twip-scalar-{precision}-")
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    objects = []
+    for src in SOURCES[precision]:
+        objects.append(str(Path(folder) / f"{Path(src).stem}.o"))
+        run([cc, *(f for f in native.CFLAGS if f != "-shared"), "-I", str(C_DIR), "-c", str(C_DIR / src),
+             "-o", objects[-1]])
+    return tuple(objects)
+
+
 def shim_library(template: str, stem: str, tmp: str, precision: str) -> ctypes.CDLL:
     """``template`` (C, formatted with ``real``, ``pre`` (``twip_`` or ``twip_f32_``) and ``h``
-    (its header)) compiled at -O2 with the generated C of ``precision`` into ``tmp/lib<stem>_<precision>.so``."""
-    cc = require_tool("gcc")
+    (its header)) compiled at -O2 and linked with the generated C of ``precision``
+    (:func:`scalar_objects`) into ``tmp/lib<stem>_<precision>.so``."""
     real, pre, h = (("double", "twip_", "twip.h") if precision == "double"
                     else ("float", "twip_f32_", "twip_f32.h"))
     shim = Path(tmp) / f"{stem}_{precision}.c"
     shim.write_text(template.format(real=real, pre=pre, h=h))
-    so = Path(tmp) / f"lib{stem}_{precision}.so"
-    run([cc, "-O2", "-std=c99", "-ffp-contract=off", "-shared", "-fPIC", "-I", str(C_DIR), str(shim),
-         *[str(C_DIR / s) for s in SOURCES[precision]], "-lm", "-o", str(so)])
-    return ctypes.CDLL(str(so))
+    return ctypes.CDLL(str(link_shim(shim, Path(tmp) / f"lib{stem}_{precision}.so", precision)))
+
+
+def link_shim(shim: Path, so: Path, precision: str) -> Path:
+    """The C file ``shim`` compiled with the runtime library's flags and linked with the generated C
+    of ``precision`` (:func:`scalar_objects`) into the shared library ``so``."""
+    cc = require_tool("gcc")
+    run([cc, *native.CFLAGS, "-I", str(C_DIR), str(shim), *scalar_objects(precision), "-lm", "-o", str(so)])
+    return so
 
 
 @lru_cache(maxsize=None)

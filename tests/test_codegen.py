@@ -21,7 +21,7 @@ from twip_codegen.controllers import ControlLaw
 from twip_codegen.native import PLANT_KINDS, control_step
 from twip_codegen.plant import Plant
 
-from .ccompile import C_DIR, SOURCES, STRICT, run, sanitize_flags, shim_library
+from .ccompile import C_DIR, SOURCES, STRICT, link_shim, run, sanitize_flags, scalar_objects, shim_library
 from .conftest import require_tool
 
 M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
@@ -137,16 +137,12 @@ def test_compiled_dynamics_agree_with_sympy(logs, x, u, d):
 
 @lru_cache(maxsize=None)
 def float_lib(tmp: str):
-    cc = require_tool("gcc")
     shim = Path(tmp) / "shim.c"
     shim.write_text('#include "twip_f32.h"\n'
                     "void f32_dynamics(const float *p, const float *x, const float *u,\n"
                     "                  const float *d, float *xd) {\n"
                     "  twip_f32_dynamics((const twip_f32_params *)p, x, u, d, xd);\n}\n")
-    so = Path(tmp) / "libf32.so"
-    run([cc, "-O2", "-std=c99", "-shared", "-fPIC", "-I", str(C_DIR), str(shim),
-         *[str(C_DIR / s) for s in SOURCES["float"]], "-lm", "-o", str(so)])
-    lib = ctypes.CDLL(str(so))
+    lib = ctypes.CDLL(str(link_shim(shim, Path(tmp) / "libf32.so", "float")))
     fp = ctypes.POINTER(ctypes.c_float)
     lib.f32_dynamics.argtypes = [fp] * 5
     return lib
@@ -358,10 +354,7 @@ def test_lane_kernel_vectorises_and_equals_the_scalar_prepared_step(tmp_path, la
     cc = require_tool("gcc")
     common = ["-std=c99", "-I", str(C_DIR)]
     scalar_flags = [f for f in CFLAGS if f not in ("-shared", "-fPIC")]
-    scalar = []                                          # compiled once for every link below
-    for s in SOURCES["double"]:
-        scalar.append(str(tmp_path / f"{Path(s).stem}.o"))
-        run([cc, *common, *scalar_flags, "-c", str(C_DIR / s), "-o", scalar[-1]])
+    scalar = scalar_objects("double")                    # compiled once for every link below
     check = str(Path(__file__).parent / "c" / "check_lanes.c")
     cpu = " " + Path("/proc/cpuinfo").read_text().replace("\n", " ") + " "
     runs = 0

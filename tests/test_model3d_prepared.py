@@ -26,7 +26,7 @@ from twip_codegen.controllers import SlidingMode
 from twip_codegen.generated import manifest
 from twip_codegen.native import PLANT_KINDS, PlantBlock, as_double_ptr, library
 
-from .ccompile import C_DIR, SOURCES, lane_objects, run, shim_library
+from .ccompile import C_DIR, lane_objects, run, scalar_objects, shim_library
 from .conftest import _LANES_ENV, require_tool
 from .test_model3d import random_robot
 
@@ -132,7 +132,7 @@ def test_3d_lane_kernel_vectorises_and_equals_the_scalar_prepared_step(tmp_path)
     x[:, :n] = rng.uniform([-1, -2, -1.2, -5, -3, -5], [1, 2, 1.2, 5, 3, 5], (n, 6)).T
     u[:, :n] = rng.uniform(-8, 8, (n, 2)).T
     d[:, :n] = rng.uniform(-1, 1, (n, 3)).T
-    runs, scalar = 0, []
+    runs = 0
     # The runtime library's own objects, kept by the session's prebuild, or compiled with its flags.
     built = lane_objects(str(tmp_path), os.environ.get(_LANES_ENV, ""), "twip_lanes_3d.c")
     assert [list(flags) for flags, _, _ in built] == lane_builds()
@@ -143,10 +143,7 @@ def test_3d_lane_kernel_vectorises_and_equals_the_scalar_prepared_step(tmp_path)
         isa = next((f[2:] for f in flags if f.startswith("-mavx")), None)
         if isa and f" {isa} " not in cpu:
             continue
-        if not scalar:                                # compiled once for every build's library
-            for s in SOURCES["double"]:
-                scalar.append(str(tmp_path / f"{Path(s).stem}.o"))
-                run([cc, *scalar_flags, "-I", str(C_DIR), "-c", str(C_DIR / s), "-o", scalar[-1]])
+        scalar = scalar_objects("double")             # compiled once for every build's library
         so = tmp_path / f"liblanes3d{k}.so"
         run([cc, *scalar_flags, "-shared", str(obj), *scalar, "-lm", "-o", str(so)])
         lib = ctypes.CDLL(str(so))
