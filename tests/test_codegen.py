@@ -74,12 +74,10 @@ def test_double_build_on_m4f_does_use_double_helpers(tmp_path):
     assert "sin" in symbols and any(s.startswith("__aeabi_d") for s in symbols)
 
 
-def test_no_heap_and_no_mutable_globals(tmp_path):
-    cc = require_tool("gcc")
-    for sources in SOURCES.values():
-        for src in sources:
-            obj = tmp_path / (src + ".o")
-            run([cc, "-std=c99", "-O2", "-c", str(C_DIR / src), "-o", str(obj)])
+def test_no_heap_and_no_mutable_globals():
+    # The objects of the runtime's flags (-O2), which the shim libraries link (scalar_objects).
+    for precision, sources in SOURCES.items():
+        for src, obj in zip(sources, scalar_objects(precision)):
             syms = run(["nm", str(obj)]).stdout.split("\n")
             kinds = {line.split()[-2] for line in syms if len(line.split()) >= 2}
             assert not kinds & {"B", "b", "D", "d", "C"}, f"{src} has writable globals"

@@ -25,16 +25,14 @@ from derive.eliminate import X
 from derive.kane3d import kane_model
 from derive.symbols import PARAMETERS
 from twip_codegen.controllers import ControlLaw
-from twip_codegen.generated import generated_dir
 from twip_codegen.native import PLANT_KINDS, as_double_ptr, library
 from twip_codegen.plant import Plant
 from twip_codegen.robot import Robot
 
 from . import test_independent_physics as independent
-from .conftest import require_tool
+from .ccompile import link_shim
 from .test_model3d import predicted_lean, random_robot
 
-C_DIR = generated_dir() / "c"
 KEYS = [p.key for p in PARAMETERS]
 NXTWAY = twip.load_robot("nxtway-gs")
 
@@ -68,18 +66,12 @@ def test_compiled_3d_dynamics_agree_with_sympy_at_random_robots_and_states():
 
 @lru_cache(maxsize=None)
 def float_library(tmp: str):
-    cc = require_tool("gcc")
     shim = Path(tmp) / "shim3d.c"
     shim.write_text('#include "twip_f32.h"\n'
                     "void f32_dynamics_3d(const float *p, const float *x, const float *u,\n"
                     "                     const float *d, float *xd) {\n"
                     "  twip_f32_dynamics_3d((const twip_f32_params *)p, x, u, d, xd);\n}\n")
-    so = Path(tmp) / "libf32_3d.so"
-    import subprocess
-    subprocess.run([cc, "-O2", "-std=c99", "-shared", "-fPIC", "-I", str(C_DIR), str(shim),
-                    str(C_DIR / "twip_f32_cas.c"), str(C_DIR / "twip_f32.c"), "-lm", "-o", str(so)],
-                   check=True, capture_output=True)
-    lib = ctypes.CDLL(str(so))
+    lib = ctypes.CDLL(str(link_shim(shim, Path(tmp) / "libf32_3d.so", "float")))
     lib.f32_dynamics_3d.argtypes = [ctypes.POINTER(ctypes.c_float)] * 5
     return lib
 
