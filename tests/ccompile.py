@@ -6,10 +6,13 @@ lane builds of ``twip_lanes.c``, each made once per test process.
 linked with the generated C of one precision, which ``scalar_objects`` compiles once per process
 for every shim and C program of the tests.  ``sanitized_objects`` (the generated C of one
 precision under ASan and UBSan) serves the C programs of tests/test_codegen.py and
-tests/test_controllers.py.  ``lane_objects`` serves the two tests that need
-``twip_lanes.c`` in every build of :func:`twip_codegen.native.lane_builds` (GCC's vectorisation
-report and the objects): tests/test_codegen.py and tests/test_lane_laws.py.  The tests that use
-either are in one xdist group (tests/conftest.py), so that these slow compiles are made once.
+tests/test_controllers.py.  ``lane_objects`` serves the tests that need ``twip_lanes.c``
+(tests/test_codegen.py, tests/test_lane_laws.py) or ``twip_lanes_3d.c``
+(tests/test_model3d_prepared.py) in every build of :func:`twip_codegen.native.lane_builds` (GCC's
+vectorisation report and the objects): under xdist the runtime library's own objects, which the
+session's prebuild keeps (tests/conftest.py), else compiled here.  The tests that use the
+``sanitized_objects`` or ``lane_objects`` fixtures are in one xdist group (tests/conftest.py),
+so that a compile the prebuild did not make is made once.
 """
 
 from __future__ import annotations
