@@ -51,16 +51,17 @@ def run(cmd, **kw):
 @lru_cache(maxsize=None)
 def scalar_objects(precision: str) -> tuple[str, ...]:
     """The generated C of ``precision`` (``SOURCES``) compiled once per test process with the
-    runtime library's flags (``native.CFLAGS`` without ``-shared``: -O2, -ffp-contract=off, -fPIC):
-    the object files, which every shim library and C program of the tests links (a private
-    folder, removed at exit)."""
+    runtime library's flags (``native.CFLAGS`` without ``-shared``: -O2, -ffp-contract=off, -fPIC)
+    and strictly (``STRICT``: warnings are errors, flags that do not change the code): the object
+    files, which every shim library and C program of the tests links (a private folder, removed
+    at exit); tests/test_codegen.py's strict -O2 compile of these sources."""
     cc = require_tool("gcc")
     folder = tempfile.mkdtemp(prefix=f"twip-scalar-{precision}-")
     atexit.register(shutil.rmtree, folder, ignore_errors=True)
     objects = []
     for src in SOURCES[precision]:
         objects.append(str(Path(folder) / f"{Path(src).stem}.o"))
-        run([cc, *(f for f in native.CFLAGS if f != "-shared"), "-I", str(C_DIR), "-c", str(C_DIR / src),
+        run([cc, *(f for f in native.CFLAGS if f != "-shared"), *STRICT, "-I", str(C_DIR), "-c", str(C_DIR / src),
              "-o", objects[-1]])
     return tuple(objects)
 

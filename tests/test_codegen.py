@@ -30,6 +30,10 @@ M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
 @pytest.mark.parametrize("name", sorted(p.name for p in C_DIR.glob("*.c")))
 @pytest.mark.parametrize("opt", ["-O0", "-O2"])
 def test_generated_c_compiles_strictly(name, opt, tmp_path):
+    precision = next((p for p, sources in SOURCES.items() if name in sources), None)
+    if opt == "-O2" and precision:              # the -O2 objects every shim links, made strictly once
+        assert all(Path(obj).is_file() for obj in scalar_objects(precision))
+        return
     cc = require_tool("gcc")
     run([cc, *STRICT, opt, "-c", str(C_DIR / name), "-o", str(tmp_path / "out.o")])
 
