@@ -123,8 +123,9 @@ def pytest_sessionstart(session):
     fcntl.flock(lock, fcntl.LOCK_EX)
     os.environ["TWIP_TEST_CACHE"] = str(cache)
     os.environ[_LOCK_ENV] = str(lock_path)
-    lanes = cache.parent / "twip-lanes"
-    lanes.mkdir(exist_ok=True)
+    lanes = cache.parent / "twip-lanes"            # this session's kept lane objects only
+    shutil.rmtree(lanes, ignore_errors=True)
+    lanes.mkdir()
     os.environ[_LANES_ENV] = str(lanes)
     env = {**os.environ, "TWIP_CACHE": str(cache)}
     # The library's compile runs on every core (native._build), the extension's beside it.
