@@ -21,7 +21,7 @@ from twip_codegen.controllers import ControlLaw
 from twip_codegen.native import PLANT_KINDS, control_step
 from twip_codegen.plant import Plant
 
-from .ccompile import C_DIR, SOURCES, STRICT, run, sanitize_flags, shim_library
+from .ccompile import C_DIR, SOURCES, STRICT, link_shim, run, sanitize_flags, scalar_objects, shim_library
 from .conftest import require_tool
 
 M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
@@ -30,6 +30,10 @@ M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
 @pytest.mark.parametrize("name", sorted(p.name for p in C_DIR.glob("*.c")))
 @pytest.mark.parametrize("opt", ["-O0", "-O2"])
 def test_generated_c_compiles_strictly(name, opt, tmp_path):
+    precision = next((p for p, sources in SOURCES.items() if name in sources), None)
+    if opt == "-O2" and precision:              # the -O2 objects every shim links, made strictly once
+        assert all(Path(obj).is_file() for obj in scalar_objects(precision))
+        return
     cc = require_tool("gcc")
     run([cc, *STRICT, opt, "-c", str(C_DIR / name), "-o", str(tmp_path / "out.o")])
 
@@ -74,12 +78,10 @@ def test_double_build_on_m4f_does_use_double_helpers(tmp_path):
     assert "sin" in symbols and any(s.startswith("__aeabi_d") for s in symbols)
 
 
-def test_no_heap_and_no_mutable_globals(tmp_path):
-    cc = require_tool("gcc")
-    for sources in SOURCES.values():
-        for src in sources:
-            obj = tmp_path / (src + ".o")
-            run([cc, "-std=c99", "-O2", "-c", str(C_DIR / src), "-o", str(obj)])
+def test_no_heap_and_no_mutable_globals():
+    # The objects of the runtime's flags (-O2), which the shim libraries link (scalar_objects).
+    for precision, sources in SOURCES.items():
+        for src, obj in zip(sources, scalar_objects(precision)):
             syms = run(["nm", str(obj)]).stdout.split("\n")
             kinds = {line.split()[-2] for line in syms if len(line.split()) >= 2}
             assert not kinds & {"B", "b", "D", "d", "C"}, f"{src} has writable globals"
@@ -137,16 +139,12 @@ def test_compiled_dynamics_agree_with_sympy(logs, x, u, d):
 
 @lru_cache(maxsize=None)
 def float_lib(tmp: str):
-    cc = require_tool("gcc")
     shim = Path(tmp) / "shim.c"
     shim.write_text('#include "twip_f32.h"\n'
                     "void f32_dynamics(const float *p, const float *x, const float *u,\n"
                     "                  const float *d, float *xd) {\n"
                     "  twip_f32_dynamics((const twip_f32_params *)p, x, u, d, xd);\n}\n")
-    so = Path(tmp) / "libf32.so"
-    run([cc, "-O2", "-std=c99", "-shared", "-fPIC", "-I", str(C_DIR), str(shim),
-         *[str(C_DIR / s) for s in SOURCES["float"]], "-lm", "-o", str(so)])
-    lib = ctypes.CDLL(str(so))
+    lib = ctypes.CDLL(str(link_shim(shim, Path(tmp) / "libf32.so", "float")))
     fp = ctypes.POINTER(ctypes.c_float)
     lib.f32_dynamics.argtypes = [fp] * 5
     return lib
@@ -358,14 +356,11 @@ def test_lane_kernel_vectorises_and_equals_the_scalar_prepared_step(tmp_path, la
     cc = require_tool("gcc")
     common = ["-std=c99", "-I", str(C_DIR)]
     scalar_flags = [f for f in CFLAGS if f not in ("-shared", "-fPIC")]
-    scalar = []                                          # compiled once for every link below
-    for s in SOURCES["double"]:
-        scalar.append(str(tmp_path / f"{Path(s).stem}.o"))
-        run([cc, *common, *scalar_flags, "-c", str(C_DIR / s), "-o", scalar[-1]])
+    scalar = scalar_objects("double")                    # compiled once for every link below
     check = str(Path(__file__).parent / "c" / "check_lanes.c")
     cpu = " " + Path("/proc/cpuinfo").read_text().replace("\n", " ") + " "
     runs = 0
-    for n, (flags, obj, report) in enumerate(lane_objects):
+    for n, (flags, obj, report) in enumerate(lane_objects()):
         assert "loop vectorized" in report, (flags, report)
         renames = [f for f in flags if f.startswith("-Dtwip_")]     # the build's names of its kernels
         exe = str(tmp_path / f"vec{n}")
