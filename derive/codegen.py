@@ -19,6 +19,8 @@ import casadi as ca
 import sympy as sp
 
 from . import rational, smc
+from .casadi_steps import rk4
+from .casadi_steps import row_major as _row_major
 from .codegen3d import functions_3d
 from .eliminate import DIST, U, X, nonlinear_state_space
 from .laws import LAWS
@@ -108,9 +110,11 @@ def _matrix(expr: sp.Matrix, mapping, cache) -> ca.SX:
     return ca.vertcat(*[to_casadi(e, mapping, cache) for e in expr])
 
 
-def _row_major(m: ca.SX) -> ca.SX:
-    """Flatten a CasADi matrix row by row (CasADi itself is column-major)."""
-    return ca.reshape(m.T, m.numel(), 1)
+def _c_function(f: ca.Function, doc: str) -> "CFunction":
+    """``f`` with its doc line and the sizes of its inputs and outputs (by name)."""
+    shapes = {f.name_in(i): f.size1_in(i) * f.size2_in(i) for i in range(f.n_in())}
+    shapes.update({f.name_out(i): f.size1_out(i) * f.size2_out(i) for i in range(f.n_out())})
+    return CFunction(f, doc, shapes)
 
 
 def _from_row_major(v: ca.SX, rows: int, cols: int) -> ca.SX:
@@ -273,22 +277,15 @@ def build_functions(prefix: str = "twip_cas_") -> list[CFunction]:
                              to_casadi(det, smap, scache)],
                             ["C", "A", "B"], ["K", "M", "det_CB"])
     law_functions = [f for law in LAWS for f in law_functions_of(law, prefix, x, mapping)]
-    def rk4(f, x0):
-        k1 = f(x0)
-        k2 = f(x0 + dt / 2 * k1)
-        k3 = f(x0 + dt / 2 * k2)
-        k4 = f(x0 + dt * k3)
-        return x0 + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-
     rk4_step = ca.Function(prefix + "rk4_step", [x, u, d, p, dt],
-                           [rk4(lambda z: dynamics(z, u, d, p), x)],
+                           [rk4(lambda z: dynamics(z, u, d, p), x, dt)],
                            ["x", "u", "d", "p", "dt"], ["x_next"])
     rk4_prepared = ca.Function(prefix + "rk4_step_prepared", [x, u, d, q, dt],
-                               [rk4(lambda z: dynamics_prepared(z, u, d, q), x)],
+                               [rk4(lambda z: dynamics_prepared(z, u, d, q), x, dt)],
                                ["x", "u", "d", "q", "dt"], ["x_next"])
     Am, Bm, Em = (_from_row_major(A, 6, 6), _from_row_major(B, 6, 2), _from_row_major(E, 6, 3))
     rk4_linear = ca.Function(prefix + "rk4_linear_step", [x, u, d, A, B, E, dt],
-                             [rk4(lambda z: ca.mtimes(Am, z) + ca.mtimes(Bm, u) + ca.mtimes(Em, d), x)],
+                             [rk4(lambda z: ca.mtimes(Am, z) + ca.mtimes(Bm, u) + ca.mtimes(Em, d), x, dt)],
                              ["x", "u", "d", "A", "B", "E", "dt"], ["x_next"])
     docs = {
         "dynamics": "physics model, eq. (12): xdot = f(x) + g(x) u + h(x) d",
@@ -309,18 +306,12 @@ def build_functions(prefix: str = "twip_cas_") -> list[CFunction]:
     out = []
     for f in (dynamics, jac, prepare, dynamics_prepared, jac_prepared, linear_physics, linear_paper,
               smc_gains, *law_functions, rk4_step, rk4_prepared, rk4_linear):
-        short = f.name()[len(prefix):]
-        shapes = {f.name_in(i): f.size1_in(i) * f.size2_in(i) for i in range(f.n_in())}
-        shapes.update({f.name_out(i): f.size1_out(i) * f.size2_out(i) for i in range(f.n_out())})
-        out.append(CFunction(f, docs[short], shapes))
+        out.append(_c_function(f, docs[f.name()[len(prefix):]]))
     # physics-3d and the energies (derive/codegen3d.py), in the same inputs.
     def translate(e):
         return _matrix(e if isinstance(e, sp.MatrixBase) else sp.Matrix([e]), mapping, cache)
 
-    for f, doc in functions_3d(prefix, x, u, d, p, dt, translate):
-        shapes = {f.name_in(i): f.size1_in(i) * f.size2_in(i) for i in range(f.n_in())}
-        shapes.update({f.name_out(i): f.size1_out(i) * f.size2_out(i) for i in range(f.n_out())})
-        out.append(CFunction(f, doc, shapes))
+    out.extend(_c_function(f, doc) for f, doc in functions_3d(prefix, x, u, d, p, dt, translate))
     return out
 
 

@@ -25,6 +25,8 @@ from functools import lru_cache
 import casadi as ca
 import sympy as sp
 
+from .casadi_steps import rk4 as _rk4
+from .casadi_steps import row_major as _row_major
 from .eliminate import DIST, U, X
 from .model3d import contact_expressions, energy_expression, planar_energy_expression, state_space_3d
 
@@ -50,10 +52,6 @@ _SIN, _COS = sp.sin(X[2]), sp.cos(X[2])
 STATE_GENERATORS = (X[1], X[3], X[5], _SIN, _COS)
 # Held over an RK4 step: what depends on them and the parameters only is computed once per step.
 INPUT_GENERATORS = (*U, *DIST)
-
-
-def _row_major(m: ca.SX) -> ca.SX:
-    return ca.reshape(m.T, m.numel(), 1)
 
 
 @lru_cache(maxsize=None)
@@ -230,14 +228,6 @@ def solved_dynamics_3d(ss, x: ca.SX, translate) -> ca.SX:
     forward = (m22 * f[0] - m12 * f[1]) * inv_det
     pitch = (m11 * f[1] - m12 * f[0]) * inv_det
     return ca.vertcat(x[1], forward, x[3], pitch, x[5], f[2] / m33)
-
-
-def _rk4(f, x0, dt):
-    k1 = f(x0)
-    k2 = f(x0 + dt / 2 * k1)
-    k3 = f(x0 + dt / 2 * k2)
-    k4 = f(x0 + dt * k3)
-    return x0 + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
 def functions_3d(prefix: str, x: ca.SX, u: ca.SX, d: ca.SX, p: ca.SX, dt: ca.SX,
