@@ -445,21 +445,24 @@ static const double *sim_disturbance(const twip_rt_simulation *sim, int i) {
                             : no_disturbance;
 }
 
-/* One control period of the plant: `substeps` RK4 steps of h with the voltages `applied` and the
- * disturbance `d` held, on the plant f (sim_plant: physics, physics-3d, with the prepared constants
- * q of sim_prepare; NULL: the linear plant A, B, E).  x becomes the state at the period's end. */
+/* One control period of the plant: `substeps` RK4 steps of h from x to x_end with the voltages
+ * `applied` and the disturbance `d` held, on the plant f (sim_plant: physics, physics-3d, with the
+ * prepared constants q of sim_prepare; NULL: the linear plant A, B, E).  x_end must not overlap x;
+ * the steps between go through scratch (12 doubles).  No state is copied: each step writes where
+ * the next reads (a copy of doubles the step stored one by one, in 16-byte moves, would wait for
+ * those stores to retire: the store-to-load forwarding of x86 does not merge two stores). */
 static void plant_period(const plant_functions *f, int substeps, const double *A, const double *B,
-                         const double *E, const double *q, double x[6], const double applied[2], const double *d,
-                         double h) {
-    double next[6];
+                         const double *E, const double *q, const double *x, double *x_end,
+                         double *scratch, const double applied[2], const double *d, double h) {
     int s;
     for (s = 0; s < substeps; ++s) {
+        double *next = s == substeps - 1 ? x_end : scratch + 6 * (s & 1);
         if (f) {
             f->rk4_q(q, x, applied, d, h, next);
         } else {
             twip_rk4_linear_step(A, B, E, x, applied, d, h, next);
         }
-        memcpy(x, next, sizeof next);
+        x = next;
     }
 }
 
@@ -496,39 +499,48 @@ static void simulate_trajectory(const twip_rt_simulation *sim, int i) {
         double *xi = sim->x_out + 6 * rows * i;
         double *ui = sim->u_out + 2 * rows * i;
         double *si = sim->sigma_out + 2 * rows * i;
-        double x[6], u[2], sigma[2];
+        /* x: the state at sample k, in its record row when the row is stored (phase 0), else in
+         * one of the buffers of `state_buffer`; u and sigma go straight into their rows when sample
+         * k is stored, else into `spare` (no copies: see plant_period). */
+        double state_buffer[2][6], scratch[12], spare[4];
+        const double *x = xi;
         int status = TWIP_OK, phase = 0;  /* phase = k % record; the sample's row is `row` */
         size_t row = 0;
         double q[TWIP_RT_MAX_PREPARED];  /* the robot's derived constants, once per trajectory */
         const plant_functions *f = sim_plant(sim);
         const int substeps = sim->substeps;
+        const double *x0 = sim->x0 + 6 * i;
         sim_prepare(sim, p, q);
         twip_reset(&state);
-        memcpy(x, sim->x0 + 6 * i, sizeof x);
-        memcpy(xi, x, sizeof x);
+        for (j = 0; j < 6; ++j) xi[j] = x0[j];
         sim->fell_step[i] = -1;
         for (k = 0; ; ++k) {
-            double meas[6], applied[2];
+            double meas[6], applied[2], *u, *sigma, *x_next;
             if (ni) {
                 const double *nk = ni + 6 * (k < n_steps ? k : n_steps - 1);
                 for (j = 0; j < 6; ++j) meas[j] = x[j] + nk[j];
             } else {
                 for (j = 0; j < 6; ++j) meas[j] = x[j] + 0.0;   /* as with noise 0: -0.0 becomes 0.0 */
             }
+            u = phase == 0 ? ui + 2 * row : spare;
+            sigma = phase == 0 ? si + 2 * row : spare + 2;
             status |= twip_control_ref(c, &state, meas, ri ? (const twip_reference *)(ri + 8 * k) : NULL,
                                        u, sigma);
-            if (phase == 0) {
-                memcpy(ui + 2 * row, u, sizeof u);
-                memcpy(si + 2 * row, sigma, sizeof sigma);
-            }
             if (k == n_steps) break;
             applied[0] = u[0] + (oi ? oi[2 * k] : 0.0);
             applied[1] = u[1] + (oi ? oi[2 * k + 1] : 0.0);
-            plant_period(f, substeps, Ai, Bi, Ei, q, x, applied, di + d_step * k, h);
             if (++phase == record) {      /* sample k + 1 is stored */
                 phase = 0;
-                memcpy(xi + 6 * ++row, x, sizeof x);
+                x_next = xi + 6 * ++row;
+            } else {
+                x_next = state_buffer[k & 1];
             }
+            if (substeps == 1 && f) {     /* the common case, without plant_period's call */
+                f->rk4_q(q, x, applied, di + d_step * k, h, x_next);
+            } else {
+                plant_period(f, substeps, Ai, Bi, Ei, q, x, x_next, scratch, applied, di + d_step * k, h);
+            }
+            x = x_next;
             if (!(fabs(x[2]) < half_pi)) {  /* also catches NaN */
                 /* NaN: x after sample k + 1, u and sigma from it on (the rows stored of them) */
                 const size_t first_u = phase == 0 ? row : row + 1;
@@ -1062,7 +1074,7 @@ static void simulate_trajectory_sensors(const twip_rt_simulation *sim, const twi
     memcpy(xi, sim->x0 + 6 * i, 6 * sizeof(double));
     sim->fell_step[i] = -1;
     for (k = 0; k <= n_steps; ++k) {
-        double x[6], applied[2];
+        double x[6], applied[2], scratch[12];
         twip_sensors sens;
         twip_commands cmd;
         twip_actuators act;
@@ -1084,9 +1096,9 @@ static void simulate_trajectory_sensors(const twip_rt_simulation *sim, const twi
         for (j = 0; j < 2; ++j) {
             applied[j] = (k >= delay ? queue[(k - delay) % (delay + 1)][j] : 0.0) + (oi ? oi[2 * k + j] : 0.0);
         }
-        plant_period(sim_plant(sim), sim->substeps, Ai, Bi, Ei, q, x, applied, di + d_step * k, h);
-        memcpy(xi + 6 * (k + 1), x, sizeof x);
-        if (!(fabs(x[2]) < half_pi)) {  /* also catches NaN */
+        plant_period(sim_plant(sim), sim->substeps, Ai, Bi, Ei, q, x, xi + 6 * (k + 1), scratch, applied,
+                     di + d_step * k, h);
+        if (!(fabs(xi[6 * (k + 1) + 2]) < half_pi)) {  /* also catches NaN */
             sim->fell_step[i] = k + 1;
             for (j = 6 * (k + 2); j < 6 * (n_steps + 1); ++j) { xi[j] = NAN; }
             for (j = 6 * (k + 1); j < 6 * (n_steps + 1); ++j) { xh[j] = NAN; }
