@@ -201,6 +201,15 @@ def array(value, name: str, unit: str = "", finite: bool = False) -> np.ndarray:
     return arr
 
 
+def all_finite(arr) -> bool:
+    """True if every entry of the float array ``arr`` is finite: numpy's check, or for a few
+    entries (a state, a law's gain) Python's on their values, which costs less than numpy's call."""
+    if arr.size <= 64:
+        return all(map(math.isfinite, arr.ravel().tolist()))
+    import numpy as np
+    return bool(np.isfinite(arr).all())
+
+
 def _short(value) -> str:
     text = repr(value)
     return text if len(text) <= 80 else text[:77] + "..."

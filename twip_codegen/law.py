@@ -78,7 +78,7 @@ class ControlLaw:
             if arr.size != shape[0] * shape[1]:
                 raise InputError(f"{self.kind} constant {name} must have {shape[0]}x{shape[1]} entries, "
                                  f"got shape {arr.shape}")
-            if not np.isfinite(arr).all():
+            if not checks.all_finite(arr):
                 raise InputError(f"{self.kind} constant {name} must be finite, got {arr.tolist()}")
             if shape == (1, 1):
                 clean[name] = float(arr.reshape(-1)[0])
@@ -114,15 +114,38 @@ class ControlLaw:
         c = controller() if into is None else into
         c.kind, c.u_max, c.dt = kinds[self.kind][0], self.u_max, self.dt
         if self.constants:
-            member = getattr(c.law, self.kind)
-            for name, value in self.constants.items():
-                target = getattr(member, name)
+            # The law's constants are contiguous doubles in the manifest's order (controller_types):
+            # written as they are now through one float64 view of the struct's law.
+            sizes, total = _sizes(self.kind)
+            packed, at = np.frombuffer(c.law, dtype=np.float64, count=total), 0
+            for name, size in sizes:
+                value = self.constants[name]
                 if isinstance(value, float):
-                    target[0] = value
-                    continue
-                arr = np.ascontiguousarray(value, dtype=float)   # as __post_init__ made it
-                if arr.nbytes != ctypes.sizeof(target):
-                    raise InputError(f"{self.kind} constant {name} has {arr.size} entries, the law "
-                                     f"takes {ctypes.sizeof(target) // 8}")
-                ctypes.memmove(target, arr.ctypes.data, arr.nbytes)
+                    packed[at] = value
+                else:
+                    arr = np.asarray(value, dtype=float)       # as __post_init__ made it
+                    if arr.size != size:
+                        raise InputError(f"{self.kind} constant {name} has {arr.size} entries, the law "
+                                         f"takes {size}")
+                    packed[at:at + size] = arr.reshape(-1)
+                at += size
         return c
+
+
+@lru_cache(maxsize=None)
+def _sizes(kind: str) -> tuple:
+    """``((name, entries), ...), total``: a law's constants in the order of its struct's members,
+    checked against the ctypes mirror (contiguous doubles from the start of the law union)."""
+    member = dict(controller_types()[0]._fields_)["law"]
+    member = dict(member._fields_)[kind]
+    sizes, at = [], 0
+    for name, ctype in member._fields_:
+        field = getattr(member, name)
+        size = ctypes.sizeof(ctype) // ctypes.sizeof(ctypes.c_double)
+        if field.offset != at * ctypes.sizeof(ctypes.c_double) or ctypes.sizeof(ctype) % ctypes.sizeof(ctypes.c_double):
+            raise RuntimeError(f"internal: the {kind} constants are not contiguous doubles")
+        sizes.append((name, size))
+        at += size
+    if [n for n, _ in sizes] != list(_shapes(kind)):
+        raise RuntimeError(f"internal: the {kind} struct's members are not the manifest's constants")
+    return tuple(sizes), at

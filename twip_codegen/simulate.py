@@ -8,7 +8,10 @@ from __future__ import annotations
 
 import ctypes
 import os
+import sys
+import threading
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -204,17 +207,61 @@ def _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj):
     return np.ascontiguousarray(rows), 1
 
 
+@lru_cache(maxsize=16)
+def _times(n_steps: int, dt: float) -> np.ndarray:
+    """The sample times ``k dt``, k = 0 .. n_steps, read-only (:func:`simulate` returns a copy:
+    a copy costs less than computing them again)."""
+    t = np.arange(n_steps + 1) * dt
+    t.flags.writeable = False
+    return t
+
+
+def _alone() -> int:
+    """What ``sys.getrefcount`` says of an array held by a list only (as :func:`_spare_record`
+    asks it)."""
+    arrays = [np.empty(0)]
+    return sys.getrefcount(arrays[0])
+
+
+_ALONE = _alone()
+SPARE_RECORD = 2**20      # doubles of the largest record kept for reuse (8 MB)
+SPARE_RECORDS = 2         # records kept: `res = simulate(...)` in a loop holds one while the next runs
+_spare: list = []         # the last records, each a list [x, u, sigma, t], the newest first
+_spare_lock = threading.Lock()
+
+
+def _spare_record(shapes: tuple) -> tuple | None:
+    """A record of a previous call, ``(x, u, sigma, t)``, of these shapes that nothing refers to any
+    more (no result, view or buffer of its arrays is alive: each is held by the spare list only), or
+    None.  Reusing it saves the allocation and, above all, the page faults of fresh memory (the C
+    allocator gives the pages of a freed record back to the kernel: a fault for each 4 KB page of
+    the next, about 3 us each on this machine).  The compiled loop writes every element."""
+    with _spare_lock:                  # two threads never get the same record
+        for k, arrays in enumerate(_spare):
+            if all(arrays[i].shape == shapes[i] and sys.getrefcount(arrays[i]) == _ALONE
+                   for i in range(len(shapes))):
+                del _spare[k]
+                return tuple(arrays)
+    return None
+
+
 def _outputs(out, n_traj: int, rows: int) -> tuple:
-    """The record's arrays ``(x, u, sigma)``: fresh, or ``out`` checked (see :func:`simulate`)."""
-    shapes = ((n_traj, rows, 6), (n_traj, rows, 2), (n_traj, rows, 2))
+    """The record's arrays ``(x, u, sigma, t)``: fresh (or the previous call's if no longer
+    referenced, see :func:`_spare_record`), or ``out`` checked (see :func:`simulate`) and a fresh
+    ``t``."""
+    shapes = ((n_traj, rows, 6), (n_traj, rows, 2), (n_traj, rows, 2), (rows,))
     if out is None:
-        return tuple(np.empty(shape) for shape in shapes)
+        arrays = _spare_record(shapes) or tuple(np.empty(shape) for shape in shapes)
+        if n_traj * rows * 10 <= SPARE_RECORD:
+            with _spare_lock:
+                _spare[:] = [list(arrays), *_spare][:SPARE_RECORDS]
+        return arrays
     if not (isinstance(out, (tuple, list)) and len(out) == 3 and all(
             isinstance(a, np.ndarray) and a.shape == shape and a.dtype == np.float64 and a.flags.c_contiguous
             and a.flags.writeable for a, shape in zip(out, shapes))):
         raise InputError(f"out must be (x, u, sigma): writable C-contiguous float64 arrays of shapes "
                          f"{shapes[0]}, {shapes[1]}, {shapes[2]}")
-    return tuple(out)
+    return (*out, np.empty(rows))
 
 
 def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DEFAULT_DT, substeps: int | None = None,
@@ -292,7 +339,7 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     if x0.ndim != 2 or x0.shape[1] != 6:
         raise InputError(f"x0 must have 6 entries [Xr, Xr_dot, theta_p, theta_p_dot, delta, delta_dot] "
                          f"or shape (N, 6); got shape {x0.shape}")
-    if not np.isfinite(x0).all():
+    if not checks.all_finite(x0):
         raise InputError("x0 must be finite")
     n_traj = len(x0)
     if threads is None:                            # one trajectory runs on one thread
@@ -306,7 +353,7 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         raise InputError(f"{n_traj} trajectories of {rows} samples would hold "
                          f"{n_traj * rows * 80 / 1e9:.1f} GB; simulate in smaller batches"
                          + ("" if record > 1 else " or keep every k-th sample (record=k)"))
-    t = np.arange(n_steps + 1) * dt
+    times = _times(n_steps, dt)                 # read-only: the result gets a copy (below)
 
     plants = list(plant) if isinstance(plant, (list, tuple)) else [plant]
     if len(plants) not in (1, n_traj) or not all(isinstance(p, Plant) for p in plants):
@@ -341,15 +388,16 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         law.to_struct(c)
 
     # none: NULL, the C loop's zero rows (no array of zeros to allocate and read)
-    dist, d_stride = (None, 0) if disturbance is None else _disturbance(disturbance, t, n_traj)
-    offset, o_stride = _input_offset(input_offset, t, n_traj)
-    ref_rows, r_stride = _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj)
+    dist, d_stride = (None, 0) if disturbance is None else _disturbance(disturbance, times, n_traj)
+    offset, o_stride = _input_offset(input_offset, times, n_traj)
+    ref_rows, r_stride = _reference(reference, v_ref, yaw_rate_ref, plants, times, dt, n_traj)
     if noise is not None:
         noise = np.ascontiguousarray(checks.array(noise, "noise", "SI units"))
         if noise.shape != (n_traj, n_steps, 6):
             raise InputError(f"noise must have shape ({n_traj}, {n_steps}, 6), got {noise.shape}")
 
-    x, u, sigma = _outputs(out, n_traj, rows)
+    x, u, sigma, t = _outputs(out, n_traj, rows)
+    t[...] = times[::record]
     status = np.zeros(n_traj, dtype=np.int32)
     fell_step = np.zeros(n_traj, dtype=np.int32)
     sim = simulation(
@@ -361,7 +409,6 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         input_offset_stride=o_stride, reference_stride=r_stride, record=record)
     library().twip_rt_simulate(ctypes.byref(sim))
     if record > 1:
-        t = t[::record].copy()
         if ref_rows is not None:
             ref_rows = np.ascontiguousarray(ref_rows[..., ::record, :])
     if single:                                    # plain Python numbers (the same values)
