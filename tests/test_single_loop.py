@@ -160,7 +160,7 @@ def test_struct_layout_is_contiguous_doubles():
     """What the packed fill relies on (law._sizes checks it too)."""
     controller = controller_types()[0]
     union = dict(controller._fields_)["law"]
-    for kind, member in union._fields_:
+    for _kind, member in union._fields_:
         at = 0
         for name, ctype in member._fields_:
             assert getattr(member, name).offset == at

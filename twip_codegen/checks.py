@@ -88,6 +88,9 @@ def positive(value, name: str, unit: str = "") -> float:
 
 def whole(value, name: str, minimum: int | None = None, maximum: int | None = None) -> int:
     """A whole number (``int`` or numpy integer, not a bool) in ``[minimum, maximum]``."""
+    if (type(value) is int and (minimum is None or value >= minimum)
+            and (maximum is None or value <= maximum)):          # the common case, no ABC check
+        return value
     if _is_bool(value) or not isinstance(value, numbers.Integral):
         raise InputError(f"{name} = {value!r} must be a whole number")
     value = int(value)
@@ -184,6 +187,8 @@ def array(value, name: str, unit: str = "", finite: bool = False) -> np.ndarray:
     """``value`` as a float array if it holds real numbers only (integers and floats of any
     type; not booleans, text, complex numbers or objects), finite if ``finite``."""
     import numpy as np
+    if type(value) is np.ndarray and value.dtype.kind == "f" and not finite:   # the common case
+        return value.astype(float)
     what = f"real numbers{f' in {unit}' if unit else ''}"
     if isinstance(value, (str, bytes)):
         raise InputError(f"{name} = {value!r} is text; give {what}")

@@ -62,7 +62,7 @@ class ControlLaw:
         if not isinstance(self.kind, str):
             kind_info(self.kind)             # refuses it: the kinds are names
         wanted = _shapes(self.kind)
-        if set(given) != set(wanted):
+        if given.keys() != wanted.keys():
             raise InputError(f"controller kind {self.kind!r} takes constants {sorted(wanted)}, "
                              f"got {sorted(given)}")
         clean = {}

@@ -182,6 +182,8 @@ def _input_offset(offset, t, n_traj):
 
 def _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj):
     """Sampled reference (n+1, 8) shared or (N, n+1, 8), and its stride; (None, 0) for none."""
+    if reference is None and v_ref is None and yaw_rate_ref is None:
+        return None, 0
     from . import reference as ref
     n = len(t)
     if reference is not None:
@@ -333,9 +335,9 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         threads = checks.whole(threads, "threads", 1, MAX_THREADS)
     if lanes is not None and not isinstance(lanes, (bool, np.bool_)):
         raise InputError(f"lanes = {lanes!r} must be True, False or None (the lanes for a batch)")
-    x0 = checks.array(x0, "x0", "SI units")
+    x0 = checks.array(x0, "x0", "SI units")          # a copy, C-contiguous
     single = x0.ndim == 1
-    x0 = np.ascontiguousarray(np.atleast_2d(x0))
+    x0 = x0.reshape(1, -1) if single else np.ascontiguousarray(np.atleast_2d(x0))
     if x0.ndim != 2 or x0.shape[1] != 6:
         raise InputError(f"x0 must have 6 entries [Xr, Xr_dot, theta_p, theta_p_dot, delta, delta_dot] "
                          f"or shape (N, 6); got shape {x0.shape}")
@@ -364,7 +366,8 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     if substeps is None:
         substeps = rk4_substeps(plants, dt)          # stable RK4 for the fastest eigenvalue
     p_stride = int(len(plants) > 1)
-    params = np.ascontiguousarray([p.parameter_vector for p in plants])
+    params = plants[0].parameter_vector if len(plants) == 1 else np.ascontiguousarray(
+        [p.parameter_vector for p in plants])
     if linear:
         models = [(*p.linearize(), p.disturbance_matrix) for p in plants]
         A, B, E = (np.ascontiguousarray([m[i] for m in models]) for i in range(3))
@@ -397,7 +400,7 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
             raise InputError(f"noise must have shape ({n_traj}, {n_steps}, 6), got {noise.shape}")
 
     x, u, sigma, t = _outputs(out, n_traj, rows)
-    t[...] = times[::record]
+    np.copyto(t, times[::record])
     status = np.zeros(n_traj, dtype=np.int32)
     fell_step = np.zeros(n_traj, dtype=np.int32)
     sim = simulation(
