@@ -421,6 +421,39 @@ def required_inputs(code: str) -> str:
     return re.sub(r"arg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0", r"arg[\1][\2]", code)
 
 
+# The steps of the compiled simulation loops (csrc/runtime.c): also built for AVX2 (hot_clones).
+HOT_STEPS = ("rk4_step_prepared", "rk4_step_3d_prepared", "rk4_linear_step")
+
+HOT_CLONES = """
+/* The RK4 steps of the simulation loops also built for AVX2 on x86-64 Linux with GCC (function
+ * multiversioning: the loader picks the build the CPU runs; TWIP_NO_CLONES: one build).  The same
+ * IEEE operations in both (no contraction: -ffp-contract=off, and GCC's avx2 target has no FMA),
+ * so the same numbers bit for bit on any CPU; VEX's three-operand form needs fewer register
+ * copies: about 6 % of the scalar closed-loop period. */
+#if defined(__x86_64__) && defined(__linux__) && defined(__GLIBC__) && defined(__GNUC__) && \\
+    !defined(__clang__) && __GNUC__ >= 6 && !defined(TWIP_NO_CLONES)
+#define TWIP_HOT_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define TWIP_HOT_CLONES
+#endif
+"""
+
+
+def hot_clones(code: str, basename: str) -> str:
+    """Mark the bodies of the :data:`HOT_STEPS` a file has (the model's, not the estimator's) in
+    CasADi's double C with ``TWIP_HOT_CLONES`` (:data:`HOT_CLONES`, defined after the includes).
+    Each body is the static function after the comment CasADi writes with the function's name;
+    the code is otherwise unchanged."""
+    marked = 0
+    for step in HOT_STEPS:
+        pattern = rf"(/\* {basename}_{step}:\([^\n]*\*/\n)static int (casadi_f\d+)\("
+        code, n = re.subn(pattern, r"\1TWIP_HOT_CLONES static int \2(", code)
+        marked += n
+    if not marked:
+        return code
+    return code.replace(f'#include "{SINCOS_HEADER}"\n', f'#include "{SINCOS_HEADER}"\n{HOT_CLONES}', 1)
+
+
 def strict_c(code: str) -> str:
     """Make CasADi's C clean under ``-std=c99 -Wall -Wextra -pedantic -Werror``.
 
@@ -476,6 +509,8 @@ def generate_c(functions: list[CFunction], directory: Path, basename: str, real:
         elif suffix == ".c":
             code = required_inputs(one_sincos(code))
         code = strict_c(code)
+        if real != "float" and suffix == ".c":
+            code = hot_clones(code, basename)
         path.write_text(header + code)
         written.append(path)
     return written

@@ -329,7 +329,7 @@ def test_prepared_path_equals_full_parameter_path(precision, what, size, tmp_pat
 def _body(code: str, exported: str) -> str:
     """The CasADi body (``static int casadi_fN``) that an exported function calls."""
     inner = re.search(rf"int {exported}\(.*?\n.*?return (casadi_f\d+)\(", code, re.S).group(1)
-    return re.search(rf"^static int {inner}\(.*?^\}}", code, re.S | re.M).group(0)
+    return re.search(rf"^(?:TWIP_HOT_CLONES )?static int {inner}\(.*?^\}}", code, re.S | re.M).group(0)
 
 
 @pytest.mark.parametrize("cas, sin, cos", [("twip_cas", "twip_sin", "twip_cos"), ("twip_f32_cas", "sinf", "cosf")])

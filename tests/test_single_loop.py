@@ -166,3 +166,59 @@ def test_struct_layout_is_contiguous_doubles():
             assert getattr(member, name).offset == at
             at += ctypes.sizeof(ctype)
         assert at == ctypes.sizeof(member)
+
+
+def _step_library(tmp_path, name: str, extra: list[str]) -> ctypes.CDLL:
+    """twip_cas.c and twip.c compiled with the runtime library's flags (+ ``extra``)."""
+    from twip_codegen import native
+
+    from .ccompile import C_DIR, run
+    from .conftest import require_tool
+    cc = require_tool("gcc")
+    so = tmp_path / f"lib{name}.so"
+    run([cc, *native.CFLAGS, *extra, "-I", str(C_DIR), str(C_DIR / "twip_cas.c"), str(C_DIR / "twip.c"),
+         "-lm", "-o", str(so)])
+    return ctypes.CDLL(str(so))
+
+
+def test_the_avx2_build_of_the_steps_equals_the_default_bit_for_bit(tmp_path):
+    """The RK4 steps marked TWIP_HOT_CLONES (derive/codegen.py: hot_clones) run in their AVX2 build
+    where the CPU has AVX2: that build and the one-build library (-DTWIP_NO_CLONES) give the same
+    numbers bit for bit, for the planar and 3-D prepared steps and the linear step, on random
+    robots, states, inputs and disturbances (and the clones exist: the AVX2 build is what ran)."""
+    import shutil
+    import subprocess
+    cpu = open("/proc/cpuinfo").read().split()
+    if "avx2" not in cpu:
+        pytest.skip("this CPU has no AVX2: only the default build runs")
+    from twip_codegen.plant import Plant
+    libs = [_step_library(tmp_path, "clones", []), _step_library(tmp_path, "one", ["-DTWIP_NO_CLONES"])]
+    nm = shutil.which("nm")
+    if nm:
+        symbols = subprocess.run([nm, str(tmp_path / "libclones.so")], capture_output=True, text=True).stdout
+        assert symbols.count(".avx2") >= 3, "the hot steps have no AVX2 build"
+    rng = np.random.default_rng(24)
+    base = Plant("nxtway-gs", "physics").parameter_vector
+    D = ctypes.POINTER(ctypes.c_double)
+    ptr = lambda a: a.ctypes.data_as(D)       # noqa: E731
+    differing = 0
+    for _ in range(300):
+        p = base * rng.uniform(0.7, 1.3, base.size)
+        x = rng.normal(0, [0.5, 1.0, 0.6, 3.0, 1.0, 3.0])
+        u, d = rng.normal(0, 4.0, 2), rng.normal(0, 0.5, 3)
+        A, B, E = rng.normal(size=36), rng.normal(size=12), rng.normal(size=18)
+        outs = []
+        for lib in libs:
+            q, q3 = np.zeros(18), np.zeros(18)
+            lib.twip_prepare_vector(ptr(p), ptr(q))
+            lib.twip_prepare_3d_vector(ptr(p), ptr(q3))
+            steps = [np.zeros(6) for _ in range(3)]
+            for fn, first, out in ((lib.twip_rk4_step_prepared, q, steps[0]),
+                                   (lib.twip_rk4_step_3d_prepared, q3, steps[1])):
+                fn(ptr(first), ptr(x), ptr(u), ptr(d), ctypes.c_double(1e-3), ptr(out))
+            lib.twip_rk4_linear_step(ptr(A), ptr(B), ptr(E), ptr(x), ptr(u), ptr(d), ctypes.c_double(1e-3),
+                                     ptr(steps[2]))
+            outs.append(b"".join(s.tobytes() for s in steps))
+        differing += outs[0] != outs[1]
+        assert np.all(np.isfinite(np.frombuffer(outs[0])))
+    assert differing == 0
