@@ -325,7 +325,11 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         ``(N, rows, 6)``, ``(N, rows, 2)``, ``(N, rows, 2)`` (``rows = n // record + 1``; N is 1
         for a single ``x0``), returned as the result's ``x``, ``u``, ``sigma``.  The compiled loop
         writes every element (NaN after a fall), so the result does not depend on what they held:
-        a study reuses one set for many batches instead of fresh pages each time.
+        a study reuses one set for many batches instead of fresh pages each time.  Without
+        ``out`` the arrays are new, or those of an earlier call's record that nothing refers to
+        any more (no result, array or view of it alive; the last two records of at most
+        :data:`SPARE_RECORD` doubles are kept for that): the same numbers, without the page
+        faults of fresh memory.
     """
     n_steps = checks.control_steps(t_end, dt)          # t_end a whole number of periods dt
     t_end, dt = float(t_end), float(dt)
