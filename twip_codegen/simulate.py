@@ -209,13 +209,22 @@ def _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj):
     return np.ascontiguousarray(rows), 1
 
 
-@lru_cache(maxsize=16)
+CACHED_TIMES = 2**17       # sample times of runs up to this many periods are kept (1 MB each)
+
+
 def _times(n_steps: int, dt: float) -> np.ndarray:
     """The sample times ``k dt``, k = 0 .. n_steps, read-only (:func:`simulate` returns a copy:
-    a copy costs less than computing them again)."""
+    a copy costs less than computing them again); kept for the last few short runs."""
+    return _cached_times(n_steps, dt) if n_steps <= CACHED_TIMES else _sample_times(n_steps, dt)
+
+
+def _sample_times(n_steps: int, dt: float) -> np.ndarray:
     t = np.arange(n_steps + 1) * dt
     t.flags.writeable = False
     return t
+
+
+_cached_times = lru_cache(maxsize=8)(_sample_times)
 
 
 def _alone() -> int:
