@@ -8,7 +8,10 @@ from __future__ import annotations
 
 import ctypes
 import os
+import sys
+import threading
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -179,6 +182,8 @@ def _input_offset(offset, t, n_traj):
 
 def _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj):
     """Sampled reference (n+1, 8) shared or (N, n+1, 8), and its stride; (None, 0) for none."""
+    if reference is None and v_ref is None and yaw_rate_ref is None:
+        return None, 0
     from . import reference as ref
     n = len(t)
     if reference is not None:
@@ -204,17 +209,70 @@ def _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj):
     return np.ascontiguousarray(rows), 1
 
 
+CACHED_TIMES = 2**17       # sample times of runs up to this many periods are kept (1 MB each)
+
+
+def _times(n_steps: int, dt: float) -> np.ndarray:
+    """The sample times ``k dt``, k = 0 .. n_steps, read-only (:func:`simulate` returns a copy:
+    a copy costs less than computing them again); kept for the last few short runs."""
+    return _cached_times(n_steps, dt) if n_steps <= CACHED_TIMES else _sample_times(n_steps, dt)
+
+
+def _sample_times(n_steps: int, dt: float) -> np.ndarray:
+    t = np.arange(n_steps + 1) * dt
+    t.flags.writeable = False
+    return t
+
+
+_cached_times = lru_cache(maxsize=8)(_sample_times)
+
+
+def _alone() -> int:
+    """What ``sys.getrefcount`` says of an array held by a list only (as :func:`_spare_record`
+    asks it)."""
+    arrays = [np.empty(0)]
+    return sys.getrefcount(arrays[0])
+
+
+_ALONE = _alone()
+SPARE_RECORD = 2**20      # doubles of the largest record kept for reuse (8 MB)
+SPARE_RECORDS = 2         # records kept: `res = simulate(...)` in a loop holds one while the next runs
+_spare: list = []         # the last records, each a list [x, u, sigma, t], the newest first
+_spare_lock = threading.Lock()
+
+
+def _spare_record(shapes: tuple) -> tuple | None:
+    """A record of a previous call, ``(x, u, sigma, t)``, of these shapes that nothing refers to any
+    more (no result, view or buffer of its arrays is alive: each is held by the spare list only), or
+    None.  Reusing it saves the allocation and, above all, the page faults of fresh memory (the C
+    allocator gives the pages of a freed record back to the kernel: a fault for each 4 KB page of
+    the next, about 3 us each on this machine).  The compiled loop writes every element."""
+    with _spare_lock:                  # two threads never get the same record
+        for k, arrays in enumerate(_spare):
+            if all(arrays[i].shape == shapes[i] and sys.getrefcount(arrays[i]) == _ALONE
+                   for i in range(len(shapes))):
+                del _spare[k]
+                return tuple(arrays)
+    return None
+
+
 def _outputs(out, n_traj: int, rows: int) -> tuple:
-    """The record's arrays ``(x, u, sigma)``: fresh, or ``out`` checked (see :func:`simulate`)."""
-    shapes = ((n_traj, rows, 6), (n_traj, rows, 2), (n_traj, rows, 2))
+    """The record's arrays ``(x, u, sigma, t)``: fresh (or the previous call's if no longer
+    referenced, see :func:`_spare_record`), or ``out`` checked (see :func:`simulate`) and a fresh
+    ``t``."""
+    shapes = ((n_traj, rows, 6), (n_traj, rows, 2), (n_traj, rows, 2), (rows,))
     if out is None:
-        return tuple(np.empty(shape) for shape in shapes)
+        arrays = _spare_record(shapes) or tuple(np.empty(shape) for shape in shapes)
+        if n_traj * rows * 10 <= SPARE_RECORD:
+            with _spare_lock:
+                _spare[:] = [list(arrays), *_spare][:SPARE_RECORDS]
+        return arrays
     if not (isinstance(out, (tuple, list)) and len(out) == 3 and all(
             isinstance(a, np.ndarray) and a.shape == shape and a.dtype == np.float64 and a.flags.c_contiguous
             and a.flags.writeable for a, shape in zip(out, shapes))):
         raise InputError(f"out must be (x, u, sigma): writable C-contiguous float64 arrays of shapes "
                          f"{shapes[0]}, {shapes[1]}, {shapes[2]}")
-    return tuple(out)
+    return (*out, np.empty(rows))
 
 
 def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DEFAULT_DT, substeps: int | None = None,
@@ -276,7 +334,11 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         ``(N, rows, 6)``, ``(N, rows, 2)``, ``(N, rows, 2)`` (``rows = n // record + 1``; N is 1
         for a single ``x0``), returned as the result's ``x``, ``u``, ``sigma``.  The compiled loop
         writes every element (NaN after a fall), so the result does not depend on what they held:
-        a study reuses one set for many batches instead of fresh pages each time.
+        a study reuses one set for many batches instead of fresh pages each time.  Without
+        ``out`` the arrays are new, or those of an earlier call's record that nothing refers to
+        any more (no result, array or view of it alive; the last two records of at most
+        :data:`SPARE_RECORD` doubles are kept for that): the same numbers, without the page
+        faults of fresh memory.
     """
     n_steps = checks.control_steps(t_end, dt)          # t_end a whole number of periods dt
     t_end, dt = float(t_end), float(dt)
@@ -286,13 +348,13 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         threads = checks.whole(threads, "threads", 1, MAX_THREADS)
     if lanes is not None and not isinstance(lanes, (bool, np.bool_)):
         raise InputError(f"lanes = {lanes!r} must be True, False or None (the lanes for a batch)")
-    x0 = checks.array(x0, "x0", "SI units")
+    x0 = checks.array(x0, "x0", "SI units")          # a copy, C-contiguous
     single = x0.ndim == 1
-    x0 = np.ascontiguousarray(np.atleast_2d(x0))
+    x0 = x0.reshape(1, -1) if single else np.ascontiguousarray(np.atleast_2d(x0))
     if x0.ndim != 2 or x0.shape[1] != 6:
         raise InputError(f"x0 must have 6 entries [Xr, Xr_dot, theta_p, theta_p_dot, delta, delta_dot] "
                          f"or shape (N, 6); got shape {x0.shape}")
-    if not np.isfinite(x0).all():
+    if not checks.all_finite(x0):
         raise InputError("x0 must be finite")
     n_traj = len(x0)
     if threads is None:                            # one trajectory runs on one thread
@@ -306,7 +368,7 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         raise InputError(f"{n_traj} trajectories of {rows} samples would hold "
                          f"{n_traj * rows * 80 / 1e9:.1f} GB; simulate in smaller batches"
                          + ("" if record > 1 else " or keep every k-th sample (record=k)"))
-    t = np.arange(n_steps + 1) * dt
+    times = _times(n_steps, dt)                 # read-only: the result gets a copy (below)
 
     plants = list(plant) if isinstance(plant, (list, tuple)) else [plant]
     if len(plants) not in (1, n_traj) or not all(isinstance(p, Plant) for p in plants):
@@ -317,7 +379,8 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
     if substeps is None:
         substeps = rk4_substeps(plants, dt)          # stable RK4 for the fastest eigenvalue
     p_stride = int(len(plants) > 1)
-    params = np.ascontiguousarray([p.parameter_vector for p in plants])
+    params = plants[0].parameter_vector if len(plants) == 1 else np.ascontiguousarray(
+        [p.parameter_vector for p in plants])
     if linear:
         models = [(*p.linearize(), p.disturbance_matrix) for p in plants]
         A, B, E = (np.ascontiguousarray([m[i] for m in models]) for i in range(3))
@@ -341,15 +404,16 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         law.to_struct(c)
 
     # none: NULL, the C loop's zero rows (no array of zeros to allocate and read)
-    dist, d_stride = (None, 0) if disturbance is None else _disturbance(disturbance, t, n_traj)
-    offset, o_stride = _input_offset(input_offset, t, n_traj)
-    ref_rows, r_stride = _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj)
+    dist, d_stride = (None, 0) if disturbance is None else _disturbance(disturbance, times, n_traj)
+    offset, o_stride = _input_offset(input_offset, times, n_traj)
+    ref_rows, r_stride = _reference(reference, v_ref, yaw_rate_ref, plants, times, dt, n_traj)
     if noise is not None:
         noise = np.ascontiguousarray(checks.array(noise, "noise", "SI units"))
         if noise.shape != (n_traj, n_steps, 6):
             raise InputError(f"noise must have shape ({n_traj}, {n_steps}, 6), got {noise.shape}")
 
-    x, u, sigma = _outputs(out, n_traj, rows)
+    x, u, sigma, t = _outputs(out, n_traj, rows)
+    np.copyto(t, times[::record])
     status = np.zeros(n_traj, dtype=np.int32)
     fell_step = np.zeros(n_traj, dtype=np.int32)
     sim = simulation(
@@ -361,7 +425,6 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         input_offset_stride=o_stride, reference_stride=r_stride, record=record)
     library().twip_rt_simulate(ctypes.byref(sim))
     if record > 1:
-        t = t[::record].copy()
         if ref_rows is not None:
             ref_rows = np.ascontiguousarray(ref_rows[..., ::record, :])
     if single:                                    # plain Python numbers (the same values)
