@@ -79,8 +79,10 @@ def installed(tmp_path_factory):
         shutil.copy2(ROOT / name, src / name)
     for name in ("twip_codegen", "generated", "derive", "tests", "_build"):
         shutil.copytree(ROOT / name, src / name, ignore=ignore)
+    # PYTHONDONTWRITEBYTECODE dropped: the venv's Python writes the bytecode of what it imports,
+    # as a user's does, since pip does not compile the venv's packages (``--no-compile`` below).
     env = {k: v for k, v in os.environ.items()
-           if k not in ("PYTHONPATH", "TWIP_GENERATED", "VIRTUAL_ENV", "PYTHONHOME", "CC")}
+           if k not in ("PYTHONPATH", "TWIP_GENERATED", "VIRTUAL_ENV", "PYTHONHOME", "CC", "PYTHONDONTWRITEBYTECODE")}
     env.update(PIP_CONSTRAINT=str(ROOT / "constraints.txt"), PIP_DISABLE_PIP_VERSION_CHECK="1",
                TWIP_CACHE=str(work / "cache"), MPLBACKEND="Agg")
     # As a release is made: the sdist first, the platform wheel built from it (so the sdist builds).
@@ -92,7 +94,9 @@ def installed(tmp_path_factory):
     _ok(_run([sys.executable, "-m", "venv", "--without-pip", work / "venv"], work, env))
     bin_dir = work / "venv" / "bin"
     env["PATH"] = _no_compiler_path(work / "tools", bin_dir)
-    _ok(_run([sys.executable, "-m", "pip", "--python", bin_dir / "python", "install", "--quiet",
+    # --no-compile: pip byte-compiles none of the venv's packages (9 CPU-s of the suite for SciPy,
+    # matplotlib, CasADi, ... of which the commands below import a part, compiled when imported).
+    _ok(_run([sys.executable, "-m", "pip", "--python", bin_dir / "python", "install", "--quiet", "--no-compile",
               f"{wheel}[plot]"], work, env))
     outside = work / "user"
     outside.mkdir()
