@@ -5,7 +5,8 @@ developer's machine, but fail in CI (``CI=true``), where `make test` must have i
 
 One library cache serves the whole session: under pytest-xdist the controller compiles the runtime
 library and the one-state extension once, in the background while the workers start and collect,
-and each worker's first test waits for it (a shared lock), instead of every worker compiling them.
+and each worker's first test waits for it (a shared lock, :func:`wait_for_prebuild`), instead of
+every worker compiling them; the wheel's build (tests/test_install.py, first) does not wait.
 
 ``TWIP_FULL_MATRIX=1`` (``make test-full``) runs the whole controller x precision matrix of the
 firmware tests under QEMU; by default :func:`matrix` samples it (every controller once, every
@@ -113,7 +114,7 @@ def _cache_for(config) -> Path:
 def pytest_sessionstart(session):
     # The xdist controller (its own pytest_sessionstart, which starts the workers, runs after this
     # one): compile the library into the session's cache while the workers start; they inherit
-    # TWIP_TEST_CACHE and the lock's path, and wait on the lock (``_prebuilt_library``).
+    # TWIP_TEST_CACHE and the lock's path, and wait on the lock (``wait_for_prebuild``).
     config = session.config
     if os.environ.get("PYTEST_XDIST_WORKER") or not getattr(config.option, "numprocesses", None):
         return
@@ -162,22 +163,37 @@ def pytest_sessionfinish(session):
         thread.join()
 
 
-@pytest.fixture(scope="session", autouse=True)
-def _prebuilt_library():
+_PREBUILD_WAITED = []
+
+
+def wait_for_prebuild() -> None:
+    """Return once the controller's prebuild of the library is done (at once after the first call
+    of this process, and without xdist)."""
     lock_path = os.environ.get(_LOCK_ENV)
-    if lock_path and Path(lock_path).exists():
+    if not _PREBUILD_WAITED and lock_path and Path(lock_path).exists():
         with open(lock_path) as lock:
             fcntl.flock(lock, fcntl.LOCK_SH)      # returns once the controller's build is done
             fcntl.flock(lock, fcntl.LOCK_UN)
+    _PREBUILD_WAITED.append(True)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    # Before every test's fixtures, except in the FIRST modules: tests/test_install.py's wheel is
+    # built from the sources by its own compiler runs, beside the prebuild's end instead of after
+    # it; its fixture waits (wait_for_prebuild) once the venv is filled, before any of its tests.
+    if Path(_module(item)).name not in FIRST:
+        wait_for_prebuild()
 
 
 @pytest.fixture(scope="session")
-def lane_objects(tmp_path_factory, _prebuilt_library):
+def lane_objects(tmp_path_factory):
     """``source name -> `` ``twip_lanes.c`` or ``twip_lanes_3d.c`` in every lane build
     (tests/ccompile.py, ``lane_objects``): the prebuild's objects if it kept them, else compiled."""
     from functools import partial
 
     from .ccompile import lane_objects
+    wait_for_prebuild()
     return partial(lane_objects, str(tmp_path_factory.mktemp("lanes")), os.environ.get(_LANES_ENV, ""))
 
 

@@ -28,7 +28,7 @@ import pytest
 
 import twip_codegen as twip
 
-from .conftest import require_tool
+from .conftest import require_tool, wait_for_prebuild
 
 pytestmark = pytest.mark.install
 
@@ -100,6 +100,7 @@ def installed(tmp_path_factory):
               f"{wheel}[plot]"], work, env))
     outside = work / "user"
     outside.mkdir()
+    wait_for_prebuild()             # this module's tests start before it (tests/conftest.py)
     return wheel, bin_dir, outside, env
 
 
