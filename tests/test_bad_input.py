@@ -172,32 +172,6 @@ def test_unreachable_scheduler_is_one_line_within_the_timeout(place, capsys, mon
     assert time.monotonic() - t0 < 2.0 + 20.0      # the stated timeout plus start-up, not minutes
 
 
-def test_report_refuses_a_user_folder_but_replaces_an_earlier_report_and_forces(place, capsys, monkeypatch):
-    first = run(["report", *FAST, "--out", "new"], capsys)
-    assert first[0] == 0, first
-    assert sorted(os.listdir("new")) == sorted(report.report_files())
-    # The folder rules are the CLI's and files.atomic_folder's, not the report's computation: the
-    # next two runs write the first run's files again through the same atomic folder.
-    from twip_codegen.files import atomic_folder
-    made = {name: (place / "new" / name).read_bytes() for name in os.listdir("new")}
-
-    def same_report(robot, out, *args, **kwargs):
-        with atomic_folder(Path(out)) as tmp:
-            for name, content in made.items():
-                (tmp / name).write_bytes(content)
-        return json.loads(made["report.json"])
-    monkeypatch.setattr(report, "write_report", same_report)
-    (place / "new" / "report.md").write_text("stale\n")
-    again = run(["report", *FAST, "--out", "new"], capsys)      # an earlier report: replaced
-    assert again[0] == 0, again
-    assert (place / "new" / "report.md").read_bytes() == made["report.md"]
-    forced = run(["report", *FAST, "--out", "user", "--force"], capsys)
-    assert forced[0] == 0, forced
-    assert (place / "user" / "notes.txt").read_text() == "someone's own file\n"
-    assert (place / "user" / "report.md").is_file()
-    assert not [p for p in os.listdir(place) if p.startswith(".")]     # no temporaries left
-
-
 def test_rhs_json_has_no_nan_or_infinity_tokens(capsys):
     status, out, err = run(["rhs", "--json", "--x", "0,0,0,1e200,0,1e200", "--u", "0,0"], capsys)
     assert status == 0, err

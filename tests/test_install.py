@@ -170,6 +170,9 @@ def test_simulate_json_equals_the_checkout(installed):
 def test_report_from_outside_the_tree(installed):
     _, _, outside, env = installed
     _ok(_run(["twip", "report", "--t-end", "2", "--out", "r"], outside, env))     # packaging, not the study
+    # Exactly the report's files (tests/test_report.py checks the folder rules with them).
+    from twip_codegen.report import report_files
+    assert sorted(p.name for p in (outside / "r").iterdir()) == sorted(report_files())
     report = (outside / "r" / "report.md").read_text()
     assert "np.float64" not in report and "Initial state x0 = [0.0, 0.1, 0.0, 0.0, 0.0, 0.0]" in report
     for name in ("report.json", "position.png", "robot.gif"):

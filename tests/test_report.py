@@ -131,6 +131,43 @@ def report(tmp_path_factory):
     return out, data
 
 
+def test_report_refuses_a_user_folder_but_replaces_an_earlier_report_and_forces(report, tmp_path, monkeypatch,
+                                                                             capsys):
+    # write_report writes exactly report_files() (the real CLI run of report into a new folder is
+    # tests/test_install.py's, from the installed package).  The folder rules are the CLI's and
+    # files.atomic_folder's, not the report's computation: three CLI runs write the module's report
+    # files again through the same atomic folder (its writer replaced) into a new folder, over an
+    # earlier report, and with --force into a folder of the user's.
+    from twip_codegen import cli
+    from twip_codegen import report as report_module
+    from twip_codegen.files import atomic_folder
+    out, _ = report
+    assert sorted(p.name for p in out.iterdir()) == sorted(report_module.report_files())
+    made = {p.name: p.read_bytes() for p in out.iterdir()}
+
+    def same_report(robot, out, *args, **kwargs):
+        with atomic_folder(Path(out)) as tmp:
+            for name, content in made.items():
+                (tmp / name).write_bytes(content)
+        return json.loads(made["report.json"])
+    monkeypatch.setattr(report_module, "write_report", same_report)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "user").mkdir()
+    (tmp_path / "user" / "notes.txt").write_text("someone's own file\n")
+    fast = ["--t-end", "0.1", "--dt", "0.01"]
+    assert cli.main(["report", *fast, "--out", "new"]) == 0, capsys.readouterr()
+    assert sorted(p.name for p in (tmp_path / "new").iterdir()) == sorted(made)
+    (tmp_path / "new" / "report.md").write_text("stale\n")
+    assert cli.main(["report", *fast, "--out", "new"]) == 0, capsys.readouterr()   # an earlier report: replaced
+    assert (tmp_path / "new" / "report.md").read_bytes() == made["report.md"]
+    assert cli.main(["report", *fast, "--out", "user"]) == 2                # a folder of the user's: refused
+    assert "--force" in capsys.readouterr().err
+    assert cli.main(["report", *fast, "--out", "user", "--force"]) == 0, capsys.readouterr()
+    assert (tmp_path / "user" / "notes.txt").read_text() == "someone's own file\n"
+    assert (tmp_path / "user" / "report.md").is_file()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]     # no temporaries left
+
+
 def test_report_writes_table_figures_and_errata(report):
     tmp_path, data = report
     md = (tmp_path / "report.md").read_text()
