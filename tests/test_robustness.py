@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -40,8 +41,12 @@ def test_same_seed_same_json_and_batching_does_not_matter(robot):
 def test_in_process_equals_two_worker_dask_cluster(robot):
     import dask.distributed  # noqa: F401  (a pinned dependency: missing is a failure, not a skip)
     local = run_study(robot, Study(**SMALL), batch_size=6)
+    before = dict(os.environ)
     distributed = run_study(robot, Study(**SMALL), workers=2, batch_size=6)
     assert dump(local) == dump(distributed)
+    # distributed's Nanny writes OMP_NUM_THREADS=1 (and more) into this process's environment to
+    # spawn its workers; left there, every later batch of this process would run on one thread
+    assert dict(os.environ) == before
 
 
 def test_nominal_robot_outcomes(robot):

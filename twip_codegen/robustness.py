@@ -14,6 +14,7 @@ Controllers are designed on the nominal robot; each sample's plant is the sample
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -466,7 +467,7 @@ def run_study(robot: Robot, study: Study, workers: int | None = None, scheduler:
     else:
         distributed = require("dask.distributed", "--workers and --scheduler (Dask)")
         LocalCluster, as_completed = distributed.LocalCluster, distributed.as_completed
-        cluster = None
+        cluster, saved_environ = None, dict(os.environ)
         if scheduler is None:
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address=None)
@@ -485,6 +486,7 @@ def run_study(robot: Robot, study: Study, workers: int | None = None, scheduler:
             client.close()
             if cluster is not None:
                 cluster.close()
+                _restore_environ(saved_environ)
     bar.done()
     designs = {name: {k: v for k, v in d.items() if k not in ("A", "B")} for name, d in designs.items()}
     extra = {}
@@ -494,6 +496,19 @@ def run_study(robot: Robot, study: Study, workers: int | None = None, scheduler:
                              "sampled_uniform": {k: list(v) for k, v in SENSOR_ERROR_BOX.items()}}}
     return {"study": _study_dict(study), "robot": robot.name, "designs": designs, "samples": results,
             "summary": summarize(results, study), **extra}
+
+
+def _restore_environ(saved: dict) -> None:
+    """Put back this process's environment as it was before a local Dask cluster started.
+    distributed's Nanny writes its ``distributed.nanny.pre-spawn-environ`` settings
+    (``OMP_NUM_THREADS=1``, ``MALLOC_TRIM_THRESHOLD_``, ...) into the parent's ``os.environ``
+    before it spawns each worker, and leaves them there: every later batch of this process would
+    run on one thread (:func:`twip_codegen.simulate.default_threads` reads ``OMP_NUM_THREADS``)."""
+    for key in set(os.environ) - set(saved):
+        del os.environ[key]
+    for key, value in saved.items():
+        if os.environ.get(key) != value:
+            os.environ[key] = value
 
 
 def _client(address):
