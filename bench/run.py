@@ -598,6 +598,20 @@ README = ROOT / "README.md"
 BEGIN, END = "<!-- bench:begin (bench/run.py writes this section) -->", "<!-- bench:end -->"
 
 
+def _loop_goal(loop_ns: float, c_ns: float) -> str:
+    """Issue 14's 1.3 ms goal for the 10 s loop against this run's medians (ns per period)."""
+    goal_ns = 1.3e-3 / N_STEPS * 1e9
+    if loop_ns <= goal_ns:
+        return (f"The 1.3 ms goal ({goal_ns:.0f} ns per period) is met, with {goal_ns - loop_ns:.0f} ns per "
+                "period to spare.")
+    if c_ns < goal_ns:
+        return (f"The 1.3 ms goal needs {goal_ns:.0f} ns per period; the plain C loop takes {c_ns:.0f} ns, so "
+                f"the runtime's loop and the Python call would have to cost less than {goal_ns - c_ns:.0f} ns per "
+                "period together.")
+    return (f"The 1.3 ms goal needs {goal_ns:.0f} ns per period, {c_ns / goal_ns:.2f}x less than the plain C "
+            "loop itself takes (median): what limits it is the generated arithmetic.")
+
+
 def prose(r: dict) -> str:
     """What the figures say, computed from this run."""
     s, o, b = r["single_trajectory"], r["overhead"], r["batch"]
@@ -611,11 +625,9 @@ def prose(r: dict) -> str:
              f"{loop_min:.0f} ns) against {c_ns:.0f} ns ({c_min:.0f} ns) in the plain C loop of the same generated "
              f"code: {loop_ns / c_ns:.2f}x ({loop_min / c_min:.2f}x for the fastest runs). The Python side of a "
              f"`simulate` call is {py_us:.0f} us ({py_us * 1e3 / (loop_ns * N_STEPS) * 100:.1f} % of the loop); "
-             "the rest is the runtime's C loop, which calls the law and the RK4 step separately, stores x, u and "
-             "sigma of every period and checks for a fall, and the load of the shared machine on the medians. "
-             f"The 1.3 ms goal needs {1.3e-3 / N_STEPS * 1e9:.0f} ns per period, "
-             f"{c_ns / (1.3e-3 / N_STEPS * 1e9):.1f}x less than the plain C loop itself takes (median): "
-             "what limits it is the generated arithmetic and the maths library."]
+             "the rest is the runtime's C loop, which calls the law and the RK4 step separately, writes x, u and "
+             "sigma of every period into the record and checks for a fall, and the load of the shared machine on "
+             "the medians. " + _loop_goal(loop_ns, c_ns)]
     prof = s.get("profile", {})
     if "by_function_per_step" in prof:
         f = prof["by_function_per_step"]
@@ -625,7 +637,7 @@ def prose(r: dict) -> str:
                      f"steps): {total:.0f} instructions per step; {parts}. The RK4 step is "
                      f"{s['casadi_operations']['rk4_step_prepared']} CasADi operations (prepared; "
                      f"{s['casadi_operations']['rk4_step']} with the parameters as inputs, 1782 before the "
-                     "structured solve), plus four `sincos` from the C library.")
+                     "structured solve), with the sine and cosine of `generated/c/twip_sincos.h` inlined.")
     scaling = b["rk4_steps_per_s"] / b["one_thread_rk4_steps_per_s"]
     lines.append(f"The batch runs in process on {b['threads']} C threads with the GIL released, through the "
                  f"lane kernel (`lanes=True`; the scalar path: {b['scalar_path_rk4_steps_per_s']:.3g} RK4 steps/s): "
