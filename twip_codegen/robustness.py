@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import os
 import tomllib
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -467,26 +468,27 @@ def run_study(robot: Robot, study: Study, workers: int | None = None, scheduler:
     else:
         distributed = require("dask.distributed", "--workers and --scheduler (Dask)")
         LocalCluster, as_completed = distributed.LocalCluster, distributed.as_completed
-        cluster, saved_environ = None, dict(os.environ)
-        if scheduler is None:
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
-        client = _client(cluster if cluster is not None else scheduler)
-        try:
-            futures = [client.submit(run_batch, robot, study, laws, b, pure=False) for b in batches]
-            by_first = {}
-            for future in as_completed(futures):
-                part = future.result()
-                by_first[part[0]["sample"]] = part
-                done += len(part)
-                bar.count(done, study.samples, "robots")
-            for b in batches:
-                results.extend(by_first[b[0]])
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
-                _restore_environ(saved_environ)
+        cluster = client = None
+        with _environment_kept():
+            try:
+                if scheduler is None:
+                    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                           dashboard_address=None)
+                client = _client(cluster if cluster is not None else scheduler)
+                futures = [client.submit(run_batch, robot, study, laws, b, pure=False) for b in batches]
+                by_first = {}
+                for future in as_completed(futures):
+                    part = future.result()
+                    by_first[part[0]["sample"]] = part
+                    done += len(part)
+                    bar.count(done, study.samples, "robots")
+                for b in batches:
+                    results.extend(by_first[b[0]])
+            finally:
+                if client is not None:
+                    client.close()
+                if cluster is not None:
+                    cluster.close()
     bar.done()
     designs = {name: {k: v for k, v in d.items() if k not in ("A", "B")} for name, d in designs.items()}
     extra = {}
@@ -498,17 +500,21 @@ def run_study(robot: Robot, study: Study, workers: int | None = None, scheduler:
             "summary": summarize(results, study), **extra}
 
 
-def _restore_environ(saved: dict) -> None:
-    """Put back this process's environment as it was before a local Dask cluster started.
+@contextmanager
+def _environment_kept():
+    """This process's environment as it was before, once the block ends (also on an error).
     distributed's Nanny writes its ``distributed.nanny.pre-spawn-environ`` settings
     (``OMP_NUM_THREADS=1``, ``MALLOC_TRIM_THRESHOLD_``, ...) into the parent's ``os.environ``
-    before it spawns each worker, and leaves them there: every later batch of this process would
-    run on one thread (:func:`twip_codegen.simulate.default_threads` reads ``OMP_NUM_THREADS``)."""
-    for key in set(os.environ) - set(saved):
-        del os.environ[key]
-    for key, value in saved.items():
-        if os.environ.get(key) != value:
-            os.environ[key] = value
+    before it spawns each worker of a local cluster, and leaves them there: every later batch of
+    this process would run on one thread (:func:`twip_codegen.simulate.default_threads` reads
+    ``OMP_NUM_THREADS``)."""
+    saved = dict(os.environ)
+    try:
+        yield
+    finally:
+        for key in set(os.environ) - set(saved):
+            del os.environ[key]
+        os.environ.update(saved)
 
 
 def _client(address):
