@@ -163,18 +163,19 @@ def pytest_sessionfinish(session):
         thread.join()
 
 
-_PREBUILD_WAITED = []
+_prebuild_waited = False
 
 
 def wait_for_prebuild() -> None:
     """Return once the controller's prebuild of the library is done (at once after the first call
     of this process, and without xdist)."""
+    global _prebuild_waited
     lock_path = os.environ.get(_LOCK_ENV)
-    if not _PREBUILD_WAITED and lock_path and Path(lock_path).exists():
+    if not _prebuild_waited and lock_path and Path(lock_path).exists():
         with open(lock_path) as lock:
             fcntl.flock(lock, fcntl.LOCK_SH)      # returns once the controller's build is done
             fcntl.flock(lock, fcntl.LOCK_UN)
-    _PREBUILD_WAITED.append(True)
+    _prebuild_waited = True
 
 
 @pytest.hookimpl(tryfirst=True)
