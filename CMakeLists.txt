@@ -1,5 +1,5 @@
 # The wheel's compiled part (scikit-build-core runs this; see pyproject.toml and README "Installing"):
-# the runtime library (what twip_codegen/native.py compiles at first use) and the one-state CPython
+# the runtime library (what twip_codegen/model/native.py compiles at first use) and the one-state CPython
 # extension, into twip_codegen/_prebuilt/.  Sources and flags are not listed here: they come from
 # native.py's functions through twip_codegen/_buildspec.py, so a change there (a new source, other
 # flags, another lane build) is what the wheel builds.  Editable installs set TWIP_PREBUILT=OFF and

@@ -141,7 +141,7 @@ def bench_derive(repeats: int) -> dict:
             t0 = time.perf_counter()
             subprocess.run([sys.executable, "-c", code, tmp], cwd=ROOT, check=True)
             total.append(time.perf_counter() - t0)
-    from twip_codegen import native
+    from twip_codegen.model import native
     compile_times, extension_times = [], []
     include = native._python_include()
     for _ in range(min(repeats, 2)):
@@ -283,7 +283,7 @@ def profile(exe: Path) -> dict:
 def bench_batch(n_traj: int, chunk: int) -> dict:
     """In process, every core: simulate() runs each chunk on default_threads() C threads, through
     the lane kernel (lanes=True)."""
-    from twip_codegen.simulate import default_threads
+    from twip_codegen.sim.simulate import default_threads
     twip, plant, ctrl = setup()
     rng = np.random.default_rng(0)
     x0 = np.tile(X0, (n_traj, 1)) + rng.normal(0, 0.01, (n_traj, 6))
@@ -316,8 +316,8 @@ def bench_batch(n_traj: int, chunk: int) -> dict:
 def bench_dask(samples: int) -> dict:
     """The robustness study in process (C threads) and on a local Dask cluster of 2 processes
     (one C thread each: Dask sets OMP_NUM_THREADS=1 in its workers), same study."""
-    from twip_codegen.robot import load_robot
-    from twip_codegen.robustness import Study, run_study
+    from twip_codegen.model.robot import load_robot
+    from twip_codegen.studies.robustness import Study, run_study
     robot = load_robot("nxtway-gs")
     study = Study(samples=samples, spread=0.2, seed=7, t_end=5.0)
     out = {"samples": samples, "t_end_s": study.t_end}
@@ -360,7 +360,7 @@ def bench_issue24() -> dict:
             if proc.returncode != 0:
                 out[f"{key}_error"] = (proc.stderr.strip().splitlines() or ["no message"])[-1]
     if shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm"):
-        from twip_codegen.export import budget, export
+        from twip_codegen.firmware.export import budget, export
         for model in ("physics", "physics-3d"):
             with tempfile.TemporaryDirectory() as tmp:
                 export(plant.robot, ctrl, Path(tmp) / "fw", precision="float", rate=1000.0, model=model)
@@ -373,11 +373,11 @@ def bench_sensors(quick: bool) -> dict:
     """The sensor-level loop (nxt sensors, robust SMC at 4 ms, 4 RK4 steps of 1 ms per period, as
     `twip robustness --sensors nxt`): 200 x 10 s (quick: 40), the scalar loop and the lanes, one
     thread and default_threads(); RK4 steps per second of wall and of CPU time (all threads)."""
-    from twip_codegen.controllers import DesignOptions, build
-    from twip_codegen.plant import Plant
-    from twip_codegen.robot import load_robot
-    from twip_codegen.sensors import SENSOR_PRESETS, simulate_sensors
-    from twip_codegen.simulate import default_threads
+    from twip_codegen.control import DesignOptions, build
+    from twip_codegen.model.plant import Plant
+    from twip_codegen.model.robot import load_robot
+    from twip_codegen.sim.sensors import SENSOR_PRESETS, simulate_sensors
+    from twip_codegen.sim.simulate import default_threads
     robot, model = load_robot("nxtway-gs"), SENSOR_PRESETS["nxt"]
     ctrl = build("smc", Plant(robot, "physics-linear"), DesignOptions(dt=model.period, surface="robust"))
     plant, n, substeps = Plant(robot, "physics"), 40 if quick else 200, 4
@@ -437,7 +437,7 @@ def bench_firmware() -> dict:
     import shutil
     if not (shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm")):
         return {"skipped": "arm-none-eabi-gcc or qemu-system-arm missing (make tools)"}
-    from twip_codegen.export import budget, export
+    from twip_codegen.firmware.export import budget, export
     twip, plant, ctrl = setup()
     out = {}
     for precision in ("float", "double"):
@@ -453,7 +453,7 @@ def bench_firmware() -> dict:
 def bench_overhead() -> dict:
     import timeit
 
-    from twip_codegen import native
+    from twip_codegen.model import native
     twip, plant, ctrl = setup()
     lib = native.library()
     x, u, d, xd, p = (np.zeros(6), np.zeros(2), np.zeros(3), np.zeros(6), plant.parameter_vector)

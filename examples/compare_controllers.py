@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 import twip_codegen as twip
-from twip_codegen.metrics import response_metrics
+from twip_codegen.sim.metrics import response_metrics
 
 
 def controllers(design):

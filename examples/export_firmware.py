@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 import twip_codegen as twip
-from twip_codegen.export import export
+from twip_codegen.firmware.export import export
 
 
 def main(out="example-output"):

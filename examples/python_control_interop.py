@@ -16,7 +16,7 @@ import control
 import numpy as np
 
 import twip_codegen as twip
-from twip_codegen.interop import controller_iosys, save_mat
+from twip_codegen.sim.interop import controller_iosys, save_mat
 
 
 def main(out="example-output"):

@@ -7,8 +7,8 @@ import sys
 from pathlib import Path
 
 import twip_codegen as twip
-from twip_codegen.animation import animate
-from twip_codegen.metrics import response_metrics
+from twip_codegen.sim.animation import animate
+from twip_codegen.sim.metrics import response_metrics
 
 
 def main(out="example-output"):

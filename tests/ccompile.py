@@ -8,7 +8,7 @@ for every shim and C program of the tests.  ``sanitized_objects`` (the generated
 precision under ASan and UBSan) serves the C programs of tests/test_codegen.py and
 tests/test_controllers.py.  ``lane_objects`` serves the tests that need ``twip_lanes.c``
 (tests/test_codegen.py, tests/test_lane_laws.py) or ``twip_lanes_3d.c``
-(tests/test_model3d_prepared.py) in every build of :func:`twip_codegen.native.lane_builds` (GCC's
+(tests/test_model3d_prepared.py) in every build of :func:`twip_codegen.model.native.lane_builds` (GCC's
 vectorisation report and the objects): under xdist the runtime library's own objects, which the
 session's prebuild keeps (tests/conftest.py), else compiled here.  The tests that use the
 ``sanitized_objects`` or ``lane_objects`` fixtures are in one xdist group (tests/conftest.py),
@@ -25,8 +25,8 @@ import tempfile
 from functools import lru_cache
 from pathlib import Path
 
-from twip_codegen import native
-from twip_codegen.generated import generated_dir
+from twip_codegen.model import native
+from twip_codegen.model.generated import generated_dir
 
 from .conftest import require_tool
 

@@ -1,4 +1,4 @@
-"""twip_codegen.background: a forked child's value, its errors, and the same in-process."""
+"""twip_codegen.core.background: a forked child's value, its errors, and the same in-process."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import time
 import numpy as np
 import pytest
 
-from twip_codegen import background
-from twip_codegen.errors import InputError
+from twip_codegen.core import background
+from twip_codegen.core.errors import InputError
 
 
 def _pid_and_sum(values):

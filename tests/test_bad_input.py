@@ -20,15 +20,18 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from twip_codegen import checks, cli, report, robustness
-from twip_codegen.controllers import LQR, SlidingMode
-from twip_codegen.simulate import simulate
+from twip_codegen import cli
+from twip_codegen.control import LQR, SlidingMode
+from twip_codegen.core import checks
+from twip_codegen.model.robot import PRESET_DIR
+from twip_codegen.sim.simulate import simulate
+from twip_codegen.studies import report, robustness
 
 ROOT = os.geteuid() == 0 if hasattr(os, "geteuid") else False
 FAST = ["--t-end", "0.1", "--dt", "0.01"]             # ten control periods
 STUDY = ["robustness", "--samples", "1", "--t-end", "0.1", "--rate", "100"]
 
-NOMINAL = Path(twip.robot.PRESET_DIR / "nxtway-gs.toml").read_text()
+NOMINAL = Path(PRESET_DIR / "nxtway-gs.toml").read_text()
 
 
 def _robot(text: str, **changes) -> str:
@@ -244,11 +247,11 @@ def test_complex_poles_in_conjugate_pairs_are_accepted(design):
 
 
 def test_the_manifest_bounds_every_parameter_and_the_presets_are_inside():
-    from twip_codegen.generated import parameter_specs
+    from twip_codegen.model.generated import parameter_specs
     for spec in parameter_specs():
         assert 0 <= spec["minimum"] < spec["maximum"] < math.inf, spec
         assert (spec["minimum"] > 0) == (spec["constraint"] == "positive"), spec
-    for name in twip.robot.presets():
+    for name in twip.presets():
         robot = twip.load_robot(name)
         for spec in parameter_specs():
             assert spec["minimum"] <= robot.parameters[spec["key"]] <= spec["maximum"]
@@ -257,8 +260,8 @@ def test_the_manifest_bounds_every_parameter_and_the_presets_are_inside():
 def test_every_robot_at_the_bounds_has_a_finite_model():
     """The corners of the allowed box (each parameter at its minimum or maximum, 200 random
     corners) give finite linear models: the bounds are what keeps the model from overflowing."""
-    from twip_codegen.generated import parameter_specs
-    from twip_codegen.robot import Robot, validate_parameters
+    from twip_codegen.model.generated import parameter_specs
+    from twip_codegen.model.robot import Robot, validate_parameters
     specs = parameter_specs()
     rng = np.random.default_rng(13)
     for _ in range(200):
@@ -273,7 +276,7 @@ def test_memory_estimates_scale_with_the_command():
     # Against peaks measured with /usr/bin/time -v (maximum resident set size) on `twip report`
     # with 4 comparison rows: 1.43 GB at --t-end 100 --dt 1e-4 (1e6 steps), 12.7 GB at --t-end 1000
     # --dt 1e-4 (issue 13); the kept results scale with the rows, the 150 MB interpreter does not.
-    from twip_codegen.controllers import comparison_rows
+    from twip_codegen.control import comparison_rows
     scale = len(comparison_rows()) / 4
     assert report.report_memory(1_000_000) == pytest.approx(0.15e9 + (1.43e9 - 0.15e9) * scale, rel=0.1)
     assert report.report_memory(10_000_000) == pytest.approx(0.15e9 + (12.7e9 - 0.15e9) * scale, rel=0.1)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from twip_codegen.controllers import DesignOptions, build, controller_names
+from twip_codegen.control import DesignOptions, build, controller_names
 
 
 @pytest.fixture(scope="module")

@@ -17,9 +17,9 @@ from derive.eliminate import DIST, U, X, nonlinear_state_space
 from derive.errata import reference_robot
 from derive.linearize import linear_model
 from derive.symbols import PARAMETERS, omega
-from twip_codegen.controllers import ControlLaw
-from twip_codegen.native import PLANT_KINDS, control_step
-from twip_codegen.plant import Plant
+from twip_codegen.control import ControlLaw
+from twip_codegen.model.native import PLANT_KINDS, control_step
+from twip_codegen.model.plant import Plant
 
 from .ccompile import C_DIR, SOURCES, STRICT, link_shim, run, sanitize_flags, scalar_objects, shim_library
 from .conftest import require_tool
@@ -118,14 +118,14 @@ def robot_vector(logs) -> np.ndarray:
 
 @lru_cache(maxsize=None)
 def double_lib():
-    from twip_codegen.native import library
+    from twip_codegen.model.native import library
     return library()
 
 
 @settings(max_examples=1000, deadline=None, derandomize=True)
 @given(robots, states, inputs, disturbances)
 def test_compiled_dynamics_agree_with_sympy(logs, x, u, d):
-    from twip_codegen.native import as_double_ptr
+    from twip_codegen.model.native import as_double_ptr
     p = robot_vector(logs)
     expected = np.array(sympy_rhs()(*x, *u, *d, *p))
     got = np.zeros(6)
@@ -184,7 +184,7 @@ def test_linear_models_agree_with_sympy():
         for _ in range(50):
             p = robot_vector(rng.uniform(-1, 1, len(PARAMETERS)))
             w = float(rng.uniform(0, 2))
-            from twip_codegen.native import as_double_ptr
+            from twip_codegen.model.native import as_double_ptr
             A, B, E = np.zeros((6, 6)), np.zeros((6, 2)), np.zeros((6, 3))
             double_lib().twip_rt_linear(int(model == "paper"), as_double_ptr(p), w,
                                         as_double_ptr(A), as_double_ptr(B), as_double_ptr(E))
@@ -207,7 +207,7 @@ def test_jacobian_agrees_with_finite_differences(nxtway):
 
 
 def test_smc_law_agrees_with_numpy(nxtway):
-    from twip_codegen.native import as_double_ptr
+    from twip_codegen.model.native import as_double_ptr
     plant = Plant(nxtway, "physics")
     A, B = plant.linearize()
     rng = np.random.default_rng(11)
@@ -232,7 +232,7 @@ def test_smc_law_agrees_with_numpy(nxtway):
 
 
 def test_rk4_step_agrees_with_rk4_over_sympy(nxtway):
-    from twip_codegen.native import as_double_ptr
+    from twip_codegen.model.native import as_double_ptr
     f = sympy_rhs()
     p = nxtway.vector()
     rng = np.random.default_rng(13)
@@ -352,7 +352,7 @@ def test_lane_kernel_vectorises_and_equals_the_scalar_prepared_step(tmp_path, la
     bit-identical too.  The same program checks twip_control_lanes against twip_control_ref for
     every kind, bit for bit (exit status 2 otherwise).
     """
-    from twip_codegen.native import CFLAGS
+    from twip_codegen.model.native import CFLAGS
     cc = require_tool("gcc")
     common = ["-std=c99", "-I", str(C_DIR)]
     scalar_flags = [f for f in CFLAGS if f not in ("-shared", "-fPIC")]

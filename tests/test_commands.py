@@ -14,11 +14,12 @@ import sympy as sp
 import twip_codegen as twip
 from derive.codegen import law_symbols
 from derive.laws import LAWS
-from twip_codegen.controllers import ControlLaw, build, controller_names
-from twip_codegen.driving import figure_eight, path_xy, tracking_metrics
-from twip_codegen.errors import InputError
-from twip_codegen.native import control_step
-from twip_codegen.reference import load_schedule, reference_arrays, reference_gain
+from twip_codegen.control import ControlLaw, build, controller_names
+from twip_codegen.core.errors import InputError
+from twip_codegen.model.native import control_step
+from twip_codegen.model.plant import MODELS
+from twip_codegen.sim.driving import figure_eight, path_xy, tracking_metrics
+from twip_codegen.sim.reference import load_schedule, reference_arrays, reference_gain
 
 from .test_cli import assert_usage_error, twip_cli
 from .test_controllers import _flat, _random_constants
@@ -161,7 +162,7 @@ def test_bad_toml_schedule_names_the_missing_key(tmp_path):
 
 
 def test_done_when_command_tracks_speed_and_yaw_rate_within_5_percent():
-    model = "physics-3d" if "physics-3d" in twip.plant.MODELS else "physics"
+    model = "physics-3d" if "physics-3d" in MODELS else "physics"
     out = twip_cli("simulate", "--model", model, "--controller", "smc", "--v-ref", "0.3",
                    "--yaw-rate-ref", "1.0", "--t-end", "10", "--json")
     assert out.returncode == 0, out.stderr
@@ -195,7 +196,7 @@ def test_tracking_metrics_and_path_by_hand(design):
 
 
 def test_controller_iosys_takes_the_reference_as_inputs(design):
-    from twip_codegen.interop import controller_iosys
+    from twip_codegen.sim.interop import controller_iosys
     ctrl = build("lqi", design)
     with_ref, plain = controller_iosys(ctrl, DT, reference=True), controller_iosys(ctrl, DT)
     assert with_ref.input_labels[6:] == [f"{s}_ref" for s in with_ref.input_labels[:6]] + ["V_L_ff", "V_R_ff"]

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from twip_codegen.contact import contact_forces
-from twip_codegen.controllers import DesignOptions, build
-from twip_codegen.robot import Robot, validate_parameters
+from twip_codegen.control import DesignOptions, build
+from twip_codegen.model.contact import contact_forces
+from twip_codegen.model.robot import Robot, validate_parameters
 
 
 def _robots():
@@ -68,7 +68,7 @@ def test_steady_turn_normal_forces_follow_the_moment_balance(name, v, w):
 
 
 def test_a_turn_that_lifts_a_wheel_fails_the_turn_rate_table():
-    from twip_codegen.driving import turn_tracked
+    from twip_codegen.sim.driving import turn_tracked
     robot = twip.load_robot("nxtway-gs")
     plant = twip.Plant(robot, "physics-3d")
     ctrl = build("lqr", twip.Plant(robot, "physics-linear"), DesignOptions(dt=1e-3))
@@ -86,7 +86,7 @@ def test_a_turn_that_lifts_a_wheel_fails_the_turn_rate_table():
 
 def test_a_turn_that_stays_up_but_lags_is_not_tracked():
     # The robust SMC asked for 8 rad/s at 0.3 m/s stays up but turns slower, a motor at its limit.
-    from twip_codegen.driving import turn_tracked
+    from twip_codegen.sim.driving import turn_tracked
     robot = twip.load_robot("nxtway-gs")
     plant = twip.Plant(robot, "physics-3d")
     ctrl = build("smc", twip.Plant(robot, "physics-linear"), DesignOptions(dt=1e-3, surface="robust"))

@@ -17,7 +17,7 @@ import twip_codegen as twip
 from derive.codegen import law_symbols
 from derive.laws import LAWS
 from derive.smc import saturate
-from twip_codegen.controllers import (
+from twip_codegen.control import (
     LQI,
     ControlLaw,
     DesignOptions,
@@ -31,10 +31,10 @@ from twip_codegen.controllers import (
     register,
     unregister,
 )
-from twip_codegen.export import controller_initializer
-from twip_codegen.generated import generated_dir
-from twip_codegen.native import Simulation, control_step, controller_types, layout
-from twip_codegen.robot import Robot, validate_parameters
+from twip_codegen.firmware.export import controller_initializer
+from twip_codegen.model.generated import generated_dir
+from twip_codegen.model.native import Simulation, control_step, controller_types, layout
+from twip_codegen.model.robot import Robot, validate_parameters
 
 from .ccompile import sanitize_flags
 from .conftest import require_tool
@@ -194,8 +194,8 @@ def test_huge_state_through_ctypes_is_an_error_not_full_voltage(design):
 
 def test_a_controller_registered_in_one_place_appears_everywhere(design, tmp_path):
     from twip_codegen.cli import build_parser
-    from twip_codegen.report import controllers_for
-    from twip_codegen.robustness import Study, controller_rows, run_study
+    from twip_codegen.studies.report import controllers_for
+    from twip_codegen.studies.robustness import Study, controller_rows, run_study
 
     class Slow:
         """u = -0.5 K_lqr x: a test controller."""
@@ -264,7 +264,7 @@ def test_lqi_is_the_discrete_riccati_solution_of_the_augmented_zoh_model(design)
     import scipy.linalg
     import scipy.signal
 
-    from twip_codegen.defaults import LQR_INTEGRAL_SCALE, LQR_STATE_SCALE
+    from twip_codegen.core.defaults import LQR_INTEGRAL_SCALE, LQR_STATE_SCALE
     for dt in (DT, 5e-3):
         lqi = LQI(design, dt)
         A, B = design.linearize()

@@ -1,15 +1,15 @@
 """One set of defaults: every command's --help shows the same default for the same option, and the
-defaults are those of twip_codegen.defaults (which the API reads too)."""
+defaults are those of twip_codegen.core.defaults (which the API reads too)."""
 
 from __future__ import annotations
 
 import argparse
 import re
 
-import twip_codegen.defaults as D
+import twip_codegen.core.defaults as D
 from twip_codegen.cli import build_parser
-from twip_codegen.controllers import DesignOptions
-from twip_codegen.robustness import Study
+from twip_codegen.control import DesignOptions
+from twip_codegen.studies.robustness import Study
 
 # Options whose default differs between commands on purpose, with the command that differs: the
 # report's Table II runs 20 s because the paper's position settles at 10.28 s.
@@ -73,15 +73,21 @@ def test_the_api_reads_the_same_defaults():
 
 def test_no_import_circle_between_the_controllers_and_the_robust_design():
     # The controllers build on smc_design, surface_file and law; those import nothing of the
-    # controllers (at the top or inside a function), and the shim control.py is gone.
+    # controllers or of the registry (at the top or inside a function), and simulate nothing of
+    # control/ at all.
     import ast
-    import importlib.util
     from pathlib import Path
 
     import twip_codegen
-    assert importlib.util.find_spec("twip_codegen.control") is None
     root = Path(twip_codegen.__file__).parent
-    for name in ("smc_design.py", "surface_file.py", "law.py", "surface.py", "simulate.py"):
+    laws = {"base", "smc", "ismc", "sta", "lqr", "none", "nxtosek"}
+    for name in ("control/smc_design.py", "control/surface_file.py", "control/law.py", "control/surface.py"):
         tree = ast.parse((root / name).read_text())
-        imported = [node.module or "" for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)]
-        assert not [m for m in imported if m.startswith(("controllers", "control"))], (name, imported)
+        imported = [(node.level, node.module or "", [a.name for a in node.names])
+                    for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) and node.level]
+        bad = [m for m in imported if m[0] == 1 and (m[1] in laws or (not m[1] and set(m[2]) & laws))]
+        assert not bad, (name, bad)
+        assert not [m for m in imported if m[0] == 1 and not m[1] and not set(m[2]) <= {"design_cache"}], name
+    tree = ast.parse((root / "sim" / "simulate.py").read_text())
+    imported = [node.module or "" for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)]
+    assert not [m for m in imported if m.startswith("control") or ".control" in m], imported

@@ -1,4 +1,4 @@
-"""The robust design's disk cache (:mod:`twip_codegen.design_cache`): a hit is the fresh design
+"""The robust design's disk cache (:mod:`twip_codegen.control.design_cache`): a hit is the fresh design
 bit for bit; a damaged, stale or foreign entry is recomputed (never trusted, never a crash); an
 unwritable cache is skipped; processes designing at once all get the same design and leave one
 whole file."""
@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-import twip_codegen.smc_design as sd
-from twip_codegen import design_cache
+import twip_codegen.control.smc_design as sd
+from twip_codegen.control import design_cache
 
 BOX = {"back_emf_constant": {"spread": 0.2}, "armature_resistance": {"spread": 0.2}, "body_mass": {"spread": 0.2}}
 
@@ -134,7 +134,7 @@ def test_an_unwritable_cache_is_skipped(cache, monkeypatch):
 CHILD = r"""
 import json, sys
 import twip_codegen as twip
-from twip_codegen.smc_design import design_robust
+from twip_codegen.control.smc_design import design_robust
 box = json.loads(sys.argv[1])
 d = design_robust(twip.Plant("nxtway-gs", "physics-linear"), spread=0.0, distributions=box, samples=0)
 print(json.dumps([d.reaching_gain.hex(), d.boundary_layer.hex(), [v.hex() for v in d.C.ravel()]]))
@@ -144,7 +144,7 @@ print(json.dumps([d.reaching_gain.hex(), d.boundary_layer.hex(), [v.hex() for v 
 def _with_compiled_code(folder):
     """The session's compiled library and extension (and their sidecars) copied into ``folder``, so
     that the children only design (each would otherwise compile the library first)."""
-    from twip_codegen import native
+    from twip_codegen.model import native
     native.library()
     for path in (native.library_path(), native.fast_extension_path()):
         for p in (path, path.with_name(path.name + ".sha256")):

@@ -30,7 +30,7 @@ def test_design_out_file_reproduces_the_robust_law(tmp_path):
 
 def test_surface_file_keys_and_rate_are_checked(tmp_path):
     ctrl = twip.SlidingMode.robust(twip.Plant("nxtway-gs", "physics-linear"))
-    from twip_codegen.surface_file import write_surface
+    from twip_codegen.control.surface_file import write_surface
     good = tmp_path / "s.toml"
     write_surface(good, ctrl)
     typo = tmp_path / "typo.toml"

@@ -14,8 +14,8 @@ import scipy.linalg
 import scipy.signal
 
 import twip_codegen as twip
-from twip_codegen.controllers import LQR, SlidingMode
-from twip_codegen.defaults import DEFAULT_POLES, DEFAULT_YAW_POLE
+from twip_codegen.control import LQR, SlidingMode
+from twip_codegen.core.defaults import DEFAULT_POLES, DEFAULT_YAW_POLE
 
 from .test_independent_physics import random_robot
 

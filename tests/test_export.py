@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from twip_codegen.export import TOLERANCE, budget, export
+from twip_codegen.firmware.export import TOLERANCE, budget, export
 
 from .conftest import matrix, require_tool
 from .test_cli import assert_usage_error, twip_cli
@@ -142,7 +142,7 @@ def test_export_refuses_a_non_empty_folder(tmp_path):
 # double smc, ismc, sta and lqi run on the target (lqr, u = -K x, in float only).
 @pytest.mark.parametrize("name, precision", matrix(["ismc", "sta", "lqi", "lqr"], precisions=("float",)))
 def test_every_controller_runs_on_the_target_like_on_the_host(name, precision, tmp_path, design):
-    from twip_codegen.controllers import build
+    from twip_codegen.control import build
     tools()
     ctrl = build(name, design, dt=1 / SCENARIO["rate"], surface="designed")
     out = tmp_path / "fw"
@@ -166,7 +166,7 @@ def test_every_controller_runs_on_the_target_like_on_the_host(name, precision, t
 
 
 def test_a_stateful_controller_for_another_rate_is_refused(tmp_path, design):
-    from twip_codegen.controllers import build
+    from twip_codegen.control import build
     with pytest.raises(twip.InputError, match="dt"):
         export(design.robot, build("ismc", design, dt=1e-3), tmp_path / "fw", rate=500.0, t_end=1.0)
 def test_robust_surface_bundle_runs_and_checks_on_the_target(tmp_path, design):
@@ -246,7 +246,7 @@ SATURATING_X0 = {"ismc": (0.0, 0.0, 0.45, 0.0, 0.0, 0.0), "sta": (0.0, 0.0, 0.4,
 
 @pytest.mark.parametrize("name, precision", matrix(sorted(SATURATING_X0), offset=1))
 def test_saturated_controller_runs_on_the_target_like_on_the_host(name, precision, tmp_path, design):
-    from twip_codegen.controllers import build
+    from twip_codegen.control import build
     tools()
     scenario = dict(SCENARIO, x0=SATURATING_X0[name])
     ctrl = build(name, design, dt=1 / scenario["rate"])

@@ -14,9 +14,9 @@ import twip_codegen as twip
 from derive.eliminate import DIST, U, X, nonlinear_state_space
 from derive.symbols import PARAMETERS
 from tests.conftest import IN_CI
-from twip_codegen import native
-from twip_codegen.controllers import SlidingMode
-from twip_codegen.native import PLANT_KINDS, CompiledLaw, as_double_ptr, control_step, library
+from twip_codegen.control import SlidingMode
+from twip_codegen.model import native
+from twip_codegen.model.native import PLANT_KINDS, CompiledLaw, as_double_ptr, control_step, library
 
 
 @pytest.fixture(scope="module")

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from twip_codegen import files
-from twip_codegen.errors import InputError
+from twip_codegen.core import files
+from twip_codegen.core.errors import InputError
 
 
 def test_atomic_file_replaces_on_success_and_keeps_the_old_file_on_failure(tmp_path):

@@ -19,7 +19,7 @@ import pytest
 import scipy.linalg
 
 import twip_codegen as twip
-from twip_codegen.robot import Robot, validate_parameters
+from twip_codegen.model.robot import Robot, validate_parameters
 
 # Tolerances.  The balance is an identity of the model: only rounding separates the two sides.
 POWER_RTOL = 1e-9          # of the sum of the magnitudes of the power terms

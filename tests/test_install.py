@@ -111,10 +111,11 @@ def test_wheel_has_package_data_and_no_derive(installed):
     assert tops == {"twip_codegen", f"twip_codegen-{twip.__version__}.dist-info"}, tops
     assert not [n for n in names if n.startswith(("derive/", "tests/", "generated/"))]
     generated = {p.relative_to(ROOT / "generated").as_posix() for p in (ROOT / "generated").rglob("*") if p.is_file()}
-    templates = {p.name for p in (ROOT / "twip_codegen" / "templates" / "firmware").iterdir() if p.is_file()}
+    template_dir = ROOT / "twip_codegen" / "firmware" / "templates" / "firmware"
+    templates = {p.name for p in template_dir.iterdir() if p.is_file()}
     assert {f"twip_codegen/_generated/{g}" for g in generated} <= set(names)
     assert {"manifest.json", "errata.json", "ERRATA.md", "MODEL.md", "c/twip_f32.c", "c/twip.h"} <= generated
-    assert {f"twip_codegen/templates/firmware/{t}" for t in templates} <= set(names)
+    assert {f"twip_codegen/firmware/templates/firmware/{t}" for t in templates} <= set(names)
     # The compiled part: the runtime library and the extension for this Python, with their keys.
     ext = sysconfig.get_config_var("EXT_SUFFIX")
     prebuilt = json.loads(zipfile.ZipFile(wheel).read("twip_codegen/_prebuilt/prebuilt.json"))
@@ -124,7 +125,7 @@ def test_wheel_has_package_data_and_no_derive(installed):
     tag = f"cp{sys.version_info.major}{sys.version_info.minor}"
     assert f"-{tag}-{tag}-linux_" in wheel.name, wheel.name            # a platform wheel
     assert {"Makefile", "main.c", "check.py", "mps2-an386.ld", "startup.c", "twip_config.h"} <= templates
-    assert "twip_codegen/csrc/runtime.c" in names and "twip_codegen/robots/nxtway-gs.toml" in names
+    assert "twip_codegen/model/csrc/runtime.c" in names and "twip_codegen/model/robots/nxtway-gs.toml" in names
     # Every file of the package folder, a new subpackage's too (pyproject.toml lists them by name).
     package = {f"twip_codegen/{p.relative_to(ROOT / 'twip_codegen').as_posix()}"
                for p in (ROOT / "twip_codegen").rglob("*")
@@ -140,7 +141,7 @@ def test_wheel_has_package_data_and_no_derive(installed):
 
 def test_installed_package_is_used_and_derive_is_absent(installed):
     _, bin_dir, outside, env = installed
-    code = ("import importlib.util, twip_codegen.generated as g, twip_codegen as t\n"
+    code = ("import importlib.util, twip_codegen.model.generated as g, twip_codegen as t\n"
             "print(t.__file__); print(g.generated_dir()); print(importlib.util.find_spec('derive'))")
     lines = _ok(_run([bin_dir / "python", "-c", code], outside, env)).stdout.splitlines()
     venv = bin_dir.parent
@@ -171,7 +172,7 @@ def test_report_from_outside_the_tree(installed):
     _, _, outside, env = installed
     _ok(_run(["twip", "report", "--t-end", "2", "--out", "r"], outside, env))     # packaging, not the study
     # Exactly the report's files (tests/test_report.py checks the folder rules with them).
-    from twip_codegen.report import report_files
+    from twip_codegen.studies.report import report_files
     assert sorted(p.name for p in (outside / "r").iterdir()) == sorted(report_files())
     report = (outside / "r" / "report.md").read_text()
     assert "np.float64" not in report and "Initial state x0 = [0.0, 0.1, 0.0, 0.0, 0.0, 0.0]" in report
@@ -212,7 +213,7 @@ def test_missing_extra_is_one_line_naming_it(installed):
 
 def test_broken_install_says_reinstall_not_make_derive(installed):
     _, bin_dir, outside, env = installed
-    code = "import twip_codegen.generated as g; print(g.generated_dir())"
+    code = "import twip_codegen.model.generated as g; print(g.generated_dir())"
     data = Path(_ok(_run([bin_dir / "python", "-c", code], outside, env)).stdout.strip())
     manifest = data / "manifest.json"
     hidden = data / "manifest.json.hidden"
@@ -235,7 +236,7 @@ def test_a_changed_tree_falls_back_to_the_first_use_compile(installed, tmp_path)
     # TWIP_GENERATED with other C than the wheel's: its key differs, so the prebuilt library is
     # not used; here there is no compiler, so the fallback says so in one line.
     _, bin_dir, outside, env = installed
-    code = "import twip_codegen.generated as g; print(g.generated_dir())"
+    code = "import twip_codegen.model.generated as g; print(g.generated_dir())"
     packaged = Path(_ok(_run([bin_dir / "python", "-c", code], outside, env)).stdout.strip())
     tree, same = tmp_path / "tree", tmp_path / "same"
     shutil.copytree(packaged, tree)

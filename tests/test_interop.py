@@ -8,9 +8,9 @@ import pytest
 from scipy.io import loadmat
 
 import twip_codegen as twip
-from twip_codegen import interop
-from twip_codegen.animation import animate, planar_path
-from twip_codegen.generated import INPUT_NAMES, STATE_NAMES
+from twip_codegen.model.generated import INPUT_NAMES, STATE_NAMES
+from twip_codegen.sim import interop
+from twip_codegen.sim.animation import animate, planar_path
 
 X0 = np.array([-0.05, 0.1, 0.02, 0.0, 0.1, -0.2])
 
@@ -111,7 +111,7 @@ def test_timeresponse_has_named_traces(result):
     np.testing.assert_array_equal(resp.inputs[1], result.u[:, 1])
     # python-control's step_info finds the same peak of theta_p as the toolkit's metric.
     info = control.step_info(result.x[:, 2], T=result.t)
-    from twip_codegen.metrics import peak
+    from twip_codegen.sim.metrics import peak
     assert info["Peak"] == pytest.approx(abs(peak(result.t, result.x[:, 2])[0]), rel=1e-12)
 
 

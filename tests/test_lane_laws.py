@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from twip_codegen import native
-from twip_codegen.controllers import LQI, LQR, IntegralSlidingMode, SlidingMode, SuperTwisting, Uncontrolled
-from twip_codegen.generated import generated_dir
-from twip_codegen.law import ControlLaw
+from twip_codegen.control import LQI, LQR, IntegralSlidingMode, SlidingMode, SuperTwisting, Uncontrolled
+from twip_codegen.control.law import ControlLaw
+from twip_codegen.model import native
+from twip_codegen.model.generated import generated_dir
 
 KINDS = [law["name"] for law in native.manifest()["controllers"]]
 

@@ -9,9 +9,9 @@ import pytest
 control = pytest.importorskip("control")
 
 import twip_codegen as twip  # noqa: E402
-from twip_codegen.controllers.lqr import LQI, LQR, dlqr  # noqa: E402
-from twip_codegen.defaults import LQR_INTEGRAL_SCALE, LQR_STATE_SCALE  # noqa: E402
-from twip_codegen.smc_design import zoh  # noqa: E402
+from twip_codegen.control.lqr import LQI, LQR, dlqr  # noqa: E402
+from twip_codegen.control.smc_design import zoh  # noqa: E402
+from twip_codegen.core.defaults import LQR_INTEGRAL_SCALE, LQR_STATE_SCALE  # noqa: E402
 
 from .test_independent_physics import random_robot  # noqa: E402
 

@@ -7,8 +7,8 @@ import json
 
 import pytest
 
-from twip_codegen.controllers import controller_names
-from twip_codegen.margins import MARGINS, margins
+from twip_codegen.control import controller_names
+from twip_codegen.studies.margins import MARGINS, margins
 
 from .test_cli import twip_cli
 
@@ -59,9 +59,9 @@ def test_simulate_reads_the_robustness_studys_disturbance_options_and_reports_th
     import numpy as np
 
     import twip_codegen as twip
-    from twip_codegen.controllers import build
-    from twip_codegen.metrics import outside_layer_fraction
-    from twip_codegen.robustness import disturbance_forces
+    from twip_codegen.control import build
+    from twip_codegen.sim.metrics import outside_layer_fraction
+    from twip_codegen.studies.robustness import disturbance_forces
     proc = twip_cli("simulate", "--controller", "smc", "--t-end", "3", "--json", "--push", "2,1,0.1",
                     "--wheel-force", "0.5,0.5,1", "--voltage-limit", "7")
     assert proc.returncode == 0, proc.stderr
@@ -88,8 +88,8 @@ def test_margins_in_lockstep_equal_one_controller_at_a_time():
     # margins_of runs every controller's search of a margin in one batch per round; each
     # search must take the same path as margins() alone (same brackets, same number of runs)
     import twip_codegen as twip
-    from twip_codegen.comparison import controllers
-    from twip_codegen.margins import margins_of
+    from twip_codegen.studies.comparison import controllers
+    from twip_codegen.studies.margins import margins_of
     robot = twip.load_robot("nxtway-gs")
     ctrls = {k: v for k, v in controllers(twip.Plant(robot, "physics-linear")).items()
              if k in ("smc-robust", "lqr", "sta", "nxtosek")}

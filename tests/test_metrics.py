@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from twip_codegen.metrics import (
+from twip_codegen.sim.metrics import (
     INCREMENT_THRESHOLD,
     response_metrics,
     rms_above_cutoff,

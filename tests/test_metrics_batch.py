@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from twip_codegen.metrics import (
+from twip_codegen.sim.metrics import (
     chattering,
     chattering_batch,
     control_effort,
@@ -92,8 +92,8 @@ def test_rms_batch_on_uneven_times_groups_records_by_their_rate():
 
 def test_robustness_outcomes_equal_the_one_record_computation():
     # what robustness._record writes per sample against the per-trajectory loop it replaced
-    from twip_codegen.robustness import _record
-    from twip_codegen.stability import outcome
+    from twip_codegen.model.stability import outcome
+    from twip_codegen.studies.robustness import _record
     res = _batch("smc")
     t = res.t
     outcomes = [{"sample": j} for j in range(len(res.x))]
@@ -116,7 +116,7 @@ def test_robustness_outcomes_equal_the_one_record_computation():
 
 def _old_record(outcomes, name, res, t, settle_within):
     """The per-trajectory loop robustness.run_batch ran before the batch metrics."""
-    from twip_codegen.stability import outcome
+    from twip_codegen.model.stability import outcome
     for j, out in enumerate(outcomes):
         x, u = res.x[j], res.u[j]
         fell = bool(res.fell[j])
@@ -131,7 +131,7 @@ def _old_record(outcomes, name, res, t, settle_within):
 
 
 def test_a_small_study_equals_the_per_trajectory_computation(monkeypatch):
-    from twip_codegen import robustness
+    from twip_codegen.studies import robustness
     robot = twip.load_robot("nxtway-gs")
     study = robustness.Study(samples=5, spread=0.2, seed=11, t_end=3.0, voltage_limit=robot.voltage_limit,
                              push=(1.0, 1.0, 0.1))

@@ -10,7 +10,7 @@ import pytest
 import scipy.signal as ss
 
 import twip_codegen as twip
-from twip_codegen.metrics import (
+from twip_codegen.sim.metrics import (
     CHATTER_CUTOFF,
     _filtfilt_prefixes,
     _finite_ends,

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from twip_codegen.metrics import (
+from twip_codegen.sim.metrics import (
     MIN_FILTER_SAMPLES,
     chattering_batch,
     control_effort_batch,

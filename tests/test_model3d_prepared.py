@@ -22,16 +22,16 @@ import pytest
 import twip_codegen as twip
 from derive import model3d
 from derive.symbols import PARAMETERS
-from twip_codegen.controllers import SlidingMode
-from twip_codegen.generated import manifest
-from twip_codegen.native import PLANT_KINDS, PlantBlock, as_double_ptr, library
+from twip_codegen.control import SlidingMode
+from twip_codegen.model.generated import manifest
+from twip_codegen.model.native import PLANT_KINDS, PlantBlock, as_double_ptr, library
 
 from .ccompile import C_DIR, lane_objects, run, scalar_objects, shim_library
 from .conftest import _LANES_ENV, require_tool
 from .test_model3d import random_robot
 
 KEYS = [p.key for p in PARAMETERS]
-PRESETS = sorted(p.stem for p in (Path(twip.__file__).parent / "robots").glob("*.toml"))
+PRESETS = sorted(p.stem for p in (Path(twip.__file__).parent / "model" / "robots").glob("*.toml"))
 
 SHIM = """
 #include <string.h>
@@ -120,7 +120,7 @@ def test_3d_lane_kernel_vectorises_and_equals_the_scalar_prepared_step(tmp_path)
     vectorised, and 37 lanes (a remainder for any vector width; each its own robot, state, input
     and disturbance) equal the scalar step bit for bit.  A build the CPU cannot run is compiled
     and checked for vectorisation only."""
-    from twip_codegen.native import CFLAGS, lane_builds
+    from twip_codegen.model.native import CFLAGS, lane_builds
     cc = require_tool("gcc")
     scalar_flags = [f for f in CFLAGS if f != "-shared"]
     cpu = " " + Path("/proc/cpuinfo").read_text().replace("\n", " ") + " "

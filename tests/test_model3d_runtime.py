@@ -24,10 +24,10 @@ from derive import model3d
 from derive.eliminate import X
 from derive.kane3d import kane_model
 from derive.symbols import PARAMETERS
-from twip_codegen.controllers import ControlLaw
-from twip_codegen.native import PLANT_KINDS, as_double_ptr, library
-from twip_codegen.plant import Plant
-from twip_codegen.robot import Robot
+from twip_codegen.control import ControlLaw
+from twip_codegen.model.native import PLANT_KINDS, as_double_ptr, library
+from twip_codegen.model.plant import Plant
+from twip_codegen.model.robot import Robot
 
 from . import test_independent_physics as independent
 from .ccompile import link_shim
@@ -256,7 +256,7 @@ def test_cli_simulate_on_the_3d_plant_reports_the_lean_and_the_floor_path(capsys
 def test_firmware_runs_the_3d_plant_under_qemu_like_the_host(precision, tmp_path):
     # The exported bundle's closed loop integrates twip[_f32]_rk4_step_3d_prepared on the emulated
     # Cortex-M4F; its rows must match the host's physics-3d run (not the planar one).
-    from twip_codegen.export import TOLERANCE, export
+    from twip_codegen.firmware.export import TOLERANCE, export
 
     from .test_export import qemu_rows, tools
     tools()
@@ -281,7 +281,7 @@ def test_firmware_runs_the_3d_plant_under_qemu_like_the_host(precision, tmp_path
 
 
 def test_robustness_on_the_3d_plant_samples_the_same_robots_with_their_inertias():
-    from twip_codegen.robustness import Study, run_study
+    from twip_codegen.studies.robustness import Study, run_study
     study = dict(samples=6, spread=0.1, seed=5, t_end=1.0, x0=(0.0, 0.1, 0.05, 0.0, 0.0, 2.0))
     planar = run_study(NXTWAY, Study(**study))
     three_d = run_study(NXTWAY, Study(**study, model="physics-3d"))

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from twip_codegen import native
-from twip_codegen.generated import generated_dir, manifest
-from twip_codegen.simulate import simulate
+from twip_codegen.model import native
+from twip_codegen.model.generated import generated_dir, manifest
+from twip_codegen.sim.simulate import simulate
 
 
 def test_runtime_imports_neither_sympy_nor_casadi():
@@ -108,7 +108,7 @@ def test_batch_of_robots_equals_single_runs():
 
 
 def test_non_finite_state_gives_zero_volts():
-    from twip_codegen.native import control_step
+    from twip_codegen.model.native import control_step
     ctrl = twip.SlidingMode.design(twip.Plant("nxtway-gs", "physics-linear"))
     x = np.array([0, 0.1, np.nan, 0, 0, 0])
     u, sigma, status, _ = control_step(ctrl.law(), x)

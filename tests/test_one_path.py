@@ -17,10 +17,11 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from twip_codegen import native, robustness
-from twip_codegen.robustness import Study, run_study
+from twip_codegen.model import native
+from twip_codegen.studies import robustness
+from twip_codegen.studies.robustness import Study, run_study
 
-simulate_module = importlib.import_module("twip_codegen.simulate")   # the package exports the function
+simulate_module = importlib.import_module("twip_codegen.sim.simulate")   # the package exports the function
 
 STUDY = dict(samples=16, spread=0.2, seed=11, t_end=3.0, push=(0.5, 0.5, 0.1), noise=(0, 0, 1e-4, 1e-3, 0, 0))
 

@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 
 import twip_codegen as twip
-from twip_codegen import extras, generated, native
+from twip_codegen.core import extras
+from twip_codegen.model import generated, native
 
 from .conftest import require_tool
 
@@ -138,7 +139,7 @@ def test_build_spec_is_native_py_run_without_the_package():
     script = str(root / "twip_codegen" / "_buildspec.py")
     # Neither the package's __init__ (it imports .controllers) nor SciPy or python-control may be needed.
     code = ("import runpy, sys\n"
-            "for name in ('twip_codegen.controllers', 'scipy', 'control'): sys.modules[name] = None\n"
+            "for name in ('twip_codegen.control', 'scipy', 'control'): sys.modules[name] = None\n"
             f"sys.argv = [{script!r}, 'json']; runpy.run_path(sys.argv[0], run_name='__main__')\n")
     env = {**os.environ, "TWIP_GENERATED": "/nonexistent"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=root)

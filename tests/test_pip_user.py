@@ -18,10 +18,11 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from twip_codegen import robot as robot_module
-from twip_codegen.generated import generated_dir, parameter_specs
-from twip_codegen.progress import Progress, first_build_notice, for_command
-from twip_codegen.robot_keys import META_DOCS
+from twip_codegen.cli import first_build_notice
+from twip_codegen.core.progress import Progress, for_command
+from twip_codegen.model import robot as robot_module
+from twip_codegen.model.generated import generated_dir, parameter_specs
+from twip_codegen.model.robot_keys import META_DOCS
 
 from .conftest import require_tool
 
@@ -69,7 +70,7 @@ def test_robot_keys_list_every_key_with_unit_range_and_default_rule(tmp_path):
 
 @pytest.mark.parametrize("preset", ["nxtway-gs", "caltech-segway"])
 def test_template_loads_back_as_the_robot(preset, tmp_path):
-    from twip_codegen.robot_keys import template_text
+    from twip_codegen.model.robot_keys import template_text
     text = template_text(preset)
     path = tmp_path / "my.toml"
     path.write_text(text)
@@ -148,7 +149,7 @@ def test_progress_is_quiet_with_json(monkeypatch):
 
 
 def test_first_build_notice_when_the_library_is_not_cached(monkeypatch, tmp_path):
-    import twip_codegen.native as native
+    import twip_codegen.model.native as native
     stream = _Terminal()
     monkeypatch.setattr(native, "library_path", lambda: tmp_path / "libtwip-missing.so")
     first_build_notice(Progress("simulate", stream=stream))
@@ -225,7 +226,7 @@ def test_simulate_json_fall_time_is_null_when_up_and_files_written_are_named(tmp
 
 
 def test_export_api_error_names_the_argument_not_a_flag(tmp_path):
-    from twip_codegen.export import export
+    from twip_codegen.firmware.export import export
     design = twip.Plant("nxtway-gs", "physics-linear")
     with pytest.raises(twip.InputError) as err:
         export(design.robot, twip.LQR(design), tmp_path / "missing" / "fw", t_end=1.0)

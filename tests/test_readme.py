@@ -115,7 +115,7 @@ def test_make_targets_and_pip_extras_exist():
             folder = words[words.index("-C") + 1] if "-C" in words else None
             targets = [w for w in words[1:] if not w.startswith("-") and w != folder]
             # `make -C fw ...` is the firmware bundle's Makefile, written by `twip export`.
-            makefile = ROOT / ("twip_codegen/templates/firmware/Makefile" if folder else "Makefile")
+            makefile = ROOT / ("twip_codegen/firmware/templates/firmware/Makefile" if folder else "Makefile")
             assert set(targets) <= _make_targets(makefile), (words, makefile)
             checked += 1
         elif words[0] == "pip" and words[1] == "install":
@@ -140,7 +140,7 @@ EXTENSIONS = (".py", ".c", ".h", ".toml", ".md", ".json", ".j2", ".txt", ".ld", 
 
 def named_files() -> set[str]:
     """Code spans of the README that are file names: with a known extension, or a path whose first
-    part is a folder of the repository (``derive/``, ``twip_codegen/csrc``)."""
+    part is a folder of the repository (``derive/``, ``twip_codegen/model/csrc``)."""
     tops = {p.name for p in ROOT.iterdir()}
     names = set()
     for span in re.findall(r"`([^`\n]+)`", README):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from twip_codegen.errors import InputError
+from twip_codegen.core.errors import InputError
 
 X0 = np.array([0, 0.1, 0, 0, 0, 0])
 

@@ -11,7 +11,7 @@ from derive.symbols import PARAMETERS
 
 
 def test_derive_reference_robot_is_the_runtime_preset():
-    preset = tomllib.loads(resources.files("twip_codegen").joinpath("robots/nxtway-gs.toml").read_text())
+    preset = tomllib.loads(resources.files("twip_codegen").joinpath("model/robots/nxtway-gs.toml").read_text())
     for p in PARAMETERS:
         assert NXTWAY_GS[p.key] == float(preset.get(p.key, p.default)), p.key
     assert set(NXTWAY_GS) == {p.key for p in PARAMETERS}

@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from twip_codegen import cli, files
-from twip_codegen import robot as twip_robot
-from twip_codegen.errors import InputError
+from twip_codegen import cli
+from twip_codegen.core import files
+from twip_codegen.core.errors import InputError
+from twip_codegen.model import robot as twip_robot
 
 NOMINAL = Path(twip_robot.PRESET_DIR / "nxtway-gs.toml").read_text()
 FAST = ["--t-end", "0.05", "--dt", "0.01"]
@@ -114,7 +115,7 @@ def test_mat_output_is_atomic_and_complete(tmp_path):
 def test_a_first_line_that_fails_to_parse_is_not_a_header(tmp_path, first):
     # Before: a byte-order mark or a typo in the first number made the line a "header", dropped:
     # the schedule started at its second row (or was silently zero).
-    from twip_codegen.reference import load_schedule
+    from twip_codegen.sim.reference import load_schedule
     path = tmp_path / "s.csv"
     path.write_text(first + "\n2,0.5,0.1\n", encoding="utf-8")
     if "O" in first:
@@ -126,7 +127,7 @@ def test_a_first_line_that_fails_to_parse_is_not_a_header(tmp_path, first):
 
 
 def test_a_header_is_a_line_without_numbers_and_errors_name_the_line_and_field(tmp_path):
-    from twip_codegen.reference import load_schedule
+    from twip_codegen.sim.reference import load_schedule
     path = tmp_path / "s.csv"
     path.write_text("\ufefft,v,w\n# comment\n0,0,0\n1,0.2,x\n", encoding="utf-8")
     with pytest.raises(InputError, match=r"line 4, field w: 'x' is not a number \(in rad/s\)"):
@@ -144,7 +145,7 @@ def test_a_header_is_a_line_without_numbers_and_errors_name_the_line_and_field(t
                                         ("t = [0]\nv = [0]\nw = [0]\nx = 1\n", "unknown key 'x'")])
 def test_toml_schedule_values_are_strictly_typed(tmp_path, body, word):
     # Before: each was refused with a message naming no entry, or (an unknown key) ignored.
-    from twip_codegen.reference import load_schedule
+    from twip_codegen.sim.reference import load_schedule
     path = tmp_path / "s.toml"
     path.write_text(body)
     with pytest.raises(InputError, match=word.replace("[", r"\[").replace("]", r"\]")):
@@ -165,7 +166,7 @@ def test_report_samples_each_schedule_file_at_its_own_points(tmp_path):
 
 def test_schedule_samples_are_evaluated_in_one_vectorised_call(monkeypatch):
     # Before: a Python call of Schedule.at per sample (53 us each); now one call; same values.
-    from twip_codegen.reference import Schedule, command_samples
+    from twip_codegen.sim.reference import Schedule, command_samples
     s = Schedule([0, 1, 1, 3], [0, 1, 2, 0], [0, 0, 0, 0])
     t = np.linspace(0, 4, 4001)
     slow = np.array([s.column("v")(tk) for tk in t])
@@ -185,7 +186,7 @@ def _stiff(tmp_path) -> Path:
 def test_the_substep_bound_lies_inside_rk4s_stability_region():
     # The stated rule's bound (stability.RK4_BOUND) against |R(z)| <= 1 on the left half-disk,
     # computed here from the RK4 polynomial on a polar grid; and the region ends not far beyond.
-    from twip_codegen.stability import RK4_BOUND
+    from twip_codegen.model.stability import RK4_BOUND
     r = np.linspace(0, RK4_BOUND, 300)[:, None]
     z = r * np.exp(1j * np.linspace(np.pi / 2, 3 * np.pi / 2, 2001))[None, :]
     gain = np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
@@ -198,8 +199,8 @@ def test_a_stiff_robot_in_range_stays_up(tmp_path, capsys):
     # (|lambda| dt = 7.8) and the run was reported as a fall at 0.004 s.
     import json
 
-    from twip_codegen.plant import Plant
-    from twip_codegen.stability import RK4_BOUND, fastest_eigenvalue, rk4_substeps
+    from twip_codegen.model.plant import Plant
+    from twip_codegen.model.stability import RK4_BOUND, fastest_eigenvalue, rk4_substeps
     path = _stiff(tmp_path)
     plant = Plant(str(path))
     n = rk4_substeps(plant, 1e-3)
@@ -216,11 +217,11 @@ def test_a_stiff_robot_in_range_stays_up(tmp_path, capsys):
 
 def test_robustness_and_report_tables_say_diverged(tmp_path):
     # Before: `diverged` existed in simulate only; robustness and the report called it "fell".
-    from twip_codegen.controllers import LQR
-    from twip_codegen.metrics import response_metrics
-    from twip_codegen.plant import Plant
-    from twip_codegen.report import _settling_cell
-    from twip_codegen.simulate import simulate
+    from twip_codegen.control import LQR
+    from twip_codegen.model.plant import Plant
+    from twip_codegen.sim.metrics import response_metrics
+    from twip_codegen.sim.simulate import simulate
+    from twip_codegen.studies.report import _settling_cell
     plant = Plant(str(_stiff(tmp_path)))
     ctrl = LQR(Plant(plant.robot, "physics-linear"))
     res = simulate(plant, ctrl, [0, 0, 0.05, 0, 0, 0], t_end=0.1, dt=1e-3, substeps=1)
@@ -229,7 +230,7 @@ def test_robustness_and_report_tables_say_diverged(tmp_path):
     assert _settling_cell(metrics, "angle") == "diverged"
     up = simulate(plant, ctrl, [0, 0, 0.05, 0, 0, 0], t_end=0.1, dt=1e-3)
     assert response_metrics(up)["outcome"] == "up"
-    from twip_codegen.robustness import summarize
+    from twip_codegen.studies.robustness import summarize
     rows = [{"sample": 0, "lqr": {"fell": True, "diverged": True, "settled": False,
                                   "angle_settling_time": np.inf, "peak_tilt": 1.0, "control_effort": 1.0,
                                   "chattering_sign_changes_per_s": 0.0, "chattering_rms_above_cutoff": 0.0}}]
@@ -253,8 +254,8 @@ def test_a_surface_file_knows_its_robot_and_rate(tmp_path, capsys):
 
 def test_a_surface_files_voltage_limit_cannot_raise_the_robots(tmp_path):
     # Before: voltage_limit = 1e6 in the file overrode the robot's 8 V (14 V were applied).
-    from twip_codegen.controllers.smc import load_surface
-    from twip_codegen.plant import Plant
+    from twip_codegen.control.smc import load_surface
+    from twip_codegen.model.plant import Plant
     path = tmp_path / "s.toml"
     path.write_text("C = [[1, 1, 1, 1, 0, 0], [0, 0, 0, 0, 2, 1]]\nvoltage_limit = 1e6\n")
     plant = Plant("nxtway-gs", "physics-linear")
@@ -269,7 +270,7 @@ def test_body_inertias_that_no_rigid_body_has_are_refused(tmp_path, capsys):
     bad.write_text(_robot(NOMINAL, body_roll_inertia="1e4"))
     _fails(capsys, ["simulate", *FAST, "--robot", str(bad)], "body_roll_inertia", "sum of the other two")
     bad.write_text(_robot(NOMINAL, wheel_inertia="3e-5"))     # axial 3e-5 > 2 * diametral 1.2e-5
-    with pytest.raises(twip.errors.RobotError, match="2 wheel_diametral_inertia"):
+    with pytest.raises(twip.RobotError, match="2 wheel_diametral_inertia"):
         twip.load_robot(str(bad))
     twip.load_robot("nxtway-gs")                              # the preset (roll < pitch + yaw) loads
 
@@ -277,10 +278,10 @@ def test_body_inertias_that_no_rigid_body_has_are_refused(tmp_path, capsys):
 @pytest.mark.parametrize("key", ["gravity", "gear_ratio", "zero"])
 def test_a_distribution_on_an_unsampled_key_is_an_error(tmp_path, key):
     # Before: it was ignored without a word.
-    from twip_codegen.plant import Plant
-    from twip_codegen.robot import load_robot
-    from twip_codegen.robustness import Study
-    from twip_codegen.smc_design import parameter_box
+    from twip_codegen.control.smc_design import parameter_box
+    from twip_codegen.model.plant import Plant
+    from twip_codegen.model.robot import load_robot
+    from twip_codegen.studies.robustness import Study
     robot = load_robot("nxtway-gs")
     if key == "zero":
         path = tmp_path / "z.toml"
@@ -312,7 +313,7 @@ def test_a_damaged_cached_library_is_rebuilt_with_one_line(tmp_path, monkeypatch
     import subprocess
     import sys
 
-    from twip_codegen import native
+    from twip_codegen.model import native
     lib = native.library_path()
     # the session's cache holds an intact one (built here if another test of this worker removed it:
     # library() is memoised per process and would not look again)
@@ -346,7 +347,7 @@ def test_a_damaged_cached_library_is_rebuilt_with_one_line(tmp_path, monkeypatch
 def test_a_warm_cache_needs_no_compiler(monkeypatch):
     # Before: with no compiler (or the cache key's lookup failing) every command failed, calling
     # it "first use".
-    from twip_codegen import native
+    from twip_codegen.model import native
     native.library()
     path = native.library_path()
     monkeypatch.delenv("CC", raising=False)
@@ -357,7 +358,7 @@ def test_a_warm_cache_needs_no_compiler(monkeypatch):
 
 def test_cached_files_are_readable_by_others():
     # Before: cached libraries were 0711 (0700 umask-independent temporaries), no shared cache.
-    from twip_codegen import native
+    from twip_codegen.model import native
     native.library()
     path = native.library_path()
     assert stat.S_IMODE(path.stat().st_mode) == files.mode(executable=True)
@@ -366,7 +367,7 @@ def test_cached_files_are_readable_by_others():
 
 def test_the_extension_falls_back_to_ctypes_when_it_cannot_be_built(tmp_path, monkeypatch):
     # Before: a read-only cache without the extension broke every command.
-    from twip_codegen import native
+    from twip_codegen.model import native
     if native._python_include() is None:
         pytest.skip("no Python.h: the extension is never built here")
     monkeypatch.setenv("TWIP_CACHE", str(tmp_path))
@@ -387,7 +388,7 @@ def tree(tmp_path, monkeypatch):
     """A copy of the generated tree as TWIP_GENERATED, the manifest cache cleared around."""
     import shutil
 
-    from twip_codegen.generated import generated_dir, manifest
+    from twip_codegen.model.generated import generated_dir, manifest
     copy = tmp_path / "tree"
     shutil.copytree(generated_dir(), copy)
     monkeypatch.setenv("TWIP_GENERATED", str(copy))
@@ -399,7 +400,7 @@ def tree(tmp_path, monkeypatch):
 
 def test_an_unlisted_header_in_the_generated_tree_cannot_shadow(tree, tmp_path):
     # Before: an extra c/math.h (redefining sin) passed the hash check and was compiled in.
-    from twip_codegen import native
+    from twip_codegen.model import native
     (tree / "c" / "math.h").write_text('#error "an unlisted header was included"\n')
     native.verify_generated()                           # the listed files are all intact
     include = native._python_include()
@@ -417,7 +418,7 @@ def test_a_malformed_manifest_is_one_line(tree, text, words):
     # Before: four different tracebacks (JSONDecodeError, TypeError, KeyError, RuntimeError).
     import json
 
-    from twip_codegen.generated import manifest
+    from twip_codegen.model.generated import manifest
     if text is None:
         data = json.loads((tree / "manifest.json").read_text())
         if "files" in words[0]:
@@ -431,7 +432,7 @@ def test_a_malformed_manifest_is_one_line(tree, text, words):
 
 def test_a_cc_that_breaks_the_nan_guard_is_refused(tmp_path, monkeypatch):
     # Before: CC="cc -ffast-math" removed the guard (u = [8, nan], status OK).
-    from twip_codegen import native
+    from twip_codegen.model import native
     monkeypatch.setenv("TWIP_CACHE", str(tmp_path))
     monkeypatch.setenv("TWIP_LANE_BUILDS", "baseline")       # the guard is the scalar law's
     monkeypatch.setenv("CC", f"{native._compiler()[0]} -ffast-math")
@@ -446,7 +447,7 @@ def test_a_robot_name_cannot_inject_c_into_the_firmware_bundle(tmp_path):
     import json
     import subprocess
 
-    from twip_codegen.native import _compiler
+    from twip_codegen.model.native import _compiler
     name = 'evil */ #error injected\n#define sin cos /* x'
     robot = tmp_path / "evil.toml"
     robot.write_text(_robot(NOMINAL, name=json.dumps(name)))
@@ -466,8 +467,8 @@ def test_a_robot_name_cannot_inject_c_into_the_firmware_bundle(tmp_path):
 
 def test_control_step_checks_its_array_sizes():
     # Before: it read and wrote past its arrays (a segfault with an ismc law and a short state).
-    from twip_codegen import native
-    from twip_codegen.controllers import IntegralSlidingMode, SlidingMode
+    from twip_codegen.control import IntegralSlidingMode, SlidingMode
+    from twip_codegen.model import native
     law = IntegralSlidingMode(SlidingMode.design(twip.Plant("nxtway-gs", "physics-linear")), 1e-3).law()
     _, _, _, state = native.control_step(law, np.zeros((2, 6)))
     for kwargs, word in ((dict(x=np.zeros((5, 6)), state=state), "at least 5 ControllerState"),
@@ -484,8 +485,8 @@ def test_numpy_numbers_pass_and_booleans_and_text_do_not():
     # Before: rate=np.int64(1000) was refused by SlidingMode.robust; rate=True, voltage_limit=True,
     # voltage_limit='8' and v_ref=True were accepted (as 1 Hz, 1 V, 8 V, 1 m/s); x0 of text gave a
     # ValueError, omega='1' a TypeError.
-    from twip_codegen.controllers import LQR, SlidingMode
-    from twip_codegen.simulate import simulate
+    from twip_codegen.control import LQR, SlidingMode
+    from twip_codegen.sim.simulate import simulate
     design, plant = twip.Plant("nxtway-gs", "physics-linear"), twip.Plant("nxtway-gs")
     robust = SlidingMode.robust(design, rate=np.int64(1000), voltage_limit=np.float32(8))
     assert robust.rate == 1000.0 and robust.u_max == 8.0
@@ -515,7 +516,7 @@ def test_bundle_check_ignores_rounding_noise_of_a_zero_column(tmp_path):
     import subprocess
     import sys
 
-    from twip_codegen.export import TEMPLATES
+    from twip_codegen.firmware.export import TEMPLATES
     shutil.copy(TEMPLATES / "check.py", tmp_path / "check.py")
     (tmp_path / "manifest.json").write_text(json.dumps({"tolerance": 1e-9}))
     head = "t,Xr,delta\n"
@@ -531,7 +532,7 @@ def test_bundle_check_ignores_rounding_noise_of_a_zero_column(tmp_path):
 def test_the_rates_table_takes_a_sampled_surface_file_at_its_own_rate(tmp_path):
     # Before: `report --surface FILE` refused every sampled surface file (the rates table designs
     # for 1000, 500 and 200 Hz, and a file holds at one).
-    from twip_codegen.comparison import run_rates
+    from twip_codegen.studies.comparison import run_rates
     out = tmp_path / "s500.toml"
     assert cli.main(["design", "--rate", "500", "--out", str(out)]) == 0
     rates = run_rates(twip.load_robot("nxtway-gs"), np.zeros(6) + [0, 0, 0.05, 0, 0, 0], str(out), t_end=0.1)
@@ -553,7 +554,7 @@ def test_robustness_out_accepts_its_own_earlier_output(tmp_path, capsys):
 
 def test_simulate_estimates_its_memory_before_the_work(capsys):
     # Before: `simulate --json --t-end 3000` peaked at 4 GB with no estimate.
-    from twip_codegen.resources import simulate_memory
+    from twip_codegen.core.resources import simulate_memory
     _fails(capsys, ["simulate", "--json", "--t-end", "3000"], "would hold about 4.", "--csv instead")
     assert simulate_memory(3_000_000, json=True) > 4e9 > simulate_memory(3_000_000, json=False)
     assert simulate_memory(10, reference=True) > simulate_memory(10)
@@ -561,8 +562,8 @@ def test_simulate_estimates_its_memory_before_the_work(capsys):
 
 def test_workers_are_bounded_and_counted_in_the_memory_estimate(capsys):
     # Before: --workers 1024 was accepted, with no per-worker memory in the estimate.
-    from twip_codegen.resources import WORKER_BYTES
-    from twip_codegen.robustness import Study, max_workers, study_memory
+    from twip_codegen.core.resources import WORKER_BYTES
+    from twip_codegen.studies.robustness import Study, max_workers, study_memory
     _fails(capsys, ["robustness", "--workers", "1024", "--samples", "1", "--t-end", "0.1"],
            "workers = 1024", f"1 to {max_workers()}")
     study = Study(samples=1, t_end=0.1, rate=100)
@@ -578,7 +579,7 @@ def test_a_fifo_input_is_refused_without_blocking(tmp_path, capsys, option):
 
 
 def test_an_input_file_beyond_the_size_limit_is_refused(tmp_path, monkeypatch):
-    from twip_codegen.reference import load_schedule
+    from twip_codegen.sim.reference import load_schedule
     path = tmp_path / "big.csv"
     path.write_text("0,0,0\n" * 100)
     monkeypatch.setattr(files, "MAX_INPUT_BYTES", 100)
@@ -591,10 +592,10 @@ def test_an_input_file_beyond_the_size_limit_is_refused(tmp_path, monkeypatch):
 def test_api_entry_points_raise_one_clear_error(case):
     # Before: ValueError (could not convert string to float), AttributeError ('NoneType' object
     # has no attribute 'law' / 'to_struct') or TypeError (can't multiply sequence) instead.
-    from twip_codegen import native
-    from twip_codegen.controllers import LQR, SlidingMode
-    from twip_codegen.robustness import Study, run_study
-    from twip_codegen.simulate import simulate
+    from twip_codegen.control import LQR, SlidingMode
+    from twip_codegen.model import native
+    from twip_codegen.sim.simulate import simulate
+    from twip_codegen.studies.robustness import Study, run_study
     design, plant = twip.Plant("nxtway-gs", "physics-linear"), twip.Plant("nxtway-gs")
     calls = {
         "lqr-Q": lambda: LQR(design, Q="x"),
@@ -608,7 +609,7 @@ def test_api_entry_points_raise_one_clear_error(case):
         "scaled": lambda: twip.load_robot("nxtway-gs").scaled({"body_mass": "x"}),
         "control_step-law": lambda: native.control_step(None, np.zeros(6)),
     }
-    with pytest.raises(twip.errors.TwipError) as err:
+    with pytest.raises(twip.TwipError) as err:
         calls[case]()
     assert len(str(err.value).splitlines()) == 1
 
@@ -617,8 +618,8 @@ def test_sampled_robots_of_a_3d_study_are_rigid_bodies():
     # Before: the 3-D inertias were scaled independently of the planar ones: with +-20 %, 64 of
     # 100 samples around the NXTway-GS were no rigid body (mostly a wheel's axial inertia above
     # twice its diametral one, the nominal being a disc's equality).
-    from twip_codegen.robot import inertias_consistent, load_robot
-    from twip_codegen.robustness import Study, run_batch
+    from twip_codegen.model.robot import inertias_consistent, load_robot
+    from twip_codegen.studies.robustness import Study, run_batch
     robot = load_robot("nxtway-gs")
     study = Study(samples=20, t_end=0.02, rate=100, model="physics-3d")
     outcomes = run_batch(robot, study, {}, list(range(20)))
@@ -634,12 +635,12 @@ def test_a_planar_study_never_refuses_a_sample_for_its_3d_inertias():
     # Sample 792 of `twip robustness --samples 1000 --spread 0.2 --seed 11` has wheel_inertia near
     # +20 %, which no diametral inertia in the box can match (a disc's axial <= 2 diametral): a
     # planar study, which never reads the 3-D inertias, refused the whole run for it.
-    from twip_codegen.robot import inertias_consistent, load_robot
-    from twip_codegen.robustness import Study, run_batch
+    from twip_codegen.model.robot import inertias_consistent, load_robot
+    from twip_codegen.studies.robustness import Study, run_batch
     robot = load_robot("nxtway-gs")
     study = Study(samples=1000, spread=0.2, seed=11, t_end=0.02, rate=100)
     (out,) = run_batch(robot, study, {}, [792])
     assert not inertias_consistent({k: robot.parameters[k] * f for k, f in out["factors"].items()})
-    with pytest.raises(twip.errors.InputError, match="sample 792"):
+    with pytest.raises(twip.InputError, match="sample 792"):
         run_batch(robot, Study(samples=1000, spread=0.2, seed=11, t_end=0.02, rate=100, model="physics-3d"),
                   {}, [792])

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from twip_codegen.report import write_report
+from twip_codegen.studies.report import write_report
 
 from .test_cli import assert_usage_error, twip_cli
 
@@ -139,8 +139,8 @@ def test_report_refuses_a_user_folder_but_replaces_an_earlier_report_and_forces(
     # files again through the same atomic folder (its writer replaced) into a new folder, over an
     # earlier report, and with --force into a folder of the user's.
     from twip_codegen import cli
-    from twip_codegen import report as report_module
-    from twip_codegen.files import atomic_folder
+    from twip_codegen.core.files import atomic_folder
+    from twip_codegen.studies import report as report_module
     out, _ = report
     assert sorted(p.name for p in out.iterdir()) == sorted(report_module.report_files())
     made = {p.name: p.read_bytes() for p in out.iterdir()}
@@ -217,8 +217,8 @@ def test_the_verdict_is_computed_from_the_run(report):
 def test_driving_table_is_a_direct_simulation_of_the_same_schedule(report):
     # The report's figure-eight row for two controllers, against simulate() of the same schedule
     # with the tracking errors computed here from the trajectories.
-    from twip_codegen.driving import DRIVE_MODEL, figure_eight, path_xy
-    from twip_codegen.report import controllers_for
+    from twip_codegen.sim.driving import DRIVE_MODEL, figure_eight, path_xy
+    from twip_codegen.studies.report import controllers_for
     tmp_path, data = report
     drive = data["driving"]
     assert drive["model"] == DRIVE_MODEL and {"drive_path.png", "drive_lean.png", "drive_voltage.png"} <= {
@@ -258,8 +258,8 @@ def test_driving_table_is_a_direct_simulation_of_the_same_schedule(report):
 
 
 def test_report_shows_the_margins_the_companion_table_and_each_columns_numbers(report):
-    from twip_codegen.comparison import criteria, tally
-    from twip_codegen.margins import MARGINS, margins
+    from twip_codegen.studies.comparison import criteria, tally
+    from twip_codegen.studies.margins import MARGINS, margins
     tmp_path, data = report
     md = (tmp_path / "report.md").read_text()
     assert "## Disturbance margins" in md and "| step_offset_V (V) |" in md
@@ -334,7 +334,7 @@ def test_voltage_and_sigma_figures_draw_only_their_window_and_show_the_same(tmp_
     (report._shown) and scale y to the whole run: the same pixels as drawing every sample."""
     from PIL import Image
 
-    from twip_codegen import report
+    from twip_codegen.studies import report
     comparison = report.run_comparison(twip.load_robot(robot), t_end=8.0)
     u_max = twip.load_robot(robot).voltage_limit
     (tmp_path / "window").mkdir()
@@ -351,7 +351,7 @@ def test_voltage_and_sigma_figures_draw_only_their_window_and_show_the_same(tmp_
 def test_the_comparison_batch_gives_each_controller_its_single_run_bit_for_bit():
     """run_comparison simulates every controller in one batch per plant: each trajectory is the
     single simulate call's, bit for bit (x, u, sigma, the fall), on both plants."""
-    from twip_codegen import report
+    from twip_codegen.studies import report
     robot = twip.load_robot("nxtway-gs")
     x0 = np.array([0.0, 0.1, 0.05, 0.0, 0.0, 0.0])
     comparison = report.run_comparison(robot, x0, t_end=3.0)

@@ -7,7 +7,7 @@ import math
 import pytest
 
 import twip_codegen as twip
-from twip_codegen.robot import PRESET_DIR
+from twip_codegen.model.robot import PRESET_DIR
 
 NXT = (PRESET_DIR / "nxtway-gs.toml").read_text()
 
@@ -115,8 +115,8 @@ def test_the_runtime_rule_is_the_derivations_rule():
     # One source: derive/symbols.py writes the rule into the manifest; derive.model3d evaluates
     # the SymPy expression, the runtime the manifest's monomials.
     from derive import model3d
-    from twip_codegen.generated import parameter_specs
-    from twip_codegen.robot import rule_value
+    from twip_codegen.model.generated import parameter_specs
+    from twip_codegen.model.robot import rule_value
     base = {k: v for k, v in twip.load_robot("nxtway-gs").parameters.items()
             if k not in (ROLL, WHEEL_DIAMETRAL)}
     specs = {s["key"]: s for s in parameter_specs()}

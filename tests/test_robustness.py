@@ -10,8 +10,8 @@ import pytest
 import scipy.linalg
 
 import twip_codegen as twip
-from twip_codegen.report import json_safe
-from twip_codegen.robustness import Study, _disturbance, _factors, run_study
+from twip_codegen.core.jsonio import json_safe
+from twip_codegen.studies.robustness import Study, _disturbance, _factors, run_study
 
 from .test_cli import assert_usage_error, twip_cli
 
@@ -112,7 +112,7 @@ def test_cli_writes_summary_json_and_histograms(tmp_path):
     # The 3-D model's inertias come from a stream of their own, after the planar parameters: on
     # this planar study its first draw (only a physics-3d study redraws them until the sample is a
     # rigid body, test_reliability).
-    from twip_codegen.robot import rule_keys
+    from twip_codegen.model.robot import rule_keys
     nominal = twip.load_robot("nxtway-gs").parameters
     keys = [k for k in nominal if k not in rule_keys()]
     study = Study(spread=data["study"]["spread"], seed=data["study"]["seed"],
@@ -137,9 +137,9 @@ def test_each_sample_has_its_own_substeps(robot):
     """At 100 Hz the RK4 rule (stability.rk4_substeps) gives some of these robots 1 substep and
     others 2 (the nominal robot's fastest eigenvalue, 241 /s, is near the rule's edge at 250 /s):
     a sample's figures are its own, however the samples are batched."""
-    from twip_codegen.plant import Plant
-    from twip_codegen.robot import Robot
-    from twip_codegen.stability import rk4_substeps
+    from twip_codegen.model.plant import Plant
+    from twip_codegen.model.robot import Robot
+    from twip_codegen.model.stability import rk4_substeps
     one = run_study(robot, Study(**SUBSTEPS), batch_size=1)
     counts = {rk4_substeps(Plant(Robot("s", {k: v * s["factors"][k] for k, v in robot.parameters.items()},
                                        robot.voltage_limit)), 0.01) for s in one["samples"]}
@@ -179,7 +179,7 @@ def test_sensor_level_study_does_not_depend_on_its_batches(robot):
 
 
 def test_per_trajectory_seeds_draw_what_each_trajectory_draws_alone():
-    from twip_codegen.sensors import load_sensors, simulate_sensors
+    from twip_codegen.sim.sensors import load_sensors, simulate_sensors
     robot = twip.load_robot("nxtway-gs")
     plant, model = twip.Plant(robot, "physics"), load_sensors("nxt", robot)
     ctrl = twip.LQR(twip.Plant(robot, "physics-linear"), dt=model.period)
@@ -204,7 +204,7 @@ SENSOR_FRACTION_TOL, SENSOR_TILT_RTOL, SENSOR_EFFORT_RTOL = 3 / 24, 0.10, 0.20
 
 
 def test_sensor_noise_streams_against_the_batch_stream(robot, monkeypatch):
-    import twip_codegen.sensors as sensors
+    import twip_codegen.sim.sensors as sensors
     new = run_study(robot, Study(**SENSOR_STUDY))["summary"]
     simulate_sensors = sensors.simulate_sensors
 
@@ -228,7 +228,7 @@ def test_reused_result_arrays_give_the_fresh_arrays_numbers(robot):
     """A study run in-process writes its simulations into reused arrays (robustness._Buffers):
     bit for bit what the fresh arrays of run_batch give (its samples with falls, noise and a push
     among them), and simulate(out=...) over arrays full of other numbers equals a fresh call."""
-    from twip_codegen.robustness import _Buffers, _laws, run_batch
+    from twip_codegen.studies.robustness import _Buffers, _laws, run_batch
     study = Study(**SMALL)
     laws, _ = _laws(robot, study)
     fresh = run_batch(robot, study, laws, list(range(SMALL["samples"])))

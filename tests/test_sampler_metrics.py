@@ -9,17 +9,17 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-import twip_codegen.robustness as rb
-from twip_codegen.errors import RobotError
-from twip_codegen.metrics import (
+import twip_codegen.studies.robustness as rb
+from twip_codegen.core.errors import RobotError
+from twip_codegen.sim.metrics import (
     control_effort,
     response_metrics,
     rms_above_cutoff,
     settling_time,
     sign_changes_per_s,
 )
-from twip_codegen.robustness import Study, _disturbance, _factors, run_study
-from twip_codegen.simulate import Result
+from twip_codegen.sim.simulate import Result
+from twip_codegen.studies.robustness import Study, _disturbance, _factors, run_study
 
 from .test_cli import assert_usage_error
 

@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from twip_codegen.controllers import ControlLaw, DesignOptions, build
-from twip_codegen.controllers.ismc import SURFACE_RATE_PER_PERIOD
-from twip_codegen.metrics import sign_changes_per_s
-from twip_codegen.native import control_step, controller_types
+from twip_codegen.control import ControlLaw, DesignOptions, build
+from twip_codegen.control.ismc import SURFACE_RATE_PER_PERIOD
+from twip_codegen.model.native import control_step, controller_types
+from twip_codegen.sim.metrics import sign_changes_per_s
 
 DT = 1e-3
 

@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from twip_codegen import sensors as S
-from twip_codegen.controllers import DesignOptions, build, controller_names
-from twip_codegen.plant import Plant
-from twip_codegen.robot import Robot, validate_parameters
+from twip_codegen.control import DesignOptions, build, controller_names
+from twip_codegen.model.plant import Plant
+from twip_codegen.model.robot import Robot, validate_parameters
+from twip_codegen.sim import sensors as S
 
 DT = 0.004
 SUBSTEPS = 4                      # the studies' plant step: 1 ms
@@ -182,7 +182,7 @@ def test_the_readings_floor_is_numpys(plants):
 
 
 def test_a_sensor_level_study_is_the_same_on_both_paths(nominal, monkeypatch):
-    from twip_codegen.robustness import Study, run_study
+    from twip_codegen.studies.robustness import Study, run_study
     study = Study(samples=10, spread=0.2, seed=11, t_end=1.0, sensors="nxt")
     lanes = run_study(nominal, study, workers=1)
     original = S.simulate_sensors

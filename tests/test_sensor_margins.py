@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from twip_codegen import sensors as S
 from twip_codegen.cli import main
-from twip_codegen.controllers import DesignOptions, build
-from twip_codegen.defaults import MARGIN_SETTINGS
-from twip_codegen.errors import InputError
-from twip_codegen.margins import held, margins
+from twip_codegen.control import DesignOptions, build
+from twip_codegen.core.defaults import MARGIN_SETTINGS
+from twip_codegen.core.errors import InputError
+from twip_codegen.sim import sensors as S
+from twip_codegen.studies.margins import held, margins
 
 DT = 0.004
 SEED = 11
@@ -114,10 +114,10 @@ def test_cli_margins_sensors(capsys):
 def test_report_sensor_level_margins(design):
     """The report's sensor-level margins are :func:`margins`'s, for every row, and its sentence
     names the row that wins the most margins counted here."""
-    from twip_codegen.controllers import comparison_rows
-    from twip_codegen.margins import MARGINS
-    from twip_codegen.robot import load_robot
-    from twip_codegen.sensor_run import sensor_level_report
+    from twip_codegen.control import comparison_rows
+    from twip_codegen.model.robot import load_robot
+    from twip_codegen.studies.margins import MARGINS
+    from twip_codegen.studies.sensor_run import sensor_level_report
     data, md = sensor_level_report(load_robot("nxtway-gs"), [0.0, 0.1, 0, 0, 0, 0], 2.0)
     assert set(data["margins"]) == set(comparison_rows()) and "nxtosek" in data["margins"]
     nxt = S.SENSOR_PRESETS["nxt"]

@@ -13,9 +13,9 @@ import pytest
 import sympy as sp
 
 import twip_codegen as twip
-from twip_codegen import sensors as S
-from twip_codegen.controllers import DesignOptions, build, controller_names
-from twip_codegen.errors import InputError
+from twip_codegen.control import DesignOptions, build, controller_names
+from twip_codegen.core.errors import InputError
+from twip_codegen.sim import sensors as S
 
 from .conftest import require_tool
 
@@ -93,7 +93,7 @@ def test_sensor_tables_and_errors(tmp_path):
     with pytest.raises(InputError, match="battery_voltage"):
         S.load_sensors(str(f))
     robot = tmp_path / "r.toml"
-    preset = twip.robot.presets()["nxtway-gs"].read_text()
+    preset = twip.presets()["nxtway-gs"].read_text()
     robot.write_text(preset + "\n[sensors]\nencoder_counts = 720\n")
     loaded = twip.load_robot(str(robot))
     assert loaded.parameters == twip.load_robot("nxtway-gs").parameters
@@ -256,7 +256,7 @@ def test_simulate_cli_reports_the_estimator_error():
 
 @pytest.fixture(scope="module")
 def dropin(tmp_path_factory, design):
-    from twip_codegen.export_nxtosek import export_nxtosek
+    from twip_codegen.firmware.export_nxtosek import export_nxtosek
     out = tmp_path_factory.mktemp("nxt") / "bal"
     export_nxtosek(design.robot, controller("smc", design), out, NXT)
     return out
@@ -324,7 +324,7 @@ def test_dropin_builds_on_the_host_and_survives_sanitizers(dropin, tmp_path):
 
 
 def test_dropin_builds_for_the_cortex_m4f_calling_only_sinf_cosf_sqrtf(dropin):
-    from twip_codegen.export_nxtosek import ALLOWED_LIBC, ALLOWED_LIBM, budget_nxtosek
+    from twip_codegen.firmware.export_nxtosek import ALLOWED_LIBC, ALLOWED_LIBM, budget_nxtosek
     for tool in ("arm-none-eabi-gcc", "arm-none-eabi-ld", "arm-none-eabi-nm", "arm-none-eabi-size"):
         require_tool(tool)
     b = budget_nxtosek(dropin)
@@ -362,7 +362,7 @@ int main(void) {
 def _run_both(source, dropin, tmp_path):
     """Build ``source`` with the drop-in for the host (cc) and the Cortex-M4F (QEMU mps2-an386);
     returns both outputs' rows."""
-    from twip_codegen.export import ARM, TEMPLATES
+    from twip_codegen.firmware.export import ARM, TEMPLATES
     cc = require_tool("cc")
     for tool in ("arm-none-eabi-gcc", "qemu-system-arm"):
         require_tool(tool)

@@ -12,9 +12,9 @@ import sympy as sp
 import twip_codegen as twip
 from derive.eliminate import DIST, U, X, nonlinear_state_space
 from derive.symbols import PARAMETERS
-from twip_codegen.controllers import LQR, SlidingMode, Uncontrolled
-from twip_codegen.metrics import response_metrics, settling_time
-from twip_codegen.simulate import simulate
+from twip_codegen.control import LQR, SlidingMode, Uncontrolled
+from twip_codegen.sim.metrics import response_metrics, settling_time
+from twip_codegen.sim.simulate import simulate
 
 
 @pytest.fixture(scope="module")
@@ -216,7 +216,7 @@ def test_threads_must_be_a_whole_number_from_one():
 
 
 def test_default_threads_follow_omp_num_threads(monkeypatch):
-    from twip_codegen.simulate import default_threads
+    from twip_codegen.sim.simulate import default_threads
     monkeypatch.setenv("OMP_NUM_THREADS", "3")
     assert default_threads() == 3
     monkeypatch.delenv("OMP_NUM_THREADS")
@@ -264,7 +264,7 @@ def test_lane_kernel_agrees_with_the_scalar_path_and_not_with_its_place_in_the_b
 
 
 def test_the_vectorised_kernel_is_the_one_that_runs():
-    from twip_codegen.native import lane_builds, library
+    from twip_codegen.model.native import lane_builds, library
     kernel = library().twip_rt_lanes_kernel()
     assert kernel >= 0
     if len(lane_builds()) > 1:                       # x86-64: the widest the CPU has

@@ -10,7 +10,7 @@ from __future__ import annotations
 import mpmath
 import numpy as np
 
-from twip_codegen.native import as_double_ptr, library
+from twip_codegen.model.native import as_double_ptr, library
 
 
 def _sincos(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -19,8 +19,8 @@ import subprocess
 import numpy as np
 import pytest
 
-from twip_codegen import native
-from twip_codegen.generated import generated_dir
+from twip_codegen.model import native
+from twip_codegen.model.generated import generated_dir
 
 from .conftest import require_tool
 

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from twip_codegen.controllers import LQR, ControlLaw, IntegralSlidingMode, SlidingMode
-from twip_codegen.errors import InputError
-from twip_codegen.law import _shapes
-from twip_codegen.native import controller_types
+from twip_codegen.control import LQR, ControlLaw, IntegralSlidingMode, SlidingMode
+from twip_codegen.control.law import _shapes
+from twip_codegen.core.errors import InputError
+from twip_codegen.model.native import controller_types
 
 X0 = np.array([0, 0.1, 0, 0, 0, 0.0])
 TILT = np.array([0, 0, 0.1, 0, 0, 0.0])
@@ -170,7 +170,7 @@ def test_struct_layout_is_contiguous_doubles():
 
 def _step_library(tmp_path, name: str, extra: list[str]) -> ctypes.CDLL:
     """twip_cas.c and twip.c compiled with the runtime library's flags (+ ``extra``)."""
-    from twip_codegen import native
+    from twip_codegen.model import native
 
     from .ccompile import C_DIR, run
     from .conftest import require_tool
@@ -191,7 +191,7 @@ def test_the_avx2_build_of_the_steps_equals_the_default_bit_for_bit(tmp_path):
     cpu = open("/proc/cpuinfo").read().split()
     if "avx2" not in cpu:
         pytest.skip("this CPU has no AVX2: only the default build runs")
-    from twip_codegen.plant import Plant
+    from twip_codegen.model.plant import Plant
     libs = [_step_library(tmp_path, "clones", []), _step_library(tmp_path, "one", ["-DTWIP_NO_CLONES"])]
     nm = shutil.which("nm")
     if nm:

@@ -11,10 +11,8 @@ import pytest
 import scipy.linalg
 
 import twip_codegen as twip
-from twip_codegen.controllers import ControlLaw
-from twip_codegen.metrics import response_metrics, sign_changes_per_s
-from twip_codegen.robot import Robot, validate_parameters
-from twip_codegen.smc_design import (
+from twip_codegen.control import ControlLaw
+from twip_codegen.control.smc_design import (
     GAIN_FLOOR,
     RATE_RATIO,
     _box_robots,
@@ -28,7 +26,9 @@ from twip_codegen.smc_design import (
     sampled_gains,
     zoh,
 )
-from twip_codegen.surface import place_surface
+from twip_codegen.control.surface import place_surface
+from twip_codegen.model.robot import Robot, validate_parameters
+from twip_codegen.sim.metrics import response_metrics, sign_changes_per_s
 
 X0 = np.array([0, 0.1, 0, 0, 0, 0])
 
@@ -112,7 +112,7 @@ def test_batched_linear_models_equal_each_plants_linearisation(design_plant):
 def test_mismatch_ratio_does_not_depend_on_its_chunks(design_plant, robust, monkeypatch):
     # The robots are evaluated a block at a time (memory): blocks of 7 and of all robots agree
     # bit for bit.
-    import twip_codegen.smc_design as sd
+    import twip_codegen.control.smc_design as sd
     robot = design_plant.robot
     params = _box_robots(robot, parameter_box(robot, 0.2), samples=30, seed=1)[:100]
     Ab, Bb = _linear_models(params)

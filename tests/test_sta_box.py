@@ -13,10 +13,10 @@ import pytest
 from scipy.linalg import expm
 
 import twip_codegen as twip
-from twip_codegen.controllers import DesignOptions, build
-from twip_codegen.robot import Robot, validate_parameters
-from twip_codegen.robustness import Study, run_batch
-from twip_codegen.smc_design import FIXED
+from twip_codegen.control import DesignOptions, build
+from twip_codegen.control.smc_design import FIXED
+from twip_codegen.model.robot import Robot, validate_parameters
+from twip_codegen.studies.robustness import Study, run_batch
 
 from .test_controllers import _random_robot
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from twip_codegen.surface import place_single_input
+from twip_codegen.control.surface import place_single_input
 
 HEAVY = ("control", "matplotlib", "scipy.signal", "dask", "pandas")
 
@@ -64,8 +64,8 @@ def test_twip_robots_runs_without_numpy(argv, tmp_path):
 
 def test_booleans_are_not_numbers_with_or_without_numpy():
     # checks.is_real and checks.whole refuse numpy's bool_ as they refuse bool (numpy loaded here).
-    from twip_codegen import checks
-    from twip_codegen.errors import InputError
+    from twip_codegen.core import checks
+    from twip_codegen.core.errors import InputError
     assert not checks.is_real(np.bool_(True)) and not checks.is_real(True)
     assert checks.is_real(np.float32(1.5)) and checks.is_real(np.int64(2)) and checks.is_real(3)
     with pytest.raises(InputError):
@@ -80,9 +80,9 @@ def test_the_probe_sees_a_heavy_import(tmp_path):
 
 def test_public_names_load_on_first_use():
     import twip_codegen as twip
-    import twip_codegen.simulate  # noqa: F401  (binds the submodule: the function must stay)
-    from twip_codegen.plant import Plant
-    from twip_codegen.simulate import Result
+    import twip_codegen.sim.simulate  # noqa: F401  (the module of that name: the function stays)
+    from twip_codegen.model.plant import Plant
+    from twip_codegen.sim.simulate import Result
     assert twip.Plant is Plant and twip.Result is Result and callable(twip.simulate)
     assert set(twip.__all__) <= set(dir(twip))
     with pytest.raises(AttributeError, match="no attribute 'nothing'"):

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from twip_codegen.controllers import LQR
-from twip_codegen.simulate import simulate
+from twip_codegen.control import LQR
+from twip_codegen.sim.simulate import simulate
 
 TINY = np.finfo(float).tiny          # smallest normal double, 2.2e-308
 FLUSHING = platform.machine().lower() in ("x86_64", "amd64", "i686", "i386", "aarch64", "arm64")

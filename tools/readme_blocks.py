@@ -6,7 +6,7 @@ replaces the text between ``<!-- gen:NAME:begin (...) -->`` and ``<!-- gen:NAME:
 begin marker names the command lines. Every sentence of a block that states a result (which
 controller has the smallest offset, which rows keep every robot up) is computed from the numbers,
 not typed. All blocks are rendered before anything is written, and the README is replaced in one
-rename (``twip_codegen.files.write_text``): a command that fails leaves it as it was (exit 2).
+rename (``twip_codegen.core.files.write_text``): a command that fails leaves it as it was (exit 2).
 
 Blocks are ``cheap`` (a few seconds: ``tests/test_readme.py`` renders them again and compares
 them with the README) or ``expensive`` (minutes: the 1000-sample study, the Caltech report, the
@@ -83,7 +83,8 @@ HAND_WRITTEN: dict[str, str] = {
         "whole suite, minutes of both cores: not run by make readme); the 4-minute goal is issue 23's",
     "Installing": "the wheel configuration's Python versions and platforms (pyproject.toml), the CMake and "
                   "auditwheel versions required, tests/test_install.py's tolerance and the numbered reasons: " + SPEC,
-    "What is where": "the defaults (twip_codegen/defaults.py) and the numbered steps of adding a controller: " + SPEC,
+    "What is where": "the defaults (twip_codegen/core/defaults.py) and the numbered steps of adding a controller: "
+                     + SPEC,
     "The model": "robot-key ranges and default rules (derive/symbols.py), the preset's inertias (its file), the "
                  "tolerances tests/test_model3d_runtime.py asserts: " + SPEC,
     "Bad input, outputs and interruptions": "exit statuses, permissions, size limits, the memory limit: " + SPEC,
@@ -93,19 +94,20 @@ HAND_WRITTEN: dict[str, str] = {
     "Python": "arguments of the example code and examples/python_control_interop.py's tolerance: " + SPEC,
     "The paper's comparison on the NXTway-GS (`make demo`)":
         "the settling convention, the run's settings and tests/test_lqr_dare.py's tolerance: " + SPEC,
-    "Disturbance margins (`twip margins`)": "the search's settings (twip_codegen/margins.py) and tests: " + SPEC,
+    "Disturbance margins (`twip margins`)":
+        "the search's settings (twip_codegen/studies/margins.py) and tests: " + SPEC,
     "The robust sliding-mode design (`twip design`, `SlidingMode.robust`)":
-        "the design rule's constants and the check's initial states (twip_codegen/smc_design.py): " + SPEC,
-    "Firmware on an emulated Cortex-M4F": "the check's tolerances (twip_codegen/export.py TOLERANCE): " + SPEC,
+        "the design rule's constants and the check's initial states (twip_codegen/control/smc_design.py): " + SPEC,
+    "Firmware on an emulated Cortex-M4F": "the check's tolerances (twip_codegen/firmware/export.py TOLERANCE): " + SPEC,
     "Saturation: anti-windup, the implicit super-twisting, the ISMC surface rate (issue 20)":
         "the rules' constants, a citation's year and the tests' sample counts: " + SPEC,
     "Driving: forward speed and turn rate (issue 15)":
-        "the reference rules, the figure-eight's schedule and the turn-rate search (twip_codegen/driving.py), "
+        "the reference rules, the figure-eight's schedule and the turn-rate search (twip_codegen/sim/driving.py), "
         "tests/test_contact.py's tolerance: " + SPEC,
     "A second robot: the Caltech AMBER Segway (`--robot caltech-segway`, issue 20)":
         "the preset's values and their published sources (tests/test_caltech.py checks the file against them)",
     "Sensor-level control: gyro, encoders and battery in, PWM out (issue 21)":
-        "the nxt sensor model's constants (twip_codegen/sensors.py), status bits, nxtOSEK's gains, the study's "
+        "the nxt sensor model's constants (twip_codegen/sim/sensors.py), status bits, nxtOSEK's gains, the study's "
         "draws and the tests' bounds: " + SPEC,
     "The sensor-level loop on lanes (issue 24)": "lane count, delays and the seed rule: " + SPEC,
     "Generated C for firmware": "a status value (0 V): " + SPEC,
@@ -192,7 +194,7 @@ def update(readme: Path, names: list[str]) -> list[str]:
         fresh[name] = render(name)
     for name in names:
         text = text.replace(present[name], fresh[name])
-    from twip_codegen import files
+    from twip_codegen.core import files
     files.write_text(readme, text, "README")
     return names
 

@@ -442,7 +442,7 @@ def stiff_robot(template: str) -> str:
 def make_substeps(block: Block, tmp: Path) -> str:
     import numpy as np
 
-    from twip_codegen.stability import RK4_BOUND
+    from twip_codegen.model.stability import RK4_BOUND
     with contextlib.chdir(tmp):
         (tmp / "stiff.toml").write_text(stiff_robot(twip_stdout(block.commands[0].split(" >")[0])))
         lam = {}

@@ -8,19 +8,17 @@ and the commands that need little (``twip robots``) do not pay for numpy, the co
 compiled library; ``from twip_codegen import Plant`` works as usual.
 """
 
-import sys
-import types
 from importlib import import_module
 
-from .errors import BuildError, InputError, MissingExtraError, RobotError, TwipError
+from .core.errors import BuildError, InputError, MissingExtraError, RobotError, TwipError
 
 # name -> the submodule that defines it
 _LAZY = {
     **dict.fromkeys(("LQI", "LQR", "ControlLaw", "Controller", "IntegralSlidingMode", "SlidingMode",
-                     "SuperTwisting", "Uncontrolled", "register"), "controllers"),
-    "Plant": "plant",
-    **dict.fromkeys(("Robot", "load_robot", "presets"), "robot"),
-    **dict.fromkeys(("Result", "simulate"), "simulate"),
+                     "SuperTwisting", "Uncontrolled", "register"), "control"),
+    "Plant": "model.plant",
+    **dict.fromkeys(("Robot", "load_robot", "presets"), "model.robot"),
+    **dict.fromkeys(("Result", "simulate"), "sim.simulate"),
 }
 
 __all__ = ["Plant", "Robot", "load_robot", "presets", "Controller", "ControlLaw", "register", "SlidingMode",
@@ -41,14 +39,3 @@ def __getattr__(name: str):
 def __dir__():
     return sorted(set(globals()) | set(__all__))
 
-
-class _Package(types.ModuleType):
-    """Keeps the function ``simulate`` when the import system binds the submodule of that name."""
-
-    def __setattr__(self, name, value):
-        if name in _LAZY and isinstance(value, types.ModuleType):
-            return
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package

@@ -1,4 +1,4 @@
-"""What the wheel build compiles, read from :mod:`twip_codegen.native` (one source for sources and flags).
+"""What the wheel build compiles, read from :mod:`twip_codegen.model.native` (one source for sources and flags).
 
 ``CMakeLists.txt`` runs this file from the source tree at wheel build time::
 
@@ -8,7 +8,7 @@
 
 so that the prebuilt library is compiled from ``native.c_sources()`` with ``native.CFLAGS`` and the
 lane builds of ``native.lane_builds()``, the one-state extension from ``native._fast_sources()``,
-exactly as the first-use compile of :mod:`twip_codegen.native` would.  It loads ``native`` without
+exactly as the first-use compile of :mod:`twip_codegen.model.native` would.  It loads ``native`` without
 running the package's ``__init__`` (its run-time dependencies are not in the build environment:
 numpy is) and ignores ``$TWIP_GENERATED`` (the wheel carries the repository's ``generated/``).
 """
@@ -24,15 +24,15 @@ from pathlib import Path
 
 
 def _native():
-    """:mod:`twip_codegen.native` of this source tree, without the package's ``__init__``."""
+    """:mod:`twip_codegen.model.native` of this source tree, without the package's ``__init__``."""
     if __package__:
-        from . import native
+        from .model import native
         return native
     here = Path(__file__).resolve().parent
     spec = importlib.util.spec_from_file_location("twip_codegen", here / "__init__.py",
                                                   submodule_search_locations=[str(here)])
     sys.modules["twip_codegen"] = importlib.util.module_from_spec(spec)     # not executed
-    return importlib.import_module("twip_codegen.native")
+    return importlib.import_module("twip_codegen.model.native")
 
 
 def spec() -> dict:
@@ -98,7 +98,7 @@ def self_test(library: Path) -> None:
 
 def record(folder: Path) -> None:
     """Write ``prebuilt.json`` (file name and key of the library and the extension found in
-    ``folder``) and the size-and-hash sidecar of each, as :func:`twip_codegen.native._prebuilt`
+    ``folder``) and the size-and-hash sidecar of each, as :func:`twip_codegen.model.native._prebuilt`
     reads them."""
     native = _native()
     keys = native.prebuilt_keys()

@@ -149,7 +149,7 @@ def main(argv=None) -> int:
         base = work / "base"
         extract_head(base)
         seed_cache = work / "seed-cache"
-        subprocess.run([sys.executable, "-c", "from twip_codegen.native import library; library()"],
+        subprocess.run([sys.executable, "-c", "from twip_codegen.model.native import library; library()"],
                        cwd=base, env=env_for(base, seed_cache), check=True)
         # The unmutated tree must pass every selected test (else every mutant looks caught); it
         # runs alongside the mutants, and a failure voids the score.

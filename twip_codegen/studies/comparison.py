@@ -1,0 +1,316 @@
+"""The comparison the paper's title promises: every controller, each tuned by a stated rule at the
+same voltage budget, under the paper's initial condition, input offsets, a push, a parameter box,
+slower controller rates and sensor noise; and a verdict computed from those numbers.
+
+Controllers (:func:`controllers`): every registered comparison row
+(:func:`twip_codegen.control.comparison_rows`), each with its own stated design rule, all
+limited to the robot's voltage limit; ``smc-robust`` is :meth:`SlidingMode.robust` over +-20 % at
+the run's rate (or a surface file).
+
+Scenarios (nonlinear plant; state ``[Xr, Xr_dot, theta_p, theta_p_dot, delta, delta_dot]``):
+
+- ``offset-step`` / ``offset-sine``: a matched voltage offset on both motors, a 1 V step at 1 s and
+  a 1 V, 2 Hz sinusoid, from rest, added after each controller and its saturation (``simulate``'s
+  ``input_offset``);
+- ``push``: an unmatched 1 N horizontal force on the chassis for 0.1 s at 1 s, from rest.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..core.defaults import (
+    BOX_SAMPLES,
+    BOX_SEED,
+    DEFAULT_DT,
+    DEFAULT_RATE,
+    DEFAULT_SPREAD,
+    DEFAULT_SURFACE,
+    LQR_STATE_SCALE,
+    NOISE,
+    RATES,
+    SCENARIO_SETTINGS,
+)
+from ..model.plant import Plant
+from ..model.robot import Robot
+from ..model.stability import outcome, rk4_substeps
+from ..sim.metrics import chattering, settling_time
+from ..sim.simulate import simulate
+
+__all__ = ["SCENARIO_SETTINGS", "BRYSON", "controllers", "run_scenarios", "run_margins",
+           "run_box", "run_rates", "verdict", "criteria", "SCENARIOS", "RATES", "NOISE", "BOX_SAMPLES",
+           "BOX_SPREAD", "BOX_SEED"]
+
+SCENARIOS = {"offset-step": "matched 1 V step on both motors at 1 s",
+             "offset-sine": "matched 1 V, 2 Hz sinusoid on both motors",
+             "push": "unmatched push: 1 N on the chassis for 0.1 s at 1 s"}
+SCENARIO_T_END = SCENARIO_SETTINGS["t_end"]
+# LQR tuning (Bryson's rule): largest wanted |x_i|, SI units (one source: defaults.py).
+BRYSON = LQR_STATE_SCALE
+BOX_SPREAD = DEFAULT_SPREAD
+
+
+def controllers(plant: Plant, rate: float = DEFAULT_RATE, surface: str = DEFAULT_SURFACE,
+                own_rate_only: bool = False) -> dict:
+    """Every registered comparison row, designed on ``plant`` (linear model) for ``rate``, in
+    table order; ``surface`` (a file) replaces the robust design in row ``smc-robust``.  With
+    ``own_rate_only``, a sampled surface file designed for another rate leaves its row out
+    (a sampled design holds at its own rate; without it, that is an error)."""
+    from ..control import DesignOptions, build, build_row, comparison_rows
+    from ..control.surface_file import sampled_rate
+    options = DesignOptions(dt=1.0 / rate)
+    out = {}
+    for row in comparison_rows():
+        if row == "smc-robust" and surface != "robust":
+            file_rate = sampled_rate(surface) if own_rate_only else None
+            if file_rate is not None and abs(file_rate - rate) > 1e-9 * rate:
+                continue
+            ctrl = build("smc", plant, options, surface=surface)
+            out[ctrl.name] = ctrl
+        else:
+            out[row] = build_row(row, plant, options)
+    return out
+
+
+def _scenario_inputs(name: str, t: np.ndarray):
+    """(disturbance forces (n, 3) or None, input offset (n, 2) volts or None) of a scenario."""
+    tk, s = t[:-1], SCENARIO_SETTINGS
+    volts = s["offset_volts"]
+    if name == "offset-step":
+        return None, np.outer(volts * (tk >= s["offset_step_at"]), np.ones(2))
+    if name == "offset-sine":
+        return None, np.outer(volts * np.sin(2 * math.pi * s["offset_sine_hz"] * tk), np.ones(2))
+    d = np.zeros((len(tk), 3))
+    d[(tk >= s["push_at"]) & (tk < s["push_at"] + s["push_duration"]), 2] = s["push_newton"]
+    return d, None
+
+
+def run_scenarios(robot: Robot, ctrls: dict, dt: float = DEFAULT_DT) -> dict:
+    """Per scenario and controller: fell, peaks, the offset left, rms and largest voltage."""
+    plant = Plant(robot, "physics")
+    n = int(round(SCENARIO_T_END / dt))
+    t = np.arange(n + 1) * dt
+    out = {}
+    names = list(ctrls)
+    tail = t >= SCENARIO_T_END - SCENARIO_SETTINGS["tail"]
+    for scenario in SCENARIOS:
+        dist, offset = _scenario_inputs(scenario, t)
+        # one batch per scenario, a controller per trajectory (the same numbers as one run each)
+        batch = simulate(plant, [ctrls[name] for name in names], np.zeros((len(names), 6)), t_end=n * dt,
+                         dt=dt, disturbance=dist, input_offset=offset)
+        rows = {}
+        for i, name in enumerate(names):
+            x, u, fell = batch.x[i], batch.u[i], bool(batch.fell[i])
+            rows[name] = {
+                "fell": fell,
+                "diverged": outcome(x, fell, fell and bool(batch.integration_unstable[i])) == "diverged",
+                "position_peak": float(np.nanmax(np.abs(x[:, 0]))),
+                "tilt_peak": float(np.nanmax(np.abs(x[:, 2]))),
+                "position_offset": math.inf if fell else float(np.mean(x[tail, 0])),
+                "position_rms_tail": math.inf if fell else float(np.sqrt(np.mean(x[tail, 0] ** 2))),
+                "max_voltage": float(np.nanmax(np.abs(u)))}
+        out[scenario] = rows
+    return out
+
+
+def run_margins(robot: Robot, ctrls: dict, dt: float) -> dict:
+    """The disturbance margins (:mod:`twip_codegen.studies.margins`) of every controller but no control."""
+    from .margins import margins_of
+    return margins_of(robot, {name: ctrl for name, ctrl in ctrls.items() if name != "uncontrolled"}, dt)
+
+
+def run_box(robot: Robot, surface: str = DEFAULT_SURFACE, samples: int = BOX_SAMPLES,
+            spread: float = BOX_SPREAD, seed: int = BOX_SEED, rate: float = DEFAULT_RATE) -> dict:
+    """The +-spread parameter box (the robustness study): fractions and settling-time spread."""
+    from .robustness import Study, run_study
+    study = Study(samples=samples, spread=spread, seed=seed, rate=rate, voltage_limit=robot.voltage_limit,
+                  push=(0.0, 1.0, 0.1), surface=surface)
+    data = run_study(robot, study)
+    out = {}
+    for name in data["summary"]:
+        rows = [s[name] for s in data["samples"]]
+        settled = [r for r in rows if r["settled"]]
+        spread_of = {}
+        for q in ("position", "angle"):
+            values = [r[f"{q}_settling_time"] for r in settled]
+            spread_of[q] = ([float(np.quantile(values, p)) for p in (0.1, 0.5, 0.9)] if values else None)
+        out[name] = {"stay_up": data["summary"][name]["stay_up"],
+                     "settled": data["summary"][name]["settle_within"],
+                     "position_settling_p10_p50_p90": spread_of["position"],
+                     "angle_settling_p10_p50_p90": spread_of["angle"],
+                     "samples": [{"fell": r["fell"], "position_settling_time": r["position_settling_time"],
+                                  "angle_settling_time": r["angle_settling_time"]} for r in rows]}
+    return {"samples": samples, "spread": spread, "seed": seed, "settle_within": study.settle_within,
+            "controllers": out}
+
+
+def run_rates(robot: Robot, x0, surface: str = DEFAULT_SURFACE, t_end: float = 10.0, seed: int = 1) -> dict:
+    """Chattering and settling against the controller rate, without and with sensor noise.
+
+    Every controller is designed again for each rate: the robust surface (the sampled equivalent
+    control and the rate rule depend on it), the discrete LQR and LQI (ZOH model at the rate).
+    """
+    plant, design = Plant(robot, "physics"), Plant(robot, "physics-linear")
+    out = {}
+    for rate in RATES:
+        dt = 1.0 / rate
+        n = int(round(t_end / dt))
+        substeps = max(math.ceil(dt / 1e-3 - 1e-9), rk4_substeps(plant, dt))    # <= 1 ms, stable
+        rng = np.random.default_rng(seed)
+        noise = rng.standard_normal((1, n, 6)) * np.asarray(NOISE)
+        ctrls = {name: ctrl for name, ctrl in controllers(design, rate, surface, own_rate_only=True).items()
+                 if name != "uncontrolled"}
+        rows = {name: {} for name in ctrls}
+        x0s = np.tile(np.asarray(x0, float), (len(ctrls), 1))
+        # One batch per rate and case, every controller a trajectory (a trajectory's result does
+        # not depend on its batch: the same numbers as one run per controller).
+        for label, eta in (("clean", None), ("noisy", np.repeat(noise, len(ctrls), axis=0))):
+            res = simulate(plant, list(ctrls.values()), x0s, t_end=n * dt, dt=dt, substeps=substeps, noise=eta)
+            for i, name in enumerate(ctrls):
+                fell = bool(res.fell[i])
+                ch = chattering(res.t, res.u[i])
+                angle = math.inf if fell else settling_time(res.t, res.x[i, :, 2], final=0.0)
+                diverged = outcome(res.x[i], fell, bool(res.integration_unstable[i])) == "diverged"
+                rows[name][label] = {"fell": fell, **ch, "angle_settling_time": angle, "diverged": diverged}
+        out[f"{rate:g}"] = rows
+    return {"rates_hz": list(RATES), "noise_std": list(NOISE), "t_end": t_end, "controllers": out}
+
+
+def _name_list(names) -> str:
+    names = list(names)
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+
+
+# What each criterion measures, from which number, and whether more is better.
+CRITERIA = (("settling", "slowest of position, speed and angle settling, Table II (s)", False),
+            ("peak tilt", "peak abs theta_p, Table II run (rad)", False),
+            ("peak voltage", "peak abs u, Table II run (V)", False),
+            ("effort", "control effort, Table II run (V^2 s)", False),
+            ("offset-step", "position offset left by the 1 V step (m)", False),
+            ("offset-sine", "rms position under the 1 V sinusoid (m)", False),
+            ("push", "peak tilt after the 1 N push (rad)", False),
+            ("box", "fraction of the box's robots settled", True),
+            ("noise", "voltage above the cutoff at the slowest rate with noise (V rms)", False),
+            ("step_offset_V", "largest step offset held (V)", True),
+            ("pulse_50ms_V", "largest 50 ms offset pulse held (V)", True),
+            ("pulse_100ms_V", "largest 100 ms offset pulse held (V)", True),
+            ("push_N", "largest 0.1 s push held (N)", True),
+            ("tilt0_rad", "largest initial tilt held (rad)", True),
+            ("speed0_mps", "largest initial speed held (m/s)", True))
+
+
+def criteria(nominal: dict, scenarios: dict, box: dict, rates: dict, margins: dict | None = None) -> dict:
+    """Criterion -> {controller: value} for every controller that stays up in it (see CRITERIA);
+    no control is left out."""
+    out = {}
+    up = {n: m for n, m in nominal.items() if not m["fell"] and n != "uncontrolled"}
+    out["settling"] = {n: max(m[f"{q}_settling_time"] for q in ("position", "speed", "angle")) for n, m in up.items()}
+    out["peak tilt"] = {n: abs(m["angle_peak"]) for n, m in up.items()}
+    out["peak voltage"] = {n: m["max_voltage"] for n, m in up.items()}
+    out["effort"] = {n: m["control_effort"] for n, m in up.items()}
+    for scenario, key in (("offset-step", "position_offset"), ("offset-sine", "position_rms_tail"),
+                          ("push", "tilt_peak")):
+        out[scenario] = {n: abs(r[key]) for n, r in scenarios[scenario].items()
+                         if not r["fell"] and n != "uncontrolled"}
+    out["box"] = {n: r["settled"] for n, r in box["controllers"].items() if n != "uncontrolled"}
+    slow = rates["controllers"][f"{rates['rates_hz'][-1]:g}"]
+    out["noise"] = {n: r["noisy"]["rms_above_cutoff"] for n, r in slow.items() if not r["noisy"]["fell"]}
+    for key in ("step_offset_V", "pulse_50ms_V", "pulse_100ms_V", "push_N", "tilt0_rad", "speed0_mps"):
+        out[key] = {n: m["margins"][key] for n, m in (margins or {}).items()}
+    return {k: v for k, v in out.items() if v}
+
+
+def _winners(values: dict, more_is_better: bool) -> list[str]:
+    """The controllers within 1 % of the best value (ties share a criterion)."""
+    best = max(values.values()) if more_is_better else min(values.values())
+    if more_is_better:
+        return [n for n, v in values.items() if v >= best - 0.01 * abs(best)]
+    return [n for n, v in values.items() if v <= best + 0.01 * abs(best)]
+
+
+def tally(table: dict) -> dict:
+    """Controller -> the criteria it wins (within 1 % of the best), from :func:`criteria`."""
+    better = {key: more for key, _, more in CRITERIA}
+    won: dict[str, list[str]] = {}
+    for key, values in table.items():
+        for name in _winners(values, better[key]):
+            won.setdefault(name, []).append(key)
+    return won
+
+
+def verdict(nominal: dict, scenarios: dict, box: dict, rates: dict, margins: dict | None = None) -> list[str]:
+    """Sentences saying which controller wins where, every number taken from the arguments.
+
+    ``nominal``: controller -> Table II metrics (nonlinear plant); ``margins``: controller ->
+    :func:`twip_codegen.studies.margins.margins` output.  The last sentence weighs every criterion of
+    :data:`CRITERIA`: how many each controller wins (within 1 % of the best).
+    """
+    lines = []
+    up = {n: m for n, m in nominal.items() if not m["fell"]}
+    fell = [n for n, m in nominal.items() if m["fell"]]
+    if up:
+        slowest = {n: max(m[f"{q}_settling_time"] for q in ("position", "speed", "angle")) for n, m in up.items()}
+        best = min(slowest, key=slowest.get)
+        lines.append(f"Table II (nominal robot, the paper's initial state): {best} settles all three "
+                     f"quantities first (slowest of the three {slowest[best]:.2f} s); "
+                     + "; ".join(f"{n} {slowest[n]:.2f} s" for n in slowest if n != best)
+                     + (f"; {_name_list(fell)} fall." if fell else "."))
+    for scenario, key, what in (("offset-step", "position_offset", "position offset left"),
+                                ("offset-sine", "position_rms_tail", "rms position"),
+                                ("push", "tilt_peak", "peak tilt")):
+        rows = {n: r for n, r in scenarios[scenario].items() if not r["fell"]}
+        if not rows:
+            lines.append(f"{SCENARIOS[scenario]}: every controller falls.")
+            continue
+        score = {n: abs(r[key]) for n, r in rows.items()}
+        best = min(score, key=score.get)
+        down = [n for n, r in scenarios[scenario].items() if r["fell"]]
+        lines.append(f"{SCENARIOS[scenario]}: {best} has the smallest {what} ({score[best]:.3g}); "
+                     + "; ".join(f"{n} {score[n]:.3g}" for n in score if n != best)
+                     + (f"; {_name_list(down)} fall." if down else "."))
+    rows = box["controllers"]
+
+    def median_angle(n):
+        q = rows[n]["angle_settling_p10_p50_p90"]
+        return math.inf if q is None else q[1]
+
+    best = max(rows, key=lambda n: (rows[n]["settled"], rows[n]["stay_up"], -median_angle(n)))
+    tied = [n for n in rows if n != best and rows[n]["settled"] == rows[best]["settled"]]
+    lines.append(f"+-{box['spread']:.0%} parameter box ({box['samples']} robots): {best} settles in "
+                 f"{rows[best]['settled']:.1%} of them"
+                 + (f", with the shortest median angle settling time ({median_angle(best):.3g} s; "
+                    + ", ".join(f"{n} {median_angle(n):.3g} s" for n in tied) + ")" if tied else "")
+                 + "; " + "; ".join(f"{n} {rows[n]['settled']:.1%} (up {rows[n]['stay_up']:.1%})"
+                                    for n in rows if n != best) + ".")
+    slow = f"{rates['rates_hz'][-1]:g}"
+    table = rates["controllers"][slow]
+    noisy = {n: r["noisy"]["rms_above_cutoff"] for n, r in table.items() if not r["noisy"]["fell"]}
+    if noisy:
+        calm = min(noisy, key=noisy.get)
+        lines.append(f"At {slow} Hz with sensor noise, {calm} has the least voltage above the cutoff "
+                     f"({noisy[calm]:.3g} V rms); " + "; ".join(f"{n} {noisy[n]:.3g} V" for n in noisy if n != calm)
+                     + ".")
+    table = criteria(nominal, scenarios, box, rates, margins)
+    if up:
+        for key, label in (("peak tilt", "peak tilt"), ("peak voltage", "peak voltage"), ("effort", "effort")):
+            values = table[key]
+            best = min(values, key=values.get)
+            lines.append(f"Table II's run, {label}: {best} is lowest ({values[best]:.3g}); "
+                         + "; ".join(f"{n} {values[n]:.3g}" for n in values if n != best) + ".")
+    for key in ("step_offset_V", "pulse_50ms_V", "pulse_100ms_V", "push_N", "tilt0_rad", "speed0_mps"):
+        values = table.get(key)
+        if not values:
+            continue
+        best = max(values, key=values.get)
+        what = next(text for k, text, _ in CRITERIA if k == key)
+        lines.append(f"{what[0].upper() + what[1:]}: {best} {values[best]:.3g}; "
+                     + "; ".join(f"{n} {values[n]:.3g}" for n in values if n != best) + ".")
+    won = tally(table)
+    ranked = sorted(won, key=lambda n: -len(won[n]))
+    lines.append(f"Weighing all {len(table)} criteria (a criterion is won within 1 % of the best): "
+                 + "; ".join(f"{n} wins {len(won[n])} ({', '.join(won[n])})" for n in ranked)
+                 + (f"; {_name_list([n for n in table['settling'] if n not in won])} win none."
+                    if "settling" in table and any(n not in won for n in table["settling"]) else "."))
+    return lines
