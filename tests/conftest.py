@@ -138,7 +138,7 @@ def pytest_sessionstart(session):
     from .ccompile import STRICT
     code = ("import compileall, pathlib, twip_codegen as t; "
             "compileall.compile_dir(pathlib.Path(t.__file__).parent, quiet=1); "
-            "import threading; from twip_codegen import native; "
+            "import threading; from twip_codegen.model import native; "
             "extension = threading.Thread(target=native.fast_extension); extension.start(); "
             "path = native.library_path(); "
             f"native._cached(path, lambda: native._build(path, keep_lanes={str(lanes)!r}, "

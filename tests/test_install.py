@@ -256,7 +256,7 @@ def test_a_changed_tree_falls_back_to_the_first_use_compile(installed, tmp_path)
 def test_the_prebuilt_files_were_used_and_nothing_was_compiled(installed):
     # Last in this module: every command above ran with no compiler and left no library in the cache.
     _, bin_dir, outside, env = installed
-    code = ("from twip_codegen import native\n"
+    code = ("from twip_codegen.model import native\n"
             "print(native.library()._name); print(native.fast_extension().__file__)")
     lines = _ok(_run([bin_dir / "python", "-c", code], outside, env)).stdout.splitlines()
     venv = bin_dir.parent

@@ -1,6 +1,6 @@
 """The super-twisting gains against the robust surface's parameter box (issue 20).
 
-``controllers/sta.py`` scales the Levant pair by the box's input-gain ratio ``G``; here ``G`` is
+``control/sta.py`` scales the Levant pair by the box's input-gain ratio ``G``; here ``G`` is
 computed again, independently, from fresh robots of the box (their own zero-order-hold input
 matrices), and the pair is checked on each of them.  The samples of the 1000-robot study that the
 nominal rule left in a saturated limit cycle are run to their settling.

@@ -1,6 +1,6 @@
 """The simulate and robustness commands (with the LQR and LQI rows) import neither python-control,
 matplotlib nor scipy.signal: the chattering filter is the runtime's and the LQR design SciPy's
-Riccati solver (``metrics.py``, ``controllers/lqr.py``)."""
+Riccati solver (``metrics.py``, ``control/lqr.py``)."""
 
 from __future__ import annotations
 

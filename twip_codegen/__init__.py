@@ -17,11 +17,13 @@ _LAZY = {
     **dict.fromkeys(("LQI", "LQR", "ControlLaw", "Controller", "IntegralSlidingMode", "SlidingMode",
                      "SuperTwisting", "Uncontrolled", "register"), "control"),
     "Plant": "model.plant",
+    "CompiledLaw": "model.native",
     **dict.fromkeys(("Robot", "load_robot", "presets"), "model.robot"),
     **dict.fromkeys(("Result", "simulate"), "sim.simulate"),
 }
 
-__all__ = ["Plant", "Robot", "load_robot", "presets", "Controller", "ControlLaw", "register", "SlidingMode",
+__all__ = ["Plant", "Robot", "load_robot", "presets", "Controller", "ControlLaw", "CompiledLaw", "register",
+           "SlidingMode",
            "IntegralSlidingMode", "SuperTwisting", "LQR", "LQI", "Uncontrolled",
            "simulate", "Result", "TwipError", "RobotError", "InputError", "BuildError",
            "MissingExtraError", "__version__"]

@@ -520,12 +520,11 @@ def export_nxtosek_cli(args, plant) -> int:
     import json
     from pathlib import Path
 
-    from ...cli import parse_vector
-    from ...core.errors import InputError
-    from ...firmware.export_nxtosek import budget_nxtosek, export_nxtosek
-    from ...model.plant import Plant
-    from ...model.robot import load_robot
-    from ...sim.sensors import load_sensors
+    from ..core.errors import InputError
+    from ..firmware.export_nxtosek import budget_nxtosek, export_nxtosek
+    from ..model.plant import Plant
+    from ..model.robot import load_robot
+    from ..sim.sensors import load_sensors
     if args.precision != "float":
         raise InputError("--api nxtosek is float only (nxtOSEK's interface is float); leave out --precision")
     name = args.sensors or "nxt"                     # the drop-in's default: the NXT's sensors
@@ -535,8 +534,8 @@ def export_nxtosek_cli(args, plant) -> int:
     if args.rate is not None and abs(args.rate * model.period - 1) > 1e-9:
         raise InputError(f"--rate = {args.rate:g} Hz differs from the sensors' period {model.period:g} s; "
                          "leave out --rate or set period in [sensors]")
-    from ...control import DesignOptions, build
-    from ...sim.sensors import simulate_sensors
+    from ..control import DesignOptions, build
+    from ..sim.sensors import simulate_sensors
     surface = "robust" if args.surface is None else args.surface
     ctrl = build(args.controller, plant, DesignOptions(surface=surface, dt=model.period))
     x0 = parse_vector(args.x0, 6, "--x0")
