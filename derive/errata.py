@@ -18,8 +18,8 @@ from sympy.core.sorting import _nodes, default_sort_key, ordered
 from . import paper
 from .linearize import closed_form, linear_model, substitute_definitions
 from .reference import NXTWAY_GS
-from .symbols import PARAMETERS, omega
-from .units import DimensionError, dimension
+from .symbols import INPUT, PARAMETERS, STATE, omega
+from .units import DimensionError, dimension, parse_unit
 
 __all__ = ["Row", "errata_rows", "reference_robot", "ENTRY_INDEX", "expected_dimension", "at_values"]
 
@@ -53,8 +53,6 @@ def reference_robot() -> dict:
 
 def expected_dimension(key: str) -> sp.Expr:
     """Dimension an entry of A or B must have: [xdot_i] / [x_j] or [xdot_i] / [u_j]."""
-    from .symbols import INPUT, STATE
-    from .units import parse_unit
     matrix, i, j = ENTRY_INDEX[key]
     rate = parse_unit(STATE[i][1]) / parse_unit("s")
     return rate / parse_unit((STATE if matrix == "A" else INPUT)[j][1])

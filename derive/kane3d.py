@@ -29,7 +29,7 @@ import sympy as sp
 from sympy.physics import mechanics as me
 
 from .eliminate import DIST, U, X
-from .model3d import Jpr, Jwd
+from .parameters3d import Jpr, Jwd
 from .symbols import PARAMETER_SYMBOLS as P
 
 __all__ = ["KaneModel", "kane_model"]

@@ -87,38 +87,16 @@ import sympy as sp
 from . import freebody as fb
 from . import rational
 from .assumptions import MODELS
-from .eliminate import DIST, StateSpace, U, X
-from .symbols import PARAMETERS, Parameter, t
+from .eliminate import DIST, StateSpace, U, X, nonlinear_state_space
+from .parameters3d import Jpr, Jwd, with_defaults
+from .symbols import PARAMETERS, t
 
 __all__ = [
-    "MODEL_NAME", "PARAMETERS_3D", "SYMBOLS_3D", "Jpr", "Jwd", "default_inertias", "with_defaults",
-    "state_space_3d", "energy_expression", "planar_energy_expression", "energy", "planar_velocity", "numeric_rhs",
-    "report_terms", "contact_expressions",
+    "MODEL_NAME", "state_space_3d", "energy_expression", "planar_energy_expression", "energy", "planar_velocity",
+    "numeric_rhs", "report_terms", "contact_expressions",
 ]
 
 MODEL_NAME = "physics-3d"
-
-# The two inertias the 3-D model needs beyond the planar ones: the last two entries of
-# derive.symbols.PARAMETERS (the generated C's parameter vector), with their default rules.
-PARAMETERS_3D: tuple[Parameter, ...] = tuple(p for p in PARAMETERS if p.default_rule is not None)
-"""Chassis and wheel inertias of the 3-D model (units, ranges and default rules in derive.symbols).
-
-``body_roll_inertia`` ``Jpr`` (kg m^2, > 0)
-    About the axis ``b1`` through ``G`` (forward when upright).  ``body_pitch_inertia`` ``Jp`` is
-    about ``b2`` and ``body_yaw_inertia`` ``Jpd`` about ``b3`` (vertical when upright), all
-    through ``G``.  Default rule for robots that lack it (:func:`default_inertias`): the chassis
-    is a uniform box of height ``2 l`` (``G`` at mid-height) and width the track ``D``,
-    ``Jpr = Mp ((2 l)^2 + D^2)/12``.  NXTway-GS preset: height 0.144 m and width 0.14 m
-    (Yamamoto 2008, the body dimensions behind the preset's ``Jpd``, see shared/paper/NOTES.md)
-    give ``Jpr = 0.6 (0.144^2 + 0.14^2)/12 = 2.0168e-3`` kg m^2.
-``wheel_diametral_inertia`` ``Jwd`` (kg m^2, > 0)
-    Default rule: a thin disc or ring, ``Jwd = Jw/2`` (perpendicular-axis theorem).  NXTway-GS:
-    ``Jw = Mw r^2/2 = 2.4e-5`` (Yamamoto 2008) gives ``Jwd = 1.2e-5`` kg m^2.
-"""
-
-SYMBOLS_3D = {p.key: p.symbol for p in PARAMETERS_3D}
-Jpr = SYMBOLS_3D["body_roll_inertia"]
-Jwd = SYMBOLS_3D["wheel_diametral_inertia"]
 
 _PHYSICS = MODELS["physics"]
 _ACCEL = sp.symbols("Xddot_r thetaddot_p deltaddot", real=True)
@@ -126,60 +104,6 @@ _TIME_SYMBOLS = {}
 for _q, _x, _xd, _xdd in zip((fb.Xr, fb.theta_p, fb.delta), X[0::2], X[1::2], _ACCEL):
     _TIME_SYMBOLS.update({sp.diff(_q, t, 2): _xdd, sp.diff(_q, t): _xd, _q: _x})
 _SIDES = {"L": 1, "R": -1}      # +1: the wheel at O + D/2 h2 (left)
-
-
-def default_inertias(params: dict) -> dict:
-    """The default rule for the two 3-D inertias of a robot that lacks them.
-
-    Parameters
-    ----------
-    params : dict
-        Robot parameters by key (SI units, as in robot files); needs ``body_mass``,
-        ``com_distance``, ``track_width`` and ``wheel_inertia``.
-
-    Returns
-    -------
-    dict
-        ``body_roll_inertia = Mp ((2 l)^2 + D^2)/12`` (box of height ``2 l``, width ``D``) and
-        ``wheel_diametral_inertia = Jw/2`` (thin disc), kg m^2.
-    """
-    return {p.key: float(rule(*(params[key] for key in keys)))
-            for p, (rule, keys) in zip(PARAMETERS_3D, _rules())}
-
-
-@lru_cache(maxsize=None)
-def _rules():
-    """Each 3-D parameter's default rule as a plain function, and the keys it reads."""
-    out = []
-    for p in PARAMETERS_3D:
-        symbols = sorted(p.default_rule.free_symbols, key=str)
-        keys = [next(q.key for q in PARAMETERS if q.symbol == s) for s in symbols]
-        out.append((sp.lambdify(symbols, p.default_rule, "math"), keys))
-    return out
-
-
-def with_defaults(params: dict) -> dict:
-    """All parameters of the 3-D model by key: planar defaults, then the 3-D default rule.
-
-    Raises
-    ------
-    ValueError
-        Naming the key, when a required planar parameter is missing.
-    """
-    out = {}
-    for p in PARAMETERS:
-        if p.default_rule is not None:
-            continue
-        if p.key in params:
-            out[p.key] = float(params[p.key])
-        elif p.default is not None:
-            out[p.key] = float(p.default)
-        else:
-            raise ValueError(f"robot parameter {p.key!r} ({p.unit}) is missing; it is required")
-    rule = default_inertias(out)
-    for p in PARAMETERS_3D:
-        out[p.key] = float(params.get(p.key, rule[p.key]))
-    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -301,7 +225,7 @@ def state_space_3d() -> StateSpace:
     -------
     derive.eliminate.StateSpace
         ``model = "physics-3d"``; ``rhs`` (6x1) in ``X``, ``U``, ``DIST`` and the parameters of
-        :data:`derive.symbols.PARAMETERS` and :data:`PARAMETERS_3D`.
+        :data:`derive.symbols.PARAMETERS` and :data:`derive.parameters3d.PARAMETERS_3D`.
     """
     eqs = {key: _symbols(eq.lhs - eq.rhs) for key, eq in free_body_equations_3d().items()}
     reactions = {}
@@ -421,7 +345,6 @@ def planar_energy_expression() -> sp.Expr:
     Conserved by the passive robot of that model (``tests/test_independent_physics.py`` writes
     the same energy by hand).
     """
-    from .eliminate import nonlinear_state_space
     yaw_inertia = nonlinear_state_space("physics").mass_matrix[2, 2]
     return sp.expand(energy_expression().subs(X[5], 0) + yaw_inertia * X[5] ** 2 / 2)
 
@@ -448,7 +371,7 @@ def energy(x, params: dict):
     x : array_like, shape (6,) or (6, N)
         ``[Xr, Xr_dot, theta_p, theta_p_dot, delta, delta_dot]`` (m, m/s, rad, rad/s, rad, rad/s).
     params : dict
-        Robot parameters by key; missing 3-D inertias follow :func:`default_inertias`.
+        Robot parameters by key; missing 3-D inertias follow :func:`derive.parameters3d.default_inertias`.
     """
     x = np.asarray(x, dtype=float)
     return _energy_function()(x, _vector(params))

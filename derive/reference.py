@@ -29,7 +29,7 @@ NXTWAY_GS = {
     "rotor_inertia": 1e-5,                             # kg m^2
     "motor_friction": 0.0022,                          # N m s/rad
     "floor_friction": 0.0,                             # N m s/rad
-    # The 3-D model's inertias (derive/model3d.py): a box of height H = 0.144 m and width D,
+    # The 3-D model's inertias (derive/parameters3d.py): a box of height H = 0.144 m and width D,
     # Mp (H^2 + D^2) / 12, and a thin disc, Jw / 2.
     "body_roll_inertia": 0.0020168,                    # kg m^2
     "wheel_diametral_inertia": 0.000012,               # kg m^2

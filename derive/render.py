@@ -10,7 +10,8 @@ from .assumptions import MODELS
 from .eliminate import nonlinear_state_space
 from .errata import Row, reference_robot
 from .linearize import DEFINITIONS, OPERATING_POINT, closed_form, linear_model
-from .model3d import PARAMETERS_3D, report_terms, state_space_3d
+from .model3d import report_terms, state_space_3d
+from .parameters3d import PARAMETERS_3D
 from .symbols import DISTURBANCE, INPUT, PARAMETER_SYMBOLS, PARAMETERS, STATE, Mwe, alpha, beta, gamma
 
 __all__ = ["model_markdown", "errata_markdown"]

@@ -105,7 +105,7 @@ _S = {p.key: p.symbol for p in _PLANAR}
 
 # The two inertias that only the 3-D model (physics-3d, derive/model3d.py) uses; appended so that
 # the planar models' entries keep their places.  Robot files may omit them: the default rules
-# below apply (sources and the NXTway-GS values in derive/model3d.py and derive/reference.py).
+# below apply (sources and the NXTway-GS values in derive/parameters3d.py and derive/reference.py).
 PARAMETERS: tuple[Parameter, ...] = _PLANAR + (
     _p("body_roll_inertia", "Jpr", "kg m^2", (1e-10, 1e4),
        description="chassis roll inertia about the forward axis through its centre of mass",

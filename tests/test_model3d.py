@@ -9,7 +9,7 @@ import sympy as sp
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq, fsolve
 
-from derive import model3d
+from derive import model3d, parameters3d
 from derive.eliminate import DIST, U, X, nonlinear_state_space
 from derive.errata import reference_robot
 from derive.kane3d import kane_model
@@ -18,7 +18,7 @@ from derive.symbols import PARAMETER_SYMBOLS as P
 from derive.symbols import PARAMETERS
 from derive.units import SYMBOL_DIMENSIONS, dimension, parse_unit
 
-Jpr, Jwd = model3d.Jpr, model3d.Jwd
+Jpr, Jwd = parameters3d.Jpr, parameters3d.Jwd
 ALL = tuple(p.symbol for p in PARAMETERS)          # the 3-D inertias are the last two
 KEYS = tuple(p.key for p in PARAMETERS)
 NXTWAY = {p.key: reference_robot()[p.symbol] for p in PARAMETERS}
@@ -37,13 +37,13 @@ def random_robot(rng) -> dict:
             robot[p.key] = float(rng.uniform(0, 2)) * (base or 1e-3)
         else:
             robot[p.key] = base * float(np.exp(rng.uniform(-1, 1)))
-    for key, value in model3d.default_inertias(robot).items():
+    for key, value in parameters3d.default_inertias(robot).items():
         robot[key] = value * float(np.exp(rng.uniform(-1, 1)))
     return robot
 
 
 def vector(robot: dict) -> list[float]:
-    return [model3d.with_defaults(robot)[k] for k in KEYS]
+    return [parameters3d.with_defaults(robot)[k] for k in KEYS]
 
 
 # -- the two derivations -----------------------------------------------------------------------
@@ -198,7 +198,7 @@ def test_mass_matrix_structure_and_lean_dependent_yaw_inertia():
 def test_every_row_of_the_3d_equations_is_dimensionally_consistent():
     units = ["m", "m/s", "rad", "rad/s", "rad", "rad/s"]
     dims = dict(SYMBOL_DIMENSIONS)
-    dims.update({p.symbol: parse_unit(p.unit) for p in model3d.PARAMETERS_3D})
+    dims.update({p.symbol: parse_unit(p.unit) for p in parameters3d.PARAMETERS_3D})
     dims.update({s: parse_unit(u) for s, u in zip(X, units)})
     dims.update({s: parse_unit("V") for s in U})
     dims.update({s: parse_unit("N") for s in DIST})
@@ -233,7 +233,7 @@ def predicted_lean(robot, speed, yaw_rate, push):
     point along h1, roll, and are taken by the normal forces: they do not appear.
     """
     g, Mp, lc, r = (robot[k] for k in ("gravity", "body_mass", "com_distance", "wheel_radius"))
-    full = model3d.with_defaults(robot)
+    full = parameters3d.with_defaults(robot)
     inertia = Mp * lc**2 + full["body_roll_inertia"] - full["body_yaw_inertia"]
     fw, w = robot["floor_friction"], yaw_rate
 
@@ -275,10 +275,10 @@ def test_steady_turn_leans_by_the_moment_balance(speed, yaw_rate, floor_friction
 
 def test_default_inertias_of_the_preset_from_its_documented_dimensions():
     # Yamamoto's NXTway-GS: body height 0.144 m, width 0.14 m, mass 0.6 kg; wheel Jw = Mw r^2/2.
-    rule = model3d.default_inertias(NXTWAY)
+    rule = parameters3d.default_inertias(NXTWAY)
     assert rule["body_roll_inertia"] == pytest.approx(0.6 * (0.144**2 + 0.14**2) / 12, rel=1e-12)
     assert rule["wheel_diametral_inertia"] == pytest.approx(0.03 * 0.04**2 / 4, rel=1e-12)
-    full = model3d.with_defaults({**NXTWAY, "body_roll_inertia": 3e-3})
+    full = parameters3d.with_defaults({**NXTWAY, "body_roll_inertia": 3e-3})
     assert full["body_roll_inertia"] == 3e-3 and full["wheel_diametral_inertia"] == rule[
         "wheel_diametral_inertia"]
 
@@ -287,4 +287,4 @@ def test_a_missing_planar_parameter_is_named():
     robot = dict(NXTWAY)
     del robot["body_mass"]
     with pytest.raises(ValueError, match=r"'body_mass' \(kg\) is missing"):
-        model3d.with_defaults(robot)
+        parameters3d.with_defaults(robot)

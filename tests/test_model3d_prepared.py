@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 import twip_codegen as twip
-from derive import model3d
+from derive import parameters3d
 from derive.symbols import PARAMETERS
 from twip_codegen.controllers import SlidingMode
 from twip_codegen.generated import manifest
@@ -79,7 +79,7 @@ def robots(seed: int, n: int):
     for name in PRESETS:
         yield twip.load_robot(name).vector()
     for _ in range(n):
-        yield np.array([model3d.with_defaults(random_robot(rng))[k] for k in KEYS])
+        yield np.array([parameters3d.with_defaults(random_robot(rng))[k] for k in KEYS])
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])

@@ -20,7 +20,7 @@ import pytest
 import sympy as sp
 
 import twip_codegen as twip
-from derive import model3d
+from derive import model3d, parameters3d
 from derive.eliminate import X
 from derive.kane3d import kane_model
 from derive.symbols import PARAMETERS
@@ -42,7 +42,7 @@ def random_points(seed: int, n: int):
     rng = np.random.default_rng(seed)
     for _ in range(n):
         robot = random_robot(rng)
-        p = np.array([model3d.with_defaults(robot)[k] for k in KEYS])
+        p = np.array([parameters3d.with_defaults(robot)[k] for k in KEYS])
         x = rng.uniform([-1, -2, -1.5, -5, -np.pi, -5], [1, 2, 1.5, 5, np.pi, 5])
         yield p, x, rng.uniform(-8, 8, 2), rng.uniform(-1, 1, 3)
 

@@ -112,9 +112,9 @@ def test_omitted_3d_inertias_follow_the_default_rule_and_say_so(tmp_path):
 
 
 def test_the_runtime_rule_is_the_derivations_rule():
-    # One source: derive/symbols.py writes the rule into the manifest; derive.model3d evaluates
+    # One source: derive/symbols.py writes the rule into the manifest; derive.parameters3d evaluates
     # the SymPy expression, the runtime the manifest's monomials.
-    from derive import model3d
+    from derive import parameters3d
     from twip_codegen.generated import parameter_specs
     from twip_codegen.robot import rule_value
     base = {k: v for k, v in twip.load_robot("nxtway-gs").parameters.items()
@@ -122,7 +122,7 @@ def test_the_runtime_rule_is_the_derivations_rule():
     specs = {s["key"]: s for s in parameter_specs()}
     for scale in (0.5, 1.0, 3.0):
         values = {k: v * scale for k, v in base.items()}
-        expected = model3d.default_inertias(values)
+        expected = parameters3d.default_inertias(values)
         for key in (ROLL, WHEEL_DIAMETRAL):
             assert math.isclose(rule_value(specs[key], values), expected[key], rel_tol=1e-14)
 
