@@ -117,7 +117,8 @@ for m in ("physics", "paper", "paper-independent"):
     nonlinear_state_space(m)
 linear_model("physics"); linear_model("paper"); closed_form()
 t1 = time.perf_counter()
-from derive.codegen import build_functions, generate_c
+from derive.codegen.c_code import generate_c
+from derive.codegen.functions import build_functions
 fs = {c: build_functions(c + "_") for c in ("twip_cas", "twip_f32_cas")}
 t2 = time.perf_counter()
 with tempfile.TemporaryDirectory() as tmp:
@@ -205,7 +206,7 @@ def bench_single(quick: bool) -> dict:
     # (c) CasADi's own Functions: per step from Python, and mapaccum.
     import casadi as ca
 
-    from derive.codegen import build_functions
+    from derive.codegen.functions import build_functions
     fs = {f.function.name(): f.function for f in build_functions("bench_")}
     out["casadi_operations"] = {name[len("bench_"):]: f.n_instructions() for name, f in fs.items()}
     smc_law, rk4 = fs["bench_smc_law"], fs["bench_rk4_step"]

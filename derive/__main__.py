@@ -23,20 +23,13 @@ import casadi
 import jinja2
 import sympy
 
-from . import estimator
-from .codegen import (
-    LANE_HELPERS,
-    SINCOS_HEADER,
-    build_functions,
-    control_lanes,
-    generate_c,
-    lane_kernel,
-    lane_law_rows,
-    law_lane_kernel,
-)
-from .codegen3d import lanes_3d_c
+from .codegen import estimator
+from .codegen.c_code import SINCOS_HEADER, generate_c
+from .codegen.functions import build_functions
+from .codegen.lanes import LANE_HELPERS, control_lanes, lane_kernel, lane_law_rows, law_lane_kernel
+from .codegen.physics3d import lanes_3d_c
 from .errata import errata_rows
-from .laws import LAWS
+from .laws.registry import LAWS
 from .linearize import linear_model
 from .model3d import state_space_3d
 from .render import errata_markdown, model_markdown
@@ -48,9 +41,10 @@ HERE = Path(__file__).resolve().parent
 
 
 def input_hash() -> str:
-    """SHA-256 over the derivation's sources and templates (the reference robot is derive/reference.py)."""
+    """SHA-256 over the derivation's sources (``derive/**/*.py``) and templates (the reference robot is
+    derive/reference.py)."""
     digest = hashlib.sha256()
-    files = sorted(HERE.glob("*.py")) + sorted((HERE / "templates").glob("*"))
+    files = sorted(HERE.rglob("*.py")) + sorted((HERE / "templates").glob("*"))
     for path in files:
         digest.update(path.relative_to(ROOT).as_posix().encode() + b"\0")
         digest.update(path.read_bytes() + b"\0")
@@ -71,7 +65,7 @@ def _md_header(source: str, digest: str) -> str:
 
 
 def _law_context() -> list[dict]:
-    """What the C templates need of each law (derive/laws.py)."""
+    """What the C templates need of each law (derive/laws/registry.py)."""
     out = []
     for law in LAWS:
         pars = [dict(name=p.name, rows=p.rows, cols=p.cols, size=p.size, unit=p.unit, doc=p.doc)
@@ -187,7 +181,7 @@ def generate(out: Path, log=print, parallel: bool = True) -> None:
         functions[real] = fs
         generate_c(fs, c_dir, cas, real, _c_header(
             f"{cas}: CasADi functions of the TWIP model, {real} precision.",
-            "derive/codegen.py (SymPy -> CasADi)", digest))
+            "derive/codegen/functions.py (SymPy -> CasADi)", digest))
         for template, suffix in (("twip.h.j2", ".h"), ("twip.c.j2", ".c")):
             text = env.get_template(template).render(
                 real=real, cas=cas, prefix=prefix, guard=prefix.upper() + "_H",
@@ -207,14 +201,14 @@ def generate(out: Path, log=print, parallel: bool = True) -> None:
     (c_dir / "twip_lanes.c").write_text(_c_header(
         "twip_lanes.c: twip_rk4_step_lanes and twip_control_lanes, the prepared RK4 step and the control laws over "
         "lanes (structure of arrays), double.",
-        "derive/codegen.py (lane_kernel around twip_cas_rk4_step_prepared, law_lane_kernel around the laws)",
+        "derive/codegen/lanes.py (lane_kernel around twip_cas_rk4_step_prepared, law_lane_kernel around the laws)",
         digest) + _lanes_c(functions["double"]))
     (c_dir / "twip_est_lanes.c").write_text(_c_header(
         "twip_est_lanes.c: twip_estimator_step_lanes, the estimator step over lanes (structure of arrays), double.",
-        "derive/estimator.py (lane_kernel around twip_est_cas_estimator_step)", digest) + estimator.lanes_c())
+        "derive/codegen/estimator.py (lane_kernel around twip_est_cas_estimator_step)", digest) + estimator.lanes_c())
     (c_dir / "twip_lanes_3d.c").write_text(_c_header(
         "twip_lanes_3d.c: twip_rk4_step_3d_lanes, the prepared physics-3d RK4 step over lanes, double.",
-        "derive/codegen3d.py (lane_kernel around twip_cas_rk4_step_3d_prepared)", digest)
+        "derive/codegen/physics3d.py (lane_kernel around twip_cas_rk4_step_3d_prepared)", digest)
         + lanes_3d_c(functions["double"]))
     errata_md, errata_json, model_md = documents.result()
     (out / "ERRATA.md").write_text(errata_md)

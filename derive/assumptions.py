@@ -21,7 +21,7 @@ All models here neglect motor inductance and, like the paper's planar free-body 
 three-dimensional coupling of yaw rate into pitch (centrifugal terms in ``delta_dot^2``).  The
 model ``physics-3d`` (:mod:`derive.model3d`, checked by :mod:`derive.kane3d`) keeps that coupling;
 its equations are not built from one set of planar assumptions, so it is not in :data:`MODELS`
-(its C functions come from :mod:`derive.codegen3d`).
+(its C functions come from :mod:`derive.codegen.physics3d`).
 """
 
 from __future__ import annotations

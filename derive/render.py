@@ -9,6 +9,7 @@ from . import rational
 from .assumptions import MODELS
 from .eliminate import nonlinear_state_space
 from .errata import Row, reference_robot
+from .laws.registry import LAWS
 from .linearize import DEFINITIONS, OPERATING_POINT, closed_form, linear_model
 from .model3d import report_terms, state_space_3d
 from .parameters3d import PARAMETERS_3D
@@ -129,8 +130,7 @@ def _model_3d() -> list[str]:
 
 
 def _controllers_markdown() -> str:
-    """The generated control laws (derive/laws.py): kind, equation, constants, state."""
-    from .laws import LAWS
+    """The generated control laws (derive/laws/registry.py): kind, equation, constants, state."""
     out = ["## Controllers\n",
            "One generated law per kind (the table below); each returns the voltage before the "
            "symmetric limit `|u_i| <= u_max`, which the C wrapper applies after checking that the "

@@ -12,8 +12,8 @@ import pytest
 import sympy as sp
 
 import twip_codegen as twip
-from derive.codegen import law_symbols
-from derive.laws import LAWS
+from derive.codegen.law_functions import law_symbols
+from derive.laws.registry import LAWS
 from twip_codegen.controllers import ControlLaw, build, controller_names
 from twip_codegen.driving import figure_eight, path_xy, tracking_metrics
 from twip_codegen.errors import InputError

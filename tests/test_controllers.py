@@ -14,9 +14,9 @@ import pytest
 import sympy as sp
 
 import twip_codegen as twip
-from derive.codegen import law_symbols
-from derive.laws import LAWS
-from derive.smc import saturate
+from derive.codegen.law_functions import law_symbols
+from derive.laws.registry import LAWS
+from derive.laws.smc import saturate
 from twip_codegen.controllers import (
     LQI,
     ControlLaw,
@@ -327,7 +327,7 @@ def test_integral_laws_remove_the_steady_state_error_of_an_input_offset(name):
         assert not res.fell, (name, robot.parameters)
         assert abs(res.x[-1, 2]) < 1e-3, (name, res.x[-1])
         if name == "sta":
-            # The implicit discretisation's fixed point (derive/sta.py): w = -f and sigma = f, the
+            # The implicit discretisation's fixed point (derive/laws/sta.py): w = -f and sigma = f, the
             # offset's push on sigma over one period, f = C Gamma d with Gamma the zero-order-hold
             # input matrix of the plant's own linearisation (not the law's numbers; to first order
             # dt C B d, which is 10 % off on the robust surface's fast directions).

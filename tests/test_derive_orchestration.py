@@ -4,7 +4,8 @@ this one, the float functions renamed from the double build or built on their ow
 import filecmp
 
 from derive.__main__ import generate, renamed
-from derive.codegen import build_functions, generate_c
+from derive.codegen.c_code import generate_c
+from derive.codegen.functions import build_functions
 
 
 def _tree(root):

@@ -21,7 +21,7 @@ def test_derive_does_not_hash_or_read_runtime_files():
     from pathlib import Path
 
     import derive.__main__ as main
-    for path in Path(main.HERE).glob("*.py"):
+    for path in Path(main.HERE).rglob("*.py"):
         code = path.read_text()
         for reach in ("import twip_codegen", "from twip_codegen", '"twip_codegen"', "robots/", "nxtway-gs.toml"):
             assert reach not in code, (path.name, reach)

@@ -1,7 +1,7 @@
 """Saturation (issue 20, item 5): the anti-windup of the generated ismc, sta and lqi laws, the
 implicit super-twisting and the ISMC's surface-rate rule.
 
-The anti-windup rule (``derive/law.py``): the integrators' step is not taken when a channel of
+The anti-windup rule (``derive/laws/law.py``): the integrators' step is not taken when a channel of
 ``v = u + u_ff`` is beyond ``u_max`` and ``G dz`` (``G = du/dz``) pushes it further.  Here ``G``
 is measured independently, by finite differences of the compiled law in ``z`` (a law without a
 limit), and the rule is checked on the compiled law with the limit (for the implicit STA the rule's

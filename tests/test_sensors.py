@@ -103,8 +103,8 @@ def test_sensor_tables_and_errors(tmp_path):
 # ---- the estimator ----
 
 def _sympy_estimator(cfg):
-    from derive.estimator import _symbols, estimator_start, estimator_step
-    zs, ys, gs, dts = _symbols()
+    from derive.laws.estimator import estimator_start, estimator_step, estimator_symbols
+    zs, ys, gs, dts = estimator_symbols()
     off = sp.Symbol("offset0")
     z_next, x_hat = estimator_step(zs, ys, gs, dts)
     step = sp.lambdify([zs, ys, gs, dts], [list(z_next), list(x_hat)], "math")
@@ -115,7 +115,7 @@ def _sympy_estimator(cfg):
 
 
 def test_compiled_estimator_equals_its_sympy_expressions(plant, design):
-    """The balancer's x_hat (CasADi C via twip_balance.c) against derive/estimator.py evaluated
+    """The balancer's x_hat (CasADi C via twip_balance.c) against derive/laws/estimator.py evaluated
     by SymPy on 200 random readings."""
     ctrl = controller("lqr", design)
     bal = S.Balancer(plant, ctrl, NXT)

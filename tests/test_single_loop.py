@@ -182,7 +182,7 @@ def _step_library(tmp_path, name: str, extra: list[str]) -> ctypes.CDLL:
 
 
 def test_the_avx2_build_of_the_steps_equals_the_default_bit_for_bit(tmp_path):
-    """The RK4 steps marked TWIP_HOT_CLONES (derive/codegen.py: hot_clones) run in their AVX2 build
+    """The RK4 steps marked TWIP_HOT_CLONES (derive/codegen/c_code.py: hot_clones) run in their AVX2 build
     where the CPU has AVX2: that build and the one-build library (-DTWIP_NO_CLONES) give the same
     numbers bit for bit, for the planar and 3-D prepared steps and the linear step, on random
     robots, states, inputs and disturbances (and the clones exist: the AVX2 build is what ran)."""

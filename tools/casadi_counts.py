@@ -1,5 +1,5 @@
 """Prints the CasADi operation count (``Function.n_instructions()``) of every generated function
-as JSON, from the derivation ``make derive`` runs (``derive.codegen.build_functions``): the README's
+as JSON, from the derivation ``make derive`` runs (``derive.codegen.functions.build_functions``): the README's
 table of the 3-D plant's functions (``make readme``, tools/readme_blocks.py) is written from it."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from derive.codegen import build_functions  # noqa: E402
+from derive.codegen.functions import build_functions  # noqa: E402
 
 
 def counts() -> dict[str, int]:

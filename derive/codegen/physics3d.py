@@ -1,16 +1,16 @@
 """CasADi functions of the 3-D model ``physics-3d`` and of the robots' energy.
 
-Appended by :func:`derive.codegen.build_functions` to the planar functions, in the same inputs
-(``x`` (6), ``u`` (2), ``d`` (3), the parameter vector ``p`` of :data:`derive.symbols.PARAMETERS`,
-whose last two entries only this model uses):
+Appended by :func:`derive.codegen.functions.build_functions` to the planar functions, in the same
+inputs (``x`` (6), ``u`` (2), ``d`` (3), the parameter vector ``p`` of
+:data:`derive.symbols.PARAMETERS`, whose last two entries only this model uses):
 
 - ``dynamics_3d``: ``x_dot`` of ``physics-3d``, solved from ``M(theta_p) qddot = b``
   (:func:`derive.model3d.state_space_3d`) in the factored form of :func:`solved_dynamics_3d`;
 - ``dynamics_jacobian_3d``: its ``df/dx`` (6x6), ``df/du`` (6x2) and ``df/dd`` (6x3), by
   CasADi's automatic differentiation of the translated expression (row-major);
 - ``rk4_step_3d``: one RK4 step of it, input held;
-- the prepared split (as for ``physics``, :func:`derive.codegen.prepared_split`): ``prepare_3d``
-  (the parameter-only work, ``p -> q3``), ``dynamics_3d_prepared``,
+- the prepared split (as for ``physics``, :func:`derive.codegen.translate.prepared_split`):
+  ``prepare_3d`` (the parameter-only work, ``p -> q3``), ``dynamics_3d_prepared``,
   ``dynamics_jacobian_3d_prepared`` and ``rk4_step_3d_prepared``, which take ``q3``;
 - ``energy`` and ``energy_3d``: the total mechanical energy (J) of ``physics`` and of
   ``physics-3d`` (:func:`derive.model3d.energy_expression`,
@@ -25,10 +25,12 @@ from functools import lru_cache
 import casadi as ca
 import sympy as sp
 
-from .casadi_steps import rk4 as _rk4
-from .casadi_steps import row_major as _row_major
-from .eliminate import DIST, U, X
-from .model3d import contact_expressions, energy_expression, planar_energy_expression, state_space_3d
+from ..eliminate import DIST, U, X
+from ..model3d import contact_expressions, energy_expression, planar_energy_expression, state_space_3d
+from .lanes import lane_kernel
+from .translate import prepared_split
+from .translate import rk4 as _rk4
+from .translate import row_major as _row_major
 
 __all__ = ["functions_3d", "DOCS_3D", "solved_dynamics_3d", "factored", "lanes_3d_c"]
 
@@ -238,13 +240,11 @@ def functions_3d(prefix: str, x: ca.SX, u: ca.SX, d: ca.SX, p: ca.SX, dt: ca.SX,
     ----------
     prefix : str
     x, u, d, p, dt : casadi.SX
-        The symbols of :func:`derive.codegen.build_functions` (shapes 6, 2, 3, n_p, 1).
+        The symbols of :func:`derive.codegen.functions.build_functions` (shapes 6, 2, 3, n_p, 1).
     translate : callable
         SymPy matrix or expression -> CasADi SX column in those symbols (the shared translator,
         so that subexpressions common with the planar model translate once).
     """
-    from .codegen import prepared_split
-
     ss = state_space_3d()
     xdot = solved_dynamics_3d(ss, x, translate)
     dynamics = ca.Function(prefix + "dynamics_3d", [x, u, d, p], [xdot],
@@ -283,10 +283,8 @@ def functions_3d(prefix: str, x: ca.SX, u: ca.SX, d: ca.SX, p: ca.SX, dt: ca.SX,
 
 def lanes_3d_c(functions) -> str:
     """``twip_lanes_3d.c``: the body of ``rk4_step_3d_prepared`` as a loop over lanes (declared in
-    ``twip.h``), as ``twip_lanes.c`` is the planar one's (:func:`derive.codegen.lane_kernel`):
+    ``twip.h``), as ``twip_lanes.c`` is the planar one's (:func:`derive.codegen.lanes.lane_kernel`):
     compiled with the same flags, each lane equals ``twip_rk4_step_3d_prepared`` bit for bit."""
-    from .codegen import lane_kernel
-
     (rk4,) = [f.function for f in functions if f.function.name().endswith("_rk4_step_3d_prepared")]
     return ("/* Compile as twip_lanes.c (-O3 -fopenmp-simd -fno-trapping-math -ffp-contract=off with GCC):\n"
             " * the lane loop is vectorised, twip_sin and twip_cos (twip_sincos.h) included, and every lane\n"

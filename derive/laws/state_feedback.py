@@ -7,7 +7,7 @@
   absorbed by ``z``, so ``Xr`` and ``delta`` return to zero (and ``theta_p`` with them, an
   equilibrium of the plant being upright and at rest).  Sampled every ``dt``:
   ``z_next = z + dt [Xr, delta]`` (forward Euler), ``z(0) = 0``, with anti-windup by conditional
-  integration (:func:`derive.law.conditional_integration`, ``G = du/dz = -K_i``): the step is not
+  integration (:func:`derive.laws.law.conditional_integration`, ``G = du/dz = -K_i``): the step is not
   taken while a motor is beyond ``u_max`` and the step would push it further.
 """
 

@@ -22,19 +22,17 @@ accelerometer.  One estimator step, every control period ``dt``, turns a reading
 
 The gains (``a``, ``w_b``, ``k_a``) are inputs: the runtime designs them per robot and rate
 (``twip_codegen/sensors.py``), as it does the laws' gains.  The estimator state is
-``z = [psi, b, b_dot, f_L, f_R]``.  ``twip_balance.c`` (from ``templates/twip_balance.c.j2``) wraps
-it with the sensor checks, the control law and the battery compensation.
+``z = [psi, b, b_dot, f_L, f_R]``.  Its C (CasADi) and ``twip_balance.c`` (from
+``templates/twip_balance.c.j2``), which wraps it with the sensor checks, the control law and the
+battery compensation, are written by :mod:`derive.codegen.estimator`.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
-import casadi as ca
 import sympy as sp
 
-__all__ = ["ESTIMATOR_STATE", "ESTIMATOR_INPUTS", "ESTIMATOR_GAINS", "estimator_step", "functions",
-           "generate", "lanes_c"]
+__all__ = ["ESTIMATOR_STATE", "ESTIMATOR_INPUTS", "ESTIMATOR_GAINS", "estimator_symbols", "estimator_step",
+           "estimator_start"]
 
 #: estimator state z, in order, with units
 ESTIMATOR_STATE = (("psi", "rad"), ("gyro_offset", "count"), ("gyro_offset_rate", "count/s"),
@@ -48,7 +46,10 @@ ESTIMATOR_GAINS = (("gyro_scale", "count/(rad/s)"), ("encoder_scale", "count/rad
                    ("offset_wn", "rad/s"), ("accel_gain", "1/s"))
 
 
-def _symbols():
+def estimator_symbols():
+    """The SymPy symbols of one step: ``(z, y, g, dt)``, the state (5), the reading (4), the gains
+    (7) in the orders of :data:`ESTIMATOR_STATE`, :data:`ESTIMATOR_INPUTS`, :data:`ESTIMATOR_GAINS`,
+    and the period."""
     z = sp.symbols("psi b b_dot f_L f_R", real=True)
     y = sp.symbols("gyro enc_L enc_R psi_acc", real=True)
     g = sp.symbols("K_g K_e r_w D_w a_v w_b k_a", real=True)
@@ -102,69 +103,3 @@ def estimator_start(y, g, offset):
     k_g, k_e, r, d, a, w_b, k_a = g
     psi0 = psi_acc          # the wrapper passes 0 when the robot has no accelerometer
     return sp.Matrix([psi0, offset, 0, enc_l / k_e + psi0, enc_r / k_e + psi0])
-
-
-def functions(prefix: str, to_casadi) -> list:
-    """CasADi ``<prefix>estimator_step(z, y, g, dt) -> (z_next, x_hat)`` and
-    ``<prefix>estimator_start(y, g, offset) -> z0``, translated node by node from SymPy."""
-    zs, ys, gs, dts = _symbols()
-    off = sp.Symbol("offset0", real=True)
-    z, y, g = ca.SX.sym("z", 5), ca.SX.sym("y", 4), ca.SX.sym("g", 7)
-    dt, offset = ca.SX.sym("dt"), ca.SX.sym("offset")
-    mapping = {s: z[i] for i, s in enumerate(zs)}
-    mapping.update({s: y[i] for i, s in enumerate(ys)})
-    mapping.update({s: g[i] for i, s in enumerate(gs)})
-    mapping[dts], mapping[off] = dt, offset
-    cache: dict = {}
-    z_next, x_hat = estimator_step(zs, ys, gs, dts)
-    tr = lambda m: ca.vertcat(*[to_casadi(e, mapping, cache) for e in m])  # noqa: E731
-    step = ca.Function(prefix + "estimator_step", [z, y, g, dt], [tr(z_next), tr(x_hat)],
-                       ["z", "y", "g", "dt"], ["z_next", "x_hat"])
-    start = ca.Function(prefix + "estimator_start", [y, g, offset], [tr(estimator_start(ys, gs, off))],
-                        ["y", "g", "offset"], ["z0"])
-    return [step, start]
-
-
-def generate(c_dir: Path, env, header, real: str, prefix: str) -> None:
-    """Write ``<prefix>_est_cas.{c,h}`` (CasADi) and ``<prefix>_balance.{c,h}`` (the sensor-level
-    step, ``templates/twip_balance.*.j2``) for one precision."""
-    from .codegen import CFunction, generate_c, to_casadi
-    cas = prefix + "_est_cas"
-    fs = [CFunction(f, f.name(), {}) for f in functions(cas + "_", to_casadi)]
-    generate_c(fs, c_dir, cas, real, header(f"{cas}: CasADi functions of the estimator, {real} precision.",
-                                            "derive/estimator.py (SymPy -> CasADi)"))
-    for template, suffix in (("twip_balance.h.j2", ".h"), ("twip_balance.c.j2", ".c")):
-        text = env.get_template(template).render(real=real, prefix=prefix, cas=cas,
-                                                 sfx="f" if real == "float" else "",
-                                                 guard=prefix.upper() + "_BALANCE_H")
-        (c_dir / (prefix + "_balance" + suffix)).write_text(
-            header(f"{prefix}_balance{suffix}: sensor-level control, {real} precision.",
-                   f"derive/templates/{template}") + text)
-
-
-def lanes_c() -> str:
-    """``twip_est_lanes.c``: ``twip_estimator_step_lanes``, the double estimator step over lanes
-    (structure of arrays, :func:`derive.codegen.lane_kernel`), for the runtime's sensor-level lane
-    loop.
-
-    The kernel is ``twip_est_cas_estimator_step`` with its two outputs stacked: for lane ``k`` of
-    ``n`` (row length ``ld``) it reads ``z[j * ld + k]`` (5), ``y`` (4), ``g`` (7) and the period
-    ``dt[k]`` (s, one per lane), and writes ``out[j * ld + k]``: ``z_next`` (rows 0-4), then
-    ``x_hat`` (rows 5-10, eq. 13 order).  It is the same CasADi expression graph as the scalar
-    step, so each lane makes the scalar step's IEEE operations and equals it bit for bit (with
-    ``-ffp-contract=off``, as the runtime is compiled).
-    """
-    from .codegen import lane_kernel, to_casadi
-    (step, _start) = functions("twip_est_cas_", to_casadi)
-    z, y, g, dt = ca.SX.sym("z", 5), ca.SX.sym("y", 4), ca.SX.sym("g", 7), ca.SX.sym("dt")
-    z_next, x_hat = step(z, y, g, dt)
-    stacked = ca.Function("twip_est_cas_estimator_step_stacked", [z, y, g, dt], [ca.vertcat(z_next, x_hat)])
-    # the period's input is not named "dt", so that lane_kernel reads it per lane (dt_lanes[k])
-    return ("/* The estimator step of twip_est_cas.c over lanes; the same derived estimator.\n"
-            " * Compiled with the runtime (-ffp-contract=off): each lane equals\n"
-            " * twip_est_cas_estimator_step bit for bit. */\n\n"
-            "#if defined(__GNUC__)\n#pragma GCC diagnostic ignored \"-Wunknown-pragmas\"\n#endif\n\n"
-            "void twip_estimator_step_lanes(int n, int ld, const double *z, const double *y, const double *g,\n"
-            "                               const double *dt_lanes, double *out);\n\n"
-            + lane_kernel(stacked, "twip_estimator_step_lanes", ["z", "y", "g", "dt_lanes"], "out",
-                          ["z", "y", "g", "dt_lanes"]))

@@ -17,7 +17,7 @@ and ``theta_p`` are zero, so ``C x = 0`` means ``Xr = 0`` and ``delta = 0`` (for
 angle or heading.  The closed loop on the design model has the four sliding poles of ``C`` and,
 for each ``(s_i, z_i)`` pair, poles at ``-lambda_i`` and ``-eta_i`` (without the reaching law).  Sampled every ``dt``:
 ``z_next = z + dt Lambda s`` (forward Euler), with anti-windup by conditional integration
-(:func:`derive.law.conditional_integration`): the step is not taken while a motor is beyond
+(:func:`derive.laws.law.conditional_integration`): the step is not taken while a motor is beyond
 ``u_max`` and the step would push it further, the direction being ``G = du/dz`` (SymPy's
 derivative of ``u``: ``-M (H + rho diag(delta/(|sigma_i| + delta)^2))``).
 """

@@ -33,7 +33,7 @@ so ``xi = clip(a / (h^2 k2), -1, 1)``, ``w_{k+1} = w_k - h k2 xi`` and
 ``v_k = -k1 r sign(a) + w_{k+1}``.  Near the surface (``|a| <= h^2 k2``) this is ``v_k = -sigma_k/h``,
 which puts ``sigma`` on zero in one period on the design model without a reversal; far from it, it
 is the continuous algorithm.  ``w(0) = 0``.  Anti-windup: conditional integration
-(:func:`derive.law.conditional_integration`) with ``G = M``, the feed-through of ``w`` in ``u``.
+(:func:`derive.laws.law.conditional_integration`) with ``G = M``, the feed-through of ``w`` in ``u``.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""What a generated control law is: :class:`Law` and :class:`LawParameter` (see ``derive/laws.py``).
+"""What a generated control law is: :class:`Law` and :class:`LawParameter` (see ``derive/laws/registry.py``).
 
 Every law is evaluated once per control period ``dt`` on the measured state ``x`` (6) and its
 internal state ``z`` (``state`` entries, updated inside the law):
