@@ -331,17 +331,17 @@ def test_the_readmes_report_blocks_have_the_reports_layout():
 @pytest.mark.parametrize("robot", ["nxtway-gs", "caltech-segway"])
 def test_voltage_and_sigma_figures_draw_only_their_window_and_show_the_same(tmp_path, monkeypatch, robot):
     """The voltage and sigma figures draw the samples up to just past their 5 s window
-    (report._shown) and scale y to the whole run: the same pixels as drawing every sample."""
+    (report_figures._shown) and scale y to the whole run: the same pixels as drawing every sample."""
     from PIL import Image
 
-    from twip_codegen.studies import report
+    from twip_codegen.studies import report, report_figures
     comparison = report.run_comparison(twip.load_robot(robot), t_end=8.0)
     u_max = twip.load_robot(robot).voltage_limit
     (tmp_path / "window").mkdir()
     (tmp_path / "all").mkdir()
-    report._comparison_figures(comparison, tmp_path / "window", u_max)
-    monkeypatch.setattr(report, "_shown", lambda t: len(t))
-    report._comparison_figures(comparison, tmp_path / "all", u_max)
+    report_figures._comparison_figures(comparison, tmp_path / "window", u_max)
+    monkeypatch.setattr(report_figures, "_shown", lambda t: len(t))
+    report_figures._comparison_figures(comparison, tmp_path / "all", u_max)
     for name in ("voltage.png", "sigma.png"):
         with Image.open(tmp_path / "window" / name) as a, Image.open(tmp_path / "all" / name) as b:
             assert a.size == b.size
