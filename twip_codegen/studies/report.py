@@ -76,13 +76,13 @@ def report_memory(n_steps: int) -> float:
     estimate 1.43 GB) and 12.7 GB at 1e7 steps (``--t-end 1000 --dt 1e-4``, issue 13; estimate
     12.95 GB); the estimate scales with the number of comparison rows.  At most three child
     processes run beside the rest at once (``write_report(parallel=True)``): the parameter box,
-    whose study's memory (:func:`~twip_codegen.studies.robustness.study_memory` at the box's size and
+    whose study's memory (:func:`~twip_codegen.studies.robustness_setup.study_memory` at the box's size and
     the default rate) is added, the sensor level (batches of a few 6 s runs) and the drawing of
     Table II's figures, which reads the parent's trajectories (shared pages, not copied); the
     margins' and box's figures are drawn in a fourth after the box's has ended.  The children's
     own pages are :data:`CHILD_BYTES` twice.
     """
-    from .robustness import Study, study_memory
+    from .robustness_setup import Study, study_memory
     return (2.0 * len(MODELS) * len(comparison_rows()) * (n_steps + 1) * 10 * 8 + 150e6
             + study_memory(Study(samples=BOX_SAMPLES)) + 2 * CHILD_BYTES)
 
