@@ -27,9 +27,9 @@ the package's ``__init__``; ``model`` could not (the ``__init__`` loads control)
 of module-to-module edges), the modules and lines per room, and what breaks a rule.
 
 derive/'s reading of runtime files (the robot presets, strings naming the package) is checked on
-the text of its top-level modules by ``tests/test_reference.py::test_derive_does_not_hash_or_read_runtime_files``;
-:func:`test_derive_imports_nothing_of_the_runtime` here checks its imports (AST, every module,
-subpackages included).
+its source text by ``tests/test_reference.py::test_derive_does_not_hash_or_read_runtime_files``;
+:func:`test_derive_imports_nothing_of_the_runtime` here checks its imports (by the AST, every
+module, subpackages included, ``import_module`` with a literal name too).
 """
 
 from __future__ import annotations
