@@ -63,6 +63,7 @@ class Import:
     target: str          # the absolute dotted name imported (a module of the tree, or external)
     line: int
     in_function: bool
+    missing: str = ""    # what the tree lacks for this import to run ('' if nothing)
 
     def where(self) -> str:
         return f"line {self.line}" + (", inside a function" if self.in_function else "")
@@ -102,8 +103,14 @@ class _Imports(ast.NodeVisitor):
         self.depth = 0
         self.found: list[Import] = []
 
-    def _add(self, target: str, node: ast.AST) -> None:
-        self.found.append(Import(self.module, target, node.lineno, self.depth > 0))
+    def _add(self, target: str, node: ast.AST, needs: str | None = None) -> None:
+        """``needs``: the module of the tree the import reads (None: an external one)."""
+        missing = needs if needs is not None and needs not in self.known else ""
+        self.found.append(Import(self.module, target, node.lineno, self.depth > 0, missing))
+
+    def _ours(self, name: str) -> bool:
+        top = self.module.split(".")[0]
+        return name == top or name.startswith(f"{top}.")
 
     def _function(self, node) -> None:
         self.depth += 1
@@ -121,19 +128,27 @@ class _Imports(ast.NodeVisitor):
 
     def visit_Import(self, node: ast.Import) -> None:
         for alias in node.names:
-            self._add(_resolve(alias.name, self.known) or alias.name, node)
+            self._add(_resolve(alias.name, self.known) or alias.name, node,
+                      alias.name if self._ours(alias.name) else None)
 
     def visit_ImportFrom(self, node: ast.ImportFrom) -> None:
         base = self._relative(node.level, node.module) if node.level else node.module
+        if base is None:                            # `from ...x import y` above the top package
+            self.found.append(Import(self.module, "." * node.level + (node.module or ""), node.lineno,
+                                     self.depth > 0, "package above the top one"))
+            return
         for alias in node.names:
             candidate = f"{base}.{alias.name}" if base else alias.name
             # `from . import smc`: the submodule; `from .base import register`: the module base
-            self._add(candidate if candidate in self.known else (_resolve(base, self.known) or base), node)
+            self._add(candidate if candidate in self.known else (_resolve(base, self.known) or base), node,
+                      base if self._ours(base) else None)
 
-    def _relative(self, level: int, module: str | None) -> str:
-        base = self.package
-        for _ in range(level - 1):
-            base = base.rpartition(".")[0]
+    def _relative(self, level: int, module: str | None) -> str | None:
+        """The absolute name of a relative import; None if it runs above the top package."""
+        parts = self.package.split(".")
+        if level - 1 >= len(parts):
+            return None
+        base = ".".join(parts[:len(parts) - (level - 1)])
         return f"{base}.{module}" if module else base
 
     def visit_Call(self, node: ast.Call) -> None:
@@ -144,18 +159,20 @@ class _Imports(ast.NodeVisitor):
             target = node.args[0].value
             if target.startswith("."):
                 dots = len(target) - len(target.lstrip("."))
-                target = self._relative(dots, target[dots:] or None)
-            self._add(_resolve(target, self.known) or target, node)
+                target = self._relative(dots, target[dots:] or None) or target
+            self._add(_resolve(target, self.known) or target, node, target if self._ours(target) else None)
         self.generic_visit(node)
 
     def visit_Assign(self, node: ast.Assign) -> None:
-        # The package's lazy public names: `_LAZY = {name: "submodule", ...}`, imported relative to
-        # the package by __getattr__.  Only strings that are modules of the tree count.
-        if any(isinstance(t, ast.Name) and t.id == "_LAZY" for t in node.targets):
-            for constant in ast.walk(node.value):
-                if isinstance(constant, ast.Constant) and isinstance(constant.value, str) \
-                        and f"{self.package}.{constant.value}" in self.known:
-                    self._add(f"{self.package}.{constant.value}", constant)
+        # The package's lazy public names: `_LAZY = {name: "submodule", ...}` (entries may be
+        # `**dict.fromkeys(names, "submodule")`), imported relative to the package by __getattr__.
+        if any(isinstance(t, ast.Name) and t.id == "_LAZY" for t in node.targets) and isinstance(node.value, ast.Dict):
+            for key, value in zip(node.value.keys, node.value.values):
+                if key is None and isinstance(value, ast.Call) and len(value.args) == 2:
+                    value = value.args[1]               # **dict.fromkeys(names, "submodule")
+                if isinstance(value, ast.Constant) and isinstance(value.value, str):
+                    target = f"{self.package}.{value.value}"
+                    self._add(target, value, target)
         self.generic_visit(node)
 
 
@@ -303,6 +320,13 @@ def runtime_imports(root: Path, package: str, runtime: str = PACKAGE) -> list[st
             if i.target == runtime or i.target.startswith(f"{runtime}.")]
 
 
+def unresolved(root: Path, package: str, skip: tuple[str, ...] = ()) -> list[str]:
+    """Every import of the tree's own modules that names no module of the tree (a module moved
+    or split away, a relative import with a dot too many): it fails when it runs."""
+    return [f"{i.source} imports {i.target}, {i.where()}: no {i.missing}" for i in imports(root, package, skip)
+            if i.missing]
+
+
 def room_graph(root: Path = ROOT, package: str = PACKAGE) -> Counter:
     """``(importing room, imported room) -> number of module-to-module edges``, the modules outside
     the rooms under their own names."""
@@ -348,6 +372,13 @@ def print_room_graph(root: Path = ROOT, package: str = PACKAGE, out=sys.stdout) 
 def test_no_import_circle(tree):
     edges = graph(ROOT, tree, NOT_CODE)
     assert not tangles(edges), describe_cycles(tree, edges)
+
+
+@pytest.mark.parametrize("tree", [PACKAGE, DERIVE])
+def test_every_import_of_the_tree_names_one_of_its_modules(tree):
+    # the other rules read only imports that resolve: one that names nothing would escape them
+    found = unresolved(ROOT, tree, NOT_CODE)
+    assert not found, "imports that fail when they run:\n" + "\n".join(found)
 
 
 def test_imports_run_down_the_rooms():
@@ -424,6 +455,7 @@ def test_a_house_that_keeps_the_rules_passes(tmp_path):
     assert _floors(tmp_path) == []
     assert len(subpackages(tmp_path, "pkg")) == 7
     assert oversize(tmp_path, "pkg") == []
+    assert unresolved(tmp_path, "pkg") == []
 
 
 def test_from_package_import_submodule_is_an_edge_to_the_submodule(tmp_path):
@@ -487,6 +519,19 @@ def test_imports_to_and_from_the_outside_modules_are_checked(tmp_path):
         "pkg.__main__ (outside the rooms) imports pkg.studies.report (studies), line 2; it may import ['cli']",
         "pkg.model.version (model) imports pkg (outside the rooms, which imports control, sim), line 1",
         "pkg.identify: in no room (rooms: core, model, sim, control, studies, firmware, cli)"])
+
+
+def test_an_import_of_nothing_is_found(tmp_path):
+    _house(tmp_path, {"pkg/__init__.py": "_LAZY = {**dict.fromkeys(('A', 'B'), 'model.gone'),\n"
+                                         "         'Plant': 'model.plant'}\n",
+                      "pkg/cli/run.py": "def f():\n    from ...core.errors import Oops\n"
+                                        "from ..sim.gone import x\nimport pkg.core.gone\n"
+                                        "from pkg.core import errors\n"})
+    assert unresolved(tmp_path, "pkg") == [
+        "pkg imports pkg.model.gone, line 1: no pkg.model.gone",
+        "pkg.cli.run imports ...core.errors, line 2, inside a function: no package above the top one",
+        "pkg.cli.run imports pkg.sim, line 3: no pkg.sim.gone",
+        "pkg.cli.run imports pkg.core, line 4: no pkg.core.gone"]
 
 
 def test_a_501_line_module_is_found(tmp_path):
