@@ -1,5 +1,6 @@
 """The house's rules (issue 30), computed from the code: no import circle, no import that runs up
-the rooms, at least five rooms, no module over 500 lines, and derive/ reading nothing of the runtime.
+the rooms, at least five rooms, no module over 500 lines, no import of a module that is not there,
+and derive/ importing nothing of the runtime.
 
 The imports are read from the AST of every ``.py`` file of ``twip_codegen/`` and ``derive/``:
 ``import`` and ``from ... import`` at module level and inside functions (and classes, ``try:``
