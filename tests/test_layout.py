@@ -24,6 +24,10 @@ eagerly, model, sim and control lazily), ``__main__`` (``python -m twip_codegen`
 one of them only from above every room that module may import: ``cli`` takes ``__version__`` from
 the package's ``__init__``; ``model`` could not (the ``__init__`` loads control).
 
+derive/ has floors of its own (``DERIVE_ORDER``, bottom to top: symbols, the physics, the paper
+and its errata, the laws, code generation, the documents, ``__main__``): a module imports only
+modules below it, at module level, and its packages' ``__init__`` files import nothing.
+
 ``python tests/test_layout.py`` prints the room graph (which room imports which, with the number
 of module-to-module edges), the modules and lines per room, and what breaks a rule.
 
@@ -54,6 +58,27 @@ OUTSIDE = {PACKAGE: {"core", "model", "sim", "control"},
            f"{PACKAGE}.__main__": {"cli"},
            f"{PACKAGE}._buildspec": {"model"}}
 NOT_CODE = (f"{PACKAGE}/firmware/templates",)
+# derive/'s own floors, bottom to top: a module imports only modules before it in this list, and
+# only at module level (derive runs once, at `make derive`: no import waits inside a function);
+# the packages' __init__ files (derive, derive.laws, derive.codegen) import nothing.
+DERIVE_ORDER = (
+    # the ground floor: symbols, model assumptions, exact rational algebra, the reference robot
+    "derive.symbols", "derive.assumptions", "derive.rational", "derive.reference", "derive.units",
+    "derive.parameters3d",
+    # the physics: eqs. (1)-(14), the 3-D model and its independent check
+    "derive.freebody", "derive.eliminate", "derive.linearize", "derive.model3d", "derive.kane3d",
+    # the paper as printed, and the errata (printed vs derived)
+    "derive.paper", "derive.errata",
+    # the laws and the estimator, as SymPy expressions
+    "derive.laws.law", "derive.laws.smc", "derive.laws.ismc", "derive.laws.sta", "derive.laws.state_feedback",
+    "derive.laws.registry", "derive.laws.estimator",
+    # code generation: SymPy -> CasADi -> C
+    "derive.codegen.translate", "derive.codegen.c_code", "derive.codegen.lanes", "derive.codegen.planar",
+    "derive.codegen.physics3d", "derive.codegen.law_functions", "derive.codegen.functions",
+    "derive.codegen.estimator",
+    # the documents, and the entry point
+    "derive.render", "derive.__main__",
+)
 MAX_LINES = 500
 MIN_ROOMS = 5
 
@@ -302,6 +327,27 @@ def broken_floors(root: Path, package: str = PACKAGE, ranks=RANKS, outside=OUTSI
     return problems
 
 
+def derive_order_problems(root: Path, package: str = DERIVE, order=DERIVE_ORDER) -> list[str]:
+    """What breaks derive/'s floors (:data:`DERIVE_ORDER`): a module that is in no place of the
+    order, an import of a later module, an import inside a function, an import in a package's
+    ``__init__``."""
+    known = modules(root, package)
+    packages = {name for name, path in known.items() if path.name == "__init__.py"}
+    place = {name: i for i, name in enumerate(order)}
+    problems = [f"{name}: in no place of DERIVE_ORDER" for name in known
+                if name not in place and name not in packages]
+    for i in imports(root, package):
+        if i.target not in known:
+            continue
+        if i.source in packages:
+            problems.append(f"{i.source} ({i.where()}): a package's __init__ imports {i.target}")
+        elif i.in_function:
+            problems.append(f"{i.source} ({i.where()}): imports {i.target} inside a function")
+        elif i.target not in packages and place.get(i.target, -1) >= place.get(i.source, -1):
+            problems.append(f"{i.source} ({i.where()}): imports {i.target}, which is not below it")
+    return problems
+
+
 def oversize(root: Path, package: str, skip: tuple[str, ...] = (), limit: int = MAX_LINES) -> list[tuple[str, int]]:
     """``(file, lines)`` of every module over ``limit`` lines, longest first."""
     long = [(str(path.relative_to(root)), len(path.read_text().splitlines()))
@@ -402,6 +448,11 @@ def test_no_module_over_500_lines(tree):
 def test_derive_imports_nothing_of_the_runtime():
     found = runtime_imports(ROOT, DERIVE)
     assert not found, "\n".join(found)
+
+
+def test_derive_runs_down_its_floors():
+    problems = derive_order_problems(ROOT)
+    assert not problems, "derive/ against DERIVE_ORDER:\n" + "\n".join(problems)
 
 
 def test_the_room_graph_prints():
@@ -557,3 +608,17 @@ def test_derive_importing_the_runtime_is_found(tmp_path):
 
 if __name__ == "__main__":
     print_room_graph()
+
+
+def test_derive_order_finds_a_later_module_a_function_import_and_an_init_import(tmp_path):
+    order = ("d.a", "d.b")
+    _write(tmp_path, {"d/__init__.py": "", "d/a.py": "", "d/b.py": "from . import a\n"})
+    assert derive_order_problems(tmp_path, "d", order) == []
+    _write(tmp_path, {"d/a.py": "from . import b\n"})
+    assert [p for p in derive_order_problems(tmp_path, "d", order) if "not below it" in p], "an import up"
+    _write(tmp_path, {"d/a.py": "", "d/b.py": "def f():\n    from . import a\n"})
+    assert [p for p in derive_order_problems(tmp_path, "d", order) if "inside a function" in p]
+    _write(tmp_path, {"d/b.py": "from . import a\n", "d/__init__.py": "from . import a\n"})
+    assert [p for p in derive_order_problems(tmp_path, "d", order) if "__init__ imports" in p]
+    _write(tmp_path, {"d/__init__.py": "", "d/c.py": ""})
+    assert derive_order_problems(tmp_path, "d", order) == ["d.c: in no place of DERIVE_ORDER"]

@@ -1,4 +1,4 @@
-"""Integral sliding mode (``derive/ismc.py``): no reaching phase, no steady-state error under a
+"""Integral sliding mode (``derive/laws/ismc.py``): no reaching phase, no steady-state error under a
 constant matched disturbance.
 
 On the sliding-mode surface ``s = C x`` (``K = (CB)^-1 C A``, ``M = (CB)^-1``)::
@@ -23,7 +23,7 @@ lambda, and eta = lambda.  Without the
 reaching law each ``(s_i, z_i)`` adds poles at ``-lambda`` and ``-eta``.
 
 Saturation: the generated law holds ``z`` while a motor is beyond ``u_max`` and the step would push
-it further (conditional integration, ``derive/law.py``).
+it further (conditional integration, ``derive/laws/law.py``).
 """
 
 from __future__ import annotations

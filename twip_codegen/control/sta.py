@@ -1,4 +1,4 @@
-"""Super-twisting sliding mode (``derive/sta.py``) on the sliding-mode surface.
+"""Super-twisting sliding mode (``derive/laws/sta.py``) on the sliding-mode surface.
 
 ``sigma = C x``, ``u = sat(-K x + M v)``, ``v = -k1 |sigma|^(1/2) sign(sigma) + w``,
 ``w_next = w - dt k2 sign(sigma)``, channel by channel; on the design model ``sigma_dot = v + f``.

@@ -1108,7 +1108,7 @@ static void simulate_trajectory_sensors(const twip_rt_simulation *sim, const twi
     }
 }
 
-/* The estimator step over lanes (generated/c/twip_est_lanes.c, derive/estimator.py lanes_c):
+/* The estimator step over lanes (generated/c/twip_est_lanes.c, derive/codegen/estimator.py lanes_c):
  * z (5), y (4), g (7) and dt (1) per lane in, out = z_next (5) then x_hat (6) per lane. */
 void twip_estimator_step_lanes(int n, int ld, const double *z, const double *y, const double *g,
                                const double *dt_lanes, double *out);
