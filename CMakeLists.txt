@@ -1,7 +1,7 @@
 # The wheel's compiled part (scikit-build-core runs this; see pyproject.toml and README "Installing"):
-# the runtime library (what twip_codegen/model/native.py compiles at first use) and the one-state CPython
+# the runtime library (what twip_codegen/model/build.py compiles at first use) and the one-state CPython
 # extension, into twip_codegen/_prebuilt/.  Sources and flags are not listed here: they come from
-# native.py's functions through twip_codegen/_buildspec.py, so a change there (a new source, other
+# build.py's functions through twip_codegen/_buildspec.py, so a change there (a new source, other
 # flags, another lane build) is what the wheel builds.  Editable installs set TWIP_PREBUILT=OFF and
 # keep the first-use compile (pyproject.toml, [[tool.scikit-build.overrides]]).
 cmake_minimum_required(VERSION 3.18)
@@ -14,7 +14,7 @@ endif()
 
 find_package(Python COMPONENTS Interpreter Development.Module REQUIRED)
 
-# Only native.py's flags: no -O3/-DNDEBUG of CMake's build types.
+# Only build.py's flags: no -O3/-DNDEBUG of CMake's build types.
 foreach(config "" _RELEASE _DEBUG _RELWITHDEBINFO _MINSIZEREL)
   set(CMAKE_C_FLAGS${config} "")
   set(CMAKE_SHARED_LINKER_FLAGS${config} "")
@@ -52,7 +52,7 @@ if(MATH_LIBRARY)
   target_link_libraries(twip PRIVATE ${MATH_LIBRARY})
 endif()
 if(NOT CMAKE_CROSSCOMPILING)
-  # native.py's NaN-guard self-test: a library whose flags drop the check of non-finite values
+  # build.py's NaN-guard self-test: a library whose flags drop the check of non-finite values
   # never enters the wheel.
   add_custom_command(TARGET twip POST_BUILD
                      COMMAND "${Python_EXECUTABLE}" "${buildspec}" selftest "$<TARGET_FILE:twip>"

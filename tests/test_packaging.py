@@ -14,7 +14,7 @@ import pytest
 
 import twip_codegen as twip
 from twip_codegen.core import extras
-from twip_codegen.model import generated, native
+from twip_codegen.model import build, generated, native
 
 from .conftest import require_tool
 
@@ -134,7 +134,7 @@ def test_version_is_one_source():
 
 def test_build_spec_is_native_py_run_without_the_package():
     # CMakeLists.txt runs _buildspec.py as a script (no package __init__, no TWIP_GENERATED): what
-    # it prints is what native.py compiles at first use, file for file and flag for flag.
+    # it prints is what native.py compiles at first use (through model/build.py), file for file and flag for flag.
     root = Path(__file__).resolve().parent.parent
     script = str(root / "twip_codegen" / "_buildspec.py")
     # Neither the package's __init__ (it imports .controllers) nor SciPy or python-control may be needed.
@@ -182,7 +182,7 @@ def test_prebuilt_files_with_another_key_are_not_used(prebuilt_package, monkeypa
     record["library"]["key"] = "0" * 20                    # built from other sources
     (prebuilt_package / "prebuilt.json").write_text(json.dumps(record))
     assert native._prebuilt("library") is None and native._prebuilt("extension") is not None
-    monkeypatch.setattr(native, "lane_builds", lambda: [["-O3"]])    # other flags in native.py
+    monkeypatch.setattr(build, "lane_builds", lambda: [["-O3"]])     # other flags in build.py
     assert native._prebuilt("extension") is not None and native.prebuilt_keys()["library"] != "0" * 20
     assert capsys.readouterr().err == ""
 
@@ -210,7 +210,7 @@ def test_first_use_compile_says_what_it_does_on_a_terminal(tmp_path, monkeypatch
         def isatty(self):
             return True
     monkeypatch.setenv("TWIP_CACHE", str(tmp_path))
-    monkeypatch.setattr(native, "_run_compiler", lambda cc, cmd: (_ for _ in ()).throw(twip.BuildError("stop")))
+    monkeypatch.setattr(build, "_run_compiler", lambda cc, cmd: (_ for _ in ()).throw(twip.BuildError("stop")))
     monkeypatch.setattr(sys, "stderr", Terminal())
     with pytest.raises(twip.BuildError, match="stop"):
         native._build(native.library_path())

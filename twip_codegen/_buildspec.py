@@ -1,16 +1,17 @@
-"""What the wheel build compiles, read from :mod:`twip_codegen.model.native` (one source for sources and flags).
+"""What the wheel build compiles, read from :mod:`twip_codegen.model.build` (one source for sources and flags).
 
 ``CMakeLists.txt`` runs this file from the source tree at wheel build time::
 
     python twip_codegen/_buildspec.py spec OUT.cmake   # the sources and flags, as CMake variables
-    python twip_codegen/_buildspec.py selftest LIB     # native's NaN-guard self-test of a built library
+    python twip_codegen/_buildspec.py selftest LIB     # the NaN-guard self-test of a built library
     python twip_codegen/_buildspec.py record DIR       # DIR/prebuilt.json (keys) and the sidecars
 
-so that the prebuilt library is compiled from ``native.c_sources()`` with ``native.CFLAGS`` and the
-lane builds of ``native.lane_builds()``, the one-state extension from ``native._fast_sources()``,
-exactly as the first-use compile of :mod:`twip_codegen.model.native` would.  It loads ``native`` without
-running the package's ``__init__`` (its run-time dependencies are not in the build environment:
-numpy is) and ignores ``$TWIP_GENERATED`` (the wheel carries the repository's ``generated/``).
+so that the prebuilt library is compiled from ``build.c_sources()`` with ``build.CFLAGS`` and the
+lane builds of ``build.lane_builds()``, the one-state extension from ``build._fast_sources()``,
+exactly as the first-use compile of :mod:`twip_codegen.model.native` (through
+:mod:`twip_codegen.model.build`) would.  It loads ``build`` without running the package's
+``__init__`` (its run-time dependencies are not in the build environment: numpy is) and ignores
+``$TWIP_GENERATED`` (the wheel carries the repository's ``generated/``).
 """
 
 from __future__ import annotations
@@ -20,37 +21,38 @@ import importlib.util
 import json
 import os
 import sys
+import sysconfig
 from pathlib import Path
 
 
-def _native():
-    """:mod:`twip_codegen.model.native` of this source tree, without the package's ``__init__``."""
+def _build():
+    """:mod:`twip_codegen.model.build` of this source tree, without the package's ``__init__``."""
     if __package__:
-        from .model import native
-        return native
+        from .model import build
+        return build
     here = Path(__file__).resolve().parent
     spec = importlib.util.spec_from_file_location("twip_codegen", here / "__init__.py",
                                                   submodule_search_locations=[str(here)])
     sys.modules["twip_codegen"] = importlib.util.module_from_spec(spec)     # not executed
-    return importlib.import_module("twip_codegen.model.native")
+    return importlib.import_module("twip_codegen.model.build")
 
 
 def spec() -> dict:
     """``{"runtime": ..., "lanes": ..., "fastcall": ..., "include": ...}``: what to compile, with
     which flags (lists of strings, paths absolute with ``/``)."""
-    native = _native()
-    native.verify_generated()                    # a hand-edited generated file is not built
-    c_dir = native.generated_dir() / "c"
-    builds = native.lane_builds()
+    build = _build()
+    build.verify_generated()                     # a hand-edited generated file is not built
+    c_dir = build.generated_dir() / "c"
+    builds = build.lane_builds()
     # -shared is the build system's (the platform's shared-library or module flag); the rest
-    # goes to the compiler and to the link, as in native._build's one command.
-    flags = [f for f in native.CFLAGS if f != "-shared"]
+    # goes to the compiler and to the link, as in build._build's one command.
+    flags = [f for f in build.CFLAGS if f != "-shared"]
     return {
-        "runtime": {"sources": [p.as_posix() for p in native.c_sources()],
-                    "flags": [*flags, *native._lane_defines(builds)]},
-        "lanes": {"sources": [p.as_posix() for p in native.lane_sources()],
-                  "builds": [native._lane_flags(b) for b in builds]},
-        "fastcall": {"sources": [p.as_posix() for p in native._fast_sources()], "flags": flags},
+        "runtime": {"sources": [p.as_posix() for p in build.c_sources()],
+                    "flags": [*flags, *build._lane_defines(builds)]},
+        "lanes": {"sources": [p.as_posix() for p in build.lane_sources()],
+                  "builds": [build._lane_flags(b) for b in builds]},
+        "fastcall": {"sources": [p.as_posix() for p in build._fast_sources()], "flags": flags},
         "include": c_dir.as_posix(),
     }
 
@@ -78,21 +80,23 @@ def write_cmake(out: Path) -> None:
 
 
 def _inputs() -> list[str]:
-    """Files whose change must re-run the spec (CMake's configure dependencies)."""
-    native = _native()
-    here = Path(native.__file__).parent
-    return sorted({(here / "native.py").as_posix(), Path(__file__).resolve().as_posix(),
-                   *(p.as_posix() for p in native.c_sources()), *(p.as_posix() for p in native._fast_sources()),
-                   *(p.as_posix() for p in native.lane_sources()),
-                   (native.generated_dir() / "manifest.json").as_posix()})
+    """Files whose change must re-run the spec (CMake's configure dependencies): ``model/build.py``
+    (the sources and flags), this file, the C sources and the manifest."""
+    build = _build()
+    here = Path(build.__file__).parent
+    return sorted({(here / "build.py").as_posix(), Path(__file__).resolve().as_posix(),
+                   *(p.as_posix() for p in build.c_sources()), *(p.as_posix() for p in build._fast_sources()),
+                   *(p.as_posix() for p in build.lane_sources()),
+                   (build.generated_dir() / "manifest.json").as_posix()})
 
 
 def self_test(library: Path) -> None:
-    """Native's NaN-guard self-test on a library the build system made (exit 1 with its message)."""
-    native = _native()
+    """The first-use build's NaN-guard self-test on a library the build system made (exit 1 with its
+    message)."""
+    build = _build()
     try:
-        native._self_test(library, ["the wheel build's C compiler"])
-    except native.BuildError as err:
+        build._self_test(library, ["the wheel build's C compiler"])
+    except build.BuildError as err:
         raise SystemExit(f"_buildspec: {err}") from None
 
 
@@ -100,9 +104,9 @@ def record(folder: Path) -> None:
     """Write ``prebuilt.json`` (file name and key of the library and the extension found in
     ``folder``) and the size-and-hash sidecar of each, as :func:`twip_codegen.model.native._prebuilt`
     reads them."""
-    native = _native()
-    keys = native.prebuilt_keys()
-    ext = native.sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+    build = _build()
+    keys = build.prebuilt_keys()
+    ext = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
     found = {"library": [p for p in folder.iterdir() if p.name.startswith(("libtwip", "twip"))
                          and p.suffix in (".so", ".dylib", ".dll")],
              "extension": [p for p in folder.iterdir() if p.name == "_twip_fastcall" + ext]}
@@ -110,7 +114,7 @@ def record(folder: Path) -> None:
     for kind, paths in found.items():
         if len(paths) != 1:
             raise SystemExit(f"_buildspec: expected one {kind} in {folder}, found {[p.name for p in paths]}")
-        native._write_sidecar(paths[0], paths[0].read_bytes())
+        build._write_sidecar(paths[0], paths[0].read_bytes())
         data[kind] = {"file": paths[0].name, "key": keys[kind]}
     (folder / "prebuilt.json").write_text(json.dumps(data, indent=1) + "\n")
 
