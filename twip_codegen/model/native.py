@@ -34,8 +34,7 @@ import numpy as np
 
 from ..core.errors import BuildError, InputError
 
-# ``from .X import name as name``: not used here, kept importable from here (callers reach them as
-# ``native.name``).
+# A name imported ``as`` itself is not used here: it is kept importable from here (native.name).
 from .build import CFLAGS as CFLAGS
 from .build import (
     _build,

@@ -1,12 +1,10 @@
-"""Sensor-level control: the robot's sensors and actuators, the estimator's design, and the
-closed loop at the sensor level in the compiled code.
+"""Sensor-level control: the closed loop at the sensor level in the compiled code.
 
-A :class:`SensorModel` says what the robot measures and how: a rate gyro in raw counts (scale,
-offset, white noise, offset drift as a ramp and a random walk, range), two motor encoders in
-counts per revolution of the motor *relative to the body*, a battery, PWM in whole per cent of
-the battery, an optional accelerometer, a computation delay in control periods.  It comes from a
-``[sensors]`` table (in the robot file, or a file of its own) or a preset: ``nxt`` (the LEGO NXT
-of the NXTway-GS) or ``ideal`` (the full state, as without sensors: ``None`` here).
+The robot's sensors and actuators are a :class:`~twip_codegen.sim.sensor_model.SensorModel`
+(:mod:`twip_codegen.sim.sensor_model`: a ``[sensors]`` table or a preset, ``nxt`` or ``ideal``);
+the estimator's gains and the balancer's configuration follow stated rules
+(:mod:`twip_codegen.sim.estimator`); the C structs are mirrored in
+:mod:`twip_codegen.sim.sensor_ctypes`.  Their names are kept importable from here.
 
 :func:`simulate_sensors` runs the closed loop in C (``csrc/runtime.c``:
 ``twip_rt_simulate_sensors``): each period the true state becomes readings
@@ -15,378 +13,41 @@ of the NXTway-GS) or ``ideal`` (the full state, as without sensors: ``None`` her
 gives PWM, and the plant gets its volts ``delay`` periods later; a batch runs 8 trajectories
 together by default (the lanes: the same numbers bit for bit).  Python samples the gyro's
 noise and drift (numpy, one seed) and designs the estimator (:func:`estimator_design`).
-
-Estimator design rules (per robot and rate; stated, not tuned):
-
-- ``w_c = 2 p_u``: the bandwidth a balancing loop needs at least, ``p_u`` the linear model's
-  unstable pole (the rate at which the robot falls, 7.44 1/s for the NXTway-GS);
-- wheel-speed filter: time constant ``tau_v = tan(10 deg) / w_c`` (10 degrees of phase lag at
-  ``w_c``), at least one period; ``a = dt / (tau_v + dt)`` (0.253 at 4 ms for the NXTway-GS,
-  where nxtOSEK uses 0.2);
-- gyro-offset tracker: natural frequency ``w_b = w_c / 50`` (0.30 rad/s for the NXTway-GS),
-  damping 1: well below the balance loop, whose slow poles are near 1-2 rad/s, since the
-  tracker high-passes the pitch (at ``w_c / 20`` the robust SMC, ISMC and STA fell within
-  2.5 s at 4 ms with the ``nxt`` sensors; at ``w_c / 50`` all stayed up, also with a 2-count
-  offset error, 0.2 counts/s drift and 1 count noise);
-- accelerometer (when declared): complementary crossover ``k_a = w_c / 20``.
 """
 
 from __future__ import annotations
 
 import ctypes
 import math
-import tomllib
-from dataclasses import asdict, dataclass, fields, replace
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..core import checks
 from ..core.errors import InputError
-from ..core.files import read_text
+
+# A name imported ``as`` itself is not used here: it is kept importable from here (sensors.name).
+from .estimator import EstimatorDesign as EstimatorDesign
+from .estimator import balance_config, estimator_design
+from .estimator import nxtosek_gains as nxtosek_gains
+from .sensor_ctypes import _D, _I, Actuators, BalanceConfig, Commands, SensorModelStruct, Sensors, SensorSimStruct, _lib
+from .sensor_ctypes import layout as layout
+from .sensor_model import (
+    NXTOSEK_BATTERY_GAIN,
+    NXTOSEK_BATTERY_OFFSET,
+    SENSOR_PRESETS,
+    SensorModel,
+    load_sensors,
+    sensors_for,
+)
+from .sensor_model import ROBOT_SENSORS as ROBOT_SENSORS
+from .sensor_model import SENSOR_ERROR_BOX as SENSOR_ERROR_BOX
+from .sensor_model import sample_sensor_errors as sample_sensor_errors
+from .sensor_model import sensors_from_table as sensors_from_table
 
 __all__ = ["SensorModel", "SENSOR_PRESETS", "load_sensors", "sensors_for", "estimator_design",
            "balance_config", "simulate_sensors", "SensorResult", "read_sensors", "Balancer",
            "NXTOSEK_BATTERY_GAIN", "NXTOSEK_BATTERY_OFFSET"]
-
-#: nxtOSEK's model of the motor's full-scale voltage: battery_gain * mV - battery_offset
-#: (balancer_param.c, shared/paper/ROBOTS.md)
-NXTOSEK_BATTERY_GAIN = 0.001089
-NXTOSEK_BATTERY_OFFSET = 0.625
-_TAU_V_PHASE = math.radians(10.0)   # speed filter's phase lag at w_c
-_BANDWIDTH_FACTOR = 2.0             # w_c = 2 p_u
-_TRACKER_RATIO = 50.0               # w_b = w_c / 50
-_ACCEL_RATIO = 20.0                 # k_a = w_c / 20
-_ENCODER_JUMP_SPEED = 200.0         # rad/s of a motor: a larger change in one period is a fault
-_BATTERY_MIN = 1.0                  # V of full-scale voltage below which no PWM is given
-
-
-@dataclass(frozen=True)
-class SensorModel:
-    """What the robot measures and how (units in the field names' docs).
-
-    Attributes
-    ----------
-    period : float
-        Control period, s (the sensors are read and the PWM set once per period).
-    gyro_scale : float
-        Gyro counts per rad/s (1 count per deg/s: 57.2958).
-    gyro_offset : float
-        The gyro's true offset at t = 0, counts.
-    gyro_offset_error : float
-        Calibration error, counts: the controller starts from ``gyro_offset + gyro_offset_error``.
-    gyro_noise : float
-        White noise on each reading, counts rms (before the rounding to whole counts).
-    gyro_drift : float
-        Offset ramp, counts/s.
-    gyro_walk : float
-        Offset random walk, counts/sqrt(s).
-    gyro_min, gyro_max : float
-        The reading's range, counts (clamped; a reading at either end is saturated).
-    encoder_counts : float
-        Encoder counts per revolution of the motor relative to the body (whole counts, floor).
-    battery_voltage : float
-        Battery, V (read in mV).
-    battery_gain, battery_offset : float
-        The motor's full-scale voltage ``battery_gain * mV - battery_offset``, V/mV and V.
-    pwm_max : float
-        PWM range ``[-pwm_max, pwm_max]`` per cent, whole steps.
-    accelerometer : bool
-        An accelerometer's pitch is read (the true pitch plus ``accel_noise``; the body's own
-        acceleration is not modelled).
-    accel_noise : float
-        rad rms.
-    delay : int
-        Computation delay, whole periods (0: the PWM acts from the sample it is computed at).
-    name : str
-    """
-
-    period: float = 0.004
-    gyro_scale: float = 180.0 / math.pi
-    gyro_offset: float = 600.0
-    gyro_offset_error: float = 0.0
-    gyro_noise: float = 0.5
-    gyro_drift: float = 0.0
-    gyro_walk: float = 0.0
-    gyro_min: float = 0.0
-    gyro_max: float = 1023.0
-    encoder_counts: float = 360.0
-    battery_voltage: float = 8.0
-    battery_gain: float = NXTOSEK_BATTERY_GAIN
-    battery_offset: float = NXTOSEK_BATTERY_OFFSET
-    pwm_max: float = 100.0
-    accelerometer: bool = False
-    accel_noise: float = 0.0
-    delay: int = 0
-    name: str = "custom"
-
-    @property
-    def encoder_scale(self) -> float:
-        """Counts per rad."""
-        return self.encoder_counts / (2 * math.pi)
-
-    @property
-    def full_scale_voltage(self) -> float:
-        """The motors' voltage at 100 % PWM, V."""
-        return self.battery_gain * 1000.0 * self.battery_voltage - self.battery_offset
-
-    def summary(self) -> dict:
-        return {**asdict(self), "full_scale_voltage": self.full_scale_voltage}
-
-
-#: The LEGO NXT of the NXTway-GS (Yamamoto 2008; nxtOSEK's balancer): HiTechnic gyro on the
-#: 10-bit ADC (about 1 count per deg/s, offset about 600), motor encoders of 1 degree, 4 ms,
-#: 8 V, PWM -100..100; the balance task sets the PWM in the period it reads the sensors (delay 0).
-SENSOR_PRESETS = {"nxt": SensorModel(name="nxt")}
-#: The sensors of a robot preset whose file has no ``[sensors]`` table (``--sensors robot``).  The
-#: preset file itself carries none: tests and users append keys to it, which would land in a
-#: trailing table.
-ROBOT_SENSORS = {"nxtway-gs": "nxt"}
-_NUMBER = {f.name for f in fields(SensorModel)} - {"accelerometer", "delay", "name"}
-
-
-def _check(model: SensorModel, where: str) -> SensorModel:
-    def bad(key, rule):
-        raise InputError(f"{where}: {key} = {getattr(model, key)!r} must be {rule}")
-    for key in ("period", "encoder_counts", "battery_voltage", "pwm_max"):
-        if not getattr(model, key) > 0:
-            bad(key, "> 0")
-    if model.gyro_scale == 0:
-        bad("gyro_scale", "non-zero (counts per rad/s)")
-    for key in ("gyro_noise", "gyro_walk", "accel_noise", "battery_gain"):
-        if getattr(model, key) < 0:
-            bad(key, ">= 0")
-    if not model.gyro_min < model.gyro_offset < model.gyro_max:
-        bad("gyro_offset", f"inside the gyro's range ({model.gyro_min:g}, {model.gyro_max:g}) counts")
-    if not 0 <= model.delay <= 16:
-        bad("delay", "a whole number of periods, 0 to 16")
-    return model
-
-
-def sensors_from_table(table: dict, where: str, base: SensorModel | None = None) -> SensorModel:
-    """A :class:`SensorModel` from a ``[sensors]`` table; keys left out take ``base``'s values
-    (default the ``nxt`` preset; ``preset = "nxt"`` in the table names it)."""
-    if not isinstance(table, dict):
-        raise InputError(f"{where}: [sensors] must be a table")
-    table = dict(table)
-    preset = table.pop("preset", None)
-    if preset is not None and preset not in SENSOR_PRESETS:
-        raise InputError(f"{where}: preset = {preset!r} is not one of {', '.join(SENSOR_PRESETS)}")
-    base = SENSOR_PRESETS[preset] if preset else (base or SENSOR_PRESETS["nxt"])
-    values = {}
-    known = sorted(_NUMBER | {"accelerometer", "delay", "name"})
-    for key, value in table.items():
-        if key not in known:
-            raise InputError(f"{where}: unknown [sensors] key {key!r}; known: {', '.join(known)}")
-        if key == "accelerometer":
-            if not isinstance(value, bool):
-                raise InputError(f"{where}: accelerometer = {value!r} must be true or false")
-        elif key == "delay":
-            value = checks.whole(value, f"{where}: delay", 0, 16)
-        elif key == "name":
-            value = str(value)
-        else:
-            if not checks.is_real(value) or not math.isfinite(float(value)):
-                raise InputError(f"{where}: {key} = {value!r} must be a finite number")
-            value = float(value)
-        values[key] = value
-    changed = sorted(k for k in values if k != "name" and values[k] != getattr(base, k))
-    name = values.get("name", base.name + (" with " + ", ".join(f"{k}={values[k]:g}" if not isinstance(values[k], bool)
-                                                                   else f"{k}={values[k]}" for k in changed)
-                                           if changed else ""))
-    return _check(replace(base, **{**values, "name": name}), where)
-
-
-def load_sensors(spec: str | None, robot=None, overrides: list[str] | None = None) -> SensorModel | None:
-    """``ideal`` (None: the full state), ``nxt``, ``robot`` (the robot file's ``[sensors]``), or a
-    TOML file with a ``[sensors]`` table; ``overrides`` are ``KEY=VALUE`` strings on top."""
-    if spec is None or spec == "ideal":
-        if overrides:
-            raise InputError("--sensor KEY=VALUE needs --sensors nxt, robot or FILE (not ideal)")
-        return None
-    if spec in SENSOR_PRESETS:
-        model = SENSOR_PRESETS[spec]
-    elif spec == "robot":
-        if robot is not None and robot.sensors is not None:
-            model = sensors_from_table(robot.sensors, f"{robot.path or robot.name} [sensors]")
-        elif robot is not None and robot.name in ROBOT_SENSORS:
-            model = SENSOR_PRESETS[ROBOT_SENSORS[robot.name]]
-        else:
-            raise InputError(f"--sensors robot: the robot file {getattr(robot, 'path', '')!r} has no "
-                             "[sensors] table")
-    else:
-        path = Path(spec)
-        if not path.is_file():
-            raise InputError(f"--sensors {spec!r} is neither ideal, nxt, robot nor a file")
-        text = read_text(path, "sensor file", InputError)
-        try:
-            table = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as err:
-            raise InputError(f"{path}: not a valid TOML file: {err}") from None
-        if "sensors" not in table:
-            raise InputError(f"{path}: no [sensors] table")
-        model = sensors_from_table(table["sensors"], str(path))
-    if overrides:
-        table = {}
-        for item in overrides:
-            key, sep, value = item.partition("=")
-            if not sep:
-                raise InputError(f"--sensor {item!r} must be KEY=VALUE")
-            key = key.strip()
-            if key == "accelerometer":
-                table[key] = value.strip().lower() in ("1", "true", "yes")
-            elif key == "name":
-                table[key] = value
-            elif key == "delay":
-                table[key] = int(value) if value.strip().isdigit() else value
-            else:
-                try:
-                    table[key] = float(value)
-                except ValueError:
-                    raise InputError(f"--sensor {key}={value!r}: the value must be a number") from None
-        model = sensors_from_table(table, "--sensor", base=model)
-    return model
-
-
-def sensors_for(robot, spec: str | None) -> SensorModel | None:
-    """The sensor model a command uses: :func:`load_sensors` (kept for callers without overrides)."""
-    return load_sensors(spec, robot)
-
-
-@dataclass(frozen=True)
-class EstimatorDesign:
-    """The estimator's gains by the rules of this module's docstring."""
-
-    unstable_pole: float      # 1/s
-    bandwidth: float          # w_c, rad/s
-    speed_tau: float          # s
-    speed_alpha: float        # 1
-    offset_wn: float          # rad/s
-    accel_gain: float         # 1/s (0 without an accelerometer)
-
-    def summary(self) -> dict:
-        return asdict(self)
-
-
-def estimator_design(plant, sensors: SensorModel, dt: float) -> EstimatorDesign:
-    """The estimator's gains for a robot (its planar linear model) at period ``dt``."""
-    from ..model.plant import Plant
-    A, _ = Plant(plant.robot, "physics-linear").linearize()
-    eig = np.linalg.eigvals(A)
-    p_u = float(max(eig.real.max(), 0.0))
-    if p_u <= 0:
-        p_u = 1.0 / dt / 100          # a stable robot: a loop at a hundredth of the rate
-    w_c = _BANDWIDTH_FACTOR * p_u
-    tau = max(math.tan(_TAU_V_PHASE) / w_c, dt)
-    return EstimatorDesign(p_u, w_c, tau, dt / (tau + dt), w_c / _TRACKER_RATIO,
-                           w_c / _ACCEL_RATIO if sensors.accelerometer else 0.0)
-
-
-# ---- ctypes mirrors of the C structs (twip_balance.h, csrc/runtime.c) ----
-
-class BalanceConfig(ctypes.Structure):
-    """Mirror of ``twip_balance_config`` (double)."""
-
-    _fields_ = [("algorithm", ctypes.c_int), ("has_accel", ctypes.c_int)] + [
-        (n, ctypes.c_double) for n in (
-            "dt", "gyro_scale", "encoder_scale", "wheel_radius", "track_width", "speed_alpha",
-            "offset_wn", "accel_gain", "gyro_offset", "gyro_min", "gyro_max", "encoder_jump",
-            "battery_gain", "battery_offset", "battery_min", "pwm_max")] + [
-        ("ref_gain", ctypes.c_double * 6), ("nxt", ctypes.c_double * 8), ("turn_gain", ctypes.c_double)]
-
-
-class SensorModelStruct(ctypes.Structure):
-    """Mirror of ``twip_rt_sensor_model``."""
-
-    _fields_ = [(n, ctypes.c_double) for n in (
-        "gyro_scale", "encoder_scale", "gyro_min", "gyro_max", "battery_mv", "wheel_radius",
-        "track_width")] + [("delay", ctypes.c_int), ("has_accel", ctypes.c_int)]
-
-
-_D, _I = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
-
-
-class SensorSimStruct(ctypes.Structure):
-    """Mirror of ``twip_rt_sensor_sim``."""
-
-    _fields_ = [("model", ctypes.c_void_p), ("model_stride", ctypes.c_int),
-                ("config", ctypes.c_void_p), ("config_stride", ctypes.c_int),
-                ("gyro_bias", _D), ("accel_noise", _D), ("commands", _D), ("commands_stride", ctypes.c_int),
-                ("x_hat_out", _D), ("pwm_out", _I)]
-
-
-class Sensors(ctypes.Structure):
-    _fields_ = [("gyro", ctypes.c_double), ("encoder", ctypes.c_double * 2), ("battery", ctypes.c_double),
-                ("accel_pitch", ctypes.c_double)]
-
-
-class Commands(ctypes.Structure):
-    _fields_ = [("speed", ctypes.c_double), ("turn_rate", ctypes.c_double)]
-
-
-class Actuators(ctypes.Structure):
-    _fields_ = [("pwm", ctypes.c_int * 2), ("volts", ctypes.c_double * 2), ("status", ctypes.c_int)]
-
-
-def _configure(lib):
-    if getattr(lib, "_twip_sensors_ready", False):
-        return lib
-    lib.twip_rt_simulate_sensors.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
-    lib.twip_rt_sensor_layout.argtypes = [ctypes.c_int, ctypes.POINTER(ctypes.c_long), ctypes.c_int]
-    lib.twip_rt_read_sensors.argtypes = [ctypes.c_void_p, _D, ctypes.c_double, ctypes.c_double, ctypes.c_void_p]
-    lib.twip_rt_balancer_init.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
-    lib.twip_rt_balancer_step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, _D]
-    lib._twip_sensors_ready = True
-    return lib
-
-
-def _lib():
-    from ..model.native import library
-    return _configure(library())
-
-
-def layout(which: int) -> list[int]:
-    """``twip_rt_sensor_layout``: the C sizes and offsets the mirrors are checked against."""
-    out = (ctypes.c_long * 40)()
-    n = _lib().twip_rt_sensor_layout(which, out, 40)
-    return list(out[:n])
-
-
-def nxtosek_gains(controller) -> dict | None:
-    """The nxtOSEK algorithm's numbers of a controller that runs it (``controller.balance``)."""
-    return getattr(controller, "balance", None)
-
-
-def balance_config(plant, controller, sensors: SensorModel, dt: float) -> BalanceConfig:
-    """The ``twip_balance_config`` of a robot, controller and sensor model at period ``dt``."""
-    from ..model.plant import Plant
-    from .reference import reference_gain
-    design = estimator_design(plant, sensors, dt)
-    robot = plant.robot.parameters
-    A, B = Plant(plant.robot, "physics-linear").linearize()
-    try:
-        G = reference_gain(A, B)
-    except InputError:
-        G = np.zeros((3, 2))
-    c = BalanceConfig()
-    c.algorithm, c.has_accel = 0, int(sensors.accelerometer)
-    c.dt, c.gyro_scale, c.encoder_scale = dt, sensors.gyro_scale, sensors.encoder_scale
-    c.wheel_radius, c.track_width = robot["wheel_radius"], robot["track_width"]
-    c.speed_alpha, c.offset_wn, c.accel_gain = design.speed_alpha, design.offset_wn, design.accel_gain
-    c.gyro_offset = sensors.gyro_offset + sensors.gyro_offset_error
-    c.gyro_min, c.gyro_max = sensors.gyro_min, sensors.gyro_max
-    c.encoder_jump = _ENCODER_JUMP_SPEED * dt * sensors.encoder_scale
-    c.battery_gain, c.battery_offset = sensors.battery_gain, sensors.battery_offset
-    c.battery_min, c.pwm_max = _BATTERY_MIN, sensors.pwm_max
-    for i, v in enumerate(np.asarray(G, float).reshape(-1)):
-        c.ref_gain[i] = v
-    nxt = nxtosek_gains(controller)
-    if nxt is not None:
-        c.algorithm = 1
-        for i, v in enumerate(nxt["numbers"]):
-            c.nxt[i] = v
-        c.turn_gain = nxt["turn_gain"]
-    return c
 
 
 def _model_struct(plant, sensors: SensorModel) -> SensorModelStruct:
@@ -638,23 +299,6 @@ class Balancer:
         status = _lib().twip_rt_balancer_step(self._buf, ctypes.byref(s), ctypes.byref(c), ctypes.byref(a),
                                               xh.ctypes.data_as(_D))
         return status, list(a.pwm), list(a.volts), xh
-
-
-#: The box of sensor errors a robustness study samples per robot (uniform), around the model's
-#: own values: a calibration at rest misses the offset by up to 2 counts, the offset drifts by up
-#: to 0.2 counts/s either way over a run, the white noise is 0.5 to 1 count rms, and the battery
-#: is within +-10 % of its nominal voltage (an NXT's six AA cells: about 7.2 V worn to 8.8 V).
-SENSOR_ERROR_BOX = {"gyro_offset_error": (-2.0, 2.0), "gyro_drift": (-0.2, 0.2), "gyro_noise": (0.5, 1.0),
-                    "battery_factor": (0.9, 1.1)}
-
-
-def sample_sensor_errors(model: SensorModel, rng: np.random.Generator) -> tuple[SensorModel, dict]:
-    """One robot's sensors drawn from :data:`SENSOR_ERROR_BOX`; returns the model and the draw."""
-    draw = {k: float(rng.uniform(lo, hi)) for k, (lo, hi) in SENSOR_ERROR_BOX.items()}
-    out = replace(model, gyro_offset_error=model.gyro_offset_error + draw["gyro_offset_error"],
-                  gyro_drift=model.gyro_drift + draw["gyro_drift"], gyro_noise=draw["gyro_noise"],
-                  battery_voltage=model.battery_voltage * draw["battery_factor"])
-    return out, draw
 
 
 @dataclass(frozen=True)
