@@ -12,14 +12,11 @@ import scipy.linalg
 
 import twip_codegen as twip
 from twip_codegen.control import ControlLaw
+from twip_codegen.control.design_box import _box_robots, _linear_models, _mismatch_ratio
+from twip_codegen.control.discrete import _expm, _null_space
 from twip_codegen.control.smc_design import (
     GAIN_FLOOR,
     RATE_RATIO,
-    _box_robots,
-    _expm,
-    _linear_models,
-    _mismatch_ratio,
-    _null_space,
     design_robust,
     parameter_box,
     response_points,
@@ -112,7 +109,7 @@ def test_batched_linear_models_equal_each_plants_linearisation(design_plant):
 def test_mismatch_ratio_does_not_depend_on_its_chunks(design_plant, robust, monkeypatch):
     # The robots are evaluated a block at a time (memory): blocks of 7 and of all robots agree
     # bit for bit.
-    import twip_codegen.control.smc_design as sd
+    import twip_codegen.control.design_box as box
     robot = design_plant.robot
     params = _box_robots(robot, parameter_box(robot, 0.2), samples=30, seed=1)[:100]
     Ab, Bb = _linear_models(params)
@@ -122,7 +119,7 @@ def test_mismatch_ratio_does_not_depend_on_its_chunks(design_plant, robust, monk
     law = robust.law()
     runs = []
     for chunk in (7, 10**6):
-        monkeypatch.setattr(sd, "_CHUNK", chunk)
+        monkeypatch.setattr(box, "_CHUNK", chunk)
         runs.append(_mismatch_ratio(law.C, law.K, Ab, Bb, params, x, gains))
     assert np.array_equal(runs[0], runs[1])
     # and against Delta = C (A x + B u) written out robot by robot (linear part)

@@ -36,6 +36,10 @@ The design, for a parameter box around the nominal robot, a controller rate and 
 
 Steps 3-6 are iterated (the response depends on ``k`` and ``phi``) until ``k`` meets its own bound.
 A box or a limit for which no surface of the family passes is refused with the reason.
+
+The box and its robots (steps 3-4: corners, random robots, their compiled models, the mismatch)
+are computed in :mod:`twip_codegen.control.design_box`, the zero-order hold and the sampled
+equivalent control in :mod:`twip_codegen.control.discrete`; their names are kept importable from here.
 """
 
 from __future__ import annotations
@@ -48,11 +52,21 @@ import numpy as np
 from ..core import checks
 from ..core.defaults import DEFAULT_RATE, DEFAULT_SPREAD, DEFAULT_X0
 from ..core.errors import InputError
-from ..model.native import PLANT_KINDS, as_double_ptr, library
 from ..model.plant import Plant
 from ..model.robot import Robot
 from ..model.stability import rk4_substeps
 from ..sim.simulate import simulate
+from .design_box import (
+    FIXED,
+    MAX_CORNERS,
+    _box_robots,
+    _linear_models,
+    _mismatch_ratio,
+    parameter_box,
+    response_points,
+)
+from .design_box import NONLINEAR_CHECKS as NONLINEAR_CHECKS
+from .discrete import sampled_gains, sliding_poles_sampled, zoh
 from .law import ControlLaw
 from .surface import place_surface
 
@@ -68,10 +82,7 @@ MARGIN = 1.5              # reaching gain over the mismatch bound
 RATE_RATIO = 1.0          # dt * G_max * k / phi (stability limit 2)
 GAIN_FLOOR = 0.2          # smallest admissible G over the box (G = 1 on the nominal robot)
 VOLTAGE_HEADROOM = 0.9    # fraction of the voltage limit the nominal and worst responses may use
-MAX_CORNERS = 2 ** 14
-FIXED = ("gravity", "gear_ratio")   # not uncertain: a constant of nature, and a count
 HORIZON = 5.0             # s of nominal response along which Delta is evaluated
-NONLINEAR_CHECKS = 32     # robots whose mismatch is also evaluated on the nonlinear dynamics
 ITERATIONS = 40
 # The certificate's check (check_design): fresh robots of the box, from a seed the design never
 # uses, and a stated set of initial states.
@@ -145,120 +156,6 @@ class RobustDesign:
         return self.gain_range[1] * self.reaching_gain / (self.rate * self.boundary_layer)
 
 
-def _expm(M: np.ndarray) -> np.ndarray:
-    """Matrix exponential of a batch (..., n, n): scaling and squaring with an order-16 Taylor
-    series (relative error near 1e-16 once the scaled norm is below 1/2); vectorised over the
-    batch, unlike ``scipy.linalg.expm``, which loops over it."""
-    norm = float(np.abs(M).sum(axis=-2).max()) if M.size else 0.0
-    squarings = max(0, int(math.ceil(math.log2(norm / 0.5)))) if norm > 0.5 else 0
-    X = M / 2.0 ** squarings
-    term = np.broadcast_to(np.eye(M.shape[-1]), M.shape).copy()
-    out = term.copy()
-    for k in range(1, 17):
-        term = term @ X / k
-        out += term
-    for _ in range(squarings):
-        out = out @ out
-    return out
-
-
-def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretisation ``(Phi, Gamma)``; ``A`` (..., n, n), ``B`` (..., n, m)."""
-    n, m = A.shape[-1], B.shape[-1]
-    aug = np.zeros(A.shape[:-2] + (n + m, n + m))
-    aug[..., :n, :n], aug[..., :n, n:] = A * dt, B * dt
-    E = _expm(aug)
-    return E[..., :n, :n], E[..., :n, n:]
-
-
-def sampled_gains(C, Phi, Gamma, dt) -> tuple[np.ndarray, np.ndarray]:
-    """Sampled equivalent control ``K = (C Gamma)^-1 C (Phi - I)``, ``M = dt (C Gamma)^-1``."""
-    CG = C @ Gamma
-    K, M = np.linalg.solve(CG, C @ (Phi - np.eye(len(Phi)))), dt * np.linalg.inv(CG)
-    # Entries below 1e-12 of the largest are the rounding of structural zeros (the forward/pitch
-    # and yaw channels decouple): keep them zero, as the continuous law's are.
-    for G in (K, M):
-        G[np.abs(G) < 1e-12 * np.abs(G).max()] = 0.0
-    return K, M
-
-
-def parameter_box(robot: Robot, spread: float = DEFAULT_SPREAD, distributions: dict | None = None) -> dict:
-    """Relative half-width of each uncertain parameter: ``spread``, or per key ``{"spread": s}``
-    (uniform) or ``{"sigma": s}`` (normal, clipped at 3 sigma as the robustness study does)."""
-    if not (checks.is_real(spread) and math.isfinite(spread) and 0 <= spread < 1):
-        raise InputError(f"spread = {spread} must be in [0, 1): each parameter is scaled by 1 +- spread")
-    distributions = distributions or {}
-    unknown = sorted(set(distributions) - set(robot.parameters))
-    if unknown:
-        raise InputError(f"unknown parameter {unknown[0]!r} in the distribution; known: "
-                         f"{', '.join(robot.parameters)}")
-    checks.sampled_keys(distributions, robot.parameters, FIXED)       # not ignored without a word
-    box = {}
-    for key, value in robot.parameters.items():
-        if key in FIXED or value == 0:
-            continue
-        dist = distributions.get(key, {"spread": spread})
-        if not isinstance(dist, dict) or len(dist) != 1 or set(dist) - {"spread", "sigma"}:
-            raise InputError(f"distribution of {key}: give exactly one of spread (uniform) or sigma (normal)")
-        (kind, width), = dist.items()
-        width = float(width) * (3.0 if kind == "sigma" else 1.0)
-        if not (0 <= width < 1):
-            raise InputError(f"distribution of {key}: {kind} = {dist[kind]} gives a half-width "
-                             f"{width:g} outside [0, 1)")
-        if width > 0:
-            box[key] = width
-    return box
-
-
-def _box_robots(robot: Robot, box: dict, samples: int, seed: int) -> np.ndarray:
-    """Parameter vectors (N, n_parameters): the nominal robot, the corners, random robots."""
-    keys = list(robot.parameters)
-    nominal = robot.vector()
-    cols = [keys.index(k) for k in box]
-    widths = np.array(list(box.values()))
-    rng = np.random.default_rng(seed)
-    m = len(cols)
-    if 2 ** m <= MAX_CORNERS:
-        signs = ((np.arange(2 ** m)[:, None] >> np.arange(m)) & 1) * 2.0 - 1.0
-    else:
-        signs = rng.choice([-1.0, 1.0], size=(MAX_CORNERS, m))
-    inner = rng.uniform(-1.0, 1.0, size=(samples, m))
-    factors = np.vstack([np.zeros((1, m)), signs, inner]) * widths + 1.0
-    p = np.tile(nominal, (len(factors), 1))
-    p[:, cols] *= factors
-    return p
-
-
-def _linear_models(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Every robot's compiled physics linearisation ``(A, B)``, (R, 6, 6) and (R, 6, 2), in one
-    compiled call (``twip_rt_linear_batch``: the same ``twip_linear_physics`` per robot as
-    :meth:`Plant.linearize`)."""
-    p = np.ascontiguousarray(params, dtype=float)
-    n = len(p)
-    A, B = np.zeros((n, 6, 6)), np.zeros((n, 6, 2))
-    library().twip_rt_linear_batch(n, 0, as_double_ptr(p), 1.0, as_double_ptr(A), as_double_ptr(B), None)
-    return A, B
-
-
-def _dynamics(params: np.ndarray, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Compiled nonlinear ``f(x, u)`` for every robot at every point: (R, P, 6)."""
-    R, P = len(params), len(x)
-    out = np.empty((R, P, 6))
-    lib = library()
-    chunk = max(1, 400000 // max(P, 1))
-    for s in range(0, R, chunk):
-        r = min(R, s + chunk) - s
-        p = np.ascontiguousarray(np.repeat(params[s:s + r], P, axis=0))
-        xs = np.ascontiguousarray(np.tile(x, (r, 1)))
-        us = np.ascontiguousarray(np.tile(u, (r, 1)))
-        d = np.zeros((r * P, 3))
-        res = np.empty((r * P, 6))
-        lib.twip_rt_dynamics(PLANT_KINDS["physics"], r * P, as_double_ptr(p), as_double_ptr(xs), as_double_ptr(us),
-                             as_double_ptr(d), as_double_ptr(res))
-        out[s:s + r] = res.reshape(r, P, 6)
-    return out
-
-
 def _surface(A, B, poles, yaw_pole, dt, sampled) -> np.ndarray:
     """Surface C (2, 6): row 1 forward/pitch (common-mode input), row 2 yaw (differential input),
     each scaled so that its last rate coefficient (theta_p_dot, delta_dot) is 1."""
@@ -283,66 +180,12 @@ def _gains(C, A, B, dt, sampled):
     return np.linalg.solve(CB, C @ A), np.linalg.inv(CB)
 
 
-def _null_space(C: np.ndarray) -> np.ndarray:
-    """Orthonormal basis (n, n - rank) of ``C x = 0`` from the SVD, with ``scipy.linalg.null_space``'s
-    rank rule (singular values above ``max(s) * eps * max(C.shape)``), without importing SciPy."""
-    _, s, vh = np.linalg.svd(C, full_matrices=True)
-    tol = (s.max() if s.size else 0.0) * np.finfo(float).eps * max(C.shape)
-    return vh[int(np.sum(s > tol)):].T.conj()
-
-
-def sliding_poles_sampled(C, K, A, B, dt) -> np.ndarray:
-    """Eigenvalues (z-plane, 4) of the nominal sampled loop ``Phi - Gamma K`` on ``sigma = 0``.
-
-    ``C (Phi - Gamma K) = C`` for the sampled equivalent control, so two eigenvalues are 1 (sigma
-    held without the reaching term); the other four, those of the loop restricted to
-    ``C x = 0``, are the sampled sliding poles.
-    """
-    Phi, G = zoh(A, B, dt)
-    Acl = Phi - G @ K
-    N = _null_space(C)                              # (6, 4) basis of C x = 0
-    restricted = np.linalg.lstsq(N, Acl @ N, rcond=None)[0]
-    return np.sort_complex(np.linalg.eigvals(restricted))
-
-
-def response_points(dt: float, n_steps: int) -> np.ndarray:
-    """Samples of the nominal response where Delta is evaluated: every 10 ms for the first second
-    (where |x| is largest), then every 100 ms."""
-    t = np.arange(n_steps + 1) * dt
-    on = (lambda step: np.abs(t / step - np.round(t / step)) < 1e-6)
-    return np.nonzero((on(0.01) & (t <= 1.0)) | on(0.1))[0]
-
-
 class _Refused(Exception):
     """A surface fails a check: ``kind`` names the check, the message says by how much."""
 
     def __init__(self, kind: str, message: str):
         super().__init__(message)
         self.kind = kind
-
-
-_CHUNK = 1024             # robots per block of the mismatch evaluation (memory, not results)
-
-
-def _mismatch_ratio(C, K, Ab, Bb, params, x, gains) -> np.ndarray:
-    """Per robot, ``max over the points x of |Delta_i| / G_ii`` (R,), Delta = C f_true(x, -K x).
-
-    Every robot through its compiled linear model; the :data:`NONLINEAR_CHECKS` robots with the
-    largest value also through the compiled nonlinear dynamics, keeping the larger of the two.
-    """
-    u = -x @ K.T
-    CA, CB = C @ Ab, C @ Bb                                                       # (R, 2, 6), (R, 2, 2)
-    peak = np.empty((len(Ab), 2))                                                 # max over P of |Delta_i|
-    for s in range(0, len(Ab), _CHUNK):           # Delta (r, 2, P) a chunk of robots at a time, in cache
-        delta = CA[s:s + _CHUNK] @ x.T
-        delta += CB[s:s + _CHUNK] @ u.T
-        np.abs(delta, out=delta).max(axis=2, out=peak[s:s + _CHUNK])
-    ratio = (peak / gains).max(axis=1)
-    top = np.argsort(ratio)[-NONLINEAR_CHECKS:]
-    f = _dynamics(params[top], x, u)                                              # (T, P, 6)
-    nonlinear = (np.abs(f @ C.T).max(axis=1) / gains[top]).max(axis=1)
-    ratio[top] = np.maximum(ratio[top], nonlinear)
-    return ratio
 
 
 def _evaluate(robot, A, B, Ab, Bb, Gb, params, poles, yaw_pole, dt, sampled, x0, margin, limit, horizon):
