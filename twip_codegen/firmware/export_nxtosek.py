@@ -93,7 +93,7 @@ def export_nxtosek(robot, controller, out: Path, sensors: SensorModel) -> dict:
                   design_note=("nxtOSEK's own algorithm and published gains (TWIP_BAL_NXTOSEK)."
                                if cfg.algorithm == 1 else
                                f"Estimator: speed filter a = {cfg.speed_alpha:.4g}, offset tracker "
-                               f"{cfg.offset_wn:.4g} rad/s (twip_codegen/sim/sensors.py rules)."))
+                               f"{cfg.offset_wn:.4g} rad/s (twip_codegen/sim/estimator.py rules)."))
     with atomic_folder(out) as tmp:
         c_dir = generated_dir() / "c"
         for src in BUNDLE_SOURCES:

@@ -53,7 +53,7 @@ class Robot:
     source: str = ""
     path: str = field(default="", compare=False)
     from_rule: tuple = field(default=(), compare=False)
-    sensors: dict | None = field(default=None, compare=False)   # the file's [sensors] table (sensors.py)
+    sensors: dict | None = field(default=None, compare=False)   # the file's [sensors] table (sim/sensor_model.py)
 
     def vector(self) -> np.ndarray:
         """Parameters as the generated functions' vector ``p``, shape (n_parameters,)."""

@@ -1,7 +1,7 @@
 /* runtime.c: batched entry points over the generated double API (generated/c/twip.h), for the
  * Python package.  Arrays are row-major and contiguous; "stride" flags are 0 (one value shared
  * by every trajectory) or 1 (one value per trajectory).  The structs passed in are mirrored by
- * ctypes.Structure classes in twip_codegen/model/native.py; twip_rt_layout() lets a test compare them. */
+ * ctypes.Structure classes in twip_codegen/model/runtime_types.py; twip_rt_layout() lets a test compare them. */
 #include <math.h>
 #include <pthread.h>
 #include <stddef.h>
@@ -569,7 +569,7 @@ static void simulate_trajectory(const twip_rt_simulation *sim, int i) {
 typedef void (*lanes_kernel)(int, int, const double *, const double *, const double *, const double *,
                              double, double *);
 #if defined(TWIP_RT_LANE_VARIANTS)
-/* The same kernels compiled for AVX2 and AVX-512 (native.py renames them on the command line). */
+/* The same kernels compiled for AVX2 and AVX-512 (model/build.py renames them on the command line). */
 void twip_rk4_step_lanes_avx2(int, int, const double *, const double *, const double *, const double *,
                               double, double *);
 void twip_rk4_step_lanes_avx512(int, int, const double *, const double *, const double *, const double *,
