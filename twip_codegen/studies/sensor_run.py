@@ -1,86 +1,18 @@
-"""The sensor-level options of the commands (``--sensors``, ``--sensor KEY=VALUE``, ``--seed``):
-resolving them and running and summarising a sensor-level simulation (:mod:`.sensors`)."""
+"""The report's sensor-level study: every comparison row run at the sensor level
+(:func:`twip_codegen.sim.sensors.simulate_sensors`) with the model's own sensors and with a hard
+case, and its disturbance margins at the sensor level.
+
+The summary of one sensor-level run (``simulate --sensors``) is
+:mod:`twip_codegen.sim.sensor_summary`; the options ``--sensors`` and ``--sensor`` are read by
+:func:`twip_codegen.sim.requests.sensor_model`."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..core.defaults import DEFAULT_DT
+from ..sim.sensor_summary import pwm_reversals
 
-__all__ = ["resolve_sensors", "run_sensors", "sensor_summary", "print_sensor_info", "pwm_reversals"]
-
-
-def resolve_sensors(args):
-    """The sensor model of ``args.sensors`` with ``args.sensor`` overrides (None for ``ideal``);
-    ``args.dt`` becomes the sensor model's period when it was not given (else 0.001 s)."""
-    from ..model.robot import load_robot
-    from ..sim.sensors import load_sensors
-    spec = getattr(args, "sensors", "ideal")
-    robot = load_robot(args.robot) if spec == "robot" else None
-    model = load_sensors(spec, robot, getattr(args, "sensor", None))
-    if getattr(args, "dt", None) is None:
-        args.dt = model.period if model is not None else DEFAULT_DT
-    return model
-
-
-#: the TWIP_BAL_* status bits of generated/c/twip_balance.h (0 PWM while one is set)
-STATUS_BITS = {8: "gyro saturated", 16: "encoder jump", 32: "battery low", 64: "non-finite reading"}
-
-
-def status_text(status: int) -> list[str]:
-    """The meanings of a sensor-level status (the law's own statuses 1-4 as ``law status N``)."""
-    out = [text for bit, text in STATUS_BITS.items() if status & bit]
-    if status & 7:
-        out.append(f"law status {status & 7}")
-    return out
-
-
-def pwm_reversals(pwm: np.ndarray, t: np.ndarray) -> float:
-    """Sign reversals of the PWM per second, mean over the two wheels (zeros skipped), up to a fall."""
-    pwm = np.asarray(pwm)
-    out = []
-    for j in range(pwm.shape[-1]):
-        s = np.sign(pwm[:, j])
-        s = s[s != 0]
-        out.append(float(np.count_nonzero(s[1:] != s[:-1])))
-    duration = float(t[-1] - t[0]) if len(t) > 1 else 1.0
-    return float(np.mean(out)) / duration
-
-
-def sensor_summary(sr, design, after: float = 1.0) -> dict:
-    """What ``simulate --json`` reports of a sensor-level run: the sensor model, the estimator's
-    design and error (bias, rms, lag), the PWM's peak, rms and reversals per second."""
-    res = sr.result
-    ok = np.isfinite(res.x[:, 2])
-    pwm = sr.pwm[ok]
-    return {"model": sr.sensors.summary(), "estimator": design.summary(),
-            "estimator_error": sr.estimator_error(min(after, float(res.t[-1]) / 2)),
-            "pwm": {"peak": int(np.max(np.abs(pwm))) if pwm.size else 0,
-                    "rms": float(np.sqrt(np.mean(pwm.astype(float) ** 2))) if pwm.size else 0.0,
-                    "reversals_per_s": pwm_reversals(pwm, res.t[ok]), "unit": "%"},
-            "status": status_text(int(np.max(res.status))),
-            "x_hat": sr.x_hat, "pwm_samples": sr.pwm}
-
-
-def run_sensors(args, plant, ctrl, x0, sensors, input_offset, v_ref, w_ref):
-    """``simulate --sensors``: the run (:func:`.sensors.simulate_sensors`) and its summary."""
-    from ..sim.sensors import estimator_design, simulate_sensors
-    sr = simulate_sensors(plant, ctrl, x0, sensors, t_end=args.t_end, dt=args.dt, input_offset=input_offset,
-                          seed=args.seed, v_ref=v_ref, yaw_rate_ref=w_ref)
-    return sr.result, sensor_summary(sr, estimator_design(plant, sensors, args.dt))
-
-
-def print_sensor_info(info: dict) -> None:
-    m, e, p = info["model"], info["estimator_error"], info["pwm"]
-    print(f"sensors {m['name']}: gyro {m['gyro_scale']:.4g} counts per rad/s (offset error "
-          f"{m['gyro_offset_error']:g}, drift {m['gyro_drift']:g}/s, noise {m['gyro_noise']:g}), encoders "
-          f"{m['encoder_counts']:g}/rev, battery {m['battery_voltage']:g} V, delay {m['delay']} periods")
-    for key in ("pitch", "pitch_rate", "wheel_speed"):
-        print(f"  estimator {key:12s} bias {e[key]['bias']:.3g}, rms {e[key]['rms']:.3g} {e[key]['unit']}"
-              if e[key]["rms"] is not None else f"  estimator {key:12s} -")
-    print(f"  PWM peak {p['peak']} %, rms {p['rms']:.3g} %, {p['reversals_per_s']:.3g} reversals/s")
-    if info["status"]:
-        print(f"  balancer status: {', '.join(info['status'])} (0 PWM in those periods)")
+__all__ = ["HARD_CASE", "sensor_level_report"]
 
 
 #: The report's hard case at the sensor level (issue 21): calibration error, drift and noise.

@@ -1,0 +1,51 @@
+"""``twip export``: its options as a :class:`~twip_codegen.firmware.requests.ExportRequest`, the
+folder (:func:`twip_codegen.firmware.requests.run_export`), what it wrote, and with ``--report``
+its budget on the Cortex-M4F."""
+
+from __future__ import annotations
+
+import sys
+
+__all__ = ["cmd_export", "export_request"]
+
+
+def export_request(args):
+    """The request of a parsed ``twip export`` command line."""
+    from dataclasses import fields
+
+    from ..firmware.requests import ExportRequest
+    return ExportRequest(**{f.name: getattr(args, f.name) for f in fields(ExportRequest)})
+
+
+def cmd_export(args) -> int:
+    from ..firmware.requests import run_export
+    out = run_export(export_request(args), args.progress)
+    if args.api == "nxtosek":
+        return _nxtosek(args, out)
+    if out.warning:
+        print(f"twip export: warning: {out.warning}", file=sys.stderr)
+    data = out.data
+    print(f"wrote {args.out}/: {data['precision']} controller at {data['rate_hz']:g} Hz, "
+          f"{data['n_steps']} steps; try: make -C {args.out} run check")
+    if args.report:
+        figures = out.measure(args.progress)
+        for part, f in figures.items():
+            print(f"{part:11s} .text {f['text']:6d} B  .data {f['data']:4d} B  .bss {f['bss']:4d} B  "
+                  f"stack <= {f['stack_upper_bound']:4d} B  {f['instructions_per_call']:8.1f} instructions/call")
+    args.progress.done()
+    return 0
+
+
+def _nxtosek(args, out) -> int:
+    """``twip export --api nxtosek``: what the drop-in folder holds, and with ``--report`` its budget."""
+    import json
+    data, period = out.data, out.sensors.period
+    print(f"wrote {args.out}/: balancer.h, balancer.c and {len(data['files']) - 2} generated files for "
+          f"controller {data['controller']} ({data['algorithm']}) at {1000 * period:g} ms; "
+          f"cmd_forward 100 = {data['speed_gain']:.4g} m/s, cmd_turn 100 = {data['turn_gain']:.4g} rad/s right")
+    if args.report:
+        b = out.measure()
+        print(f"balance_control (Cortex-M4F, -O2): .text {b['text']} B  .data {b['data']} B  .bss {b['bss']} B  "
+              f"stack <= {b['stack_upper_bound']} B; calls {', '.join(b['undefined_symbols']) or 'none'}")
+        print(json.dumps(b))
+    return 0

@@ -1,0 +1,266 @@
+"""The ``twip`` command line's parser: every command, its options, their defaults and help.
+
+Building it imports no numpy (``twip robots``, ``--help`` and ``--version`` start without it;
+tests/test_startup.py); each command's function is in the module of its family.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from ..core.defaults import (
+    DEFAULT_BOUNDARY_LAYER,
+    DEFAULT_DT,
+    DEFAULT_RATE,
+    DEFAULT_REACHING_GAIN,
+    DEFAULT_SPREAD,
+    DEFAULT_SURFACE,
+    DEFAULT_T_END,
+    DEFAULT_X0,
+    REPORT_T_END,
+)
+from .design import cmd_design
+from .export import cmd_export
+from .model import cmd_errata, cmd_linearize, cmd_model, cmd_rhs, cmd_robots
+from .simulate import cmd_simulate
+from .studies import cmd_margins, cmd_report, cmd_robustness
+
+__all__ = ["build_parser", "controller_names", "controller_help"]
+
+X0_TEXT = ",".join(f"{v:g}" for v in DEFAULT_X0)
+
+V_REF_HELP = ("forward-speed command, m/s: a constant, or a schedule file (TOML arrays t, v, w or CSV rows "
+              "t,v,w; linear between points, a step is two rows at one time) that also sets the yaw rate")
+W_REF_HELP = "yaw-rate command, rad/s (> 0 turns left): a constant, or a schedule file (see --v-ref)"
+
+
+class _Help(argparse.ArgumentDefaultsHelpFormatter):
+    """``--help`` shows each option's default, except where there is none (None, False)."""
+
+    def _get_help_string(self, action):
+        if action.default is None or action.default is False:
+            return action.help
+        return super()._get_help_string(action)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (and exit status 2), like every other error."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", _Help)
+        super().__init__(*args, **kwargs)
+
+    def add_argument(self, *args, **kwargs):
+        if kwargs.get("help") is None and kwargs.get("default") not in (None, False):
+            kwargs["help"] = "(default: %(default)s)"
+        return super().add_argument(*args, **kwargs)
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+OFFSET_HELP = ("VL,VR[,T[,D]]: volts added to the motor voltages after the controller and its "
+               "saturation, from T s on (default 0) for D s (default: to the end): a matched disturbance")
+SURFACE_HELP = (f"sliding surface of smc, ismc, sta: robust (designed now over +-{DEFAULT_SPREAD * 100:g} %% at the "
+                "run's rate and voltage limit), designed (pole placement, the paper's reaching gain), "
+                "paper, or a surface file")
+PUSH_HELP = "horizontal force on the chassis: F [N], start [s], duration [s] (default none)"
+WHEEL_FORCE_HELP = "horizontal force on both wheels (e.g. friction): F [N], start [s], duration [s]"
+NOISE_HELP = "sensor noise: standard deviation of each measured state, 6 numbers, SI units (default 0)"
+
+
+def controller_names() -> tuple:
+    from ..control import controller_names as names
+    return names()
+
+
+def controller_help() -> str:
+    from ..control import registered
+    return "; ".join(f"{name}: {entry.help}" for name, entry in registered().items())
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The command line's parser; ``command="robots"``: that command's alone (it needs neither
+    numpy nor the other commands' choices, which load the controllers)."""
+    from .. import __version__
+    parser = _Parser(prog="twip", description="Two-wheeled inverted pendulum toolkit.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("robots", help="list the robot presets, the robot file's keys, or write a template")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--keys", action="store_true",
+                       help="every robot file key: unit, allowed range, default or default rule")
+    which.add_argument("--template", action="store_true",
+                       help="print a commented robot file (the default robot): twip robots --template > my.toml")
+    p.set_defaults(func=cmd_robots)
+    if command == "robots":
+        return parser
+    from ..model.plant import MODELS as PLANT_MODELS
+    from ..model.plant import NONLINEAR as NONLINEAR_MODELS
+    from ..sim.driving import TRACKING_AFTER
+
+    p = sub.add_parser("linearize", help="print A and B of the linear model")
+    p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
+    p.add_argument("--model", default="physics", choices=("physics", "paper"))
+    p.add_argument("--omega", type=float, default=1.0, help="paper form: x_L = omega x_R")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_linearize)
+
+    p = sub.add_parser("rhs", help="evaluate the compiled nonlinear dynamics x_dot = f(x, u, d)")
+    p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
+    p.add_argument("--x", required=True, help="state, 6 comma-separated numbers (SI units)")
+    p.add_argument("--u", required=True, help="voltages V_L,V_R in V")
+    p.add_argument("--d", help="disturbance forces F_L,F_R,F_p in N (default 0)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_rhs)
+
+    p = sub.add_parser("simulate", help="closed-loop simulation in the compiled code")
+    p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
+    p.add_argument("--model", default="physics", choices=PLANT_MODELS,
+                   help="plant: physics (planar), physics-linear, paper, physics-3d (turning couples "
+                        "into pitch); controllers are designed on physics-linear for the nonlinear ones")
+    p.add_argument("--controller", default="smc", choices=controller_names(),
+                   help=controller_help())
+    p.add_argument("--surface", default=DEFAULT_SURFACE, help=SURFACE_HELP)
+    p.add_argument("--x0", default=X0_TEXT, help="initial state, 6 numbers (SI units)")
+    p.add_argument("--t-end", type=float, default=DEFAULT_T_END, help="duration, s")
+    p.add_argument("--dt", type=float, default=None,
+                   help=f"control period, s (default {DEFAULT_DT:g}, or the sensor model's period with --sensors)")
+    p.add_argument("--substeps", type=int, help="RK4 steps per control period (default: stable for "
+                   "the plant's fastest eigenvalue, |lambda|max dt / substeps <= 2.5)")
+    p.add_argument("--voltage-limit", type=float, help="V (default: the robot's); every law is designed for it")
+    p.add_argument("--sensors", default="ideal",
+                   help="ideal (the full state), nxt (LEGO NXT: gyro counts, encoders, battery, PWM), "
+                        "robot (the robot file's [sensors] table) or a TOML file with [sensors]")
+    p.add_argument("--sensor", action="append", metavar="KEY=VALUE",
+                   help="override one [sensors] key, e.g. gyro_offset_error=2 (repeatable)")
+    p.add_argument("--input-offset", help=OFFSET_HELP)
+    p.add_argument("--push", help=PUSH_HELP)
+    p.add_argument("--wheel-force", help=WHEEL_FORCE_HELP)
+    p.add_argument("--noise", help=NOISE_HELP)
+    p.add_argument("--seed", type=int, default=0, help="seed of --noise and of the sensors' noise and drift")
+    p.add_argument("--v-ref", help=V_REF_HELP)
+    p.add_argument("--yaw-rate-ref", help=W_REF_HELP)
+    p.add_argument("--tracking-after", type=float, default=TRACKING_AFTER,
+                   help="s: the tracking errors of --json are measured from this time on")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--csv", help="write t, x, u, sigma as CSV to this file")
+    p.add_argument("--mat", help="write the result, the design model (A, B, E) and the law to this MATLAB .mat file")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("report", help="the paper's Table II and figures for a robot")
+    p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--x0", default=X0_TEXT, help="initial state (default Xr_dot = 0.1 m/s)")
+    p.add_argument("--t-end", type=float, default=REPORT_T_END, help="duration, s")
+    p.add_argument("--dt", type=float, default=DEFAULT_DT, help="control period, s")
+    p.add_argument("--input-offset", help=OFFSET_HELP)
+    p.add_argument("--v-ref", help="driving scenario's speed command (default: the figure-eight); " + V_REF_HELP)
+    p.add_argument("--yaw-rate-ref", help="driving scenario's yaw-rate command; " + W_REF_HELP)
+    p.add_argument("--force", action="store_true",
+                   help="write into a non-empty folder that is not an earlier report (replaces only "
+                        "the report's own files)")
+    p.add_argument("--surface", default=DEFAULT_SURFACE,
+                   help="the surface of row smc-robust: robust (designed now) or a surface file")
+    p.add_argument("--model", default="physics", choices=NONLINEAR_MODELS,
+                   help="the nonlinear plant of Table II and the figures (default: the paper's planar "
+                        "comparison); the other plant is physics-linear")
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("export", help="a firmware bundle for the QEMU mps2-an386 board (Cortex-M4F)")
+    p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
+    p.add_argument("--controller", default="smc", choices=controller_names(), help=controller_help())
+    p.add_argument("--surface", default=DEFAULT_SURFACE, help=SURFACE_HELP)
+    p.add_argument("--precision", default="float", choices=("float", "double"))
+    p.add_argument("--rate", type=float, default=None,
+                   help=f"controller rate, Hz (default {DEFAULT_RATE:g}, a multiple of 100; --api nxtosek: "
+                        "1/period of --sensors)")
+    p.add_argument("--api", default="firmware", choices=("firmware", "nxtosek"),
+                   help="firmware: the QEMU bundle; nxtosek: balancer.h/.c with nxtOSEK's balance_control, "
+                        "a drop-in library (no main)")
+    p.add_argument("--sensors", help="--api nxtosek: nxt (default), robot or a TOML file with [sensors]")
+    p.add_argument("--x0", default=X0_TEXT, help="initial state of the built-in plant")
+    p.add_argument("--t-end", type=float, default=DEFAULT_T_END, help="duration of the built-in test, s")
+    p.add_argument("--out", required=True, help="folder to write (new or empty)")
+    p.add_argument("--model", default="physics", choices=NONLINEAR_MODELS,
+                   help="the plant of the firmware's built-in closed loop (and of the host's reference run)")
+    p.add_argument("--report", action="store_true",
+                   help="measure code size, stack and instructions (needs the ARM toolchain and QEMU)")
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("robustness", help="Monte Carlo over parameters, disturbances, limits, rate, noise")
+    p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
+    p.add_argument("--samples", type=int, default=1000, help="number of sampled robots")
+    p.add_argument("--spread", type=float, default=DEFAULT_SPREAD,
+                   help="each parameter scaled by 1 +- spread (uniform); also the robust surface's box")
+    p.add_argument("--distribution", help="TOML: [key] spread = s (uniform) or sigma = s (normal, relative)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, help="run on a local Dask cluster of this many workers")
+    p.add_argument("--scheduler", help="address of an existing Dask scheduler")
+    p.add_argument("--x0", default=X0_TEXT, help="initial state, SI units")
+    p.add_argument("--t-end", type=float, default=DEFAULT_T_END, help="duration, s")
+    p.add_argument("--rate", type=float, default=None,
+                   help=f"controller rate, Hz (default {DEFAULT_RATE:g}, or 1/period of --sensors)")
+    p.add_argument("--sensors", default="ideal",
+                   help="ideal (the state, with --noise), nxt, robot or a TOML file with [sensors]: "
+                        "each robot's gyro offset error, drift, noise and battery are sampled too")
+    p.add_argument("--voltage-limit", type=float, help="V (default: the robot's); every law is designed for it")
+    p.add_argument("--push", help=PUSH_HELP)
+    p.add_argument("--wheel-force", help=WHEEL_FORCE_HELP)
+    p.add_argument("--noise", help=NOISE_HELP)
+    p.add_argument("--settle-within", type=float, default=10.0, help="s")
+    p.add_argument("--input-offset", help=OFFSET_HELP)
+    p.add_argument("--reaching-gain", type=float, default=DEFAULT_REACHING_GAIN,
+                   help="designed SMC reaching gain (the paper's rho), sigma-units/s")
+    p.add_argument("--boundary-layer", type=float, default=DEFAULT_BOUNDARY_LAYER,
+                   help="designed SMC boundary layer (the paper's delta), sigma-units")
+    p.add_argument("--surface", default=DEFAULT_SURFACE,
+                   help="the surface of row smc-robust: robust (designed now over the study's box, rate "
+                        "and voltage limit) or a surface file")
+    p.add_argument("--model", default="physics", choices=NONLINEAR_MODELS,
+                   help="the sampled robots' plant (controllers are designed on physics-linear)")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--out", help="folder for robustness.md, robustness.json and histograms")
+    p.add_argument("--force", action="store_true",
+                   help="write into a non-empty --out folder that is not an earlier study")
+    p.set_defaults(func=cmd_robustness)
+
+    p = sub.add_parser("design", help="robust sliding-mode design for sampled control over a parameter box")
+    p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
+    p.add_argument("--spread", type=float, help=f"each parameter in 1 +- spread (default {DEFAULT_SPREAD:g})")
+    p.add_argument("--distribution", help="TOML: [key] spread = s or sigma = s (box +-3 sigma)")
+    p.add_argument("--rate", type=float, default=DEFAULT_RATE, help="controller rate, Hz")
+    p.add_argument("--voltage-limit", type=float, help="V (default: the robot's); every law is designed for it")
+    p.add_argument("--x0", default=X0_TEXT, help="initial state of the nominal response, SI units")
+    p.add_argument("--equivalent-control", default="sampled", choices=("sampled", "continuous"),
+                   help="sampled (exact through the zero-order hold) or the continuous eq. (19)")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--out", help="write a surface file (TOML) that --surface FILE loads")
+    p.set_defaults(func=cmd_design)
+
+    p = sub.add_parser("margins", help="the largest step and pulse offset, push, initial tilt and speed "
+                                       "a controller holds (bisection)")
+    p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
+    p.add_argument("--controller", default="smc", choices=controller_names(), help=controller_help())
+    p.add_argument("--surface", default=DEFAULT_SURFACE, help=SURFACE_HELP)
+    p.add_argument("--dt", type=float, default=None,
+                   help=f"control period, s (default {DEFAULT_DT:g}, or the sensor model's period with --sensors)")
+    p.add_argument("--voltage-limit", type=float, help="V (default: the robot's); every law is designed for it")
+    p.add_argument("--sensors", default="ideal",
+                   help="ideal (the full state), nxt (LEGO NXT: gyro counts, encoders, battery, PWM), "
+                        "robot (the robot file's [sensors] table) or a TOML file with [sensors]")
+    p.add_argument("--sensor", action="append", metavar="KEY=VALUE",
+                   help="override one [sensors] key, e.g. gyro_offset_error=2 (repeatable)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensors' noise and drift")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_margins)
+
+    p = sub.add_parser("errata", help="where the printed paper disagrees with the derivation")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--full", action="store_true", help="print ERRATA.md: every erratum with its evidence")
+    p.set_defaults(func=cmd_errata)
+
+    p = sub.add_parser("model", help="print MODEL.md: the equations of every model, as derived")
+    p.set_defaults(func=cmd_model)
+    return parser

@@ -1,0 +1,73 @@
+"""``twip simulate``: its options as a :class:`~twip_codegen.sim.requests.SimulateRequest`, one
+run (:func:`twip_codegen.control.requests.run_simulate`), and the outcome as JSON or text."""
+
+from __future__ import annotations
+
+from .output import wrote
+
+__all__ = ["cmd_simulate", "simulate_request", "print_sensor_info"]
+
+#: options of ``simulate`` whose request field has another name
+_RENAMED = {"json_output": "json"}
+
+
+def simulate_request(args):
+    """The request of a parsed ``twip simulate`` command line (option texts as given)."""
+    from dataclasses import fields
+
+    from ..sim.requests import SimulateRequest
+    return SimulateRequest(**{f.name: getattr(args, _RENAMED.get(f.name, f.name)) for f in fields(SimulateRequest)})
+
+
+def cmd_simulate(args) -> int:
+    from ..control.requests import run_simulate
+    out = run_simulate(simulate_request(args))
+    for path, what in out.written:
+        wrote(args, f"{path}: {what}")
+    if args.json:
+        print(out.to_json())
+        return 0
+    print_simulation(out)
+    return 0
+
+
+def print_simulation(out) -> None:
+    """The outcome of a simulation as text: what happened, the metrics, the sensors, the tracking."""
+    res, outcome, req = out.result, out.outcome, out.request
+    print(f"robot {out.plant.robot.name}, plant {req.model}, controller {out.controller.name}, "
+          f"{req.t_end:g} s at dt = {out.dt:g} s")
+    if outcome["outcome"] == "diverged":
+        print(f"the simulation diverged at t = {res.fall_time:.3f} s: a numeric blow-up, not a fall "
+              f"(the state became non-finite, or RK4 with {res.substeps} substeps is unstable for this "
+              "robot: leave --substeps at its default)")
+    elif res.fell:
+        print(f"the robot fell at t = {res.fall_time:.3f} s")
+    if outcome["controller_status"]:
+        print(f"the controller met a non-finite measurement and applied 0 V "
+              f"(status {outcome['controller_status']})")
+    for key, value in out.metrics.items():
+        print(f"  {key:24s} {value}")
+    if out.sensors is not None:
+        print_sensor_info(out.sensors)
+    extra = out.lean_and_path()
+    print(f"  {'peak_lean':24s} {extra['peak_lean']}")
+    if "path" in extra:
+        print(f"  {'floor position (m)':24s} x = {extra['path']['x'][-1]:.4g}, y = {extra['path']['y'][-1]:.4g}")
+    if out.tracking is not None:
+        print(f"tracking from {out.after:g} s on:")
+        for key, value in out.tracking.items():
+            print(f"  {key:24s} {value}")
+
+
+def print_sensor_info(info: dict) -> None:
+    """A sensor-level run's summary (:func:`twip_codegen.sim.sensor_summary.sensor_summary`) as text."""
+    m, e, p = info["model"], info["estimator_error"], info["pwm"]
+    print(f"sensors {m['name']}: gyro {m['gyro_scale']:.4g} counts per rad/s (offset error "
+          f"{m['gyro_offset_error']:g}, drift {m['gyro_drift']:g}/s, noise {m['gyro_noise']:g}), encoders "
+          f"{m['encoder_counts']:g}/rev, battery {m['battery_voltage']:g} V, delay {m['delay']} periods")
+    for key in ("pitch", "pitch_rate", "wheel_speed"):
+        print(f"  estimator {key:12s} bias {e[key]['bias']:.3g}, rms {e[key]['rms']:.3g} {e[key]['unit']}"
+              if e[key]["rms"] is not None else f"  estimator {key:12s} -")
+    print(f"  PWM peak {p['peak']} %, rms {p['rms']:.3g} %, {p['reversals_per_s']:.3g} reversals/s")
+    if info["status"]:
+        print(f"  balancer status: {', '.join(info['status'])} (0 PWM in those periods)")
