@@ -179,6 +179,44 @@ def test_done_when_command_tracks_speed_and_yaw_rate_within_5_percent():
     assert data["peak_lean"] == pytest.approx(np.max(np.abs(x[:, 2]))) == tr["peak_lean"]
 
 
+def test_a_simulate_request_from_python_prints_what_the_command_line_prints():
+    # The same options through argparse (`twip simulate --json` in a subprocess) and as a request
+    # built in Python, vectors as numbers: the same run, the same JSON text.
+    from twip_codegen.control.requests import run_simulate
+    from twip_codegen.sim.requests import SimulateRequest
+    out = twip_cli("simulate", "--controller", "lqr", "--t-end", "1.5", "--v-ref", "0.2", "--yaw-rate-ref", "0.5",
+                   "--x0", "0,0,0.05,0,0,0", "--input-offset", "0.3,-0.2,0.5", "--json")
+    assert out.returncode == 0, out.stderr
+    request = SimulateRequest(controller="lqr", t_end=1.5, v_ref="0.2", yaw_rate_ref="0.5",
+                              x0=np.array([0, 0, 0.05, 0, 0, 0]), input_offset=[0.3, -0.2, 0.5], json_output=True)
+    text = run_simulate(request).to_json()
+    assert text == out.stdout.strip()
+    assert json.loads(text)["tracking"] and json.loads(text)["controller"]["name"] == "lqr"
+
+
+def test_a_sensor_level_request_and_a_bad_one_from_python_match_the_command_line():
+    # In this process: twip_codegen.cli.main and run_simulate on the same options give the same
+    # JSON; a bad request is refused with the command line's message, word for word.
+    import contextlib
+    import io
+
+    from twip_codegen.cli import main
+    from twip_codegen.control.requests import run_simulate
+    from twip_codegen.sim.requests import SimulateRequest
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert main(["simulate", "--sensors", "nxt", "--sensor", "gyro_noise=0.5", "--seed", "4",
+                     "--t-end", "1", "--json"]) == 0
+    request = SimulateRequest(sensors="nxt", sensor=["gyro_noise=0.5"], seed=4, t_end=1.0, json_output=True)
+    assert run_simulate(request).to_json() + "\n" == printed.getvalue()
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        assert main(["simulate", "--sensors", "nxt", "--push", "1,0,0.1", "--t-end", "1"]) == 2
+    with pytest.raises(InputError) as refused:
+        run_simulate(SimulateRequest(sensors="nxt", push=(1, 0, 0.1), t_end=1))
+    assert err.getvalue() == f"twip simulate: error: {refused.value}\n"
+
+
 def test_tracking_metrics_and_path_by_hand(design):
     ctrl = build("lqr", design)
     res = twip.simulate(design, ctrl, np.zeros(6), t_end=4.0, v_ref=0.2, yaw_rate_ref=0.5)

@@ -95,9 +95,9 @@ def test_packaged_presets_and_printed_text_name_no_checkout_path():
     for path in robot_module.presets().values():
         text = path.read_text()
         assert not any(p in text for p in CHECKOUT_PATHS), path.name
-    for module in ("report.py", "sensor_run.py", "cli.py"):
-        source = (ROOT / "twip_codegen" / module).read_text()
-        assert "README, " not in source and "generated/ERRATA" not in source, module
+    for path in sorted((ROOT / "twip_codegen").glob("[sc][tl]*/*.py")):    # studies/ and cli/
+        source = path.read_text()
+        assert "README, " not in source and "generated/ERRATA" not in source, path.name
 
 
 def _body(text: str) -> str:

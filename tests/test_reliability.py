@@ -154,7 +154,7 @@ def test_toml_schedule_values_are_strictly_typed(tmp_path, body, word):
 
 def test_report_samples_each_schedule_file_at_its_own_points(tmp_path):
     # Before: `report --v-ref v.csv --yaw-rate-ref w.csv` used v.csv's times only: w's turns vanished.
-    from twip_codegen.cli import report_schedule
+    from twip_codegen.studies.requests import report_schedule
     (tmp_path / "v.csv").write_text("t,v,w\n0,0.2,0\n4,0.2,0\n")
     (tmp_path / "w.csv").write_text("t,v,w\n0,0,0\n1,0,0\n1,0,0.5\n2,0,0.5\n3,0,0\n")
     s = report_schedule(str(tmp_path / "v.csv"), str(tmp_path / "w.csv"), 4.0)
