@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -30,6 +31,10 @@ from ..sim.requests import (
     sensor_model,
     vector_text,
 )
+
+if TYPE_CHECKING:
+    from ..model.robot import Robot
+    from .smc import SlidingMode
 
 __all__ = ["SimulateRequest", "SimulateOutcome", "run_simulate", "DesignRequest", "DesignOutcome",
            "run_design", "poles_text"]
@@ -147,7 +152,7 @@ class DesignRequest:
         Write the surface file (TOML) that ``--surface FILE`` loads.
     """
 
-    robot: object = "nxtway-gs"
+    robot: str | Robot = "nxtway-gs"
     spread: float | None = None
     distribution: str | None = None
     distributions: Mapping | None = None
@@ -176,7 +181,7 @@ class DesignOutcome:
     """
 
     request: DesignRequest
-    controller: object
+    controller: SlidingMode
     report: dict
     spread: float
 

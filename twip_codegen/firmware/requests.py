@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..core import files
 from ..core.defaults import DEFAULT_RATE, DEFAULT_SURFACE, DEFAULT_T_END, DEFAULT_X0
@@ -20,6 +21,10 @@ from ..core.jsonio import dumps
 from ..core.parse import parse_vector
 from ..core.progress import NULL
 from ..sim.requests import vector_text
+
+if TYPE_CHECKING:
+    from ..model.robot import Robot
+    from ..sim.sensors import SensorModel
 
 __all__ = ["ExportRequest", "ExportOutcome", "run_export"]
 
@@ -58,7 +63,7 @@ class ExportRequest:
     """
 
     out: str
-    robot: object = "nxtway-gs"
+    robot: str | Robot = "nxtway-gs"
     controller: str = "smc"
     surface: str = DEFAULT_SURFACE
     precision: str = "float"
@@ -94,7 +99,7 @@ class ExportOutcome:
     controller: object
     data: dict
     rate: float
-    sensors: object = None
+    sensors: SensorModel | None = None
     warning: str | None = None
 
     def measure(self, progress=NULL) -> dict:

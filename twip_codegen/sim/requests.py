@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,6 +23,11 @@ from ..core.errors import InputError
 from ..core.parse import parse_vector
 from ..model.generated import STATE_NAMES
 from .driving import TRACKING_AFTER
+
+if TYPE_CHECKING:
+    from ..model.plant import Plant
+    from ..model.robot import Robot
+    from .simulate import Result
 
 __all__ = ["SimulateRequest", "SimulateOutcome", "vector_text", "parse_input_offset",
            "parse_forces", "parse_noise", "parse_commands", "disturbance_forces", "sensor_model"]
@@ -184,7 +190,7 @@ class SimulateRequest:
         Write the result, the design model (A, B, E) and the law to this MATLAB ``.mat`` file.
     """
 
-    robot: object = "nxtway-gs"
+    robot: str | Robot = "nxtway-gs"
     model: str = "physics"
     controller: str = "smc"
     surface: str = DEFAULT_SURFACE
@@ -248,10 +254,10 @@ class SimulateOutcome:
     """
 
     request: SimulateRequest
-    plant: object
-    design: object
+    plant: Plant
+    design: Plant
     controller: object
-    result: object
+    result: Result
     dt: float
     metrics: dict
     tracking: dict | None

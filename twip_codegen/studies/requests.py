@@ -14,6 +14,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..core import checks, files
 from ..core.defaults import (
@@ -32,6 +33,9 @@ from ..core.jsonio import dumps
 from ..core.parse import parse_vector
 from ..core.progress import NULL
 from ..sim.requests import parse_commands, parse_forces, parse_input_offset, parse_noise, sensor_model, vector_text
+
+if TYPE_CHECKING:
+    from ..model.robot import Robot
 
 __all__ = ["ReportRequest", "run_report", "report_schedule", "MarginsRequest", "run_margins",
            "RobustnessRequest", "run_robustness", "robustness_offset"]
@@ -85,7 +89,7 @@ class ReportRequest:
     """
 
     out: str
-    robot: object = "nxtway-gs"
+    robot: str | Robot = "nxtway-gs"
     x0: str | Sequence[float] = DEFAULT_X0
     t_end: float = REPORT_T_END
     dt: float = DEFAULT_DT
@@ -141,7 +145,7 @@ class MarginsRequest:
         Seed of the sensors' noise and drift.
     """
 
-    robot: object = "nxtway-gs"
+    robot: str | Robot = "nxtway-gs"
     controller: str = "smc"
     surface: str = DEFAULT_SURFACE
     dt: float | None = None
@@ -216,7 +220,7 @@ class RobustnessRequest:
         Write into a non-empty ``out`` that is not an earlier study.
     """
 
-    robot: object = "nxtway-gs"
+    robot: str | Robot = "nxtway-gs"
     samples: int = 1000
     spread: float = DEFAULT_SPREAD
     distribution: str | None = None
