@@ -12,8 +12,8 @@ import pytest
 import sympy as sp
 
 import twip_codegen as twip
-from derive.codegen import law_symbols
-from derive.laws import LAWS
+from derive.codegen.law_functions import law_symbols
+from derive.laws.registry import LAWS
 from twip_codegen.control import ControlLaw, build, controller_names
 from twip_codegen.core.errors import InputError
 from twip_codegen.model.native import control_step
