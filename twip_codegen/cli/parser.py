@@ -32,6 +32,14 @@ X0_TEXT = ",".join(f"{v:g}" for v in DEFAULT_X0)
 V_REF_HELP = ("forward-speed command, m/s: a constant, or a schedule file (TOML arrays t, v, w or CSV rows "
               "t,v,w; linear between points, a step is two rows at one time) that also sets the yaw rate")
 W_REF_HELP = "yaw-rate command, rad/s (> 0 turns left): a constant, or a schedule file (see --v-ref)"
+OFFSET_HELP = ("VL,VR[,T[,D]]: volts added to the motor voltages after the controller and its "
+               "saturation, from T s on (default 0) for D s (default: to the end): a matched disturbance")
+SURFACE_HELP = (f"sliding surface of smc, ismc, sta: robust (designed now over +-{DEFAULT_SPREAD * 100:g} %% at the "
+                "run's rate and voltage limit), designed (pole placement, the paper's reaching gain), "
+                "paper, or a surface file")
+PUSH_HELP = "horizontal force on the chassis: F [N], start [s], duration [s] (default none)"
+WHEEL_FORCE_HELP = "horizontal force on both wheels (e.g. friction): F [N], start [s], duration [s]"
+NOISE_HELP = "sensor noise: standard deviation of each measured state, 6 numbers, SI units (default 0)"
 
 
 class _Help(argparse.ArgumentDefaultsHelpFormatter):
@@ -57,16 +65,6 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
-OFFSET_HELP = ("VL,VR[,T[,D]]: volts added to the motor voltages after the controller and its "
-               "saturation, from T s on (default 0) for D s (default: to the end): a matched disturbance")
-SURFACE_HELP = (f"sliding surface of smc, ismc, sta: robust (designed now over +-{DEFAULT_SPREAD * 100:g} %% at the "
-                "run's rate and voltage limit), designed (pole placement, the paper's reaching gain), "
-                "paper, or a surface file")
-PUSH_HELP = "horizontal force on the chassis: F [N], start [s], duration [s] (default none)"
-WHEEL_FORCE_HELP = "horizontal force on both wheels (e.g. friction): F [N], start [s], duration [s]"
-NOISE_HELP = "sensor noise: standard deviation of each measured state, 6 numbers, SI units (default 0)"
 
 
 def controller_names() -> tuple:
