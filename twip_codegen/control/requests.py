@@ -20,10 +20,10 @@ from ..core.defaults import DEFAULT_RATE, DEFAULT_SPREAD, DEFAULT_X0
 from ..core.errors import InputError
 from ..core.parse import parse_vector
 from ..core.progress import NULL
+from ..sim.disturbance import disturbance_forces
 from ..sim.requests import (
     SimulateOutcome,
     SimulateRequest,
-    disturbance_forces,
     parse_commands,
     parse_forces,
     parse_input_offset,

@@ -30,7 +30,7 @@ if TYPE_CHECKING:
     from .simulate import Result
 
 __all__ = ["SimulateRequest", "SimulateOutcome", "vector_text", "parse_input_offset",
-           "parse_forces", "parse_noise", "parse_commands", "disturbance_forces", "sensor_model"]
+           "parse_forces", "parse_noise", "parse_commands", "sensor_model"]
 
 
 def vector_text(value) -> str | None:
@@ -105,17 +105,6 @@ def parse_commands(v_text: str | None, w_text: str | None):
         for key in ("v", "w"):
             values.setdefault(key, schedule[1].column(key))
     return values.get("v"), values.get("w"), (schedule[0] if schedule else None)
-
-
-def disturbance_forces(push: tuple, wheel_force: tuple, t: np.ndarray) -> np.ndarray:
-    """Forces ``[F_L, F_R, F_p]`` (n, 3), N, per control period of ``t`` (n+1,): ``push`` on the
-    chassis and ``wheel_force`` on both wheels, each ``(force N, start s, duration s)``
-    (the same as :func:`twip_codegen.studies.robustness.disturbance_forces`)."""
-    d = np.zeros((len(t) - 1, 3))
-    for (force, start, duration), columns in ((push, [2]), (wheel_force, [0, 1])):
-        on = (t[:-1] >= start) & (t[:-1] < start + duration)
-        d[np.ix_(on, columns)] = force
-    return d
 
 
 def sensor_model(spec: str | None, robot, overrides=None, dt: float | None = None):

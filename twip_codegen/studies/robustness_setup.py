@@ -32,6 +32,7 @@ from ..core.errors import InputError
 from ..core.files import read_text
 from ..model.plant import NONLINEAR
 from ..model.robot import Robot
+from ..sim.disturbance import disturbance_forces
 
 __all__ = ["Study", "CONTROLLERS", "controller_rows", "study_memory", "load_distributions",
            "disturbance_forces", "FIXED", "BATCH_SIZE", "MAX_REDRAWS"]
@@ -212,16 +213,6 @@ def _factors(study: Study, keys: list[str], rng: np.random.Generator) -> np.ndar
         else:
             out[j] = 1 + dist["sigma"] * float(np.clip(normals[j], -3, 3))
     return out
-
-
-def disturbance_forces(push: tuple, wheel_force: tuple, t: np.ndarray) -> np.ndarray:
-    """Forces ``[F_L, F_R, F_p]`` (n, 3), N, per control period of ``t`` (n+1,): ``push`` on the
-    chassis and ``wheel_force`` on both wheels, each ``(force N, start s, duration s)``."""
-    d = np.zeros((len(t) - 1, 3))
-    for (force, start, duration), columns in ((push, [2]), (wheel_force, [0, 1])):
-        on = (t[:-1] >= start) & (t[:-1] < start + duration)
-        d[np.ix_(on, columns)] = force
-    return d
 
 
 def _disturbance(study: Study, t: np.ndarray) -> np.ndarray:
