@@ -141,7 +141,7 @@ def _controllers_markdown() -> str:
            "and the limit: `u = sat(u_ff + law(e))`; integral laws integrate the error. On the linear "
            "model, with `A x_ref + B u_ff = d/dt x_ref`, the error obeys the regulator's own closed "
            "loop. `twip_<kind>_control` is the same call with a zero reference. The runtime makes "
-           "`x_ref`, `u_ff` from `v_ref`, `w_ref` (`twip_codegen/reference.py`).\n",
+           "`x_ref`, `u_ff` from `v_ref`, `w_ref` (`twip_codegen/sim/reference.py`).\n",
            "| kind | law | constants | state |", "|---|---|---|---|"]
     for kind, law in enumerate(LAWS):
         constants = ", ".join(f"`{p.name}` {p.rows}x{p.cols} [{p.unit}]" for p in law.parameters) or "-"

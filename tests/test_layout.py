@@ -606,10 +606,6 @@ def test_derive_importing_the_runtime_is_found(tmp_path):
                                                 "drv.render imports twip_codegen, line 1"]
 
 
-if __name__ == "__main__":
-    print_room_graph()
-
-
 def test_derive_order_finds_a_later_module_a_function_import_and_an_init_import(tmp_path):
     order = ("d.a", "d.b")
     _write(tmp_path, {"d/__init__.py": "", "d/a.py": "", "d/b.py": "from . import a\n"})
@@ -622,3 +618,7 @@ def test_derive_order_finds_a_later_module_a_function_import_and_an_init_import(
     assert [p for p in derive_order_problems(tmp_path, "d", order) if "__init__ imports" in p]
     _write(tmp_path, {"d/__init__.py": "", "d/c.py": ""})
     assert derive_order_problems(tmp_path, "d", order) == ["d.c: in no place of DERIVE_ORDER"]
+
+
+if __name__ == "__main__":
+    print_room_graph()

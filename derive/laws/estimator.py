@@ -21,7 +21,7 @@ accelerometer.  One estimator step, every control period ``dt``, turns a reading
   counter-clockwise: right wheel ahead), and their rates from the filtered speeds.
 
 The gains (``a``, ``w_b``, ``k_a``) are inputs: the runtime designs them per robot and rate
-(``twip_codegen/sensors.py``), as it does the laws' gains.  The estimator state is
+(``twip_codegen/sim/estimator.py``), as it does the laws' gains.  The estimator state is
 ``z = [psi, b, b_dot, f_L, f_R]``.  Its C (CasADi) and ``twip_balance.c`` (from
 ``templates/twip_balance.c.j2``), which wraps it with the sensor checks, the control law and the
 battery compensation, are written by :mod:`derive.codegen.estimator`.

@@ -221,14 +221,17 @@ def robot_from_table(table: dict, where: str, path: str = "") -> Robot:
                  path=path, from_rule=rule_defaulted(params), sensors=table.get("sensors"))
 
 
-def load_robot(name_or_path: str | Path) -> Robot:
-    """Load a preset by name (see :func:`presets`) or a TOML file by path.
+def load_robot(name_or_path: str | Path | Robot) -> Robot:
+    """Load a preset by name (see :func:`presets`) or a TOML file by path; a :class:`Robot` is
+    returned as it is (so that every request's ``robot`` may be a name, a file or a Robot).
 
     Raises
     ------
     RobotError
         Unknown preset, unreadable file, not TOML, or invalid parameters.
     """
+    if isinstance(name_or_path, Robot):
+        return name_or_path
     text = str(name_or_path)
     known = presets()
     if text in known:

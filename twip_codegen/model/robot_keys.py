@@ -1,9 +1,10 @@
 """What a robot file may contain, for people: ``twip robots --keys`` and ``twip robots --template``.
 
 One source: the parameter table of the generated manifest (keys, units, allowed ranges, defaults
-and default rules, from the derivation's symbol table) and :data:`twip_codegen.model.robot.META_KEYS`
-for the other keys.  The template is the default robot (:data:`DEFAULT_ROBOT`) with every key
-commented; it loads back as that robot (``tests/test_pip_user.py``).
+and default rules, from the derivation's symbol table) and, for the other keys, the robot file's
+own keys (``_META`` in :mod:`twip_codegen.model.robot`).  The template is the default robot
+(:data:`DEFAULT_ROBOT`) with every key commented; it loads back as that robot
+(``tests/test_pip_user.py``).
 """
 
 from __future__ import annotations

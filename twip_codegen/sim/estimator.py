@@ -1,6 +1,6 @@
 """The sensor-level balancer's numbers: the estimator's design and ``twip_balance_config``.
 
-``twip_balancer_step`` (``generated/c/twip_balance.c``: the estimator of ``derive/estimator.py``,
+``twip_balancer_step`` (``generated/c/twip_balance.c``: the estimator of ``derive/laws/estimator.py``,
 the controller's law, the battery compensation and the quantisation) is configured per robot,
 controller, sensor model and period by :func:`balance_config`; the estimator's gains come from
 :func:`estimator_design`.

@@ -9,7 +9,7 @@ the estimator's gains and the balancer's configuration follow stated rules
 :func:`simulate_sensors` runs the closed loop in C (``csrc/runtime.c``:
 ``twip_rt_simulate_sensors``): each period the true state becomes readings
 (``twip_rt_read_sensors``), ``twip_balancer_step`` (``generated/c/twip_balance.c``: the estimator of
-``derive/estimator.py``, the controller's law, the battery compensation and the quantisation)
+``derive/laws/estimator.py``, the controller's law, the battery compensation and the quantisation)
 gives PWM, and the plant gets its volts ``delay`` periods later; a batch runs 8 trajectories
 together by default (the lanes: the same numbers bit for bit).  Python samples the gyro's
 noise and drift (numpy, one seed) and designs the estimator (:func:`estimator_design`).
