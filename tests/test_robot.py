@@ -150,3 +150,9 @@ def test_a_default_rule_outside_the_range_is_refused_with_what_to_do(tmp_path):
                                               r"\(a thin disc.*\) gives 7.5e-13 kg m\^2.*give "
                                               r"wheel_diametral_inertia"):
         twip.load_robot(write(tmp_path, text))
+
+
+def test_load_robot_takes_a_robot_as_it_is():
+    # every request's `robot` may be a preset name, a file or a Robot (twip_codegen/*/requests.py)
+    robot = twip.load_robot("nxtway-gs")
+    assert twip.load_robot(robot) is robot
