@@ -10,7 +10,7 @@ from .errors import InputError
 if TYPE_CHECKING:
     import numpy as np
 
-__all__ = ["parse_vector"]
+__all__ = ["parse_vector", "vector_text"]
 
 
 def parse_vector(text: str, length: int, name: str) -> np.ndarray:
@@ -27,3 +27,12 @@ def parse_vector(text: str, length: int, name: str) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise InputError(f"{name} must be finite numbers, got {text!r}")
     return arr
+
+
+def vector_text(value) -> str | None:
+    """A vector option as the command line gives it: a text stays, numbers become ``"a,b,c"``
+    (so that a vector given from Python is read, checked and refused like the same text)."""
+    if value is None or isinstance(value, str):
+        return value
+    import numpy as np
+    return ",".join(repr(float(v)) for v in np.ravel(np.asarray(value, dtype=float)))

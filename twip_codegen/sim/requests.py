@@ -20,7 +20,7 @@ import numpy as np
 
 from ..core.defaults import DEFAULT_DT, DEFAULT_SURFACE, DEFAULT_T_END, DEFAULT_X0
 from ..core.errors import InputError
-from ..core.parse import parse_vector
+from ..core.parse import parse_vector, vector_text
 from ..model.generated import STATE_NAMES
 from .driving import TRACKING_AFTER
 
@@ -31,14 +31,6 @@ if TYPE_CHECKING:
 
 __all__ = ["SimulateRequest", "SimulateOutcome", "vector_text", "parse_input_offset",
            "parse_forces", "parse_noise", "parse_commands", "sensor_model"]
-
-
-def vector_text(value) -> str | None:
-    """A vector option as the command line gives it: a text stays, numbers become ``"a,b,c"``
-    (so that a vector given from Python is read, checked and refused like the same text)."""
-    if value is None or isinstance(value, str):
-        return value
-    return ",".join(repr(float(v)) for v in np.ravel(np.asarray(value, dtype=float)))
 
 
 def parse_input_offset(text: str | None):
