@@ -4,7 +4,7 @@ disturbances a controller holds) and ``robustness`` (Monte Carlo).  Each builds 
 
 from __future__ import annotations
 
-from .output import json_text, wrote
+from .output import wrote
 
 __all__ = ["cmd_report", "cmd_margins", "cmd_robustness", "report_request", "margins_request",
            "robustness_request"]
@@ -21,8 +21,8 @@ def report_request(args):
 def cmd_report(args) -> int:
     from ..studies.report import table_text
     from ..studies.requests import run_report
-    data = run_report(report_request(args), args.progress)
-    print(table_text(data))
+    out = run_report(report_request(args), args.progress)
+    print(table_text(out.data))
     print(f"wrote {args.out}/report.md, report.json and figures")
     return 0
 
@@ -38,8 +38,8 @@ def margins_request(args):
 def cmd_margins(args) -> int:
     from ..studies.margins import margins_text
     from ..studies.requests import run_margins
-    data = run_margins(margins_request(args), progress=args.progress.enabled)
-    print(json_text(data) if args.json else margins_text(data))
+    out = run_margins(margins_request(args), args.progress)
+    print(out.to_json() if args.json else margins_text(out.data))
     return 0
 
 
@@ -54,11 +54,8 @@ def robustness_request(args):
 def cmd_robustness(args) -> int:
     from ..studies.requests import run_robustness
     from ..studies.robustness import summary_table
-    data = run_robustness(robustness_request(args), args.progress)
-    if args.json:
-        print(json_text(data))
-    else:
-        print(summary_table(data))
+    out = run_robustness(robustness_request(args), args.progress)
+    print(out.to_json() if args.json else summary_table(out.data))
     if args.out:
         wrote(args, f"{args.out}/robustness.md, robustness.json and histograms")
     return 0

@@ -31,14 +31,15 @@ from ..core.defaults import (
 from ..core.errors import InputError
 from ..core.jsonio import dumps
 from ..core.parse import parse_vector
-from ..core.progress import NULL
+from ..core.progress import NULL, Progress
 from ..sim.requests import parse_commands, parse_forces, parse_input_offset, parse_noise, sensor_model, vector_text
 
 if TYPE_CHECKING:
     from ..model.robot import Robot
 
-__all__ = ["ReportRequest", "run_report", "report_schedule", "MarginsRequest", "run_margins",
-           "RobustnessRequest", "run_robustness", "robustness_offset"]
+__all__ = ["ReportRequest", "ReportOutcome", "run_report", "report_schedule", "MarginsRequest",
+           "MarginsOutcome", "run_margins", "RobustnessRequest", "RobustnessOutcome", "run_robustness",
+           "robustness_offset"]
 
 
 def report_schedule(v_text: str | None, w_text: str | None, t_end: float):
@@ -101,9 +102,29 @@ class ReportRequest:
     model: str = "physics"
 
 
-def run_report(request: ReportRequest, progress=NULL) -> dict:
-    """Write the report into ``request.out`` (:func:`.report.write_report`); returns its JSON data
-    (:func:`.report.table_text` prints its Table II)."""
+@dataclass
+class ReportOutcome:
+    """What :func:`run_report` wrote.
+
+    Attributes
+    ----------
+    request : ReportRequest
+        What was asked.
+    data : dict
+        The report's data, as in ``report.json`` (:func:`.report.table_text` prints its Table II).
+    """
+
+    request: ReportRequest
+    data: dict
+
+    def to_json(self, indent: int | None = 2) -> str:
+        """:attr:`data` as strict JSON, indented as ``report.json`` is (without its final newline)."""
+        return dumps(self.data, indent=indent)
+
+
+def run_report(request: ReportRequest, progress: Progress = NULL) -> ReportOutcome:
+    """Write the report into ``request.out`` (:func:`.report.write_report`); ``progress``: a
+    :class:`~twip_codegen.core.progress.Progress` for the stages."""
     from ..model.robot import load_robot
     from .report import report_files, report_memory, write_report
     req = request
@@ -118,7 +139,7 @@ def run_report(request: ReportRequest, progress=NULL) -> dict:
                         input_offset=parse_input_offset(vector_text(req.input_offset)), surface=req.surface,
                         model=req.model, schedule=schedule, progress=progress)
     progress.done()
-    return data
+    return ReportOutcome(request=req, data=data)
 
 
 @dataclass
@@ -155,9 +176,31 @@ class MarginsRequest:
     seed: int = 0
 
 
-def run_margins(request: MarginsRequest, progress: bool = False) -> dict:
-    """The margins (:func:`.margins.margins`; :func:`.margins.margins_text` prints them);
-    ``progress``: print the search's progress on stderr."""
+@dataclass
+class MarginsOutcome:
+    """What :func:`run_margins` found.
+
+    Attributes
+    ----------
+    request : MarginsRequest
+        What was asked.
+    data : dict
+        :func:`.margins.margins`: each margin (N, V or m/s, with its bracket and runs), the robot,
+        the controller, its rate (Hz) and voltage limit (V), the search's settings
+        (:func:`.margins.margins_text` prints them).
+    """
+
+    request: MarginsRequest
+    data: dict
+
+    def to_json(self) -> str:
+        """:attr:`data` as strict JSON (what ``--json`` prints)."""
+        return dumps(self.data)
+
+
+def run_margins(request: MarginsRequest, progress: Progress = NULL) -> MarginsOutcome:
+    """The margins (:func:`.margins.margins`); ``progress``: a
+    :class:`~twip_codegen.core.progress.Progress`; when enabled, the search's brackets on stderr."""
     import math
 
     from .margins import margins
@@ -166,8 +209,9 @@ def run_margins(request: MarginsRequest, progress: bool = False) -> dict:
     checks.control_steps(1.0, dt, "1 s", "--dt")
     if req.voltage_limit is not None and not (math.isfinite(req.voltage_limit) and req.voltage_limit > 0):
         raise InputError(f"--voltage-limit = {req.voltage_limit:g} V must be a positive number")
-    return margins(req.robot, req.controller, req.surface, req.dt if sensors is not None else dt,
-                   req.voltage_limit, progress=progress, sensors=sensors, seed=req.seed)
+    data = margins(req.robot, req.controller, req.surface, req.dt if sensors is not None else dt,
+                   req.voltage_limit, progress=progress.enabled, sensors=sensors, seed=req.seed)
+    return MarginsOutcome(request=req, data=data)
 
 
 def robustness_offset(text: str | None) -> tuple:
@@ -201,7 +245,7 @@ class RobustnessRequest:
     x0 : str or sequence of float
         Initial state, 6 numbers, SI units.
     rate : float or None
-        Controller rate, Hz; None: 100 Hz, or 1/period of ``sensors``.
+        Controller rate, Hz; None: 1000 Hz (``DEFAULT_RATE``), or 1/period of ``sensors``.
     sensors : str
         ``ideal`` (the state, with ``noise``), ``nxt``, ``robot`` or a TOML file with ``[sensors]``.
     voltage_limit : float or None
@@ -245,9 +289,30 @@ class RobustnessRequest:
     force: bool = False
 
 
-def run_robustness(request: RobustnessRequest, progress=NULL) -> dict:
+@dataclass
+class RobustnessOutcome:
+    """What :func:`run_robustness` found (and wrote, with ``request.out``).
+
+    Attributes
+    ----------
+    request : RobustnessRequest
+        What was asked.
+    data : dict
+        :func:`.robustness.run_study`: the study's settings, each sample's outcomes and the summary
+        per controller (:func:`.robustness.summary_table` prints it); ``robustness.json`` holds it.
+    """
+
+    request: RobustnessRequest
+    data: dict
+
+    def to_json(self, indent: int | None = None) -> str:
+        """:attr:`data` as strict JSON: what ``--json`` prints; ``indent=1``: ``robustness.json``."""
+        return dumps(self.data, indent=indent)
+
+
+def run_robustness(request: RobustnessRequest, progress: Progress = NULL) -> RobustnessOutcome:
     """Run the study (:func:`.robustness.run_study`) and, with ``request.out``, write its folder;
-    returns the study's JSON data (:func:`.robustness.summary_table` prints its table)."""
+    ``progress``: a :class:`~twip_codegen.core.progress.Progress` for the stages and the count."""
     from ..model.robot import load_robot
     from ..sim.sensors import load_sensors
     from .robustness import ROBUSTNESS_FILES, Study, histograms, load_distributions, run_study, summary_table
@@ -277,12 +342,13 @@ def run_robustness(request: RobustnessRequest, progress=NULL) -> dict:
         smc_reaching_gain=req.reaching_gain, smc_boundary_layer=req.boundary_layer,
         surface=req.surface, model=req.model, sensors=None if sensors is None else req.sensors)
     data = run_study(robot, study, workers=req.workers, scheduler=req.scheduler, progress=progress)
+    outcome = RobustnessOutcome(request=req, data=data)
     if req.out:
         from ..core.background import start
         with files.atomic_folder(Path(req.out)) as out:
             figures = start(histograms, data, out)     # in a forked child while the JSON is written
             try:
-                (out / "robustness.json").write_text(dumps(data, indent=1) + "\n")
+                (out / "robustness.json").write_text(outcome.to_json(indent=1) + "\n")
                 (out / "robustness.md").write_text(
                     "# Robustness study\n\n" + summary_table(data) + "\n\n"
                     "![stay-up and settled fractions](fractions.png)\n\n"
@@ -291,4 +357,4 @@ def run_robustness(request: RobustnessRequest, progress=NULL) -> dict:
                 figures.cancel()
                 raise
             figures.result()
-    return data
+    return outcome
