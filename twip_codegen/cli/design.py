@@ -3,22 +3,18 @@ robust design (:func:`twip_codegen.control.requests.run_design`), and its report
 
 from __future__ import annotations
 
-from ..core.errors import InputError
 from .output import wrote
 
 __all__ = ["cmd_design", "design_request"]
 
 
 def design_request(args):
-    """The request of a parsed ``twip design`` command line; reads the ``--distribution`` file."""
+    """The request of a parsed ``twip design`` command line; the ``--distribution`` file is read by
+    :func:`~twip_codegen.control.requests.run_design`."""
     from ..control.requests import DesignRequest
-    from ..studies.robustness import load_distributions
-    if args.spread is not None and args.distribution:
-        raise InputError("give --spread (one box for every parameter) or --distribution FILE, not both")
-    distributions = load_distributions(args.distribution) if args.distribution else None
     return DesignRequest(robot=args.robot, spread=args.spread, distribution=args.distribution,
-                         distributions=distributions, rate=args.rate, voltage_limit=args.voltage_limit,
-                         x0=args.x0, equivalent_control=args.equivalent_control, out=args.out)
+                         rate=args.rate, voltage_limit=args.voltage_limit, x0=args.x0,
+                         equivalent_control=args.equivalent_control, out=args.out)
 
 
 def cmd_design(args) -> int:

@@ -38,7 +38,7 @@ def cmd_export(args) -> int:
 
 def _nxtosek(args, out) -> int:
     """``twip export --api nxtosek``: what the drop-in folder holds, and with ``--report`` its budget."""
-    import json
+    from ..core.jsonio import dumps
     data, period = out.data, out.sensors.period
     print(f"wrote {args.out}/: balancer.h, balancer.c and {len(data['files']) - 2} generated files for "
           f"controller {data['controller']} ({data['algorithm']}) at {1000 * period:g} ms; "
@@ -47,5 +47,5 @@ def _nxtosek(args, out) -> int:
         b = out.measure()
         print(f"balance_control (Cortex-M4F, -O2): .text {b['text']} B  .data {b['data']} B  .bss {b['bss']} B  "
               f"stack <= {b['stack_upper_bound']} B; calls {', '.join(b['undefined_symbols']) or 'none'}")
-        print(json.dumps(b))
+        print(dumps(b))
     return 0

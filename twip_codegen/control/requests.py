@@ -136,10 +136,12 @@ class DesignRequest:
     spread : float or None
         Each parameter in 1 +- spread (relative); None: 0.2, or the box of ``distributions``.
     distribution : str or None
-        The name of the distribution file ``distributions`` was read from (the surface file's header).
+        TOML file: ``[key] spread = s`` (uniform) or ``sigma = s`` (normal, relative), read by
+        :func:`run_design` unless ``distributions`` is given; its name goes into the surface
+        file's header.
     distributions : mapping or None
-        Per parameter key ``{"spread": s}`` or ``{"sigma": s}`` (relative; box +-3 sigma):
-        :func:`twip_codegen.studies.robustness.load_distributions` of ``distribution``.
+        Per parameter key ``{"spread": s}`` or ``{"sigma": s}`` (relative; box +-3 sigma); None:
+        :func:`twip_codegen.control.distributions.load_distributions` of ``distribution``.
     rate : float
         Controller rate, Hz.
     voltage_limit : float or None
@@ -170,6 +172,7 @@ class DesignOutcome:
     Attributes
     ----------
     request : DesignRequest
+        What was asked.
     controller : SlidingMode
         The designed controller; its ``design_report`` is the
         :class:`~twip_codegen.control.smc_design.RobustDesign`.
@@ -186,11 +189,9 @@ class DesignOutcome:
     spread: float
 
     def to_json(self) -> str:
-        """:attr:`report` as JSON (inf and NaN as null)."""
-        import json
-
-        from ..core.jsonio import json_safe
-        return json.dumps(json_safe(self.report))
+        """:attr:`report` as strict JSON (inf and NaN as null)."""
+        from ..core.jsonio import dumps
+        return dumps(self.report)
 
 
 def poles_text(poles) -> str:
@@ -210,6 +211,9 @@ def run_design(request: DesignRequest, progress=NULL) -> DesignOutcome:
     if req.spread is not None and (req.distribution or req.distributions):
         raise InputError("give --spread (one box for every parameter) or --distribution FILE, not both")
     distributions = req.distributions
+    if distributions is None and req.distribution:
+        from .distributions import load_distributions
+        distributions = load_distributions(req.distribution)
     if req.out:
         files.output_file(req.out, "--out")      # before the design, not after it
     spread = DEFAULT_SPREAD if req.spread is None else req.spread

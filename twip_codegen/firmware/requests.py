@@ -83,6 +83,7 @@ class ExportOutcome:
     Attributes
     ----------
     request : ExportRequest
+        What was asked.
     controller : Controller
         The designed controller.
     data : dict

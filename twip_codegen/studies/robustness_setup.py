@@ -11,13 +11,12 @@ the samples are simulated (:func:`twip_codegen.studies.robustness.run_batch`).
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from ..control import comparison_rows
+from ..control.distributions import load_distributions
 from ..core import checks
 from ..core.defaults import (
     DEFAULT_BOUNDARY_LAYER,
@@ -29,7 +28,6 @@ from ..core.defaults import (
     DEFAULT_X0,
 )
 from ..core.errors import InputError
-from ..core.files import read_text
 from ..model.plant import NONLINEAR
 from ..model.robot import Robot
 from ..sim.disturbance import disturbance_forces
@@ -184,20 +182,6 @@ def study_memory(study: Study, workers: int | None = None, batch_size: int = BAT
     batch = min(study.samples, batch_size) * per_sample + n * 3 * 8
     return (batch * max(1, workers or 1) + (workers or 0) * WORKER_BYTES
             + study.samples * BYTES_PER_SAMPLE)
-
-
-def load_distributions(path: str | Path) -> dict:
-    """A TOML file of tables ``[key] spread = s`` or ``[key] sigma = s``."""
-    if not Path(path).exists():
-        raise InputError(f"distribution file {path} does not exist")
-    text = read_text(path, "distribution file")
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise InputError(f"distribution file {path}: not valid TOML: {err}") from None
-    if not all(isinstance(v, dict) for v in data.values()):
-        raise InputError(f"distribution file {path}: each parameter must be a table, e.g. [body_mass] spread = 0.2")
-    return data
 
 
 def _factors(study: Study, keys: list[str], rng: np.random.Generator) -> np.ndarray:
