@@ -6,6 +6,11 @@ Run time: numpy and the compiled generated C (no SymPy).  State order everywhere
 The public names load on first use (PEP 562 ``__getattr__``), so that ``import twip_codegen``
 and the commands that need little (``twip robots``) do not pay for numpy, the controllers or the
 compiled library; ``from twip_codegen import Plant`` works as usual.
+
+Each command of ``twip`` is also a request and a function: ``run_design(DesignRequest(...))``
+computes what ``twip design`` prints.  The model's, the simulation's and the design's are here;
+the studies' (``ReportRequest``, ``MarginsRequest``, ``RobustnessRequest`` and their ``run_*``)
+are in :mod:`twip_codegen.studies.requests`, the export's in :mod:`twip_codegen.firmware.requests`.
 """
 
 from importlib import import_module
@@ -20,13 +25,21 @@ _LAZY = {
     "CompiledLaw": "model.native",
     **dict.fromkeys(("Robot", "load_robot", "presets"), "model.robot"),
     **dict.fromkeys(("Result", "simulate"), "sim.simulate"),
+    # the commands as requests (the Python API of `twip`): a request and its run_*
+    **dict.fromkeys(("RobotsRequest", "run_robots", "LinearizeRequest", "run_linearize", "RhsRequest",
+                     "run_rhs", "ErrataRequest", "run_errata", "ModelRequest", "run_model"), "model.requests"),
+    "SimulateRequest": "sim.requests",
+    **dict.fromkeys(("run_simulate", "DesignRequest", "run_design"), "control.requests"),
 }
 
 __all__ = ["Plant", "Robot", "load_robot", "presets", "Controller", "ControlLaw", "CompiledLaw", "register",
            "SlidingMode",
            "IntegralSlidingMode", "SuperTwisting", "LQR", "LQI", "Uncontrolled",
            "simulate", "Result", "TwipError", "RobotError", "InputError", "BuildError",
-           "MissingExtraError", "__version__"]
+           "MissingExtraError", "__version__",
+           "RobotsRequest", "run_robots", "LinearizeRequest", "run_linearize", "RhsRequest", "run_rhs",
+           "ErrataRequest", "run_errata", "ModelRequest", "run_model",
+           "SimulateRequest", "run_simulate", "DesignRequest", "run_design"]
 __version__ = "0.1.0"
 
 
