@@ -19,10 +19,10 @@ floor and neither imports the other.  control sits above sim because the robust 
 controllers' certificates simulate closed loops; sim takes any law through the ``ControlLaw`` ABI
 (a ctypes struct) and imports nothing of control.  Three modules stand outside the rooms
 (``OUTSIDE``, with what each may import): the package's ``__init__`` (the public names: core
-eagerly, model, sim and control lazily), ``__main__`` (``python -m twip_codegen``: cli) and
-``_buildspec`` (read by CMakeLists.txt at configure time: model's native loader).  A room may import
+eagerly; model, sim, control, and the requests of studies and firmware lazily), ``__main__``
+(``python -m twip_codegen``: cli) and ``_buildspec`` (read by CMakeLists.txt at configure time: model's native loader).  A room may import
 one of them only from above every room that module may import: ``cli`` takes ``__version__`` from
-the package's ``__init__``; ``model`` could not (the ``__init__`` loads control).
+the package's ``__init__``; ``model`` could not (the ``__init__`` loads control and the studies).
 
 derive/ has floors of its own (``DERIVE_ORDER``, bottom to top: symbols, the physics, the paper
 and its errata, the laws, code generation, the documents, ``__main__``): a module imports only
@@ -54,7 +54,7 @@ DERIVE = "derive"
 # different rooms: siblings, which do not import each other.
 RANKS = {"core": 0, "model": 1, "sim": 2, "control": 3, "studies": 4, "firmware": 4, "cli": 5}
 # The modules outside the rooms and the rooms each may import.
-OUTSIDE = {PACKAGE: {"core", "model", "sim", "control"},
+OUTSIDE = {PACKAGE: {"core", "model", "sim", "control", "studies", "firmware"},
            f"{PACKAGE}.__main__": {"cli"},
            f"{PACKAGE}._buildspec": {"model"}}
 NOT_CODE = (f"{PACKAGE}/firmware/templates",)

@@ -30,6 +30,9 @@ _LAZY = {
                      "run_rhs", "ErrataRequest", "run_errata", "ModelRequest", "run_model"), "model.requests"),
     "SimulateRequest": "sim.requests",
     **dict.fromkeys(("run_simulate", "DesignRequest", "run_design"), "control.requests"),
+    **dict.fromkeys(("ReportRequest", "run_report", "MarginsRequest", "run_margins", "RobustnessRequest",
+                     "run_robustness"), "studies.requests"),
+    **dict.fromkeys(("ExportRequest", "run_export"), "firmware.requests"),
 }
 
 __all__ = ["Plant", "Robot", "load_robot", "presets", "Controller", "ControlLaw", "CompiledLaw", "register",
@@ -39,7 +42,8 @@ __all__ = ["Plant", "Robot", "load_robot", "presets", "Controller", "ControlLaw"
            "MissingExtraError", "__version__",
            "RobotsRequest", "run_robots", "LinearizeRequest", "run_linearize", "RhsRequest", "run_rhs",
            "ErrataRequest", "run_errata", "ModelRequest", "run_model",
-           "SimulateRequest", "run_simulate", "DesignRequest", "run_design"]
+           "SimulateRequest", "run_simulate", "DesignRequest", "run_design", "ReportRequest", "run_report",
+           "MarginsRequest", "run_margins", "RobustnessRequest", "run_robustness", "ExportRequest", "run_export"]
 __version__ = "0.1.0"
 
 

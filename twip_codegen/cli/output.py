@@ -1,16 +1,11 @@
-"""What every command prints the same way: strict JSON on stdout, and which file it wrote."""
+"""What every command prints the same way: which file it wrote (the JSON itself comes from each
+outcome's ``to_json()``, strict through :mod:`twip_codegen.core.jsonio`)."""
 
 from __future__ import annotations
 
 import sys
 
-__all__ = ["json_text", "wrote"]
-
-
-def json_text(data, **kwargs) -> str:
-    """Strict JSON: inf and NaN become null (each command says what a null means in a status)."""
-    from ..core.jsonio import dumps
-    return dumps(data, **kwargs)
+__all__ = ["wrote"]
 
 
 def wrote(args, text: str) -> None:
