@@ -20,9 +20,10 @@ controllers' certificates simulate closed loops; sim takes any law through the `
 (a ctypes struct) and imports nothing of control.  Three modules stand outside the rooms
 (``OUTSIDE``, with what each may import): the package's ``__init__`` (the public names: core
 eagerly; model, sim, control, and the requests of studies and firmware lazily), ``__main__``
-(``python -m twip_codegen``: cli) and ``_buildspec`` (read by CMakeLists.txt at configure time: model's native loader).  A room may import
-one of them only from above every room that module may import: ``cli`` takes ``__version__`` from
-the package's ``__init__``; ``model`` could not (the ``__init__`` loads control and the studies).
+(``python -m twip_codegen``: cli) and ``_buildspec`` (read by CMakeLists.txt at configure time:
+model's build rules).  A room may import one of them only from above every room that module may
+import: ``cli`` takes ``__version__`` from the package's ``__init__``; ``model`` could not (the
+``__init__`` loads control and the studies).
 
 derive/ has floors of its own (``DERIVE_ORDER``, bottom to top: symbols, the physics, the paper
 and its errata, the laws, code generation, the documents, ``__main__``): a module imports only
