@@ -175,6 +175,23 @@ def test_unreachable_scheduler_is_one_line_within_the_timeout(place, capsys, mon
     assert time.monotonic() - t0 < 2.0 + 20.0      # the stated timeout plus start-up, not minutes
 
 
+def test_an_unreachable_scheduler_leaves_no_half_made_client_behind():
+    # A failed Client lives on in reference cycles; collected later from a thread that the next
+    # Client is starting, its __del__ deadlocks with that Client (distributed's loop-runner lock).
+    import gc
+
+    from twip_codegen.core.errors import InputError
+    from twip_codegen.studies.dask_runner import _client
+    Client = pytest.importorskip("dask.distributed").Client
+    gc.disable()                                   # only _client's own collection may run
+    try:
+        with pytest.raises(InputError, match="cannot reach a Dask scheduler"):
+            _client("tcp://127.0.0.1:9", 0.5)
+        assert not [o for o in gc.get_objects() if isinstance(o, Client)]
+    finally:
+        gc.enable()
+
+
 def test_rhs_json_has_no_nan_or_infinity_tokens(capsys):
     status, out, err = run(["rhs", "--json", "--x", "0,0,0,1e200,0,1e200", "--u", "0,0"], capsys)
     assert status == 0, err

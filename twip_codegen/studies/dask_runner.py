@@ -8,6 +8,7 @@ the results, put back in batch order, are the in-process study's bit for bit.
 
 from __future__ import annotations
 
+import gc
 import os
 from contextlib import contextmanager
 
@@ -94,5 +95,11 @@ def _client(address, timeout: float):
         return Client(address, timeout=timeout)
     except (OSError, TimeoutError, ValueError, TypeError) as err:
         reason = str(err).splitlines()[0] if str(err) else type(err).__name__
-        raise InputError(f"--scheduler {address!r}: cannot reach a Dask scheduler there within "
-                         f"{timeout:g} s ({reason}); give its address as tcp://host:port") from None
+    # The half-made Client lives on in reference cycles (its traceback's frames).  Collected at
+    # some later moment, its __del__ closes it from whatever thread the collector runs in; when
+    # that is a thread being started by the next Client, which holds distributed's loop-runner
+    # lock while it waits for the thread, the two wait for each other for ever (seen in the
+    # suite).  Collect it here, on this thread, while no lock of distributed is held.
+    gc.collect()
+    raise InputError(f"--scheduler {address!r}: cannot reach a Dask scheduler there within "
+                     f"{timeout:g} s ({reason}); give its address as tcp://host:port")
