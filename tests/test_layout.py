@@ -41,6 +41,8 @@ module, subpackages included, ``import_module`` with a literal name too).
 from __future__ import annotations
 
 import ast
+import os
+import subprocess
 import sys
 from collections import Counter
 from dataclasses import dataclass
@@ -619,6 +621,57 @@ def test_derive_order_finds_a_later_module_a_function_import_and_an_init_import(
     assert [p for p in derive_order_problems(tmp_path, "d", order) if "__init__ imports" in p]
     _write(tmp_path, {"d/__init__.py": "", "d/c.py": ""})
     assert derive_order_problems(tmp_path, "d", order) == ["d.c: in no place of DERIVE_ORDER"]
+
+
+
+# --- the same rules by another computation: import-linter (grimp's import graph) -----------------
+
+def _lint_imports(cwd: Path, path: Path) -> subprocess.CompletedProcess:
+    """``lint-imports`` (import-linter, a dev dependency: never skipped) in ``cwd``, with ``path``
+    first on the import path; its contracts are in ``cwd``'s pyproject.toml or .importlinter."""
+    exe = Path(sys.executable).with_name("lint-imports")
+    assert exe.is_file(), f"import-linter is not installed beside {sys.executable} (make setup installs it)"
+    env = {**os.environ, "PYTHONPATH": str(path)}
+    return subprocess.run([str(exe), "--no-cache"], cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
+
+
+def test_import_linter_keeps_the_rooms_contract():
+    # pyproject.toml's [tool.importlinter]: the rooms as layers (studies | firmware independent
+    # siblings) and derive/ without the runtime; the AST walk above and grimp agree on this tree
+    out = _lint_imports(ROOT, ROOT)
+    assert out.returncode == 0 and "2 kept, 0 broken" in out.stdout, out.stdout + out.stderr
+
+
+_CONTRACT = """[importlinter]
+root_package = pkg
+
+[importlinter:contract:rooms]
+name = rooms
+type = layers
+containers =
+    pkg
+layers =
+    cli
+    studies | firmware
+    control
+    sim
+    model
+    core
+"""
+
+
+@pytest.mark.parametrize("extra", [
+    {"pkg/sim/plant_up.py": "def f():\n    from ..control import base\n"},       # up, inside a function
+    {"pkg/studies/cross.py": "from ..firmware import export\n"},                   # sibling
+])
+def test_import_linter_breaks_the_contract_where_the_ast_walk_finds_a_floor(tmp_path, extra):
+    root = _house(tmp_path)
+    (root / ".importlinter").write_text(_CONTRACT)
+    assert _lint_imports(root, root).returncode == 0
+    _write(root, extra)
+    assert _floors(root), "the AST walk finds it"
+    out = _lint_imports(root, root)
+    assert out.returncode != 0 and "BROKEN" in out.stdout, out.stdout + out.stderr
 
 
 if __name__ == "__main__":
