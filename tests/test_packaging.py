@@ -134,10 +134,11 @@ def test_version_is_one_source():
 
 def test_build_spec_is_native_py_run_without_the_package():
     # CMakeLists.txt runs _buildspec.py as a script (no package __init__, no TWIP_GENERATED): what
-    # it prints is what native.py compiles at first use (through model/build.py), file for file and flag for flag.
+    # it prints is what model/build.py compiles at first use, file for file and flag for flag.
     root = Path(__file__).resolve().parent.parent
     script = str(root / "twip_codegen" / "_buildspec.py")
-    # Neither the package's __init__ (it imports .controllers) nor SciPy or python-control may be needed.
+    # Neither the package's __init__ (its public names load the controllers) nor SciPy or python-control
+    # may be needed.
     code = ("import runpy, sys\n"
             "for name in ('twip_codegen.control', 'scipy', 'control'): sys.modules[name] = None\n"
             f"sys.argv = [{script!r}, 'json']; runpy.run_path(sys.argv[0], run_name='__main__')\n")

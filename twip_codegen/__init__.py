@@ -7,10 +7,9 @@ The public names load on first use (PEP 562 ``__getattr__``), so that ``import t
 and the commands that need little (``twip robots``) do not pay for numpy, the controllers or the
 compiled library; ``from twip_codegen import Plant`` works as usual.
 
-Each command of ``twip`` is also a request and a function: ``run_design(DesignRequest(...))``
-computes what ``twip design`` prints.  The model's, the simulation's and the design's are here;
-the studies' (``ReportRequest``, ``MarginsRequest``, ``RobustnessRequest`` and their ``run_*``)
-are in :mod:`twip_codegen.studies.requests`, the export's in :mod:`twip_codegen.firmware.requests`.
+Each command of ``twip`` is also a request and a function, public here: ``run_design(DesignRequest(...))``
+computes what ``twip design`` prints, and so on for every command; their modules are
+``twip_codegen.<room>.requests``.
 """
 
 from importlib import import_module

@@ -27,7 +27,7 @@ def cmd_export(args) -> int:
     data = out.data
     print(f"wrote {args.out}/: {data['precision']} controller at {data['rate_hz']:g} Hz, "
           f"{data['n_steps']} steps; try: make -C {args.out} run check")
-    if args.report:
+    if out.request.report:
         figures = out.measure(args.progress)
         for part, f in figures.items():
             print(f"{part:11s} .text {f['text']:6d} B  .data {f['data']:4d} B  .bss {f['bss']:4d} B  "
@@ -43,7 +43,7 @@ def _nxtosek(args, out) -> int:
     print(f"wrote {args.out}/: balancer.h, balancer.c and {len(data['files']) - 2} generated files for "
           f"controller {data['controller']} ({data['algorithm']}) at {1000 * period:g} ms; "
           f"cmd_forward 100 = {data['speed_gain']:.4g} m/s, cmd_turn 100 = {data['turn_gain']:.4g} rad/s right")
-    if args.report:
+    if out.request.report:
         b = out.measure()
         print(f"balance_control (Cortex-M4F, -O2): .text {b['text']} B  .data {b['data']} B  .bss {b['bss']} B  "
               f"stack <= {b['stack_upper_bound']} B; calls {', '.join(b['undefined_symbols']) or 'none'}")

@@ -59,7 +59,9 @@ class ExportRequest:
     model : str
         The plant of the firmware's built-in closed loop and of the host's reference run.
     report : bool
-        Measure code size, stack and instructions afterwards (:meth:`ExportOutcome.measure`).
+        The budget is wanted too (code size, stack, instructions): :func:`run_export` writes the
+        folder only, and the caller then calls :meth:`ExportOutcome.measure` (the command line
+        does, after it has said what it wrote).
     """
 
     out: str
