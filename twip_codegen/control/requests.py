@@ -18,7 +18,7 @@ import numpy as np
 from ..core import checks, files
 from ..core.defaults import DEFAULT_RATE, DEFAULT_SPREAD, DEFAULT_X0
 from ..core.errors import InputError
-from ..core.parse import parse_vector
+from ..core.parse import parse_vector, vector_text
 from ..core.progress import NULL
 from ..sim.disturbance import disturbance_forces
 from ..sim.requests import (
@@ -29,7 +29,6 @@ from ..sim.requests import (
     parse_input_offset,
     parse_noise,
     sensor_model,
-    vector_text,
 )
 
 if TYPE_CHECKING:
@@ -194,10 +193,11 @@ class DesignOutcome:
         return dumps(self.report)
 
 
-def poles_text(poles) -> str:
-    """Poles as ``a``, or ``a+bj`` when complex, 4 significant digits, comma-separated."""
-    return ", ".join(f"{z.real:.4g}{z.imag:+.4g}j" if abs(z.imag) > 1e-9 else f"{z.real:.4g}"
-                     for z in np.asarray(poles, complex))
+def poles_text(poles, digits: int = 4, real_below: float = 1e-9) -> str:
+    """Poles as ``a``, or ``a+bj`` when ``|b| > real_below``, ``digits`` significant digits,
+    comma-separated (``twip design``: 4; the report: 3)."""
+    return ", ".join(f"{z.real:.{digits}g}{z.imag:+.{digits}g}j" if abs(z.imag) > real_below
+                     else f"{z.real:.{digits}g}" for z in np.asarray(poles, complex))
 
 
 def run_design(request: DesignRequest, progress=NULL) -> DesignOutcome:

@@ -18,9 +18,8 @@ from ..core import files
 from ..core.defaults import DEFAULT_RATE, DEFAULT_SURFACE, DEFAULT_T_END, DEFAULT_X0
 from ..core.errors import InputError
 from ..core.jsonio import dumps
-from ..core.parse import parse_vector
+from ..core.parse import parse_vector, vector_text
 from ..core.progress import NULL
-from ..sim.requests import vector_text
 
 if TYPE_CHECKING:
     from ..model.robot import Robot
@@ -133,7 +132,7 @@ def run_export(request: ExportRequest, progress=NULL) -> ExportOutcome:
     files.output_folder(req.out, "--out")          # new or empty, checked before the work
     plant = Plant(req.robot, "physics-linear")
     if req.api == "nxtosek":
-        return _export_nxtosek(req, plant)
+        return _export_nxtosek(req, plant, x0)
     if req.sensors is not None:
         raise InputError(f"--sensors {req.sensors} is for --api nxtosek (the firmware bundle runs the "
                          "full-state law); leave it out or add --api nxtosek")
@@ -157,7 +156,7 @@ def run_export(request: ExportRequest, progress=NULL) -> ExportOutcome:
     return ExportOutcome(request=req, controller=ctrl, data=data, rate=rate, warning=warning)
 
 
-def _export_nxtosek(req: ExportRequest, plant) -> ExportOutcome:
+def _export_nxtosek(req: ExportRequest, plant, x0) -> ExportOutcome:
     """``api="nxtosek"``: the drop-in folder for nxtOSEK's ``balance_control``."""
     from ..control import DesignOptions, build
     from ..model.plant import Plant
@@ -175,7 +174,6 @@ def _export_nxtosek(req: ExportRequest, plant) -> ExportOutcome:
                          "leave out --rate or set period in [sensors]")
     surface = "robust" if req.surface is None else req.surface
     ctrl = build(req.controller, plant, DesignOptions(surface=surface, dt=model.period))
-    x0 = parse_vector(vector_text(req.x0), 6, "--x0")
     check = simulate_sensors(Plant(plant.robot, "physics"), ctrl, x0, model, t_end=req.t_end)
     if check.result.fell:
         raise InputError(f"the host's sensor-level closed loop falls at t = {check.result.fall_time:.3f} s "

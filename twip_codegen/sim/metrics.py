@@ -424,6 +424,13 @@ def study_metrics_batch(t: np.ndarray, x: np.ndarray, u: np.ndarray, band: float
     return out
 
 
+def boundary_layer_of(ctrl) -> float | None:
+    """The boundary layer ``phi`` (sigma-units) of a controller whose law has one (smc, ismc),
+    else None (read from ``ctrl.law()``'s constants)."""
+    constants = ctrl.law().constants
+    return float(constants["boundary_layer"]) if "boundary_layer" in constants else None
+
+
 def outside_layer_fraction(sigma: np.ndarray, layer: float | None) -> float | None:
     """Fraction of the samples at which any ``|sigma_i|`` exceeds the boundary layer ``phi``.
 

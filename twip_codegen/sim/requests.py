@@ -20,7 +20,7 @@ import numpy as np
 
 from ..core.defaults import DEFAULT_DT, DEFAULT_SURFACE, DEFAULT_T_END, DEFAULT_X0
 from ..core.errors import InputError
-from ..core.parse import parse_vector, vector_text
+from ..core.parse import parse_vector
 from ..model.generated import STATE_NAMES
 from .driving import TRACKING_AFTER
 
@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     from ..model.robot import Robot
     from .simulate import Result
 
-__all__ = ["SimulateRequest", "SimulateOutcome", "vector_text", "parse_input_offset",
+__all__ = ["SimulateRequest", "SimulateOutcome", "parse_input_offset",
            "parse_forces", "parse_noise", "parse_commands", "sensor_model"]
 
 
@@ -195,12 +195,6 @@ class SimulateRequest:
     mat: str | None = None
 
 
-def _layer(ctrl) -> float | None:
-    """The boundary layer of a law that has one (smc, ismc), else None."""
-    law = ctrl.law()
-    return float(law.boundary_layer) if "boundary_layer" in law.constants else None
-
-
 @dataclass
 class SimulateOutcome:
     """A simulation's run and what is reported of it (:meth:`to_dict`, :meth:`to_json`).
@@ -263,8 +257,9 @@ class SimulateOutcome:
 
     def to_dict(self) -> dict:
         """What ``simulate --json`` prints, before :func:`twip_codegen.core.jsonio.json_safe`."""
-        from .metrics import outside_layer_fraction
+        from .metrics import boundary_layer_of, outside_layer_fraction
         res, ctrl, req = self.result, self.controller, self.request
+        layer = boundary_layer_of(ctrl)
         summary = ctrl.summary()
         controller = {"name": ctrl.name, "C": summary.get("C"),
                       "reaching_gain": summary.get("reaching_gain"),
@@ -283,8 +278,8 @@ class SimulateOutcome:
             "sliding": {"eigenvalues": list(getattr(ctrl, "eigenvalues", [])),
                         "stable": bool(getattr(ctrl, "stable", False)),
                         "reaching": ctrl.reaching() if hasattr(ctrl, "reaching") else None,
-                        "boundary_layer": _layer(ctrl),
-                        "outside_layer_fraction": outside_layer_fraction(res.sigma, _layer(ctrl))},
+                        "boundary_layer": layer,
+                        "outside_layer_fraction": outside_layer_fraction(res.sigma, layer)},
             **({"sensors": self.sensors} if self.sensors is not None else {})}
 
     def to_json(self) -> str:

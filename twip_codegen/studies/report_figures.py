@@ -16,7 +16,7 @@ import numpy as np
 from ..core.extras import require
 from ..model.robot import Robot
 from ..sim.animation import animate
-from .report_tuning import _layer_of
+from ..sim.metrics import boundary_layer_of
 from .table_ii import PAPER_TABLE_II, PAPER_TEXT_FIGURES, QUANTITIES, nonlinear_runs
 
 MIN_BOX_ROBOTS = 10   # a box plot is drawn only over at least this many robots
@@ -113,7 +113,7 @@ def _comparison_figures(comparison: dict, out: Path, u_max: float) -> list[str]:
     axes = fig.subplots(2, 1, sharex=True)
     for j, ax in enumerate(axes):
         for ctrl, run in runs.items():
-            layer = _layer_of(run["controller"])
+            layer = boundary_layer_of(run["controller"])
             if layer is None:
                 continue
             r = run["result"]

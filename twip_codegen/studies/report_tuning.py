@@ -7,21 +7,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..control.requests import poles_text
 from ..model.plant import Plant
 from ..model.robot import Robot
+from ..sim.metrics import boundary_layer_of
 from .comparison import BRYSON
 from .table_ii import nonlinear_runs
 
 
-def _layer_of(ctrl) -> float | None:
-    """The boundary layer of a law that has one (smc, ismc), else None."""
-    constants = ctrl.law().constants
-    return float(constants["boundary_layer"]) if "boundary_layer" in constants else None
-
-
 def _poles_text(poles) -> str:
-    return ", ".join(f"{z.real:.3g}{z.imag:+.3g}j" if abs(z.imag) > 1e-12 else f"{z.real:.3g}"
-                     for z in np.asarray(poles, complex))
+    """The report's poles: 3 significant digits (:func:`twip_codegen.control.requests.poles_text`)."""
+    return poles_text(poles, digits=3, real_below=1e-12)
 
 
 def _matrix_text(M) -> str:
@@ -107,7 +103,7 @@ def _tuning(comparison: dict, robot: Robot) -> tuple[dict, list[str]]:
             parts.append(f"closed-loop poles {_poles_text(ctrl.eigenvalues)} 1/s")
         if name == "smc-linear":
             parts.append(f"closed-loop poles {_poles_text(ctrl.eigenvalues)} 1/s")
-        layer = _layer_of(ctrl)
+        layer = boundary_layer_of(ctrl)
         if layer is not None:
             from ..sim.metrics import outside_layer_fraction
             frac = outside_layer_fraction(res.sigma, layer)

@@ -30,9 +30,9 @@ from ..core.defaults import (
 )
 from ..core.errors import InputError
 from ..core.jsonio import dumps
-from ..core.parse import parse_vector
+from ..core.parse import parse_vector, vector_text
 from ..core.progress import NULL, Progress
-from ..sim.requests import parse_commands, parse_forces, parse_input_offset, parse_noise, sensor_model, vector_text
+from ..sim.requests import parse_commands, parse_forces, parse_input_offset, parse_noise, sensor_model
 
 if TYPE_CHECKING:
     from ..model.robot import Robot
@@ -336,7 +336,7 @@ def run_robustness(request: RobustnessRequest, progress: Progress = NULL) -> Rob
         distributions=load_distributions(req.distribution) if req.distribution else {},
         x0=tuple(parse_vector(vector_text(req.x0), 6, "--x0")), t_end=req.t_end, rate=rate,
         voltage_limit=req.voltage_limit if req.voltage_limit is not None else robot.voltage_limit,
-        push=parse_forces(push, wheel_force)[0], wheel_force=parse_forces(push, wheel_force)[1],
+        push=(forces := parse_forces(push, wheel_force))[0], wheel_force=forces[1],
         noise=parse_noise(noise), settle_within=req.settle_within,
         input_offset=robustness_offset(vector_text(req.input_offset)),
         smc_reaching_gain=req.reaching_gain, smc_boundary_layer=req.boundary_layer,
