@@ -23,7 +23,7 @@ def cmd_report(args) -> int:
     from ..studies.requests import run_report
     out = run_report(report_request(args), args.progress)
     print(table_text(out.data))
-    print(f"wrote {args.out}/report.md, report.json and figures")
+    wrote(args, f"{args.out}/report.md, report.json and figures")
     return 0
 
 
