@@ -6,7 +6,21 @@ from __future__ import annotations
 
 import sys
 
-__all__ = ["cmd_export", "export_request"]
+__all__ = ["cmd_export", "export_request", "certificate_line"]
+
+
+def certificate_line(cert) -> str:
+    """One line of a law's real-loop certificate (:class:`~twip_codegen.control.realloop.Certificate`)."""
+    env = cert.envelope
+    knob = ", ".join(f"{k} {v:.3g}" for k, v in cert.knob.items()) or "its own gains"
+    held = sum(1 for h in cert.held.values() if h["up"])
+    head = "certified" if cert.certified else "NOT certified"
+    return (f"{head} for the loop that runs ({knob}): spectral radius <= {cert.spectral_radius['worst']:.4f} "
+            f"over {1000 * env['period_min']:g}-{1000 * env['period_max']:g} ms and a "
+            f"{1000 * env['overrun_period']:g} ms period every {env['overrun_every']}th; at rest PWM rms "
+            f"{cert.rest['pwm_rms_percent']:.1f} %, tilt rms {cert.rest['tilt_rms_deg']:.2f} deg; "
+            f"held {held} of {len(cert.held)} runs (timing cases, +-100 % commands)"
+            + ("" if cert.certified else f"; {cert.reasons[0]}"))
 
 
 def export_request(args):
@@ -40,9 +54,12 @@ def _nxtosek(args, out) -> int:
     """``twip export --api nxtosek``: what the drop-in folder holds, and with ``--report`` its budget."""
     from ..core.jsonio import dumps
     data, period = out.data, out.sensors.period
-    print(f"wrote {args.out}/: balancer.h, balancer.c and {len(data['files']) - 2} generated files for "
+    generated = [f for f in data["files"] if f.startswith("twip_")]
+    print(f"wrote {args.out}/: balancer.h, balancer.c and {len(generated)} generated files for "
           f"controller {data['controller']} ({data['algorithm']}) at {1000 * period:g} ms; "
           f"cmd_forward 100 = {data['speed_gain']:.4g} m/s, cmd_turn 100 = {data['turn_gain']:.4g} rad/s right")
+    if out.certificate is not None:
+        print(certificate_line(out.certificate))
     if out.request.report:
         b = out.measure()
         print(f"balance_control (Cortex-M4F, -O2): .text {b['text']} B  .data {b['data']} B  .bss {b['bss']} B  "

@@ -185,6 +185,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
                    help="the plant of the firmware's built-in closed loop (and of the host's reference run)")
     p.add_argument("--report", action="store_true",
                    help="measure code size, stack and instructions (needs the ARM toolchain and QEMU)")
+    p.add_argument("--uncertified", action="store_true",
+                   help="--api nxtosek: write the folder even when the law is not certified for the loop "
+                        "that runs (twip design --sensors shows why)")
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("robustness", help="Monte Carlo over parameters, disturbances, limits, rate, noise")

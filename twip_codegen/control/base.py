@@ -70,6 +70,22 @@ class DesignOptions:
         Per-parameter box of the robust surface (:func:`~twip_codegen.control.smc_design.parameter_box`).
     x0 : tuple of 6 floats
         Initial state of the robust design's nominal response, SI units.
+    speed : float
+        The law's tuning knob, > 0, 1 its own rule (the real-loop tuning,
+        :mod:`twip_codegen.control.realloop`, lowers it until the loop that runs is certified):
+        LQR and LQI scale Bryson's state weights by ``speed^2``; the robust surface's sliding
+        poles (and so smc, smc-linear, ismc, sta on it) are ``speed`` times those its search picks.
+    layer : float
+        The robust surface's reaching gain and boundary layer both times ``layer`` (>= 1): the same
+        law inside the layer (``k / phi`` kept), linear over a ``layer`` times wider band of
+        ``sigma`` (the reaching law ``k sigma / (|sigma| + phi)`` loses gain outside it); for the
+        super-twisting law, Levant's gains for a perturbation rate ``layer`` times larger (its
+        linear region ``|sigma + dt w| <= dt^2 k2`` widens with ``k2``).
+    integral : float
+        LQI: the integrals' Bryson scales times ``integral`` (>= 1; slower integral action).
+    correction : float
+        The super-twisting law's correction per period, in (0, 1] (1: its implicit discretisation,
+        deadbeat on sigma inside ``|sigma + dt w| <= dt^2 k2``): ``M`` is scaled by it.
     """
 
     u_max: float | None = None
@@ -80,6 +96,10 @@ class DesignOptions:
     spread: float = DEFAULT_SPREAD
     distributions: dict | None = None
     x0: tuple = DEFAULT_X0
+    speed: float = 1.0
+    layer: float = 1.0
+    integral: float = 1.0
+    correction: float = 1.0
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,5 @@
-"""The robust sliding-mode design (:func:`twip_codegen.control.smc_design.design_robust`) kept on disk.
+"""The robust sliding-mode design (:func:`twip_codegen.control.smc_design.design_robust`) and the
+real-loop tuning's choice (:func:`twip_codegen.control.realloop.tune`) kept on disk.
 
 The design is deterministic: the same robot, box, rate, voltage limit and options with the same
 code give the same numbers.  So every command that designs the default ``robust`` surface
@@ -94,7 +95,10 @@ def _encode(design) -> dict:
 
 
 def _decode(data: dict, cls):
-    """A ``RobustDesign`` from :func:`_encode`'s dict (the types its constructor gives)."""
+    """A ``RobustDesign`` from :func:`_encode`'s dict (the types its constructor gives); a class
+    with a ``from_cache`` classmethod decodes itself."""
+    if hasattr(cls, "from_cache"):
+        return cls.from_cache(data)
     out = dict(data)
     for name in ("C", "K", "M"):
         out[name] = np.array(data[name], dtype=float)

@@ -53,6 +53,12 @@ def bryson_r(u_max: float, plant: Plant) -> np.ndarray:
     return np.eye(2) / scale ** 2
 
 
+def _speed(speed) -> float:
+    if not (checks.is_real(speed) and math.isfinite(speed) and speed > 0):
+        raise InputError(f"speed = {speed!r} (the tuning knob, 1 = Bryson's rule) must be a positive number")
+    return float(speed)
+
+
 def _dt(dt) -> float:
     dt = float(dt)
     if not (math.isfinite(dt) and dt > 0):
@@ -74,15 +80,19 @@ class LQR:
         Default Bryson's rule (``LQR_STATE_SCALE``, ``R = I / u_max^2``).
     u_max : float, optional
         Voltage limit, V (default the robot's); also sets the default ``R``.
+    speed : float
+        Tuning knob (> 0): the default ``Q`` times ``speed^2`` (Bryson's scales over ``speed``).
     """
 
     rule = "discrete LQR (dlqr on the ZOH model at dt), Bryson: Q = diag(1/scale^2), R = I/u_max^2"
 
-    def __init__(self, plant: Plant, dt: float = DEFAULT_DT, Q=None, R=None, u_max: float | None = None):
+    def __init__(self, plant: Plant, dt: float = DEFAULT_DT, Q=None, R=None, u_max: float | None = None,
+                 speed: float = 1.0):
         A, B = plant.linearize()
         self.u_max = _limit(plant, u_max)
         self.dt = _dt(dt)
-        Q = np.diag(1 / np.array(LQR_STATE_SCALE) ** 2) if Q is None else checks.array(Q, "Q")
+        self.speed = _speed(speed)
+        Q = np.diag(self.speed**2 / np.array(LQR_STATE_SCALE) ** 2) if Q is None else checks.array(Q, "Q")
         R = bryson_r(self.u_max, plant) if R is None else np.asarray(R, float)
         if Q.shape != (6, 6) or R.shape != (2, 2):
             raise InputError(f"LQR needs Q 6x6 and R 2x2, got {Q.shape} and {R.shape}")
@@ -100,7 +110,7 @@ class LQR:
 
     def summary(self) -> dict:
         return {"kind": "linear", "K": self.K.tolist(), "A": self.A.tolist(), "B": self.B.tolist(),
-                "voltage_limit": self.u_max, "dt": self.dt, "R": self.R.tolist(),
+                "voltage_limit": self.u_max, "dt": self.dt, "R": self.R.tolist(), "speed": self.speed,
                 "closed_loop_poles_s": self.eigenvalues.tolist(), "rule": self.rule}
 
 
@@ -119,22 +129,31 @@ class LQI:
         Default ``I / u_max^2``.
     u_max : float, optional
         Voltage limit, V (default the robot's).
+    speed : float
+        Tuning knob (> 0): the default ``Q`` times ``speed^2``.
+    integral : float
+        The integrals' scales (``LQR_INTEGRAL_SCALE``) times ``integral`` (>= 1): slower integral action.
     """
 
     rule = ("discrete LQR on the ZOH model augmented with z[k+1] = z[k] + dt [Xr, delta], Bryson: "
             "Q = diag(1/scale^2) with the integrals' scales, R = I/u_max^2")
 
-    def __init__(self, plant: Plant, dt: float, Q=None, R=None, u_max: float | None = None):
+    def __init__(self, plant: Plant, dt: float, Q=None, R=None, u_max: float | None = None,
+                 speed: float = 1.0, integral: float = 1.0):
         A, B = plant.linearize()
         self.u_max = _limit(plant, u_max)
         self.dt = _dt(dt)
+        self.speed = _speed(speed)
         S = np.zeros((2, 6))
         S[0, 0] = S[1, 4] = 1.0
         Phi, Gamma = zoh(A, B, self.dt)
         Pa = np.block([[Phi, np.zeros((6, 2))], [self.dt * S, np.eye(2)]])
         Ga = np.vstack([Gamma, np.zeros((2, 2))])
-        scale = np.array(LQR_STATE_SCALE + LQR_INTEGRAL_SCALE)
-        Q = np.diag(1 / scale**2) if Q is None else checks.array(Q, "Q")
+        if not (checks.is_real(integral) and math.isfinite(integral) and integral >= 1):
+            raise InputError(f"integral = {integral!r} (the integrals' scale factor) must be a number >= 1")
+        self.integral = float(integral)
+        scale = np.array(LQR_STATE_SCALE + tuple(s * self.integral for s in LQR_INTEGRAL_SCALE))
+        Q = np.diag(self.speed**2 / scale**2) if Q is None else checks.array(Q, "Q")
         R = bryson_r(self.u_max, plant) if R is None else np.asarray(R, float)
         if Q.shape != (8, 8) or R.shape != (2, 2):
             raise InputError(f"LQI needs Q 8x8 (state and the two integrals) and R 2x2, got {Q.shape} and {R.shape}")
@@ -152,7 +171,7 @@ class LQI:
 
     def summary(self) -> dict:
         return {"kind": "lqi", "K": self.K.tolist(), "Ki": self.Ki.tolist(), "A": self.A.tolist(),
-                "B": self.B.tolist(), "voltage_limit": self.u_max, "dt": self.dt, "R": self.R.tolist(),
+                "B": self.B.tolist(), "voltage_limit": self.u_max, "dt": self.dt, "R": self.R.tolist(), "speed": self.speed,
                 "closed_loop_poles_s": self.eigenvalues.tolist(), "rule": self.rule}
 
 
@@ -197,9 +216,9 @@ def _inner(plant, options):
     return InnerLinear(surface(plant, options))
 
 
-register("lqr", lambda plant, o: LQR(plant, o.dt, u_max=o.u_max),
+register("lqr", lambda plant, o: LQR(plant, o.dt, u_max=o.u_max, speed=o.speed),
          "discrete linear-quadratic regulator for the run's rate and voltage limit (discrete Riccati equation)")
-register("lqi", lambda plant, o: LQI(plant, o.dt, u_max=o.u_max),
+register("lqi", lambda plant, o: LQI(plant, o.dt, u_max=o.u_max, speed=o.speed, integral=o.integral),
          "discrete LQR with integral action on position and heading")
 register("smc-linear", _inner, "the sliding mode's inner linear law K + (k/phi) M C on --surface, "
          "as plain state feedback")

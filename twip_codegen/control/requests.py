@@ -101,7 +101,7 @@ def run_simulate(request: SimulateRequest) -> SimulateOutcome:
         from ..sim.sensors import estimator_design, simulate_sensors
         sr = simulate_sensors(plant, ctrl, x0, sensors, t_end=req.t_end, dt=dt, input_offset=parse_input_offset(offset),
                               seed=req.seed, v_ref=v_ref, yaw_rate_ref=w_ref)
-        res, sensor_info = sr.result, sensor_summary(sr, estimator_design(plant, sensors, dt))
+        res, sensor_info = sr.result, sensor_summary(sr, estimator_design(plant, sensors, dt, getattr(ctrl, "speed_filter_phase", None)))
     else:
         sensor_info = None
         noise = (np.random.default_rng(req.seed).standard_normal((1, n_steps, 6)) * np.asarray(noise_std)

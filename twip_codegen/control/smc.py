@@ -180,7 +180,7 @@ class SlidingMode:
 def load_surface(spec: str, plant: Plant, rate: float = DEFAULT_RATE, u_max: float | None = None,
                  spread: float = DEFAULT_SPREAD, distributions: dict | None = None, x0=DEFAULT_X0,
                  reaching_gain: float = DEFAULT_REACHING_GAIN,
-                 boundary_layer: float = DEFAULT_BOUNDARY_LAYER) -> SlidingMode:
+                 boundary_layer: float = DEFAULT_BOUNDARY_LAYER, speed: float = 1.0) -> SlidingMode:
     """The sliding-mode controller that ``--surface spec`` names, designed on ``plant``.
 
     Parameters
@@ -195,6 +195,9 @@ def load_surface(spec: str, plant: Plant, rate: float = DEFAULT_RATE, u_max: flo
         The run's controller rate, Hz.
     u_max : float, optional
         Voltage limit, V (default: the robot's; a file's limit lowers it, never raises it).
+    speed : float
+        ``robust`` only: the sliding poles (and the yaw pole) are ``speed`` times those the
+        search picks, the reaching gain and boundary layer then follow the design's rules.
     """
     if spec == "designed":
         return SlidingMode.design(plant, reaching_gain=reaching_gain, boundary_layer=boundary_layer,
@@ -202,6 +205,13 @@ def load_surface(spec: str, plant: Plant, rate: float = DEFAULT_RATE, u_max: flo
     if spec == "paper":
         return SlidingMode.paper(plant, u_max=u_max)
     if spec == "robust":
+        if speed != 1.0:
+            first = SlidingMode.robust(plant, spread=spread, distributions=distributions, rate=rate,
+                                       voltage_limit=u_max, x0=tuple(x0)).design_report
+            return SlidingMode.robust(plant, spread=spread, distributions=distributions, rate=rate,
+                                      voltage_limit=u_max, x0=tuple(x0),
+                                      poles=tuple(complex(p) * speed for p in first.poles),
+                                      yaw_pole=first.yaw_pole * speed)
         return SlidingMode.robust(plant, spread=spread, distributions=distributions, rate=rate,
                                   voltage_limit=u_max, x0=tuple(x0))
     f = read_surface(spec, rate, robot=plant.robot, u_max=u_max)    # refuses another robot's file
@@ -211,9 +221,22 @@ def load_surface(spec: str, plant: Plant, rate: float = DEFAULT_RATE, u_max: flo
 
 def surface(plant: Plant, options: DesignOptions) -> SlidingMode:
     """The sliding-mode controller of ``options.surface`` (:func:`load_surface` with the options)."""
-    return load_surface(options.surface, plant, rate=1.0 / options.dt, u_max=options.u_max,
-                        spread=options.spread, distributions=options.distributions, x0=options.x0,
-                        reaching_gain=options.reaching_gain, boundary_layer=options.boundary_layer)
+    if (options.speed, options.layer) != (1.0, 1.0) and options.surface != "robust":
+        raise InputError(f"speed = {options.speed:g}, layer = {options.layer:g}: the tuning knobs act on the "
+                         f"robust surface; surface {options.surface!r} has its own (leave them at 1)")
+    smc = load_surface(options.surface, plant, rate=1.0 / options.dt, u_max=options.u_max,
+                       spread=options.spread, distributions=options.distributions, x0=options.x0,
+                       reaching_gain=options.reaching_gain, boundary_layer=options.boundary_layer,
+                       speed=options.speed)
+    if options.layer != 1.0:
+        if not (checks.is_real(options.layer) and math.isfinite(options.layer) and options.layer >= 1):
+            raise InputError(f"layer = {options.layer!r} must be a number >= 1 (the reaching gain and the "
+                             "boundary layer are scaled by it together)")
+        wide = SlidingMode(plant, smc.C, smc.reaching_gain * options.layer, smc.boundary_layer * options.layer,
+                           smc.u_max, name=smc.name, rate=smc.rate)
+        wide.design_report, wide.layer = smc.design_report, float(options.layer)
+        return wide
+    return smc
 
 
 register("smc", surface, "sliding mode, eqs. (15)-(23), on --surface",

@@ -47,9 +47,20 @@ class SuperTwisting:
     perturbation_rate : float, optional
         Bound on ``|d_dot|`` of the matched input disturbance, V/s; default ``u_max lambda``
         (with no voltage limit, the robot's ``voltage_limit`` stands for ``u_max``).
+    correction : float
+        In (0, 1]: the law's ``M`` times it.  Inside ``|sigma + dt w| <= dt^2 k2`` the implicit
+        discretisation gives ``v = -sigma / dt``, deadbeat on the design model; a fraction
+        ``c`` leaves ``sigma[k+1] = (1 - c) sigma[k]`` there (the real-loop tuning lowers it when the
+        estimator's lag makes the deadbeat loop oscillate).
     """
 
-    def __init__(self, smc: SlidingMode, dt: float, perturbation_rate: float | None = None):
+    def __init__(self, smc: SlidingMode, dt: float, perturbation_rate: float | None = None,
+                 correction: float = 1.0):
+        if not (isinstance(correction, (int, float)) and not isinstance(correction, bool)
+                and 0 < correction <= 1):
+            raise InputError(f"correction = {correction!r} (the super-twisting correction per period) "
+                             "must be in (0, 1]")
+        self.correction = float(correction)
         slowest = float(np.min(np.abs(smc.eigenvalues.real)))
         u_ref = smc.u_max if math.isfinite(smc.u_max) else smc.plant.robot.voltage_limit
         rate = u_ref * slowest if perturbation_rate is None else float(perturbation_rate)
@@ -72,7 +83,7 @@ class SuperTwisting:
 
     def law(self) -> ControlLaw:
         s = self.smc
-        return ControlLaw("sta", {"C": s.C, "K": s.K, "M": s.M, "root_gain": self.root_gain,
+        return ControlLaw("sta", {"C": s.C, "K": s.K, "M": self.correction * s.M, "root_gain": self.root_gain,
                                   "integral_gain": self.integral_gain}, s.u_max, self.dt)
 
     def summary(self) -> dict:
@@ -87,7 +98,12 @@ class SuperTwisting:
 
 
 def _build(plant, options: DesignOptions) -> SuperTwisting:
-    return SuperTwisting(surface(plant, options), options.dt)
+    smc = surface(plant, options)
+    law = SuperTwisting(smc, options.dt, correction=options.correction)
+    if options.layer != 1.0:       # Levant's gains for a perturbation rate `layer` times larger
+        law = SuperTwisting(smc, options.dt, perturbation_rate=law.perturbation_rate * options.layer,
+                            correction=options.correction)
+    return law
 
 
 register("sta", _build, "super-twisting sliding mode on --surface (Levant gains)")

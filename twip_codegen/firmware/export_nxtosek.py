@@ -63,7 +63,7 @@ def _config_initializer(cfg: BalanceConfig) -> str:
     return "\n".join(lines)
 
 
-def export_nxtosek(robot, controller, out: Path, sensors: SensorModel) -> dict:
+def export_nxtosek(robot, controller, out: Path, sensors: SensorModel, certificate: dict | None = None) -> dict:
     """Write the drop-in folder ``out`` (new or empty, atomically); returns what it holds.
 
     Parameters
@@ -73,6 +73,9 @@ def export_nxtosek(robot, controller, out: Path, sensors: SensorModel) -> dict:
         Any registered controller, designed with ``dt = sensors.period``.
     sensors : SensorModel
         The robot's sensors (``nxt`` for an NXTway-GS): scales, ranges, battery model, period.
+    certificate : dict, optional
+        The law's real-loop certificate (:meth:`twip_codegen.control.realloop.Certificate.summary`),
+        written as ``certificate.json``: what the design held it to, and the numbers.
     """
     out = output_folder(out, "out")
     dt = sensors.period
@@ -100,7 +103,11 @@ def export_nxtosek(robot, controller, out: Path, sensors: SensorModel) -> dict:
             shutil.copyfile(c_dir / src, tmp / src)
         for src in ("balancer.h", "balancer.c"):
             (tmp / src).write_text(Template((TEMPLATES / src).read_text()).substitute(**values))
-    return {"folder": str(out), "files": sorted(["balancer.h", "balancer.c", *BUNDLE_SOURCES]),
+        if certificate is not None:
+            from ..core.jsonio import dumps
+            (tmp / "certificate.json").write_text(dumps(certificate) + "\n")
+    extra = ["certificate.json"] if certificate is not None else []
+    return {"folder": str(out), "files": sorted(["balancer.h", "balancer.c", *BUNDLE_SOURCES, *extra]),
             "controller": name, "kind": law.kind, "period": dt, "speed_gain": speed_gain,
             "turn_gain": turn_gain, "algorithm": "nxtosek" if cfg.algorithm == 1 else "estimator",
             "sensors": sensors.summary()}

@@ -61,6 +61,10 @@ class ExportRequest:
         The budget is wanted too (code size, stack, instructions): :func:`run_export` writes the
         folder only, and the caller then calls :meth:`ExportOutcome.measure` (the command line
         does, after it has said what it wrote).
+    uncertified : bool
+        ``nxtosek``: write the folder even when the law's real-loop certificate
+        (:func:`twip_codegen.control.realloop.tune`) fails; by default it is refused with the
+        reasons.
     """
 
     out: str
@@ -75,6 +79,7 @@ class ExportRequest:
     t_end: float = DEFAULT_T_END
     model: str = "physics"
     report: bool = False
+    uncertified: bool = False
 
 
 @dataclass
@@ -101,6 +106,7 @@ class ExportOutcome:
     controller: object
     data: dict
     rate: float
+    certificate: object = None
     sensors: SensorModel | None = None
     warning: str | None = None
 
@@ -173,11 +179,19 @@ def _export_nxtosek(req: ExportRequest, plant, x0) -> ExportOutcome:
         raise InputError(f"--rate = {req.rate:g} Hz differs from the sensors' period {model.period:g} s; "
                          "leave out --rate or set period in [sensors]")
     surface = "robust" if req.surface is None else req.surface
-    ctrl = build(req.controller, plant, DesignOptions(surface=surface, dt=model.period))
+    from ..control.realloop import tune
+    ctrl, cert = tune(req.controller, plant, model, DesignOptions(surface=surface, dt=model.period))
+    if not cert.certified and not req.uncertified:
+        more = f" (and {len(cert.reasons) - 1} more)" if len(cert.reasons) > 1 else ""
+        raise InputError(f"controller {req.controller} is not certified for the loop that runs on robot "
+                         f"{plant.robot.name} with sensors {model.name}: {cert.reasons[0]}{more}; "
+                         f"`twip design --sensors {name} --controller {req.controller}` shows its certificate, "
+                         "--uncertified writes the folder anyway")
     check = simulate_sensors(Plant(plant.robot, "physics"), ctrl, x0, model, t_end=req.t_end)
     if check.result.fell:
         raise InputError(f"the host's sensor-level closed loop falls at t = {check.result.fall_time:.3f} s "
                          f"with controller {req.controller} (surface {surface}) and sensors {model.name}; "
                          "the folder would not balance the robot")
-    data = export_nxtosek(plant.robot, ctrl, Path(req.out), model)
-    return ExportOutcome(request=req, controller=ctrl, data=data, rate=1.0 / model.period, sensors=model)
+    data = export_nxtosek(plant.robot, ctrl, Path(req.out), model, certificate=cert.summary())
+    return ExportOutcome(request=req, controller=ctrl, data=data, rate=1.0 / model.period, sensors=model,
+                         certificate=cert)

@@ -9,9 +9,10 @@ Estimator design rules (per robot and rate; stated, not tuned):
 
 - ``w_c = 2 p_u``: the bandwidth a balancing loop needs at least, ``p_u`` the linear model's
   unstable pole (the rate at which the robot falls, 7.44 1/s for the NXTway-GS);
-- wheel-speed filter: time constant ``tau_v = tan(10 deg) / w_c`` (10 degrees of phase lag at
-  ``w_c``), at least one period; ``a = dt / (tau_v + dt)`` (0.253 at 4 ms for the NXTway-GS,
-  where nxtOSEK uses 0.2);
+- wheel-speed filter: time constant ``tau_v = tan(phi_v) / w_c`` (``phi_v`` = 10 degrees of
+  phase lag at ``w_c``, or the phase a controller's real-loop tuning chose, its
+  ``speed_filter_phase``), at least one period; ``a = dt / (tau_v + dt)`` (0.253 at 4 ms for the
+  NXTway-GS, where nxtOSEK uses 0.2);
 - gyro-offset tracker: natural frequency ``w_b = w_c / 50`` (0.30 rad/s for the NXTway-GS),
   damping 1: well below the balance loop, whose slow poles are near 1-2 rad/s, since the
   tracker high-passes the pitch (at ``w_c / 20`` the robust SMC, ISMC and STA fell within
@@ -56,8 +57,9 @@ class EstimatorDesign:
         return asdict(self)
 
 
-def estimator_design(plant, sensors: SensorModel, dt: float) -> EstimatorDesign:
-    """The estimator's gains for a robot (its planar linear model) at period ``dt``."""
+def estimator_design(plant, sensors: SensorModel, dt: float, speed_phase: float | None = None) -> EstimatorDesign:
+    """The estimator's gains for a robot (its planar linear model) at period ``dt``; ``speed_phase``
+    the speed filter's phase lag at ``w_c``, deg (default 10)."""
     from ..model.plant import Plant
     A, _ = Plant(plant.robot, "physics-linear").linearize()
     eig = np.linalg.eigvals(A)
@@ -65,7 +67,10 @@ def estimator_design(plant, sensors: SensorModel, dt: float) -> EstimatorDesign:
     if p_u <= 0:
         p_u = 1.0 / dt / 100          # a stable robot: a loop at a hundredth of the rate
     w_c = _BANDWIDTH_FACTOR * p_u
-    tau = max(math.tan(_TAU_V_PHASE) / w_c, dt)
+    phase = _TAU_V_PHASE if speed_phase is None else math.radians(float(speed_phase))
+    if not 0 < phase < math.pi / 2:
+        raise InputError(f"speed filter phase = {math.degrees(phase):g} deg must be in (0, 90) deg")
+    tau = max(math.tan(phase) / w_c, dt)
     return EstimatorDesign(p_u, w_c, tau, dt / (tau + dt), w_c / _TRACKER_RATIO,
                            w_c / _ACCEL_RATIO if sensors.accelerometer else 0.0)
 
@@ -79,7 +84,7 @@ def balance_config(plant, controller, sensors: SensorModel, dt: float) -> Balanc
     """The ``twip_balance_config`` of a robot, controller and sensor model at period ``dt``."""
     from ..model.plant import Plant
     from .reference import reference_gain
-    design = estimator_design(plant, sensors, dt)
+    design = estimator_design(plant, sensors, dt, getattr(controller, "speed_filter_phase", None))
     robot = plant.robot.parameters
     A, B = Plant(plant.robot, "physics-linear").linearize()
     try:

@@ -39,7 +39,7 @@ class SensorSimStruct(ctypes.Structure):
     _fields_ = [("model", ctypes.c_void_p), ("model_stride", ctypes.c_int),
                 ("config", ctypes.c_void_p), ("config_stride", ctypes.c_int),
                 ("gyro_bias", _D), ("accel_noise", _D), ("commands", _D), ("commands_stride", ctypes.c_int),
-                ("x_hat_out", _D), ("pwm_out", _I)]
+                ("x_hat_out", _D), ("pwm_out", _I), ("periods", _D)]
 
 
 class Sensors(ctypes.Structure):

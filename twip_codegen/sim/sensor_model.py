@@ -24,7 +24,8 @@ from ..core.errors import InputError
 from ..core.files import read_text
 
 __all__ = ["SensorModel", "SENSOR_PRESETS", "ROBOT_SENSORS", "load_sensors", "sensors_for", "sensors_from_table",
-           "SENSOR_ERROR_BOX", "sample_sensor_errors", "NXTOSEK_BATTERY_GAIN", "NXTOSEK_BATTERY_OFFSET"]
+           "SENSOR_ERROR_BOX", "sample_sensor_errors", "NXTOSEK_BATTERY_GAIN", "NXTOSEK_BATTERY_OFFSET",
+           "ENVELOPE_MIN", "ENVELOPE_MAX", "ENVELOPE_OVERRUN", "ENVELOPE_EVERY"]
 
 #: nxtOSEK's model of the motor's full-scale voltage: battery_gain * mV - battery_offset
 #: (balancer_param.c, shared/paper/ROBOTS.md)
@@ -69,6 +70,14 @@ class SensorModel:
         rad rms.
     delay : int
         Computation delay, whole periods (0: the PWM acts from the sample it is computed at).
+    period_min, period_max : float or None
+        The timing envelope: the true time between two calls may be anywhere in
+        ``[period_min, period_max]`` s while the balancer assumes ``period`` (a task late or early,
+        another clock); None: ``0.9 period`` and ``1.25 period`` (the NXT's 3.6-5.0 ms at 4 ms).
+    overrun_period : float or None
+        An overrun: one call ``overrun_period`` s after the last, s; None: ``2 period``.
+    overrun_every : int or None
+        An overrun every ``overrun_every``-th call (0: none); None: 10.
     name : str
     """
 
@@ -89,7 +98,22 @@ class SensorModel:
     accelerometer: bool = False
     accel_noise: float = 0.0
     delay: int = 0
+    period_min: float | None = None
+    period_max: float | None = None
+    overrun_period: float | None = None
+    overrun_every: int | None = None
     name: str = "custom"
+
+    @property
+    def envelope(self) -> dict:
+        """The timing envelope the balancer must hold, s (the undeclared keys by the rule of the
+        class docstring): ``period_min``, ``period_max``, ``overrun_period``, ``overrun_every``."""
+        return {"period": self.period,
+                "period_min": ENVELOPE_MIN * self.period if self.period_min is None else self.period_min,
+                "period_max": ENVELOPE_MAX * self.period if self.period_max is None else self.period_max,
+                "overrun_period": (ENVELOPE_OVERRUN * self.period if self.overrun_period is None
+                                   else self.overrun_period),
+                "overrun_every": ENVELOPE_EVERY if self.overrun_every is None else self.overrun_every}
 
     @property
     def encoder_scale(self) -> float:
@@ -102,8 +126,13 @@ class SensorModel:
         return self.battery_gain * 1000.0 * self.battery_voltage - self.battery_offset
 
     def summary(self) -> dict:
-        return {**asdict(self), "full_scale_voltage": self.full_scale_voltage}
+        return {**asdict(self), "full_scale_voltage": self.full_scale_voltage, "envelope": self.envelope}
 
+
+#: The timing envelope of a robot that declares none, as multiples of its period: the NXT's
+#: 3.6-5.0 ms and an 8 ms period every 10th call at 4 ms (nxtOSEK's 4 ms task, late or early by
+#: the other tasks, and overrun when the Bluetooth or display task takes a period).
+ENVELOPE_MIN, ENVELOPE_MAX, ENVELOPE_OVERRUN, ENVELOPE_EVERY = 0.9, 1.25, 2.0, 10
 
 #: The LEGO NXT of the NXTway-GS (Yamamoto 2008; nxtOSEK's balancer): HiTechnic gyro on the
 #: 10-bit ADC (about 1 count per deg/s, offset about 600), motor encoders of 1 degree, 4 ms,
@@ -113,12 +142,14 @@ SENSOR_PRESETS = {"nxt": SensorModel(name="nxt")}
 #: preset file itself carries none: tests and users append keys to it, which would land in a
 #: trailing table.
 ROBOT_SENSORS = {"nxtway-gs": "nxt"}
-_NUMBER = {f.name for f in fields(SensorModel)} - {"accelerometer", "delay", "name"}
+_NUMBER = {f.name for f in fields(SensorModel)} - {"accelerometer", "delay", "name", "overrun_every"}
 
 
 def _check(model: SensorModel, where: str) -> SensorModel:
     def bad(key, rule):
-        raise InputError(f"{where}: {key} = {getattr(model, key)!r} must be {rule}")
+        value = getattr(model, key)
+        value = model.envelope.get(key) if value is None else value
+        raise InputError(f"{where}: {key} = {value!r} must be {rule}")
     for key in ("period", "encoder_counts", "battery_voltage", "pwm_max"):
         if not getattr(model, key) > 0:
             bad(key, "> 0")
@@ -131,6 +162,15 @@ def _check(model: SensorModel, where: str) -> SensorModel:
         bad("gyro_offset", f"inside the gyro's range ({model.gyro_min:g}, {model.gyro_max:g}) counts")
     if not 0 <= model.delay <= 16:
         bad("delay", "a whole number of periods, 0 to 16")
+    env = model.envelope
+    if not 0 < env["period_min"] <= model.period:
+        bad("period_min", f"in (0, period = {model.period:g}] s (the shortest true period)")
+    if not model.period <= env["period_max"] <= 10 * model.period:
+        bad("period_max", f"in [period, 10 period] = [{model.period:g}, {10 * model.period:g}] s")
+    if not model.period <= env["overrun_period"] <= 10 * model.period:
+        bad("overrun_period", f"in [period, 10 period] = [{model.period:g}, {10 * model.period:g}] s")
+    if not 0 <= env["overrun_every"] <= 100000:
+        bad("overrun_every", "a whole number of calls, 0 (no overrun) to 100000")
     return model
 
 
@@ -154,6 +194,8 @@ def sensors_from_table(table: dict, where: str, base: SensorModel | None = None)
                 raise InputError(f"{where}: accelerometer = {value!r} must be true or false")
         elif key == "delay":
             value = checks.whole(value, f"{where}: delay", 0, 16)
+        elif key == "overrun_every":
+            value = checks.whole(value, f"{where}: overrun_every", 0, 100000)
         elif key == "name":
             value = str(value)
         else:
@@ -208,7 +250,7 @@ def load_sensors(spec: str | None, robot=None, overrides: list[str] | None = Non
                 table[key] = value.strip().lower() in ("1", "true", "yes")
             elif key == "name":
                 table[key] = value
-            elif key == "delay":
+            elif key in ("delay", "overrun_every"):
                 table[key] = int(value) if value.strip().isdigit() else value
             else:
                 try:

@@ -117,9 +117,9 @@ class SensorResult:
 
 
 def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float = 10.0, dt: float | None = None,
-                     substeps: int = 1, disturbance=None, input_offset=None, seed: int = 0,
+                     substeps: int | None = None, disturbance=None, input_offset=None, seed: int = 0,
                      v_ref=None, yaw_rate_ref=None, threads: int | None = None,
-                     same_noise: bool = False, lanes: bool | None = None) -> SensorResult:
+                     same_noise: bool = False, lanes: bool | None = None, periods=None) -> SensorResult:
     """The closed loop at the sensor level (see the module docstring), in the compiled code.
 
     Parameters
@@ -130,7 +130,16 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
     x0 : array (6,) or (N, 6)
     sensors : SensorModel or sequence of SensorModel (one per trajectory)
     dt : float, optional
-        Control period, s (default: the sensor model's).
+        Control period, s (default: the sensor model's): the period the balancer assumes.
+    substeps : int, optional
+        RK4 steps per period of the plant (default: the stiffness rule of
+        :func:`~twip_codegen.model.stability.rk4_substeps` at the longest true period, as
+        :func:`~twip_codegen.sim.simulate.simulate` uses).
+    periods : array (n_steps,), optional
+        The true time from each call to the next, s (a schedule of
+        :func:`twip_codegen.sim.timing.schedule`: a late or early task, overruns), one for the
+        whole batch; the plant runs that long while the balancer assumes ``dt``.  The run is
+        ``t_end / dt`` calls and ``t`` is the true time of each call.  Default: ``dt`` every period.
     seed : int or sequence of seeds
         Seed of the gyro's noise and random walk (and the accelerometer's noise); or one seed
         (anything ``numpy.random.default_rng`` takes) per trajectory, each its own stream.
@@ -159,7 +168,11 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
     models = list(sensors) if isinstance(sensors, (list, tuple)) else [sensors]
     dt = models[0].period if dt is None else float(dt)
     n_steps = checks.control_steps(t_end, dt)
-    substeps = checks.whole(substeps, "substeps", 1, checks.MAX_SUBSTEPS)
+    if periods is not None:
+        periods = np.ascontiguousarray(np.asarray(periods, dtype=float).reshape(-1))
+        if periods.shape != (n_steps,) or not np.all(np.isfinite(periods)) or not np.all(periods > 0):
+            raise InputError(f"periods must be {n_steps} finite true periods > 0 s (one per call of the "
+                             f"{t_end:g} s / {dt:g} s run), got shape {periods.shape}")
     threads = default_threads() if threads is None else checks.whole(threads, "threads", 1, 256)
     if lanes is not None and not isinstance(lanes, (bool, np.bool_)):
         raise InputError(f"lanes = {lanes!r} must be True, False or None (the lanes for a batch)")
@@ -172,8 +185,12 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
     lanes = n_traj > 1 if lanes is None else bool(lanes)
     if n_traj * (n_steps + 1) * 16 > 2e8:
         raise InputError(f"{n_traj} trajectories of {n_steps} steps are too many at once; simulate in smaller batches")
-    t = np.arange(n_steps + 1) * dt
+    t = np.arange(n_steps + 1) * dt if periods is None else np.concatenate([[0.0], np.cumsum(periods)])
     plants = list(plant) if isinstance(plant, (list, tuple)) else [plant]
+    if substeps is None:
+        from ..model.stability import rk4_substeps
+        substeps = rk4_substeps(plants, dt if periods is None else float(periods.max()))
+    substeps = checks.whole(substeps, "substeps", 1, checks.MAX_SUBSTEPS)
     controllers = list(controller) if isinstance(controller, (list, tuple)) else [controller]
     for name, seq in (("plant", plants), ("controller", controllers), ("sensors", models)):
         if len(seq) not in (1, n_traj):
@@ -257,11 +274,13 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
         model=ctypes.cast(mstructs, ctypes.c_void_p), model_stride=int(n_cfg > 1),
         config=ctypes.cast(cfgs, ctypes.c_void_p), config_stride=int(n_cfg > 1),
         gyro_bias=as_double_ptr(bias), accel_noise=as_double_ptr(accel), commands=as_double_ptr(commands),
-        commands_stride=0, x_hat_out=as_double_ptr(x_hat), pwm_out=pwm.ctypes.data_as(_I))
+        commands_stride=0, x_hat_out=as_double_ptr(x_hat), pwm_out=pwm.ctypes.data_as(_I),
+        periods=as_double_ptr(periods))
     _lib().twip_rt_simulate_sensors(ctypes.byref(sim), ctypes.byref(ss))
     fell = fell_step >= 0
-    fall_time = np.where(fell, fell_step * dt, np.nan)
-    unstable = unstable_flags(plants, dt / substeps, fell)      # a fall told from a divergence
+    fall_time = np.where(fell, t[np.clip(fell_step, 0, n_steps)], np.nan)
+    h = dt if periods is None else float(periods.max())
+    unstable = unstable_flags(plants, h / substeps, fell)      # a fall told from a divergence
     if single:
         res = Result(t, x[0], u[0], sigma[0], bool(fell[0]),
                      float(fall_time[0]) if fell[0] else None, int(status[0]), None, bool(unstable[0]), substeps)

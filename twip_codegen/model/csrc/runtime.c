@@ -739,10 +739,10 @@ static void plant_lanes_init(plant_lanes *pl, const twip_rt_simulation *sim, int
  * the last row stored and in u, sigma (x_hat; pwm 0) from the first row of sample k + 1 on, and
  * the lane becomes upright with no input.  Lanes that are not alive are set upright. */
 static void plant_lanes_period(plant_lanes *pl, const twip_rt_simulation *sim, lanes_kernel kernel, int k,
-                               int stored, size_t row) {
+                               int stored, size_t row, double period) {
     enum { L = TWIP_RT_LANES };
     const double half_pi = 1.57079632679489661923;
-    const double h = sim->dt / sim->substeps;
+    const double h = period / sim->substeps;
     double (*x)[L] = pl->x;
     int l, j, s;
     for (s = 0; s < sim->substeps; ++s) {
@@ -880,7 +880,7 @@ static void simulate_lanes(const twip_rt_simulation *sim, int i0, int nl, lanes_
             phase = 0;
             ++row;
         }
-        plant_lanes_period(&pl, sim, kernel, k, phase == 0, row);
+        plant_lanes_period(&pl, sim, kernel, k, phase == 0, row, sim->dt);
         if (pl.n_alive == 0) break;
     }
     for (l = 0; l < nl; ++l) sim->status_out[i0 + l] = status[l];
@@ -972,6 +972,9 @@ typedef struct {
     int commands_stride;
     double *x_hat_out;         /* (n_traj, n_steps + 1, 6) the estimate */
     int *pwm_out;              /* (n_traj, n_steps + 1, 2) [%] */
+    const double *periods;     /* (n_steps) [s] the true time from call k to call k + 1, one schedule
+                                  for the batch (the timing envelope: a late task, an overrun); NULL:
+                                  sim->dt every period.  The balancer still assumes its config's dt. */
 } twip_rt_sensor_sim;
 
 #define TWIP_RT_MAX_DELAY 16
@@ -1097,7 +1100,7 @@ static void simulate_trajectory_sensors(const twip_rt_simulation *sim, const twi
             applied[j] = (k >= delay ? queue[(k - delay) % (delay + 1)][j] : 0.0) + (oi ? oi[2 * k + j] : 0.0);
         }
         plant_period(sim_plant(sim), sim->substeps, Ai, Bi, Ei, q, x, xi + 6 * (k + 1), scratch, applied,
-                     di + d_step * k, h);
+                     di + d_step * k, ss->periods ? ss->periods[k] / sim->substeps : h);
         if (!(fabs(xi[6 * (k + 1) + 2]) < half_pi)) {  /* also catches NaN */
             sim->fell_step[i] = k + 1;
             for (j = 6 * (k + 2); j < 6 * (n_steps + 1); ++j) { xi[j] = NAN; }
@@ -1255,7 +1258,7 @@ static void simulate_sensor_lanes(const twip_rt_simulation *sim, const twip_rt_s
             for (j = 0; j < 3; ++j) pl.d[j][l] = dl[l][(sim->disturbance ? 3 * k : 0) + j];
         }
         if (k == n_steps) break;
-        plant_lanes_period(&pl, sim, kernel, k, 1, (size_t)k + 1);
+        plant_lanes_period(&pl, sim, kernel, k, 1, (size_t)k + 1, ss->periods ? ss->periods[k] : sim->dt);
     }
 }
 
@@ -1317,7 +1320,7 @@ int twip_rt_sensor_layout(int which, long *out, int n) {
         PUT(offsetof(twip_rt_sensor_model, has_accel));
     } else if (which == 1) {
         PUT(sizeof(twip_rt_sensor_sim)); PUT(offsetof(twip_rt_sensor_sim, gyro_bias));
-        PUT(offsetof(twip_rt_sensor_sim, pwm_out));
+        PUT(offsetof(twip_rt_sensor_sim, pwm_out)); PUT(offsetof(twip_rt_sensor_sim, periods));
     } else if (which == 2) {
         PUT(sizeof(twip_balance_config)); PUT(offsetof(twip_balance_config, dt));
         PUT(offsetof(twip_balance_config, ref_gain)); PUT(offsetof(twip_balance_config, turn_gain));
