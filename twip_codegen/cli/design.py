@@ -12,12 +12,15 @@ def design_request(args):
     """The request of a parsed ``twip design`` command line; the ``--distribution`` file is read by
     :func:`~twip_codegen.control.requests.run_design`."""
     from ..control.requests import DesignRequest
+    from ..core.defaults import DEFAULT_RATE
     return DesignRequest(robot=args.robot, spread=args.spread, distribution=args.distribution,
-                         rate=args.rate, voltage_limit=args.voltage_limit, x0=args.x0,
+                         rate=DEFAULT_RATE if args.rate is None else args.rate, voltage_limit=args.voltage_limit, x0=args.x0,
                          equivalent_control=args.equivalent_control, out=args.out)
 
 
 def cmd_design(args) -> int:
+    if args.sensors:
+        return _loop(args)
     from ..control.requests import poles_text, run_design
     out = run_design(design_request(args), args.progress)
     report, check, d = out.report, out.report["check"], out.controller.design_report
@@ -42,4 +45,45 @@ def cmd_design(args) -> int:
               f"(worst max |Delta|/G = {check['worst_ratio']:.3g} k)")
     if args.out:
         wrote(args, f"{args.out}; use it with --surface {args.out}")
+    return 0
+
+
+def _loop(args) -> int:
+    """``twip design --sensors``: the real-loop designs as a table (or JSON)."""
+    from ..control.loop_requests import LoopDesignRequest, run_loop_design
+    from ..core.errors import InputError
+    for option, value in (("--out", args.out), ("--spread", args.spread), ("--distribution", args.distribution)):
+        if value is not None:
+            raise InputError(f"{option} is for the robust surface's design; with --sensors leave it out")
+    out = run_loop_design(LoopDesignRequest(sensors=args.sensors, robot=args.robot, controller=args.controller,
+                                            sensor=tuple(args.sensor), surface=args.surface,
+                                            voltage_limit=args.voltage_limit), args.progress)
+    if args.rate is not None and abs(args.rate * out.sensors.period - 1) > 1e-9:
+        raise InputError(f"--rate = {args.rate:g} Hz differs from the sensors' period {out.sensors.period:g} s; "
+                         "leave out --rate or set period in [sensors]")
+    if args.json:
+        print(out.to_json())
+        return 0
+    env = out.sensors.envelope
+    first = next(iter(out.rows.values()))[1]
+    print(f"designed for the loop that runs: robot {out.robot}, sensors {out.sensors.name}, period "
+          f"{1000 * env['period']:g} ms held over {1000 * env['period_min']:g}-{1000 * env['period_max']:g} ms with "
+          f"{1000 * env['overrun_period']:g} ms every {env['overrun_every']}th call; commands +-100 % = "
+          f"{first.command_range['speed_m_s']:.3g} m/s, {first.command_range['turn_rad_s']:.3g} rad/s")
+    print(f"{'law':11s} {'certified':9s} {'radius':>7s} {'box':>7s} {'box, envelope':>13s} {'rest PWM':>9s} "
+          f"{'rest tilt':>10s} {'held':>5s}  knob")
+    for name, (_, c) in out.rows.items():
+        knob = ", ".join(f"{k} {v:.3g}" for k, v in c.knob.items()) or "its own gains"
+        held = sum(1 for h in c.held.values() if h["up"])
+        print(f"{name:11s} {'yes' if c.certified else 'no':9s} {c.spectral_radius['worst']:7.4f} "
+              f"{c.box['nominal_period']:7.4f} {c.box.get('worst', float('nan')):13.4f} "
+              f"{c.rest.get('pwm_rms_percent', float('nan')):7.1f} % {c.rest.get('tilt_rms_deg', float('nan')):6.2f} deg "
+              f"{held:2d}/{len(c.held):<2d}  {knob}")
+    for name, (_, c) in out.rows.items():
+        if not c.certified:
+            print(f"  {name} not certified: {'; '.join(c.reasons[:3])}" + (" ..." if len(c.reasons) > 3 else ""))
+    print(f"radius: spectral radius per call of the sampled closed loop on the nominal robot, worst over the "
+          f"timing envelope; box: worst of {first.box['robots']} robots of the design's parameter box at the nominal period "
+          "(must be < 1), box, envelope: the same over the envelope (reported); rest: 1 count of gyro noise, "
+          "PWM rms <= 6 % and tilt <= 0.3 deg; held: timing cases at rest and +-100 % commands")
     return 0

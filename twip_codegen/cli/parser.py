@@ -138,6 +138,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--wheel-force", help=WHEEL_FORCE_HELP)
     p.add_argument("--noise", help=NOISE_HELP)
     p.add_argument("--seed", type=int, default=0, help="seed of --noise and of the sensors' noise and drift")
+    p.add_argument("--tuning", default="loop", choices=("loop", "state"),
+                   help="with --sensors: loop (the law re-tuned and certified for the loop that runs) or "
+                        "state (the full-state design as it is)")
     p.add_argument("--v-ref", help=V_REF_HELP)
     p.add_argument("--yaw-rate-ref", help=W_REF_HELP)
     p.add_argument("--tracking-after", type=float, default=TRACKING_AFTER,
@@ -227,11 +230,20 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
                    help="write into a non-empty --out folder that is not an earlier study")
     p.set_defaults(func=cmd_robustness)
 
-    p = sub.add_parser("design", help="robust sliding-mode design for sampled control over a parameter box")
+    p = sub.add_parser("design", help="robust sliding-mode design for sampled control over a parameter box; "
+                                      "with --sensors, every law designed and certified for the loop that runs")
     p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
+    p.add_argument("--sensors", help="design for the loop that runs with these sensors: nxt, robot (the robot "
+                                     "file's [sensors]) or a TOML file with [sensors] (its timing envelope too)")
+    p.add_argument("--sensor", action="append", default=[], metavar="KEY=VALUE",
+                   help="with --sensors: override one [sensors] key (repeatable)")
+    p.add_argument("--controller", default="all", choices=("all", *controller_names()),
+                   help="with --sensors: the law to design (default all)")
+    p.add_argument("--surface", default="robust", help="with --sensors: " + SURFACE_HELP)
     p.add_argument("--spread", type=float, help=f"each parameter in 1 +- spread (default {DEFAULT_SPREAD:g})")
     p.add_argument("--distribution", help="TOML: [key] spread = s or sigma = s (box +-3 sigma)")
-    p.add_argument("--rate", type=float, default=DEFAULT_RATE, help="controller rate, Hz")
+    p.add_argument("--rate", type=float, default=None,
+                   help=f"controller rate, Hz (default {DEFAULT_RATE:g}; with --sensors: 1/period of the sensors)")
     p.add_argument("--voltage-limit", type=float, help="V (default: the robot's); every law is designed for it")
     p.add_argument("--x0", default=X0_TEXT, help="initial state of the nominal response, SI units")
     p.add_argument("--equivalent-control", default="sampled", choices=("sampled", "continuous"),

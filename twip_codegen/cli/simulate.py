@@ -71,3 +71,8 @@ def print_sensor_info(info: dict) -> None:
     print(f"  PWM peak {p['peak']} %, rms {p['rms']:.3g} %, {p['reversals_per_s']:.3g} reversals/s")
     if info["status"]:
         print(f"  balancer status: {', '.join(info['status'])} (0 PWM in those periods)")
+    cert = info.get("certificate")
+    if cert is not None:
+        from .export import certificate_line
+        from ..control.realloop import Certificate
+        print("  " + certificate_line(Certificate(**cert)))

@@ -89,7 +89,16 @@ def run_simulate(request: SimulateRequest) -> SimulateOutcome:
                                                                 finite=False)
     if u_max is not None and not u_max > 0:
         raise InputError(f"--voltage-limit = {u_max:g} V must be > 0")
-    ctrl = _build_controller(req.controller, design, req.surface, dt, u_max)
+    cert = None
+    if sensors is not None and req.tuning not in ("loop", "state"):
+        raise InputError(f"--tuning {req.tuning!r} must be loop (the law re-tuned and certified for the loop "
+                         "that runs) or state (the full-state design as it is)")
+    if sensors is not None and req.tuning == "loop" and abs(dt - sensors.period) <= 1e-12 * dt:
+        from . import DesignOptions
+        from .realloop import tune
+        ctrl, cert = tune(req.controller, design, sensors, DesignOptions(surface=req.surface, dt=dt, u_max=u_max))
+    else:
+        ctrl = _build_controller(req.controller, design, req.surface, dt, u_max)
     t = np.arange(n_steps + 1) * dt
     forces = disturbance_forces(push, wheel_force, t)
     offset = vector_text(req.input_offset)
@@ -102,6 +111,7 @@ def run_simulate(request: SimulateRequest) -> SimulateOutcome:
         sr = simulate_sensors(plant, ctrl, x0, sensors, t_end=req.t_end, dt=dt, input_offset=parse_input_offset(offset),
                               seed=req.seed, v_ref=v_ref, yaw_rate_ref=w_ref)
         res, sensor_info = sr.result, sensor_summary(sr, estimator_design(plant, sensors, dt, getattr(ctrl, "speed_filter_phase", None)))
+        sensor_info["certificate"] = None if cert is None else cert.summary()
     else:
         sensor_info = None
         noise = (np.random.default_rng(req.seed).standard_normal((1, n_steps, 6)) * np.asarray(noise_std)

@@ -163,6 +163,9 @@ class SimulateRequest:
         Yaw-rate command, rad/s (> 0 turns left), or a schedule file.
     tracking_after : float
         The tracking errors are measured from this time on, s.
+    tuning : str
+        With ``sensors``: ``loop`` (the law re-tuned and certified for the loop that runs,
+        :func:`twip_codegen.control.realloop.tune`) or ``state`` (the full-state design as it is).
     json_output : bool
         The outcome will be written as JSON (``--json``): counted in the memory estimate.
     csv : str or None
@@ -190,6 +193,7 @@ class SimulateRequest:
     v_ref: str | float | None = None
     yaw_rate_ref: str | float | None = None
     tracking_after: float = TRACKING_AFTER
+    tuning: str = "loop"
     json_output: bool = False
     csv: str | None = None
     mat: str | None = None
