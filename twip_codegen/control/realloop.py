@@ -23,7 +23,8 @@ whole command range.  :func:`tune` re-tunes a law for that loop by stated rules:
    spectral radius per call below 1 on the nominal robot in every case of the timing envelope,
    and on every robot of the parameter box (:data:`BOX_ROBOTS` of the design's box, seed
    :data:`BOX_SEED`) at the nominal period.  The box over the whole envelope is reported.
-3. **At rest**: the sensor-level loop on the nonlinear plant with :data:`REST_NOISE` count of
+3. **At rest** (every run starts at :data:`X0_CHECK`, 1 deg from upright): the sensor-level
+   loop on the nonlinear plant with :data:`REST_NOISE` count of
    gyro noise for :data:`CHECK_TIME` s: PWM rms at most :data:`REST_PWM_MAX` % and tilt rms at
    most :data:`REST_TILT_MAX` deg after :data:`SETTLE` s (a law above either is in a limit cycle,
    held by saturation: not up, whatever its fall time).
@@ -67,6 +68,9 @@ HOLD_TILT_FACTOR = 3.0    # x nxtOSEK's balancer in the same run
 CHECK_TIME = 10.0         # s of true time per run
 SETTLE = 2.0              # s left out of the rms
 COMMAND_AT = 1.0          # s: the command's step
+#: every run starts 1 deg from upright at rest: from the exact equilibrium a law too weak to act
+#: at one count of noise would "hold" with 0 PWM (the unstable plant never leaves it)
+X0_CHECK = (0.0, 0.0, math.radians(1.0), 0.0, 0.0, 0.0)
 BOX_ROBOTS, BOX_SEED = 64, 2 ** 32 + 31
 #: full commands, as fractions of the range: (name, forward, turn)
 COMMAND_CASES = (("forward+100", 1.0, 0.0), ("forward-100", -1.0, 0.0), ("turn+100", 0.0, 1.0),
@@ -151,7 +155,7 @@ def _run(physics, ctrl, sensors, case: str, forward: float = 0.0, turn: float = 
     step = (t >= COMMAND_AT).astype(float)
     v = step * forward * rng["speed_m_s"] if forward else None
     w = step * (-turn) * rng["turn_rad_s"] if turn else None      # +100 %: a right turn (yaw < 0)
-    res = simulate_sensors(physics, ctrl, np.zeros(6), sensors, t_end=n * dt, periods=periods, seed=seed,
+    res = simulate_sensors(physics, ctrl, np.array(X0_CHECK), sensors, t_end=n * dt, periods=periods, seed=seed,
                            v_ref=v, yaw_rate_ref=w)
     keep = res.result.t >= SETTLE
     tilt = math.degrees(_rms(res.result.x[keep, 2])) if not res.result.fell else math.inf
@@ -185,7 +189,7 @@ def _reference_tilts(design_plant, physics, sensors, rng) -> dict:
 def _rest(physics, ctrl, sensors) -> dict:
     from ..sim.sensors import simulate_sensors
     noisy = replace(sensors, gyro_noise=REST_NOISE)
-    res = simulate_sensors(physics, ctrl, np.zeros(6), noisy, t_end=CHECK_TIME, seed=1)
+    res = simulate_sensors(physics, ctrl, np.array(X0_CHECK), noisy, t_end=CHECK_TIME, seed=1)
     keep = res.result.t >= SETTLE
     pwm = res.pwm[keep].astype(float)
     return {"pwm_rms_percent": _rms(pwm) if not res.result.fell else math.inf,
@@ -246,7 +250,7 @@ def _rules() -> dict:
     return {"rest_pwm_max_percent": REST_PWM_MAX, "rest_tilt_max_deg": REST_TILT_MAX,
             "rest_gyro_noise_counts": REST_NOISE, "hold_tilt_min_deg": HOLD_TILT_MIN,
             "hold_tilt_factor": HOLD_TILT_FACTOR, "check_time_s": CHECK_TIME, "settle_s": SETTLE,
-            "command_at_s": COMMAND_AT, "box_robots": BOX_ROBOTS, "speed_ratio": SPEED_RATIO,
+            "command_at_s": COMMAND_AT, "x0": list(X0_CHECK), "box_robots": BOX_ROBOTS, "speed_ratio": SPEED_RATIO,
             "speed_min": SPEED_MIN}
 
 

@@ -1,6 +1,9 @@
-"""The report's sensor-level study: every comparison row run at the sensor level
-(:func:`twip_codegen.sim.sensors.simulate_sensors`) with the model's own sensors and with a hard
-case, and its disturbance margins at the sensor level.
+"""The report's sensor-level study: every comparison row designed for the loop that runs and
+certified (:func:`twip_codegen.control.realloop.tune`: the robust surface's laws and LQR/LQI
+re-tuned, the designed and paper surfaces and nxtOSEK's gains certified as they are), run at the
+sensor level (:func:`twip_codegen.sim.sensors.simulate_sensors`) with the model's own sensors
+and with a hard case, and its disturbance margins at the sensor level.  A row is up only when
+its run stays up *and* its law is certified: "did not fall" alone is never up.
 
 The summary of one sensor-level run (``simulate --sensors``) is
 :mod:`twip_codegen.sim.sensor_summary`; the options ``--sensors`` and ``--sensor`` are read by
@@ -36,6 +39,7 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
     from dataclasses import replace
 
     from ..control import DesignOptions, build_row, comparison_rows
+    from ..control.realloop import tune
     from ..model.plant import Plant
     from ..sim.metrics import response_metrics
     from ..sim.sensors import ROBOT_SENSORS, SENSOR_PRESETS, simulate_sensors
@@ -48,9 +52,14 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
     hard = replace(base, **HARD_CASE, name=base.name + " hard")
     dt = base.period
     design, plant = Plant(robot, "physics-linear"), Plant(robot, model)
-    rows, held = {}, {}
-    for row in comparison_rows():
-        ctrl = build_row(row, design, DesignOptions(dt=dt, surface=surface))
+    rows, held, certs = {}, {}, {}
+    for row, (name, overrides) in comparison_rows().items():
+        options = DesignOptions(dt=dt, surface=overrides.get("surface", surface))
+        if name == "none":
+            ctrl, cert = build_row(row, design, options), None
+        else:
+            ctrl, cert = tune(name, design, base, options)
+        certs[row] = _certificate(cert)
         found = margins(robot, row, dt=dt, ctrl=ctrl, sensors=base, seed=seed)
         held[row] = {k: found[k] for k in ("margins", "brackets", "runs")}
         rows[row] = {}
@@ -61,7 +70,7 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
             err = sr.estimator_error(after) if not res.fell else None
             ok = np.isfinite(res.x[:, 2])
             rows[row][case] = {
-                "up": not bool(res.fell),
+                "up": not bool(res.fell) and bool(certs[row]["certified"]), "fell": bool(res.fell),
                 "angle_settling_time": response_metrics(res)["angle_settling_time"],
                 "tilt_rms": float(np.sqrt(np.mean(res.x[late, 2] ** 2))) if late.any() else None,
                 "pitch_error_rms": err["pitch"]["rms"] if err else None,
@@ -69,14 +78,14 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
                 "pwm_peak": int(np.max(np.abs(sr.pwm[ok]))) if ok.any() else 0,
                 "pwm_reversals_per_s": pwm_reversals(sr.pwm[ok], res.t[ok])}
     won: dict[str, list[str]] = {}
-    for key in MARGINS:
-        values = {r: m["margins"][key] for r, m in held.items() if m["margins"][key] > 0}
+    for key in MARGINS:          # only certified laws win: a margin of a law in a limit cycle is not one
+        values = {r: m["margins"][key] for r, m in held.items() if m["margins"][key] > 0 and certs[r]["certified"]}
         for row in _winners(values, True) if values else []:
             won.setdefault(row, []).append(key)
     most = max((len(v) for v in won.values()), default=0)
     holds_most = [r for r in won if len(won[r]) == most] if most else []
     data = {"sensors": base.summary(), "hard_case": dict(HARD_CASE), "period": dt, "after": after,
-            "rows": rows, "margins": held, "margins_seed": seed, "margins_won": won,
+            "rows": rows, "certificates": certs, "margins": held, "margins_seed": seed, "margins_won": won,
             "margins_won_count": {r: len(v) for r, v in won.items()}, "margins_win_within": 0.01,
             "margins_count": len(MARGINS), "holds_most": holds_most}
 
@@ -95,6 +104,24 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
             md.append(f"| {row} | {case} | {'yes' if r['up'] else 'no'} | {cell(r['angle_settling_time'])} | "
                       f"{cell(r['tilt_rms'])} | {cell(r['pitch_error_rms'])} | {cell(r['wheel_speed_error_rms'])} | "
                       f"{r['pwm_peak']} | {cell(r['pwm_reversals_per_s'])} |")
+    env = base.envelope
+    md += ["", f"Certificates (`twip design --sensors {base.name}`; `pydoc twip_codegen.control.realloop` for "
+               f"the rules): the sampled closed loop's spectral radius per call on the nominal robot, worst over "
+               f"the timing envelope ({1000 * env['period_min']:g}-{1000 * env['period_max']:g} ms, a "
+               f"{1000 * env['overrun_period']:g} ms period every {env['overrun_every']}th call), and on the "
+               "parameter box's robots at the nominal period (both must be < 1); PWM and tilt rms at rest with "
+               "1 count of gyro noise (a saturated limit cycle above 6 %); the runs held (every timing case "
+               "at rest, +-100 % forward and turn commands):\n",
+           "| controller | certified | knob | spectral radius | box at the period | PWM rms at rest (%) "
+           "| tilt rms at rest (deg) | runs held | why not |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for row, c in certs.items():
+        if c["certified"] is None:
+            continue
+        md.append(f"| {row} | {'yes' if c['certified'] else 'no'} | {c['knob_text']} | "
+                  f"{c['spectral_radius']:.4f} | {c['box_radius']:.4f} | {cell(c['rest_pwm_rms'], '{:.1f}')} | "
+                  f"{cell(c['rest_tilt_rms_deg'], '{:.2f}')} | {c['held']} of {c['runs']} | "
+                  f"{'; '.join(c['reasons'][:2]) or '-'} |")
     md += ["", f"Disturbance margins at the sensor level (sensors {base.name}, seed {seed}, nonlinear plant, "
                "the balancer starting with the run: for tilt and speed it starts believing the robot upright "
                "at rest; `pydoc twip_codegen.studies.margins` for the search):\n",
@@ -117,3 +144,22 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
                + (f"; nxtosek (what owners run) wins {len(won.get('nxtosek', []))}." if "nxtosek" in held else "."),
            ""]
     return data, md
+
+
+def _certificate(cert) -> dict:
+    """The report's part of a :class:`~twip_codegen.control.realloop.Certificate` (None: a row with
+    no law, ``uncontrolled``)."""
+    if cert is None:
+        return {"certified": None, "spectral_radius": None, "reasons": ["no controller"], "knob": {},
+                "knob_text": "-", "box_radius": None, "rest_pwm_rms": None, "rest_tilt_rms_deg": None,
+                "held": 0, "runs": 0, "envelope": None, "command_range": None, "timing": None}
+    return {"certified": bool(cert.certified), "spectral_radius": cert.spectral_radius["worst"],
+            "spectral_radius_cases": {k: v for k, v in cert.spectral_radius.items() if k not in ("worst", "worst_case")},
+            "box_radius": cert.box["nominal_period"], "box_envelope_radius": cert.box.get("worst"),
+            "box_robots": cert.box["robots"], "neutral_modes": cert.neutral_modes,
+            "rest_pwm_rms": cert.rest.get("pwm_rms_percent"), "rest_tilt_rms_deg": cert.rest.get("tilt_rms_deg"),
+            "held": sum(1 for h in cert.held.values() if h["up"]), "runs": len(cert.held),
+            "runs_held": {k: h["up"] for k, h in cert.held.items()}, "envelope": cert.envelope,
+            "command_range": cert.command_range, "knob": cert.knob,
+            "knob_text": ", ".join(f"{k} {v:.3g}" for k, v in cert.knob.items()) or "its own",
+            "reasons": list(cert.reasons)}
