@@ -399,6 +399,54 @@ def bench_sensors(quick: bool) -> dict:
     return out
 
 
+def bench_realloop(quick: bool) -> dict:
+    """The real-loop design (`twip design --sensors nxt`): per law, the search from scratch (the
+    design cache bypassed) and a later command's rebuild and certificate from the cache, s; and
+    one certificate's parts: the linear spectral radius over the envelope and the box, the 14
+    sensor-level runs."""
+    from twip_codegen.control import DesignOptions, design_cache, realloop
+    from twip_codegen.control.loop_requests import LOOP_LAWS
+    from twip_codegen.model.plant import Plant
+    from twip_codegen.model.robot import load_robot
+    from twip_codegen.sim.sensors import SENSOR_PRESETS
+    plant, model = Plant(load_robot("nxtway-gs"), "physics-linear"), SENSOR_PRESETS["nxt"]
+    out = {"laws": {}}
+    load = design_cache.load
+    for name in LOOP_LAWS:
+        row = {}
+        for mode in ("search", "cached"):
+            realloop._TUNED.clear()
+            if mode == "search":
+                design_cache.load = lambda inputs, cls: None
+            try:
+                t = time.perf_counter()
+                _, cert = realloop.tune(name, plant, model, DesignOptions(dt=model.period))
+                row[mode + "_s"] = time.perf_counter() - t
+            finally:
+                design_cache.load = load
+        row["candidates"], row["certified"] = cert.candidates, cert.certified
+        out["laws"][name] = row
+    return out
+
+
+def sensors_table(r: dict) -> str:
+    out = [f"| sensor-level loop, {r['trajectories']} x {r['t_end_s']:g} s, {r['substeps']} RK4 steps per period "
+           "| RK4 steps/s (wall), median [min, max] | per CPU s |", "|---|---|---|"]
+    for key in [k[:-len("_rk4_steps_per_s")] for k in r if k.endswith("_rk4_steps_per_s")]:
+        w, c = r[key + "_rk4_steps_per_s"], r[key + "_rk4_steps_per_cpu_s"]
+        out.append(f"| {key.replace('_', ' ')} | {w['median']:.3g} [{w['min']:.3g}, {w['max']:.3g}] | {c['median']:.3g} |")
+    return "\n".join(out)
+
+
+def realloop_table(r: dict) -> str:
+    out = ["| `twip design --sensors nxt`, per law | candidates | certified | search (s) | from the design cache (s) |",
+           "|---|---|---|---|---|"]
+    for name, row in r["laws"].items():
+        out.append(f"| {name} | {row['candidates']} | {'yes' if row['certified'] else 'no'} | {row['search_s']:.2f} | "
+                   f"{row['cached_s']:.2f} |")
+    return "\n".join(out)
+
+
 def issue24(r: dict) -> dict:
     """Issue 24's figures of this run: {key: (text, value)}; value None: not measured."""
     g, s, d = r.get("issue24", {}), r["single_trajectory"], r["derive"]
@@ -680,7 +728,7 @@ PARTS = {"derive": lambda q: bench_derive(1 if q else 3), "single": bench_single
          "overhead": lambda q: bench_overhead(), "batch": lambda q: bench_batch(1000 if q else 10000, 500),
          "dask": lambda q: bench_dask(50 if q else 100), "firmware": lambda q: bench_firmware(),
          "startup": lambda q: bench_startup(3 if q else 10), "issue24": lambda q: bench_issue24(),
-         "sensors": bench_sensors}
+         "sensors": bench_sensors, "realloop": bench_realloop}
 
 
 def main() -> int:
@@ -722,11 +770,16 @@ def main() -> int:
     results["startup"] = bench_startup(3 if quick else 10)
     print("issue 24: batch with default options, robustness and demo end to end, 3-D firmware ...", flush=True)
     results["issue24"] = bench_issue24()
+    print("the sensor-level loop, scalar and lanes ...", flush=True)
+    results["sensors"] = bench_sensors(quick)
+    print("the real-loop design ...", flush=True)
+    results["realloop"] = bench_realloop(quick)
     results["machine"]["load_average_at_end"] = os.getloadavg()
     results["bench_wall_s"] = time.perf_counter() - t_start
     (OUT / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     md = ("# Benchmarks (`make bench`)\n\n" + table(results) + "\n\n" + table24(results) + "\n\n"
-          + startup_table(results["startup"]) + "\n\n"
+          + startup_table(results["startup"]) + "\n\n" + sensors_table(results["sensors"]) + "\n\n"
+          + realloop_table(results["realloop"]) + "\n\n"
           f"{results['machine']['affinity']} cores; load average {results['machine']['load_average_at_start'][0]:.1f} "
           f"at the start, {results['machine']['load_average_at_end'][0]:.1f} at the end; "
           f"the bench took {results['bench_wall_s']:.0f} s.\n")

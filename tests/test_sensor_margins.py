@@ -113,7 +113,8 @@ def test_cli_margins_sensors(capsys):
 
 def test_report_sensor_level_margins(design):
     """The report's sensor-level margins are :func:`margins`'s, for every row, and its sentence
-    names the row that wins the most margins counted here."""
+    names the row that wins the most margins counted here (among the certified rows: a law that
+    is not certified for the loop that runs wins nothing)."""
     from twip_codegen.control import comparison_rows
     from twip_codegen.model.robot import load_robot
     from twip_codegen.studies.margins import MARGINS
@@ -124,9 +125,12 @@ def test_report_sensor_level_margins(design):
     ctrl = build("nxtosek", design, DesignOptions(dt=nxt.period))
     direct = margins("nxtway-gs", "nxtosek", dt=nxt.period, ctrl=ctrl, sensors=nxt, seed=0)
     assert data["margins"]["nxtosek"]["margins"] == direct["margins"]
-    wins = {row: sum(m["margins"][k] > 0 and m["margins"][k] >= 0.99 * max(o["margins"][k] for o in
-                                                                            data["margins"].values())
-                     for k in MARGINS) for row, m in data["margins"].items()}
+    certified = {row for row, c in data["certificates"].items() if c["certified"]}
+    assert {"smc-robust", "lqr", "lqi", "smc-linear", "ismc", "sta"} <= certified
+    assert "uncontrolled" not in certified and "smc-paper" not in certified
+    rows = {row: m for row, m in data["margins"].items() if row in certified}
+    wins = {row: sum(m["margins"][k] > 0 and m["margins"][k] >= 0.99 * max(o["margins"][k] for o in rows.values())
+                     for k in MARGINS) for row, m in rows.items()}
     top = max(wins.values())
     assert top > 0 and sorted(data["holds_most"]) == sorted(r for r, w in wins.items() if w == top)
     text = "\n".join(md)

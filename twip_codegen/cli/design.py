@@ -27,7 +27,7 @@ def cmd_design(args) -> int:
     if args.json:
         print(out.to_json())
     else:
-        print(f"robust sliding-mode design for robot {report['robot']} at {args.rate:g} Hz "
+        print(f"robust sliding-mode design for robot {report['robot']} at {out.request.rate:g} Hz "
               f"({report['equivalent_control']} equivalent control)")
         print(f"  box                  {', '.join(f'{k} +-{v:g}' for k, v in d.box.items())}")
         print(f"  robots evaluated     {d.robots} (nominal, corners, random)")

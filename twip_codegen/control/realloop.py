@@ -29,9 +29,11 @@ whole command range.  :func:`tune` re-tunes a law for that loop by stated rules:
    most :data:`REST_TILT_MAX` deg after :data:`SETTLE` s (a law above either is in a limit cycle,
    held by saturation: not up, whatever its fall time).
 4. **Held**: every timing case at rest, and full forward and turn commands (+-100 %: nxtOSEK's
-   ``CMD_MAX``, :func:`command_range`) as steps at :data:`COMMAND_AT` s under the nominal timing
+   ``CMD_MAX``, :func:`command_range`) as steps at :data:`COMMAND_AT` s under the nominal timing,
+   each with the noise draws :data:`SEEDS` (the worst counts),
    and the envelope's worst corner (``slow+overrun``): no fall and tilt rms at most
-   ``max(HOLD_TILT_MIN, HOLD_TILT_FACTOR x nxtOSEK's balancer in the same run)``.
+   :data:`HOLD_MARGIN` times ``max(HOLD_TILT_MIN, HOLD_TILT_FACTOR x nxtOSEK's balancer in the
+   same run)`` (the goal's limit, with room for another noise draw).
 
 A law for which no candidate passes is returned with ``certified = False`` and the reasons.
 """
@@ -65,6 +67,8 @@ REST_TILT_MAX = 0.3       # deg rms at rest
 REST_NOISE = 1.0          # counts rms of gyro noise at rest
 HOLD_TILT_MIN = 0.5       # deg rms
 HOLD_TILT_FACTOR = 3.0    # x nxtOSEK's balancer in the same run
+HOLD_MARGIN = 0.8         # the design's runs must stay within 0.8 of that limit (another noise draw,
+                          # another integrator: tests/test_realloop_dropin.py's bench, must not tip it)
 CHECK_TIME = 10.0         # s of true time per run
 SETTLE = 2.0              # s left out of the rms
 COMMAND_AT = 1.0          # s: the command's step
@@ -72,6 +76,7 @@ COMMAND_AT = 1.0          # s: the command's step
 #: at one count of noise would "hold" with 0 PWM (the unstable plant never leaves it)
 X0_CHECK = (0.0, 0.0, math.radians(1.0), 0.0, 0.0, 0.0)
 BOX_ROBOTS, BOX_SEED = 64, 2 ** 32 + 31
+SEEDS = (0, 1, 2)         # noise draws of every run of step 4 (the worst one counts)
 #: full commands, as fractions of the range: (name, forward, turn)
 COMMAND_CASES = (("forward+100", 1.0, 0.0), ("forward-100", -1.0, 0.0), ("turn+100", 0.0, 1.0),
                  ("turn-100", 0.0, -1.0))
@@ -146,8 +151,12 @@ def _rms(a: np.ndarray) -> float:
     return float(np.sqrt(np.mean(a ** 2))) if a.size else math.nan
 
 
-def _run(physics, ctrl, sensors, case: str, forward: float = 0.0, turn: float = 0.0, rng=None, seed: int = 0):
+def _run(physics, ctrl, sensors, case: str, forward: float = 0.0, turn: float = 0.0, rng=None,
+         seeds=None) -> list:
+    """One run of step 4 with each noise seed of ``seeds`` (:data:`SEEDS`), one batch: per seed
+    ``(fall time s or None, tilt rms deg after SETTLE, inf after a fall)``."""
     from ..sim.sensors import simulate_sensors
+    seeds = list(SEEDS if seeds is None else seeds)
     env, dt = sensors.envelope, sensors.period
     n = calls_for(env, case, CHECK_TIME)
     periods = schedule(env, case, n)
@@ -155,22 +164,20 @@ def _run(physics, ctrl, sensors, case: str, forward: float = 0.0, turn: float = 
     step = (t >= COMMAND_AT).astype(float)
     v = step * forward * rng["speed_m_s"] if forward else None
     w = step * (-turn) * rng["turn_rad_s"] if turn else None      # +100 %: a right turn (yaw < 0)
-    res = simulate_sensors(physics, ctrl, np.array(X0_CHECK), sensors, t_end=n * dt, periods=periods, seed=seed,
-                           v_ref=v, yaw_rate_ref=w)
-    keep = res.result.t >= SETTLE
-    tilt = math.degrees(_rms(res.result.x[keep, 2])) if not res.result.fell else math.inf
-    return res, tilt
+    res = simulate_sensors(physics, ctrl, np.tile(X0_CHECK, (len(seeds), 1)), sensors, t_end=n * dt,
+                           periods=periods, seed=seeds, v_ref=v, yaw_rate_ref=w).result
+    keep = res.t >= SETTLE
+    return [(None, math.degrees(_rms(res.x[i, keep, 2]))) if not res.fell[i] else (float(res.fall_time[i]), math.inf)
+            for i in range(len(seeds))]
 
 
 def _runs(physics, ctrl, sensors, rng) -> dict:
     out = {}
     for case in TIMING_CASES:
-        res, tilt = _run(physics, ctrl, sensors, case, rng=rng)
-        out[f"rest/{case}"] = (res, tilt)
+        out[f"rest/{case}"] = _run(physics, ctrl, sensors, case, rng=rng)
     for timing in COMMAND_TIMINGS:
         for name, fwd, turn in COMMAND_CASES:
-            res, tilt = _run(physics, ctrl, sensors, timing, fwd, turn, rng=rng)
-            out[f"{name}/{timing}"] = (res, tilt)
+            out[f"{name}/{timing}"] = _run(physics, ctrl, sensors, timing, fwd, turn, rng=rng)
     return out
 
 
@@ -178,11 +185,11 @@ _REFERENCE: dict = {}
 
 
 def _reference_tilts(design_plant, physics, sensors, rng) -> dict:
-    """nxtOSEK's balancer's tilt rms in every run of step 4 (its own algorithm), deg."""
+    """nxtOSEK's balancer's tilt rms in every run of step 4 (its own algorithm), deg, per seed."""
     key = (design_plant.robot.vector().tobytes(), repr(sensors))
     if key not in _REFERENCE:
         ref = build("nxtosek", design_plant, DesignOptions(dt=sensors.period))
-        _REFERENCE[key] = {k: tilt for k, (_, tilt) in _runs(physics, ref, sensors, rng).items()}
+        _REFERENCE[key] = {k: [tilt for _, tilt in runs] for k, runs in _runs(physics, ref, sensors, rng).items()}
     return _REFERENCE[key]
 
 
@@ -229,14 +236,17 @@ def certify(name: str, ctrl, design_plant: Plant, sensors, knob: dict | None = N
             reasons.append(f"tilt rms at rest {rest['tilt_rms_deg']:.3f} deg > {REST_TILT_MAX:g} deg")
     if not reasons or full:
         refs = _reference_tilts(design_plant, physics, sensors, rng)
-        for key, (res, tilt) in _runs(physics, ctrl, sensors, rng).items():
-            limit = max(HOLD_TILT_MIN, HOLD_TILT_FACTOR * refs[key]) if math.isfinite(refs[key]) else HOLD_TILT_MIN
-            up = (not res.result.fell) and tilt <= limit
-            held[key] = {"up": bool(up), "fall_time_s": res.result.fall_time, "tilt_rms_deg": tilt,
-                         "limit_deg": limit}
+        for key, runs in _runs(physics, ctrl, sensors, rng).items():
+            limits = [max(HOLD_TILT_MIN, HOLD_TILT_FACTOR * r) if math.isfinite(r) else HOLD_TILT_MIN for r in refs[key]]
+            ratios = [tilt / lim for (_, tilt), lim in zip(runs, limits)]
+            worst = int(np.argmax(ratios))
+            fall, tilt = runs[worst]
+            up = fall is None and ratios[worst] <= HOLD_MARGIN
+            held[key] = {"up": bool(up), "fall_time_s": fall, "tilt_rms_deg": tilt, "limit_deg": limits[worst],
+                         "seeds": len(runs)}
             if not up:
-                reasons.append(f"{key}: " + (f"falls at {res.result.fall_time:.2f} s" if res.result.fell
-                                             else f"tilt rms {tilt:.2f} deg > {limit:.2f} deg"))
+                reasons.append(f"{key}: " + (f"falls at {fall:.2f} s" if fall is not None
+                                             else f"tilt rms {tilt:.2f} deg > {HOLD_MARGIN:g} x {limits[worst]:.2f} deg"))
     if full:
         whole = envelope_radius(pieces, Ab, Bb, params, sensors)
         box_out.update({"envelope": whole["cases"], "worst": whole["worst"], "worst_case": whole["worst_case"]})
@@ -249,7 +259,7 @@ def certify(name: str, ctrl, design_plant: Plant, sensors, knob: dict | None = N
 def _rules() -> dict:
     return {"rest_pwm_max_percent": REST_PWM_MAX, "rest_tilt_max_deg": REST_TILT_MAX,
             "rest_gyro_noise_counts": REST_NOISE, "hold_tilt_min_deg": HOLD_TILT_MIN,
-            "hold_tilt_factor": HOLD_TILT_FACTOR, "check_time_s": CHECK_TIME, "settle_s": SETTLE,
+            "hold_tilt_factor": HOLD_TILT_FACTOR, "hold_margin": HOLD_MARGIN, "seeds": list(SEEDS), "check_time_s": CHECK_TIME, "settle_s": SETTLE,
             "command_at_s": COMMAND_AT, "x0": list(X0_CHECK), "box_robots": BOX_ROBOTS, "speed_ratio": SPEED_RATIO,
             "speed_min": SPEED_MIN}
 

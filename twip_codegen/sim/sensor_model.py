@@ -185,7 +185,7 @@ def sensors_from_table(table: dict, where: str, base: SensorModel | None = None)
         raise InputError(f"{where}: preset = {preset!r} is not one of {', '.join(SENSOR_PRESETS)}")
     base = SENSOR_PRESETS[preset] if preset else (base or SENSOR_PRESETS["nxt"])
     values = {}
-    known = sorted(_NUMBER | {"accelerometer", "delay", "name"})
+    known = sorted(_NUMBER | {"accelerometer", "delay", "name", "overrun_every"})
     for key, value in table.items():
         if key not in known:
             raise InputError(f"{where}: unknown [sensors] key {key!r}; known: {', '.join(known)}")

@@ -64,10 +64,10 @@ def gyro_bias(sensors: SensorModel, t: np.ndarray, n_traj: int, rng: np.random.G
     """The gyro's offset plus noise at each sample, counts, shape (n_traj, n+1):
     ``offset + drift t + walk W(t) + noise N(0, 1)`` (``W`` a standard Wiener process)."""
     n = len(t)
-    dt = t[1] - t[0] if n > 1 else 0.0
+    h = np.diff(t, prepend=t[0])                  # the true time since the last sample (a schedule's)
     out = np.full((n_traj, n), sensors.gyro_offset) + sensors.gyro_drift * t
     if sensors.gyro_walk > 0:
-        steps = rng.standard_normal((n_traj, n)) * math.sqrt(dt) * sensors.gyro_walk
+        steps = rng.standard_normal((n_traj, n)) * np.sqrt(h) * sensors.gyro_walk
         steps[:, 0] = 0.0
         out += np.cumsum(steps, axis=1)
     if sensors.gyro_noise > 0:
