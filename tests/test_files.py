@@ -49,9 +49,11 @@ def test_atomic_folder_new_merged_and_interrupted(tmp_path):
 def test_output_folder_rules(tmp_path):
     (tmp_path / "earlier").mkdir()
     (tmp_path / "earlier" / "report.md").write_text("")
-    assert files.output_folder(tmp_path / "earlier", "--out", owned={"report.md"}) == tmp_path / "earlier"
+    (tmp_path / "earlier" / files.MANIFEST).write_text('{"command": "report"}')
+    assert files.output_folder(tmp_path / "earlier", "--out", owned={"report.md"},
+                               command="report") == tmp_path / "earlier"
     with pytest.raises(InputError, match="not empty"):
-        files.output_folder(tmp_path / "earlier", "--out", owned={"other"})
+        files.output_folder(tmp_path / "earlier", "--out", owned={"other"}, command="report")
     files.output_folder(tmp_path / "earlier", "--out", owned=(), force=True)
     assert files.output_folder(tmp_path / "new", "--out") == tmp_path / "new"
     assert not (tmp_path / "new").exists()               # a check creates nothing

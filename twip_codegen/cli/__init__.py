@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
             if cause is not None:
                 return _interrupted(args.command, cause)
             if isinstance(err, OSError):
-                return _os_error(args.command, err)
+                return _os_error(args.command, err, getattr(args, "out", None))
             if isinstance(err, MemoryError):     # the estimates should refuse first
                 print(f"twip {args.command}: error: out of memory; try a shorter --t-end, a longer "
                       "--dt or fewer --samples", file=sys.stderr)
@@ -94,8 +94,16 @@ def _interrupted(command: str, err: KeyboardInterrupt) -> int:
     return 128 + signum
 
 
-def _os_error(command: str, err: OSError) -> int:
-    """A file error no check foresaw: still one line."""
+def _os_error(command: str, err: OSError, out=None) -> int:
+    """A file error no check foresaw: still one line.  A full disk or quota names the output
+    being written (the file named by the error may be a source being copied)."""
+    import errno
+    if err.errno in (errno.ENOSPC, errno.EDQUOT):
+        where = f" while writing {out}" if out else ""
+        print(f"twip {command}: error: {(err.strerror or 'no space left on device').lower()}{where}; "
+              "nothing was written (the temporary files were removed): free some space and run again",
+              file=sys.stderr)
+        return 2
     where = f": {err.filename}" if err.filename else ""
     print(f"twip {command}: error: {(err.strerror or str(err)).lower()}{where}", file=sys.stderr)
     return 2

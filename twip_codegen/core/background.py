@@ -7,7 +7,8 @@ core; a child process puts the figures on the other core.  The child is a ``fork
 and available (Linux); elsewhere, and with ``enabled=False``, the function runs at once, in the
 caller, and :meth:`Job.result` returns what it returned.  An exception in the child is raised
 again by :meth:`Job.result`: an :class:`~twip_codegen.core.errors.InputError` as itself (its one-line
-message), anything else as a ``RuntimeError`` carrying the child's traceback.
+message), an ``OSError`` (a full disk) as one with its number, text and file name, anything else
+as a ``RuntimeError`` carrying the child's traceback.
 """
 
 from __future__ import annotations
@@ -56,6 +57,8 @@ class Job:
                 self._value = payload
             elif kind == "input":
                 self._error = InputError(payload)
+            elif kind == "os":
+                self._error = OSError(*payload)
             elif kind == "error":
                 self._error = RuntimeError(f"the background job failed:\n{payload}")
             else:
@@ -71,6 +74,8 @@ def _child(conn, fn, args, kwargs) -> None:
         conn.send(("ok", fn(*args, **kwargs)))
     except InputError as err:
         conn.send(("input", str(err)))
+    except OSError as err:      # a full disk, a removed folder: the parent reports it as itself
+        conn.send(("os", (err.errno, err.strerror or str(err), err.filename)))
     except BaseException:       # noqa: BLE001 -- everything goes back to the parent
         conn.send(("error", traceback.format_exc()))
     finally:

@@ -37,13 +37,16 @@ from .errors import InputError
 
 __all__ = ["input_file", "read_bytes", "read_text", "output_file", "write_bytes", "resolve", "mode", "kind",
            "MAX_INPUT_BYTES", "output_folder", "atomic_file", "write_text",
-           "atomic_folder", "Terminated", "signals_as_exceptions"]
+           "atomic_folder", "Terminated", "signals_as_exceptions", "MANIFEST", "read_manifest"]
 
 _PENDING: set[Path] = set()   # temporaries not yet renamed into place
 
 # The largest input file read (robot, schedule, distribution, surface files), bytes: a schedule
 # of 1000 s at 1 kHz is about 30 MB of CSV; more is a wrong file far more often than a plan.
 MAX_INPUT_BYTES = 256 * 2**20
+# The file that marks a folder as a command's output (atomic_folder writes it, output_folder reads
+# it): only a folder holding it is taken for an earlier output and replaced without --force.
+MANIFEST = ".twip-output.json"
 
 
 def _read_umask() -> int:
@@ -247,27 +250,62 @@ def output_file(path, what: str) -> Path:
     return path
 
 
-def output_folder(path, what: str, owned=(), force: bool = False) -> Path:
+def read_manifest(folder) -> dict | None:
+    """The output manifest (:data:`MANIFEST`) in ``folder`` as a dict, None if there is none or it
+    is not a small regular JSON file naming a command."""
+    import json
+    path = Path(folder) / MANIFEST
+    try:
+        st = os.lstat(path)
+        if not stat.S_ISREG(st.st_mode) or st.st_size > 2**20:
+            return None
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) and isinstance(data.get("command"), str) else None
+
+
+def _in_the_way(target: Path, names, what: str, shown: Path) -> None:
+    """Refuse (even with ``--force``) a folder, FIFO, device or socket at a name the command writes:
+    the move at the end would fail after the work, leaving part of the output."""
+    for name in sorted(set(names)):
+        try:
+            found = os.stat(target / name).st_mode
+        except FileNotFoundError:
+            continue
+        except OSError as err:
+            raise InputError(f"{what} {shown}: {name} cannot be replaced: {_reason(err)}") from None
+        if not stat.S_ISREG(found):
+            raise InputError(f"{what} {shown}: {name} in it is {kind(found)}, where this command writes a "
+                             "file; remove it or give another folder")
+
+
+def output_folder(path, what: str, owned=(), force: bool = False, command: str | None = None) -> Path:
     """``path`` as a Path if a folder of output can be written there.
 
     Parameters
     ----------
     path : str or Path
-        A new folder (its parent must exist), an empty folder, or a folder holding only names in
-        ``owned`` (an earlier output of the same command, which is replaced).  A symbolic link
+        A new folder (its parent must exist), an empty folder, or an earlier output of the same
+        command: a folder holding that command's manifest (:data:`MANIFEST`, written by
+        :func:`atomic_folder`) and only names in ``owned``, which are replaced.  A symbolic link
         stands for its target.
     what : str
         The option, for messages (``"--out"``).
     owned : collection of str
-        The file names the command writes.
+        The file names the command writes (each must be free or a regular file, even with ``force``).
     force : bool
         Write into a non-empty folder anyway: the ``owned`` names are replaced, other files stay.
+    command : str, optional
+        The command whose manifest marks its earlier output (``"report"``); None: only a new or
+        empty folder (or ``force``).
 
     Raises
     ------
     InputError
-        An existing file is in the way, the parent folder is missing, the place is read-only, or
-        the folder holds other files (without ``force``).
+        An existing file is in the way, the parent folder is missing, the place is read-only, one
+        of ``owned`` is a folder or a special file, or the folder holds anything but an earlier
+        output of ``command`` (without ``force``).
     """
     path = Path(path)
     target = resolve(path)
@@ -278,14 +316,20 @@ def output_folder(path, what: str, owned=(), force: bool = False) -> Path:
     if not target.exists():
         _probe(_parent(target, what, path), what, path)
         return path
-    foreign = sorted(p.name for p in target.iterdir() if p.name not in set(owned))
-    if foreign and not force:
-        holds = f"it holds {foreign[0]!r}" + (f" and {len(foreign) - 1} more" if len(foreign) > 1 else "")
-        if not owned:
+    names = sorted(p.name for p in target.iterdir())
+    mine = set(owned) | ({MANIFEST} if command else set())
+    foreign = [name for name in names if name not in mine]
+    manifest = read_manifest(target) if command else None
+    earlier = manifest is not None and manifest["command"] == command
+    if names and not force and (foreign or not earlier):
+        shown = foreign or names
+        holds = f"it holds {shown[0]!r}" + (f" and {len(shown) - 1} more" if len(shown) > 1 else "")
+        if not command:
             raise InputError(f"{what} {path} is not an empty folder ({holds}); give a new or empty folder")
-        raise InputError(f"{what} {path} is not empty and not an earlier output of this command "
-                         f"({holds}); give a new or empty folder, or --force to write into it "
-                         "(replacing only the files this command writes)")
+        raise InputError(f"{what} {path} is not empty and not an earlier output of twip {command} "
+                         f"({holds}; an earlier output holds its {MANIFEST}); give a new or empty "
+                         "folder, or --force to write into it (replacing only the files this command writes)")
+    _in_the_way(target, mine, what, path)
     _probe(target, what, path)
     return path
 
@@ -326,23 +370,69 @@ def write_bytes(path, data: bytes, what: str = "output", executable: bool = Fals
 
 
 @contextlib.contextmanager
-def atomic_folder(target):
+def _folder_locked(folder: Path):
+    """An exclusive ``flock`` on ``folder`` (its parent's entries are changed under it), so that
+    two commands finishing at once move their outputs one after the other; a no-op where
+    ``fcntl`` is missing."""
+    try:
+        import fcntl
+    except ImportError:                   # not POSIX: no lock
+        yield
+        return
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)    # held for a few renames only
+        yield
+    finally:
+        os.close(fd)                      # releases the lock
+
+
+def _listing(folder: Path) -> set[str] | None:
+    try:
+        return {p.name for p in folder.iterdir()}
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+
+
+@contextlib.contextmanager
+def atomic_folder(target, command: str | None = None):
     """Yield a temporary folder beside ``target``; on success its files become ``target``'s.
 
     A new ``target`` is the temporary folder, given the umask's permissions, renamed (one
     atomic step); an existing one gets each file renamed into it.  A symbolic link stands for
-    its target.  On any exception the temporary folder is removed.
+    its target.  With ``command``, the folder gets that command's manifest (:data:`MANIFEST`:
+    the command and the files), which marks it as an earlier output for :func:`output_folder`.
+    The move happens under a lock of the parent folder and is refused (an :class:`InputError`,
+    nothing moved) if meanwhile ``target`` appeared, or one of the names being written appeared
+    in it, or one of them is a folder or special file: another command wrote there at the same
+    time.  On any exception the temporary folder is removed.
     """
+    import json
     target = resolve(target)
+    before = _listing(target)
     tmp = _new_temporary(target.parent, f".{target.name}.", folder=True)
     try:
         yield tmp
-        if not target.exists():
-            os.chmod(tmp, mode(executable=True))
-            os.rename(tmp, target)
-        else:
-            for entry in sorted(tmp.iterdir()):
-                os.replace(entry, target / entry.name)
+        if command:
+            names = sorted(p.name for p in tmp.iterdir())
+            (tmp / MANIFEST).write_text(json.dumps({"command": command, "files": names}, indent=1) + "\n")
+        entries = sorted(tmp.iterdir())
+        with _folder_locked(target.parent):
+            now = _listing(target)
+            if before is None and now is not None:
+                raise InputError(f"{target} was created by another process while this command ran; "
+                                 "nothing was written into it (give each run its own folder)")
+            appeared = sorted({e.name for e in entries} & ((now or set()) - (before or set())))
+            if appeared:
+                raise InputError(f"{target}: {appeared[0]} appeared in it while this command ran (another "
+                                 "process writing the same folder?); nothing was written into it")
+            if now is None:
+                os.chmod(tmp, mode(executable=True))
+                os.rename(tmp, target)
+            else:
+                _in_the_way(target, [e.name for e in entries], "output folder", target)
+                for entry in entries:
+                    os.replace(entry, target / entry.name)
         _PENDING.discard(tmp)
     finally:
         if tmp.exists():

@@ -25,7 +25,7 @@ from ..control import comparison_rows
 from ..core import background
 from ..core.defaults import DEFAULT_DT, DEFAULT_X0, MARGIN_SETTINGS, REPORT_T_END
 from ..core.extras import require
-from ..core.files import atomic_folder
+from ..core.files import MANIFEST, atomic_folder
 from ..core.jsonio import json_safe
 from ..model.generated import generated_dir
 from ..model.robot import Robot
@@ -61,8 +61,9 @@ SIGNALS = ("voltage", "sigma")
 
 
 def report_files() -> list[str]:
-    """The names ``write_report`` writes (a folder holding only these is an earlier report)."""
-    return ["report.md", "report.json", *(f"{q}.png" for q, _, _ in QUANTITIES),
+    """The names ``write_report`` writes (a folder holding only these, its manifest
+    :data:`~twip_codegen.core.files.MANIFEST` among them, is an earlier report)."""
+    return ["report.md", "report.json", MANIFEST, *(f"{q}.png" for q, _, _ in QUANTITIES),
             *(f"{s}.png" for s in SIGNALS), "margins.png", "robustness.png", "robot.gif", *driving_files()]
 
 
@@ -122,7 +123,7 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
     stage = (progress or NULL).stage
     if not (parallel and background.forking()):
         require("matplotlib.figure", "the report's figures")   # before the simulations, not after
-    with atomic_folder(Path(out)) as tmp:
+    with atomic_folder(Path(out), command="report") as tmp:
         # Children beside this process (twip_codegen.core.background): the parameter box and the
         # sensor level need only the robot and start at once, Table II's figures and the
         # animation need only its runs, the figures of the margins and the box start when the

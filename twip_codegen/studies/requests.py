@@ -134,7 +134,7 @@ def run_report(request: ReportRequest, progress: Progress = NULL) -> ReportOutco
                   "shorten --t-end or lengthen --dt")
     robot = load_robot(req.robot)
     schedule = report_schedule(req.v_ref, req.yaw_rate_ref, req.t_end)
-    files.output_folder(req.out, "--out", owned=report_files(), force=req.force)
+    files.output_folder(req.out, "--out", owned=report_files(), force=req.force, command="report")
     data = write_report(robot, Path(req.out), tuple(x0), req.t_end, req.dt,
                         input_offset=parse_input_offset(vector_text(req.input_offset)), surface=req.surface,
                         model=req.model, schedule=schedule, progress=progress)
@@ -329,7 +329,7 @@ def run_robustness(request: RobustnessRequest, progress: Progress = NULL) -> Rob
     if req.workers is not None and req.scheduler is not None:
         raise InputError("give --workers (a local Dask cluster) or --scheduler (an existing one), not both")
     if req.out:
-        files.output_folder(req.out, "--out", owned=ROBUSTNESS_FILES, force=req.force)
+        files.output_folder(req.out, "--out", owned=ROBUSTNESS_FILES, force=req.force, command="robustness")
     push, wheel_force = vector_text(req.push), vector_text(req.wheel_force)
     study = Study(
         samples=req.samples, spread=req.spread, seed=req.seed,
@@ -345,7 +345,7 @@ def run_robustness(request: RobustnessRequest, progress: Progress = NULL) -> Rob
     outcome = RobustnessOutcome(request=req, data=data)
     if req.out:
         from ..core.background import start
-        with files.atomic_folder(Path(req.out)) as out:
+        with files.atomic_folder(Path(req.out), command="robustness") as out:
             figures = start(histograms, data, out)     # in a forked child while the JSON is written
             try:
                 (out / "robustness.json").write_text(outcome.to_json(indent=1) + "\n")
