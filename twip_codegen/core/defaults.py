@@ -16,7 +16,7 @@ __all__ = ["PAPER_SURFACE",  # noqa: F822 (made on first use by __getattr__)
            "PAPER_BOUNDARY_LAYER", "PAPER_REACHING_GAIN", "DEFAULT_X0",
            "DEFAULT_POLES", "DEFAULT_YAW_POLE", "DEFAULT_REACHING_GAIN", "DEFAULT_BOUNDARY_LAYER",
            "DEFAULT_DT", "DEFAULT_RATE", "DEFAULT_SURFACE", "DEFAULT_SPREAD", "DEFAULT_T_END",
-           "REPORT_T_END", "SURFACES", "LQR_STATE_SCALE", "LQR_INTEGRAL_SCALE", "LQR_INTEGRAL_TIME",
+           "REPORT_T_END", "PLANT_DT", "SURFACES", "LQR_STATE_SCALE", "LQR_INTEGRAL_SCALE", "LQR_INTEGRAL_TIME",
            "SCENARIO_SETTINGS",
            "BOX_SAMPLES", "BOX_SEED", "RATES", "NOISE", "MARGIN_SETTINGS"]
 
@@ -47,6 +47,9 @@ DEFAULT_DT = 1.0 / DEFAULT_RATE
 SURFACES = ("robust", "designed", "paper")
 DEFAULT_SURFACE = "robust"
 DEFAULT_SPREAD = 0.2
+# The longest RK4 step of the studies' runs (margins, comparison, robustness), s: their accuracy
+# floor on top of the stiffness rule (twip_codegen.sim.simulate.integration_substeps).
+PLANT_DT = 1e-3
 # Durations, s: simulate / export / robustness runs, and the report's Table II.
 DEFAULT_T_END = 10.0
 REPORT_T_END = 20.0

@@ -1,6 +1,6 @@
 """Errors meant for people: each names the parameter, its value, its unit and what is allowed."""
 
-__all__ = ["TwipError", "RobotError", "InputError", "BuildError", "MissingExtraError"]
+__all__ = ["TwipError", "RobotError", "InputError", "BuildError", "MissingExtraError", "InternalError"]
 
 
 class TwipError(Exception):
@@ -21,3 +21,7 @@ class BuildError(TwipError, RuntimeError):
 
 class MissingExtraError(TwipError, ImportError):
     """An optional dependency is not installed; the message names the extra that brings it."""
+
+
+class InternalError(TwipError, RuntimeError):
+    """A check of the toolkit's own results failed (a bug, not an answer): the message says which."""

@@ -174,7 +174,10 @@ def _export_nxtosek(req: ExportRequest, plant, x0) -> ExportOutcome:
                          "leave out --rate or set period in [sensors]")
     surface = "robust" if req.surface is None else req.surface
     ctrl = build(req.controller, plant, DesignOptions(surface=surface, dt=model.period))
-    check = simulate_sensors(Plant(plant.robot, "physics"), ctrl, x0, model, t_end=req.t_end)
+    from ..sim.simulate import integration_substeps
+    physics = Plant(plant.robot, "physics")
+    check = simulate_sensors(physics, ctrl, x0, model, t_end=req.t_end,      # simulate's substeps rule
+                             substeps=integration_substeps(physics, model.period))
     if check.result.fell:
         raise InputError(f"the host's sensor-level closed loop falls at t = {check.result.fall_time:.3f} s "
                          f"with controller {req.controller} (surface {surface}) and sensors {model.name}; "

@@ -7,6 +7,7 @@ per period.  The whole loop over trajectories and steps runs in C (``csrc/runtim
 from __future__ import annotations
 
 import ctypes
+import math
 import os
 import sys
 import threading
@@ -22,7 +23,7 @@ from ..model.native import PLANT_KINDS, controller_types, library, simulation
 from ..model.plant import Plant
 from ..model.stability import rk4_substeps, unstable_flags
 
-__all__ = ["Result", "simulate", "default_threads"]
+__all__ = ["Result", "simulate", "default_threads", "integration_substeps"]
 
 MAX_SAMPLES = 2e8   # doubles of output held in memory at once
 MAX_THREADS = 256   # the C loop's limit
@@ -275,6 +276,17 @@ def _outputs(out, n_traj: int, rows: int) -> tuple:
     return (*out, np.empty(rows))
 
 
+def integration_substeps(plants, dt: float, plant_dt: float | None = None) -> int:
+    """The RK4 steps per control period ``dt`` (s) of every closed loop of the toolkit: stable for
+    the plants' fastest eigenvalue (:func:`~twip_codegen.model.stability.rk4_substeps`, what
+    :func:`simulate` takes by default) and, with ``plant_dt`` (s; the studies pass
+    :data:`~twip_codegen.core.defaults.PLANT_DT`), steps of at most ``plant_dt``."""
+    need = rk4_substeps(plants, dt)
+    if plant_dt is not None:
+        need = max(need, math.ceil(float(dt) / plant_dt - 1e-9))
+    return int(min(need, checks.MAX_SUBSTEPS))
+
+
 def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DEFAULT_DT, substeps: int | None = None,
              disturbance=None, noise=None, input_offset=None, threads: int | None = None,
              lanes: bool | None = None, v_ref=None, yaw_rate_ref=None, reference=None, record: int = 1,
@@ -377,7 +389,7 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         raise InputError("all plants of one simulation must use the same model")
     linear = plants[0].linear
     if substeps is None:
-        substeps = rk4_substeps(plants, dt)          # stable RK4 for the fastest eigenvalue
+        substeps = integration_substeps(plants, dt)      # stable RK4 for the fastest eigenvalue
     p_stride = int(len(plants) > 1)
     params = plants[0].parameter_vector if len(plants) == 1 else np.ascontiguousarray(
         [p.parameter_vector for p in plants])

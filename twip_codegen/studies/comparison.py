@@ -30,14 +30,15 @@ from ..core.defaults import (
     DEFAULT_SURFACE,
     LQR_STATE_SCALE,
     NOISE,
+    PLANT_DT,
     RATES,
     SCENARIO_SETTINGS,
 )
 from ..model.plant import Plant
 from ..model.robot import Robot
-from ..model.stability import outcome, rk4_substeps
+from ..model.stability import outcome
 from ..sim.metrics import chattering, settling_time
-from ..sim.simulate import simulate
+from ..sim.simulate import integration_substeps, simulate
 
 __all__ = ["SCENARIO_SETTINGS", "BRYSON", "controllers", "run_scenarios", "run_margins",
            "run_box", "run_rates", "verdict", "criteria", "SCENARIOS", "RATES", "NOISE", "BOX_SAMPLES",
@@ -157,7 +158,7 @@ def run_rates(robot: Robot, x0, surface: str = DEFAULT_SURFACE, t_end: float = 1
     for rate in RATES:
         dt = 1.0 / rate
         n = int(round(t_end / dt))
-        substeps = max(math.ceil(dt / 1e-3 - 1e-9), rk4_substeps(plant, dt))    # <= 1 ms, stable
+        substeps = integration_substeps(plant, dt, PLANT_DT)    # <= 1 ms, stable
         rng = np.random.default_rng(seed)
         noise = rng.standard_normal((1, n, 6)) * np.asarray(NOISE)
         ctrls = {name: ctrl for name, ctrl in controllers(design, rate, surface, own_rate_only=True).items()

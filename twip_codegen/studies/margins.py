@@ -42,11 +42,11 @@ import sys
 import numpy as np
 
 from ..control import DesignOptions, build
-from ..core.defaults import DEFAULT_DT, DEFAULT_SURFACE, MARGIN_SETTINGS
-from ..core.errors import InputError
+from ..core.defaults import DEFAULT_DT, DEFAULT_SURFACE, DEFAULT_X0, MARGIN_SETTINGS, PLANT_DT
+from ..core.errors import InputError, InternalError
 from ..model.plant import Plant
 from ..model.robot import Robot, load_robot
-from ..sim.simulate import simulate
+from ..sim.simulate import integration_substeps, simulate
 
 __all__ = ["MARGINS", "margins", "margins_of", "held", "UNITS"]
 
@@ -102,7 +102,7 @@ def held(plant: Plant, controller, key: str, values, dt: float = DEFAULT_DT,
     n = int(round(settings["t_end"] / dt))
     t = np.arange(n + 1) * dt
     x0, dist, offset = _inputs(key, values, t, settings)
-    substeps = max(1, math.ceil(dt / 1e-3 - 1e-9))
+    substeps = integration_substeps(plant, dt, PLANT_DT)      # the rule of every closed loop
     if sensors is not None:
         from ..sim.sensors import simulate_sensors
         res = simulate_sensors(plant, controller, x0, sensors, t_end=n * dt, dt=dt, substeps=substeps,
@@ -160,6 +160,20 @@ def _search(plant, controller, key, u_max, dt, settings, progress, sensors=None,
             return done.value
 
 
+def _zeros_checked(plant: Plant, controller, name: str, found: dict, dt: float) -> None:
+    """Every margin 0 is an answer only if the closed loop does not balance: it falls from the
+    paper's x0 in :func:`simulate` (its own substeps).  Otherwise the search integrated
+    differently from the simulation (issue 34: 0.0 everywhere, exit 0), a bug."""
+    if len(found) < 2 or any(value > 0 for value in found.values()):
+        return
+    n = int(round(MARGIN_SETTINGS["t_end"] / dt))
+    res = simulate(plant, controller, np.asarray(DEFAULT_X0, float), t_end=n * dt, dt=dt)
+    if not bool(np.asarray(res.fell).any()):
+        raise InternalError(f"every margin of {name} is 0, yet its closed loop stays up from x0 = "
+                            f"{list(DEFAULT_X0)} in the simulation; the search's runs disagree with "
+                            "it (a bug: please report it with the robot file)")
+
+
 def _header(robot: Robot, controller: str, ctrl, surface: str, dt: float, settings: dict) -> dict:
     return {"robot": robot.name, "controller": controller, "name": getattr(ctrl, "name", controller),
             "surface": surface, "rate_hz": 1.0 / dt, "voltage_limit": ctrl.law().u_max,
@@ -182,7 +196,7 @@ def margins_of(robot: Robot, ctrls: dict, dt: float = DEFAULT_DT, keys=MARGINS,
     out = {name: _header(robot, name, ctrl, surface, dt, settings) for name, ctrl in ctrls.items()}
     n = int(round(settings["t_end"] / dt))
     t = np.arange(n + 1) * dt
-    substeps = max(1, math.ceil(dt / 1e-3 - 1e-9))
+    substeps = integration_substeps(plant, dt, PLANT_DT)
     for key in keys:
         searches = {name: _bisection(key, _limit(ctrl, robot), settings) for name, ctrl in ctrls.items()}
         cands = {name: next(search) for name, search in searches.items()}
@@ -205,6 +219,9 @@ def margins_of(robot: Robot, ctrls: dict, dt: float = DEFAULT_DT, keys=MARGINS,
                     out[name]["margins"][key] = done.value["value"]
                     out[name]["brackets"][key] = done.value["bracket"]
                     out[name]["runs"] += done.value["runs"]
+    if set(keys) == set(MARGINS):
+        for name, ctrl in ctrls.items():
+            _zeros_checked(plant, ctrl, name, out[name]["margins"], dt)
     return out
 
 
@@ -264,6 +281,8 @@ def margins(robot: Robot | str, controller: str, surface: str = DEFAULT_SURFACE,
         out["margins"][key] = found["value"]
         out["brackets"][key] = found["bracket"]
         out["runs"] += found["runs"]
+    if sensors is None:
+        _zeros_checked(plant, ctrl, controller, out["margins"], dt)
     return out
 
 

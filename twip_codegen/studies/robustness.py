@@ -29,9 +29,9 @@ from ..core import checks
 from ..core.errors import InputError
 from ..model.plant import Plant
 from ..model.robot import Robot, inertias_consistent, rule_keys, validate_parameters
-from ..model.stability import outcome, rk4_substeps
+from ..model.stability import outcome
 from ..sim.metrics import study_metrics_batch
-from ..sim.simulate import simulate
+from ..sim.simulate import integration_substeps, simulate
 from .dask_runner import SCHEDULER_TIMEOUT, max_workers, run_on_dask
 from .robustness_setup import (
     BATCH_SIZE,
@@ -158,8 +158,7 @@ def _start_batch(robot: Robot, study: Study, laws: dict, indices: list[int], poo
     # Each sample's RK4 substeps: at most plant_dt per step and stable for its own fastest
     # eigenvalue (stability.rk4_substeps), not its batch's, so that its figures do not depend on
     # the other samples of its batch; the samples of one substep count are simulated together.
-    floor = math.ceil(dt / study.plant_dt - 1e-9)
-    need = [max(floor, rk4_substeps(p, dt)) for p in plants]
+    need = [integration_substeps(p, dt, study.plant_dt) for p in plants]
     groups = [(value, [j for j, v in enumerate(need) if v == value]) for value in sorted(set(need))]
     x0 = np.asarray(study.x0, float)
     dist = _disturbance(study, t)

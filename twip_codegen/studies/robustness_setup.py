@@ -26,6 +26,7 @@ from ..core.defaults import (
     DEFAULT_SURFACE,
     DEFAULT_T_END,
     DEFAULT_X0,
+    PLANT_DT,
 )
 from ..core.errors import InputError
 from ..model.plant import NONLINEAR
@@ -110,7 +111,7 @@ class Study:
     x0: tuple = DEFAULT_X0
     t_end: float = DEFAULT_T_END
     rate: float = DEFAULT_RATE
-    plant_dt: float = 1e-3
+    plant_dt: float = PLANT_DT
     voltage_limit: float = 8.0
     push: tuple = (0.0, 1.0, 0.1)
     wheel_force: tuple = (0.0, 0.0, math.inf)
