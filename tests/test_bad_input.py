@@ -127,7 +127,7 @@ CASES = [
     ("robustness-out-missing-parent", [*STUDY, "--out", "{tmp}/no/such/study"], ["--out", "does not exist"]),
     ("robustness-out-user-folder", [*STUDY, "--out", "{tmp}/user"], ["--out", "notes.txt"]),
     # Part 4: no silent wrong answers.
-    ("t-end-below-dt", ["simulate", "--t-end", "1", "--dt", "1.5"], ["--t-end", "shorter than one control period"]),
+    ("t-end-below-dt", ["simulate", "--t-end", "0.5", "--dt", "0.8"], ["--t-end", "shorter than one control period"]),
     ("t-end-not-multiple", ["simulate", "--t-end", "1.05", "--dt", "0.1"], ["--t-end", "whole number", "1 s or 1.1 s"]),
     ("report-t-end-not-multiple", ["report", "--t-end", "1.05", "--dt", "0.1", "--out", "{tmp}/r"], ["whole number"]),
     ("export-t-end-not-multiple", ["export", "--t-end", "1.0005", "--out", "{tmp}/b"], ["--t-end", "whole number"]),
@@ -144,7 +144,7 @@ CASES = [
     ("robustness-memory", ["robustness", "--t-end", "1e5"], ["GB"]),
     ("robustness-huge-samples", ["robustness", "--samples", "100000000000"], ["samples"]),
     ("robustness-many-samples", ["robustness", "--samples", "1000000000"], ["GB"]),
-    ("simulate-t-end-1e308", ["simulate", "--t-end", "1e308", "--dt", "1e-10"], ["--t-end", "control periods"]),
+    ("simulate-t-end-1e308", ["simulate", "--t-end", "1e308", "--dt", "1e-3"], ["--t-end", "control periods"]),
     ("robustness-rate-inf", ["robustness", "--rate", "inf"], ["rate", "finite"]),
     ("robustness-rate-huge", ["robustness", "--rate", "1e300"], ["rate", "allowed"]),
     ("robustness-seed-negative", [*STUDY, "--seed", "-1"], ["seed", "-1"]),

@@ -44,7 +44,16 @@ def dlqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray):
 
 
 def _limit(plant: Plant, u_max) -> float:
-    return checks.voltage_limit(plant.robot.voltage_limit if u_max is None else u_max)
+    """The voltage limit a Bryson design takes: ``inf`` (the robot's scale then) or a finite
+    value in :data:`~twip_codegen.core.checks.DESIGN_VOLTAGE_RANGE`, where ``R = I / u_max^2``
+    is a weight the Riccati solver can take (at 1e-7 V it finds no finite solution, at 1e155 V
+    ``u_max^2`` overflows)."""
+    limit = checks.voltage_limit(plant.robot.voltage_limit if u_max is None else u_max)
+    low, high = checks.DESIGN_VOLTAGE_RANGE
+    if math.isfinite(limit) and not low <= limit <= high:
+        raise InputError(f"voltage limit (--voltage-limit or the robot's voltage_limit) = {limit:g} V is out "
+                         f"of range for the LQR and LQI designs (allowed: {low:g} to {high:g} V, or none)")
+    return limit
 
 
 def bryson_r(u_max: float, plant: Plant) -> np.ndarray:

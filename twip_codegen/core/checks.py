@@ -18,14 +18,27 @@ from .errors import InputError
 if TYPE_CHECKING:                 # numpy is imported on use (robot files load without it)
     import numpy as np
 
-__all__ = ["is_real", "real", "positive", "whole", "voltage_limit", "control_steps",
-           "conjugate_poles", "memory", "sampled_keys", "array", "MEMORY_BUDGET", "MAX_STEPS", "MAX_SUBSTEPS"]
+__all__ = ["is_real", "boolean", "BOOLEAN_WORDS", "real", "positive", "whole", "voltage_limit", "control_steps",
+           "conjugate_poles", "memory", "sampled_keys", "array", "MEMORY_BUDGET", "MAX_STEPS", "MAX_SUBSTEPS",
+           "DESIGN_VOLTAGE_RANGE", "CONTROL_PERIOD_RANGE", "MAX_SEED", "control_period", "control_rate",
+           "seed", "flag"]
 
 # The memory a command may plan to hold at once, bytes; above it the command is refused up front
 # with its estimate (more than that on a shared machine is a mistake far more often than a plan).
 MEMORY_BUDGET = 4e9
 # Control periods of one simulation: the C loop counts them in an int.
 MAX_STEPS = 2**31 - 2
+# The voltage limits a Bryson design (LQR, LQI: R = I / u_max^2) takes, V: a millivolt to a
+# megavolt, well inside what the Riccati solver handles (it fails below about 1e-6 V and
+# u_max^2 overflows above about 1e154 V).
+DESIGN_VOLTAGE_RANGE = (1e-3, 1e6)
+# Control periods the designs and the closed loops take, s: 1 us (1 MHz) to 1 s (1 Hz, slower than
+# a robot falls: the NXTway-GS's pitch doubles in about 0.1 s).  Outside it the designs' matrix
+# functions fail (SVD or Riccati errors at 1000 s) instead of saying what is wrong.
+CONTROL_PERIOD_RANGE = (1e-6, 1.0)
+# Seeds numpy's generators take here: whole numbers 0 to 2**63 - 1 (a negative one is refused by
+# numpy with a bare ValueError).
+MAX_SEED = 2**63 - 1
 # RK4 substeps per control period (the C loop's int, and dt / substeps stays a meaningful step).
 MAX_SUBSTEPS = 10**6
 
@@ -42,6 +55,21 @@ def is_real(value) -> bool:
     if type(value) is float or type(value) is int:     # the common case, without the ABC check
         return True
     return isinstance(value, numbers.Real) and not _is_bool(value)
+
+
+# How a boolean setting may be spelled on the command line (case-insensitive): anything else is refused.
+BOOLEAN_WORDS = {"true": True, "yes": True, "on": True, "1": True,
+                 "false": False, "no": False, "off": False, "0": False}
+
+
+def boolean(value, name: str) -> bool:
+    """A boolean given as a bool or as one of :data:`BOOLEAN_WORDS` (``on``, ``off``, ...)."""
+    if _is_bool(value):
+        return bool(value)
+    word = value.strip().lower() if isinstance(value, str) else None
+    if word not in BOOLEAN_WORDS:
+        raise InputError(f"{name} = {value!r} is not a boolean (allowed: true/false, yes/no, on/off, 1/0)")
+    return BOOLEAN_WORDS[word]
 
 
 def _unit(unit: str) -> str:
@@ -99,6 +127,30 @@ def whole(value, name: str, minimum: int | None = None, maximum: int | None = No
                    else f">= {minimum}" if minimum is not None else f"<= {maximum}")
         raise InputError(f"{name} = {value} is out of range (allowed: {allowed})")
     return value
+
+
+def control_period(value, name: str = "dt") -> float:
+    """A control period, s, in :data:`CONTROL_PERIOD_RANGE`."""
+    return real(value, name, "s", *CONTROL_PERIOD_RANGE)
+
+
+def control_rate(value, name: str = "rate") -> float:
+    """A controller rate, Hz: the inverse of :data:`CONTROL_PERIOD_RANGE`."""
+    low, high = CONTROL_PERIOD_RANGE
+    return real(value, name, "Hz", 1 / high, 1 / low)
+
+
+def seed(value, name: str = "seed") -> int:
+    """A random seed: a whole number 0 to :data:`MAX_SEED`."""
+    return whole(value, name, 0, MAX_SEED)
+
+
+def flag(value, name: str) -> bool:
+    """A yes/no setting of the Python API: ``True`` or ``False`` (numpy's too), nothing else
+    (``"no"`` would be true, ``2`` no answer)."""
+    if not _is_bool(value):
+        raise InputError(f"{name} = {value!r} must be True or False")
+    return bool(value)
 
 
 def voltage_limit(value, name: str = "u_max") -> float:

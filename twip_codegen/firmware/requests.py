@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..core import files
+from ..core import checks, files
 from ..core.defaults import DEFAULT_RATE, DEFAULT_SURFACE, DEFAULT_T_END, DEFAULT_X0
 from ..core.errors import InputError
 from ..core.jsonio import dumps
@@ -129,6 +129,8 @@ def run_export(request: ExportRequest, progress=NULL) -> ExportOutcome:
     from ..model.plant import Plant
     req = request
     x0 = parse_vector(vector_text(req.x0), 6, "--x0")
+    if req.rate is not None:                       # a number, finite, in the designs' range
+        checks.control_rate(req.rate, "--rate")
     files.output_folder(req.out, "--out")          # new or empty, checked before the work
     plant = Plant(req.robot, "physics-linear")
     if req.api == "nxtosek":

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..core import checks
 from ..core.defaults import DEFAULT_DT, DEFAULT_SURFACE, DEFAULT_T_END, DEFAULT_X0
 from ..core.errors import InputError
 from ..core.parse import parse_vector
@@ -111,6 +112,7 @@ def sensor_model(spec: str | None, robot, overrides=None, dt: float | None = Non
     model = load_sensors(spec, load_robot(robot) if spec == "robot" else None, overrides)
     if dt is None:
         dt = model.period if model is not None else DEFAULT_DT
+    checks.control_period(dt, "--dt" if model is None else "the sensors' period")
     return model, dt
 
 
@@ -193,6 +195,21 @@ class SimulateRequest:
     json_output: bool = False
     csv: str | None = None
     mat: str | None = None
+
+    def __post_init__(self):
+        # The numbers and flags of the Python API checked as the command line's (issue 34:
+        # dt=True ran as 1 s, a negative seed was numpy's ValueError); vectors and files are
+        # read, and refused, by run_simulate.
+        checks.positive(self.t_end, "--t-end", "s")
+        if self.dt is not None:
+            checks.control_period(self.dt, "--dt")
+        if self.substeps is not None:
+            checks.whole(self.substeps, "--substeps", 1, checks.MAX_SUBSTEPS)
+        if self.voltage_limit is not None:
+            checks.voltage_limit(self.voltage_limit, "--voltage-limit")
+        checks.seed(self.seed, "--seed")
+        checks.real(self.tracking_after, "--tracking-after", "s", minimum=0.0)
+        checks.flag(self.json_output, "json_output")
 
 
 @dataclass

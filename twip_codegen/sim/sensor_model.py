@@ -122,6 +122,14 @@ def _check(model: SensorModel, where: str) -> SensorModel:
     for key in ("period", "encoder_counts", "battery_voltage", "pwm_max"):
         if not getattr(model, key) > 0:
             bad(key, "> 0")
+    checks.control_period(model.period, f"{where}: period")
+    if not model.pwm_max <= 100:
+        bad("pwm_max", "at most 100 (per cent of the battery: more PWM than 100 % does not exist)")
+    if not model.full_scale_voltage > 0:
+        raise InputError(f"{where}: battery_voltage = {model.battery_voltage:g} V gives the motors "
+                         f"{model.full_scale_voltage:.3g} V at 100 % PWM (battery_gain * mV - battery_offset "
+                         f"= {model.battery_gain:g} * {1000 * model.battery_voltage:g} - "
+                         f"{model.battery_offset:g}); it must give more than 0 V")
     if model.gyro_scale == 0:
         bad("gyro_scale", "non-zero (counts per rad/s)")
     for key in ("gyro_noise", "gyro_walk", "accel_noise", "battery_gain"):
@@ -205,7 +213,7 @@ def load_sensors(spec: str | None, robot=None, overrides: list[str] | None = Non
                 raise InputError(f"--sensor {item!r} must be KEY=VALUE")
             key = key.strip()
             if key == "accelerometer":
-                table[key] = value.strip().lower() in ("1", "true", "yes")
+                table[key] = checks.boolean(value, f"--sensor {key}")
             elif key == "name":
                 table[key] = value
             elif key == "delay":

@@ -140,7 +140,7 @@ def _disturbance(disturbance, t, n_traj):
     if disturbance is None:
         return np.zeros((n, 3)), 0
     if callable(disturbance):
-        values = np.array([np.asarray(disturbance(tk), dtype=float).reshape(3) for tk in t[:-1]])
+        values = np.array([_sample(disturbance(tk), 3, "disturbance", "N") for tk in t[:-1]])
         return np.ascontiguousarray(values), 0
     arr = checks.array(disturbance, "disturbance", "N")
     stride = _sample_stride(arr, n, n_traj, 3)
@@ -148,6 +148,14 @@ def _disturbance(disturbance, t, n_traj):
         raise InputError(f"disturbance must be a function of t returning [F_L, F_R, F_p] in N, or an "
                          f"array of shape ({n}, 3) or ({n_traj}, {n}, 3); got shape {arr.shape}")
     return np.ascontiguousarray(arr), stride
+
+
+def _sample(value, width: int, name: str, unit: str) -> np.ndarray:
+    """One sample a function of t returned: ``width`` real numbers (not text, booleans or complex)."""
+    arr = checks.array(value, f"{name}(t)", unit)
+    if arr.size != width:
+        raise InputError(f"{name}(t) must return {width} numbers in {unit}, got shape {arr.shape}")
+    return arr.reshape(width)
 
 
 def _sample_stride(arr: np.ndarray, n: int, n_traj: int, width: int) -> int | None:
@@ -166,10 +174,10 @@ def _input_offset(offset, t, n_traj):
     if offset is None:
         return None, 0
     if callable(offset):
-        values = np.array([np.asarray(offset(tk), dtype=float).reshape(2) for tk in t[:-1]])
+        values = np.array([_sample(offset(tk), 2, "input_offset", "V") for tk in t[:-1]])
         arr, stride = values, 0
     else:
-        arr = np.asarray(offset, dtype=float)
+        arr = checks.array(offset, "input_offset", "V")     # no text, booleans, complex or ragged rows
         if arr.shape == (2,):
             arr = np.tile(arr, (n, 1))
         stride = _sample_stride(arr, n, n_traj, 2)
@@ -190,7 +198,7 @@ def _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj):
     if reference is not None:
         if v_ref is not None or yaw_rate_ref is not None:
             raise InputError("give either reference (x_ref, u_ff per sample) or v_ref/yaw_rate_ref, not both")
-        arr = np.asarray(reference, dtype=float)
+        arr = checks.array(reference, "reference", "SI units")
         stride = _sample_stride(arr, n, n_traj, 8)
         if stride is None:
             raise InputError(f"reference must have shape ({n}, 8) or ({n_traj}, {n}, 8) "
@@ -200,6 +208,10 @@ def _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj):
         return np.ascontiguousarray(arr), stride
     if v_ref is None and yaw_rate_ref is None:
         return None, 0
+    for name, unit, value in (("v_ref", "m/s", v_ref), ("yaw_rate_ref", "rad/s", yaw_rate_ref)):
+        if isinstance(value, (list, tuple, np.ndarray, np.number, int, float, complex)) \
+                and not isinstance(value, bool):
+            checks.array(value, name, unit, finite=True)    # numbers: not booleans or complex
     v = ref.command_samples(v_ref, t, "v_ref", "m/s")
     w = ref.command_samples(yaw_rate_ref, t, "yaw_rate_ref", "rad/s")
     # The feed-forward of each robot's planar linear model (the design model of the controllers).

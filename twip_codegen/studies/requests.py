@@ -101,6 +101,11 @@ class ReportRequest:
     surface: str = DEFAULT_SURFACE
     model: str = "physics"
 
+    def __post_init__(self):
+        checks.positive(self.t_end, "--t-end", "s")
+        checks.control_period(self.dt, "--dt")
+        checks.flag(self.force, "force")
+
 
 @dataclass
 class ReportOutcome:
@@ -175,6 +180,13 @@ class MarginsRequest:
     sensor: Sequence[str] | None = None
     seed: int = 0
 
+    def __post_init__(self):
+        if self.dt is not None:
+            checks.control_period(self.dt, "--dt")
+        if self.voltage_limit is not None:
+            checks.voltage_limit(self.voltage_limit, "--voltage-limit")
+        checks.seed(self.seed, "--seed")
+
 
 @dataclass
 class MarginsOutcome:
@@ -201,14 +213,10 @@ class MarginsOutcome:
 def run_margins(request: MarginsRequest, progress: Progress = NULL) -> MarginsOutcome:
     """The margins (:func:`.margins.margins`); ``progress``: a
     :class:`~twip_codegen.core.progress.Progress`; when enabled, the search's brackets on stderr."""
-    import math
-
     from .margins import margins
     req = request
     sensors, dt = sensor_model(req.sensors, req.robot, req.sensor, req.dt)     # the sensors' period if no dt
     checks.control_steps(1.0, dt, "1 s", "--dt")
-    if req.voltage_limit is not None and not (math.isfinite(req.voltage_limit) and req.voltage_limit > 0):
-        raise InputError(f"--voltage-limit = {req.voltage_limit:g} V must be a positive number")
     data = margins(req.robot, req.controller, req.surface, req.dt if sensors is not None else dt,
                    req.voltage_limit, progress=progress.enabled, sensors=sensors, seed=req.seed)
     return MarginsOutcome(request=req, data=data)
@@ -287,6 +295,22 @@ class RobustnessRequest:
     model: str = "physics"
     out: str | None = None
     force: bool = False
+
+    def __post_init__(self):
+        checks.whole(self.samples, "--samples", 1)
+        checks.real(self.spread, "--spread", "", 0.0, 1.0)
+        checks.seed(self.seed, "--seed")
+        if self.workers is not None:
+            checks.whole(self.workers, "--workers", 1)
+        checks.positive(self.t_end, "--t-end", "s")
+        if self.rate is not None:
+            checks.control_rate(self.rate, "--rate")
+        if self.voltage_limit is not None:
+            checks.voltage_limit(self.voltage_limit, "--voltage-limit")
+        checks.positive(self.settle_within, "--settle-within", "s")
+        checks.positive(self.reaching_gain, "--reaching-gain")
+        checks.positive(self.boundary_layer, "--boundary-layer")
+        checks.flag(self.force, "force")
 
 
 @dataclass
