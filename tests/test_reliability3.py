@@ -257,3 +257,100 @@ def test_simulate_refuses_text_booleans_complex_and_ragged_inputs(kwargs, words)
                       t_end=0.05, dt=0.01, **kwargs)
     for word in words:
         assert word in str(caught.value), caught.value
+
+
+# -- class 5: every read of a cache or a network resource bounded and of regular files ----------
+
+def test_a_scheduler_that_accepts_and_never_answers_is_one_line_within_its_timeout(tmp_path):
+    # Before: still waiting at 105 s (distributed bounds the connection, not its handshake read).
+    import socket
+    import threading
+
+    from twip_codegen.model import native
+    native.library()                  # in the session's cache: the command does not compile it
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(4)
+    held = []
+    threading.Thread(target=lambda: [held.append(listener.accept()) for _ in range(4)], daemon=True).start()
+    address = f"tcp://127.0.0.1:{listener.getsockname()[1]}"
+    proc = subprocess.run([sys.executable, "-m", "twip_codegen.cli", *STUDY, "--scheduler", address],
+                          capture_output=True, text=True, timeout=30, cwd=tmp_path,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    listener.close()
+    assert proc.returncode == 2, proc.stderr
+    err = proc.stderr.strip()
+    assert len(err.splitlines()) == 1 and "within 10 s" in err and address in err, err
+
+
+def _cache_copy(tmp_path, monkeypatch):
+    """The session's runtime library copied into a fresh TWIP_CACHE: (the copy's path, the original)."""
+    import shutil
+
+    from twip_codegen.model import native
+    lib = native.library_path()
+    native._cached(lib, lambda: native._build(lib))
+    monkeypatch.setenv("TWIP_CACHE", str(tmp_path / "cache"))
+    (tmp_path / "cache").mkdir()
+    copy = native.library_path()
+    shutil.copy(lib, copy)
+    shutil.copy(native._sidecar(lib), native._sidecar(copy))
+    return copy, lib
+
+
+def test_a_fifo_in_place_of_a_sidecar_is_not_read_and_is_replaced(tmp_path, monkeypatch):
+    # Before: every command waited for ever on the FIFO's open.
+    from twip_codegen.model import cache
+    copy, lib = _cache_copy(tmp_path, monkeypatch)
+    sidecar = cache._sidecar(copy)
+    sidecar.unlink()
+    os.mkfifo(sidecar)
+    code = (f"from pathlib import Path; from twip_codegen.model import cache; "
+            f"print(cache._damage(Path({str(copy)!r})))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert "not a regular file" in proc.stdout, proc.stderr
+    cache._write_sidecar(copy, copy.read_bytes())
+    assert sidecar.is_file() and cache._damage(copy) is None
+
+
+def test_another_shared_object_in_place_of_the_library_is_one_line(tmp_path, monkeypatch):
+    # Before: AttributeError: ... undefined symbol: twip_rt_n_parameter (a traceback).
+    import _ctypes
+    import hashlib
+    copy, _ = _cache_copy(tmp_path, monkeypatch)
+    data = Path(_ctypes.__file__).read_bytes()
+    copy.write_bytes(data)
+    copy.with_name(copy.name + ".sha256").write_text(f"{len(data)} {hashlib.sha256(data).hexdigest()}\n")
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "TWIP_NO_EXTENSION": "1"}
+    proc = subprocess.run([sys.executable, "-m", "twip_codegen.cli", "simulate", "--t-end", "0.01"],
+                          capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == 2, proc.stderr
+    err = proc.stderr.strip()
+    assert len(err.splitlines()) == 1 and "is not the runtime library" in err and "delete it" in err, err
+
+
+def test_twip_cache_blank_or_with_a_tilde(tmp_path, monkeypatch):
+    # Before: folders named " " and "~" in the current directory.
+    from twip_codegen.core.errors import BuildError
+    from twip_codegen.model.cache import cache_dir
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.setenv("TWIP_CACHE", "~/x")
+    assert cache_dir() == tmp_path / "x"
+    monkeypatch.setenv("TWIP_CACHE", " ")
+    with pytest.raises(BuildError, match="TWIP_CACHE = ' ' is blank"):
+        cache_dir()
+
+
+@pytest.mark.parametrize("option", ["--robot", "--v-ref", "--surface", "--sensors"])
+def test_toml_nested_500_deep_is_one_line(tmp_path, capsys, option):
+    # Before: RecursionError from tomllib, a traceback, for every TOML input.
+    deep = tmp_path / "deep.toml"
+    deep.write_text("x = " + "{a = " * 500 + "1" + "}" * 500 + "\n")
+    _fails(capsys, ["simulate", *FAST, option, str(deep)], "500 deep", "at most 64")
+
+
+def test_toml_depth_skips_strings_and_comments():
+    from twip_codegen.core.parse import toml_depth
+    assert toml_depth('x = "' + "[" * 100 + '"\n# ' + "{" * 100 + "\ny = [[1], [2]]\n") == 2
+    assert toml_depth("x = " + "[" * 70 + "]" * 70) == 70

@@ -80,6 +80,10 @@ def main(argv: list[str] | None = None) -> int:
                 return _interrupted(args.command, cause)
             if isinstance(err, OSError):
                 return _os_error(args.command, err, getattr(args, "out", None))
+            if isinstance(err, RecursionError):  # input nested deeper than the checks foresaw
+                print(f"twip {args.command}: error: an input nests too deeply to be read (arrays or "
+                      "tables inside each other)", file=sys.stderr)
+                return 2
             if isinstance(err, MemoryError):     # the estimates should refuse first
                 print(f"twip {args.command}: error: out of memory; try a shorter --t-end, a longer "
                       "--dt or fewer --samples", file=sys.stderr)

@@ -34,6 +34,7 @@ import threading
 from pathlib import Path
 
 from .errors import InputError
+from .parse import MAX_TOML_DEPTH, toml_depth
 
 __all__ = ["input_file", "read_bytes", "read_text", "output_file", "write_bytes", "resolve", "mode", "kind",
            "MAX_INPUT_BYTES", "output_folder", "atomic_file", "write_text",
@@ -181,14 +182,21 @@ def read_bytes(path, what: str, error=InputError, max_bytes: int | None = None) 
 
 def read_text(path, what: str, error=InputError, kind_of_text: str = "TOML") -> str:
     """The UTF-8 text of a file checked by :func:`input_file`, a leading byte-order mark removed
-    (spreadsheet programs write one); binary content is an error."""
+    (spreadsheet programs write one); binary content is an error, and so is TOML (``kind_of_text``
+    names it) whose arrays and inline tables nest deeper than :data:`MAX_TOML_DEPTH`."""
     data = read_bytes(path, what, error)
     if b"\0" in data:
         raise error(f"{what} {path} is a binary file, not text ({kind_of_text})")
     try:
-        return data.decode("utf-8-sig")
+        text = data.decode("utf-8-sig")
     except UnicodeDecodeError as err:
         raise error(f"{what} {path} is not UTF-8 text (byte {err.start}): a binary file?") from None
+    if "TOML" in kind_of_text:
+        depth = toml_depth(text)
+        if depth > MAX_TOML_DEPTH:
+            raise error(f"{what} {path} nests arrays or tables {depth} deep (at most {MAX_TOML_DEPTH}: "
+                        "a generated or damaged file?)")
+    return text
 
 
 def _probe(folder: Path, what: str, shown: Path) -> None:

@@ -1,8 +1,10 @@
 """Numbers given as text (command-line options, files): each refusal names the option, what was
-given and what is allowed."""
+given and what is allowed; and how deep a TOML text nests (:func:`toml_depth`), checked before
+``tomllib`` parses it."""
 
 from __future__ import annotations
 
+import re
 from typing import TYPE_CHECKING
 
 from .errors import InputError
@@ -10,7 +12,7 @@ from .errors import InputError
 if TYPE_CHECKING:
     import numpy as np
 
-__all__ = ["parse_vector", "vector_text"]
+__all__ = ["parse_vector", "vector_text", "MAX_TOML_DEPTH", "toml_depth"]
 
 
 def parse_vector(text: str, length: int, name: str) -> np.ndarray:
@@ -36,3 +38,27 @@ def vector_text(value) -> str | None:
         return value
     import numpy as np
     return ",".join(repr(float(v)) for v in np.ravel(np.asarray(value, dtype=float)))
+
+
+# The deepest nesting of TOML arrays and inline tables read: Python's tomllib recurses once per
+# level and ended at about 330 levels with a RecursionError (issue 34: 500 deep); no robot,
+# schedule, surface or distribution file needs more than 3.
+MAX_TOML_DEPTH = 64
+_TOML_TOKENS = re.compile(r'"""(?:\\.|[^\\])*?"""|\'\'\'.*?\'\'\'|"(?:\\.|[^"\\\n])*"|\'[^\'\n]*\'|#[^\n]*|[\[\]{}]',
+                          re.S)
+
+
+def toml_depth(text: str) -> int:
+    """The deepest nesting of ``[``/``{`` in TOML ``text``, outside strings and comments (a table
+    header ``[[a]]`` counts 2)."""
+    if text.count("[") + text.count("{") <= MAX_TOML_DEPTH:
+        return 0                      # cannot nest deeper: no scan (a CSV schedule has none)
+    depth = deepest = 0
+    for match in _TOML_TOKENS.finditer(text):
+        token = match.group()
+        if token in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif token in "]}":
+            depth = max(0, depth - 1)
+    return deepest

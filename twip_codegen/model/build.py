@@ -38,7 +38,7 @@ from pathlib import Path
 
 from ..core.errors import BuildError
 from ..core.files import atomic_file
-from .cache import _cache_folder, _write_sidecar, cache_dir
+from .cache import _cache_folder, _write_sidecar, cache_dir, clear_special
 from .generated import generated_dir, manifest, regenerate_hint
 from .runtime_types import controller_types
 
@@ -267,6 +267,7 @@ def _build(target: Path, sources: list[Path] | None = None, extra: list[str] = (
     runtime = sources is None
     sources = c_sources() if runtime else sources
     _cache_folder(target.parent)
+    clear_special(target)
     if sys.stderr is not None and sys.stderr.isatty():
         print(f"twip: compiling the C of {generated_dir()} with {shlex.join(cc)} into {target.parent} "
               "(once for these sources; 10-40 s)", file=sys.stderr, flush=True)

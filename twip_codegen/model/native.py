@@ -99,9 +99,13 @@ def library() -> ctypes.CDLL:
         lib = ctypes.CDLL(str(path))
     except OSError as err:
         raise BuildError(f"cannot load {path}: {err}; delete it to rebuild") from None
-    for name, (args, res) in _SIGNATURES.items():
-        fn = getattr(lib, name)
-        fn.argtypes, fn.restype = args, res
+    try:
+        for name, (args, res) in _SIGNATURES.items():
+            fn = getattr(lib, name)
+            fn.argtypes, fn.restype = args, res
+    except AttributeError as err:     # another valid shared object in its place (issue 34)
+        raise BuildError(f"{path} is not the runtime library ({str(err).rpartition(': ')[2]}); "
+                         "delete it to rebuild") from None
     n_par = len(manifest()["parameters"])
     if lib.twip_rt_n_parameter() != n_par:
         raise BuildError(f"{path} has {lib.twip_rt_n_parameter()} parameters, the manifest {n_par}")

@@ -85,6 +85,26 @@ def _environment_kept():
         os.environ.update(saved)
 
 
+def _handshake(address: str, timeout: float) -> None:
+    """Connect to ``address`` and read the scheduler's handshake within ``timeout`` seconds in
+    all, or raise ``TimeoutError``.  ``Client(address, timeout=...)`` bounds the connection but
+    not distributed's handshake read (``distributed.comm.core.connect``): a listener that accepts
+    and never answers held it for ever (issue 34: still waiting at 105 s)."""
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def probe():
+        comm = await asyncio.wait_for(connect(address, timeout=timeout), timeout)
+        await comm.close()
+    from concurrent.futures import ThreadPoolExecutor
+    try:        # on a thread of its own: the caller may be inside an event loop (a notebook)
+        with ThreadPoolExecutor(1) as pool:
+            pool.submit(asyncio.run, probe()).result()
+    except asyncio.TimeoutError:
+        raise TimeoutError(f"no handshake within {timeout:g} s") from None
+
+
 def _client(address, timeout: float):
     """A Dask client; an address that cannot be reached within ``timeout`` seconds, or a malformed
     one, is one :class:`InputError`."""
@@ -92,6 +112,7 @@ def _client(address, timeout: float):
     if not isinstance(address, str):
         return Client(address)
     try:
+        _handshake(address, timeout)
         return Client(address, timeout=timeout)
     except (OSError, TimeoutError, ValueError, TypeError) as err:
         reason = str(err).splitlines()[0] if str(err) else type(err).__name__
