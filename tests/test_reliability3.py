@@ -47,8 +47,10 @@ def _template(tmp_path, name: str, **changes) -> Path:
 # -- class 2: a folder is an earlier output only when it holds the command's manifest ------------
 
 @pytest.mark.parametrize("command, own", [("report", "report.md"), ("robustness", "robustness.json")])
-def test_a_users_file_named_like_an_output_is_not_an_earlier_output(tmp_path, capsys, command, own):
+def test_a_users_file_named_like_an_output_is_not_an_earlier_output(tmp_path, capsys, monkeypatch, command, own):
     # Before: `report --out notes` with the user's own notes/report.md replaced it without --force.
+    from twip_codegen.studies import report
+    monkeypatch.setattr(report, "write_report", lambda *a, **k: pytest.fail("the report ran"))
     notes = tmp_path / "notes"
     notes.mkdir()
     (notes / own).write_text("mine\n")
@@ -57,8 +59,10 @@ def test_a_users_file_named_like_an_output_is_not_an_earlier_output(tmp_path, ca
     assert (notes / own).read_text() == "mine\n" and sorted(os.listdir(notes)) == [own]
 
 
-def test_a_folder_in_place_of_an_output_file_is_refused_before_the_work(tmp_path, capsys):
+def test_a_folder_in_place_of_an_output_file_is_refused_before_the_work(tmp_path, capsys, monkeypatch):
     # Before: report.json as a folder: the report ran to the end, then left six figures and no report.
+    from twip_codegen.studies import report
+    monkeypatch.setattr(report, "write_report", lambda *a, **k: pytest.fail("the report ran"))
     out = tmp_path / "r"
     (out / "report.json").mkdir(parents=True)
     _fails(capsys, ["report", "--out", str(out), "--force"], "report.json", "a folder")
@@ -206,6 +210,7 @@ def test_export_refuses_a_rate_that_is_not_a_number(tmp_path, capsys, api):
     (["simulate", "--controller", "lqr", "--dt", "10", "--t-end", "10"], ["--dt = 10 s", "1e-06 to 1 s"]),
     (["export", "--rate", "0.001", "--out", "{tmp}/x"], ["--rate = 0.001 Hz", "1 to 1e+06 Hz"]),
     (["robustness", "--rate", "0.001", "--samples", "1"], ["--rate = 0.001 Hz"]),
+    (["design", "--rate", "0.001"], ["--rate = 0.001 Hz"]),
     (["report", "--dt", "10", "--out", "{tmp}/r"], ["--dt = 10 s"]),
     (["simulate", "--sensors", "nxt", "--seed", "-1", "--t-end", "0.1"], ["--seed = -1", "allowed: 0 to"]),
     (["margins", "--sensors", "nxt", "--seed", "-1"], ["--seed = -1"]),

@@ -12,6 +12,8 @@ def design_request(args):
     """The request of a parsed ``twip design`` command line; the ``--distribution`` file is read by
     :func:`~twip_codegen.control.requests.run_design`."""
     from ..control.requests import DesignRequest
+    from ..core import checks
+    checks.control_rate(args.rate, "--rate")     # before the design's matrix functions (issue 34)
     return DesignRequest(robot=args.robot, spread=args.spread, distribution=args.distribution,
                          rate=args.rate, voltage_limit=args.voltage_limit, x0=args.x0,
                          equivalent_control=args.equivalent_control, out=args.out)
