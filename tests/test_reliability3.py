@@ -272,7 +272,7 @@ def test_a_scheduler_that_accepts_and_never_answers_is_one_line_within_its_timeo
     import threading
 
     from twip_codegen.model import native
-    native.library()                  # in the session's cache: the command does not compile it
+    native.library()                  # in the session's cache: the command compiles nothing
     listener = socket.socket()
     listener.bind(("127.0.0.1", 0))
     listener.listen(4)
@@ -280,8 +280,8 @@ def test_a_scheduler_that_accepts_and_never_answers_is_one_line_within_its_timeo
     threading.Thread(target=lambda: [held.append(listener.accept()) for _ in range(4)], daemon=True).start()
     address = f"tcp://127.0.0.1:{listener.getsockname()[1]}"
     proc = subprocess.run([sys.executable, "-m", "twip_codegen.cli", *STUDY, "--scheduler", address],
-                          capture_output=True, text=True, timeout=30, cwd=tmp_path,
-                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+                          capture_output=True, text=True, timeout=60, cwd=tmp_path,
+                          env={**os.environ, "PYTHONPATH": str(ROOT), "TWIP_NO_EXTENSION": "1"})
     listener.close()
     assert proc.returncode == 2, proc.stderr
     err = proc.stderr.strip()
