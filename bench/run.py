@@ -434,7 +434,8 @@ def sensors_table(r: dict) -> str:
            "| RK4 steps/s (wall), median [min, max] | per CPU s |", "|---|---|---|"]
     for key in [k[:-len("_rk4_steps_per_s")] for k in r if k.endswith("_rk4_steps_per_s")]:
         w, c = r[key + "_rk4_steps_per_s"], r[key + "_rk4_steps_per_cpu_s"]
-        out.append(f"| {key.replace('_', ' ')} | {w['median']:.3g} [{w['min']:.3g}, {w['max']:.3g}] | {c['median']:.3g} |")
+        out.append(f"| {key.replace('_', ' ')} | {w['median']:.3g} [{w['min']:.3g}, {w['max']:.3g}] | "
+                   f"{c['median']:.3g} |")
     return "\n".join(out)
 
 

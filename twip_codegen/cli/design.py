@@ -12,9 +12,12 @@ def design_request(args):
     """The request of a parsed ``twip design`` command line; the ``--distribution`` file is read by
     :func:`~twip_codegen.control.requests.run_design`."""
     from ..control.requests import DesignRequest
+    from ..core import checks
     from ..core.defaults import DEFAULT_RATE
+    rate = DEFAULT_RATE if args.rate is None else args.rate
+    checks.control_rate(rate, "--rate")     # before the design's matrix functions (issue 34)
     return DesignRequest(robot=args.robot, spread=args.spread, distribution=args.distribution,
-                         rate=DEFAULT_RATE if args.rate is None else args.rate, voltage_limit=args.voltage_limit, x0=args.x0,
+                         rate=rate, voltage_limit=args.voltage_limit, x0=args.x0,
                          equivalent_control=args.equivalent_control, out=args.out)
 
 
@@ -77,13 +80,15 @@ def _loop(args) -> int:
         held = sum(1 for h in c.held.values() if h["up"])
         print(f"{name:11s} {'yes' if c.certified else 'no':9s} {c.spectral_radius['worst']:7.4f} "
               f"{c.box['nominal_period']:7.4f} {c.box.get('worst', float('nan')):13.4f} "
-              f"{c.rest.get('pwm_rms_percent', float('nan')):7.1f} % {c.rest.get('tilt_rms_deg', float('nan')):6.2f} deg "
+              f"{c.rest.get('pwm_rms_percent', float('nan')):7.1f} % "
+              f"{c.rest.get('tilt_rms_deg', float('nan')):6.2f} deg "
               f"{held:2d}/{len(c.held):<2d}  {knob}")
     for name, (_, c) in out.rows.items():
         if not c.certified:
             print(f"  {name} not certified: {'; '.join(c.reasons[:3])}" + (" ..." if len(c.reasons) > 3 else ""))
     print(f"radius: spectral radius per call of the sampled closed loop on the nominal robot, worst over the "
-          f"timing envelope; box: worst of {first.box['robots']} robots of the design's parameter box at the nominal period "
+          f"timing envelope; box: worst of {first.box['robots']} robots of the design's parameter box at the "
+          "nominal period "
           "(must be < 1), box, envelope: the same over the envelope (reported); rest: 1 count of gyro noise, "
           "PWM rms <= 6 % and tilt <= 0.3 deg; held: timing cases at rest and +-100 % commands")
     return 0

@@ -73,6 +73,6 @@ def print_sensor_info(info: dict) -> None:
         print(f"  balancer status: {', '.join(info['status'])} (0 PWM in those periods)")
     cert = info.get("certificate")
     if cert is not None:
-        from .export import certificate_line
         from ..control.realloop import Certificate
+        from .export import certificate_line
         print("  " + certificate_line(Certificate(**cert)))

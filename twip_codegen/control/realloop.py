@@ -237,7 +237,8 @@ def certify(name: str, ctrl, design_plant: Plant, sensors, knob: dict | None = N
     if not reasons or full:
         refs = _reference_tilts(design_plant, physics, sensors, rng)
         for key, runs in _runs(physics, ctrl, sensors, rng).items():
-            limits = [max(HOLD_TILT_MIN, HOLD_TILT_FACTOR * r) if math.isfinite(r) else HOLD_TILT_MIN for r in refs[key]]
+            limits = [max(HOLD_TILT_MIN, HOLD_TILT_FACTOR * r) if math.isfinite(r) else HOLD_TILT_MIN
+                      for r in refs[key]]
             ratios = [tilt / lim for (_, tilt), lim in zip(runs, limits)]
             worst = int(np.argmax(ratios))
             fall, tilt = runs[worst]
@@ -246,7 +247,8 @@ def certify(name: str, ctrl, design_plant: Plant, sensors, knob: dict | None = N
                          "seeds": len(runs)}
             if not up:
                 reasons.append(f"{key}: " + (f"falls at {fall:.2f} s" if fall is not None
-                                             else f"tilt rms {tilt:.2f} deg > {HOLD_MARGIN:g} x {limits[worst]:.2f} deg"))
+                                             else f"tilt rms {tilt:.2f} deg > {HOLD_MARGIN:g} x "
+                                                  f"{limits[worst]:.2f} deg"))
     if full:
         whole = envelope_radius(pieces, Ab, Bb, params, sensors)
         box_out.update({"envelope": whole["cases"], "worst": whole["worst"], "worst_case": whole["worst_case"]})
@@ -259,7 +261,8 @@ def certify(name: str, ctrl, design_plant: Plant, sensors, knob: dict | None = N
 def _rules() -> dict:
     return {"rest_pwm_max_percent": REST_PWM_MAX, "rest_tilt_max_deg": REST_TILT_MAX,
             "rest_gyro_noise_counts": REST_NOISE, "hold_tilt_min_deg": HOLD_TILT_MIN,
-            "hold_tilt_factor": HOLD_TILT_FACTOR, "hold_margin": HOLD_MARGIN, "seeds": list(SEEDS), "check_time_s": CHECK_TIME, "settle_s": SETTLE,
+            "hold_tilt_factor": HOLD_TILT_FACTOR, "hold_margin": HOLD_MARGIN, "seeds": list(SEEDS),
+            "check_time_s": CHECK_TIME, "settle_s": SETTLE,
             "command_at_s": COMMAND_AT, "x0": list(X0_CHECK), "box_robots": BOX_ROBOTS, "speed_ratio": SPEED_RATIO,
             "speed_min": SPEED_MIN}
 

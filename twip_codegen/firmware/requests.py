@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..core import files
+from ..core import checks, files
 from ..core.defaults import DEFAULT_RATE, DEFAULT_SURFACE, DEFAULT_T_END, DEFAULT_X0
 from ..core.errors import InputError
 from ..core.jsonio import dumps
@@ -135,6 +135,8 @@ def run_export(request: ExportRequest, progress=NULL) -> ExportOutcome:
     from ..model.plant import Plant
     req = request
     x0 = parse_vector(vector_text(req.x0), 6, "--x0")
+    if req.rate is not None:                       # a number, finite, in the designs' range
+        checks.control_rate(req.rate, "--rate")
     files.output_folder(req.out, "--out")          # new or empty, checked before the work
     plant = Plant(req.robot, "physics-linear")
     if req.api == "nxtosek":
@@ -164,7 +166,7 @@ def run_export(request: ExportRequest, progress=NULL) -> ExportOutcome:
 
 def _export_nxtosek(req: ExportRequest, plant, x0) -> ExportOutcome:
     """``api="nxtosek"``: the drop-in folder for nxtOSEK's ``balance_control``."""
-    from ..control import DesignOptions, build
+    from ..control import DesignOptions
     from ..model.plant import Plant
     from ..model.robot import load_robot
     from ..sim.sensors import load_sensors, simulate_sensors
@@ -187,7 +189,10 @@ def _export_nxtosek(req: ExportRequest, plant, x0) -> ExportOutcome:
                          f"{plant.robot.name} with sensors {model.name}: {cert.reasons[0]}{more}; "
                          f"`twip design --sensors {name} --controller {req.controller}` shows its certificate, "
                          "--uncertified writes the folder anyway")
-    check = simulate_sensors(Plant(plant.robot, "physics"), ctrl, x0, model, t_end=req.t_end)
+    from ..sim.simulate import integration_substeps
+    physics = Plant(plant.robot, "physics")
+    check = simulate_sensors(physics, ctrl, x0, model, t_end=req.t_end,      # simulate's substeps rule
+                             substeps=integration_substeps(physics, model.period))
     if check.result.fell:
         raise InputError(f"the host's sensor-level closed loop falls at t = {check.result.fall_time:.3f} s "
                          f"with controller {req.controller} (surface {surface}) and sensors {model.name}; "

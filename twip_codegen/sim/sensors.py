@@ -132,8 +132,8 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
     dt : float, optional
         Control period, s (default: the sensor model's): the period the balancer assumes.
     substeps : int, optional
-        RK4 steps per period of the plant (default: the stiffness rule of
-        :func:`~twip_codegen.model.stability.rk4_substeps` at the longest true period, as
+        RK4 steps per period of the plant (default: the toolkit's rule,
+        :func:`~twip_codegen.sim.simulate.integration_substeps`, at the longest true period, as
         :func:`~twip_codegen.sim.simulate.simulate` uses).
     periods : array (n_steps,), optional
         The true time from each call to the next, s (a schedule of
@@ -187,9 +187,9 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
         raise InputError(f"{n_traj} trajectories of {n_steps} steps are too many at once; simulate in smaller batches")
     t = np.arange(n_steps + 1) * dt if periods is None else np.concatenate([[0.0], np.cumsum(periods)])
     plants = list(plant) if isinstance(plant, (list, tuple)) else [plant]
-    if substeps is None:
-        from ..model.stability import rk4_substeps
-        substeps = rk4_substeps(plants, dt if periods is None else float(periods.max()))
+    if substeps is None:                 # the toolkit's one rule (simulate's), at the longest true period
+        from .simulate import integration_substeps
+        substeps = integration_substeps(plants, dt if periods is None else float(periods.max()))
     substeps = checks.whole(substeps, "substeps", 1, checks.MAX_SUBSTEPS)
     controllers = list(controller) if isinstance(controller, (list, tuple)) else [controller]
     for name, seq in (("plant", plants), ("controller", controllers), ("sensors", models)):

@@ -7,6 +7,7 @@ per period.  The whole loop over trajectories and steps runs in C (``csrc/runtim
 from __future__ import annotations
 
 import ctypes
+import math
 import os
 import sys
 import threading
@@ -22,7 +23,7 @@ from ..model.native import PLANT_KINDS, controller_types, library, simulation
 from ..model.plant import Plant
 from ..model.stability import rk4_substeps, unstable_flags
 
-__all__ = ["Result", "simulate", "default_threads"]
+__all__ = ["Result", "simulate", "default_threads", "integration_substeps"]
 
 MAX_SAMPLES = 2e8   # doubles of output held in memory at once
 MAX_THREADS = 256   # the C loop's limit
@@ -139,7 +140,7 @@ def _disturbance(disturbance, t, n_traj):
     if disturbance is None:
         return np.zeros((n, 3)), 0
     if callable(disturbance):
-        values = np.array([np.asarray(disturbance(tk), dtype=float).reshape(3) for tk in t[:-1]])
+        values = np.array([_sample(disturbance(tk), 3, "disturbance", "N") for tk in t[:-1]])
         return np.ascontiguousarray(values), 0
     arr = checks.array(disturbance, "disturbance", "N")
     stride = _sample_stride(arr, n, n_traj, 3)
@@ -147,6 +148,14 @@ def _disturbance(disturbance, t, n_traj):
         raise InputError(f"disturbance must be a function of t returning [F_L, F_R, F_p] in N, or an "
                          f"array of shape ({n}, 3) or ({n_traj}, {n}, 3); got shape {arr.shape}")
     return np.ascontiguousarray(arr), stride
+
+
+def _sample(value, width: int, name: str, unit: str) -> np.ndarray:
+    """One sample a function of t returned: ``width`` real numbers (not text, booleans or complex)."""
+    arr = checks.array(value, f"{name}(t)", unit)
+    if arr.size != width:
+        raise InputError(f"{name}(t) must return {width} numbers in {unit}, got shape {arr.shape}")
+    return arr.reshape(width)
 
 
 def _sample_stride(arr: np.ndarray, n: int, n_traj: int, width: int) -> int | None:
@@ -165,10 +174,10 @@ def _input_offset(offset, t, n_traj):
     if offset is None:
         return None, 0
     if callable(offset):
-        values = np.array([np.asarray(offset(tk), dtype=float).reshape(2) for tk in t[:-1]])
+        values = np.array([_sample(offset(tk), 2, "input_offset", "V") for tk in t[:-1]])
         arr, stride = values, 0
     else:
-        arr = np.asarray(offset, dtype=float)
+        arr = checks.array(offset, "input_offset", "V")     # no text, booleans, complex or ragged rows
         if arr.shape == (2,):
             arr = np.tile(arr, (n, 1))
         stride = _sample_stride(arr, n, n_traj, 2)
@@ -189,7 +198,7 @@ def _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj):
     if reference is not None:
         if v_ref is not None or yaw_rate_ref is not None:
             raise InputError("give either reference (x_ref, u_ff per sample) or v_ref/yaw_rate_ref, not both")
-        arr = np.asarray(reference, dtype=float)
+        arr = checks.array(reference, "reference", "SI units")
         stride = _sample_stride(arr, n, n_traj, 8)
         if stride is None:
             raise InputError(f"reference must have shape ({n}, 8) or ({n_traj}, {n}, 8) "
@@ -199,6 +208,10 @@ def _reference(reference, v_ref, yaw_rate_ref, plants, t, dt, n_traj):
         return np.ascontiguousarray(arr), stride
     if v_ref is None and yaw_rate_ref is None:
         return None, 0
+    for name, unit, value in (("v_ref", "m/s", v_ref), ("yaw_rate_ref", "rad/s", yaw_rate_ref)):
+        if isinstance(value, (list, tuple, np.ndarray, np.number, int, float, complex)) \
+                and not isinstance(value, bool):
+            checks.array(value, name, unit, finite=True)    # numbers: not booleans or complex
     v = ref.command_samples(v_ref, t, "v_ref", "m/s")
     w = ref.command_samples(yaw_rate_ref, t, "yaw_rate_ref", "rad/s")
     # The feed-forward of each robot's planar linear model (the design model of the controllers).
@@ -273,6 +286,17 @@ def _outputs(out, n_traj: int, rows: int) -> tuple:
         raise InputError(f"out must be (x, u, sigma): writable C-contiguous float64 arrays of shapes "
                          f"{shapes[0]}, {shapes[1]}, {shapes[2]}")
     return (*out, np.empty(rows))
+
+
+def integration_substeps(plants, dt: float, plant_dt: float | None = None) -> int:
+    """The RK4 steps per control period ``dt`` (s) of every closed loop of the toolkit: stable for
+    the plants' fastest eigenvalue (:func:`~twip_codegen.model.stability.rk4_substeps`, what
+    :func:`simulate` takes by default) and, with ``plant_dt`` (s; the studies pass
+    :data:`~twip_codegen.core.defaults.PLANT_DT`), steps of at most ``plant_dt``."""
+    need = rk4_substeps(plants, dt)
+    if plant_dt is not None:
+        need = max(need, math.ceil(float(dt) / plant_dt - 1e-9))
+    return int(min(need, checks.MAX_SUBSTEPS))
 
 
 def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DEFAULT_DT, substeps: int | None = None,
@@ -377,7 +401,7 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         raise InputError("all plants of one simulation must use the same model")
     linear = plants[0].linear
     if substeps is None:
-        substeps = rk4_substeps(plants, dt)          # stable RK4 for the fastest eigenvalue
+        substeps = integration_substeps(plants, dt)      # stable RK4 for the fastest eigenvalue
     p_stride = int(len(plants) > 1)
     params = plants[0].parameter_vector if len(plants) == 1 else np.ascontiguousarray(
         [p.parameter_vector for p in plants])

@@ -154,7 +154,8 @@ def _certificate(cert) -> dict:
                 "knob_text": "-", "box_radius": None, "rest_pwm_rms": None, "rest_tilt_rms_deg": None,
                 "held": 0, "runs": 0, "envelope": None, "command_range": None, "timing": None}
     return {"certified": bool(cert.certified), "spectral_radius": cert.spectral_radius["worst"],
-            "spectral_radius_cases": {k: v for k, v in cert.spectral_radius.items() if k not in ("worst", "worst_case")},
+            "spectral_radius_cases": {k: v for k, v in cert.spectral_radius.items()
+                                      if k not in ("worst", "worst_case")},
             "box_radius": cert.box["nominal_period"], "box_envelope_radius": cert.box.get("worst"),
             "box_robots": cert.box["robots"], "neutral_modes": cert.neutral_modes,
             "rest_pwm_rms": cert.rest.get("pwm_rms_percent"), "rest_tilt_rms_deg": cert.rest.get("tilt_rms_deg"),
