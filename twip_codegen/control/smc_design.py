@@ -390,12 +390,14 @@ def check_design(plant: Plant, design: RobustDesign, robots: int = CHECK_ROBOTS,
     params = np.tile(robot.vector(), (robots, 1))
     params[:, cols] *= 1.0 + rng.uniform(-1.0, 1.0, size=(robots, len(cols))) * widths
     dt = 1.0 / design.rate
-    substeps = max(1, math.ceil(dt / 1e-3 - 1e-9))
     n_steps = int(round(t_end / dt))
     law = ControlLaw("smc", {"C": design.C, "K": design.K, "M": design.M, "reaching_gain": design.reaching_gain,
                              "boundary_layer": design.boundary_layer}, design.voltage_limit)
     plants = [Plant(Robot(f"{robot.name}-check{j}", dict(zip(keys, params[j].tolist())), robot.voltage_limit),
                     "physics") for j in range(robots)]
+    from ..core.defaults import PLANT_DT
+    from ..sim.simulate import integration_substeps
+    substeps = integration_substeps(plants, dt, PLANT_DT)       # the toolkit's one rule
     up = settled = 0
     for state in states:
         res = simulate(plants, law, np.tile(state, (robots, 1)), t_end=n_steps * dt, dt=dt, substeps=substeps)
