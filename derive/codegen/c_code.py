@@ -163,6 +163,8 @@ def generate_c(functions: list[CFunction], directory: Path, basename: str, real:
         code = path.read_text()
         if real == "float":
             code = to_single_precision(code)
+            if suffix == ".c":     # the float wrappers pass every input too; on a soft-float
+                code = required_inputs(code)   # target the tests cost a third of a law's code
         elif suffix == ".c":
             code = required_inputs(one_sincos(code))
         code = strict_c(code)
