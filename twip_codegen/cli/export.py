@@ -1,6 +1,6 @@
 """``twip export``: its options as a :class:`~twip_codegen.firmware.requests.ExportRequest`, the
 folder (:func:`twip_codegen.firmware.requests.run_export`), what it wrote, and with ``--report``
-its budget on the Cortex-M4F."""
+its budget (the Cortex-M4F; ``--api nxtosek``: the NXT, the EV3 and a Cortex-M4F)."""
 
 from __future__ import annotations
 
@@ -37,15 +37,21 @@ def cmd_export(args) -> int:
 
 
 def _nxtosek(args, out) -> int:
-    """``twip export --api nxtosek``: what the drop-in folder holds, and with ``--report`` its budget."""
+    """``twip export --api nxtosek``: what the drop-in folder holds, and with ``--report`` its
+    budget per target (one line each, then the JSON)."""
     from ..core.jsonio import dumps
     data, period = out.data, out.sensors.period
-    print(f"wrote {args.out}/: balancer.h, balancer.c and {len(data['files']) - 2} generated files for "
-          f"controller {data['controller']} ({data['algorithm']}) at {1000 * period:g} ms; "
-          f"cmd_forward 100 = {data['speed_gain']:.4g} m/s, cmd_turn 100 = {data['turn_gain']:.4g} rad/s right")
+    print(f"wrote {args.out}/: balancer.h, balancer.c, balancer_param.c and {len(data['files']) - 3} generated files "
+          f"for controller {data['controller']} ({data['algorithm']}) at {1000 * period:g} ms, sensors "
+          f"{out.sensors.name}; cmd_forward 100 = {data['speed_gain']:.4g} m/s, cmd_turn 100 = "
+          f"{data['turn_gain']:.4g} rad/s right; tunables in balancer_param.c")
     if out.request.report:
-        b = out.measure()
-        print(f"balance_control (Cortex-M4F, -O2): .text {b['text']} B  .data {b['data']} B  .bss {b['bss']} B  "
-              f"stack <= {b['stack_upper_bound']} B; calls {', '.join(b['undefined_symbols']) or 'none'}")
-        print(dumps(b))
+        budget = out.measure(args.progress)
+        for b in budget.values():
+            print(f"balance_control on the {b['title']}: code {b['code']['text']} B (soft-float helpers included)  "
+                  f".data {b['code']['data']} B  .bss {b['code']['bss']} B  stack <= {b['stack']} B  "
+                  f"{b['instructions_per_call']:.0f} instructions/call; calls "
+                  f"{', '.join(b['undefined_symbols']) or 'none'}")
+        print(dumps({k: {x: v for x, v in b.items() if x != "rows"} for k, b in budget.items()}))
+    args.progress.done()
     return 0

@@ -177,7 +177,8 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--api", default="firmware", choices=("firmware", "nxtosek"),
                    help="firmware: the QEMU bundle; nxtosek: balancer.h/.c with nxtOSEK's balance_control, "
                         "a drop-in library (no main)")
-    p.add_argument("--sensors", help="--api nxtosek: nxt (default), robot or a TOML file with [sensors]")
+    p.add_argument("--sensors", help="--api nxtosek: nxt (default), ev3 (EV3RT: gyro in deg/s, offset 0), "
+                                     "robot or a TOML file with [sensors]")
     p.add_argument("--x0", default=X0_TEXT, help="initial state of the built-in plant")
     p.add_argument("--t-end", type=float, default=DEFAULT_T_END, help="duration of the built-in test, s")
     p.add_argument("--out", required=True, help="folder to write (new or empty)")

@@ -30,6 +30,7 @@ from ..model.generated import STATE_NAMES, generated_dir, manifest
 from ..model.plant import Plant
 from ..model.robot import Robot
 from ..sim.simulate import simulate
+from .c_text import c_comment, c_float
 
 __all__ = ["export", "TOLERANCE", "budget"]
 
@@ -47,33 +48,19 @@ PLANT_PREPARE = {"physics": ("_prepared", "_prepare"), "physics-3d": ("_prepared
 ARM = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
 
 
-def _literal(value: float, precision: str) -> str:
-    if math.isinf(value):
-        return "INFINITY" if value > 0 else "-INFINITY"
-    text = repr(float(value))
-    if "e" not in text and "." not in text:
-        text += ".0"
-    return text + ("f" if precision == "float" else "")
+def _literal(value: float, precision: str, name: str = "value", unit: str = "1") -> str:
+    return c_float(value, precision, name, unit)
 
 
-def _array(values, precision: str) -> str:
-    return ", ".join(_literal(v, precision) for v in np.asarray(values, float).reshape(-1))
+def _array(values, precision: str, name: str = "value", unit: str = "1") -> str:
+    return ", ".join(_literal(v, precision, name, unit) for v in np.asarray(values, float).reshape(-1))
 
 
-def _matrix(M, precision: str) -> str:
-    return "{" + ", ".join("{" + _array(row, precision) + "}" for row in np.asarray(M, float)) + "}"
+def _matrix(M, precision: str, name: str = "value", unit: str = "1") -> str:
+    return "{" + ", ".join("{" + _array(row, precision, name, unit) + "}" for row in np.asarray(M, float)) + "}"
 
 
-def comment_text(text: str) -> str:
-    """``text`` safe inside a C block comment and on one line: control and non-ASCII characters
-    as JSON escapes (``\\n``, ``\\u00e9``), and ``*/`` / ``/*`` broken (``*\\/``, ``/\\*``) so that
-    a robot name or path can neither end the comment nor open a nested one.  The original text
-    is kept, exactly, in the bundle's ``manifest.json``."""
-    import json
-    escaped = json.dumps(str(text), ensure_ascii=True)[1:-1]
-    while "*/" in escaped or "/*" in escaped:
-        escaped = escaped.replace("*/", "*\\/").replace("/*", "/\\*")
-    return escaped.replace("??", "?\\?")          # no trigraphs (-std=c99 enables them)
+comment_text = c_comment       # the one escaping function (c_text.py), under its old name here
 
 
 def _render(name: str, **values) -> str:
@@ -82,14 +69,16 @@ def _render(name: str, **values) -> str:
 
 def controller_initializer(law, precision: str) -> str:
     """C99 designated initializer of a generated ``twip_controller`` holding ``law``."""
-    lines = [f"    .kind = TWIP_CTRL_{law.kind.upper()},", f"    .u_max = {_literal(law.u_max, precision)},",
-             f"    .dt = {_literal(law.dt, precision)},"]
+    lines = [f"    .kind = TWIP_CTRL_{law.kind.upper()},",
+             f"    .u_max = {_literal(law.u_max, precision, 'the voltage limit', 'V')},",
+             f"    .dt = {_literal(law.dt, precision, 'the control period', 's')},"]
     if law.constants:
         fields = []
         for name, value in law.constants.items():
             arr = np.asarray(value, float)
-            text = _matrix(arr, precision) if arr.ndim == 2 else (
-                "{" + _array(arr, precision) + "}" if arr.ndim == 1 else _literal(float(arr), precision))
+            what = f"the {law.kind} law's {name}"
+            text = _matrix(arr, precision, what) if arr.ndim == 2 else (
+                "{" + _array(arr, precision, what) + "}" if arr.ndim == 1 else _literal(float(arr), precision, what))
             fields.append(f"        .{name} = {text}")
         lines.append(f"    .law.{law.kind} = {{\n" + ",\n".join(fields) + "\n    }")
     return "\n".join(lines)
@@ -146,14 +135,15 @@ def export(robot: Robot, controller, out: Path, precision: str = "float", rate: 
     rows = np.column_stack([res.t, res.x, res.u])[::every]
 
     fmt = ",".join(["%.17g" if precision == "double" else "%.9g"] * 9)
-    robot_init = ",\n".join(f"    {_literal(v, precision)}   /* {s['key']} [{s['unit']}] */"
+    robot_init = ",\n".join(f"    {_literal(v, precision, s['key'], s['unit'])}   /* {s['key']} [{s['unit']}] */"
                             for v, s in zip(robot.vector(), manifest()["parameters"]))
     controller_init = controller_initializer(law, precision)
     values = dict(robot=comment_text(robot.name), surface=comment_text(surface), precision=precision,
                   rate=f"{rate:g}", kind=law.kind, controller=comment_text(getattr(controller, "name", law.kind)),
-                  dt=f"{dt:g}", dt_literal=_literal(dt, precision), n_steps=n_steps, t_end=f"{t_end:g}",
+                  dt=f"{dt:g}", dt_literal=_literal(dt, precision, "1/--rate", "s"), n_steps=n_steps,
+                  t_end=f"{t_end:g}",
                   print_every=every, api=api, cas=cas, real=precision, robot_init=robot_init,
-                  controller_init=controller_init, x0_init=_array(x0, precision), row_format=fmt,
+                  controller_init=controller_init, x0_init=_array(x0, precision, "--x0", "SI"), row_format=fmt,
                   plant_step=api + PLANT_STEP[model], plant_prepared=api + PLANT_PREPARE[model][0],
                   plant_prepare=api + PLANT_PREPARE[model][1])
 

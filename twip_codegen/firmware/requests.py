@@ -105,15 +105,18 @@ class ExportOutcome:
     warning: str | None = None
 
     def measure(self, progress=NULL) -> dict:
-        """Code size, stack and instructions on the Cortex-M4F (needs the ARM toolchain and QEMU).
+        """Code size, stack and instructions (needs the ARM toolchain and QEMU).
 
-        ``firmware``: :func:`.export.budget` per part, also written into ``manifest.json``;
-        ``nxtosek``: :func:`.export_nxtosek.budget_nxtosek` of ``balance_control``.
+        ``firmware``: :func:`.export.budget` per part on the Cortex-M4F, also written into
+        ``manifest.json``; ``nxtosek``: :func:`.nxtosek_budget.budget_nxtosek` of
+        ``balance_control`` on the NXT's ARM7TDMI, the EV3's ARM926EJ-S and a Cortex-M4F.
         """
         out = Path(self.request.out)
         if self.request.api == "nxtosek":
-            from .export_nxtosek import budget_nxtosek
-            return budget_nxtosek(out)
+            from .nxtosek_budget import budget_nxtosek
+            progress.stage("building for the NXT, the EV3 and a Cortex-M4F, counting instructions under QEMU")
+            s = self.sensors
+            return budget_nxtosek(out, offset=s.gyro_offset, counts_per_deg=s.gyro_scale * 3.141592653589793 / 180)
         from .export import budget
         progress.stage("building for the Cortex-M4F and counting instructions under QEMU")
         figures = budget(out)
@@ -169,6 +172,8 @@ def _export_nxtosek(req: ExportRequest, plant, x0) -> ExportOutcome:
     model = load_sensors(name, load_robot(req.robot) if name == "robot" else None)
     if model is None:
         raise InputError("--api nxtosek needs a sensor model (--sensors nxt, robot or FILE), not ideal")
+    from .export_nxtosek import check_inputs
+    check_inputs(plant.robot, model)                # finite as C floats, before the design
     if req.rate is not None and abs(req.rate * model.period - 1) > 1e-9:
         raise InputError(f"--rate = {req.rate:g} Hz differs from the sensors' period {model.period:g} s; "
                          "leave out --rate or set period in [sensors]")

@@ -1,50 +1,122 @@
-/* balancer.c: nxtOSEK's balance_init / balance_control around twip_f32_balancer_step, written by
- * twip export --api nxtosek for robot ${robot}, controller ${controller} at ${period_ms} ms.
- * ${design_note} */
+/* balancer.c: nxtOSEK's balance_init / balance_control around the generated sensor-level step,
+ * written by twip export --api nxtosek for robot ${robot}, controller ${controller} at ${period_ms} ms,
+ * sensors ${sensors}.  ${design_note}
+ * It binds ${law_text} (twip_f32_balancer_init_law), so a build with -ffunction-sections and
+ * --gc-sections links only that, ${algorithm_parts} and the soft-float helpers they use.
+ *
+ * What the faults do (docs/firmware-owners.md, "Status bits"):
+ * - a gyro reading at or beyond [${gyro_min}, ${gyro_max}] counts is used clipped to that range and
+ *   flagged BALANCE_GYRO_CLIPPED; control goes on (the pitch rate is then underestimated);
+ * - a gyro_offset NaN or outside that range: BALANCE_OFFSET_INVALID, ${offset_rule};
+ * - an encoder that moves more than ${encoder_jump} counts in one period (a counter reset with
+ *   nxt_motor_set_count, a wrap, a glitch) is taken as not having moved in that period: the jump
+ *   goes into a per-wheel bias, BALANCE_ENCODER_JUMP is flagged and control goes on; balance_init
+ *   clears the bias;
+ * - a NaN or infinite reading, a battery reading below the PWM scale, or a law's refusal: PWM 0
+ *   for that call, the estimator's state kept, the next good call resumes. */
+#include <math.h>
+#include <string.h>
 #include "balancer.h"
 #include "twip_f32_balance.h"
 
-#define BALANCE_SPEED_GAIN ${speed_gain_literal}   /* [m/s] at cmd_forward = 100 */
-#define BALANCE_TURN_GAIN ${turn_gain_literal}    /* [rad/s] at cmd_turn = 100 (a right turn) */
+#define BALANCE_USES_NXTOSEK ${uses_nxtosek}      /* 1: nxtOSEK's own algorithm (the nxtosek controller) */
+#define BALANCE_GYRO_MIN ${gyro_min_literal}        /* [count] the gyro's range */
+#define BALANCE_GYRO_MAX ${gyro_max_literal}
+#define BALANCE_ENCODER_JUMP_COUNTS ${encoder_jump_literal}   /* [count] most an encoder moves in one period */
+#define BALANCE_WHEEL_RADIUS ${wheel_radius_literal}   /* [m] */
+/* [rad/s per %]: the yaw rate one per cent of differential PWM gives this robot (its planar
+ * linear model at the nominal battery), so that K_PHIDOT keeps nxtOSEK's meaning */
+#define BALANCE_TURN_RATE_PER_PERCENT ${turn_per_percent_literal}
 
+/* the sensors, the estimator and the step; the gyro range and encoder jump are checked above
+ * (the generated check sees them infinite) and BATTERY_GAIN / BATTERY_OFFSET come from
+ * balancer_param.c */
 static const twip_f32_balance_config config = {
 ${config_init}
 };
 
-static const twip_f32_controller law = {
+/* kind, voltage limit, period; the constants come from balancer_param.c in balance_init */
+static twip_f32_controller law = {
 ${controller_init}
 };
 
 static twip_f32_balancer balancer;
-static int ready, status;
+static float encoder_bias[2], encoder_last[2];
+static int ready, encoder_started, status = BALANCE_NOT_READY;
 
 void balance_init(void) {
-    status = twip_f32_balancer_init(&balancer, &config, &law);
+${init_law}
+    status = twip_f32_balancer_init_law(&balancer, &config, &law, ${law_fn});
+    balancer.config.battery_gain = BATTERY_GAIN;
+    balancer.config.battery_offset = BATTERY_OFFSET;
+${init_config}
     ready = status == TWIP_OK;
+    status = ready ? BALANCE_OK : BALANCE_NOT_READY | status;
+    encoder_bias[0] = encoder_bias[1] = encoder_last[0] = encoder_last[1] = 0;
+    encoder_started = 0;
+}
+
+/* the encoder count continued across a jump (see the top of the file) */
+static float encoder(int i, float count, int *flags) {
+    float e = count + encoder_bias[i];
+    float d = e - encoder_last[i];
+    if (!(e == e) || e - e != 0) return e;          /* NaN or infinite: the check below flags it */
+    if (encoder_started && (d > BALANCE_ENCODER_JUMP_COUNTS || d < -BALANCE_ENCODER_JUMP_COUNTS)) {
+        encoder_bias[i] -= d;
+        e = encoder_last[i];
+        *flags |= BALANCE_ENCODER_JUMP;
+    }
+    encoder_last[i] = e;
+    return e;
 }
 
 void balance_control(float args_cmd_forward, float args_cmd_turn, float args_gyro, float args_gyro_offset,
                      float args_theta_m_l, float args_theta_m_r, float args_battery,
                      signed char *ret_pwm_l, signed char *ret_pwm_r) {
-    twip_f32_sensors s;
-    twip_f32_commands c;
-    twip_f32_actuators a;
+    /* static, not on the task's stack (balance_control is not reentrant: its state is static) */
+    static twip_f32_sensors s;
+    static twip_f32_commands c;
+    static twip_f32_actuators a;
+    static float y[4], command[2], vbat;
+    int flags = 0, result;
+    *ret_pwm_l = *ret_pwm_r = 0;
     if (!ready) balance_init();
-    if (!ready) {
-        *ret_pwm_l = *ret_pwm_r = 0;
-        return;
-    }
-    /* nxtOSEK's own algorithm reads the offset every call; the estimator starts its tracker
-     * from the offset of the first call after balance_init */
-    if (config.algorithm == TWIP_BAL_NXTOSEK || !balancer.started) balancer.config.gyro_offset = args_gyro_offset;
-    s.gyro = args_gyro;
-    s.encoder[0] = args_theta_m_l;
-    s.encoder[1] = args_theta_m_r;
+    if (!ready) return;
+    c.speed = args_cmd_forward / CMD_MAX * K_THETADOT * BALANCE_WHEEL_RADIUS;
+    c.turn_rate = -args_cmd_turn / CMD_MAX * K_PHIDOT * BALANCE_TURN_RATE_PER_PERCENT;
     s.battery = args_battery;
-    s.accel_pitch = 0.0f;
-    c.speed = args_cmd_forward / 100.0f * BALANCE_SPEED_GAIN;
-    c.turn_rate = -args_cmd_turn / 100.0f * BALANCE_TURN_GAIN;
-    status = twip_f32_balancer_step(&balancer, &s, &c, &a);
+    s.accel_pitch = 0.0F;
+    s.encoder[0] = encoder(0, args_theta_m_l, &flags);
+    s.encoder[1] = encoder(1, args_theta_m_r, &flags);
+    encoder_started = 1;
+    s.gyro = args_gyro;
+    if (args_gyro <= BALANCE_GYRO_MIN) {
+        s.gyro = BALANCE_GYRO_MIN;
+        flags |= BALANCE_GYRO_CLIPPED;
+    } else if (args_gyro >= BALANCE_GYRO_MAX) {
+        s.gyro = BALANCE_GYRO_MAX;
+        flags |= BALANCE_GYRO_CLIPPED;
+    }
+    if (!(args_gyro_offset > BALANCE_GYRO_MIN && args_gyro_offset < BALANCE_GYRO_MAX)) {
+        flags |= BALANCE_OFFSET_INVALID;
+        if (BALANCE_USES_NXTOSEK || !balancer.started) {    /* the offset is needed: wait for a valid one */
+            status = flags;
+            return;
+        }
+    } else if (BALANCE_USES_NXTOSEK || !balancer.started) {
+        balancer.config.gyro_offset = args_gyro_offset;    /* the estimator's tracker starts from it */
+    }
+    result = twip_f32_balancer_check(&balancer, &s, &c, y, command, &vbat);
+    if (result == TWIP_OK) {
+#if BALANCE_USES_NXTOSEK
+        result = twip_f32_balancer_nxtosek(&balancer, &s, command, vbat, &a);
+#else
+        twip_f32_balancer_estimate(&balancer, y);
+        result = twip_f32_balancer_act(&balancer, command, vbat, &a);
+#endif
+    }
+    status = flags | result;
+    if (result != TWIP_OK) return;
     *ret_pwm_l = (signed char)a.pwm[0];
     *ret_pwm_r = (signed char)a.pwm[1];
 }
