@@ -113,6 +113,14 @@ SENSOR_PRESETS = {"nxt": SensorModel(name="nxt")}
 #: preset file itself carries none: tests and users append keys to it, which would land in a
 #: trailing table.
 ROBOT_SENSORS = {"nxtway-gs": "nxt"}
+#: The LEGO EV3 under EV3RT (issue #32): the EV3 Gyro Sensor (45505) reports its rate in whole
+#: deg/s over +-440 deg/s (LEGO's specification), read with ev3_gyro_sensor_get_rate, and EV3
+#: balancer code passes an offset of 0 (the sensor zeroes itself at power-up); EV3 Large Motor
+#: encoders of 1 degree; 4 ms (ETrobocon's EV3 balancer samples); 6 AA cells, 9 V; nxtOSEK's
+#: battery model, which the EV3 ports keep.
+SENSOR_PRESETS["ev3"] = SensorModel(name="ev3", gyro_offset=0.0, gyro_min=-440.0, gyro_max=440.0,
+                                    battery_voltage=9.0)
+ROBOT_SENSORS["ev3way-et"] = "ev3"
 _NUMBER = {f.name for f in fields(SensorModel)} - {"accelerometer", "delay", "name"}
 
 
