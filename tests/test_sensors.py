@@ -264,8 +264,8 @@ def dropin(tmp_path_factory, design):
 
 def test_dropin_holds_only_the_library(dropin):
     names = sorted(p.name for p in dropin.iterdir())
-    assert names == sorted(["balancer.c", "balancer.h", "twip_f32.c", "twip_f32.h", "twip_f32_cas.c",
-                            "twip_f32_cas.h", "twip_f32_balance.c", "twip_f32_balance.h",
+    assert names == sorted(["balancer.c", "balancer.h", "balancer_param.c", "twip_f32.c", "twip_f32.h",
+                            "twip_f32_cas.c", "twip_f32_cas.h", "twip_f32_balance.c", "twip_f32_balance.h",
                             "twip_f32_est_cas.c", "twip_f32_est_cas.h"])
     text = (dropin / "balancer.h").read_text()
     assert ("void balance_control(float args_cmd_forward, float args_cmd_turn, float args_gyro, "
@@ -315,8 +315,9 @@ def test_dropin_builds_on_the_host_and_survives_sanitizers(dropin, tmp_path):
     assert out.returncode == 0, out.stderr
     rows = {line.split()[0]: [int(v) for v in line.split()[1:]] for line in out.stdout.splitlines()}
     assert rows["ok"][2] == 0
-    assert rows["sat"] == [0, 0, 8]
-    assert rows["wrap"] == [0, 0, 16]
+    # drop-in v2 (issue #32): a clipped gyro is used and flagged, an encoder jump absorbed and flagged
+    assert rows["sat"][2] == 256 and rows["sat"][:2] != [0, 0]
+    assert rows["wrap"][2] == 1024
     assert rows["battery"] == [0, 0, 32]
     assert rows["nan"] == [0, 0, 64] and rows["inf"] == [0, 0, 64]
     # cmd_turn +100 is a right turn (nxtOSEK's convention): the left wheel is driven harder
@@ -324,14 +325,14 @@ def test_dropin_builds_on_the_host_and_survives_sanitizers(dropin, tmp_path):
 
 
 def test_dropin_builds_for_the_cortex_m4f_calling_only_sinf_cosf_sqrtf(dropin):
-    from twip_codegen.firmware.export_nxtosek import ALLOWED_LIBC, ALLOWED_LIBM, budget_nxtosek
-    for tool in ("arm-none-eabi-gcc", "arm-none-eabi-ld", "arm-none-eabi-nm", "arm-none-eabi-size"):
+    from twip_codegen.firmware.nxtosek_budget import ALLOWED_LIBC, ALLOWED_LIBM, budget_nxtosek
+    for tool in ("arm-none-eabi-gcc", "arm-none-eabi-objdump", "arm-none-eabi-nm", "arm-none-eabi-size"):
         require_tool(tool)
-    b = budget_nxtosek(dropin)
+    b = budget_nxtosek(dropin, targets=("m4f",), instructions=False)["m4f"]
     print("budget", b)
     assert b["only_allowed_calls"], b["undefined_symbols"]
     assert set(b["undefined_symbols"]) <= ALLOWED_LIBM | ALLOWED_LIBC
-    assert b["text"] > 0 and b["stack_upper_bound"] > 0
+    assert b["code"]["text"] > 0 and b["stack"] > 0
 
 
 REPLAY = r"""

@@ -28,10 +28,12 @@ def c_comment(text) -> str:
     no newline can end a ``//`` line or start a preprocessor line (``#error``, ``#define``) and
     no NUL reaches the compiler; ``*/`` and ``/*`` are broken (``*\\/``, ``/\\*``) so the text can
     neither end the comment nor open a nested one; ``??`` becomes ``?\\?`` so no trigraph
-    (``??/`` is a backslash under ``-std=c99``) forms.  A backslash is itself escaped, so a
-    line-splice cannot form either.  The original text is kept in the bundle's JSON.
+    (``??/`` is a backslash under ``-std=c99``) forms; a backslash of the text is written
+    ``\\u005c``, so every backslash left starts an escape and none ends the text: no line splice
+    continues a ``//`` comment onto the next line.  The original text is
+    kept in the bundle's JSON.
     """
-    escaped = json.dumps(str(text), ensure_ascii=True)[1:-1]
+    escaped = json.dumps(str(text), ensure_ascii=True)[1:-1].replace("\\\\", "\\u005c")
     while "*/" in escaped or "/*" in escaped:
         escaped = escaped.replace("*/", "*\\/").replace("/*", "/\\*")
     while "??" in escaped:
