@@ -359,11 +359,14 @@ def render_firmware(out: dict) -> str:
         steps.append(f"{label} {', '.join(parts)}")
     text.append("The RK4 plant step of the exported closed loop (the prepared step): " + "; ".join(steps) + ".")
     drop = json.loads(out[DROP_IN].strip().splitlines()[-1])
-    commands = re.search(r"cmd_forward 100 = .*", out[DROP_IN])
-    text.append(f"\n`{DROP_IN}`: `{drop['entry']}` (Cortex-M4F, -O2, `--gc-sections`) .text {drop['text']} B, "
-                f".data {drop['data']} B, .bss {drop['bss']} B, stack <= {drop['stack_upper_bound']} B, calls "
-                f"{', '.join(f'`{s}`' for s in drop['undefined_symbols'])} only"
-                + (f"; it prints {commands.group(0).strip()}." if commands else "."))
+    commands = re.search(r"cmd_forward 100 = [^;]*;[^;]*", out[DROP_IN])
+    targets = "; ".join(f"{b['title']}: code {b['code']['text']} B, stack <= {b['stack']} B, "
+                        f"{b['instructions_per_call']:.0f} instructions/call" for b in drop.values())
+    calls = sorted({s for b in drop.values() for s in b["undefined_symbols"]})
+    text.append(f"\n`{DROP_IN}`: `balance_control` with only its law linked (code with the soft-float helpers, "
+                f"worst-case stack by GCC's call graph, instructions under QEMU) on the {targets}; calls "
+                f"{', '.join(f'`{s}`' for s in calls)} only" + (f"; it prints {commands.group(0).strip()}." if commands
+                                                                  else "."))
     return "\n".join(text)
 
 
