@@ -368,3 +368,23 @@ def test_every_target_prints_what_the_host_prints(budgets, smc_nxt, nxtosek_nxt,
         for key, b in budgets[name].items():
             assert b["rows"] == host, (name, key)
             assert b["instructions_per_call"] > 0
+
+
+# ---- the EV3 ----
+
+def test_the_ev3_sensors_and_robot_preset():
+    robot = twip.load_robot("ev3way-et")
+    s = S.load_sensors("robot", robot)
+    assert s is EV3 and s.gyro_offset == 0 and (s.gyro_min, s.gyro_max) == (-440.0, 440.0)
+    assert abs(s.gyro_scale - 180 / 3.141592653589793) < 1e-12 and s.period == 0.004
+    source = (Path(twip.__file__).parent / "model" / "robots" / "ev3way-et.toml").read_text()
+    assert "NO PUBLISHED PHYSICAL PARAMETER SET WAS FOUND" in source and "ESTIMATES" in source
+
+
+def test_an_ev3_offset_of_0_with_the_nxt_range_says_so(smc_nxt, tmp_path):
+    """The EV3's offset 0 against the NXT gyro's range (0, 1023): a clear status, not a silent 0."""
+    src = FAULTS.replace('printf("ok %d %d %d\\n", l, r, balance_status());',
+                         'balance_init(); step(0, -5, 0, 0, 0, 9000); '
+                         'printf("ok %d %d %d\\n", l, r, balance_status());')
+    rows = _rows(_host_run(smc_nxt, src, tmp_path, ["-DOFF=600.0F", "-DGMAX=1023.0F", "-DGMIN=0.0F"]))
+    assert rows["ok"] == [0, 0, 512 | 256]

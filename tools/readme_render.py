@@ -359,7 +359,7 @@ def render_firmware(out: dict) -> str:
         steps.append(f"{label} {', '.join(parts)}")
     text.append("The RK4 plant step of the exported closed loop (the prepared step): " + "; ".join(steps) + ".")
     drop = json.loads(out[DROP_IN].strip().splitlines()[-1])
-    commands = re.search(r"cmd_forward 100 = [^;]*;[^;]*", out[DROP_IN])
+    commands = re.search(r"cmd_forward 100 = [^;\n]*;[^;\n]*", out[DROP_IN])
     targets = "; ".join(f"{b['title']}: code {b['code']['text']} B, stack <= {b['stack']} B, "
                         f"{b['instructions_per_call']:.0f} instructions/call" for b in drop.values())
     calls = sorted({s for b in drop.values() for s in b["undefined_symbols"]})
