@@ -60,7 +60,7 @@ CORRECTIONS = (0.5, 0.25)
 SPEED_PHASES = (None, 5.0, 2.5)   # deg of the speed filter's lag at w_c (None: the estimator's rule)
 KNOBS = {"lqr": (), "lqi": ("integral",), "smc": ("layer",), "smc-linear": (), "ismc": ("layer",),
          "sta": ("layer", "correction")}
-LAYERS = (4.0, 16.0)      # the reaching law's linear band widened (DesignOptions.layer)
+LAYERS = (4.0, 16.0, 64.0)   # the reaching law's linear band widened (DesignOptions.layer)
 INTEGRALS = (4.0, 16.0, 64.0)   # the LQI's integral scales widened (DesignOptions.integral)
 REST_PWM_MAX = 6.0        # per cent rms at rest: above it, a saturated limit cycle
 REST_TILT_MAX = 0.3       # deg rms at rest
@@ -325,15 +325,17 @@ def tune(name: str, design_plant: Plant, sensors, options: DesignOptions | None 
 
 def _search(name, design_plant, sensors, options, box, progress):
     own = options.surface == "robust" or name not in ("smc", "smc-linear", "ismc", "sta")
-    best, count, last_error = None, 0, None
+    best, count, last_error, refused = None, 0, None, None
     for knob in (_candidates(name) if own else iter([{}])):
+        if refused is not None and knob.get("speed") == refused:
+            continue                    # the law's rule refused this speed: its other knobs too
         count += 1
         if progress:
             progress(f"{name}: " + (", ".join(f"{k} {v:.3g}" for k, v in knob.items()) or "its own gains"))
         try:
             ctrl = _build(name, design_plant, options, knob)
         except InputError as err:       # the law's own rule refuses this knob (e.g. the surface's voltage)
-            last_error = str(err)
+            last_error, refused = str(err), knob.get("speed")
             continue
         cert = certify(name, ctrl, design_plant, sensors, knob, box, full=False)
         score = (not cert.certified, cert.spectral_radius["worst"], len(cert.reasons))

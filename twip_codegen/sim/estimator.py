@@ -18,7 +18,11 @@ Estimator design rules (per robot and rate; stated, not tuned):
   tracker high-passes the pitch (at ``w_c / 20`` the robust SMC, ISMC and STA fell within
   2.5 s at 4 ms with the ``nxt`` sensors; at ``w_c / 50`` all stayed up, also with a 2-count
   offset error, 0.2 counts/s drift and 1 count noise);
-- accelerometer (when declared): complementary crossover ``k_a = w_c / 20``.
+- accelerometer (when declared): complementary crossover ``k_a = w_c / 20``;
+- command shaping: the speed and turn commands through a first-order low-pass of time constant
+  :data:`COMMAND_TAU` (1 s: nxtOSEK's ``A_R = 0.996`` at 4 ms, ``tau = dt / (1 - A_R)``), so that
+  every law takes a full-range stick step as an nxtOSEK owner's robot takes it
+  (``command_alpha = tau / (tau + dt)``).
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from ..core.errors import InputError
 from .sensor_ctypes import BalanceConfig
 from .sensor_model import SensorModel
 
-__all__ = ["EstimatorDesign", "estimator_design", "nxtosek_gains", "balance_config"]
+__all__ = ["EstimatorDesign", "estimator_design", "nxtosek_gains", "balance_config", "COMMAND_TAU"]
 
 _TAU_V_PHASE = math.radians(10.0)   # speed filter's phase lag at w_c
 _BANDWIDTH_FACTOR = 2.0             # w_c = 2 p_u
@@ -40,6 +44,8 @@ _TRACKER_RATIO = 50.0               # w_b = w_c / 50
 _ACCEL_RATIO = 20.0                 # k_a = w_c / 20
 _ENCODER_JUMP_SPEED = 200.0         # rad/s of a motor: a larger change in one period is a fault
 _BATTERY_MIN = 1.0                  # V of full-scale voltage below which no PWM is given
+#: s: the commands' low-pass (nxtOSEK's A_R = 0.996 at 4 ms)
+COMMAND_TAU = 1.0
 
 
 @dataclass(frozen=True)
@@ -101,6 +107,7 @@ def balance_config(plant, controller, sensors: SensorModel, dt: float) -> Balanc
     c.encoder_jump = _ENCODER_JUMP_SPEED * dt * sensors.encoder_scale
     c.battery_gain, c.battery_offset = sensors.battery_gain, sensors.battery_offset
     c.battery_min, c.pwm_max = _BATTERY_MIN, sensors.pwm_max
+    c.command_alpha = COMMAND_TAU / (COMMAND_TAU + dt)
     for i, v in enumerate(np.asarray(G, float).reshape(-1)):
         c.ref_gain[i] = v
     nxt = nxtosek_gains(controller)

@@ -19,7 +19,8 @@ class BalanceConfig(ctypes.Structure):
             "dt", "gyro_scale", "encoder_scale", "wheel_radius", "track_width", "speed_alpha",
             "offset_wn", "accel_gain", "gyro_offset", "gyro_min", "gyro_max", "encoder_jump",
             "battery_gain", "battery_offset", "battery_min", "pwm_max")] + [
-        ("ref_gain", ctypes.c_double * 6), ("nxt", ctypes.c_double * 8), ("turn_gain", ctypes.c_double)]
+        ("ref_gain", ctypes.c_double * 6), ("nxt", ctypes.c_double * 8), ("turn_gain", ctypes.c_double),
+        ("command_alpha", ctypes.c_double)]
 
 
 class SensorModelStruct(ctypes.Structure):
