@@ -146,4 +146,5 @@ def test_the_bench_sees_the_old_failures(tmp_path_factory, plant):
     old = DropIn(out, tmp_path_factory.mktemp("build"))
     assert bench(old, plant, 0.004, None, 0, 0)[0] is False           # up at the nominal period
     assert bench(old, plant, 0.005, None, 0, 0)[0] is True            # falls at 5 ms
-    assert bench(old, plant, 0.004, None, 100, 0)[0] is True          # falls at +100 %
+    assert bench(old, plant, 0.0045, None, 0, 0)[0] is True           # and at 4.5 ms
+    assert bench(old, plant, 0.004, 0.008, 0, 0)[0] is True           # and with 8 ms every 10th

@@ -165,8 +165,11 @@ def test_all_zero_margins_of_a_balancing_loop_are_an_error(monkeypatch):
 def test_the_nxtosek_host_check_integrates_a_stiff_robot_stably(tmp_path, capsys):
     # Before: "the host's sensor-level closed loop falls at t = 0.004 s" (1 substep at 4 ms).
     stiff = _template(tmp_path, "stiff.toml", floor_friction=1.0, motor_friction=0.3)
+    # (--uncertified: with this much friction the loop has a slow unstable pair, radius 1.00003 per
+    # call, a 250 s oscillation growing 0.008 1/s, which the real-loop certificate refuses; the
+    # host check is what this test is about)
     assert cli.main(["export", "--api", "nxtosek", "--robot", str(stiff), "--controller", "lqr",
-                     "--out", str(tmp_path / "nx")]) == 0, capsys.readouterr().err
+                     "--uncertified", "--out", str(tmp_path / "nx")]) == 0, capsys.readouterr().err
 
 
 # -- class 4: every setting in its physical range and type --------------------------------------

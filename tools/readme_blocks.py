@@ -51,6 +51,7 @@ BLOCKS = {b.name: b for b in [
     Block("tracking", list(r.TRACKING), "cheap", r.make_tracking),
     Block("estimator", ["twip simulate --sensors nxt --controller smc --t-end 0.004 --json"], "cheap",
           r.make_estimator),
+    Block("realloop", [r.REALLOOP], "cheap", r.make_realloop),
     Block("substeps", ["twip robots --template > stiff.toml", "twip linearize --robot nxtway-gs --json",
                        "twip linearize --robot stiff.toml --json",
                        "twip simulate --robot stiff.toml --controller lqr --t-end 2 --json",

@@ -468,3 +468,52 @@ def make_estimator(block: Block, tmp: Path) -> str:
             f"{g(e['unstable_pole'])} 1/s, `w_c` = {g(e['bandwidth'])} rad/s, `tau_v` = {g(e['speed_tau'] * 1000)} ms, "
             f"`a` = {g(e['speed_alpha'])}, `w_b` = {g(e['offset_wn'])} rad/s, `k_a` = {g(e['accel_gain'])}"
             + ("" if d["sensors"]["model"]["accelerometer"] else " (no accelerometer)") + ".")
+
+
+REALLOOP = "twip design --sensors nxt --json"
+
+
+def make_realloop(block: Block, tmp: Path) -> str:
+    return render_realloop(twip_json(block.commands[0]))
+
+
+def _knob(knob: dict) -> str:
+    names = {"speed": "speed", "speed_filter_phase": "speed filter", "layer": "layer", "integral": "integral",
+             "correction": "correction"}
+    units = {"speed_filter_phase": " deg"}
+    return ", ".join(f"{names[k]} {g(v)}{units.get(k, '')}" for k, v in knob.items()) or "its own gains"
+
+
+def render_realloop(d: dict) -> str:
+    env = d["sensors"]["envelope"]
+    laws = d["laws"]
+    rows = []
+    for name, c in laws.items():
+        held = sum(1 for h in c["held"].values() if h["up"])
+        rows.append([f"`{name}`", "yes" if c["certified"] else "**no**", _knob(c["knob"]),
+                     f"{c['spectral_radius']['worst']:.4f}", f"{c['box']['nominal_period']:.4f}",
+                     f"{c['box']['worst']:.3f}", g(c["rest"]["pwm_rms_percent"], 2), g(c["rest"]["tilt_rms_deg"], 2),
+                     f"{held} of {len(c['held'])}"])
+    yes = [f"`{n}`" for n, c in laws.items() if c["certified"]]
+    no = [(n, c) for n, c in laws.items() if not c["certified"]]
+    first = next(iter(laws.values()))
+    text = [f"The NXTway-GS with the `nxt` sensors, designed for a {g(1000 * env['period'])} ms task held over "
+            f"{g(1000 * env['period_min'])}-{g(1000 * env['period_max'])} ms with a period of "
+            f"{g(1000 * env['overrun_period'])} ms every {env['overrun_every']}th call, and commands of "
+            f"+-{g(first['command_range']['speed_m_s'])} m/s and +-{g(first['command_range']['turn_rad_s'])} rad/s "
+            f"(+-100 %):", "",
+            table(["law", "certified", "knob chosen", "spectral radius", "box, at 4 ms", "box, envelope",
+                   "PWM rms at rest (%)", "tilt rms at rest (deg)", "runs held"], rows), "",
+            f"Certified: {and_list(yes) or 'none'}."]
+    for name, c in no:
+        text.append(f"`{name}` is not: {c['reasons'][0]}.")
+    worst = max(laws.items(), key=lambda kv: kv[1]["box"]["worst"])
+    spread = max(first["box"]["spread"].values())
+    slow = env["period_max"] / env["period"] - 1
+    text.append(f"Over the box *and* the envelope together the radius exceeds 1 for every law (worst: "
+                f"`{worst[0]}`, {worst[1]['box']['worst']:.3f}): a robot up to {pct(spread)} off in every "
+                f"parameter and a clock {pct(slow)} slow at once is outside what any of them holds; the table "
+                "reports it, the rule does not require it." if all(c["box"]["worst"] >= 1 for c in laws.values()) else
+                f"Over the box and the envelope together the worst radius is {worst[1]['box']['worst']:.3f} "
+                f"(`{worst[0]}`).")
+    return "\n".join(text)

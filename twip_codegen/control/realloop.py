@@ -216,14 +216,14 @@ def certify(name: str, ctrl, design_plant: Plant, sensors, knob: dict | None = N
     A0, B0 = design_plant.linearize()
     nominal = envelope_radius(pieces, A0[None], B0[None], [robot.parameters], sensors)
     if nominal["worst"] >= 1:
-        reasons.append(f"spectral radius {nominal['worst']:.4f} >= 1 ({nominal['worst_case']} timing)")
+        reasons.append(f"spectral radius {nominal['worst']:.6f} >= 1 ({nominal['worst_case']} timing)")
     Ab, Bb, params = box if box is not None else _box(robot, sensors)
     at_nominal = envelope_radius(pieces, Ab, Bb, params, replace(sensors, period_min=dt, period_max=dt,
                                                                   overrun_every=0))
     box_out = {"robots": len(params), "seed": BOX_SEED, "spread": parameter_box(robot),
                "nominal_period": at_nominal["cases"]["nominal"]}
     if at_nominal["cases"]["nominal"] >= 1:
-        reasons.append(f"spectral radius {at_nominal['cases']['nominal']:.4f} >= 1 on a robot of the box "
+        reasons.append(f"spectral radius {at_nominal['cases']['nominal']:.6f} >= 1 on a robot of the box "
                        "at the nominal period")
     rng = command_range(design_plant, dt)
     rest, held = {}, {}

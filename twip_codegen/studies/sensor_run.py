@@ -93,7 +93,8 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
         return "-" if v is None else ("inf" if v == float("inf") else fmt.format(v))
     md = ["## Sensor level (gyro counts, encoders, battery, PWM)\n",
           f"Sensors {base.name} (twip_codegen/sim/sensors.py), control period {dt:g} s, every controller "
-          "designed at that period; hard case: gyro offset error "
+          "designed for the loop that runs at that period (its certificate below; up: the run stayed up "
+          "and the law is certified); hard case: gyro offset error "
           f"{HARD_CASE['gyro_offset_error']:g} counts, drift {HARD_CASE['gyro_drift']:g} counts/s, noise "
           f"{HARD_CASE['gyro_noise']:g} count rms. Rms values from {after:g} s on.\n",
           "| controller | sensors | up | angle settling (s) | tilt rms (rad) | pitch estimate error rms (rad) "
@@ -107,8 +108,8 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
     env = base.envelope
     md += ["", f"Certificates (`twip design --sensors {base.name}`; `pydoc twip_codegen.control.realloop` for "
                f"the rules): the sampled closed loop's spectral radius per call on the nominal robot, worst over "
-               f"the timing envelope ({1000 * env['period_min']:g}-{1000 * env['period_max']:g} ms, a "
-               f"{1000 * env['overrun_period']:g} ms period every {env['overrun_every']}th call), and on the "
+               f"the timing envelope ({1000 * env['period_min']:g}-{1000 * env['period_max']:g} ms, a period of "
+               f"{1000 * env['overrun_period']:g} ms every {env['overrun_every']}th call), and on the "
                "parameter box's robots at the nominal period (both must be < 1); PWM and tilt rms at rest with "
                "1 count of gyro noise (a saturated limit cycle above 6 %); the runs held (every timing case "
                "at rest, +-100 % forward and turn commands):\n",
