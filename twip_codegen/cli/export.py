@@ -55,7 +55,8 @@ def _nxtosek(args, out) -> int:
     budget per target (one line each, then the JSON)."""
     from ..core.jsonio import dumps
     data, period = out.data, out.sensors.period
-    print(f"wrote {args.out}/: balancer.h, balancer.c, balancer_param.c and {len([f for f in data['files'] if f.startswith('twip_')])} generated files "
+    generated = len([f for f in data['files'] if f.startswith('twip_')])
+    print(f"wrote {args.out}/: balancer.h, balancer.c, balancer_param.c and {generated} generated files "
           f"for controller {data['controller']} ({data['algorithm']}) at {1000 * period:g} ms, sensors "
           f"{out.sensors.name}; cmd_forward 100 = {data['speed_gain']:.4g} m/s, cmd_turn 100 = "
           f"{data['turn_gain']:.4g} rad/s right; tunables in balancer_param.c")

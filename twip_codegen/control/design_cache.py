@@ -121,7 +121,8 @@ def load(inputs: dict, cls):
     """The stored design for ``inputs``, or None (none stored, unreadable, damaged, other
     inputs: see the module)."""
     try:
-        from ..core.files import read_text      # a regular file of bounded size only (not a FIFO)
+        from ..core.files import read_text  # a regular file of bounded size only (not a FIFO)
+
         text = read_text(_path(cache_key(inputs)), "design cache entry", ValueError, "JSON")
         record = json.loads(text)
         body = record["body"]
