@@ -79,6 +79,9 @@ BLOCKS = {b.name: b for b in [
 # tests/test_readme.py fails when a section with such figures is missing here or an entry is stale.
 SPEC = "settings, rules and limits the code states (inputs, not results)"
 HAND_WRITTEN: dict[str, str] = {
+    "The loop that runs: every law designed and certified for the robot":
+        "the rules' constants (twip_codegen/control/realloop.py, sim/sensor_model.py's envelope rule, the "
+        "bench's runs in tests/test_realloop_dropin.py), not results: the results are the realloop block",
     "Quick start (fresh Debian/Ubuntu machine)":
         "make test's time and test count: the lead's `.ci/run` from a fresh clone on a quiet machine (the "
         "whole suite, minutes of both cores: not run by make readme); the 4-minute goal is issue 23's",

@@ -495,6 +495,7 @@ def render_realloop(d: dict) -> str:
                      f"{c['box']['worst']:.3f}", g(c["rest"]["pwm_rms_percent"], 2), g(c["rest"]["tilt_rms_deg"], 2),
                      f"{held} of {len(c['held'])}"])
     yes = [f"`{n}`" for n, c in laws.items() if c["certified"]]
+    robust = [f"`{n}`" for n, c in laws.items() if c["box"]["certified"]]
     no = [(n, c) for n, c in laws.items() if not c["certified"]]
     first = next(iter(laws.values()))
     text = [f"The NXTway-GS with the `nxt` sensors, designed for a {g(1000 * env['period'])} ms task held over "
@@ -504,7 +505,8 @@ def render_realloop(d: dict) -> str:
             f"(+-100 %):", "",
             table(["law", "certified", "knob chosen", "spectral radius", "box, at 4 ms", "box, envelope",
                    "PWM rms at rest (%)", "tilt rms at rest (deg)", "runs held"], rows), "",
-            f"Certified: {and_list(yes) or 'none'}."]
+            f"Certified: {and_list(yes) or 'none'}. Holding every robot of the box at {g(1000 * env['period'])} ms "
+            f"too: {and_list(robust) or 'none'}."]
     for name, c in no:
         text.append(f"`{name}` is not: {c['reasons'][0]}.")
     worst = max(laws.items(), key=lambda kv: kv[1]["box"]["worst"])

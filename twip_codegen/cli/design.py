@@ -83,12 +83,15 @@ def _loop(args) -> int:
               f"{c.rest.get('pwm_rms_percent', float('nan')):7.1f} % "
               f"{c.rest.get('tilt_rms_deg', float('nan')):6.2f} deg "
               f"{held:2d}/{len(c.held):<2d}  {knob}")
+    robust = [name for name, (_, c) in out.rows.items() if c.box["certified"]]
+    print("holding every robot of the box at the period too: " + (", ".join(robust) or "none"))
     for name, (_, c) in out.rows.items():
         if not c.certified:
             print(f"  {name} not certified: {'; '.join(c.reasons[:3])}" + (" ..." if len(c.reasons) > 3 else ""))
     print(f"radius: spectral radius per call of the sampled closed loop on the nominal robot, worst over the "
           f"timing envelope; box: worst of {first.box['robots']} robots of the design's parameter box at the "
           "nominal period "
-          "(must be < 1), box, envelope: the same over the envelope (reported); rest: 1 count of gyro noise, "
+          "(< 1: the law holds them too, reported), box, envelope: the same over the envelope (reported); "
+          "rest: 1 count of gyro noise, "
           "PWM rms <= 6 % and tilt <= 0.3 deg; held: timing cases at rest and +-100 % commands")
     return 0

@@ -15,12 +15,13 @@ def certificate_line(cert) -> str:
     knob = ", ".join(f"{k} {v:.3g}" for k, v in cert.knob.items()) or "its own gains"
     held = sum(1 for h in cert.held.values() if h["up"])
     head = "certified" if cert.certified else "NOT certified"
+    rest = (f"at rest PWM rms {cert.rest['pwm_rms_percent']:.1f} %, tilt rms {cert.rest['tilt_rms_deg']:.2f} deg; "
+            f"held {held} of {len(cert.held)} runs (timing cases, +-100 % commands)" if cert.rest else
+            "the runs at rest and under commands not made")
     return (f"{head} for the loop that runs ({knob}): spectral radius <= {cert.spectral_radius['worst']:.4f} "
-            f"over {1000 * env['period_min']:g}-{1000 * env['period_max']:g} ms and a "
-            f"{1000 * env['overrun_period']:g} ms period every {env['overrun_every']}th; at rest PWM rms "
-            f"{cert.rest['pwm_rms_percent']:.1f} %, tilt rms {cert.rest['tilt_rms_deg']:.2f} deg; "
-            f"held {held} of {len(cert.held)} runs (timing cases, +-100 % commands)"
-            + ("" if cert.certified else f"; {cert.reasons[0]}"))
+            f"over {1000 * env['period_min']:g}-{1000 * env['period_max']:g} ms and a period of "
+            f"{1000 * env['overrun_period']:g} ms every {env['overrun_every']}th call; {rest}"
+            + ("" if cert.certified else f"; {'; '.join(cert.reasons[:2])}"))
 
 
 def export_request(args):

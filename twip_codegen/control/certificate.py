@@ -175,30 +175,33 @@ def sensor_matrix(params: dict, sensors) -> np.ndarray:
 
 
 def transition(Phi: np.ndarray, Gamma: np.ndarray, S: np.ndarray, pieces: LoopPieces) -> np.ndarray:
-    """One period's matrix on ``[x, z, w, queue]`` for the plant held as ``(Phi, Gamma)``."""
+    """One period's matrix on ``[x, z, w, queue]`` for the plant held as ``(Phi, Gamma)``:
+    ``Phi`` (..., 6, 6), ``Gamma`` (..., 6, 2), ``S`` (..., 4, 6) give ``T`` (..., n, n), a batch of
+    robots at once."""
     p = pieces
     n_w, d = p.Ww.shape[0], p.delay
     n = p.size
+    batch = np.broadcast_shapes(Phi.shape[:-2], Gamma.shape[:-2], S.shape[:-2])
     ix, iz, iw, iq = 0, 6, 6 + _N_Z, 6 + _N_Z + n_w
-    T = np.zeros((n, n))
+    T = np.zeros(batch + (n, n))
     # the estimate from the state and this period's readings, then the volts
-    Xh = np.zeros((6, n))
-    Xh[:, iz:iw] = p.Hz
-    Xh[:, ix:iz] = p.Hy @ S
+    Xh = np.zeros(batch + (6, n))
+    Xh[..., :, iz:iw] = p.Hz
+    Xh[..., :, ix:iz] = p.Hy @ S
     U = p.Kx @ Xh
-    U[:, iw:iq] += p.Kw
-    T[iz:iw, iz:iw] = p.Ez
-    T[iz:iw, ix:iz] = p.Ey @ S
-    T[iw:iq, :] = p.Wx @ Xh
-    T[iw:iq, iw:iq] += p.Ww
-    T[ix:iz, ix:iz] = Phi
+    U[..., :, iw:iq] += p.Kw
+    T[..., iz:iw, iz:iw] = p.Ez
+    T[..., iz:iw, ix:iz] = p.Ey @ S
+    T[..., iw:iq, :] = p.Wx @ Xh
+    T[..., iw:iq, iw:iq] += p.Ww
+    T[..., ix:iz, ix:iz] = Phi
     if d == 0:
-        T[ix:iz, :] += Gamma @ U
+        T[..., ix:iz, :] += Gamma @ U
     else:
-        T[ix:iz, iq + 2 * (d - 1):iq + 2 * d] = Gamma        # the oldest queued volts act now
-        T[iq:iq + 2, :] = U
+        T[..., ix:iz, iq + 2 * (d - 1):iq + 2 * d] = Gamma        # the oldest queued volts act now
+        T[..., iq:iq + 2, :] = U
         for k in range(1, d):
-            T[iq + 2 * k:iq + 2 * k + 2, iq + 2 * (k - 1):iq + 2 * k] = np.eye(2)
+            T[..., iq + 2 * k:iq + 2 * k + 2, iq + 2 * (k - 1):iq + 2 * k] = np.eye(2)
     return T
 
 
@@ -245,7 +248,7 @@ def envelope_radius(pieces: LoopPieces, A: np.ndarray, B: np.ndarray, params: li
     def T_of(h: float) -> np.ndarray:
         if h not in cache:
             Phi, Gamma = zoh(A, B, h)
-            cache[h] = np.stack([transition(Phi[i], Gamma[i], S[i], pieces) for i in range(len(A))])
+            cache[h] = transition(Phi, Gamma, S, pieces)
         return cache[h]
 
     cases, where = {}, {}

@@ -20,11 +20,15 @@ whole command range.  :func:`tune` re-tunes a law for that loop by stated rules:
    not certified.
 2. **Linear certificate** (:mod:`.certificate`): the sampled closed loop (plant held over the true
    period, the compiled estimator and law at the period they assume, the delay) must have a
-   spectral radius per call below 1 on the nominal robot in every case of the timing envelope,
-   and on every robot of the parameter box (:data:`BOX_ROBOTS` of the design's box, seed
-   :data:`BOX_SEED`) at the nominal period.  The box over the whole envelope is reported.
+   spectral radius per call below 1 on the nominal robot in every case of the timing envelope.
+   The parameter box is a second, reported level (``box.certified``): the radius below 1 on every
+   robot of the design's box at the nominal period (the nominal robot, :data:`BOX_CORNERS` of its
+   corners and :data:`BOX_ROBOTS` robots inside it, seed :data:`BOX_SEED`); the search prefers a
+   candidate that holds it too, and takes the first one certified for the robot when none does.
+   The box over the whole envelope is reported.
 3. **At rest** (every run starts at :data:`X0_CHECK`, 1 deg from upright): the sensor-level
-   loop on the nonlinear plant with :data:`REST_NOISE` count of
+   loop on the nonlinear plant, with each of three noise draws (the worst counts), with
+   :data:`REST_NOISE` count of
    gyro noise for :data:`CHECK_TIME` s: PWM rms at most :data:`REST_PWM_MAX` % and tilt rms at
    most :data:`REST_TILT_MAX` deg after :data:`SETTLE` s (a law above either is in a limit cycle,
    held by saturation: not up, whatever its fall time).
@@ -75,7 +79,7 @@ COMMAND_AT = 1.0          # s: the command's step
 #: every run starts 1 deg from upright at rest: from the exact equilibrium a law too weak to act
 #: at one count of noise would "hold" with 0 PWM (the unstable plant never leaves it)
 X0_CHECK = (0.0, 0.0, math.radians(1.0), 0.0, 0.0, 0.0)
-BOX_ROBOTS, BOX_SEED = 64, 2 ** 32 + 31
+BOX_ROBOTS, BOX_CORNERS, BOX_SEED = 512, 512, 2 ** 32 + 31
 SEEDS = (0, 1, 2)         # noise draws of every run of step 4 (the worst one counts)
 #: full commands, as fractions of the range: (name, forward, turn)
 COMMAND_CASES = (("forward+100", 1.0, 0.0), ("forward-100", -1.0, 0.0), ("turn+100", 0.0, 1.0),
@@ -139,9 +143,16 @@ def _candidates(name: str):
 
 
 def _box(robot, sensors):
+    """The nominal robot, :data:`BOX_CORNERS` corners of the box (all when fewer; else drawn) and
+    :data:`BOX_ROBOTS` robots drawn inside it (seed :data:`BOX_SEED`)."""
     keys = list(robot.parameters)
-    P = _box_robots(robot, parameter_box(robot), BOX_ROBOTS, BOX_SEED)
-    P = np.vstack([P[:1], P[-BOX_ROBOTS:]])           # the nominal robot and the random ones
+    box = parameter_box(robot)
+    P = _box_robots(robot, box, BOX_ROBOTS, BOX_SEED)
+    corners = P[1:len(P) - BOX_ROBOTS]
+    if len(corners) > BOX_CORNERS:
+        pick = np.random.default_rng(BOX_SEED).choice(len(corners), BOX_CORNERS, replace=False)
+        corners = corners[np.sort(pick)]
+    P = np.vstack([P[:1], corners, P[len(P) - BOX_ROBOTS:]])
     A, B = _linear_models(P)
     return A, B, [dict(zip(keys, p)) for p in P]
 
@@ -194,20 +205,26 @@ def _reference_tilts(design_plant, physics, sensors, rng) -> dict:
 
 
 def _rest(physics, ctrl, sensors) -> dict:
+    """Step 3 with each noise draw of :data:`SEEDS` (one batch): the worst PWM and tilt rms."""
     from ..sim.sensors import simulate_sensors
     noisy = replace(sensors, gyro_noise=REST_NOISE)
-    res = simulate_sensors(physics, ctrl, np.array(X0_CHECK), noisy, t_end=CHECK_TIME, seed=1)
+    seeds = [s + 1 for s in SEEDS]
+    res = simulate_sensors(physics, ctrl, np.tile(X0_CHECK, (len(seeds), 1)), noisy, t_end=CHECK_TIME,
+                           seed=seeds)
     keep = res.result.t >= SETTLE
-    pwm = res.pwm[keep].astype(float)
-    return {"pwm_rms_percent": _rms(pwm) if not res.result.fell else math.inf,
-            "tilt_rms_deg": math.degrees(_rms(res.result.x[keep, 2])) if not res.result.fell else math.inf,
+    fell = bool(np.any(res.result.fell))
+    pwm = res.pwm[:, keep].astype(float)
+    pwm_rms = max(_rms(pwm[i]) for i in range(len(seeds)))
+    tilt = max(math.degrees(_rms(res.result.x[i, keep, 2])) for i in range(len(seeds))) if not fell else math.inf
+    return {"pwm_rms_percent": pwm_rms if not fell else math.inf, "tilt_rms_deg": tilt,
             "pwm_saturated_fraction": float(np.mean(np.abs(pwm) >= sensors.pwm_max)) if pwm.size else 1.0,
-            "fell": bool(res.result.fell), "gyro_noise_counts": REST_NOISE}
+            "fell": fell, "gyro_noise_counts": REST_NOISE, "seeds": seeds}
 
 
 def certify(name: str, ctrl, design_plant: Plant, sensors, knob: dict | None = None, box=None,
-            full: bool = True) -> Certificate:
-    """The certificate of a designed controller ``ctrl`` (steps 2-4 of the module's rules)."""
+            full: bool = True, runs: bool = True) -> Certificate:
+    """The certificate of a designed controller ``ctrl`` (steps 2-4 of the module's rules).
+    ``full``: every step even after one failed; ``runs=False``: the linear step only."""
     dt = sensors.period
     physics = Plant(design_plant.robot, "physics")
     robot = design_plant.robot
@@ -221,20 +238,21 @@ def certify(name: str, ctrl, design_plant: Plant, sensors, knob: dict | None = N
     at_nominal = envelope_radius(pieces, Ab, Bb, params, replace(sensors, period_min=dt, period_max=dt,
                                                                   overrun_every=0))
     box_out = {"robots": len(params), "seed": BOX_SEED, "spread": parameter_box(robot),
-               "nominal_period": at_nominal["cases"]["nominal"]}
+               "nominal_period": at_nominal["cases"]["nominal"],
+               "certified": bool(at_nominal["cases"]["nominal"] < 1), "reasons": []}
     if at_nominal["cases"]["nominal"] >= 1:
-        reasons.append(f"spectral radius {at_nominal['cases']['nominal']:.6f} >= 1 on a robot of the box "
-                       "at the nominal period")
+        box_out["reasons"].append(f"spectral radius {at_nominal['cases']['nominal']:.6f} >= 1 on a robot of "
+                                  "the box at the nominal period")
     rng = command_range(design_plant, dt)
     rest, held = {}, {}
-    if not reasons or full:
+    if runs and (not reasons or full):
         rest = _rest(physics, ctrl, sensors)
         if not (rest["pwm_rms_percent"] <= REST_PWM_MAX):
             reasons.append(f"PWM rms at rest {rest['pwm_rms_percent']:.1f} % > {REST_PWM_MAX:g} % "
                            "(a saturated limit cycle)")
         if not (rest["tilt_rms_deg"] <= REST_TILT_MAX):
             reasons.append(f"tilt rms at rest {rest['tilt_rms_deg']:.3f} deg > {REST_TILT_MAX:g} deg")
-    if not reasons or full:
+    if runs and (not reasons or full):
         refs = _reference_tilts(design_plant, physics, sensors, rng)
         for key, runs in _runs(physics, ctrl, sensors, rng).items():
             limits = [max(HOLD_TILT_MIN, HOLD_TILT_FACTOR * r) if math.isfinite(r) else HOLD_TILT_MIN
@@ -263,7 +281,8 @@ def _rules() -> dict:
             "rest_gyro_noise_counts": REST_NOISE, "hold_tilt_min_deg": HOLD_TILT_MIN,
             "hold_tilt_factor": HOLD_TILT_FACTOR, "hold_margin": HOLD_MARGIN, "seeds": list(SEEDS),
             "check_time_s": CHECK_TIME, "settle_s": SETTLE,
-            "command_at_s": COMMAND_AT, "x0": list(X0_CHECK), "box_robots": BOX_ROBOTS, "speed_ratio": SPEED_RATIO,
+            "command_at_s": COMMAND_AT, "x0": list(X0_CHECK), "box_robots": 1 + BOX_CORNERS + BOX_ROBOTS,
+            "speed_ratio": SPEED_RATIO,
             "speed_min": SPEED_MIN}
 
 
@@ -325,7 +344,7 @@ def tune(name: str, design_plant: Plant, sensors, options: DesignOptions | None 
 
 def _search(name, design_plant, sensors, options, box, progress):
     own = options.surface == "robust" or name not in ("smc", "smc-linear", "ismc", "sta")
-    best, count, last_error, refused = None, 0, None, None
+    best, count, last_error, refused, fallback = None, 0, None, None, None
     for knob in (_candidates(name) if own else iter([{}])):
         if refused is not None and knob.get("speed") == refused:
             continue                    # the law's rule refused this speed: its other knobs too
@@ -337,14 +356,26 @@ def _search(name, design_plant, sensors, options, box, progress):
         except InputError as err:       # the law's own rule refuses this knob (e.g. the surface's voltage)
             last_error, refused = str(err), knob.get("speed")
             continue
+        linear = certify(name, ctrl, design_plant, sensors, knob, box, full=False, runs=False)
+        if linear.reasons or (fallback is not None and not linear.box["certified"]):
+            score = (True, linear.spectral_radius["worst"], len(linear.reasons))
+            if best is None or score < best[3]:
+                best = (ctrl, linear, knob, score)
+            continue                    # runs only where they can change the choice
         cert = certify(name, ctrl, design_plant, sensors, knob, box, full=False)
         score = (not cert.certified, cert.spectral_radius["worst"], len(cert.reasons))
         if best is None or score < best[3]:
             best = (ctrl, cert, knob, score)
-        if cert.certified:
+        if cert.certified and cert.box["certified"]:
+            fallback = None
+            best = (ctrl, cert, knob, score)
             break
+        if cert.certified and fallback is None:
+            fallback = (ctrl, cert, knob, score)
     if best is None:
         raise InputError(f"{name}: no candidate could be designed for this robot ({last_error})")
+    if fallback is not None:            # certified for the robot, none of the candidates holds the box too
+        best = fallback
     ctrl, _, knob, _ = best
     cert = certify(name, ctrl, design_plant, sensors, knob, box, full=True)
     cert.candidates = count

@@ -93,10 +93,19 @@ def run_simulate(request: SimulateRequest) -> SimulateOutcome:
     if sensors is not None and req.tuning not in ("loop", "state"):
         raise InputError(f"--tuning {req.tuning!r} must be loop (the law re-tuned and certified for the loop "
                          "that runs) or state (the full-state design as it is)")
-    if sensors is not None and req.tuning == "loop" and abs(dt - sensors.period) <= 1e-12 * dt:
+    if sensors is not None:
+        from dataclasses import replace
+
+        from ..sim.sensor_model import checked_sensors
         from . import DesignOptions
-        from .realloop import tune
-        ctrl, cert = tune(req.controller, design, sensors, DesignOptions(surface=req.surface, dt=dt, u_max=u_max))
+        from .realloop import certify, tune
+        loop = sensors if abs(dt - sensors.period) <= 1e-12 * dt else checked_sensors(replace(sensors, period=dt),
+                                                                                         "--dt with --sensors")
+        if req.tuning == "loop":
+            ctrl, cert = tune(req.controller, design, loop, DesignOptions(surface=req.surface, dt=dt, u_max=u_max))
+        else:                                   # the full-state design as it is, and what it lacks
+            ctrl = _build_controller(req.controller, design, req.surface, dt, u_max)
+            cert = None if req.controller == "none" else certify(req.controller, ctrl, design, loop, full=False)
     else:
         ctrl = _build_controller(req.controller, design, req.surface, dt, u_max)
     t = np.arange(n_steps + 1) * dt

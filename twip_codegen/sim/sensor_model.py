@@ -23,7 +23,8 @@ from ..core import checks
 from ..core.errors import InputError
 from ..core.files import read_text
 
-__all__ = ["SensorModel", "SENSOR_PRESETS", "ROBOT_SENSORS", "load_sensors", "sensors_for", "sensors_from_table",
+__all__ = ["SensorModel", "checked_sensors", "SENSOR_PRESETS", "ROBOT_SENSORS", "load_sensors", "sensors_for",
+           "sensors_from_table",
            "SENSOR_ERROR_BOX", "sample_sensor_errors", "NXTOSEK_BATTERY_GAIN", "NXTOSEK_BATTERY_OFFSET",
            "ENVELOPE_MIN", "ENVELOPE_MAX", "ENVELOPE_OVERRUN", "ENVELOPE_EVERY"]
 
@@ -190,6 +191,12 @@ def _check(model: SensorModel, where: str) -> SensorModel:
     return model
 
 
+def checked_sensors(model: SensorModel, where: str) -> SensorModel:
+    """``model`` if its settings are in range (the checks of a ``[sensors]`` table), else one
+    :class:`InputError` naming ``where``, the key, its value and the range."""
+    return _check(model, where)
+
+
 def sensors_from_table(table: dict, where: str, base: SensorModel | None = None) -> SensorModel:
     """A :class:`SensorModel` from a ``[sensors]`` table; keys left out take ``base``'s values
     (default the ``nxt`` preset; ``preset = "nxt"`` in the table names it)."""
@@ -211,7 +218,7 @@ def sensors_from_table(table: dict, where: str, base: SensorModel | None = None)
         elif key == "delay":
             value = checks.whole(value, f"{where}: delay", 0, 16)
         elif key == "overrun_every":
-            value = checks.whole(value, f"{where}: overrun_every", 0, 100000)
+            value = checks.whole(value, f"{where}: overrun_every (calls between overruns; 0: none)", 0, 100000)
         elif key == "name":
             value = str(value)
         else:

@@ -12,8 +12,10 @@ The six margins (JSON keys, units):
 - ``tilt0_rad``: the initial pitch ``theta_p(0)`` (the rest at zero);
 - ``speed0_mps``: the initial speed ``Xr_dot(0)``.
 
-Positive values only: the planar model is symmetric under ``x -> -x, u -> -u``, so a negative
-disturbance of the same size gives the mirrored run.
+The disturbances act forward (``sign = 1``) or backward (``sign = -1``); the values are magnitudes.
+The planar model without friction is symmetric under ``x -> -x, u -> -u``, so the two agree there;
+at the sensor level they differ (the gyro rounds, the encoders floor), and the report's sensor
+level gives both.
 
 Search (one threshold assumed: every value below it holds, every value above falls).  Round 1
 runs ``candidates`` values on a geometric grid ``h0 4^(i-3)``, ``i = 0 .. candidates-1`` (``h0``
@@ -150,12 +152,12 @@ def _bisection(key, u_max, settings, progress=False):
     return {"value": lo, "bracket": [lo, hi], "runs": runs, "rounds": rounds, "capped": hi is None}
 
 
-def _search(plant, controller, key, u_max, dt, settings, progress, sensors=None, seed=0):
+def _search(plant, controller, key, u_max, dt, settings, progress, sensors=None, seed=0, sign=1):
     search = _bisection(key, u_max, settings, progress)
     cand = next(search)
     while True:
         try:
-            cand = search.send(held(plant, controller, key, cand, dt, settings, sensors, seed))
+            cand = search.send(held(plant, controller, key, sign * cand, dt, settings, sensors, seed))
         except StopIteration as done:
             return done.value
 
@@ -227,7 +229,7 @@ def margins_of(robot: Robot, ctrls: dict, dt: float = DEFAULT_DT, keys=MARGINS,
 
 def margins(robot: Robot | str, controller: str, surface: str = DEFAULT_SURFACE, dt: float | None = DEFAULT_DT,
             u_max: float | None = None, keys=MARGINS, progress: bool = False, settings: dict | None = None,
-            ctrl=None, sensors=None, seed: int = 0) -> dict:
+            ctrl=None, sensors=None, seed: int = 0, sign: int = 1) -> dict:
     """The six disturbance margins of a registered controller (see the module).
 
     Parameters
@@ -248,6 +250,11 @@ def margins(robot: Robot | str, controller: str, surface: str = DEFAULT_SURFACE,
         The margins at the sensor level (see the module); None: the full state.
     seed : int
         Seed of the sensors' noise and drift (with ``sensors``).
+    sign : int
+        ``1`` (the disturbances as the module states them) or ``-1``: each disturbance the other way
+        (a negative offset, a push backwards, a tilt and a speed backwards).  The values found are
+        magnitudes either way.  At the sensor level the two differ (the gyro rounds, the encoders
+        floor, the estimator starts at rest), and with friction and commands also at full state.
 
     Returns
     -------
@@ -274,10 +281,13 @@ def margins(robot: Robot | str, controller: str, surface: str = DEFAULT_SURFACE,
     limit = _limit(ctrl, robot)
     plant = Plant(robot, "physics")
     out = _header(robot, controller, ctrl, surface, dt, settings)
+    if sign not in (1, -1):
+        raise InputError(f"sign = {sign!r} must be 1 or -1 (the direction of every disturbance)")
     if sensors is not None:
         out.update(sensors=sensors.summary(), seed=int(seed))
+    out["sign"] = int(sign)
     for key in keys:
-        found = _search(plant, ctrl, key, limit, dt, settings, progress, sensors, seed)
+        found = _search(plant, ctrl, key, limit, dt, settings, progress, sensors, seed, sign)
         out["margins"][key] = found["value"]
         out["brackets"][key] = found["bracket"]
         out["runs"] += found["runs"]

@@ -61,7 +61,10 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
             ctrl, cert = tune(name, design, base, options)
         certs[row] = _certificate(cert)
         found = margins(robot, row, dt=dt, ctrl=ctrl, sensors=base, seed=seed)
+        back = margins(robot, row, dt=dt, ctrl=ctrl, sensors=base, seed=seed, sign=-1)
         held[row] = {k: found[k] for k in ("margins", "brackets", "runs")}
+        held[row].update(margins_backward=back["margins"], brackets_backward=back["brackets"],
+                         runs=found["runs"] + back["runs"])
         rows[row] = {}
         for case, sensors in (("nominal", base), ("hard", hard)):
             sr = simulate_sensors(plant, ctrl, list(x0), sensors, t_end=t_end)
@@ -130,6 +133,19 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
            "|---|" + "---|" * len(MARGINS)]
     for row, m in held.items():
         md.append(f"| {row} | " + " | ".join(cell(m["margins"][k], "{:.4g}") for k in MARGINS) + " |")
+    md += ["", "The same margins backward (each disturbance the other way: a negative offset, a push, tilt and "
+               "speed backwards; magnitudes). At the sensor level the two directions differ:\n",
+           "| controller | " + " | ".join(f"{k} ({UNITS[k]})" for k in MARGINS) + " |",
+           "|---|" + "---|" * len(MARGINS)]
+    for row, m in held.items():
+        md.append(f"| {row} | " + " | ".join(cell(m["margins_backward"][k], "{:.4g}") for k in MARGINS) + " |")
+    gaps = {row: max(abs(m["margins"][k] - m["margins_backward"][k]) / max(m["margins"][k], m["margins_backward"][k])
+                     for k in MARGINS if max(m["margins"][k], m["margins_backward"][k]) > 0)
+            for row, m in held.items() if any(m["margins"][k] > 0 for k in MARGINS)}
+    if gaps:
+        widest = max(gaps, key=gaps.get)
+        md += ["", f"The widest difference between the directions: {widest}, {100 * gaps[widest]:.0f} % of the larger "
+                   "margin."]
 
     def names(rs):
         return rs[0] if len(rs) == 1 else ", ".join(rs[:-1]) + " and " + rs[-1]
