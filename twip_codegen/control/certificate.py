@@ -39,6 +39,7 @@ from ..sim.timing import TIMING_CASES, case_periods
 from .discrete import zoh
 
 __all__ = ["LoopPieces", "loop_pieces", "sensor_matrix", "transition", "radius_per_call", "envelope_radius",
+           "box_radius",
            "neutral_modes", "NEUTRAL_TOL"]
 
 _N_Z, _N_Y = 5, 4                 # estimator state, readings (estimator_step's inputs)
@@ -227,6 +228,14 @@ def neutral_modes(T: np.ndarray) -> int:
     upright, its estimate and its position offset together), as nxtOSEK's balancer has; a law
     without heading feedback adds the heading."""
     return int(np.sum(np.abs(np.linalg.eigvals(T) - 1.0) < NEUTRAL_TOL))
+
+
+def box_radius(pieces: LoopPieces, A: np.ndarray, B: np.ndarray, params: list[dict], sensors, h: float) -> np.ndarray:
+    """The loop's spectral radius per call of each robot ``(A, B)`` (R, 6, 6), (R, 6, 2) at one
+    constant true period ``h`` s, (R,)."""
+    S = np.stack([sensor_matrix(p, sensors) for p in params])
+    Phi, Gamma = zoh(A, B, h)
+    return radius_per_call(transition(Phi, Gamma, S, pieces))
 
 
 def envelope_radius(pieces: LoopPieces, A: np.ndarray, B: np.ndarray, params: list[dict], sensors) -> dict:

@@ -24,7 +24,8 @@ whole command range.  :func:`tune` re-tunes a law for that loop by stated rules:
    The parameter box is a second, reported level (``box.certified``): the radius below 1 on every
    robot of the design's box at the nominal period (the nominal robot, :data:`BOX_CORNERS` of its
    corners and :data:`BOX_ROBOTS` robots inside it, seed :data:`BOX_SEED`); the search prefers a
-   candidate that holds it too, and takes the first one certified for the robot when none does.
+   candidate that holds the nominal robot, :data:`SEARCH_ROBOTS` corners and as many inner robots
+   of it too, and takes the first one certified for the robot when none does.
    The box over the whole envelope is reported.
 3. **At rest** (every run starts at :data:`X0_CHECK`, 1 deg from upright): the sensor-level
    loop on the nonlinear plant, with each of three noise draws (the worst counts), with
@@ -53,7 +54,7 @@ from ..core.errors import InputError
 from ..model.plant import Plant
 from ..sim.timing import TIMING_CASES, calls_for, schedule
 from .base import DesignOptions, build
-from .certificate import envelope_radius, loop_pieces
+from .certificate import box_radius, envelope_radius, loop_pieces
 from .design_box import _box_robots, _linear_models, parameter_box
 
 __all__ = ["Certificate", "tune", "certify", "command_range", "SPEED_RATIO", "SPEED_MIN", "CORRECTIONS",
@@ -80,6 +81,7 @@ COMMAND_AT = 1.0          # s: the command's step
 #: at one count of noise would "hold" with 0 PWM (the unstable plant never leaves it)
 X0_CHECK = (0.0, 0.0, math.radians(1.0), 0.0, 0.0, 0.0)
 BOX_ROBOTS, BOX_CORNERS, BOX_SEED = 512, 512, 2 ** 32 + 31
+SEARCH_ROBOTS = 32        # corners and as many inner robots the search prefers holding (the rest certify)
 SEEDS = (0, 1, 2)         # noise draws of every run of step 4 (the worst one counts)
 #: full commands, as fractions of the range: (name, forward, turn)
 COMMAND_CASES = (("forward+100", 1.0, 0.0), ("forward-100", -1.0, 0.0), ("turn+100", 0.0, 1.0),
@@ -235,14 +237,12 @@ def certify(name: str, ctrl, design_plant: Plant, sensors, knob: dict | None = N
     if nominal["worst"] >= 1:
         reasons.append(f"spectral radius {nominal['worst']:.6f} >= 1 ({nominal['worst_case']} timing)")
     Ab, Bb, params = box if box is not None else _box(robot, sensors)
-    at_nominal = envelope_radius(pieces, Ab, Bb, params, replace(sensors, period_min=dt, period_max=dt,
-                                                                  overrun_every=0))
+    at_nominal = float(box_radius(pieces, Ab, Bb, params, sensors, dt).max())
     box_out = {"robots": len(params), "seed": BOX_SEED, "spread": parameter_box(robot),
-               "nominal_period": at_nominal["cases"]["nominal"],
-               "certified": bool(at_nominal["cases"]["nominal"] < 1), "reasons": []}
-    if at_nominal["cases"]["nominal"] >= 1:
-        box_out["reasons"].append(f"spectral radius {at_nominal['cases']['nominal']:.6f} >= 1 on a robot of "
-                                  "the box at the nominal period")
+               "nominal_period": at_nominal, "certified": bool(at_nominal < 1), "reasons": []}
+    if at_nominal >= 1:
+        box_out["reasons"].append(f"spectral radius {at_nominal:.6f} >= 1 on a robot of the box at the "
+                                  "nominal period")
     rng = command_range(design_plant, dt)
     rest, held = {}, {}
     if runs and (not reasons or full):
@@ -334,7 +334,7 @@ def tune(name: str, design_plant: Plant, sensors, options: DesignOptions | None 
             return ctrl, cert
         except InputError:
             pass
-    ctrl, cert = _search(name, design_plant, sensors, options, box, progress)
+    ctrl, cert = _search(name, design_plant, sensors, options, box, progress, _search_box(box))
     design_cache.store(inputs, _Choice(cert.knob, cert.candidates))
     _TUNED[key] = (ctrl, cert)
     while len(_TUNED) > 64:
@@ -342,7 +342,18 @@ def tune(name: str, design_plant: Plant, sensors, options: DesignOptions | None 
     return ctrl, cert
 
 
-def _search(name, design_plant, sensors, options, box, progress):
+def _search_box(box):
+    """The search's part of the box: the nominal robot, the first :data:`SEARCH_ROBOTS` corners and
+    as many inner robots (the whole box certifies the candidate chosen)."""
+    A, B, params = box
+    half = SEARCH_ROBOTS
+    pick = np.r_[0, 1:1 + half, 1 + BOX_CORNERS:1 + BOX_CORNERS + half]
+    pick = pick[pick < len(params)]
+    return A[pick], B[pick], [params[i] for i in pick]
+
+
+def _search(name, design_plant, sensors, options, box, progress, search_box=None):
+    search_box = box if search_box is None else search_box
     own = options.surface == "robust" or name not in ("smc", "smc-linear", "ismc", "sta")
     best, count, last_error, refused, fallback = None, 0, None, None, None
     for knob in (_candidates(name) if own else iter([{}])):
@@ -356,13 +367,13 @@ def _search(name, design_plant, sensors, options, box, progress):
         except InputError as err:       # the law's own rule refuses this knob (e.g. the surface's voltage)
             last_error, refused = str(err), knob.get("speed")
             continue
-        linear = certify(name, ctrl, design_plant, sensors, knob, box, full=False, runs=False)
+        linear = certify(name, ctrl, design_plant, sensors, knob, search_box, full=False, runs=False)
         if linear.reasons or (fallback is not None and not linear.box["certified"]):
             score = (True, linear.spectral_radius["worst"], len(linear.reasons))
             if best is None or score < best[3]:
                 best = (ctrl, linear, knob, score)
             continue                    # runs only where they can change the choice
-        cert = certify(name, ctrl, design_plant, sensors, knob, box, full=False)
+        cert = certify(name, ctrl, design_plant, sensors, knob, search_box, full=False)
         score = (not cert.certified, cert.spectral_radius["worst"], len(cert.reasons))
         if best is None or score < best[3]:
             best = (ctrl, cert, knob, score)

@@ -228,6 +228,7 @@ def run_design(request: DesignRequest, progress=NULL) -> DesignOutcome:
     from .smc import SlidingMode
     from .surface_file import write_surface
     req = request
+    checks.control_rate(req.rate, "--rate")           # before the design's matrix functions (issue 34)
     if req.spread is not None and (req.distribution or req.distributions):
         raise InputError("give --spread (one box for every parameter) or --distribution FILE, not both")
     distributions = req.distributions

@@ -180,7 +180,7 @@ def _header(robot: Robot, controller: str, ctrl, surface: str, dt: float, settin
     return {"robot": robot.name, "controller": controller, "name": getattr(ctrl, "name", controller),
             "surface": surface, "rate_hz": 1.0 / dt, "voltage_limit": ctrl.law().u_max,
             "settings": {k: list(v) if isinstance(v, tuple) else v for k, v in settings.items()},
-            "units": dict(UNITS), "margins": {}, "brackets": {}, "runs": 0}
+            "units": dict(UNITS), "margins": {}, "brackets": {}, "runs": 0, "sign": 1}
 
 
 def _limit(ctrl, robot: Robot) -> float:
