@@ -138,6 +138,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--wheel-force", help=WHEEL_FORCE_HELP)
     p.add_argument("--noise", help=NOISE_HELP)
     p.add_argument("--seed", type=int, default=0, help="seed of --noise and of the sensors' noise and drift")
+    p.add_argument("--estimator", default="own", choices=("own", "toolkit", "nxtosek"),
+                   help="with --sensors: the controller's own estimator, the toolkit's for every law "
+                        "(nxtOSEK's gains too) or nxtOSEK's estimate under any law")
     p.add_argument("--tuning", default="loop", choices=("loop", "state"),
                    help="with --sensors: loop (the law re-tuned and certified for the loop that runs) or "
                         "state (the full-state design as it is)")
@@ -241,6 +244,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--controller", default="all", choices=("all", *controller_names()),
                    help="with --sensors: the law to design (default all)")
     p.add_argument("--surface", default="robust", help="with --sensors: " + SURFACE_HELP)
+    p.add_argument("--estimator", default="own", choices=("own", "toolkit", "nxtosek"),
+                   help="with --sensors: the controller's own estimator, the toolkit's for every law "
+                        "(nxtOSEK's gains too) or nxtOSEK's estimate under any law")
     p.add_argument("--spread", type=float, help=f"each parameter in 1 +- spread (default {DEFAULT_SPREAD:g})")
     p.add_argument("--distribution", help="TOML: [key] spread = s or sigma = s (box +-3 sigma)")
     p.add_argument("--rate", type=float, default=None,

@@ -83,6 +83,11 @@ class DesignOptions:
         linear region ``|sigma + dt w| <= dt^2 k2`` widens with ``k2``).
     integral : float
         LQI: the integrals' Bryson scales times ``integral`` (>= 1; slower integral action).
+    estimator : str
+        At the sensor level: ``own`` (the controller's own: the derived estimator, or nxtOSEK's
+        algorithm for ``nxtosek``), ``toolkit`` (the derived estimator for every law, nxtOSEK's
+        gains included) or ``nxtosek`` (nxtOSEK's estimate, its fixed offset and filters, under
+        any law): the comparison of a law apart from its estimator.
     correction : float
         The super-twisting law's correction per period, in (0, 1] (1: its implicit discretisation,
         deadbeat on sigma inside ``|sigma + dt w| <= dt^2 k2``): ``M`` is scaled by it.
@@ -100,6 +105,7 @@ class DesignOptions:
     layer: float = 1.0
     integral: float = 1.0
     correction: float = 1.0
+    estimator: str = "own"
 
 
 @dataclass(frozen=True)
@@ -157,12 +163,24 @@ def comparison_rows() -> dict[str, tuple[str, dict]]:
             for row, overrides in entry.rows.items()}
 
 
+ESTIMATORS = ("own", "toolkit", "nxtosek")
+
+
 def build(name: str, plant, options: DesignOptions | None = None, **overrides):
-    """Build the controller registered as ``name`` on the design plant."""
+    """Build the controller registered as ``name`` on the design plant (at the sensor level with
+    ``options.estimator``'s estimator)."""
     if name not in _REGISTRY:
         raise InputError(f"unknown controller {name!r}; registered: {', '.join(_REGISTRY)}")
     options = replace(options or DesignOptions(), **overrides)
-    return _REGISTRY[name].build(plant, options)
+    if options.estimator not in ESTIMATORS:
+        raise InputError(f"estimator {options.estimator!r} must be one of {', '.join(ESTIMATORS)}")
+    ctrl = _REGISTRY[name].build(plant, options)
+    if options.estimator == "toolkit" and getattr(ctrl, "balance", None) is not None:
+        ctrl.balance = None                       # nxtOSEK's gains as the lqi law they are
+    elif options.estimator == "nxtosek" and getattr(ctrl, "balance", None) is None:
+        from .nxtosek import NxtOsek
+        ctrl.nxtosek_estimate = NxtOsek(plant, options.dt).balance
+    return ctrl
 
 
 def build_row(row: str, plant, options: DesignOptions | None = None):

@@ -156,6 +156,15 @@ def loop_pieces(plant, controller, sensors, dt: float) -> LoopPieces:
     cfg = balance_config(plant, controller, sensors, dt)
     if cfg.algorithm == 1:
         return LoopPieces(*_nxtosek(cfg), int(sensors.delay), bool(sensors.accelerometer))
+    if cfg.algorithm == 2:          # nxtOSEK's estimate in eq. (13)'s order, then the law
+        Ez, Ey, Hz_n, Hy_n = _nxtosek(cfg)[:4]
+        r, d, ke = float(cfg.wheel_radius), float(cfg.track_width), float(cfg.encoder_scale)
+        Hz, Hy = np.zeros((6, _N_Z)), np.zeros((6, _N_Y))
+        Hz[0], Hy[0], Hz[1], Hy[1] = r * Hz_n[0], r * Hy_n[0], r * Hz_n[1], r * Hy_n[1]
+        Hz[2], Hy[2], Hz[3], Hy[3] = Hz_n[2], Hy_n[2], Hz_n[3], Hy_n[3]
+        Hy[4, 1], Hy[4, 2] = -r / (ke * d), r / (ke * d)        # the heading from the encoders
+        Kx, Kw, Wx, Ww = _law(controller.law())
+        return LoopPieces(Ez, Ey, Hz, Hy, Kx, Kw, Wx, Ww, int(sensors.delay), bool(sensors.accelerometer))
     Ez, Ey, Hz, Hy = _estimator(cfg)
     Kx, Kw, Wx, Ww = _law(controller.law())
     return LoopPieces(Ez, Ey, Hz, Hy, Kx, Kw, Wx, Ww, int(sensors.delay), bool(sensors.accelerometer))

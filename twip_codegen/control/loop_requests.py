@@ -34,6 +34,8 @@ class LoopDesignRequest:
         The sliding surface of smc, smc-linear, ismc, sta (the tuning knobs act on ``robust``).
     voltage_limit : float or None
         V; None: the robot's.
+    estimator : str
+        ``own``, ``toolkit`` or ``nxtosek`` (:class:`~twip_codegen.control.base.DesignOptions`).
     """
 
     sensors: str
@@ -42,6 +44,7 @@ class LoopDesignRequest:
     sensor: Sequence[str] = field(default_factory=tuple)
     surface: str = "robust"
     voltage_limit: float | None = None
+    estimator: str = "own"
 
 
 @dataclass
@@ -84,6 +87,6 @@ def run_loop_design(request: LoopDesignRequest, progress=NULL) -> LoopDesignOutc
     for i, name in enumerate(names):
         progress.stage(f"designing {name} for the loop that runs ({i + 1} of {len(names)})")
         rows[name] = tune(name, plant, model, DesignOptions(surface=req.surface, dt=model.period,
-                                                           u_max=req.voltage_limit))
+                                                           u_max=req.voltage_limit, estimator=req.estimator))
     progress.done()
     return LoopDesignOutcome(req, rows, model, robot.name)

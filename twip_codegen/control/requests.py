@@ -39,9 +39,10 @@ __all__ = ["SimulateRequest", "SimulateOutcome", "run_simulate", "DesignRequest"
            "run_design", "poles_text"]
 
 
-def _build_controller(name: str, plant, surface: str, dt: float, u_max: float | None = None):
+def _build_controller(name: str, plant, surface: str, dt: float, u_max: float | None = None,
+                      estimator: str = "own"):
     from . import DesignOptions, build
-    return build(name, plant, DesignOptions(surface=surface, dt=dt, u_max=u_max))
+    return build(name, plant, DesignOptions(surface=surface, dt=dt, u_max=u_max, estimator=estimator))
 
 
 def _outcome(res) -> dict:
@@ -90,6 +91,8 @@ def run_simulate(request: SimulateRequest) -> SimulateOutcome:
     if u_max is not None and not u_max > 0:
         raise InputError(f"--voltage-limit = {u_max:g} V must be > 0")
     cert = None
+    if sensors is None and req.estimator != "own":
+        raise InputError(f"--estimator {req.estimator} acts at the sensor level: add --sensors nxt, robot or FILE")
     if sensors is not None and req.tuning not in ("loop", "state"):
         raise InputError(f"--tuning {req.tuning!r} must be loop (the law re-tuned and certified for the loop "
                          "that runs) or state (the full-state design as it is)")
@@ -102,9 +105,10 @@ def run_simulate(request: SimulateRequest) -> SimulateOutcome:
         loop = sensors if abs(dt - sensors.period) <= 1e-12 * dt else checked_sensors(replace(sensors, period=dt),
                                                                                          "--dt with --sensors")
         if req.tuning == "loop":
-            ctrl, cert = tune(req.controller, design, loop, DesignOptions(surface=req.surface, dt=dt, u_max=u_max))
+            ctrl, cert = tune(req.controller, design, loop, DesignOptions(surface=req.surface, dt=dt, u_max=u_max,
+                                                                          estimator=req.estimator))
         else:                                   # the full-state design as it is, and what it lacks
-            ctrl = _build_controller(req.controller, design, req.surface, dt, u_max)
+            ctrl = _build_controller(req.controller, design, req.surface, dt, u_max, req.estimator)
             cert = None if req.controller == "none" else certify(req.controller, ctrl, design, loop, full=False)
     else:
         ctrl = _build_controller(req.controller, design, req.surface, dt, u_max)

@@ -139,6 +139,9 @@ def export_nxtosek(robot, controller, out: Path, sensors: SensorModel, certifica
     check_inputs(robot, sensors)
     plant = Plant(robot, "physics-linear")
     cfg = balance_config(plant, controller, sensors, dt)
+    if cfg.algorithm == 2:
+        raise InputError("a law on nxtOSEK's estimator (--estimator nxtosek) is a study, not a drop-in: "
+                         "export the law with its own estimator, or the nxtosek controller")
     nxtosek = cfg.algorithm == 1
     r = robot.parameters["wheel_radius"]
     speed_gain = K_THETADOT * r

@@ -111,9 +111,12 @@ def balance_config(plant, controller, sensors: SensorModel, dt: float) -> Balanc
     for i, v in enumerate(np.asarray(G, float).reshape(-1)):
         c.ref_gain[i] = v
     nxt = nxtosek_gains(controller)
-    if nxt is not None:
-        c.algorithm = 1
-        for i, v in enumerate(nxt["numbers"]):
+    estimate = getattr(controller, "nxtosek_estimate", None)
+    if nxt is not None or estimate is not None:
+        # 1: nxtOSEK's algorithm whole; 2: its estimate, then the controller's law (estimate: the
+        # published numbers a controller carries to run its law on nxtOSEK's estimator)
+        c.algorithm = 1 if nxt is not None else 2
+        for i, v in enumerate((nxt or estimate)["numbers"]):
             c.nxt[i] = v
-        c.turn_gain = nxt["turn_gain"]
+        c.turn_gain = (nxt or estimate)["turn_gain"]
     return c

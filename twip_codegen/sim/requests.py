@@ -165,6 +165,8 @@ class SimulateRequest:
         Yaw-rate command, rad/s (> 0 turns left), or a schedule file.
     tracking_after : float
         The tracking errors are measured from this time on, s.
+    estimator : str
+        With ``sensors``: ``own``, ``toolkit`` or ``nxtosek`` (``DesignOptions.estimator``).
     tuning : str
         With ``sensors``: ``loop`` (the law re-tuned and certified for the loop that runs,
         :func:`twip_codegen.control.realloop.tune`) or ``state`` (the full-state design as it is).
@@ -195,6 +197,7 @@ class SimulateRequest:
     v_ref: str | float | None = None
     yaw_rate_ref: str | float | None = None
     tracking_after: float = TRACKING_AFTER
+    estimator: str = "own"
     tuning: str = "loop"
     json_output: bool = False
     csv: str | None = None
