@@ -178,8 +178,8 @@ def build(name: str, plant, options: DesignOptions | None = None, **overrides):
     if options.estimator == "toolkit" and getattr(ctrl, "balance", None) is not None:
         ctrl.balance = None                       # nxtOSEK's gains as the lqi law they are
     elif options.estimator == "nxtosek" and getattr(ctrl, "balance", None) is None:
-        from .nxtosek import NxtOsek
-        ctrl.nxtosek_estimate = NxtOsek(plant, options.dt).balance
+        # the published numbers nxtOSEK's estimate runs with (the registered nxtosek controller's)
+        ctrl.nxtosek_estimate = _REGISTRY["nxtosek"].build(plant, replace(options, estimator="own")).balance
     return ctrl
 
 
