@@ -20,27 +20,17 @@ from twip_codegen.core import checks, files
 from twip_codegen.core.errors import InputError
 from twip_codegen.model import robot as twip_robot
 
+from .test_reliability import FAST, _fails, _robot
+
 ROOT = Path(__file__).resolve().parents[1]
-FAST = ["--t-end", "0.05", "--dt", "0.01"]
 STUDY = ["robustness", "--samples", "1", "--t-end", "0.1", "--rate", "100"]
-
-
-def _fails(capsys, args, *words) -> str:
-    """The command exits 2 with one line on stderr holding every word in ``words``."""
-    assert cli.main(args) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
-    for word in words:
-        assert word in err, err
-    return err
 
 
 def _template(tmp_path, name: str, **changes) -> Path:
     """``twip robots --template`` with ``changes`` (the issue's stiff and geared robots)."""
     from twip_codegen.model.robot_keys import template_text
-    lines = [line for line in template_text().splitlines() if line.split("=")[0].strip() not in changes]
     path = tmp_path / name
-    path.write_text("\n".join(lines + [f"{k} = {v}" for k, v in changes.items()]) + "\n")
+    path.write_text(_robot(template_text(), **changes))
     return path
 
 
