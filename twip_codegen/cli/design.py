@@ -60,11 +60,9 @@ def _loop(args) -> int:
             raise InputError(f"{option} is for the robust surface's design; with --sensors leave it out")
     out = run_loop_design(LoopDesignRequest(sensors=args.sensors, robot=args.robot, controller=args.controller,
                                             sensor=tuple(args.sensor), surface=args.surface,
-                                            voltage_limit=args.voltage_limit, estimator=args.estimator),
+                                            voltage_limit=args.voltage_limit, estimator=args.estimator,
+                                            rate=args.rate),
                           args.progress)
-    if args.rate is not None and abs(args.rate * out.sensors.period - 1) > 1e-9:
-        raise InputError(f"--rate = {args.rate:g} Hz differs from the sensors' period {out.sensors.period:g} s; "
-                         "leave out --rate or set period in [sensors]")
     if args.json:
         print(out.to_json())
         return 0

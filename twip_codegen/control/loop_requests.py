@@ -36,6 +36,8 @@ class LoopDesignRequest:
         V; None: the robot's.
     estimator : str
         ``own``, ``toolkit`` or ``nxtosek`` (:class:`~twip_codegen.control.base.DesignOptions`).
+    rate : float or None
+        Hz; None: 1/period of the sensors (another rate is refused before any design).
     """
 
     sensors: str
@@ -45,6 +47,7 @@ class LoopDesignRequest:
     surface: str = "robust"
     voltage_limit: float | None = None
     estimator: str = "own"
+    rate: float | None = None
 
 
 @dataclass
@@ -78,6 +81,9 @@ def run_loop_design(request: LoopDesignRequest, progress=NULL) -> LoopDesignOutc
     model = load_sensors(req.sensors, robot if req.sensors == "robot" else None, list(req.sensor) or None)
     if model is None:
         raise InputError("--sensors ideal has no loop to design for: give nxt, robot or a file with [sensors]")
+    if req.rate is not None and abs(req.rate * model.period - 1) > 1e-9:
+        raise InputError(f"--rate = {req.rate:g} Hz differs from the sensors' period {model.period:g} s; "
+                         "leave out --rate or set period in [sensors]")
     names = LOOP_LAWS if req.controller == "all" else (req.controller,)
     unknown = [n for n in names if n not in controller_names()]
     if unknown:

@@ -107,10 +107,6 @@ class Certificate:
     candidates: int = 0
     rules: dict = field(default_factory=dict)
 
-    @property
-    def up(self) -> bool:
-        return self.certified
-
     def summary(self) -> dict:
         return asdict(self)
 
