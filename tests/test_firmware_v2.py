@@ -344,13 +344,14 @@ def test_only_the_chosen_law_is_linked(budgets, smc_nxt, tmp_path):
 
 
 def test_the_nxt_budget(budgets):
-    """The NXT (ARM7TDMI Thumb -Os): nxtOSEK's algorithm within 256 B of stack and 6 KB of code
-    with the soft-float helpers; the sliding-mode law within 320 B and 6.5 KB (above the issue's
-    256 B and 6 KB: see the README's firmware section)."""
-    nxt = budgets["nxtosek"]["nxt"]
-    assert nxt["stack"] <= 256 and nxt["code"]["text"] <= 6144
-    smc = budgets["smc"]["nxt"]
-    assert smc["stack"] <= 320 and smc["code"]["text"] <= 6656
+    """The NXT (ARM7TDMI Thumb -Os): the default sliding-mode law and nxtOSEK's algorithm each within
+    256 B of stack from balance_control and 6 KB of linked code, soft-float helpers included; the
+    SMC's deepest chain is balance_control, its law's entry and the CasADi law (no frame between)."""
+    for name in ("smc", "nxtosek"):
+        nxt = budgets[name]["nxt"]
+        assert nxt["stack"] <= 256 and nxt["code"]["text"] <= 6144, (name, nxt["stack"], nxt["code"])
+    assert budgets["smc"]["nxt"]["chain"][:2] in (["balance_control", "twip_f32_smc_control_ref"],
+                                                  ["balance_control", "twip_f32_balancer_estimate"])
     print({k: {t: (b["stack"], b["code"]["text"], b["instructions_per_call"]) for t, b in v.items()}
            for k, v in budgets.items()})
 

@@ -70,53 +70,87 @@ static float encoder(int i, float count, int *flags) {
     return e;
 }
 
-void balance_control(float args_cmd_forward, float args_cmd_turn, float args_gyro, float args_gyro_offset,
-                     float args_theta_m_l, float args_theta_m_r, float args_battery,
-                     signed char *ret_pwm_l, signed char *ret_pwm_r) {
-    /* static, not on the task's stack (balance_control is not reentrant: its state is static) */
-    static twip_f32_sensors s;
+/* One call's inputs and working values.  Static, not on the task's stack: balance_control is not
+ * reentrant (its state is static, as nxtOSEK's is). */
+static struct {
+    float cmd_forward, cmd_turn, gyro, gyro_offset, theta_m[2], battery;
+} in;
+static twip_f32_sensors s;
+static twip_f32_actuators a;
+static float y[4], command[2], vbat;
+static int flags;   /* this call's fault bits (BALANCE_*) */
+
+/* balance_control's work before the estimate: the commands scaled, the faults handled and the
+ * readings checked.  TWIP_OK: the estimate and the law run next; else status is set and the call
+ * ends with PWM 0.  Not inlined, so that its frame is gone when balance_control calls the
+ * estimator and the law: the deepest chain is balance_control, the law's entry and the law (the
+ * nxtOSEK task's whole STACKSIZE is 512 B). */
+#if defined(__GNUC__)
+__attribute__((noinline))
+#endif
+static int prepare(void) {
     static twip_f32_commands c;
-    static twip_f32_actuators a;
-    static float y[4], command[2], vbat;
-    int flags = 0, result;
-    *ret_pwm_l = *ret_pwm_r = 0;
-    if (!ready) balance_init();
-    if (!ready) return;
-    c.speed = args_cmd_forward / CMD_MAX * K_THETADOT * BALANCE_WHEEL_RADIUS;
-    c.turn_rate = -args_cmd_turn / CMD_MAX * K_PHIDOT * BALANCE_TURN_RATE_PER_PERCENT;
-    s.battery = args_battery;
+    int result;
+    flags = 0;
+    c.speed = in.cmd_forward / CMD_MAX * K_THETADOT * BALANCE_WHEEL_RADIUS;
+    c.turn_rate = -in.cmd_turn / CMD_MAX * K_PHIDOT * BALANCE_TURN_RATE_PER_PERCENT;
+    s.battery = in.battery;
     s.accel_pitch = 0.0F;
-    s.encoder[0] = encoder(0, args_theta_m_l, &flags);
-    s.encoder[1] = encoder(1, args_theta_m_r, &flags);
+    s.encoder[0] = encoder(0, in.theta_m[0], &flags);
+    s.encoder[1] = encoder(1, in.theta_m[1], &flags);
     encoder_started = 1;
-    s.gyro = args_gyro;
-    if (args_gyro <= BALANCE_GYRO_MIN) {
+    s.gyro = in.gyro;
+    if (in.gyro <= BALANCE_GYRO_MIN) {
         s.gyro = BALANCE_GYRO_MIN;
         flags |= BALANCE_GYRO_CLIPPED;
-    } else if (args_gyro >= BALANCE_GYRO_MAX) {
+    } else if (in.gyro >= BALANCE_GYRO_MAX) {
         s.gyro = BALANCE_GYRO_MAX;
         flags |= BALANCE_GYRO_CLIPPED;
     }
-    if (!(args_gyro_offset > BALANCE_GYRO_MIN && args_gyro_offset < BALANCE_GYRO_MAX)) {
+    if (!(in.gyro_offset > BALANCE_GYRO_MIN && in.gyro_offset < BALANCE_GYRO_MAX)) {
         flags |= BALANCE_OFFSET_INVALID;
         if (BALANCE_USES_NXTOSEK || !balancer.started) {    /* the offset is needed: wait for a valid one */
             status = flags;
-            return;
+            return BALANCE_OFFSET_INVALID;
         }
     } else if (BALANCE_USES_NXTOSEK || !balancer.started) {
-        balancer.config.gyro_offset = args_gyro_offset;    /* the estimator's tracker starts from it */
+        balancer.config.gyro_offset = in.gyro_offset;    /* the estimator's tracker starts from it */
     }
     result = twip_f32_balancer_check(&balancer, &s, &c, y, command, &vbat);
-    if (result == TWIP_OK) {
-#if BALANCE_USES_NXTOSEK
-        result = twip_f32_balancer_nxtosek(&balancer, &s, command, vbat, &a);
-#else
-        twip_f32_balancer_estimate(&balancer, y);
-        result = twip_f32_balancer_act(&balancer, command, vbat, &a);
-#endif
-    }
     status = flags | result;
-    if (result != TWIP_OK) return;
+    return result;
+}
+
+void balance_control(float args_cmd_forward, float args_cmd_turn, float args_gyro, float args_gyro_offset,
+                     float args_theta_m_l, float args_theta_m_r, float args_battery,
+                     signed char *ret_pwm_l, signed char *ret_pwm_r) {
+    *ret_pwm_l = *ret_pwm_r = 0;
+    if (!ready) balance_init();
+    if (!ready) return;
+    in.cmd_forward = args_cmd_forward;
+    in.cmd_turn = args_cmd_turn;
+    in.gyro = args_gyro;
+    in.gyro_offset = args_gyro_offset;
+    in.theta_m[0] = args_theta_m_l;
+    in.theta_m[1] = args_theta_m_r;
+    in.battery = args_battery;
+    if (prepare() != TWIP_OK) return;
+#if BALANCE_USES_NXTOSEK
+    {
+        int result = twip_f32_balancer_nxtosek(&balancer, &s, command, vbat, &a);
+        status = flags | result;
+        if (result != TWIP_OK) return;
+    }
+#else
+    twip_f32_balancer_estimate(&balancer, y);
+    {   /* the law called here, not through twip_f32_balancer_act: one frame fewer on the stack */
+        int result = ${law_fn}(&balancer.law, &balancer.law_state, balancer.x_hat,
+                                   twip_f32_balancer_reference(&balancer, command), a.volts, 0);
+        result = twip_f32_balancer_output(&balancer, result, vbat, &a);
+        status = flags | result;
+        if (result != TWIP_OK) return;
+    }
+#endif
     *ret_pwm_l = (signed char)a.pwm[0];
     *ret_pwm_r = (signed char)a.pwm[1];
 }
