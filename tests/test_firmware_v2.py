@@ -191,6 +191,7 @@ int main(void) {
     step(0, OFF, OFF, 0, 0, 0); printf("battery %d %d %d\n", l, r, balance_status());
     step(0, NAN, OFF, 0, 0, 8000); printf("nan_gyro %d %d %d\n", l, r, balance_status());
     step(INFINITY, OFF, OFF, 0, 0, 8000); printf("inf_cmd %d %d %d\n", l, r, balance_status());
+    step(0, INFINITY, OFF, 0, 0, 8000); printf("inf_gyro %d %d %d\n", l, r, balance_status());
     step(0, OFF, OFF, 0, 0, 8000); printf("resumed %d %d %d\n", l, r, balance_status());
     return 0;
 }
@@ -246,7 +247,100 @@ def test_faults_are_flagged_and_control_goes_on(case, request, tmp_path):
     assert rows["valid_offset"][2] == 0 and rows["valid_offset"][:2] != [0, 0]
     assert rows["battery"] == [0, 0, 32]
     assert rows["nan_gyro"] == [0, 0, 64] and rows["inf_cmd"] == [0, 0, 64]
+    assert rows["inf_gyro"] == [0, 0, 64]   # not clipped and used: an infinite reading is a fault
     assert rows["resumed"][2] == 0
+
+
+COMMANDS = r"""
+#include <stdio.h>
+#include "balancer.h"
+int main(void) {
+    signed char l = 0, r = 0;
+    int k;
+    balance_init();
+    for (k = 0; k < 300; ++k) {
+        float fwd = k < 50 ? 0 : (k < 60 ? FIRST : 0), turn = k < 50 ? 0 : (k < 60 ? -FIRST : 0);
+        balance_control(fwd, turn, OFF + (float)((k % 7) - 3), OFF, (float)(k / 9), (float)(k / 8), 8000, &l, &r);
+        printf("%d,%d,%d\n", l, r, balance_status());
+    }
+    return 0;
+}
+"""
+
+
+@pytest.mark.parametrize("case", ["smc_nxt", "nxtosek_nxt"])
+def test_a_command_beyond_cmd_max_is_taken_as_cmd_max(case, request, tmp_path):
+    """A finite command of 1e30 for 40 ms gives the PWM of CMD_MAX (100) call by call: it does not
+    stay in the commands' low-pass (nor in nxtOSEK's) for seconds."""
+    folder = request.getfixturevalue(case)
+    runs = {first: _host_run(folder, COMMANDS, tmp_path, [f"-DOFF={NXT.gyro_offset}F", f"-DFIRST={first}F"])
+            for first in ("1e30", "100.0", "80.0")}
+    assert runs["1e30"] == runs["100.0"] != runs["80.0"]
+
+
+RESET = r"""
+#include <stdio.h>
+#include <string.h>
+#include <math.h>
+#include "twip_f32_balance.h"
+/* a balancer reset after a run (or initialised over garbage) steps as a fresh one, in one algorithm */
+static twip_f32_balance_config cfg = {
+    .algorithm = ALGORITHM, .dt = 0.004f, .gyro_scale = 57.29577951308232f,
+    .encoder_scale = 57.29577951308232f, .wheel_radius = 0.04f, .track_width = 0.14f,
+    .speed_alpha = 0.4f, .offset_wn = 0.3f, .gyro_offset = 600.0f, .gyro_min = -INFINITY,
+    .gyro_max = INFINITY, .encoder_jump = INFINITY, .battery_gain = 0.001089f, .battery_offset = 0.625f,
+    .battery_min = 1.0f, .pwm_max = 100.0f, .ref_gain = {{0, 0}, {12.86f, -0.90f}, {12.86f, 0.90f}},
+    .nxt = {-0.870303f, -31.9978f, -1.1566f, -2.78873f, -0.44721f, 0.8f, 0.996f, 25.0f},
+    .turn_gain = 2.245763097909976f, .command_alpha = 0.996f};
+static void run(twip_f32_balancer *b, int n, float speed, int print) {
+    int k;
+    for (k = 0; k < n; ++k) {
+        twip_f32_sensors s = {0};
+        twip_f32_commands c = {speed, 0.5f * speed};
+        twip_f32_actuators a;
+        int st;
+        s.gyro = 600.0f + 10.0f * sinf(k * 0.1f); s.encoder[0] = (float)(k / 5); s.encoder[1] = (float)(k / 4);
+        s.battery = 8000;
+        st = twip_f32_balancer_step(b, &s, &c, &a);
+        if (print) printf("%d %d %d %a %a\n", a.pwm[0], a.pwm[1], st, b->x_hat[0], b->x_hat[1]);
+    }
+}
+int main(int argc, char **argv) {
+    static twip_f32_balancer b;
+    twip_f32_balancer *p = &b;
+    twip_f32_controller law;
+    int i;
+    memset(&law, 0, sizeof law);
+    law.kind = TWIP_CTRL_LINEAR; law.u_max = 8.0f;
+    for (i = 0; i < 6; ++i) law.law.linear.K[0][i] = law.law.linear.K[1][i] = -(float)(i + 1);
+    if (argv[1][0] == 'g') { p = malloc(sizeof *p); memset(p, 0xff, sizeof *p); }   /* garbage */
+    twip_f32_balancer_init_law(p, &cfg, &law, twip_f32_linear_control_ref);
+    if (argv[1][0] == 'r') { run(p, 500, 0.3f, 0); twip_f32_balancer_reset(p); }  /* a run, then a reset */
+    run(p, 80, 0.0f, 1);
+    if (p != &b) free(p);
+    (void)argc;
+    return 0;
+}
+"""
+
+
+@pytest.mark.parametrize("algorithm", ["TWIP_BAL_ESTIMATOR", "TWIP_BAL_NXTOSEK", "TWIP_BAL_NXTOSEK_ESTIMATE"])
+def test_a_reset_balancer_steps_as_a_fresh_one(algorithm, smc_nxt, tmp_path):
+    """The generated _balancer_reset zeroes what the next step reads before it writes it (the
+    commands' filter and integral in nxtOSEK's estimate mode too), without memset: after a run and a
+    reset, and over a balancer of garbage, the outputs equal a fresh balancer's bit for bit."""
+    cc = require_tool("cc")
+    (tmp_path / "main.c").write_text(RESET.replace("#include <string.h>", "#include <string.h>\n#include <stdlib.h>"))
+    exe = tmp_path / "reset"
+    generated = [s for s in _sources(smc_nxt) if Path(s).name.startswith("twip_f32")]
+    subprocess.run([cc, "-std=c99", "-O2", "-ffp-contract=off", "-fsanitize=address,undefined",
+                    "-fno-sanitize-recover=all", "-I", str(smc_nxt), f"-DALGORITHM={algorithm}",
+                    str(tmp_path / "main.c"), *generated, "-lm", "-o", str(exe)], check=True)
+    out = {how: subprocess.run([str(exe), how], capture_output=True, text=True, check=True, timeout=60).stdout
+           for how in ("fresh", "reset", "garbage")}
+    rows = [line.split() for line in out["fresh"].splitlines()]
+    assert len(rows) == 80 and any(r[2] == "0" and r[:2] != ["0", "0"] for r in rows)   # it ran and acted
+    assert out["reset"] == out["fresh"] and out["garbage"] == out["fresh"]
 
 
 def test_ev3_readings_at_or_below_zero_are_used(smc_ev3, tmp_path):

@@ -186,7 +186,7 @@ def _template_values(robot, name, law, cfg, sensors, nxtosek, speed_gain, turn_g
                              for t in tunables)
         init_config = ""
         law_fn = f"twip_f32_{law.kind}_control_ref"
-        parts = "the estimator (twip_f32_balancer_estimate, _act)"
+        parts = "the estimator and the step (twip_f32_balancer_estimate, _reference, _output)"
         first = tunables[0]["global"] if tunables else "K_THETADOT"
         own = (f"this law does not use them; linking that file instead of this one fails with an "
                f"undefined reference to {first}, it is not silently ignored.")

@@ -36,14 +36,16 @@ __all__ = ["TARGETS", "budget_nxtosek", "call_graph_stack", "measure_source", "A
 
 MEASURE = Path(str(files(__package__) / "templates" / "nxtosek_measure" / "measure.c"))
 #: the maths-library symbols the drop-in may call
-ALLOWED_LIBM = {"sinf", "cosf", "sqrtf"}
+ALLOWED_LIBM = {"sinf", "cosf", "sqrtf", "fabsf"}   # fabsf: a call under -ffreestanding (nxtOSEK's flags)
 #: symbols of the C library proper (not libm) the drop-in may call
 ALLOWED_LIBC = {"memcpy", "memset"}
 #: the owners' processors: compile flags (nxtOSEK's ecrobot.mak: ARM7TDMI Thumb -Os; EV3RT: ARM926EJ-S
 #: -O2, no FPU), and how QEMU runs the measurement
 TARGETS = {
     "nxt": {"title": "NXT ARM7TDMI (Thumb, -Os, soft float)",
-            "flags": ["-mcpu=arm7tdmi", "-mthumb", "-mfloat-abi=soft", "-Os"],
+            # nxtOSEK's ecrobot/tool_gcc.mak CFLAGS (its inlining parameter included), soft float
+            "flags": ["-mcpu=arm7tdmi", "-mthumb", "-mthumb-interwork", "-mfloat-abi=soft", "-Os", "-ffreestanding",
+                      "-fsigned-char", "--param", "max-inline-insns-single=1000"],
             "qemu": ["-M", "versatilepb", "-cpu", "ti925t"], "counter": "TWIP_SP804"},
     "ev3": {"title": "EV3 ARM926EJ-S (ARM, -O2, soft float)",
             "flags": ["-mcpu=arm926ej-s", "-marm", "-mfloat-abi=soft", "-O2"],
@@ -76,7 +78,7 @@ def _veneer(name: str) -> str:
 
 def _library_frames(objdump: str, nm: str, elf: Path, cwd: Path) -> tuple[dict[str, int], dict[str, set[str]]]:
     """Frames and calls of every function of the linked image, from its disassembly: the
-    registers pushed (``push``, ``stmdb sp!``/``stmfd sp!``) and ``sub sp, #N``; calls are
+    registers pushed (``push``, ``stmdb sp!``/``stmfd sp!``, ``str rN, [sp, #-N]!``) and ``sub sp, #N``; calls are
     ``bl``/``blx`` to a named symbol (veneers mapped to their target).  A symbol sharing its
     address with another (``__aeabi_fadd`` and ``__addsf3``) gets that one's frame and calls."""
     frames: dict[str, int] = {}
@@ -94,6 +96,9 @@ def _library_frames(objdump: str, nm: str, elf: Path, cwd: Path) -> tuple[dict[s
         push = re.match(r"(?:push|stmdb\s+sp!,|stmfd\s+sp!,)\s*\{([^}]*)\}", ins)
         if push:
             frames[name] += 4 * len([r for r in push.group(1).split(",") if r.strip()])
+        pre = re.match(r"str\s+\w+,\s*\[sp,\s*#-(\d+)\]!", ins)    # str lr, [sp, #-8]! (libgcc's fcmp)
+        if pre:
+            frames[name] += int(pre.group(1))
         sub = re.match(r"sub\s+sp,\s*(?:sp,\s*)?#(\d+)", ins)
         if sub:
             frames[name] += int(sub.group(1))

@@ -1,8 +1,11 @@
 /* balancer.c: nxtOSEK's balance_init / balance_control around the generated sensor-level step,
  * written by twip export --api nxtosek for robot ${robot}, controller ${controller} at ${period_ms} ms,
  * sensors ${sensors}.  ${design_note}
- * It binds ${law_text} (twip_f32_balancer_init_law), so a build with -ffunction-sections and
- * --gc-sections links only that, ${algorithm_parts} and the soft-float helpers they use.
+ * It uses ${law_text} (balance_control calls it itself, not through twip_f32_balancer_act: one
+ * stack frame fewer), so a build with -ffunction-sections and --gc-sections (nxtOSEK's
+ * tool_gcc.mak has both) links only that, ${algorithm_parts} and the soft-float helpers they use.
+ *
+ * A finite cmd_forward or cmd_turn beyond +-CMD_MAX is taken as +-CMD_MAX.
  *
  * What the faults do (docs/firmware-owners.md, "Status bits"):
  * - a gyro reading at or beyond [${gyro_min}, ${gyro_max}] counts is used clipped to that range and
@@ -12,7 +15,7 @@
  *   nxt_motor_set_count, a wrap, a glitch) is taken as not having moved in that period: the jump
  *   goes into a per-wheel bias, BALANCE_ENCODER_JUMP is flagged and control goes on; balance_init
  *   clears the bias;
- * - a NaN or infinite reading, a battery reading below the PWM scale, or a law's refusal: PWM 0
+ * - a NaN or infinite reading (the gyro's too: it is not clipped), a battery reading below the PWM scale, or a law's refusal: PWM 0
  *   for that call, the estimator's state kept, the next good call resumes. */
 #include <math.h>
 #include <string.h>
@@ -56,6 +59,13 @@ ${init_config}
     encoder_started = 0;
 }
 
+/* a finite command within +-CMD_MAX (a larger one would stay in the commands' low-pass for
+ * seconds); NaN or infinite is left for the check below to flag (PWM 0) */
+static float clamp_command(float cmd) {
+    if (!twip_f32_all_finite(&cmd, 1)) return cmd;
+    return cmd > CMD_MAX ? CMD_MAX : (cmd < -CMD_MAX ? -CMD_MAX : cmd);
+}
+
 /* the encoder count continued across a jump (see the top of the file) */
 static float encoder(int i, float count, int *flags) {
     float e = count + encoder_bias[i];
@@ -92,15 +102,17 @@ static int prepare(void) {
     static twip_f32_commands c;
     int result;
     flags = 0;
-    c.speed = in.cmd_forward / CMD_MAX * K_THETADOT * BALANCE_WHEEL_RADIUS;
-    c.turn_rate = -in.cmd_turn / CMD_MAX * K_PHIDOT * BALANCE_TURN_RATE_PER_PERCENT;
+    c.speed = clamp_command(in.cmd_forward) / CMD_MAX * K_THETADOT * BALANCE_WHEEL_RADIUS;
+    c.turn_rate = -clamp_command(in.cmd_turn) / CMD_MAX * K_PHIDOT * BALANCE_TURN_RATE_PER_PERCENT;
     s.battery = in.battery;
     s.accel_pitch = 0.0F;
     s.encoder[0] = encoder(0, in.theta_m[0], &flags);
     s.encoder[1] = encoder(1, in.theta_m[1], &flags);
     encoder_started = 1;
     s.gyro = in.gyro;
-    if (in.gyro <= BALANCE_GYRO_MIN) {
+    if (!twip_f32_all_finite(&in.gyro, 1)) {
+        /* NaN or infinite: left as it is, for the check below to flag (PWM 0) */
+    } else if (in.gyro <= BALANCE_GYRO_MIN) {
         s.gyro = BALANCE_GYRO_MIN;
         flags |= BALANCE_GYRO_CLIPPED;
     } else if (in.gyro >= BALANCE_GYRO_MAX) {
@@ -124,16 +136,16 @@ static int prepare(void) {
 void balance_control(float args_cmd_forward, float args_cmd_turn, float args_gyro, float args_gyro_offset,
                      float args_theta_m_l, float args_theta_m_r, float args_battery,
                      signed char *ret_pwm_l, signed char *ret_pwm_r) {
-    *ret_pwm_l = *ret_pwm_r = 0;
-    if (!ready) balance_init();
-    if (!ready) return;
-    in.cmd_forward = args_cmd_forward;
+    in.cmd_forward = args_cmd_forward;   /* first: no argument is kept across a call */
     in.cmd_turn = args_cmd_turn;
     in.gyro = args_gyro;
     in.gyro_offset = args_gyro_offset;
     in.theta_m[0] = args_theta_m_l;
     in.theta_m[1] = args_theta_m_r;
     in.battery = args_battery;
+    *ret_pwm_l = *ret_pwm_r = 0;
+    if (!ready) balance_init();
+    if (!ready) return;
     if (prepare() != TWIP_OK) return;
 #if BALANCE_USES_NXTOSEK
     {
