@@ -21,6 +21,7 @@ from ..core.defaults import (
 )
 from .design import cmd_design
 from .export import cmd_export
+from .identify import cmd_identify
 from .model import cmd_errata, cmd_linearize, cmd_model, cmd_rhs, cmd_robots
 from .simulate import cmd_simulate
 from .studies import cmd_margins, cmd_report, cmd_robustness
@@ -151,6 +152,8 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.add_argument("--csv", help="write t, x, u, sigma as CSV to this file")
     p.add_argument("--mat", help="write the result, the design model (A, B, E) and the law to this MATLAB .mat file")
+    p.add_argument("--log-out", help="with --sensors: write the balancer's log (one row per call: t, commands, gyro, "
+                                     "encoders, battery, PWM) as CSV, the format twip identify reads")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("report", help="the paper's Table II and figures for a robot")
@@ -275,6 +278,24 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the sensors' noise and drift")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_margins)
+
+    p = sub.add_parser("identify", help="a robot file from logs of its balancer (grey-box, multiple shooting, "
+                                        "IPOPT): estimates, standard deviations, what the logs cannot separate")
+    p.add_argument("--robot", default="nxtway-gs", help="base robot: preset name or TOML file")
+    p.add_argument("--log", action="append", required=True, metavar="CSV",
+                   help="a balancer log (t,cmd_forward,cmd_turn,gyro,gyro_offset,count_l,count_r,battery_mv,"
+                        "pwm_l,pwm_r; repeatable): the fit's data")
+    p.add_argument("--holdout", action="append", metavar="CSV",
+                   help="a log kept out of the fit, for the closed-loop NRMSE per signal (repeatable)")
+    p.add_argument("--sensors", default="nxt", help="nxt, ev3, robot (the robot file's [sensors]) or a TOML "
+                                                    "file with [sensors]: the robot that logged")
+    p.add_argument("--controller", default="nxtosek", choices=controller_names(),
+                   help="the balancer that ran: nxtOSEK's published one, or a law of this toolkit exported "
+                        "for the base robot")
+    p.add_argument("--out", required=True, help="the identified robot file (TOML); its uncertainty goes "
+                                                "beside it as NAME.uncertainty.toml (a --distribution file)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_identify)
 
     p = sub.add_parser("errata", help="where the printed paper disagrees with the derivation")
     p.add_argument("--json", action="store_true")

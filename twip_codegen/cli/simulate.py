@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from .output import wrote
 
-__all__ = ["cmd_simulate", "simulate_request", "print_sensor_info"]
+__all__ = ["cmd_simulate", "simulate_request", "print_sensor_info", "write_balancer_log"]
 
 #: options of ``simulate`` whose request field has another name
 _RENAMED = {"json_output": "json"}
@@ -21,7 +21,17 @@ def simulate_request(args):
 
 def cmd_simulate(args) -> int:
     from ..control.requests import run_simulate
+    log_out = getattr(args, "log_out", None)
+    if log_out:
+        from ..core import files
+        from ..core.errors import InputError
+        if args.sensors in (None, "ideal"):
+            raise InputError("--log-out writes the balancer's readings: add --sensors nxt, robot or FILE")
+        files.output_file(log_out, "--log-out")            # before the work, not after it
     out = run_simulate(simulate_request(args))
+    if log_out:
+        write_balancer_log(out, log_out)
+        out.written.append((log_out, "the balancer's log (twip identify --log)"))
     for path, what in out.written:
         wrote(args, f"{path}: {what}")
     if args.json:
@@ -29,6 +39,19 @@ def cmd_simulate(args) -> int:
         return 0
     print_simulation(out)
     return 0
+
+
+def write_balancer_log(out, path: str) -> None:
+    """The sensor-level run of ``out`` as a balancer log (:func:`twip_codegen.identify.log.log_from_run`)."""
+    from ..identify.log import log_from_run, write_log
+    from ..sim.reference import command_samples
+    from ..sim.requests import parse_commands
+    req = out.request
+    v_ref, w_ref, _ = parse_commands(*(None if v is None else str(v) for v in (req.v_ref, req.yaw_rate_ref)))
+    t = out.sensor_run.result.t
+    data = log_from_run(out.sensor_run, out.plant, out.design, req.seed, command_samples(v_ref, t, "v_ref", "m/s"),
+                        command_samples(w_ref, t, "yaw_rate_ref", "rad/s"))
+    write_log(path, data, "--log-out")
 
 
 def print_simulation(out) -> None:

@@ -136,7 +136,8 @@ def run_simulate(request: SimulateRequest) -> SimulateOutcome:
     out = SimulateOutcome(request=req, plant=plant, design=design, controller=ctrl, result=res, dt=dt,
                           metrics=response_metrics(res),
                           tracking=tracking_metrics(res, after) if res.reference is not None else None,
-                          after=after, outcome=_outcome(res), sensors=sensor_info, schedule=schedule)
+                          after=after, outcome=_outcome(res), sensors=sensor_info, schedule=schedule,
+                          sensor_run=sr if sensors is not None else None)
     if req.csv:
         out.write_csv(req.csv)
     if req.mat:

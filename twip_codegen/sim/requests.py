@@ -265,6 +265,7 @@ class SimulateOutcome:
     sensors: dict | None = None
     schedule: str | None = None
     written: list = field(default_factory=list)
+    sensor_run: object = None       # the SensorResult of a sensor-level run (twip simulate --log-out)
 
     def lean_and_path(self) -> dict:
         """``peak_lean`` (max |theta_p| over the run, rad, up to a fall) and, for ``physics-3d``,
