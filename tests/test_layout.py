@@ -55,7 +55,7 @@ PACKAGE = "twip_codegen"
 DERIVE = "derive"
 # Rank of each room: an import may go to a room of lower rank, or to its own room.  Equal rank,
 # different rooms: siblings, which do not import each other.
-RANKS = {"core": 0, "model": 1, "sim": 2, "control": 3, "studies": 4, "firmware": 4, "cli": 5}
+RANKS = {"core": 0, "model": 1, "sim": 2, "control": 3, "studies": 4, "firmware": 4, "identify": 4, "cli": 5}
 # The modules outside the rooms and the rooms each may import.
 OUTSIDE = {PACKAGE: {"core", "model", "sim", "control", "studies", "firmware"},
            f"{PACKAGE}.__main__": {"cli"},

@@ -2,7 +2,7 @@
 
 ``pip install 'twip-codegen[plot]'`` brings matplotlib (figures, the robot animation, ``twip
 report``); ``[parallel]`` brings Dask and tqdm (``twip robustness --workers/--scheduler`` and its
-progress bar).  :func:`require` imports one and, when it is missing, raises
+progress bar); ``[identify]`` brings CasADi with IPOPT (``twip identify``).  :func:`require` imports one and, when it is missing, raises
 :class:`~twip_codegen.core.errors.MissingExtraError` with a one-line message naming the extra.
 """
 
@@ -15,7 +15,8 @@ from .errors import MissingExtraError
 __all__ = ["EXTRAS", "require"]
 
 # Top-level module -> the extra that installs it.
-EXTRAS = {"matplotlib": "plot", "dask": "parallel", "distributed": "parallel", "tqdm": "parallel"}
+EXTRAS = {"matplotlib": "plot", "dask": "parallel", "distributed": "parallel", "tqdm": "parallel",
+          "casadi": "identify"}
 
 
 def require(module: str, purpose: str):

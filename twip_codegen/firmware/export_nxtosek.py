@@ -38,13 +38,17 @@ from ..model.plant import Plant
 from ..sim.sensors import BalanceConfig, SensorModel, balance_config
 from .c_text import c_comment, c_float
 
-__all__ = ["export_nxtosek", "check_inputs", "BUNDLE_SOURCES", "OWNER_FILES", "law_globals"]
+__all__ = ["export_nxtosek", "check_inputs", "BUNDLE_SOURCES", "OWNER_FILES", "LOG_FILES", "law_globals"]
 
 TEMPLATES = Path(str(files(__package__) / "templates" / "nxtosek"))
 BUNDLE_SOURCES = ("twip_f32.h", "twip_f32.c", "twip_f32_cas.h", "twip_f32_cas.c", "twip_f32_balance.h",
                   "twip_f32_balance.c", "twip_f32_est_cas.h", "twip_f32_est_cas.c")
 #: the files written from templates (the owner's part of the folder)
 OWNER_FILES = ("balancer.h", "balancer.c", "balancer_param.c")
+#: the logging hook, copied as they are (``templates/nxtosek_log``): a ring buffer of the rows
+#: ``twip identify --log`` reads, filled after each ``balance_control`` call (docs/identify.md)
+LOG_FILES = ("balancer_log.h", "balancer_log.c")
+LOG_TEMPLATES = Path(str(files(__package__) / "templates" / "nxtosek_log"))
 #: the sensor model's numbers that reach the C, with their units (for the float-range refusal)
 SENSOR_UNITS = {"period": "s", "gyro_scale": "count/(rad/s)", "gyro_offset": "count", "gyro_offset_error": "count",
                 "gyro_min": "count", "gyro_max": "count", "encoder_counts": "count per revolution",
@@ -154,11 +158,13 @@ def export_nxtosek(robot, controller, out: Path, sensors: SensorModel, certifica
             shutil.copyfile(c_dir / src, tmp / src)
         for src in OWNER_FILES:
             (tmp / src).write_text(Template((TEMPLATES / src).read_text()).substitute(**values))
+        for src in LOG_FILES:
+            shutil.copyfile(LOG_TEMPLATES / src, tmp / src)
         if certificate is not None:
             from ..core.jsonio import dumps
             (tmp / "certificate.json").write_text(dumps(certificate) + "\n")
     extra = ["certificate.json"] if certificate is not None else []
-    return {"folder": str(out), "files": sorted([*OWNER_FILES, *BUNDLE_SOURCES, *extra]),
+    return {"folder": str(out), "files": sorted([*OWNER_FILES, *LOG_FILES, *BUNDLE_SOURCES, *extra]),
             "controller": name, "kind": law.kind, "period": dt, "speed_gain": speed_gain,
             "turn_gain": turn_gain, "algorithm": "nxtosek" if nxtosek else "estimator",
             "law_entry": values["law_fn"], "tunables": values["tunables"], "sensors": sensors.summary()}

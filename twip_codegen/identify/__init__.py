@@ -10,7 +10,20 @@
 - :mod:`.sampler`: random physically consistent robots near a base robot.
 """
 
-from .identify import Identification, identify
 from .log import LOG_COLUMNS, BalancerLog, LogError, read_log, write_log
+
+# CasADi (the extra ``identify``) is imported on use: the log's reader and writer need only numpy
+# (``twip simulate --log-out``).
+_LAZY = {"identify": "identify", "Identification": "identify"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        from importlib import import_module
+        from ..core.extras import require
+        require("casadi", "twip identify (the grey-box fit)")
+        return getattr(import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["identify", "Identification", "read_log", "write_log", "BalancerLog", "LogError", "LOG_COLUMNS"]
