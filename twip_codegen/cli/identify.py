@@ -1,4 +1,4 @@
-"""``twip identify``: a robot file from logs of its balancer (:func:`twip_codegen.identify.identify`)."""
+"""``twip identify``: a robot file from logs of its balancer (:func:`twip_codegen.identify.pipeline.identify`)."""
 
 from __future__ import annotations
 
@@ -33,7 +33,8 @@ def cmd_identify(args) -> int:
     files.output_file(uncertainty, "--out (its .uncertainty.toml)")
     logs = [read_log(path, sensors.pwm_max) for path in args.log]
     holdout = [read_log(path, sensors.pwm_max) for path in (args.holdout or [])]
-    result = identify(base, logs, sensors, controller=args.controller, holdout=holdout)
+    result = identify(base, logs, sensors, controller=args.controller, holdout=holdout,
+                      measured=tuple(args.measured or ()))
     name = Path(args.out).stem
     with files.atomic_file(uncertainty, "--out") as tmp:
         Path(tmp).write_text(distribution_text(result), encoding="utf-8")

@@ -292,6 +292,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--controller", default="nxtosek", choices=controller_names(),
                    help="the balancer that ran: nxtOSEK's published one, or a law of this toolkit exported "
                         "for the base robot")
+    p.add_argument("--measured", action="append", metavar="KEY",
+                   help="a parameter you measured (e.g. track_width, wheel_radius): kept at the base's value, "
+                        "not estimated (repeatable)")
     p.add_argument("--out", required=True, help="the identified robot file (TOML); its uncertainty goes "
                                                 "beside it as NAME.uncertainty.toml (a --distribution file)")
     p.add_argument("--json", action="store_true")

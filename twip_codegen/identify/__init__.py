@@ -4,7 +4,7 @@
 - :mod:`.model`: the ``physics`` model as a CasADi expression with the parameters symbolic;
 - :mod:`.compiled`: its RK4 map and Jacobians compiled once (cached);
 - :mod:`.estimate`: the multiple-shooting fit (IPOPT) and the reduced sensitivity;
-- :mod:`.identify`: identifiability, the fit, the Fisher information, the held-out fit;
+- :mod:`.pipeline`: identifiability, the fit, the Fisher information, the held-out fit;
 - :mod:`.holdout`: the balancer's replay and the closed-loop fit on a held-out log;
 - :mod:`.robot_file`: the identified robot file and its uncertainty (a ``--distribution`` file);
 - :mod:`.sampler`: random physically consistent robots near a base robot.
@@ -14,7 +14,7 @@ from .log import LOG_COLUMNS, BalancerLog, LogError, read_log, write_log
 
 # CasADi (the extra ``identify``) is imported on use: the log's reader and writer need only numpy
 # (``twip simulate --log-out``).
-_LAZY = {"identify": "identify", "Identification": "identify"}
+_LAZY = {"identify": "pipeline", "Identification": "pipeline"}
 
 
 def __getattr__(name: str):

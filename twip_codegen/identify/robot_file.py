@@ -28,7 +28,7 @@ def _number(value: float) -> str:
 
 
 def robot_text(result, name: str, distribution_path: str | None = None) -> str:
-    """The identified robot file (TOML) of an :class:`~twip_codegen.identify.identify.Identification`."""
+    """The identified robot file (TOML) of an :class:`~twip_codegen.identify.pipeline.Identification`."""
     robot, base = result.robot, result.base
     lines = [f"# {name}: identified by twip identify from the balancer log(s) "
              f"{', '.join(result.logs)}, base robot {base.name}.",
@@ -53,6 +53,9 @@ def robot_text(result, name: str, distribution_path: str | None = None) -> str:
         if key in result.free:
             note = (f"{unit}, identified: {result.factors[key]:.4g} x base, relative std "
                     f"{result.relative_std[key]:.2%}")
+        elif key in result.adjusted:
+            note = (f"{unit}, moved from the base's {result.adjusted[key][0]:.6g} into the triangle inequality "
+                    "of the identified inertias (planar logs do not see it)")
         elif key in base.from_rule:
             lines.append(f"# {key} = {_number(value)}   # {unit}, the default rule (as the base)")
             continue

@@ -60,6 +60,7 @@ class Identification:
     replay: list = field(default_factory=list)
     holdout: list = field(default_factory=list)
     logs: list = field(default_factory=list)
+    adjusted: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
         """A JSON-ready summary."""
@@ -80,6 +81,7 @@ class Identification:
             "solver": {"status": self.status, "iterations": self.iterations},
             "replay_match": self.replay,
             "holdout": self.holdout,
+            "adjusted": self.adjusted,
         }
 
 
@@ -104,7 +106,7 @@ def _subset(J: np.ndarray, keys: list, n_offsets: int, tol: float):
 
 
 def identify(base, logs, sensors, controller: str = "nxtosek", holdout=(), substeps: int = 2,
-             rank_tol: float = RANK_TOL, max_iter: int = 200) -> Identification:
+             rank_tol: float = RANK_TOL, max_iter: int = 200, measured=()) -> Identification:
     """Identify the robot that produced ``logs`` (see the module docstring).
 
     Parameters
@@ -119,6 +121,9 @@ def identify(base, logs, sensors, controller: str = "nxtosek", holdout=(), subst
         The balancer that ran (``nxtosek`` or a law of this toolkit, built for ``base``).
     holdout : list of BalancerLog
         Logs kept out of the fit, on which the closed-loop fit is measured.
+    measured : sequence of str
+        Parameters the owner measured (a ruler's track width, a scale's mass): kept at the base's
+        values, not candidates.
     """
     from ..model.plant import Plant
     from .holdout import balancer_for, closed_loop_log, nrmse, replay_match
@@ -132,7 +137,11 @@ def identify(base, logs, sensors, controller: str = "nxtosek", holdout=(), subst
 
     stage0 = build_problem(logs, base, sensors, (), substeps)
     first = solve(stage0, max_iter)
-    candidates = [k for k in CANDIDATES if base.parameters[k] != 0]
+    unknown = sorted(set(measured) - set(CANDIDATES))
+    if unknown:
+        raise InputError(f"--measured {unknown[0]!r} is not a parameter the fit can move; those are: "
+                         f"{', '.join(CANDIDATES)}")
+    candidates = [k for k in CANDIDATES if base.parameters[k] != 0 and k not in measured]
     w = np.concatenate([first.w[:stage0.n_state], np.zeros(len(candidates)), first.offsets])
     J = reduced_sensitivity(build_problem(logs, base, sensors, candidates, substeps, w_init=w), w)
     free, rel, directions = _subset(J, candidates, len(logs), rank_tol)
@@ -140,7 +149,7 @@ def identify(base, logs, sensors, controller: str = "nxtosek", holdout=(), subst
     problem = build_problem(logs, base, sensors, free, substeps,
                             w_init=np.concatenate([first.w[:stage0.n_state], np.zeros(len(free)), first.offsets]))
     fit = solve(problem, max_iter)
-    robot = base.scaled(fit.factors)
+    robot, adjusted = _consistent(base.scaled(fit.factors))
     Jf = reduced_sensitivity(problem, fit.w)
     residual = np.asarray(problem.residual(fit.w)).reshape(-1)
     dof = max(residual.size - 6 * len(logs) - Jf.shape[1], 1)     # initial states, parameters, offsets
@@ -158,7 +167,8 @@ def identify(base, logs, sensors, controller: str = "nxtosek", holdout=(), subst
                          relative_std={k: float(v) for k, v in zip(free, std)}, correlation=corr,
                          trade_offs=trade, singular_values=rel, null_directions=directions,
                          gyro_offsets=fit.offsets, residual_rms=rms, status=fit.status,
-                         iterations=fit.iterations, replay=replay, logs=[lg.path for lg in logs])
+                         iterations=fit.iterations, replay=replay, logs=[lg.path for lg in logs],
+                         adjusted=adjusted)
     for log in holdout:
         fits = {}
         for name, candidate in (("identified", robot), ("base", base)):
@@ -167,6 +177,24 @@ def identify(base, logs, sensors, controller: str = "nxtosek", holdout=(), subst
     if not math.isfinite(s2):
         raise InputError("the fit's residuals are not finite: the log does not fit this model")
     return out
+
+
+def _consistent(robot):
+    """The 3-D model's inertias, which planar logs do not see, moved as little as the triangle
+    inequalities of :data:`~twip_codegen.model.robot.INERTIA_TRIANGLES` need after the planar ones
+    changed (roll within ``|Jp - Jpd|`` and ``Jp + Jpd``, a wheel's diametral at least half its axial
+    inertia); returns the robot and what was moved (key -> (before, after))."""
+    from dataclasses import replace
+    p = dict(robot.parameters)
+    jp, jpd = p["body_pitch_inertia"], p["body_yaw_inertia"]
+    moves = {}
+    roll = min(max(p["body_roll_inertia"], abs(jp - jpd)), jp + jpd)
+    wheel = max(p["wheel_diametral_inertia"], p["wheel_inertia"] / 2)
+    for key, value in (("body_roll_inertia", roll), ("wheel_diametral_inertia", wheel)):
+        if value != p[key]:
+            moves[key] = (p[key], value)
+            p[key] = value
+    return (replace(robot, parameters=p) if moves else robot), moves
 
 
 def _residual_rms(residual: np.ndarray, logs, sigma: dict) -> dict:
