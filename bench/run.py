@@ -725,7 +725,44 @@ def update_readme(r: dict, md: str) -> bool:
     return True
 
 
-PARTS = {"derive": lambda q: bench_derive(1 if q else 3), "single": bench_single,
+def bench_identify(quick: bool) -> dict:
+    """`twip identify` end to end (issue 36): a 16 s log and a 10 s held-out log of a random robot
+    that is not the preset (tests/test_identify_fit.py's robot 11), the CLI's wall and CPU time
+    (the compiled model already cached: a first run adds its one compilation, compile_s), the
+    unstable pole's error and the held-out tilt NRMSE against the preset's; goal <= 30 s."""
+    from tests.test_identify_fit import MIN_POLE_CHANGE, _log
+    from twip_codegen.identify.compiled import step_functions
+    from twip_codegen.identify.sampler import perturbed_robot, unstable_pole
+    robot = perturbed_robot("nxtway-gs", 11, min_pole_change=MIN_POLE_CHANGE, name="owner11")
+    t = time.perf_counter()
+    step_functions(len(robot.vector()), 2, True)
+    out = {"compile_s": time.perf_counter() - t, "load_average_at_start": os.getloadavg()[0]}
+    with tempfile.TemporaryDirectory() as tmp:
+        log = _log(robot, Path(tmp) / "run.csv", 11, 16.0, 1.0)
+        hold = _log(robot, Path(tmp) / "holdout.csv", 1011, 10.0, 1.5)
+        walls, cpus = [], []
+        for _ in range(1 if quick else 3):
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            w = time.perf_counter()
+            proc = subprocess.run([sys.executable, "-m", "twip_codegen", "identify", "--log", str(log), "--holdout",
+                                   str(hold), "--out", str(Path(tmp) / "mine.toml"), "--json"], cwd=ROOT,
+                                  capture_output=True, text=True, check=True)
+            walls.append(time.perf_counter() - w)
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpus.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
+    summary = json.loads(proc.stdout)
+    true_pole = unstable_pole(robot)
+    fit = summary["holdout"][0]["nrmse"]
+    out.update({"wall_s": stats(walls), "cpu_s": stats(cpus), "goal_s": 30.0,
+                "pole_error": summary["unstable_pole"]["identified"] / true_pole - 1,
+                "preset_pole_error": summary["unstable_pole"]["base"] / true_pole - 1,
+                "tilt_nrmse": fit["identified"]["tilt"], "preset_tilt_nrmse": fit["base"]["tilt"],
+                "estimated": list(summary["estimates"]), "kept_at_base": summary["fixed_at_base"],
+                "iterations": summary["solver"]["iterations"]})
+    return out
+
+
+PARTS = {"identify": bench_identify, "derive": lambda q: bench_derive(1 if q else 3), "single": bench_single,
          "overhead": lambda q: bench_overhead(), "batch": lambda q: bench_batch(1000 if q else 10000, 500),
          "dask": lambda q: bench_dask(50 if q else 100), "firmware": lambda q: bench_firmware(),
          "startup": lambda q: bench_startup(3 if q else 10), "issue24": lambda q: bench_issue24(),
@@ -775,6 +812,8 @@ def main() -> int:
     results["sensors"] = bench_sensors(quick)
     print("the real-loop design ...", flush=True)
     results["realloop"] = bench_realloop(quick)
+    print("identify (issue 36) ...", flush=True)
+    results["identify"] = bench_identify(quick)
     results["machine"]["load_average_at_end"] = os.getloadavg()
     results["bench_wall_s"] = time.perf_counter() - t_start
     (OUT / "results.json").write_text(json.dumps(results, indent=2) + "\n")
