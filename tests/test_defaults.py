@@ -14,7 +14,9 @@ from twip_codegen.studies.robustness import Study
 # Options whose default differs between commands on purpose, with the command that differs: the
 # report's Table II runs 20 s because the paper's position settles at 10.28 s.
 DIFFERENT_ON_PURPOSE = {("--t-end", "report"): D.REPORT_T_END,
-                        ("--controller", "design"): "all"}   # design --sensors: every law by default
+                        ("--controller", "design"): "all",   # design --sensors: every law by default
+                        # identify: the balancer that logged is nxtOSEK's, on the NXT's sensors
+                        ("--controller", "identify"): "nxtosek", ("--sensors", "identify"): "nxt"}
 
 
 def _commands():

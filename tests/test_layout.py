@@ -13,9 +13,9 @@ initialisation of parent packages that every import of a submodule implies (it r
 never up a room).  ``twip_codegen/firmware/templates/`` is not package code (it is copied into the
 exported bundle) and is skipped.
 
-The rooms, lowest first (``RANKS``): ``core < model < sim < control < {studies, firmware} < cli``.
-An import from a room goes to the same room or a lower one; ``studies`` and ``firmware`` share a
-floor and neither imports the other.  control sits above sim because the robust design and the
+The rooms, lowest first (``RANKS``): ``core < model < sim < control < {studies, firmware, identify} < cli``.
+An import from a room goes to the same room or a lower one; ``studies``, ``firmware`` and
+``identify`` share a floor and none imports another.  control sits above sim because the robust design and the
 controllers' certificates simulate closed loops; sim takes any law through the ``ControlLaw`` ABI
 (a ctypes struct) and imports nothing of control.  Three modules stand outside the rooms
 (``OUTSIDE``, with what each may import): the package's ``__init__`` (the public names: core
@@ -477,7 +477,7 @@ def _write(root: Path, files: dict[str, str]) -> Path:
 
 
 def _house(root: Path, extra: dict[str, str] | None = None) -> Path:
-    """A package ``pkg`` with the seven rooms and an outside ``__init__`` and ``__main__``, all
+    """A package ``pkg`` with the rooms of :data:`RANKS` and an outside ``__init__`` and ``__main__``, all
     importing down, and ``extra`` files on top."""
     files = {f"pkg/{r}/__init__.py": "" for r in RANKS}
     files.update({
@@ -508,7 +508,7 @@ def test_a_house_that_keeps_the_rules_passes(tmp_path):
     _house(tmp_path)
     assert cycles(graph(tmp_path, "pkg")) == []
     assert _floors(tmp_path) == []
-    assert len(subpackages(tmp_path, "pkg")) == 7
+    assert len(subpackages(tmp_path, "pkg")) == len(RANKS)
     assert oversize(tmp_path, "pkg") == []
     assert unresolved(tmp_path, "pkg") == []
 
@@ -569,11 +569,11 @@ def test_a_sibling_import_is_found(tmp_path):
 def test_imports_to_and_from_the_outside_modules_are_checked(tmp_path):
     _house(tmp_path, {"pkg/__main__.py": "from .cli import main\nfrom .studies import report\n",
                       "pkg/model/version.py": "from .. import Oops\n",
-                      "pkg/identify/__init__.py": ""})
+                      "pkg/attic/__init__.py": ""})
     assert sorted(_floors(tmp_path)) == sorted([
         "pkg.__main__ (outside the rooms) imports pkg.studies.report (studies), line 2; it may import ['cli']",
         "pkg.model.version (model) imports pkg (outside the rooms, which imports control, sim), line 1",
-        "pkg.identify: in no room (rooms: core, model, sim, control, studies, firmware, cli)"])
+        "pkg.attic: in no room (rooms: core, model, sim, control, studies, firmware, identify, cli)"])
 
 
 def test_an_import_of_nothing_is_found(tmp_path):

@@ -2,7 +2,8 @@
 
 ``pip install 'twip-codegen[plot]'`` brings matplotlib (figures, the robot animation, ``twip
 report``); ``[parallel]`` brings Dask and tqdm (``twip robustness --workers/--scheduler`` and its
-progress bar); ``[identify]`` brings CasADi with IPOPT (``twip identify``).  :func:`require` imports one and, when it is missing, raises
+progress bar); ``[identify]`` brings CasADi with IPOPT (``twip identify``).
+:func:`require` imports one and, when it is missing, raises
 :class:`~twip_codegen.core.errors.MissingExtraError` with a one-line message naming the extra.
 """
 

@@ -20,6 +20,7 @@ _LAZY = {"identify": "pipeline", "Identification": "pipeline"}
 def __getattr__(name: str):
     if name in _LAZY:
         from importlib import import_module
+
         from ..core.extras import require
         require("casadi", "twip identify (the grey-box fit)")
         return getattr(import_module(f".{_LAZY[name]}", __name__), name)

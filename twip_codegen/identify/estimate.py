@@ -207,9 +207,11 @@ def build_problem(logs, base, sensors, free, substeps: int = 2, prior: float = 0
 
 
 def solve(problem: Problem, max_iter: int = 200, print_level: int = 0) -> FitResult:
-    """IPOPT (MUMPS, exact Hessian) from ``problem.w0``; the continuity defects to zero."""
-    opts = {"ipopt.print_level": print_level, "print_time": False, "ipopt.max_iter": max_iter, "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 3,
-            "ipopt.sb": "yes", "ipopt.print_timing_statistics": "yes" if print_level else "no", **problem.functions}
+    """IPOPT (MUMPS; the problem's Jacobian and Gauss-Newton Hessian) from ``problem.w0``; the
+    continuity defects to zero, the log factors within :data:`FACTOR_BOUND`."""
+    opts = {"ipopt.print_level": print_level, "print_time": False, "ipopt.max_iter": max_iter, "ipopt.tol": 1e-6,
+            "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 3, "ipopt.sb": "yes",
+            "ipopt.print_timing_statistics": "yes" if print_level else "no", **problem.functions}
     solver = ca.nlpsol("identify", "ipopt", problem.nlp, opts)
     n_g = problem.nlp["g"].shape[0]
     k, m = problem.n_state, len(problem.free)

@@ -192,5 +192,6 @@ def log_from_run(run, plant, design_plant, seed, v_ref=None, yaw_rate_ref=None) 
     return {"t": t, "cmd_forward": 100.0 * v / (K_THETADOT * r),
             "cmd_turn": -100.0 * w / turn_gain if turn_gain > 0 else np.zeros_like(t),
             "gyro": rows[:, 0], "gyro_offset": np.full(len(t), sensors.gyro_offset + sensors.gyro_offset_error),
-            "count_l": rows[:, 1], "count_r": rows[:, 2], "battery_mv": np.full(len(t), 1000.0 * sensors.battery_voltage),
+            "count_l": rows[:, 1], "count_r": rows[:, 2],
+            "battery_mv": np.full(len(t), 1000.0 * sensors.battery_voltage),
             "pwm_l": run.pwm[:, 0].astype(float), "pwm_r": run.pwm[:, 1].astype(float)}

@@ -47,7 +47,8 @@ def physics_rhs(x, u, p):
     casadi expression (6,)
     """
     q = _named(p)
-    g, Mp, Jp, Jpd, l = q["gravity"], q["body_mass"], q["body_pitch_inertia"], q["body_yaw_inertia"], q["com_distance"]
+    g, Mp, Jp, Jpd = q["gravity"], q["body_mass"], q["body_pitch_inertia"], q["body_yaw_inertia"]
+    l = q["com_distance"]  # noqa: E741 (the paper's symbol, as in derive/)
     Mw, Jw, r, D = q["wheel_mass"], q["wheel_inertia"], q["wheel_radius"], q["track_width"]
     Km, Ke, R, n = q["torque_constant"], q["back_emf_constant"], q["armature_resistance"], q["gear_ratio"]
     Jm, fm, fw = q["rotor_inertia"], q["motor_friction"], q["floor_friction"]

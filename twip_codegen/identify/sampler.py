@@ -66,8 +66,8 @@ def perturbed_robot(base: Robot | str = "nxtway-gs", rng: np.random.Generator | 
         Mp, H, dep, D = b["body_mass"] * f["body_mass"], height * f["height"], depth * f["depth"], \
             b["track_width"] * f["track_width"]
         Mw, r = b["wheel_mass"] * f["wheel_mass"], b["wheel_radius"] * f["wheel_radius"]
-        l = H / 2
-        params = dict(b, body_mass=Mp, com_distance=l, body_pitch_inertia=Mp * l**2 / 3,
+        com = H / 2
+        params = dict(b, body_mass=Mp, com_distance=com, body_pitch_inertia=Mp * com**2 / 3,
                       body_yaw_inertia=Mp * (D**2 + dep**2) / 12, wheel_mass=Mw, wheel_radius=r,
                       wheel_inertia=Mw * r**2 / 2, track_width=D,
                       torque_constant=b["torque_constant"] * f["torque_constant"],
