@@ -245,9 +245,7 @@ def reduced_sensitivity(problem: Problem, w: np.ndarray) -> np.ndarray:
     k = problem.n_state
     Js, Jq = Jr[:, :k], Jr[:, k:].toarray()
     Gs, Gq = Jg[:, :k], Jg[:, k:].toarray()
-    n_g = Gs.shape[0]
     K = sp.bmat([[Js.T @ Js, Gs.T], [Gs, None]], format="csc")
     rhs = np.vstack([Js.T @ Jq, Gq])
     Z = spla.splu(K).solve(rhs)[:k]
-    del n_g
     return Jq - Js @ Z
