@@ -41,8 +41,8 @@ from ..sim.metrics import chattering, settling_time
 from ..sim.simulate import integration_substeps, simulate
 
 __all__ = ["SCENARIO_SETTINGS", "BRYSON", "controllers", "run_scenarios", "run_margins",
-           "run_box", "run_rates", "verdict", "criteria", "SCENARIOS", "RATES", "NOISE", "BOX_SAMPLES",
-           "BOX_SPREAD", "BOX_SEED"]
+           "run_box", "run_rates", "verdict", "criteria", "both_signs", "family_lines", "SCENARIOS", "RATES",
+           "NOISE", "BOX_SAMPLES", "BOX_SPREAD", "BOX_SEED"]
 
 SCENARIOS = {"offset-step": "matched 1 V step on both motors at 1 s",
              "offset-sine": "matched 1 V, 2 Hz sinusoid on both motors",
@@ -117,9 +117,26 @@ def run_scenarios(robot: Robot, ctrls: dict, dt: float = DEFAULT_DT) -> dict:
 
 
 def run_margins(robot: Robot, ctrls: dict, dt: float) -> dict:
-    """The disturbance margins (:mod:`twip_codegen.studies.margins`) of every controller but no control."""
+    """The disturbance margins (:mod:`twip_codegen.studies.margins`) of every controller but no
+    control, in both directions: ``margins`` the smaller of the two, ``margins_forward`` and
+    ``margins_backward`` (with their ``brackets_*``) each."""
     from .margins import margins_of
-    return margins_of(robot, {name: ctrl for name, ctrl in ctrls.items() if name != "uncontrolled"}, dt)
+    ctrls = {name: ctrl for name, ctrl in ctrls.items() if name != "uncontrolled"}
+    ahead, back = (margins_of(robot, ctrls, dt, sign=s) for s in (1, -1))
+    return {name: both_signs(ahead[name], back[name]) for name in ctrls}
+
+
+def both_signs(ahead: dict, back: dict) -> dict:
+    """One margins result (:func:`~twip_codegen.studies.margins.margins`) from its two directions:
+    each margin the smaller, its bracket that direction's; both directions kept."""
+    out = dict(ahead)
+    out["margins"] = {k: min(ahead["margins"][k], back["margins"][k]) for k in ahead["margins"]}
+    out["brackets"] = {k: (ahead if ahead["margins"][k] <= back["margins"][k] else back)["brackets"][k]
+                       for k in ahead["margins"]}
+    out.update(margins_forward=ahead["margins"], margins_backward=back["margins"],
+               brackets_forward=ahead["brackets"], brackets_backward=back["brackets"],
+               runs=ahead["runs"] + back["runs"], sign="both (the smaller)")
+    return out
 
 
 def run_box(robot: Robot, surface: str = DEFAULT_SURFACE, samples: int = BOX_SAMPLES,
@@ -241,19 +258,30 @@ def tally(table: dict) -> dict:
     return won
 
 
-def verdict(nominal: dict, scenarios: dict, box: dict, rates: dict, margins: dict | None = None) -> list[str]:
+def verdict(nominal: dict, scenarios: dict, box: dict, rates: dict, margins: dict | None = None,
+            eligible=None, front: dict | None = None) -> list[str]:
     """Sentences saying which controller wins where, every number taken from the arguments.
 
     ``nominal``: controller -> Table II metrics (nonlinear plant); ``margins``: controller ->
-    :func:`twip_codegen.studies.margins.margins` output.  The last sentence weighs every criterion of
-    :data:`CRITERIA`: how many each controller wins (within 1 % of the best).
+    :func:`twip_codegen.studies.margins.margins` output.  ``eligible``: the rows that may win a
+    criterion (stable and certified; default: every row that stays up in Table II); ``front``:
+    :func:`twip_codegen.studies.fronts_verdict.front_verdict` of the fronts.  Differences under a
+    criterion's absolute tolerance (:data:`~twip_codegen.studies.fronts_verdict.TOLERANCES`) are
+    ties, said so; the last sentences group the criteria into families that count once each
+    (:func:`~twip_codegen.studies.fronts_verdict.family_tally`).
     """
     lines = []
     up = {n: m for n, m in nominal.items() if not m["fell"]}
     fell = [n for n, m in nominal.items() if m["fell"]]
+    may = set(up) - {"uncontrolled"} if eligible is None else set(eligible)
+
+    def pick(values, more=False):
+        """The best of the rows that may win (else of all): a barred row is never named best."""
+        pool = {n: v for n, v in values.items() if n in may} or values
+        return (max if more else min)(pool, key=pool.get)
     if up:
         slowest = {n: max(m[f"{q}_settling_time"] for q in ("position", "speed", "angle")) for n, m in up.items()}
-        best = min(slowest, key=slowest.get)
+        best = pick(slowest)
         lines.append(f"Table II (nominal robot, the paper's initial state): {best} settles all three "
                      f"quantities first (slowest of the three {slowest[best]:.2f} s); "
                      + "; ".join(f"{n} {slowest[n]:.2f} s" for n in slowest if n != best)
@@ -266,11 +294,11 @@ def verdict(nominal: dict, scenarios: dict, box: dict, rates: dict, margins: dic
             lines.append(f"{SCENARIOS[scenario]}: every controller falls.")
             continue
         score = {n: abs(r[key]) for n, r in rows.items()}
-        best = min(score, key=score.get)
+        best = pick(score)
         down = [n for n, r in scenarios[scenario].items() if r["fell"]]
         lines.append(f"{SCENARIOS[scenario]}: {best} has the smallest {what} ({score[best]:.3g}); "
                      + "; ".join(f"{n} {score[n]:.3g}" for n in score if n != best)
-                     + (f"; {_name_list(down)} fall." if down else "."))
+                     + (f"; {_name_list(down)} fall" if down else "") + _ties(scenario, _only(score, may), False) + ".")
     rows = box["controllers"]
 
     def median_angle(n):
@@ -289,7 +317,7 @@ def verdict(nominal: dict, scenarios: dict, box: dict, rates: dict, margins: dic
     table = rates["controllers"][slow]
     noisy = {n: r["noisy"]["rms_above_cutoff"] for n, r in table.items() if not r["noisy"]["fell"]}
     if noisy:
-        calm = min(noisy, key=noisy.get)
+        calm = pick(noisy)
         lines.append(f"At {slow} Hz with sensor noise, {calm} has the least voltage above the cutoff "
                      f"({noisy[calm]:.3g} V rms); " + "; ".join(f"{n} {noisy[n]:.3g} V" for n in noisy if n != calm)
                      + ".")
@@ -297,21 +325,52 @@ def verdict(nominal: dict, scenarios: dict, box: dict, rates: dict, margins: dic
     if up:
         for key, label in (("peak tilt", "peak tilt"), ("peak voltage", "peak voltage"), ("effort", "effort")):
             values = table[key]
-            best = min(values, key=values.get)
-            lines.append(f"Table II's run, {label}: {best} is lowest ({values[best]:.3g}); "
+            best = pick(values)
+            lines.append(f"Table II's run, {label}: {best} is lowest of the rows that may win ({values[best]:.3g}); "
                          + "; ".join(f"{n} {values[n]:.3g}" for n in values if n != best) + ".")
     for key in ("step_offset_V", "pulse_50ms_V", "pulse_100ms_V", "push_N", "tilt0_rad", "speed0_mps"):
         values = table.get(key)
         if not values:
             continue
-        best = max(values, key=values.get)
+        best = pick(values, True)
         what = next(text for k, text, _ in CRITERIA if k == key)
-        lines.append(f"{what[0].upper() + what[1:]}: {best} {values[best]:.3g}; "
-                     + "; ".join(f"{n} {values[n]:.3g}" for n in values if n != best) + ".")
-    won = tally(table)
-    ranked = sorted(won, key=lambda n: -len(won[n]))
-    lines.append(f"Weighing all {len(table)} criteria (a criterion is won within 1 % of the best): "
-                 + "; ".join(f"{n} wins {len(won[n])} ({', '.join(won[n])})" for n in ranked)
-                 + (f"; {_name_list([n for n in table['settling'] if n not in won])} win none."
-                    if "settling" in table and any(n not in won for n in table["settling"]) else "."))
+        lines.append(f"{what[0].upper() + what[1:]} (the smaller of both directions): {best} {values[best]:.3g}; "
+                     + "; ".join(f"{n} {values[n]:.3g}" for n in values if n != best)
+                     + _ties(key, _only(values, may), True) + ".")
+    return lines + family_lines(table, may, front)
+
+
+def _only(values: dict, names: set) -> dict:
+    return {n: v for n, v in values.items() if n in names}
+
+
+def _ties(key: str, values: dict, more: bool) -> str:
+    """``"; a tie within X unit: a, b"`` when more than one value is within the criterion's
+    absolute tolerance of the best, else ``""``."""
+    from .fronts_verdict import TOLERANCES, winners
+    tol, unit, _ = TOLERANCES[key]
+    tied = winners(values, more, tol)
+    return f"; a tie within {tol:g} {unit}: {_name_list(tied)}" if len(tied) > 1 else ""
+
+
+def family_lines(table: dict, eligible: set, front: dict | None) -> list[str]:
+    """The verdict's last sentences: who may win, each family's winners, the tally of families."""
+    from .fronts_verdict import family_tally
+    result = family_tally(table, eligible, front)
+    rows = list(dict.fromkeys(n for v in table.values() for n in v))
+    barred = [n for n in rows if n not in eligible]
+    lines = [f"Who may win (stable closed loop and certified at the sensor level): {_name_list(sorted(eligible))}"
+             + (f"; {_name_list(barred)} may not (unstable, uncertified or in a limit cycle), so win nothing." if barred
+                else ".")]
+    parts = []
+    for family, f in result["families"].items():
+        if not f["criteria"]:
+            continue
+        win = (_name_list(f["winners"]) + f" ({max(f['counts'].values())} of {len(f['criteria'])} criteria)"
+               if f["winners"] else "nobody")
+        parts.append(f"{family}: {win}")
+    tally_text = "; ".join(f"{n} {len(v)} ({', '.join(v)})" for n, v in
+                           sorted(result["tally"].items(), key=lambda kv: -len(kv[1])))
+    lines.append("By family (a family counts once; within it, the most criteria won; ties share): " + "; ".join(parts)
+                 + ". Families won: " + (tally_text or "none") + ".")
     return lines

@@ -189,13 +189,17 @@ def _limit(ctrl, robot: Robot) -> float:
 
 
 def margins_of(robot: Robot, ctrls: dict, dt: float = DEFAULT_DT, keys=MARGINS,
-               settings: dict | None = None, surface: str = DEFAULT_SURFACE) -> dict:
+               settings: dict | None = None, surface: str = DEFAULT_SURFACE, sign: int = 1) -> dict:
     """:func:`margins` of several designed controllers (name -> Controller) on one robot, the
     same results: the searches of one margin run in lockstep, each round one batched simulation
-    of every controller's candidates (a trajectory's result does not depend on its batch)."""
+    of every controller's candidates (a trajectory's result does not depend on its batch).
+    ``sign``: as :func:`margins` (-1: every disturbance the other way; magnitudes)."""
+    if sign not in (1, -1):
+        raise InputError(f"sign = {sign!r} must be 1 or -1 (the direction of every disturbance)")
     settings = {**MARGIN_SETTINGS, **(settings or {})}
     plant = Plant(robot, "physics")
-    out = {name: _header(robot, name, ctrl, surface, dt, settings) for name, ctrl in ctrls.items()}
+    out = {name: {**_header(robot, name, ctrl, surface, dt, settings), "sign": int(sign)}
+           for name, ctrl in ctrls.items()}
     n = int(round(settings["t_end"] / dt))
     t = np.arange(n + 1) * dt
     substeps = integration_substeps(plant, dt, PLANT_DT)
@@ -205,7 +209,7 @@ def margins_of(robot: Robot, ctrls: dict, dt: float = DEFAULT_DT, keys=MARGINS,
         while cands:
             names = list(cands)
             values = np.concatenate([cands[name] for name in names])
-            x0, dist, offset = _inputs(key, values, t, settings)
+            x0, dist, offset = _inputs(key, sign * values, t, settings)
             laws = [ctrls[name] for name in names for _ in cands[name]]
             res = simulate(plant, laws, x0, t_end=n * dt, dt=dt, substeps=substeps, disturbance=dist,
                            input_offset=offset)
@@ -304,8 +308,14 @@ def margins_text(data: dict) -> str:
              f"{s['start']:g} s; bisection to {s['tolerance']:.0%} ({data['runs']} runs)"
              + (f"; at the sensor level, sensors {data['sensors']['name']} (seed {data['seed']})"
                 if "sensors" in data else "")]
+    both = "margins_forward" in data
+    if both:
+        lines.append("  each margin the smaller of both directions (forward / backward: a positive or negative "
+                     "offset, a push forward or backward, tilt and speed forward or backward)")
     for key, value in data["margins"].items():
         lo, hi = data["brackets"][key]
         lines.append(f"  {key:15s} {value:10.4g} {UNITS[key]:4s} (held {lo:.4g}, "
-                     + (f"falls at {hi:.4g})" if hi is not None else "held up to the search's cap)"))
+                     + (f"falls at {hi:.4g}" if hi is not None else "held up to the search's cap")
+                     + (f"; forward {data['margins_forward'][key]:.4g}, backward {data['margins_backward'][key]:.4g})"
+                        if both else ")"))
     return "\n".join(lines)

@@ -38,6 +38,7 @@ from .report_figures import (
     _shown,  # noqa: F401 -- kept importable from here
     _study_figures,
 )
+from .report_fronts import draw_fronts, fronts_md
 from .report_tables import _box_table, _companion_table, _driving_md, _margins_table, _rates_table, _scenario_table
 from .report_tuning import _tuning
 from .table_ii import (
@@ -64,7 +65,8 @@ def report_files() -> list[str]:
     """The names ``write_report`` writes (a folder holding only these, its manifest
     :data:`~twip_codegen.core.files.MANIFEST` among them, is an earlier report)."""
     return ["report.md", "report.json", MANIFEST, *(f"{q}.png" for q, _, _ in QUANTITIES),
-            *(f"{s}.png" for s in SIGNALS), "margins.png", "robustness.png", "robot.gif", *driving_files()]
+            *(f"{s}.png" for s in SIGNALS), "margins.png", "robustness.png", "fronts.png", "robot.gif",
+            *driving_files()]
 
 
 def report_memory(n_steps: int) -> float:
@@ -119,6 +121,7 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
     from ..core.progress import NULL
     from ..sim.metrics import CHATTER_CUTOFF
     from .comparison import run_box, run_margins, run_rates, run_scenarios, verdict
+    from .fronts import fronts
     from .sensor_run import sensor_level_report  # the rows at the sensor level (issue 21)
     stage = (progress or NULL).stage
     if not (parallel and background.forking()):
@@ -137,7 +140,8 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
                                          enabled=parallel))
             jobs.append(background.start(sensor_level_report, robot, x0, t_end, surface, model,
                                          enabled=parallel))
-            boxing, sensing = jobs
+            jobs.append(background.start(fronts, robot, x0, dt, enabled=parallel))
+            boxing, sensing, fronting = jobs
             require("matplotlib.figure", "the report's figures")   # an error here ends the children
             stage("designing the controllers and the comparison (Table II)")
             comparison = run_comparison(robot, x0, t_end, dt, input_offset, surface, model)
@@ -168,6 +172,8 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
             driving_files_drawn = driving_figures(drive, tmp)
             stage("waiting for the sensor level")
             sensor_level, sensor_md = sensing.result()
+            stage("waiting for the fronts")
+            front_data = fronting.result()
             stage("waiting for the figures and the animation")
             comparison_files, animation_file = drawing.result()
             study_files = study_drawing.result()
@@ -176,8 +182,11 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
                 job.cancel()           # nothing goes on writing into the folder being removed
             raise
         nominal = {name: run["metrics"] for name, run in runs.items()}
-        extra["verdict"] = verdict(nominal, extra["scenarios"], extra["box"], extra["rates"], extra["margins"])
-        comparison_files = comparison_files + study_files
+        extra.update(_front_part(robot, runs, front_data, sensor_level, dt))
+        extra["verdict"] = verdict(nominal, extra["scenarios"], extra["box"], extra["rates"], extra["margins"],
+                                   eligible=extra["eligible"], front=extra["front_verdict"])
+        fronts_file = draw_fronts(front_data, extra["front_verdict"], tmp, robot.voltage_limit)
+        comparison_files = comparison_files + study_files + [fronts_file]
         figures = comparison_files + driving_files_drawn + [animation_file]
         data = {"robot": robot.name, "model": model, "x0": [float(v) for v in x0], "t_end": t_end, "dt": dt,
                 "voltage_limit": robot.voltage_limit, "band": 0.02, "tail_fraction_not_settled": 0.05,
@@ -221,6 +230,8 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
               f"{MARGIN_SETTINGS['push_duration']:g} s push on the chassis; the initial tilt and the initial "
               "speed from rest (the search: `pydoc twip_codegen.studies.margins`). Brackets in report.json.\n",
               *_margins_table(extra["margins"]), "",
+              *fronts_md(front_data, extra["front_verdict"], extra["front_settings"],
+                         sensor_level["sensors"]["name"]),
               "## Verdict (computed from this run)\n", *[f"- {line}" for line in extra["verdict"]], "",
               f"## Input offsets and a push (from rest, nonlinear plant, {SCENARIO_SETTINGS['t_end']:g} s)\n",
               "Scenarios: " + "; ".join(f"{k}: {v}" for k, v in SCENARIOS.items())
@@ -254,3 +265,24 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
     return data
 
 
+
+
+def _front_part(robot: Robot, runs: dict, front_data: dict, sensor_level: dict, dt: float) -> dict:
+    """report.json's fronts, their verdict and the gate of the rows (stable full-state closed loop
+    by its eigenvalues and certified at the sensor level)."""
+    from ..model.plant import Plant
+    from .fronts import TEST_BOX_ROBOTS, closed_loop, horizon_for, settings
+    from .fronts_verdict import front_verdict
+    design = Plant(robot, "physics-linear")
+    stability = {}
+    for name, run in runs.items():
+        if name == "uncontrolled":
+            continue
+        cl = closed_loop(design, run["controller"], dt)
+        stability[name] = {**cl, "horizon_s": horizon_for(cl["slowest_pole"]) if cl["stable"] else None}
+    certs = sensor_level.get("certificates", {})
+    eligible = [n for n, c in stability.items() if c["stable"] and certs.get(n, {}).get("certified")]
+    smc = runs.get("smc-robust")
+    peak = None if smc is None or smc["metrics"]["fell"] else smc["metrics"]["max_voltage"]
+    return {"fronts": front_data, "front_settings": settings(), "stability": stability, "eligible": eligible,
+            "front_verdict": front_verdict(front_data, robot.voltage_limit, peak, TEST_BOX_ROBOTS)}

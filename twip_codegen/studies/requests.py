@@ -211,15 +211,18 @@ class MarginsOutcome:
 
 
 def run_margins(request: MarginsRequest, progress: Progress = NULL) -> MarginsOutcome:
-    """The margins (:func:`.margins.margins`); ``progress``: a
+    """The margins (:func:`.margins.margins`) in both directions, each the smaller of the two
+    (:func:`.comparison.both_signs`: both kept); ``progress``: a
     :class:`~twip_codegen.core.progress.Progress`; when enabled, the search's brackets on stderr."""
     from .margins import margins
     req = request
     sensors, dt = sensor_model(req.sensors, req.robot, req.sensor, req.dt)     # the sensors' period if no dt
     checks.control_steps(1.0, dt, "1 s", "--dt")
-    data = margins(req.robot, req.controller, req.surface, req.dt if sensors is not None else dt,
-                   req.voltage_limit, progress=progress.enabled, sensors=sensors, seed=req.seed)
-    return MarginsOutcome(request=req, data=data)
+    from .comparison import both_signs
+    ahead, back = (margins(req.robot, req.controller, req.surface, req.dt if sensors is not None else dt,
+                           req.voltage_limit, progress=progress.enabled, sensors=sensors, seed=req.seed, sign=sign)
+                   for sign in (1, -1))
+    return MarginsOutcome(request=req, data=both_signs(ahead, back))
 
 
 def robustness_offset(text: str | None) -> tuple:
