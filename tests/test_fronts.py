@@ -1,0 +1,242 @@
+"""The fronts (each law over its own tuning) and their verdicts, against independent computations:
+SciPy's discrete Riccati solution and a plain RK4 loop of the compiled plant, hand-computed
+Pareto fronts and interpolations, and a Python copy of the LQI's anti-windup rule."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+import twip_codegen as twip
+from twip_codegen.control import DesignOptions, build
+from twip_codegen.core.defaults import DEFAULT_X0
+from twip_codegen.studies.fronts import closed_loop, fronts, horizon_for
+from twip_codegen.studies.fronts_verdict import dominance, family_tally, front_at, pareto, winners
+
+from .test_independent_physics import random_robot
+
+DT = 1e-3
+EIG_ATOL = 1e-9          # eigenvalues of the sampled closed loop, ours against SciPy's
+SETTLE_ATOL = 0.05       # s: the front's settling against a plain RK4 loop (one step per period)
+
+
+def _point(v, t, certified=True, effort=None):
+    return {"max_voltage": v, "settling_time": t, "certified": certified, "stable": True,
+            "effort": v if effort is None else effort, "box_up": 1.0, "push_margin_N": 1.0, "pwm_rms": 1.0,
+            "value": v}
+
+
+# ---------------------------------------------------------------------------------------------
+# The verdict's rules, at the edges of their tolerances
+# ---------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("gap, tie", [(0.05 - 1e-9, True), (0.05 + 1e-9, False), (0.0, True), (0.2, False)])
+def test_a_difference_under_the_tolerance_is_a_tie(gap, tie):
+    values = {"a": 1.0, "b": 1.0 + gap, "c": 3.0, "d": None, "e": math.inf}
+    assert winners(values, False, 0.05) == (["a", "b"] if tie else ["a"])
+    # more is better: the mirror image
+    assert winners({k: (-v if v is not None else None) for k, v in values.items()}, True, 0.05) == (
+        ["a", "b"] if tie else ["a"])
+
+
+def test_pareto_keeps_the_certified_points_nothing_beats_and_interpolates_between_them():
+    pts = [_point(2.0, 3.0), _point(3.0, 3.5), _point(4.0, 2.0), _point(5.0, 1.0, certified=False),
+           _point(6.0, 1.5), _point(6.0, 1.4)]
+    front = pareto(pts)
+    assert [(p["max_voltage"], p["settling_time"]) for p in front] == [(2.0, 3.0), (4.0, 2.0), (6.0, 1.4)]
+    # by hand: halfway between (2, 3) and (4, 2) is 2.5; beyond the last point its value; below the first none
+    assert front_at(pts, 3.0) == pytest.approx(2.5, abs=1e-15)
+    assert front_at(pts, 5.0) == pytest.approx(1.7, abs=1e-15)
+    assert front_at(pts, 9.0) == 1.4
+    assert front_at(pts, 2.0 - 1e-12) is None
+    assert front_at([_point(1.0, 1.0, certified=False)], 5.0) is None      # the gate: nothing certified
+
+
+@pytest.mark.parametrize("gap, dominates", [(0.05 + 1e-9, True), (0.05 - 1e-9, False)])
+def test_dominance_needs_more_than_the_tolerance_at_every_shared_level(gap, dominates):
+    at = {"2": {"a": 1.0, "b": 1.0 + gap}, "4": {"a": 0.5, "b": 0.9}, "6": {"a": 0.4, "b": None}}
+    assert dominance(at, 0.05)["a"] == (["b"] if dominates else [])
+    assert dominance(at, 0.05)["b"] == []
+    assert dominance({"2": {"a": 1.0, "b": None}}, 0.05)["a"] == []          # no shared level: no verdict
+
+
+def test_a_family_counts_once_and_only_eligible_rows_win():
+    # Six margins won by "lqr", the settling by "smc": by criteria lqr would win 6 to 1; by family 1 to 1.
+    table = {"settling": {"smc": 1.0, "lqr": 2.0, "bad": 0.5},
+             **{k: {"smc": 1.0, "lqr": 2.0, "bad": 9.0} for k in ("step_offset_V", "pulse_50ms_V", "pulse_100ms_V",
+                                                                 "push_N", "tilt0_rad", "speed0_mps")}}
+    out = family_tally(table, {"smc", "lqr"}, None)
+    assert out["families"]["margins"]["winners"] == ["lqr"] and out["families"]["margins"]["counts"]["lqr"] == 6
+    assert out["families"]["speed"]["winners"] == ["smc"]               # "bad" settles faster but may not win
+    assert out["tally"] == {"smc": ["speed"], "lqr": ["margins"]}
+    assert "bad" not in out["tally"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Stability by eigenvalues, against SciPy
+# ---------------------------------------------------------------------------------------------
+
+def _zoh(A, B, dt):
+    M = scipy.linalg.expm(np.block([[A, B], [np.zeros((2, 8))]]) * dt)
+    return M[:6, :6], M[:6, 6:]
+
+
+@pytest.mark.parametrize("robot", [twip.load_robot("nxtway-gs"), random_robot(np.random.default_rng(33), "r33")],
+                         ids=["nxtway-gs", "random"])
+def test_closed_loop_eigenvalues_are_scipys_for_an_lqr(robot):
+    design = twip.Plant(robot, "physics-linear")
+    ctrl = build("lqr", design, DesignOptions(dt=DT))
+    A, B = design.linearize()
+    Phi, Gamma = _zoh(A, B, DT)
+    Q, R = np.diag(1 / np.array([0.1, 0.5, 0.1, 1.0, 0.2, 1.0]) ** 2), np.eye(2) / robot.voltage_limit ** 2
+    P = scipy.linalg.solve_discrete_are(Phi, Gamma, Q, R)
+    K = np.linalg.solve(R + Gamma.T @ P @ Gamma, Gamma.T @ P @ Phi)
+    z = np.linalg.eigvals(Phi - Gamma @ K)
+    cl = closed_loop(design, ctrl, DT)
+    assert cl["stable"] and cl["radius"] == pytest.approx(np.abs(z).max(), abs=EIG_ATOL)
+    assert cl["slowest_pole"] == pytest.approx(np.max(np.log(z.astype(complex)).real) / DT, rel=1e-6)
+    assert horizon_for(cl["slowest_pole"]) >= min(40.0, 10.0 / -cl["slowest_pole"])
+
+
+def test_the_papers_surface_is_unstable_by_its_eigenvalues_and_gets_nothing():
+    robot = twip.load_robot("nxtway-gs")
+    out = fronts(robot, rows=["smc-paper"], sensor_level=False)["smc-paper"]
+    (p,) = out
+    assert not p["stable"] and p["slowest_pole"] > 0 and not p["certified"]
+    assert p["settling_time"] == math.inf and p["push_margin_N"] is None
+
+
+# ---------------------------------------------------------------------------------------------
+# The fronts' numbers, against a plain loop; the independent Bryson sweep
+# ---------------------------------------------------------------------------------------------
+
+def _rk4_runs(plant, Ks, x0, u_max, t_end, dt=DT):
+    """A plain RK4 loop (one step per period) of the compiled plant's right-hand side for a batch
+    of gains ``Ks`` (N, 2, 6): peak |u| (V) and the slowest settling time of position, speed,
+    angle (the report's 2 % rule, final value 0)."""
+    n = int(round(t_end / dt))
+    x = np.tile(np.asarray(x0, float), (len(Ks), 1))
+    xs, peak = np.empty((n + 1, len(Ks), 6)), np.zeros(len(Ks))
+    xs[0] = x
+    for k in range(n):
+        u = np.clip(-np.einsum("nij,nj->ni", Ks, x), -u_max, u_max)
+        peak = np.maximum(peak, np.abs(u).max(axis=1))
+        k1 = plant.rhs(x, u)
+        k2 = plant.rhs(x + dt / 2 * k1, u)
+        k3 = plant.rhs(x + dt / 2 * k2, u)
+        k4 = plant.rhs(x + dt * k3, u)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xs[k + 1] = x
+    t = np.arange(n + 1) * dt
+    settle = []
+    for i in range(len(Ks)):
+        worst = 0.0
+        for q in (0, 1, 2):
+            e = np.abs(xs[:, i, q])
+            if not np.all(np.isfinite(e)) or np.any(np.abs(xs[:, i, 2]) >= np.pi / 2):
+                worst = math.inf
+                break
+            out = np.nonzero(e > 0.02 * e.max())[0]
+            last = out[-1] if out.size else -1
+            worst = max(worst, math.inf if last >= n - max(1, (n + 1) // 20) else t[last + 1])
+        settle.append(worst)
+    return peak, np.array(settle)
+
+
+def test_at_the_robust_smcs_peak_the_lqr_front_settles_as_fast_as_a_plain_bryson_sweep():
+    # The independent check of issue 33: a plain Bryson dlqr sweep (SciPy's Riccati solution on a
+    # ZOH of the linearisation, a plain RK4 loop of the compiled plant) at the robust SMC's own
+    # peak voltage settles no faster than the report's LQR front (its stable points).
+    robot = twip.load_robot("nxtway-gs")
+    x0 = np.array(DEFAULT_X0, float)
+    design, plant = twip.Plant(robot, "physics-linear"), twip.Plant(robot, "physics")
+    smc = build("smc", design, DesignOptions(dt=DT))
+    peak_smc = float(np.nanmax(np.abs(twip.simulate(plant, smc, x0, t_end=20.0, dt=DT).u)))
+    A, B = design.linearize()
+    Phi, Gamma = _zoh(A, B, DT)
+    u_max = robot.voltage_limit
+    Ks = []
+    for pitch in ((0.1, 1.0), (1.0, 10.0), (0.5, 5.0)):         # tight, loose and between
+        for a in np.geomspace(0.25, 16, 9):
+            scales = np.array([0.1 / a, 0.5, pitch[0], pitch[1], 0.2, 1.0])
+            Q, R = np.diag(1 / scales ** 2), np.eye(2) / u_max ** 2
+            P = scipy.linalg.solve_discrete_are(Phi, Gamma, Q, R)
+            Ks.append(np.linalg.solve(R + Gamma.T @ P @ Gamma, Gamma.T @ P @ Phi))
+    peak, settle = _rk4_runs(plant, np.array(Ks), x0, u_max, 10.0)
+    ok = peak <= peak_smc
+    assert ok.any()
+    plain_best = settle[ok].min()
+    front = fronts(robot, x0, DT, rows=["lqr"], sensor_level=False)["lqr"]
+    ours = front_at(front, peak_smc)
+    assert ours is not None and ours <= plain_best + SETTLE_ATOL, (ours, plain_best)
+
+
+@pytest.mark.parametrize("seed", [3, 5])
+def test_fronts_on_random_robots_agree_with_a_plain_loop(seed):
+    robot = random_robot(np.random.default_rng(seed), f"random{seed}")
+    x0 = np.array([0, 0.1, 0, 0, 0, 0.0])
+    out = fronts(robot, x0, DT, rows=["lqr", "nxtosek"], sensor_level=False)
+    plant = twip.Plant(robot, "physics")
+    lqr = out["lqr"]
+    assert len(lqr) == 17 and all(set(p) >= {"knob", "value", "max_voltage", "settling_time"} for p in lqr)
+    from twip_codegen.studies.fronts import build_point
+    design = twip.Plant(robot, "physics-linear")
+    for p in lqr[::4]:
+        if not p["stable"]:
+            assert p["settling_time"] == math.inf and p["push_margin_N"] is None
+            continue
+        K = build_point("lqr", {"aggressiveness": p["value"]}, design, DT).K
+        peak, settle = _rk4_runs(plant, K[None], x0, robot.voltage_limit, p["horizon"])
+        assert p["max_voltage"] == pytest.approx(peak[0], abs=0.05)
+        if math.isfinite(settle[0]):
+            assert p["settling_time"] == pytest.approx(settle[0], abs=SETTLE_ATOL)
+        assert 0.0 <= p["box_up"] <= 1.0
+        if p["push_margin_N"] is not None:
+            a, b = p["push_margin_both_N"]
+            assert p["push_margin_N"] == min(a, b) and a == pytest.approx(b, rel=0.03)   # a symmetric plant
+
+
+# ---------------------------------------------------------------------------------------------
+# Anti-windup: the LQI without it falls where the compiled law (with it) holds
+# ---------------------------------------------------------------------------------------------
+
+def _lqi_loop(plant, K, Ki, u_max, x0, t_end, anti_windup, dt=DT):
+    """The LQI written here from its equations (u = -K x - Ki z, z += dt [Xr, delta]; with
+    anti-windup the step is skipped while a motor beyond u_max would be pushed further), the plant
+    by a plain RK4 step per period; returns the states (n+1, 6) up to a fall, and whether it fell."""
+    x, z, xs = np.asarray(x0, float), np.zeros(2), [np.asarray(x0, float)]
+    for _ in range(int(round(t_end / dt))):
+        u = -K @ x - Ki @ z
+        z_next = z + dt * np.array([x[0], x[4]])
+        if not (anti_windup and np.any((np.abs(u) > u_max) & (u * (-Ki @ (z_next - z)) > 0))):
+            z = z_next
+        v = np.clip(u, -u_max, u_max)
+        k1 = plant.rhs(x, v)
+        k2 = plant.rhs(x + dt / 2 * k1, v)
+        k3 = plant.rhs(x + dt / 2 * k2, v)
+        k4 = plant.rhs(x + dt * k3, v)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xs.append(x)
+        if not abs(x[2]) < np.pi / 2:
+            return np.array(xs), True
+    return np.array(xs), False
+
+
+def test_lqi_without_anti_windup_falls_where_the_law_with_it_holds():
+    robot = twip.load_robot("nxtway-gs")
+    design, plant = twip.Plant(robot, "physics-linear"), twip.Plant(robot, "physics")
+    ctrl = build("lqi", design, DesignOptions(dt=DT))
+    x0 = np.array([0.2, 0, 0, 0, 0, 0.0])      # 20 cm from where it must stand: saturated for a while
+    t_end = 8.0
+    res = twip.simulate(plant, ctrl, x0, t_end=t_end, dt=DT)
+    with_aw, fell_aw = _lqi_loop(plant, ctrl.K, ctrl.Ki, ctrl.law().u_max, x0, t_end, True)
+    without, fell_without = _lqi_loop(plant, ctrl.K, ctrl.Ki, ctrl.law().u_max, x0, t_end, False)
+    # the loop here is the compiled law (two implementations of one rule)
+    assert not res.fell and not fell_aw
+    np.testing.assert_allclose(with_aw, res.x, atol=1e-9)
+    # without the rule the integrators wind up: a much larger overshoot, then a fall
+    assert fell_without
+    assert np.min(without[:, 0]) < 2 * np.min(res.x[:, 0]) < 0
