@@ -258,7 +258,8 @@ def test_driving_table_is_a_direct_simulation_of_the_same_schedule(report):
 
 
 def test_report_shows_the_margins_the_companion_table_and_each_columns_numbers(report):
-    from twip_codegen.studies.comparison import criteria, tally
+    from twip_codegen.studies.comparison import criteria
+    from twip_codegen.studies.fronts_verdict import family_tally
     from twip_codegen.studies.margins import MARGINS, margins
     tmp_path, data = report
     md = (tmp_path / "report.md").read_text()
@@ -267,8 +268,11 @@ def test_report_shows_the_margins_the_companion_table_and_each_columns_numbers(r
     assert (tmp_path / "margins.png").read_bytes()[:4] == b"\x89PNG"
     # The report's margins are those of `twip margins` (an independent run of the same search).
     direct = margins("nxtway-gs", "lqr")["margins"]
+    back = margins("nxtway-gs", "lqr", sign=-1)["margins"]
     for key in MARGINS:
-        assert data["comparison"]["margins"]["lqr"]["margins"][key] == pytest.approx(direct[key], rel=1e-12)
+        assert data["comparison"]["margins"]["lqr"]["margins_forward"][key] == pytest.approx(direct[key], rel=1e-12)
+        assert data["comparison"]["margins"]["lqr"]["margins"][key] == pytest.approx(min(direct[key], back[key]),
+                                                                                      rel=1e-12)
     # Every sliding-mode row with a boundary layer states its outside-layer fraction; the robust
     # design's certificate check is in the JSON and the text.
     for name in ("smc-robust", "smc-designed", "ismc"):
@@ -277,13 +281,23 @@ def test_report_shows_the_margins_the_companion_table_and_each_columns_numbers(r
     check = data["tuning"]["smc-robust"]["check"]
     assert check["stayed_up"] == check["runs"] == 1200 and "fresh robots" in md
     assert "K = [" in md and "rule: discrete LQR" in md
-    # The verdict's last sentence is the tally of the criteria, recomputed here.
+    # The verdict's last sentence is the tally of the families, recomputed here from the criteria,
+    # the gate (rows stable by their eigenvalues and certified at the sensor level) and the fronts.
     nominal = {n: r["metrics"] for n, r in data["results"]["physics"].items()}
     c = data["comparison"]
-    won = tally(criteria(nominal, c["scenarios"], c["box"], c["rates"], c["margins"]))
+    certs = data["sensor_level"]["certificates"]
+    eligible = {n for n, s in c["stability"].items() if s["stable"] and certs[n]["certified"]}
+    assert set(c["eligible"]) == eligible and "smc-paper" not in eligible
+    result = family_tally(criteria(nominal, c["scenarios"], c["box"], c["rates"], c["margins"]), eligible,
+                          c["front_verdict"])
     last = c["verdict"][-1]
-    for name, keys in won.items():
-        assert f"{name} wins {len(keys)} ({', '.join(keys)})" in last
+    for name, families in result["tally"].items():
+        assert f"{name} {len(families)} ({', '.join(families)})" in last
+        assert name in eligible
+    # Every margin of the table is the smaller of both directions, both kept.
+    for m in c["margins"].values():
+        for key in MARGINS:
+            assert m["margins"][key] == min(m["margins_forward"][key], m["margins_backward"][key])
 
 
 def _readme_report():
@@ -364,3 +378,25 @@ def test_the_comparison_batch_gives_each_controller_its_single_run_bit_for_bit()
                 np.testing.assert_array_equal(getattr(res, key), getattr(single, key), err_msg=f"{model} {name} {key}")
             assert (res.fell, res.fall_time, res.status) == (single.fell, single.fall_time, single.status)
             assert res.integration_unstable == single.integration_unstable
+
+
+def test_report_json_has_each_laws_front_and_the_verdict_reads_it(report):
+    # comparison.fronts[law]: a list of points with the knob, its value, the peak voltage and the
+    # settling time; the verdict at each common voltage is recomputed here from the points.
+    from twip_codegen.studies.fronts_verdict import front_at, winners
+    tmp_path, data = report
+    c = data["comparison"]
+    assert {"lqr", "lqi", "smc-robust", "nxtosek"} <= set(c["fronts"])
+    for points in c["fronts"].values():
+        assert points and all({"knob", "value", "max_voltage", "settling_time", "box_up", "push_margin_N",
+                               "pwm_rms", "certified", "reason"} <= set(p) for p in points)
+        assert all(p["certified"] is False or p["stable"] for p in points)   # no unstable point is certified
+    fv = c["front_verdict"]
+    tol = fv["tolerances"]["front_settling"]["tolerance"]
+    for level, values in fv["at_voltage"].items():
+        again = {r: front_at(pts, float(level)) for r, pts in c["fronts"].items()}
+        assert again == pytest.approx(values)
+        assert fv["winners"][f"front_settling@V{level}"] == winners(again, False, tol)
+    md = (tmp_path / "report.md").read_text()
+    assert "## Each law over its own tuning (fronts)" in md and "![fronts.png](fronts.png)" in md
+    assert (tmp_path / "fronts.png").read_bytes()[:4] == b"\x89PNG"

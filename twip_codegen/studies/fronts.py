@@ -68,9 +68,9 @@ KNOBS = {
     "smc-designed": (("own", (1.0,)),),
     "smc-paper": (("own", (1.0,)),),
 }
-POINT_KEYS = ("knob", "value", "max_voltage", "effort", "settling_time", "stable", "slowest_pole", "horizon",
-              "box_up", "push_margin_N", "push_margin_both_N", "pwm_rms", "spectral_radius", "spectral_radius_nominal",
-              "speed_filter_phase", "certified", "envelope_certified", "reason")
+POINT_KEYS = ("knob", "value", "max_voltage", "effort", "settling_time", "stable", "radius", "slowest_pole", "horizon",
+              "box_up", "push_margin_N", "push_margin_both_N", "pwm_rms", "tilt_rms_deg", "spectral_radius",
+              "spectral_radius_nominal", "speed_filter_phase", "certified", "envelope_certified", "reason")
 #: loose pitch scales of the front's Bryson family (rad, rad/s), and the pitch's place in the state
 FRONT_PITCH_SCALES = (1.0, 10.0)
 HORIZON_TIME_CONSTANTS = 10.0     # the run lasts this many time constants of the slowest pole ...
@@ -264,6 +264,7 @@ def _sensor_level(robot, rows_points, sensors):
         pwm = res.pwm[j, keep].astype(float)
         p["pwm_rms"] = math.inf if fell else float(np.sqrt(np.mean(pwm ** 2)))
         tilt = math.inf if fell else math.degrees(float(np.sqrt(np.mean(res.result.x[j, keep, 2] ** 2))))
+        p["tilt_rms_deg"] = tilt
         reasons = []
         if not p["stable"]:
             reasons.append(f"unstable at full state (eigenvalue radius {p['radius']:.4f} >= 1)")
@@ -273,7 +274,7 @@ def _sensor_level(robot, rows_points, sensors):
         if fell:
             reasons.append("falls at rest at the sensor level")
         elif p["pwm_rms"] > REST_PWM_MAX:
-            reasons.append(f"PWM rms at rest {p['pwm_rms']:.1f} % > {REST_PWM_MAX:g} % (a limit cycle)")
+            reasons.append(f"PWM rms at rest {p['pwm_rms']:.1f} > {REST_PWM_MAX:g} (per cent; a limit cycle)")
         elif tilt > REST_TILT_MAX:
             reasons.append(f"tilt rms at rest {tilt:.3g} deg > {REST_TILT_MAX:g} deg (a limit cycle)")
         p.update(certified=not reasons, envelope_certified=not reasons and not p["envelope_reason"],
@@ -296,7 +297,8 @@ def fronts(robot: Robot, x0=DEFAULT_X0, dt: float = DEFAULT_DT, rows=None, senso
             p = {"knob": " x ".join(knob), "value": value, "knob_values": knob, "max_voltage": math.nan,
                  "effort": math.nan, "settling_time": math.inf, "stable": False, "slowest_pole": math.nan,
                  "horizon": HORIZONS[0], "box_up": 0.0, "push_margin_N": None, "push_margin_both_N": None,
-                 "pwm_rms": math.inf, "spectral_radius": math.nan, "spectral_radius_nominal": math.nan,
+                 "pwm_rms": math.inf, "tilt_rms_deg": math.inf, "spectral_radius": math.nan,
+                 "spectral_radius_nominal": math.nan,
                  "speed_filter_phase": None, "envelope_certified": False, "envelope_reason": "", "certified": False,
                  "reason": "", "ctrl": None,
                  "radius": math.nan, "fell": True}

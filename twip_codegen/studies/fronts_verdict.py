@@ -68,10 +68,15 @@ VOLTAGE_FRACTIONS = (0.25, 0.5, 0.75)
 EFFORT_QUANTILES = (0.25, 0.5, 0.75)
 
 
+def _finite(v) -> bool:
+    """A number that is not None, NaN or infinite (report.json writes those as null)."""
+    return v is not None and math.isfinite(v)
+
+
 def winners(values: dict, more_is_better: bool, tolerance: float) -> list[str]:
     """The names whose value is within ``tolerance`` (absolute, strictly less) of the best; None
     and non-finite values never win."""
-    ok = {n: v for n, v in values.items() if v is not None and math.isfinite(v)}
+    ok = {n: v for n, v in values.items() if _finite(v)}
     if not ok:
         return []
     best = max(ok.values()) if more_is_better else min(ok.values())
@@ -81,7 +86,7 @@ def winners(values: dict, more_is_better: bool, tolerance: float) -> list[str]:
 def pareto(points: list[dict], x_key: str = "max_voltage", y_key: str = "settling_time") -> list[dict]:
     """The certified points of one front that no other certified point beats on both axes (less
     ``x_key``, less ``y_key``; a tie on both keeps the first), sorted by ``x_key``."""
-    ok = [p for p in points if p.get("certified") and math.isfinite(p[x_key]) and math.isfinite(p[y_key])]
+    ok = [p for p in points if p.get("certified") and _finite(p[x_key]) and _finite(p[y_key])]
     ok.sort(key=lambda p: (p[x_key], p[y_key]))
     out, best = [], math.inf
     for p in ok:
@@ -106,7 +111,7 @@ def front_at(points: list[dict], level: float, x_key: str = "max_voltage", y_key
 
 def operating_point(points: list[dict], level: float, tolerance: float = TOLERANCES["voltage"][0]):
     """The fastest certified point with ``max_voltage <= level + tolerance`` (None: none)."""
-    ok = [p for p in points if p.get("certified") and math.isfinite(p["settling_time"])
+    ok = [p for p in points if p.get("certified") and _finite(p["settling_time"]) and _finite(p["max_voltage"])
           and p["max_voltage"] <= level + tolerance]
     return min(ok, key=lambda p: (p["settling_time"], p["max_voltage"])) if ok else None
 
@@ -131,7 +136,7 @@ def dominance(at_levels: dict, tolerance: float) -> dict:
 def _levels(fronts: dict, voltage_limit: float, smc_peak: float | None) -> tuple[list, list]:
     volts = sorted({round(f * voltage_limit, 6) for f in VOLTAGE_FRACTIONS}
                    | ({round(smc_peak, 6)} if smc_peak is not None and math.isfinite(smc_peak) else set()))
-    efforts = [p["effort"] for pts in fronts.values() for p in pts if p.get("certified") and math.isfinite(p["effort"])]
+    efforts = [p["effort"] for pts in fronts.values() for p in pts if p.get("certified") and _finite(p["effort"])]
     effort_levels = sorted({float(np.quantile(efforts, q)) for q in EFFORT_QUANTILES}) if efforts else []
     return volts, effort_levels
 

@@ -60,6 +60,13 @@ def _value(v) -> str:
     return f"{v:.3g}"
 
 
+def _reason(text: str) -> str:
+    if text.startswith("no design"):       # the law's own refusal, with its numbers: in report.json
+        return "no design: the law's rule refuses this knob " + (
+            "at the sensors' period" if "at " in text.split(":")[0] else "") + " (report.json gives its words)"
+    return text or "-"
+
+
 def _names(names) -> str:
     names = list(names)
     if not names:
@@ -96,7 +103,7 @@ def fronts_md(fronts: dict, verdict: dict, settings: dict, sensors_name: str) ->
                       f"| {_num(p['settling_time'])} | {_num(p['slowest_pole'])} | {p['box_up']:.0%} "
                       f"| {_num(p['push_margin_N'])} | {_num(p['pwm_rms'], '{:.1f}')} "
                       f"| {_num(p['spectral_radius_nominal'], '{:.4f}')} / {_num(p['spectral_radius'], '{:.4f}')} "
-                      f"| {'yes' if p['certified'] else 'no'} | {p['reason'] or '-'} |")
+                      f"| {'yes' if p['certified'] else 'no'} | {_reason(p['reason'])} |")
     t_s = tol["front_settling"]["tolerance"]
     md += ["", "Verdicts at equal peak voltage and at equal effort (`pydoc twip_codegen.studies.fronts_verdict`): "
                "each front's certified Pareto points interpolated at a common level (above its last point a law "
