@@ -725,11 +725,28 @@ def update_readme(r: dict, md: str) -> bool:
     return True
 
 
+# --- issue 33: `twip report` with the fronts (goal: <= 20 s on 2 cores), best of 3 (the designs cached) ---
+def bench_report(quick: bool) -> dict:
+    """`twip report --robot nxtway-gs` into a fresh folder, a child process each run; the first run
+    fills the design cache (not counted when there are 3)."""
+    times, status = [], 0
+    for _ in range(2 if quick else 4):
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            proc = subprocess.run([sys.executable, "-m", "twip_codegen", "report", "--robot", "nxtway-gs", "--out",
+                                   str(Path(tmp) / "r")], cwd=ROOT, capture_output=True, text=True)
+            times.append(time.perf_counter() - t0)
+            status = status or proc.returncode
+    warm = times[1:]
+    return {"report_s": stats(warm), "report_best_s": min(warm), "report_first_s": times[0], "exit": status,
+            "goal_s": 20.0, "load_average": os.getloadavg()}
+
+
 PARTS = {"derive": lambda q: bench_derive(1 if q else 3), "single": bench_single,
          "overhead": lambda q: bench_overhead(), "batch": lambda q: bench_batch(1000 if q else 10000, 500),
          "dask": lambda q: bench_dask(50 if q else 100), "firmware": lambda q: bench_firmware(),
          "startup": lambda q: bench_startup(3 if q else 10), "issue24": lambda q: bench_issue24(),
-         "sensors": bench_sensors, "realloop": bench_realloop}
+         "sensors": bench_sensors, "realloop": bench_realloop, "report": bench_report}
 
 
 def main() -> int:
@@ -775,6 +792,8 @@ def main() -> int:
     results["sensors"] = bench_sensors(quick)
     print("the real-loop design ...", flush=True)
     results["realloop"] = bench_realloop(quick)
+    print("twip report with the fronts ...", flush=True)
+    results["report"] = bench_report(quick)
     results["machine"]["load_average_at_end"] = os.getloadavg()
     results["bench_wall_s"] = time.perf_counter() - t_start
     (OUT / "results.json").write_text(json.dumps(results, indent=2) + "\n")

@@ -122,8 +122,14 @@ def run_margins(robot: Robot, ctrls: dict, dt: float) -> dict:
     ``margins_backward`` (with their ``brackets_*``) each."""
     from .margins import margins_of
     ctrls = {name: ctrl for name, ctrl in ctrls.items() if name != "uncontrolled"}
+    from ..control import comparison_rows
     ahead, back = (margins_of(robot, ctrls, dt, sign=s) for s in (1, -1))
-    return {name: both_signs(ahead[name], back[name]) for name in ctrls}
+    rows = comparison_rows()
+    out = {name: both_signs(ahead[name], back[name]) for name in ctrls}
+    for name, ctrl in ctrls.items():       # the row's own surface, none for a law without one
+        sliding = ctrl.law().kind in ("smc", "ismc", "sta")
+        out[name]["surface"] = rows.get(name, ("", {}))[1].get("surface", DEFAULT_SURFACE) if sliding else None
+    return out
 
 
 def both_signs(ahead: dict, back: dict) -> dict:

@@ -284,7 +284,8 @@ def margins(robot: Robot | str, controller: str, surface: str = DEFAULT_SURFACE,
         ctrl = build(controller, design, DesignOptions(surface=surface, dt=dt, u_max=u_max))
     limit = _limit(ctrl, robot)
     plant = Plant(robot, "physics")
-    out = _header(robot, controller, ctrl, surface, dt, settings)
+    out = _header(robot, controller, ctrl, surface if ctrl.law().kind in ("smc", "ismc", "sta") else None, dt,
+                  settings)
     if sign not in (1, -1):
         raise InputError(f"sign = {sign!r} must be 1 or -1 (the direction of every disturbance)")
     if sensors is not None:

@@ -108,11 +108,16 @@ def _tuning(comparison: dict, robot: Robot) -> tuple[dict, list[str]]:
             from ..sim.metrics import outside_layer_fraction
             frac = outside_layer_fraction(res.sigma, layer)
             entry["outside_layer_fraction"] = frac
-            parts.append(f"outside its boundary layer (any |sigma_i| > phi) in {frac:.2%} of Table II's samples"
-                         + (": it acts as its inner linear law K + (k/phi) M C"
-                            + (" (row smc-linear)" if str(entry.get("surface_rule", "")).startswith("the robust")
-                               else "")
-                            if frac is not None and frac < 0.01 else ""))
+            inside = frac is not None and frac < 0.01
+            if not inside:
+                what = ""
+            elif law.kind == "ismc":        # its integral z is a state of the law: not row smc-linear's law
+                what = (": inside its layer it acts as a linear law on x and its integral z (the integral sliding "
+                        "surface s = C x + z), not as row smc-linear")
+            else:
+                what = (": it acts as its inner linear law K + (k/phi) M C"
+                        + (" (row smc-linear)" if str(entry.get("surface_rule", "")).startswith("the robust") else ""))
+            parts.append(f"outside its boundary layer (any |sigma_i| > phi) in {frac:.2%} of Table II's samples" + what)
         data[name] = entry
         lines.append(f"- **{name}** ({law.kind}): " + "; ".join(parts) + f"; {fate}.")
     return data, lines
