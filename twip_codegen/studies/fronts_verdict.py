@@ -83,10 +83,12 @@ def winners(values: dict, more_is_better: bool, tolerance: float) -> list[str]:
     return [n for n, v in ok.items() if abs(v - best) < tolerance]
 
 
-def pareto(points: list[dict], x_key: str = "max_voltage", y_key: str = "settling_time") -> list[dict]:
-    """The certified points of one front that no other certified point beats on both axes (less
-    ``x_key``, less ``y_key``; a tie on both keeps the first), sorted by ``x_key``."""
-    ok = [p for p in points if p.get("certified") and _finite(p[x_key]) and _finite(p[y_key])]
+def pareto(points: list[dict], x_key: str = "max_voltage", y_key: str = "settling_time",
+           gate: str = "certified") -> list[dict]:
+    """The points of one front passing ``gate`` (``certified``, or ``stable``: the full-state loop
+    alone) that no other such point beats on both axes (less ``x_key``, less ``y_key``; a tie on
+    both keeps the first), sorted by ``x_key``."""
+    ok = [p for p in points if p.get(gate) and _finite(p[x_key]) and _finite(p[y_key])]
     ok.sort(key=lambda p: (p[x_key], p[y_key]))
     out, best = [], math.inf
     for p in ok:
@@ -96,10 +98,12 @@ def pareto(points: list[dict], x_key: str = "max_voltage", y_key: str = "settlin
     return out
 
 
-def front_at(points: list[dict], level: float, x_key: str = "max_voltage", y_key: str = "settling_time"):
+def front_at(points: list[dict], level: float, x_key: str = "max_voltage", y_key: str = "settling_time",
+             gate: str = "certified"):
     """The front's ``y_key`` at ``x_key = level`` (see the module): linear between its Pareto
-    points, its fastest above the last one, None below the first (or with no certified point)."""
-    front = pareto(points, x_key, y_key)
+    points, its fastest above the last one, None below the first (or with no point passing
+    ``gate``)."""
+    front = pareto(points, x_key, y_key, gate)
     if not front or level < front[0][x_key]:
         return None
     xs = np.array([p[x_key] for p in front])
@@ -148,6 +152,8 @@ def front_verdict(fronts: dict, voltage_limit: float, smc_peak: float | None = N
     volts, efforts = _levels(fronts, voltage_limit, smc_peak)
     at_v = {f"{v:g}": {r: front_at(pts, v) for r, pts in fronts.items()} for v in volts}
     at_e = {f"{e:.3g}": {r: front_at(pts, e, "effort") for r, pts in fronts.items()} for e in efforts}
+    # the full-state fronts without the sensor-level gate (stable points): what the gains alone give
+    full = {f"{v:g}": {r: front_at(pts, v, gate="stable") for r, pts in fronts.items()} for v in volts}
     criteria: dict[str, dict] = {}
     for level, values in at_v.items():
         criteria[f"front_settling@V{level}"] = values
@@ -170,6 +176,7 @@ def front_verdict(fronts: dict, voltage_limit: float, smc_peak: float | None = N
         won[key] = winners(values, more, tol)
     certified = {r: sum(1 for p in pts if p.get("certified")) for r, pts in fronts.items()}
     return {"voltage_levels": volts, "effort_levels": efforts, "at_voltage": at_v, "at_effort": at_e,
+            "at_voltage_full_state": full,
             "winners": won, "criteria": criteria, "operating_points": operating,
             "dominance_at_voltage": dominance(at_v, tol_t), "dominance_at_effort": dominance(at_e, tol_t),
             "certified_points": certified, "points": {r: len(p) for r, p in fronts.items()},

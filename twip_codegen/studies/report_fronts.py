@@ -133,6 +133,14 @@ def fronts_md(fronts: dict, verdict: dict, settings: dict, sensors_name: str) ->
         dom = {a: b for a, b in verdict[name].items() if b}
         lines.append(f"Dominance {label} (faster by more than {t_s:g} s at every level both reach): "
                      + ("; ".join(f"{a} dominates {_names(b)}" for a, b in dom.items()) if dom else "none") + ".")
+    for level, values in verdict["at_voltage_full_state"].items():
+        ok = {r: v for r, v in values.items() if v is not None}
+        if ok:
+            fast = min(ok, key=ok.get)
+            lines.append(f"Without the sensor-level gate (the full-state loop stable: what the gains alone give), at "
+                         f"{level} V peak: " + "; ".join(f"{r} {v:.3g} s" for r, v in sorted(ok.items(),
+                                                                                        key=lambda kv: kv[1]))
+                         + f" (fastest {fast}).")
     none = [r for r, n in verdict["certified_points"].items() if n == 0]
     if none:
         lines.append(f"No certified point: {_names(none)} (they win no front criterion).")
