@@ -240,3 +240,41 @@ def test_lqi_without_anti_windup_falls_where_the_law_with_it_holds():
     # without the rule the integrators wind up: a much larger overshoot, then a fall
     assert fell_without
     assert np.min(without[:, 0]) < 2 * np.min(res.x[:, 0]) < 0
+
+
+# ---------------------------------------------------------------------------------------------
+# Sensors per robot, noise from the quanta, the settling band above the noise floor
+# ---------------------------------------------------------------------------------------------
+
+def test_a_robot_without_sensors_of_its_own_runs_at_its_own_full_scale():
+    from twip_codegen.studies.sensor_run import report_sensors
+    caltech = twip.load_robot("caltech-segway")
+    s = report_sensors(caltech)
+    assert s.full_scale_voltage == pytest.approx(caltech.voltage_limit, rel=1e-12)      # 20 V, not the NXT's 8
+    assert report_sensors(twip.load_robot("nxtway-gs")).name == "nxt"
+
+
+def test_full_state_noise_is_the_sensors_quanta():
+    from twip_codegen.sim.sensors import SENSOR_PRESETS
+    from twip_codegen.studies.comparison import quanta_noise
+    robot = twip.load_robot("nxtway-gs")
+    s = SENSOR_PRESETS["nxt"]
+    r, D = robot.parameters["wheel_radius"], robot.parameters["track_width"]
+    count = 2 * np.pi * r / 360.0                     # one degree of wheel, m
+    for dt in (1e-3, 5e-3):
+        std = quanta_noise(robot, s, dt)
+        # by hand: a uniform rounding error of q has variance q^2/12; a speed differences two of them
+        assert std[0] == pytest.approx(count / np.sqrt(24), rel=1e-12)
+        assert std[1] == pytest.approx(count / dt / np.sqrt(12), rel=1e-12)
+        assert std[3] == pytest.approx(np.sqrt(1 / 12 + s.gyro_noise ** 2) * np.pi / 180, rel=1e-12)
+        assert std[5] == pytest.approx(np.sqrt(2) * count / (D * dt * np.sqrt(12)), rel=1e-12)
+
+
+@pytest.mark.parametrize("floor, want", [(0.0, 0.3), (0.05 + 1e-12, 0.2), (0.1 + 1e-12, 0.1)])
+def test_the_settling_band_is_never_under_its_floor(floor, want):
+    from twip_codegen.sim.metrics import settling_time
+    t = np.arange(11) * 0.1
+    y = np.array([1.0, 0.1, 0.05, 0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    # by hand: the 2 % band is 0.02: inside for good from t = 0.3; a floor just above 0.05 from 0.2;
+    # just above 0.1 from 0.1 (y(0) = 1 is outside every band)
+    assert settling_time(t, y, final=0.0, floor=floor) == pytest.approx(want)

@@ -40,7 +40,8 @@ CHATTER_CUTOFF = 50.0        # Hz
 MIN_FILTER_SAMPLES = 30      # shorter finite records have no rms above the cutoff (0)
 
 
-def settling_time(t: np.ndarray, y: np.ndarray, band: float = 0.02, final: float | None = None) -> float:
+def settling_time(t: np.ndarray, y: np.ndarray, band: float = 0.02, final: float | None = None,
+                  floor: float = 0.0) -> float:
     """Settling time of ``y(t)``, s (see the module's convention); 0 for a constant signal.
 
     Parameters
@@ -51,6 +52,9 @@ def settling_time(t: np.ndarray, y: np.ndarray, band: float = 0.02, final: float
         Relative half-width of the band.
     final : float, optional
         The equilibrium ``y`` settles to; default: the mean of the last ``TAIL_FRACTION``.
+    floor : float
+        The band's smallest half-width, in ``y``'s unit: a band under the noise floor of a noisy
+        loop (at the sensor level) would never be entered; 0: the relative band alone.
     """
     t, y = np.asarray(t, float), np.asarray(y, float)
     if not np.all(np.isfinite(y)):
@@ -61,7 +65,7 @@ def settling_time(t: np.ndarray, y: np.ndarray, band: float = 0.02, final: float
     scale = error.max()
     if scale == 0:
         return 0.0
-    outside = np.nonzero(error > band * scale)[0]
+    outside = np.nonzero(error > max(band * scale, floor))[0]
     if outside.size == 0:
         return float(t[0])
     last = outside[-1]

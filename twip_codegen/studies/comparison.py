@@ -41,8 +41,8 @@ from ..sim.metrics import chattering, settling_time
 from ..sim.simulate import integration_substeps, simulate
 
 __all__ = ["SCENARIO_SETTINGS", "BRYSON", "controllers", "run_scenarios", "run_margins",
-           "run_box", "run_rates", "verdict", "criteria", "both_signs", "family_lines", "SCENARIOS", "RATES",
-           "NOISE", "BOX_SAMPLES", "BOX_SPREAD", "BOX_SEED"]
+           "run_box", "run_rates", "quanta_noise", "verdict", "criteria", "both_signs", "family_lines",
+           "SCENARIOS", "RATES", "NOISE", "BOX_SAMPLES", "BOX_SPREAD", "BOX_SEED"]
 
 SCENARIOS = {"offset-step": "matched 1 V step on both motors at 1 s",
              "offset-sine": "matched 1 V, 2 Hz sinusoid on both motors",
@@ -170,36 +170,71 @@ def run_box(robot: Robot, surface: str = DEFAULT_SURFACE, samples: int = BOX_SAM
             "controllers": out}
 
 
+def quanta_noise(robot: Robot, sensors, dt: float) -> np.ndarray:
+    """Full-state measurement noise (standard deviations, SI units, state order) from the sensors'
+    quanta at the control period ``dt``: a rounding error of one quantum ``q`` has std ``q/sqrt(12)``.
+
+    Wheel travel per encoder count ``q_x = 2 pi r / counts``: ``Xr`` (mean of both wheels) ``q_x /
+    sqrt(24)``; ``Xr_dot`` differenced over a period ``q_x / (dt sqrt(12))``; ``delta = (x_R - x_L)/D``
+    ``sqrt(2) q_x / (D sqrt(12))`` and ``delta_dot`` that over ``dt``; ``theta_p_dot``: one gyro
+    count ``1/gyro_scale`` rad/s rounded with the gyro's own noise (``gyro_noise`` counts rms);
+    ``theta_p``: its integral over one period."""
+    r, D = robot.parameters["wheel_radius"], robot.parameters["track_width"]
+    q_x = 2 * math.pi * r / sensors.encoder_counts
+    rt12 = math.sqrt(12.0)
+    gyro = math.hypot(1.0 / rt12, sensors.gyro_noise) / sensors.gyro_scale
+    return np.array([q_x / math.sqrt(24.0), q_x / (dt * rt12), gyro * dt, gyro,
+                     math.sqrt(2.0) * q_x / (D * rt12), math.sqrt(2.0) * q_x / (D * rt12 * dt)])
+
+
 def run_rates(robot: Robot, x0, surface: str = DEFAULT_SURFACE, t_end: float = 10.0, seed: int = 1) -> dict:
     """Chattering and settling against the controller rate, without and with sensor noise.
 
     Every controller is designed again for each rate: the robust surface (the sampled equivalent
-    control and the rate rule depend on it), the discrete LQR and LQI (ZOH model at the rate).
+    control and the rate rule depend on it), the discrete LQR and LQI (ZOH model at the rate).  The
+    noise is the robot's sensors' quanta at each rate (:func:`quanta_noise`).
     """
+    from .sensor_run import NOISE_FLOOR_FACTOR, report_sensors
     plant, design = Plant(robot, "physics"), Plant(robot, "physics-linear")
-    out = {}
+    sensors = report_sensors(robot)
+    out, stds = {}, {}
     for rate in RATES:
         dt = 1.0 / rate
         n = int(round(t_end / dt))
         substeps = integration_substeps(plant, dt, PLANT_DT)    # <= 1 ms, stable
         rng = np.random.default_rng(seed)
-        noise = rng.standard_normal((1, n, 6)) * np.asarray(NOISE)
+        std = quanta_noise(robot, sensors, dt)
+        stds[f"{rate:g}"] = std.tolist()
+        noise = rng.standard_normal((1, n, 6)) * std
         ctrls = {name: ctrl for name, ctrl in controllers(design, rate, surface, own_rate_only=True).items()
                  if name != "uncontrolled"}
         rows = {name: {} for name in ctrls}
         x0s = np.tile(np.asarray(x0, float), (len(ctrls), 1))
         # One batch per rate and case, every controller a trajectory (a trajectory's result does
         # not depend on its batch: the same numbers as one run per controller).
+        # the noise floor of each law: the same noisy loop from rest, NOISE_FLOOR_FACTOR x its largest
+        # |tilt| after its first second (the settling band is never narrower: a band under it is never entered)
+        rest = simulate(plant, list(ctrls.values()), np.zeros_like(x0s), t_end=n * dt, dt=dt, substeps=substeps,
+                        noise=np.repeat(noise, len(ctrls), axis=0))
+        half = rest.t >= min(1.0, t_end / 2)           # after its first second
+        floors = [math.inf if rest.fell[i] else NOISE_FLOOR_FACTOR * float(np.max(np.abs(rest.x[i, half, 2])))
+                  for i in range(len(ctrls))]
         for label, eta in (("clean", None), ("noisy", np.repeat(noise, len(ctrls), axis=0))):
             res = simulate(plant, list(ctrls.values()), x0s, t_end=n * dt, dt=dt, substeps=substeps, noise=eta)
             for i, name in enumerate(ctrls):
                 fell = bool(res.fell[i])
                 ch = chattering(res.t, res.u[i])
-                angle = math.inf if fell else settling_time(res.t, res.x[i, :, 2], final=0.0)
+                floor = floors[i] if label == "noisy" else 0.0
+                angle = (math.inf if fell or not math.isfinite(floor)
+                         else settling_time(res.t, res.x[i, :, 2], final=0.0, floor=floor))
                 diverged = outcome(res.x[i], fell, bool(res.integration_unstable[i])) == "diverged"
-                rows[name][label] = {"fell": fell, **ch, "angle_settling_time": angle, "diverged": diverged}
+                rows[name][label] = {"fell": fell, **ch, "angle_settling_time": angle, "diverged": diverged,
+                                     **({"noise_floor_rad": floors[i] if math.isfinite(floors[i]) else None}
+                                        if label == "noisy" else {})}
         out[f"{rate:g}"] = rows
-    return {"rates_hz": list(RATES), "noise_std": list(NOISE), "t_end": t_end, "controllers": out}
+    return {"rates_hz": list(RATES), "noise_std": stds, "noise_sensors": sensors.name,
+            "noise_floor_factor": NOISE_FLOOR_FACTOR, "t_end": t_end,
+            "controllers": out}
 
 
 def _name_list(names) -> str:

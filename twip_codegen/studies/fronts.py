@@ -158,11 +158,10 @@ def horizon_for(slowest_pole: float) -> float:
 
 
 def front_sensors(robot: Robot):
-    """The sensor model of ``robot`` the fronts' sensor level uses (the report's sensor level's)."""
-    from ..sim.sensors import ROBOT_SENSORS, SENSOR_PRESETS, sensors_from_table
-    if robot.sensors is not None:
-        return sensors_from_table(robot.sensors, f"{robot.name} [sensors]")
-    return SENSOR_PRESETS[ROBOT_SENSORS.get(robot.name, "nxt")]
+    """The sensor model of ``robot`` the fronts' sensor level uses (the report's sensor level's,
+    :func:`~twip_codegen.studies.sensor_run.report_sensors`)."""
+    from .sensor_run import report_sensors
+    return report_sensors(robot)
 
 
 def _test_box(robot: Robot) -> list[Plant]:

@@ -241,13 +241,19 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
               f"## Parameter box: {box['samples']} robots, each parameter within +-{box['spread']:.0%}, "
               f"seed {box['seed']}\n",
               f"Settled: stays up and position and angle settle within {box['settle_within']:g} s. "
-              "Every controller is designed on the nominal robot.\n",
+              "Every controller is designed on the nominal robot. This box is the robust sliding mode's own "
+              "design box, so the verdict's robustness family reads the fronts' wider test box instead.\n",
               *_box_table(box), "",
               "## Controller rate and sensor noise\n",
               f"From x0, {extra['rates']['t_end']:g} s; noise standard deviations "
-              f"{', '.join(f'{v:g}' for v in extra['rates']['noise_std'])} (SI units, state order); "
+              + "; ".join(f"{rate} Hz: " + ", ".join(f"{v:.3g}" for v in std)
+                          for rate, std in extra["rates"]["noise_std"].items())
+              + f" (SI units, state order: the quanta of sensors {extra['rates']['noise_sensors']} at each rate, "
+              "`pydoc twip_codegen.studies.comparison.quanta_noise`); "
               f"cutoff {CHATTER_CUTOFF:g} Hz (a quarter of the rate when lower). Every controller is "
-              "designed again for each rate (the robust surface, the discrete LQR and LQI).\n",
+              "designed again for each rate (the robust surface, the discrete LQR and LQI). Noisy angle settling: "
+              f"the 2 % band, at least {extra['rates']['noise_floor_factor']:g} times the noise floor (the largest "
+              "|theta_p| of the same noisy loop from rest after its first second).\n",
               *_rates_table(extra["rates"]), "",
               *_driving_md(driving, drive, limits, schedule is not None), "",
               *sensor_md, "",

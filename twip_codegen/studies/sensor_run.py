@@ -11,15 +11,35 @@ The summary of one sensor-level run (``simulate --sensors``) is
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from ..sim.sensor_summary import pwm_reversals
 
-__all__ = ["HARD_CASE", "sensor_level_report"]
+__all__ = ["HARD_CASE", "NOISE_FLOOR_FACTOR", "report_sensors", "sensor_level_report"]
 
 
 #: The report's hard case at the sensor level (issue 21): calibration error, drift and noise.
 HARD_CASE = {"gyro_offset_error": 2.0, "gyro_drift": 0.2, "gyro_noise": 1.0}
+#: the settling band's floor in a noisy loop: this many times the largest |theta_p| of the same loop at
+#: rest (after its start-up), rad
+NOISE_FLOOR_FACTOR = 1.0
+
+
+def report_sensors(robot):
+    """The sensors of the report's sensor level for ``robot``: its file's ``[sensors]`` table, else its
+    preset's (``ROBOT_SENSORS``), else the NXT's sensor types with a battery that gives the robot's
+    own voltage limit at 100 % PWM (named so: a robot that declares no sensors, e.g. the Caltech
+    Segway, is not run at the NXT's 8 V full scale)."""
+    from ..sim.sensors import ROBOT_SENSORS, SENSOR_PRESETS, sensors_from_table
+    if robot.sensors is not None:
+        return sensors_from_table(robot.sensors, f"{robot.name} [sensors]")
+    if robot.name in ROBOT_SENSORS:
+        return SENSOR_PRESETS[ROBOT_SENSORS[robot.name]]
+    nxt = SENSOR_PRESETS["nxt"]
+    battery = (robot.voltage_limit + nxt.battery_offset) / (1000.0 * nxt.battery_gain)
+    return replace(nxt, battery_voltage=battery, name=f"nxt types at {robot.voltage_limit:g} V full scale")
 
 
 def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model: str = "physics",
@@ -36,19 +56,14 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
     ``margins`` (key -> value), ``brackets`` and ``runs``; ``holds_most``: the rows that win the
     most margins (a margin is won within 1 % of the largest, as in the report's verdict).
     """
-    from dataclasses import replace
-
     from ..control import DesignOptions, build_row, comparison_rows
     from ..control.realloop import tune
     from ..model.plant import Plant
-    from ..sim.metrics import response_metrics
-    from ..sim.sensors import ROBOT_SENSORS, SENSOR_PRESETS, simulate_sensors
+    from ..sim.metrics import settling_time
+    from ..sim.sensors import simulate_sensors
     from .comparison import _winners
     from .margins import MARGINS, UNITS, margins
-    base = SENSOR_PRESETS[ROBOT_SENSORS.get(robot.name, "nxt")]
-    if robot.sensors is not None:
-        from ..sim.sensors import sensors_from_table
-        base = sensors_from_table(robot.sensors, f"{robot.name} [sensors]")
+    base = report_sensors(robot)
     hard = replace(base, **HARD_CASE, name=base.name + " hard")
     dt = base.period
     design, plant = Plant(robot, "physics-linear"), Plant(robot, model)
@@ -67,6 +82,11 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
                          runs=found["runs"] + back["runs"])
         rows[row] = {}
         for case, sensors in (("nominal", base), ("hard", hard)):
+            # the noise floor: the same loop from rest, its largest |tilt| from `after` on
+            rest = simulate_sensors(plant, ctrl, np.zeros(6), sensors, t_end=t_end).result
+            quiet = rest.t >= after
+            floor = (NOISE_FLOOR_FACTOR * float(np.max(np.abs(rest.x[quiet, 2])))
+                     if not rest.fell else float("inf"))
             sr = simulate_sensors(plant, ctrl, list(x0), sensors, t_end=t_end)
             res = sr.result
             late = (res.t >= after) & np.isfinite(res.x[:, 2])
@@ -74,7 +94,9 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
             ok = np.isfinite(res.x[:, 2])
             rows[row][case] = {
                 "up": not bool(res.fell) and bool(certs[row]["certified"]), "fell": bool(res.fell),
-                "angle_settling_time": response_metrics(res)["angle_settling_time"],
+                "angle_settling_time": (float("inf") if res.fell or not np.isfinite(floor)
+                                        else settling_time(res.t, res.x[:, 2], final=0.0, floor=floor)),
+                "noise_floor_rad": floor if np.isfinite(floor) else None,
                 "tilt_rms": float(np.sqrt(np.mean(res.x[late, 2] ** 2))) if late.any() else None,
                 "pitch_error_rms": err["pitch"]["rms"] if err else None,
                 "wheel_speed_error_rms": err["wheel_speed"]["rms"] if err else None,
@@ -88,6 +110,7 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
     most = max((len(v) for v in won.values()), default=0)
     holds_most = [r for r in won if len(won[r]) == most] if most else []
     data = {"sensors": base.summary(), "hard_case": dict(HARD_CASE), "period": dt, "after": after,
+            "noise_floor_factor": NOISE_FLOOR_FACTOR, "band": 0.02,
             "rows": rows, "certificates": certs, "margins": held, "margins_seed": seed, "margins_won": won,
             "margins_won_count": {r: len(v) for r, v in won.items()}, "margins_win_within": 0.01,
             "margins_count": len(MARGINS), "holds_most": holds_most}
@@ -99,7 +122,9 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
           "designed for the loop that runs at that period (its certificate below; up: the run stayed up "
           "and the law is certified); hard case: gyro offset error "
           f"{HARD_CASE['gyro_offset_error']:g} counts, drift {HARD_CASE['gyro_drift']:g} counts/s, noise "
-          f"{HARD_CASE['gyro_noise']:g} count rms. Rms values from {after:g} s on.\n",
+          f"{HARD_CASE['gyro_noise']:g} count rms. Rms values from {after:g} s on. Angle settling: the 2 % band, "
+          f"at least {NOISE_FLOOR_FACTOR:g} times the noise floor (the largest |theta_p| of the same loop from rest "
+          f"after {after:g} s).\n",
           "| controller | sensors | up | angle settling (s) | tilt rms (rad) | pitch estimate error rms (rad) "
           "| wheel-speed estimate error rms (m/s) | PWM peak (%) | PWM reversals (1/s) |",
           "|---|---|---|---|---|---|---|---|---|"]
