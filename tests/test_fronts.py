@@ -247,7 +247,7 @@ def test_lqi_without_anti_windup_falls_where_the_law_with_it_holds():
 # ---------------------------------------------------------------------------------------------
 
 def test_a_robot_without_sensors_of_its_own_runs_at_its_own_full_scale():
-    from twip_codegen.studies.sensor_run import report_sensors
+    from twip_codegen.studies.robot_sensors import report_sensors
     caltech = twip.load_robot("caltech-segway")
     s = report_sensors(caltech)
     assert s.full_scale_voltage == pytest.approx(caltech.voltage_limit, rel=1e-12)      # 20 V, not the NXT's 8

@@ -194,7 +194,7 @@ def run_rates(robot: Robot, x0, surface: str = DEFAULT_SURFACE, t_end: float = 1
     control and the rate rule depend on it), the discrete LQR and LQI (ZOH model at the rate).  The
     noise is the robot's sensors' quanta at each rate (:func:`quanta_noise`).
     """
-    from .sensor_run import NOISE_FLOOR_FACTOR, report_sensors
+    from .robot_sensors import NOISE_FLOOR_FACTOR, report_sensors
     plant, design = Plant(robot, "physics"), Plant(robot, "physics-linear")
     sensors = report_sensors(robot)
     out, stds = {}, {}

@@ -159,8 +159,8 @@ def horizon_for(slowest_pole: float) -> float:
 
 def front_sensors(robot: Robot):
     """The sensor model of ``robot`` the fronts' sensor level uses (the report's sensor level's,
-    :func:`~twip_codegen.studies.sensor_run.report_sensors`)."""
-    from .sensor_run import report_sensors
+    :func:`~twip_codegen.studies.robot_sensors.report_sensors`)."""
+    from .robot_sensors import report_sensors
     return report_sensors(robot)
 
 

@@ -183,6 +183,11 @@ def _header(robot: Robot, controller: str, ctrl, surface: str, dt: float, settin
             "units": dict(UNITS), "margins": {}, "brackets": {}, "runs": 0, "sign": 1}
 
 
+def _surface(ctrl, surface: str):
+    """The ``--surface`` a law runs on: ``surface`` for the sliding-mode laws, None for the others."""
+    return surface if ctrl.law().kind in ("smc", "ismc", "sta") else None
+
+
 def _limit(ctrl, robot: Robot) -> float:
     limit = ctrl.law().u_max
     return limit if math.isfinite(limit) else robot.voltage_limit
@@ -198,7 +203,7 @@ def margins_of(robot: Robot, ctrls: dict, dt: float = DEFAULT_DT, keys=MARGINS,
         raise InputError(f"sign = {sign!r} must be 1 or -1 (the direction of every disturbance)")
     settings = {**MARGIN_SETTINGS, **(settings or {})}
     plant = Plant(robot, "physics")
-    out = {name: {**_header(robot, name, ctrl, surface, dt, settings), "sign": int(sign)}
+    out = {name: {**_header(robot, name, ctrl, _surface(ctrl, surface), dt, settings), "sign": int(sign)}
            for name, ctrl in ctrls.items()}
     n = int(round(settings["t_end"] / dt))
     t = np.arange(n + 1) * dt
@@ -284,8 +289,7 @@ def margins(robot: Robot | str, controller: str, surface: str = DEFAULT_SURFACE,
         ctrl = build(controller, design, DesignOptions(surface=surface, dt=dt, u_max=u_max))
     limit = _limit(ctrl, robot)
     plant = Plant(robot, "physics")
-    out = _header(robot, controller, ctrl, surface if ctrl.law().kind in ("smc", "ismc", "sta") else None, dt,
-                  settings)
+    out = _header(robot, controller, ctrl, _surface(ctrl, surface), dt, settings)
     if sign not in (1, -1):
         raise InputError(f"sign = {sign!r} must be 1 or -1 (the direction of every disturbance)")
     if sensors is not None:
