@@ -252,8 +252,8 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
               "`pydoc twip_codegen.studies.comparison.quanta_noise`); "
               f"cutoff {CHATTER_CUTOFF:g} Hz (a quarter of the rate when lower). Every controller is "
               "designed again for each rate (the robust surface, the discrete LQR and LQI). Noisy angle settling: "
-              f"the 2 % band, at least {extra['rates']['noise_floor_factor']:g} times the noise floor (the largest "
-              "|theta_p| of the same noisy loop from rest after its first second).\n",
+              "the 2 % band, never narrower than the noise floor (the largest |theta_p| of the same noisy loop "
+              "from rest after its first second).\n",
               *_rates_table(extra["rates"]), "",
               *_driving_md(driving, drive, limits, schedule is not None), "",
               *sensor_md, "",

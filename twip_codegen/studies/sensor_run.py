@@ -104,8 +104,8 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
           "and the law is certified); hard case: gyro offset error "
           f"{HARD_CASE['gyro_offset_error']:g} counts, drift {HARD_CASE['gyro_drift']:g} counts/s, noise "
           f"{HARD_CASE['gyro_noise']:g} count rms. Rms values from {after:g} s on. Angle settling: the 2 % band, "
-          f"at least {NOISE_FLOOR_FACTOR:g} times the noise floor (the largest |theta_p| of the same loop from rest "
-          f"after {after:g} s).\n",
+          f"never narrower than the noise floor (the largest |theta_p| of the same loop from rest after {after:g} s"
+          + (f", times {NOISE_FLOOR_FACTOR:g}" if NOISE_FLOOR_FACTOR != 1 else "") + ").\n",
           "| controller | sensors | up | angle settling (s) | tilt rms (rad) | pitch estimate error rms (rad) "
           "| wheel-speed estimate error rms (m/s) | PWM peak (%) | PWM reversals (1/s) |",
           "|---|---|---|---|---|---|---|---|---|"]
