@@ -97,3 +97,20 @@ def test_margins_in_lockstep_equal_one_controller_at_a_time():
     alone = {name: margins(robot, name, dt=1e-3, ctrl=ctrl) for name, ctrl in ctrls.items()}
     assert together == alone
     assert list(together["lqr"]["margins"]) == list(MARGINS)
+
+
+def test_twip_margins_gives_the_smaller_of_both_directions_and_both():
+    # Issue 33: a margin measured one way only overstated what a law holds the other way.  The CLI's
+    # margin is the smaller of both directions, both listed; on the planar model from rest the two
+    # agree to the bisection's tolerance (the model is symmetric under x -> -x, u -> -u).
+    out = twip_cli("margins", "--controller", "lqr", "--json")
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    tol = data["settings"]["tolerance"]
+    for key in MARGINS:
+        ahead, back = data["margins_forward"][key], data["margins_backward"][key]
+        assert data["margins"][key] == min(ahead, back)
+        assert ahead == pytest.approx(back, rel=2 * tol)
+    assert data["surface"] is None          # an LQR has no sliding surface
+    text = twip_cli("margins", "--controller", "lqr").stdout
+    assert "the smaller of both directions" in text and "backward" in text
