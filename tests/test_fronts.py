@@ -278,3 +278,12 @@ def test_the_settling_band_is_never_under_its_floor(floor, want):
     # by hand: the 2 % band is 0.02: inside for good from t = 0.3; a floor just above 0.05 from 0.2;
     # just above 0.1 from 0.1 (y(0) = 1 is outside every band)
     assert settling_time(t, y, final=0.0, floor=floor) == pytest.approx(want)
+
+
+def test_the_verdict_says_so_when_no_row_may_win():
+    # A robot on which no law is certified (the Caltech Segway's report, issue 33): the verdict names
+    # nobody instead of failing.
+    from twip_codegen.studies.comparison import family_lines
+    lines = family_lines({"settling": {"a": 1.0, "b": 2.0}}, set(), None)
+    assert lines[0].startswith("Who may win (stable closed loop and certified at the sensor level): none; a and b")
+    assert lines[1].endswith("Families won: none.")

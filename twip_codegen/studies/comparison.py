@@ -239,6 +239,8 @@ def run_rates(robot: Robot, x0, surface: str = DEFAULT_SURFACE, t_end: float = 1
 
 def _name_list(names) -> str:
     names = list(names)
+    if not names:
+        return "none"
     return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
 
 
