@@ -119,13 +119,28 @@ def run_scenarios(robot: Robot, ctrls: dict, dt: float = DEFAULT_DT) -> dict:
 def run_margins(robot: Robot, ctrls: dict, dt: float) -> dict:
     """The disturbance margins (:mod:`twip_codegen.studies.margins`) of every controller but no
     control, in both directions: ``margins`` the smaller of the two, ``margins_forward`` and
-    ``margins_backward`` (with their ``brackets_*``) each."""
+    ``margins_backward`` (with their ``brackets_*``) each.  A controller whose sampled closed loop has
+    an unstable eigenvalue (:func:`~twip_codegen.studies.fronts.closed_loop`) is not searched: its
+    margins are 0 and ``unstable`` is true (staying up for the search's 6 s is not holding)."""
     from .margins import margins_of
     ctrls = {name: ctrl for name, ctrl in ctrls.items() if name != "uncontrolled"}
     from ..control import comparison_rows
-    ahead, back = (margins_of(robot, ctrls, dt, sign=s) for s in (1, -1))
+    from .fronts import closed_loop
+    from .margins import MARGINS
+    design = Plant(robot, "physics-linear")
+    unstable = {name for name, ctrl in ctrls.items() if not closed_loop(design, ctrl, dt)["stable"]}
+    searched = {name: ctrl for name, ctrl in ctrls.items() if name not in unstable}
+    ahead, back = (margins_of(robot, searched, dt, sign=s) for s in (1, -1)) if searched else ({}, {})
     rows = comparison_rows()
-    out = {name: both_signs(ahead[name], back[name]) for name in ctrls}
+    out = {}
+    for name, ctrl in ctrls.items():       # a row with an unstable pole gets no margins (issue 33)
+        if name in unstable:
+            zero = {k: 0.0 for k in MARGINS}
+            out[name] = {"name": name, "margins": zero, "margins_forward": zero, "margins_backward": zero,
+                         "brackets": {k: [0.0, None] for k in MARGINS}, "runs": 0, "unstable": True,
+                         "units": {}, "rate_hz": 1.0 / dt, "voltage_limit": ctrl.law().u_max}
+        else:
+            out[name] = both_signs(ahead[name], back[name])
     for name, ctrl in ctrls.items():       # the row's own surface, none for a law without one
         sliding = ctrl.law().kind in ("smc", "ismc", "sta")
         out[name]["surface"] = rows.get(name, ("", {}))[1].get("surface", DEFAULT_SURFACE) if sliding else None

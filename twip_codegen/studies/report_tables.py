@@ -43,6 +43,9 @@ def _margins_table(margins: dict) -> list[str]:
     lines = ["| controller | " + " | ".join(f"{k} ({UNITS[k]})" for k in MARGINS) + " |",
              "|---|" + "---|" * len(MARGINS)]
     for name, data in margins.items():
+        if data.get("unstable"):
+            lines.append(f"| {name} | " + " | ".join("unstable" for _ in MARGINS) + " |")
+            continue
         lines.append(f"| {name} | " + " | ".join(_fmt_num(data["margins"][k]) for k in MARGINS) + " |")
     return lines
 

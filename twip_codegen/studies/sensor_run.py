@@ -34,8 +34,9 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
     Returns the JSON part and the Markdown lines (every number of the lines is in the JSON).
     Per run: up, angle settling time (the report's 2 % convention), tilt rms and estimator pitch
     and wheel-speed rms from ``after`` s on, PWM peak and reversals per second.  Per row:
-    ``margins`` (key -> value), ``brackets`` and ``runs``; ``holds_most``: the rows that win the
-    most margins (a margin is won within 1 % of the largest, as in the report's verdict).
+    ``margins`` (key -> value: the smaller of both directions), ``margins_forward`` and
+    ``margins_backward``, ``brackets`` (forward) and ``runs``; ``holds_most``: the rows that win the
+    most margins (the smaller of both directions; a margin is won within 1 % of the largest).
     """
     from ..control import DesignOptions, build_row, comparison_rows
     from ..control.realloop import tune
@@ -58,8 +59,10 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
         certs[row] = _certificate(cert)
         found = margins(robot, row, dt=dt, ctrl=ctrl, sensors=base, seed=seed)
         back = margins(robot, row, dt=dt, ctrl=ctrl, sensors=base, seed=seed, sign=-1)
-        held[row] = {k: found[k] for k in ("margins", "brackets", "runs")}
-        held[row].update(margins_backward=back["margins"], brackets_backward=back["brackets"],
+        held[row] = {k: found[k] for k in ("brackets", "runs")}
+        held[row].update(margins={k: min(found["margins"][k], back["margins"][k]) for k in found["margins"]},
+                         margins_forward=found["margins"], margins_backward=back["margins"],
+                         brackets_backward=back["brackets"],
                          runs=found["runs"] + back["runs"])
         rows[row] = {}
         for case, sensors in (("nominal", base), ("hard", hard)):
@@ -132,22 +135,23 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
                   f"{c['spectral_radius']:.4f} | {c['box_radius']:.4f} | {cell(c['rest_pwm_rms'], '{:.1f}')} | "
                   f"{cell(c['rest_tilt_rms_deg'], '{:.2f}')} | {c['held']} of {c['runs']} | "
                   f"{'; '.join(c['reasons'][:2]) or '-'} |")
-    md += ["", f"Disturbance margins at the sensor level (sensors {base.name}, seed {seed}, nonlinear plant, "
+    md += ["", f"Disturbance margins at the sensor level, forward (sensors {base.name}, seed {seed}, nonlinear plant, "
                "the balancer starting with the run: for tilt and speed it starts believing the robot upright "
                "at rest; `pydoc twip_codegen.studies.margins` for the search):\n",
            "| controller | " + " | ".join(f"{k} ({UNITS[k]})" for k in MARGINS) + " |",
            "|---|" + "---|" * len(MARGINS)]
     for row, m in held.items():
-        md.append(f"| {row} | " + " | ".join(cell(m["margins"][k], "{:.4g}") for k in MARGINS) + " |")
+        md.append(f"| {row} | " + " | ".join(cell(m["margins_forward"][k], "{:.4g}") for k in MARGINS) + " |")
     md += ["", "The same margins backward (each disturbance the other way: a negative offset, a push, tilt and "
                "speed backwards; magnitudes). At the sensor level the two directions differ:\n",
            "| controller | " + " | ".join(f"{k} ({UNITS[k]})" for k in MARGINS) + " |",
            "|---|" + "---|" * len(MARGINS)]
     for row, m in held.items():
         md.append(f"| {row} | " + " | ".join(cell(m["margins_backward"][k], "{:.4g}") for k in MARGINS) + " |")
-    gaps = {row: max(abs(m["margins"][k] - m["margins_backward"][k]) / max(m["margins"][k], m["margins_backward"][k])
-                     for k in MARGINS if max(m["margins"][k], m["margins_backward"][k]) > 0)
-            for row, m in held.items() if any(m["margins"][k] > 0 for k in MARGINS)}
+    fwd = {row: m["margins_forward"] for row, m in held.items()}
+    gaps = {row: max(abs(fwd[row][k] - m["margins_backward"][k]) / max(fwd[row][k], m["margins_backward"][k])
+                     for k in MARGINS if max(fwd[row][k], m["margins_backward"][k]) > 0)
+            for row, m in held.items() if any(fwd[row][k] > 0 for k in MARGINS)}
     if gaps:
         widest = max(gaps, key=gaps.get)
         md += ["", f"The widest difference between the directions: {widest}, {100 * gaps[widest]:.0f} % of the larger "
@@ -162,7 +166,7 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
     md += ["", f"At the sensor level {names(holds_most)} {'holds' if len(holds_most) == 1 else 'hold'} the most: "
                f"the largest margin (within 1 %) in {most} of the {len(MARGINS)} "
                f"({'; '.join((r + ': ' if len(holds_most) > 1 else '') + ', '.join(won[r]) for r in holds_most)}). "
-               "Largest per margin: "
+               "Largest per margin (the smaller of both directions): "
                + "; ".join(f"{k} {best[k]} {held[best[k]]['margins'][k]:.3g} {UNITS[k]}" for k in MARGINS)
                + (f"; nxtosek (what owners run) wins {len(won.get('nxtosek', []))}." if "nxtosek" in held else "."),
            ""]
