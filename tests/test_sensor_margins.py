@@ -124,7 +124,12 @@ def test_report_sensor_level_margins(design):
     nxt = S.SENSOR_PRESETS["nxt"]
     ctrl = build("nxtosek", design, DesignOptions(dt=nxt.period))
     direct = margins("nxtway-gs", "nxtosek", dt=nxt.period, ctrl=ctrl, sensors=nxt, seed=0)
-    assert data["margins"]["nxtosek"]["margins"] == direct["margins"]
+    back = margins("nxtway-gs", "nxtosek", dt=nxt.period, ctrl=ctrl, sensors=nxt, seed=0, sign=-1)
+    assert data["margins"]["nxtosek"]["margins_forward"] == direct["margins"]
+    assert data["margins"]["nxtosek"]["margins_backward"] == back["margins"]
+    # each margin the smaller of both directions (issue 33)
+    assert data["margins"]["nxtosek"]["margins"] == {k: min(direct["margins"][k], back["margins"][k])
+                                                     for k in MARGINS}
     certified = {row for row, c in data["certificates"].items() if c["certified"]}
     assert {"smc-robust", "lqr", "lqi", "smc-linear", "ismc", "sta"} <= certified
     assert "uncontrolled" not in certified and "smc-paper" not in certified
