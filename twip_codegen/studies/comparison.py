@@ -41,8 +41,8 @@ from ..sim.metrics import chattering, settling_time
 from ..sim.simulate import integration_substeps, simulate
 
 __all__ = ["SCENARIO_SETTINGS", "BRYSON", "controllers", "run_scenarios", "run_margins",
-           "run_box", "run_rates", "verdict", "criteria", "SCENARIOS", "RATES", "NOISE", "BOX_SAMPLES",
-           "BOX_SPREAD", "BOX_SEED"]
+           "run_box", "run_rates", "quanta_noise", "verdict", "criteria", "both_signs", "family_lines",
+           "SCENARIOS", "RATES", "NOISE", "BOX_SAMPLES", "BOX_SPREAD", "BOX_SEED"]
 
 SCENARIOS = {"offset-step": "matched 1 V step on both motors at 1 s",
              "offset-sine": "matched 1 V, 2 Hz sinusoid on both motors",
@@ -117,9 +117,47 @@ def run_scenarios(robot: Robot, ctrls: dict, dt: float = DEFAULT_DT) -> dict:
 
 
 def run_margins(robot: Robot, ctrls: dict, dt: float) -> dict:
-    """The disturbance margins (:mod:`twip_codegen.studies.margins`) of every controller but no control."""
+    """The disturbance margins (:mod:`twip_codegen.studies.margins`) of every controller but no
+    control, in both directions: ``margins`` the smaller of the two, ``margins_forward`` and
+    ``margins_backward`` (with their ``brackets_*``) each.  A controller whose sampled closed loop has
+    an unstable eigenvalue (:func:`~twip_codegen.studies.fronts.closed_loop`) is not searched: its
+    margins are 0 and ``unstable`` is true (staying up for the search's 6 s is not holding)."""
     from .margins import margins_of
-    return margins_of(robot, {name: ctrl for name, ctrl in ctrls.items() if name != "uncontrolled"}, dt)
+    ctrls = {name: ctrl for name, ctrl in ctrls.items() if name != "uncontrolled"}
+    from ..control import comparison_rows
+    from .fronts import closed_loop
+    from .margins import MARGINS
+    design = Plant(robot, "physics-linear")
+    unstable = {name for name, ctrl in ctrls.items() if not closed_loop(design, ctrl, dt)["stable"]}
+    searched = {name: ctrl for name, ctrl in ctrls.items() if name not in unstable}
+    ahead, back = (margins_of(robot, searched, dt, sign=s) for s in (1, -1)) if searched else ({}, {})
+    rows = comparison_rows()
+    out = {}
+    for name, ctrl in ctrls.items():       # a row with an unstable pole gets no margins (issue 33)
+        if name in unstable:
+            zero = {k: 0.0 for k in MARGINS}
+            out[name] = {"name": name, "margins": zero, "margins_forward": zero, "margins_backward": zero,
+                         "brackets": {k: [0.0, None] for k in MARGINS}, "runs": 0, "unstable": True,
+                         "units": {}, "rate_hz": 1.0 / dt, "voltage_limit": ctrl.law().u_max}
+        else:
+            out[name] = both_signs(ahead[name], back[name])
+    for name, ctrl in ctrls.items():       # the row's own surface, none for a law without one
+        sliding = ctrl.law().kind in ("smc", "ismc", "sta")
+        out[name]["surface"] = rows.get(name, ("", {}))[1].get("surface", DEFAULT_SURFACE) if sliding else None
+    return out
+
+
+def both_signs(ahead: dict, back: dict) -> dict:
+    """One margins result (:func:`~twip_codegen.studies.margins.margins`) from its two directions:
+    each margin the smaller, its bracket that direction's; both directions kept."""
+    out = dict(ahead)
+    out["margins"] = {k: min(ahead["margins"][k], back["margins"][k]) for k in ahead["margins"]}
+    out["brackets"] = {k: (ahead if ahead["margins"][k] <= back["margins"][k] else back)["brackets"][k]
+                       for k in ahead["margins"]}
+    out.update(margins_forward=ahead["margins"], margins_backward=back["margins"],
+               brackets_forward=ahead["brackets"], brackets_backward=back["brackets"],
+               runs=ahead["runs"] + back["runs"], sign="both (the smaller)")
+    return out
 
 
 def run_box(robot: Robot, surface: str = DEFAULT_SURFACE, samples: int = BOX_SAMPLES,
@@ -147,40 +185,77 @@ def run_box(robot: Robot, surface: str = DEFAULT_SURFACE, samples: int = BOX_SAM
             "controllers": out}
 
 
+def quanta_noise(robot: Robot, sensors, dt: float) -> np.ndarray:
+    """Full-state measurement noise (standard deviations, SI units, state order) from the sensors'
+    quanta at the control period ``dt``: a rounding error of one quantum ``q`` has std ``q/sqrt(12)``.
+
+    Wheel travel per encoder count ``q_x = 2 pi r / counts``: ``Xr`` (mean of both wheels) ``q_x /
+    sqrt(24)``; ``Xr_dot`` differenced over a period ``q_x / (dt sqrt(12))``; ``delta = (x_R - x_L)/D``
+    ``sqrt(2) q_x / (D sqrt(12))`` and ``delta_dot`` that over ``dt``; ``theta_p_dot``: one gyro
+    count ``1/gyro_scale`` rad/s rounded with the gyro's own noise (``gyro_noise`` counts rms);
+    ``theta_p``: its integral over one period."""
+    r, D = robot.parameters["wheel_radius"], robot.parameters["track_width"]
+    q_x = 2 * math.pi * r / sensors.encoder_counts
+    rt12 = math.sqrt(12.0)
+    gyro = math.hypot(1.0 / rt12, sensors.gyro_noise) / sensors.gyro_scale
+    return np.array([q_x / math.sqrt(24.0), q_x / (dt * rt12), gyro * dt, gyro,
+                     math.sqrt(2.0) * q_x / (D * rt12), math.sqrt(2.0) * q_x / (D * rt12 * dt)])
+
+
 def run_rates(robot: Robot, x0, surface: str = DEFAULT_SURFACE, t_end: float = 10.0, seed: int = 1) -> dict:
     """Chattering and settling against the controller rate, without and with sensor noise.
 
     Every controller is designed again for each rate: the robust surface (the sampled equivalent
-    control and the rate rule depend on it), the discrete LQR and LQI (ZOH model at the rate).
+    control and the rate rule depend on it), the discrete LQR and LQI (ZOH model at the rate).  The
+    noise is the robot's sensors' quanta at each rate (:func:`quanta_noise`).
     """
+    from .robot_sensors import NOISE_FLOOR_FACTOR, report_sensors
     plant, design = Plant(robot, "physics"), Plant(robot, "physics-linear")
-    out = {}
+    sensors = report_sensors(robot)
+    out, stds = {}, {}
     for rate in RATES:
         dt = 1.0 / rate
         n = int(round(t_end / dt))
         substeps = integration_substeps(plant, dt, PLANT_DT)    # <= 1 ms, stable
         rng = np.random.default_rng(seed)
-        noise = rng.standard_normal((1, n, 6)) * np.asarray(NOISE)
+        std = quanta_noise(robot, sensors, dt)
+        stds[f"{rate:g}"] = std.tolist()
+        noise = rng.standard_normal((1, n, 6)) * std
         ctrls = {name: ctrl for name, ctrl in controllers(design, rate, surface, own_rate_only=True).items()
                  if name != "uncontrolled"}
         rows = {name: {} for name in ctrls}
         x0s = np.tile(np.asarray(x0, float), (len(ctrls), 1))
         # One batch per rate and case, every controller a trajectory (a trajectory's result does
         # not depend on its batch: the same numbers as one run per controller).
+        # the noise floor of each law: the same noisy loop from rest, NOISE_FLOOR_FACTOR x its largest
+        # |tilt| after its first second (the settling band is never narrower: a band under it is never entered)
+        rest = simulate(plant, list(ctrls.values()), np.zeros_like(x0s), t_end=n * dt, dt=dt, substeps=substeps,
+                        noise=np.repeat(noise, len(ctrls), axis=0))
+        half = rest.t >= min(1.0, t_end / 2)           # after its first second
+        floors = [math.inf if rest.fell[i] else NOISE_FLOOR_FACTOR * float(np.max(np.abs(rest.x[i, half, 2])))
+                  for i in range(len(ctrls))]
         for label, eta in (("clean", None), ("noisy", np.repeat(noise, len(ctrls), axis=0))):
             res = simulate(plant, list(ctrls.values()), x0s, t_end=n * dt, dt=dt, substeps=substeps, noise=eta)
             for i, name in enumerate(ctrls):
                 fell = bool(res.fell[i])
                 ch = chattering(res.t, res.u[i])
-                angle = math.inf if fell else settling_time(res.t, res.x[i, :, 2], final=0.0)
+                floor = floors[i] if label == "noisy" else 0.0
+                angle = (math.inf if fell or not math.isfinite(floor)
+                         else settling_time(res.t, res.x[i, :, 2], final=0.0, floor=floor))
                 diverged = outcome(res.x[i], fell, bool(res.integration_unstable[i])) == "diverged"
-                rows[name][label] = {"fell": fell, **ch, "angle_settling_time": angle, "diverged": diverged}
+                rows[name][label] = {"fell": fell, **ch, "angle_settling_time": angle, "diverged": diverged,
+                                     **({"noise_floor_rad": floors[i] if math.isfinite(floors[i]) else None}
+                                        if label == "noisy" else {})}
         out[f"{rate:g}"] = rows
-    return {"rates_hz": list(RATES), "noise_std": list(NOISE), "t_end": t_end, "controllers": out}
+    return {"rates_hz": list(RATES), "noise_std": stds, "noise_sensors": sensors.name,
+            "noise_floor_factor": NOISE_FLOOR_FACTOR, "t_end": t_end,
+            "controllers": out}
 
 
 def _name_list(names) -> str:
     names = list(names)
+    if not names:
+        return "none"
     return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
 
 
@@ -241,19 +316,30 @@ def tally(table: dict) -> dict:
     return won
 
 
-def verdict(nominal: dict, scenarios: dict, box: dict, rates: dict, margins: dict | None = None) -> list[str]:
+def verdict(nominal: dict, scenarios: dict, box: dict, rates: dict, margins: dict | None = None,
+            eligible=None, front: dict | None = None) -> list[str]:
     """Sentences saying which controller wins where, every number taken from the arguments.
 
     ``nominal``: controller -> Table II metrics (nonlinear plant); ``margins``: controller ->
-    :func:`twip_codegen.studies.margins.margins` output.  The last sentence weighs every criterion of
-    :data:`CRITERIA`: how many each controller wins (within 1 % of the best).
+    :func:`twip_codegen.studies.margins.margins` output.  ``eligible``: the rows that may win a
+    criterion (stable and certified; default: every row that stays up in Table II); ``front``:
+    :func:`twip_codegen.studies.fronts_verdict.front_verdict` of the fronts.  Differences under a
+    criterion's absolute tolerance (:data:`~twip_codegen.studies.fronts_verdict.TOLERANCES`) are
+    ties, said so; the last sentences group the criteria into families that count once each
+    (:func:`~twip_codegen.studies.fronts_verdict.family_tally`).
     """
     lines = []
     up = {n: m for n, m in nominal.items() if not m["fell"]}
     fell = [n for n, m in nominal.items() if m["fell"]]
+    may = set(up) - {"uncontrolled"} if eligible is None else set(eligible)
+
+    def pick(values, more=False):
+        """The best of the rows that may win (else of all): a barred row is never named best."""
+        pool = {n: v for n, v in values.items() if n in may} or values
+        return (max if more else min)(pool, key=pool.get)
     if up:
         slowest = {n: max(m[f"{q}_settling_time"] for q in ("position", "speed", "angle")) for n, m in up.items()}
-        best = min(slowest, key=slowest.get)
+        best = pick(slowest)
         lines.append(f"Table II (nominal robot, the paper's initial state): {best} settles all three "
                      f"quantities first (slowest of the three {slowest[best]:.2f} s); "
                      + "; ".join(f"{n} {slowest[n]:.2f} s" for n in slowest if n != best)
@@ -266,11 +352,11 @@ def verdict(nominal: dict, scenarios: dict, box: dict, rates: dict, margins: dic
             lines.append(f"{SCENARIOS[scenario]}: every controller falls.")
             continue
         score = {n: abs(r[key]) for n, r in rows.items()}
-        best = min(score, key=score.get)
+        best = pick(score)
         down = [n for n, r in scenarios[scenario].items() if r["fell"]]
         lines.append(f"{SCENARIOS[scenario]}: {best} has the smallest {what} ({score[best]:.3g}); "
                      + "; ".join(f"{n} {score[n]:.3g}" for n in score if n != best)
-                     + (f"; {_name_list(down)} fall." if down else "."))
+                     + (f"; {_name_list(down)} fall" if down else "") + _ties(scenario, _only(score, may), False) + ".")
     rows = box["controllers"]
 
     def median_angle(n):
@@ -289,7 +375,7 @@ def verdict(nominal: dict, scenarios: dict, box: dict, rates: dict, margins: dic
     table = rates["controllers"][slow]
     noisy = {n: r["noisy"]["rms_above_cutoff"] for n, r in table.items() if not r["noisy"]["fell"]}
     if noisy:
-        calm = min(noisy, key=noisy.get)
+        calm = pick(noisy)
         lines.append(f"At {slow} Hz with sensor noise, {calm} has the least voltage above the cutoff "
                      f"({noisy[calm]:.3g} V rms); " + "; ".join(f"{n} {noisy[n]:.3g} V" for n in noisy if n != calm)
                      + ".")
@@ -297,21 +383,52 @@ def verdict(nominal: dict, scenarios: dict, box: dict, rates: dict, margins: dic
     if up:
         for key, label in (("peak tilt", "peak tilt"), ("peak voltage", "peak voltage"), ("effort", "effort")):
             values = table[key]
-            best = min(values, key=values.get)
-            lines.append(f"Table II's run, {label}: {best} is lowest ({values[best]:.3g}); "
+            best = pick(values)
+            lines.append(f"Table II's run, {label}: {best} is lowest of the rows that may win ({values[best]:.3g}); "
                          + "; ".join(f"{n} {values[n]:.3g}" for n in values if n != best) + ".")
     for key in ("step_offset_V", "pulse_50ms_V", "pulse_100ms_V", "push_N", "tilt0_rad", "speed0_mps"):
         values = table.get(key)
         if not values:
             continue
-        best = max(values, key=values.get)
+        best = pick(values, True)
         what = next(text for k, text, _ in CRITERIA if k == key)
-        lines.append(f"{what[0].upper() + what[1:]}: {best} {values[best]:.3g}; "
-                     + "; ".join(f"{n} {values[n]:.3g}" for n in values if n != best) + ".")
-    won = tally(table)
-    ranked = sorted(won, key=lambda n: -len(won[n]))
-    lines.append(f"Weighing all {len(table)} criteria (a criterion is won within 1 % of the best): "
-                 + "; ".join(f"{n} wins {len(won[n])} ({', '.join(won[n])})" for n in ranked)
-                 + (f"; {_name_list([n for n in table['settling'] if n not in won])} win none."
-                    if "settling" in table and any(n not in won for n in table["settling"]) else "."))
+        lines.append(f"{what[0].upper() + what[1:]} (the smaller of both directions): {best} {values[best]:.3g}; "
+                     + "; ".join(f"{n} {values[n]:.3g}" for n in values if n != best)
+                     + _ties(key, _only(values, may), True) + ".")
+    return lines + family_lines(table, may, front)
+
+
+def _only(values: dict, names: set) -> dict:
+    return {n: v for n, v in values.items() if n in names}
+
+
+def _ties(key: str, values: dict, more: bool) -> str:
+    """``"; a tie within X unit: a, b"`` when more than one value is within the criterion's
+    absolute tolerance of the best, else ``""``."""
+    from .fronts_verdict import TOLERANCES, winners
+    tol, unit, _ = TOLERANCES[key]
+    tied = winners(values, more, tol)
+    return f"; a tie within {tol:g} {unit}: {_name_list(tied)}" if len(tied) > 1 else ""
+
+
+def family_lines(table: dict, eligible: set, front: dict | None) -> list[str]:
+    """The verdict's last sentences: who may win, each family's winners, the tally of families."""
+    from .fronts_verdict import family_tally
+    result = family_tally(table, eligible, front)
+    rows = list(dict.fromkeys(n for v in table.values() for n in v))
+    barred = [n for n in rows if n not in eligible]
+    lines = [f"Who may win (stable closed loop and certified at the sensor level): {_name_list(sorted(eligible))}"
+             + (f"; {_name_list(barred)} may not (unstable, uncertified or in a limit cycle), so win nothing." if barred
+                else ".")]
+    parts = []
+    for family, f in result["families"].items():
+        if not f["criteria"]:
+            continue
+        win = (_name_list(f["winners"]) + f" ({max(f['counts'].values())} of {len(f['criteria'])} criteria)"
+               if f["winners"] else "nobody")
+        parts.append(f"{family}: {win}")
+    tally_text = "; ".join(f"{n} {len(v)} ({', '.join(v)})" for n, v in
+                           sorted(result["tally"].items(), key=lambda kv: -len(kv[1])))
+    lines.append("By family (a family counts once; within it, the most criteria won; ties share): " + "; ".join(parts)
+                 + ". Families won: " + (tally_text or "none") + ".")
     return lines

@@ -11,17 +11,18 @@ The summary of one sensor-level run (``simulate --sensors``) is
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from ..sim.sensor_summary import pwm_reversals
+from .robot_sensors import NOISE_FLOOR_FACTOR, report_sensors
 
 __all__ = ["HARD_CASE", "sensor_level_report"]
 
 
 #: The report's hard case at the sensor level (issue 21): calibration error, drift and noise.
 HARD_CASE = {"gyro_offset_error": 2.0, "gyro_drift": 0.2, "gyro_noise": 1.0}
-
-
 def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model: str = "physics",
                         after: float = 1.0, seed: int = 0) -> tuple[dict, list[str]]:
     """The report's sensor-level tables: every comparison row designed at the sensors' period
@@ -33,22 +34,18 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
     Returns the JSON part and the Markdown lines (every number of the lines is in the JSON).
     Per run: up, angle settling time (the report's 2 % convention), tilt rms and estimator pitch
     and wheel-speed rms from ``after`` s on, PWM peak and reversals per second.  Per row:
-    ``margins`` (key -> value), ``brackets`` and ``runs``; ``holds_most``: the rows that win the
-    most margins (a margin is won within 1 % of the largest, as in the report's verdict).
+    ``margins`` (key -> value: the smaller of both directions), ``margins_forward`` and
+    ``margins_backward``, ``brackets`` (forward) and ``runs``; ``holds_most``: the rows that win the
+    most margins (the smaller of both directions; a margin is won within 1 % of the largest).
     """
-    from dataclasses import replace
-
     from ..control import DesignOptions, build_row, comparison_rows
     from ..control.realloop import tune
     from ..model.plant import Plant
-    from ..sim.metrics import response_metrics
-    from ..sim.sensors import ROBOT_SENSORS, SENSOR_PRESETS, simulate_sensors
+    from ..sim.metrics import settling_time
+    from ..sim.sensors import simulate_sensors
     from .comparison import _winners
     from .margins import MARGINS, UNITS, margins
-    base = SENSOR_PRESETS[ROBOT_SENSORS.get(robot.name, "nxt")]
-    if robot.sensors is not None:
-        from ..sim.sensors import sensors_from_table
-        base = sensors_from_table(robot.sensors, f"{robot.name} [sensors]")
+    base = report_sensors(robot)
     hard = replace(base, **HARD_CASE, name=base.name + " hard")
     dt = base.period
     design, plant = Plant(robot, "physics-linear"), Plant(robot, model)
@@ -62,11 +59,18 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
         certs[row] = _certificate(cert)
         found = margins(robot, row, dt=dt, ctrl=ctrl, sensors=base, seed=seed)
         back = margins(robot, row, dt=dt, ctrl=ctrl, sensors=base, seed=seed, sign=-1)
-        held[row] = {k: found[k] for k in ("margins", "brackets", "runs")}
-        held[row].update(margins_backward=back["margins"], brackets_backward=back["brackets"],
+        held[row] = {k: found[k] for k in ("brackets", "runs")}
+        held[row].update(margins={k: min(found["margins"][k], back["margins"][k]) for k in found["margins"]},
+                         margins_forward=found["margins"], margins_backward=back["margins"],
+                         brackets_backward=back["brackets"],
                          runs=found["runs"] + back["runs"])
         rows[row] = {}
         for case, sensors in (("nominal", base), ("hard", hard)):
+            # the noise floor: the same loop from rest, its largest |tilt| from `after` on
+            rest = simulate_sensors(plant, ctrl, np.zeros(6), sensors, t_end=t_end).result
+            quiet = rest.t >= after
+            floor = (NOISE_FLOOR_FACTOR * float(np.max(np.abs(rest.x[quiet, 2])))
+                     if not rest.fell else float("inf"))
             sr = simulate_sensors(plant, ctrl, list(x0), sensors, t_end=t_end)
             res = sr.result
             late = (res.t >= after) & np.isfinite(res.x[:, 2])
@@ -74,7 +78,9 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
             ok = np.isfinite(res.x[:, 2])
             rows[row][case] = {
                 "up": not bool(res.fell) and bool(certs[row]["certified"]), "fell": bool(res.fell),
-                "angle_settling_time": response_metrics(res)["angle_settling_time"],
+                "angle_settling_time": (float("inf") if res.fell or not np.isfinite(floor)
+                                        else settling_time(res.t, res.x[:, 2], final=0.0, floor=floor)),
+                "noise_floor_rad": floor if np.isfinite(floor) else None,
                 "tilt_rms": float(np.sqrt(np.mean(res.x[late, 2] ** 2))) if late.any() else None,
                 "pitch_error_rms": err["pitch"]["rms"] if err else None,
                 "wheel_speed_error_rms": err["wheel_speed"]["rms"] if err else None,
@@ -88,6 +94,7 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
     most = max((len(v) for v in won.values()), default=0)
     holds_most = [r for r in won if len(won[r]) == most] if most else []
     data = {"sensors": base.summary(), "hard_case": dict(HARD_CASE), "period": dt, "after": after,
+            "noise_floor_factor": NOISE_FLOOR_FACTOR, "band": 0.02,
             "rows": rows, "certificates": certs, "margins": held, "margins_seed": seed, "margins_won": won,
             "margins_won_count": {r: len(v) for r, v in won.items()}, "margins_win_within": 0.01,
             "margins_count": len(MARGINS), "holds_most": holds_most}
@@ -99,7 +106,9 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
           "designed for the loop that runs at that period (its certificate below; up: the run stayed up "
           "and the law is certified); hard case: gyro offset error "
           f"{HARD_CASE['gyro_offset_error']:g} counts, drift {HARD_CASE['gyro_drift']:g} counts/s, noise "
-          f"{HARD_CASE['gyro_noise']:g} count rms. Rms values from {after:g} s on.\n",
+          f"{HARD_CASE['gyro_noise']:g} count rms. Rms values from {after:g} s on. Angle settling: the 2 % band, "
+          f"never narrower than the noise floor (the largest |theta_p| of the same loop from rest after {after:g} s"
+          + (f", times {NOISE_FLOOR_FACTOR:g}" if NOISE_FLOOR_FACTOR != 1 else "") + ").\n",
           "| controller | sensors | up | angle settling (s) | tilt rms (rad) | pitch estimate error rms (rad) "
           "| wheel-speed estimate error rms (m/s) | PWM peak (%) | PWM reversals (1/s) |",
           "|---|---|---|---|---|---|---|---|---|"]
@@ -126,22 +135,23 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
                   f"{c['spectral_radius']:.4f} | {c['box_radius']:.4f} | {cell(c['rest_pwm_rms'], '{:.1f}')} | "
                   f"{cell(c['rest_tilt_rms_deg'], '{:.2f}')} | {c['held']} of {c['runs']} | "
                   f"{'; '.join(c['reasons'][:2]) or '-'} |")
-    md += ["", f"Disturbance margins at the sensor level (sensors {base.name}, seed {seed}, nonlinear plant, "
+    md += ["", f"Disturbance margins at the sensor level, forward (sensors {base.name}, seed {seed}, nonlinear plant, "
                "the balancer starting with the run: for tilt and speed it starts believing the robot upright "
                "at rest; `pydoc twip_codegen.studies.margins` for the search):\n",
            "| controller | " + " | ".join(f"{k} ({UNITS[k]})" for k in MARGINS) + " |",
            "|---|" + "---|" * len(MARGINS)]
     for row, m in held.items():
-        md.append(f"| {row} | " + " | ".join(cell(m["margins"][k], "{:.4g}") for k in MARGINS) + " |")
+        md.append(f"| {row} | " + " | ".join(cell(m["margins_forward"][k], "{:.4g}") for k in MARGINS) + " |")
     md += ["", "The same margins backward (each disturbance the other way: a negative offset, a push, tilt and "
                "speed backwards; magnitudes). At the sensor level the two directions differ:\n",
            "| controller | " + " | ".join(f"{k} ({UNITS[k]})" for k in MARGINS) + " |",
            "|---|" + "---|" * len(MARGINS)]
     for row, m in held.items():
         md.append(f"| {row} | " + " | ".join(cell(m["margins_backward"][k], "{:.4g}") for k in MARGINS) + " |")
-    gaps = {row: max(abs(m["margins"][k] - m["margins_backward"][k]) / max(m["margins"][k], m["margins_backward"][k])
-                     for k in MARGINS if max(m["margins"][k], m["margins_backward"][k]) > 0)
-            for row, m in held.items() if any(m["margins"][k] > 0 for k in MARGINS)}
+    fwd = {row: m["margins_forward"] for row, m in held.items()}
+    gaps = {row: max(abs(fwd[row][k] - m["margins_backward"][k]) / max(fwd[row][k], m["margins_backward"][k])
+                     for k in MARGINS if max(fwd[row][k], m["margins_backward"][k]) > 0)
+            for row, m in held.items() if any(fwd[row][k] > 0 for k in MARGINS)}
     if gaps:
         widest = max(gaps, key=gaps.get)
         md += ["", f"The widest difference between the directions: {widest}, {100 * gaps[widest]:.0f} % of the larger "
@@ -156,7 +166,7 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
     md += ["", f"At the sensor level {names(holds_most)} {'holds' if len(holds_most) == 1 else 'hold'} the most: "
                f"the largest margin (within 1 %) in {most} of the {len(MARGINS)} "
                f"({'; '.join((r + ': ' if len(holds_most) > 1 else '') + ', '.join(won[r]) for r in holds_most)}). "
-               "Largest per margin: "
+               "Largest per margin (the smaller of both directions): "
                + "; ".join(f"{k} {best[k]} {held[best[k]]['margins'][k]:.3g} {UNITS[k]}" for k in MARGINS)
                + (f"; nxtosek (what owners run) wins {len(won.get('nxtosek', []))}." if "nxtosek" in held else "."),
            ""]
