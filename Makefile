@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 APT_PACKAGES := gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: setup tools derive check-generated test test-full lint demo readme bench mutation clean
+.PHONY: setup tools derive check-generated test test-full lint demo readme docs bench mutation clean
 
 setup: $(STAMP)
 
@@ -51,16 +51,23 @@ lint: setup
 	$(VENV)/bin/ruff check derive twip_codegen tests bench examples _build tools
 
 # The main job: the paper's comparison (Table II, figures, errata) on the default robot, into out/;
-# then the README's comparison block is rewritten from out/report.md (tools/readme_report.py).
+# then the docs pages' report blocks (Results, Driving, Sensor level) are rewritten from
+# out/report.md (tools/readme_report.py).
 demo: setup
 	$(VENV)/bin/twip report --robot nxtway-gs --out out
-	$(PY) tools/readme_report.py out/report.md README.md
+	$(PY) tools/readme_report.py out/report.md .
 
-# The README's generated blocks from the commands that compute them (tools/readme_blocks.py): the
-# 1000-sample study, the Caltech report and the timed runs included (minutes); written at once or
-# not at all. make demo writes the report's blocks, make bench its section.
+# The generated blocks of the README and the docs pages from the commands that compute them
+# (tools/readme_blocks.py): the 1000-sample study, the Caltech report and the timed runs included
+# (minutes); written at once or not at all. make demo writes the report's blocks, make bench the
+# benchmark section of docs/benchmarks.md.
 readme: setup
-	$(PY) tools/readme_blocks.py README.md
+	$(PY) tools/readme_blocks.py
+
+# The documentation site (Sphinx: the pages of docs/, the API reference, the example gallery run
+# now) into docs/_site/; warnings are errors (tests/test_docs.py builds it the same way).
+docs: setup
+	$(PY) -m sphinx -W --keep-going -b html -q docs docs/_site
 
 # Speed against what users would write instead; writes bench/results.json and bench/results.md.
 bench: setup
@@ -72,4 +79,4 @@ mutation: setup tools
 	$(PY) tests/mutation/run.py --out mutation.json
 
 clean:
-	rm -rf $(VENV) out .pytest_cache build dist *.egg-info
+	rm -rf $(VENV) out .pytest_cache build dist *.egg-info docs/_site docs/api docs/auto_examples

@@ -644,7 +644,7 @@ def table(r: dict) -> str:
     return "\n".join(out)
 
 
-README = ROOT / "README.md"
+README = ROOT / "docs" / "benchmarks.md"   # the page with the benchmark section
 BEGIN, END = "<!-- bench:begin (bench/run.py writes this section) -->", "<!-- bench:end -->"
 
 

@@ -1,5 +1,10 @@
-"""Export the designed controller as a firmware bundle for the QEMU mps2-an386 board (Cortex-M4F)
-and, when the ARM toolchain and QEMU are installed, run it and check it against the host.
+"""
+Export firmware and check it under QEMU
+=======================================
+
+Export the recommended controller (sliding mode on the robust surface, 1 kHz) as a firmware bundle
+for the QEMU mps2-an386 board (Cortex-M4F) and, when the ARM toolchain and QEMU are installed, run
+it and check it against the host (``make tools`` installs them on Debian/Ubuntu)::
 
     python examples/export_firmware.py [OUT]        # writes OUT/fw/, then make -C OUT/fw run check
 """
@@ -19,8 +24,8 @@ def main(out="example-output"):
         shutil.rmtree(bundle)
     bundle.parent.mkdir(parents=True, exist_ok=True)      # export() writes into an existing folder
     design = twip.Plant("nxtway-gs", "physics-linear")
-    manifest = export(design.robot, twip.SlidingMode.design(design), bundle, precision="float",
-                      rate=1000.0, t_end=4.0)
+    ctrl = twip.SlidingMode.robust(design, spread=0.2, rate=1000.0)
+    manifest = export(design.robot, ctrl, bundle, precision="float", rate=1000.0, t_end=4.0)
     print(f"wrote {bundle}: {manifest['precision']} controller at {manifest['rate_hz']:g} Hz, "
           f"{manifest['n_steps']} steps")
     checked = None

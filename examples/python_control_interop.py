@@ -1,10 +1,16 @@
-"""The robot and its controllers in python-control, and a MATLAB file for Simulink.
+"""
+python-control and MATLAB
+=========================
+
+The robot and its controllers in python-control, and a MATLAB file for Simulink.
 
 - ``Plant.to_nlsys()``: the nonlinear model as a ``NonlinearIOSystem`` (linearised here by
   python-control and compared with the generated Jacobian);
 - ``controller_iosys``: the compiled LQR law as a sampled I/O system, closed around the exact ZOH
   discretisation of the linear plant, compared with the toolkit's own simulation;
 - ``Result.to_timeresponse()`` and ``Result.to_dict()``; ``save_mat`` for MATLAB.
+
+::
 
     python examples/python_control_interop.py [OUT]  # writes OUT/twip.mat and OUT/timeresponse.png
 """
@@ -49,9 +55,9 @@ def main(out="example-output"):
     print(f"signals: {', '.join(f'{k} [{u}]' for k, u in signals['units'].items())}")
     save_mat(out / "twip.mat", results={"lqr": ours}, plants={"linear": linear}, controllers={"lqr": lqr})
     print(f"wrote {out / 'twip.mat'} (MATLAB: load('twip.mat'); sys = ss(linear.A, linear.B, linear.C, linear.D))")
-    return {"jacobian_error": jacobian_error, "loop_error": loop_error, "response": response,
+    return {"jacobian_error": jacobian_error, "loop_error": loop_error, "response": response, "figure": fig,
             "files": [out / "twip.mat", out / "timeresponse.png"]}
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:])
+    outcome = main(*sys.argv[1:])

@@ -1,8 +1,9 @@
-"""The README stays true (issue 23, item 4): the command lines of its code blocks run (the cheap
-ones, in one process) or parse with the command line's own parser (the expensive ones, which other
-tests run: ``twip report`` in tests/test_report.py, ``twip export`` under QEMU in tests/test_export.py),
-its make targets and pip extras exist, and every file it names is in the repository, is written by
-the code (its name is in the source that writes it) or is made by one of its own command lines."""
+"""The README and the docs pages stay true: the command lines of their code blocks run (the cheap
+ones, in one process, page after page in one folder) or parse with the command line's own parser
+(the expensive ones, which other tests run: ``twip report`` in tests/test_report.py, ``twip export``
+under QEMU in tests/test_export.py), their make targets and pip extras exist, and every file they
+name is in the repository, is written by the code (its name is in the source that writes it) or is
+made by one of their own command lines. The pages are ``tools/readme_blocks.PAGES``."""
 
 from __future__ import annotations
 
@@ -21,7 +22,13 @@ import pytest
 from twip_codegen import cli
 
 ROOT = Path(__file__).resolve().parent.parent
-README = (ROOT / "README.md").read_text()
+sys.path.insert(0, str(ROOT / "tools"))
+import readme_blocks  # noqa: E402  (tools/ is not a package)
+import readme_front  # noqa: E402
+import readme_render  # noqa: E402
+
+PAGES = {page: (ROOT / page).read_text() for page in readme_blocks.PAGES}
+README = "\n".join(PAGES.values())          # every page's text, for the checks of all of them
 # Commands whose run is another test's job (minutes of CPU here): only parsed.
 PARSED_ONLY = {"report": "tests/test_report.py", "export": "tests/test_export.py"}
 
@@ -59,7 +66,7 @@ def test_the_readme_has_the_command_lines_this_file_checks():
     kinds = {words[0] for words in command_lines()}
     assert {"twip", "make", "pip"} <= kinds, kinds
     assert not kinds - {"twip", "make", "pip", "printf"}, f"a kind of command line no test checks: {kinds}"
-    assert len(_twip_commands()) >= 20
+    assert len(_twip_commands()) >= 20          # over the README and the pages
 
 
 @pytest.mark.parametrize("argv", [a for a in _twip_commands() if a[0] in PARSED_ONLY],
@@ -176,39 +183,57 @@ def test_every_file_the_readme_names_exists_or_is_written_by_the_code():
     assert not missing, f"the README names files that are neither here nor written by the code: {missing}"
 
 
-# Generated blocks (tools/readme_blocks.py, `make readme`): every figure of the README is in a
+# Generated blocks (tools/readme_blocks.py, `make readme`): every figure of the pages is in a
 # block a command writes, or in a section listed as hand-written with the reason.
-sys.path.insert(0, str(ROOT / "tools"))
-import readme_blocks  # noqa: E402  (tools/ is not a package)
-import readme_render  # noqa: E402
-
 CHEAP = [name for name, block in readme_blocks.BLOCKS.items() if block.cost == "cheap"]
 
 
 def test_every_generated_block_is_known_and_its_marker_names_its_commands():
     begins = re.findall(r"^<!-- gen:([\w-]+):begin", README, re.M)
-    assert sorted(begins) == sorted(readme_blocks.BLOCKS), "a block in the README that no writer knows, or one missing"
+    assert sorted(begins) == sorted(readme_blocks.BLOCKS), "a block in the pages that no writer knows, or one missing"
     for name, block in readme_blocks.BLOCKS.items():
-        assert README.count("\n" + block.begin()) == 1 and README.count("\n" + block.end()) == 1, name
-        assert README.index(block.begin()) < README.index(block.end()), name
+        page = PAGES[block.page]                                       # in the page the writer names
+        assert page.count("\n" + block.begin()) == 1 and page.count("\n" + block.end()) == 1, name
+        assert page.index(block.begin()) < page.index(block.end()), name
         assert all(c.split()[0] in ("twip", "python") for c in block.commands), block.commands
     # and the other writers' blocks: make demo's (tools/readme_report.py) and make bench's
     for name in readme_report_blocks():
-        assert README.count(f"<!-- report:{name}:begin") == 1, name
-    assert README.count("<!-- bench:begin (bench/run.py writes this section) -->") == 1
+        assert PAGES[readme_render.readme_report.PAGES[name]].count(f"<!-- report:{name}:begin") == 1, name
+    assert PAGES["docs/benchmarks.md"].count("<!-- bench:begin (bench/run.py writes this section) -->") == 1
 
 
 def readme_report_blocks() -> list[str]:
     return list(readme_render.readme_report.BLOCKS)
 
 
-def test_every_section_with_figures_outside_a_generated_block_is_listed_as_hand_written():
-    found = readme_blocks.figures_by_section(README)
-    unlisted = {h: f[:8] for h, f in found.items() if h not in readme_blocks.HAND_WRITTEN}
-    stale = set(readme_blocks.HAND_WRITTEN) - set(found)
-    assert not unlisted, f"figures no command writes, in sections not listed in HAND_WRITTEN: {unlisted}"
-    assert not stale, f"HAND_WRITTEN lists sections with no figures left (or renamed): {stale}"
-    assert all(len(reason) > 20 for reason in readme_blocks.HAND_WRITTEN.values())
+@pytest.mark.parametrize("page", readme_blocks.PAGES)
+def test_every_section_with_figures_outside_a_generated_block_is_listed_as_hand_written(page):
+    found = readme_blocks.figures_by_section(PAGES[page])
+    listed = readme_blocks.HAND_WRITTEN.get(page, {})
+    unlisted = {h: f[:8] for h, f in found.items() if h not in listed}
+    stale = set(listed) - set(found)
+    assert not unlisted, f"{page}: figures no command writes, in sections not listed in HAND_WRITTEN: {unlisted}"
+    assert not stale, f"{page}: HAND_WRITTEN lists sections with no figures left (or renamed): {stale}"
+    assert all(len(reason) > 20 for reason in listed.values())
+    assert set(readme_blocks.HAND_WRITTEN) <= set(readme_blocks.PAGES)
+
+
+def test_no_user_facing_page_refers_to_the_tracker():
+    # "issue 24" means nothing to a user: no issue or item numbers in the README, the docs pages and
+    # the changelog (the bench tables' titles come from bench/run.py, which writes them).
+    tracker = re.compile(r"\b(issues?|items?) #?\d+", re.I)
+    texts = {**PAGES, "CHANGELOG.md": (ROOT / "CHANGELOG.md").read_text()}
+    for page, text in texts.items():
+        for pattern in readme_blocks.GENERATED[1:]:                     # bench/run.py's section
+            text = pattern.sub("", text)
+        assert not tracker.findall(text), (page, tracker.findall(text)[:5])
+
+
+def test_the_readme_is_short_and_starts_with_the_two_commands():
+    lines = PAGES["README.md"].splitlines()
+    assert len(lines) <= 250, len(lines)
+    first = "\n".join(lines[:60])
+    assert "make demo" in first and "make test" in first
 
 
 def test_the_figure_finder_finds_figures_and_skips_names_and_code():
@@ -221,8 +246,9 @@ def test_the_figure_finder_finds_figures_and_skips_names_and_code():
 @pytest.mark.parametrize("name", CHEAP)
 def test_a_cheap_block_is_what_its_commands_print_now(name, monkeypatch, tmp_path):
     monkeypatch.chdir(tmp_path)
-    assert readme_blocks.blocks_in(README)[name] == readme_blocks.render(name), (
-        f"the README's block {name} is stale: run `python tools/readme_blocks.py README.md --only {name}`")
+    page = readme_blocks.BLOCKS[name].page
+    assert readme_blocks.blocks_in(PAGES[page])[name] == readme_blocks.render(name), (
+        f"{page}'s block {name} is stale: run `python tools/readme_blocks.py --only {name}`")
 
 
 def _up(xr):
@@ -256,16 +282,29 @@ def test_result_sentences_follow_the_numbers():
     assert best in readme_render.render_tracking(runs)
 
 
-def test_the_readme_is_left_as_it_was_when_a_block_cannot_be_made(tmp_path, monkeypatch):
-    readme = tmp_path / "README.md"
+def test_the_pages_are_left_as_they_were_when_a_block_cannot_be_made(tmp_path, monkeypatch):
     block = readme_blocks.BLOCKS["design"]
-    readme.write_text(f"# x\n\n{block.begin()}\n\nold\n\n{block.end()}\n")
-    before = readme.read_bytes()
+    page = tmp_path / block.page
+    page.parent.mkdir(parents=True)
+    page.write_text(f"# x\n\n{block.begin()}\n\nold\n\n{block.end()}\n")
+    before = page.read_bytes()
 
     def fail(block, tmp):
         raise RuntimeError("twip design: exit 2: refused")
     monkeypatch.setattr(block, "render", fail)
-    assert readme_blocks.main([str(readme), "--only", "design"]) == 2
-    assert readme.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["README.md"]
-    assert readme_blocks.main([str(readme), "--only", "offsets"]) == 2     # no markers: nothing written
-    assert readme.read_bytes() == before
+    assert readme_blocks.main(["--root", str(tmp_path), "--only", "design"]) == 2
+    assert page.read_bytes() == before and sorted(p.name for p in page.parent.iterdir()) == [page.name]
+    assert readme_blocks.main(["--root", str(tmp_path), "--only", "offsets"]) == 2     # no markers: nothing written
+    assert page.read_bytes() == before
+
+
+def test_the_recommendation_follows_the_design():
+    # The README's recommendation is computed: swap which laws hold the box and the sentence follows.
+    def law(certified, box):
+        return {"certified": certified, "box": {"certified": box, "nominal_period": 0.99 if box else 1.4}}
+    d = {"robot": "r", "sensors": {"period": 0.004}, "laws": {"smc": law(True, True), "lqr": law(True, False)}}
+    text = readme_front.render_recommend(d)
+    assert "smc also holds" in text and "lqr does not" in text and "So `smc` is the default" in text
+    d["laws"] = {"smc": law(True, False), "lqr": law(True, True)}
+    text = readme_front.render_recommend(d)
+    assert "lqr also holds" in text and "smc does not" in text and "So `smc`" not in text

@@ -320,7 +320,7 @@ def test_make_demo_writes_the_readmes_blocks_from_the_report(report, tmp_path):
 
 def test_the_readmes_report_blocks_have_the_reports_layout():
     tool = _readme_report()
-    text = (ROOT / "README.md").read_text()
+    text = "".join((ROOT / page).read_text() for page in sorted(set(tool.PAGES.values())))  # the docs pages
     headers = {"comparison": 3, "driving": 1, "sensors": 4}                 # tables in each block
     for name, n in headers.items():
         block = text[text.index(tool.begin(name)):text.index(tool.end(name))]

@@ -202,7 +202,7 @@ def make_sta_offset(block: Block, tmp: Path) -> str:
     runs = [twip_json(c) for c in block.commands]
     parts = []
     for c, d in zip(block.commands, runs):
-        rate = 1 / float(c.split("--dt ")[1].split()[0]) if "--dt" in c else 1000.0
+        rate = float(c.split("--rate ")[1].split()[0]) if "--rate" in c else 1000.0
         parts.append(f"`Xr` = {1000 * d['final']['Xr']:.2g} mm at {g(rate / 1000, 2)} kHz "
                      f"(`theta_p` {g(d['final']['theta_p'], 2)} rad)")
     return "0.5 V on both motors from 1 s leaves, at 20 s, " + "; ".join(parts) + "."
@@ -370,10 +370,10 @@ def render_firmware(out: dict) -> str:
     return "\n".join(text)
 
 
-SENSOR_MARGINS = ("twip margins --controller smc --dt 0.004 --json",
+SENSOR_MARGINS = ("twip margins --controller smc --rate 250 --json",
                   "twip margins --controller smc --sensors nxt --json",
-                  "twip margins --controller smc --surface designed --dt 0.004 --json",
-                  "twip margins --controller smc --surface paper --dt 0.004 --json")
+                  "twip margins --controller smc --surface designed --rate 250 --json",
+                  "twip margins --controller smc --surface paper --rate 250 --json")
 
 
 def make_sensor_margins(block: Block, tmp: Path) -> str:

@@ -1,8 +1,9 @@
-"""Writes the README's report figures from a report (``make demo`` runs it after ``twip report``).
+"""Writes the docs pages' report figures from a report (``make demo`` runs it after ``twip report``).
 
-``python tools/readme_report.py out/report.md README.md`` replaces the text between each pair of
-markers ``<!-- report:NAME:begin ... -->`` and ``<!-- report:NAME:end -->`` with parts of
-``report.md``, as the report wrote them:
+``python tools/readme_report.py out/report.md .`` replaces the text between each pair of markers
+``<!-- report:NAME:begin ... -->`` and ``<!-- report:NAME:end -->`` of the page that holds it
+(``PAGES``, under the checkout given) with parts of ``report.md``, as the report wrote them; with a
+file instead of a folder, that one file holds every pair:
 
 - ``comparison``: Table II, its companion (how hard each controller works), the disturbance
   margins and the verdict computed from the run;
@@ -10,9 +11,9 @@ markers ``<!-- report:NAME:begin ... -->`` and ``<!-- report:NAME:end -->`` with
   turn rate tracked);
 - ``sensors``: the sensor-level table and margins (gyro counts, encoders, battery, PWM).
 
-So the README's report figures are the last ``make demo``'s, as the benchmark section is the last
-``make bench``'s (``bench/run.py``).  A README without every pair of markers, or a report without
-one of the parts, is an error (exit 2) and nothing is written.
+So the pages' report figures are the last ``make demo``'s, as the benchmark section is the last
+``make bench``'s (``bench/run.py``).  A page without its pair of markers, or a report without one
+of the parts, is an error (exit 2) and nothing is written.
 """
 
 from __future__ import annotations
@@ -60,35 +61,42 @@ def _whole(heading: str):
 
 
 BLOCKS = {"comparison": _comparison, "driving": _whole("Driving"), "sensors": _whole("Sensor level")}
+# the page (relative to the checkout) that holds each block
+PAGES = {"comparison": "docs/results.md", "driving": "docs/driving.md", "sensors": "docs/sensors.md"}
 
 
 def render(report: str, name: str = "comparison") -> str:
-    """Block ``name`` of the README (markers included) from report.md's text ``report``."""
+    """Block ``name`` (markers included) from report.md's text ``report``."""
     return f"{begin(name)}\n\n{BLOCKS[name](report)}\n\n{end(name)}"
 
 
-def update(report_md: Path, readme: Path) -> None:
-    text = readme.read_text()
+def update(report_md: Path, target: Path) -> list[Path]:
+    """Write every block into its page under the folder ``target`` (or all into the file ``target``);
+    all pages are checked and rendered before any is written."""
     report = report_md.read_text()
-    for name in BLOCKS:
-        if begin(name) not in text or end(name) not in text:
-            raise ValueError(f"{readme} has no '{begin(name)}' ... '{end(name)}' markers")
-    for name in BLOCKS:
-        head, rest = text.split(begin(name), 1)
-        text = head + render(report, name) + rest.split(end(name), 1)[1]
-    readme.write_text(text)
+    pages = {name: target / PAGES[name] if target.is_dir() else target for name in BLOCKS}
+    texts = {path: path.read_text() for path in set(pages.values())}
+    for name, path in pages.items():
+        if begin(name) not in texts[path] or end(name) not in texts[path]:
+            raise ValueError(f"{path} has no '{begin(name)}' ... '{end(name)}' markers")
+    for name, path in pages.items():
+        head, rest = texts[path].split(begin(name), 1)
+        texts[path] = head + render(report, name) + rest.split(end(name), 1)[1]
+    for path, text in texts.items():
+        path.write_text(text)
+    return sorted(texts)
 
 
 def main(argv: list[str]) -> int:
     if len(argv) != 2:
-        print("usage: python tools/readme_report.py REPORT.md README.md", file=sys.stderr)
+        print("usage: python tools/readme_report.py REPORT.md CHECKOUT_OR_PAGE", file=sys.stderr)
         return 2
     try:
-        update(Path(argv[0]), Path(argv[1]))
+        written = update(Path(argv[0]), Path(argv[1]))
     except (OSError, ValueError) as err:
         print(f"readme_report: {err}", file=sys.stderr)
         return 2
-    print(f"updated the report blocks ({', '.join(BLOCKS)}) of {argv[1]} from {argv[0]}")
+    print(f"updated the report blocks ({', '.join(BLOCKS)}) of {', '.join(map(str, written))} from {argv[0]}")
     return 0
 
 

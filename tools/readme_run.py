@@ -1,5 +1,5 @@
-"""Running ``twip`` command lines for the README's generated blocks, and formatting their figures
-(tools/readme_blocks.py, ``make readme``): in this process (``twip_codegen.cli.main``) for the
+"""Running ``twip`` command lines for the generated blocks of the README and the docs pages, and
+formatting their figures (tools/readme_blocks.py, ``make readme``): in this process (``twip_codegen.cli.main``) for the
 output, or as a child process, measured (wall and CPU time, the machine and its load), for a
 block that states a time."""
 
@@ -136,14 +136,16 @@ def pole_text(z: complex) -> str:
 
 @dataclass
 class Block:
-    """A generated block of the README: the command lines its marker names, its cost, its renderer
-    (``render(block, folder)`` runs the command lines in a temporary folder and returns the text)."""
+    """A generated block of a page (the README or a docs page): the command lines its marker names,
+    its cost, its renderer (``render(block, folder)`` runs the command lines in a temporary folder
+    and returns the text) and the page that holds it (relative to the repository)."""
 
     name: str
     commands: list[str]            # the twip command lines (C stands for each of `over`)
     cost: str                      # "cheap" (the test renders it again) or "expensive"
     render: Callable[["Block", Path], str]
     over: tuple = ()               # values of C in the command lines
+    page: str = "README.md"        # the file that holds the block, relative to the repository
 
     def lines(self) -> list[str]:
         """Every command line run, C replaced by each value of ``over``."""

@@ -141,7 +141,7 @@ class SlidingMode:
 
     @classmethod
     def paper(cls, plant: Plant, u_max=None):
-        """The paper's printed surface Ca, Cb, with |rho| and |delta| (the printed signs are wrong)."""
+        """The paper's printed surface Ca, Cb, with ``|rho|`` and ``|delta|`` (the printed signs are wrong)."""
         return cls(plant, PAPER_SURFACE, abs(PAPER_REACHING_GAIN), abs(PAPER_BOUNDARY_LAYER), u_max,
                    name="smc-paper")
 
