@@ -70,6 +70,8 @@ endif()
 
 # The repository keeps generated/ at the top; the wheel carries it inside the package.
 install(DIRECTORY generated/ DESTINATION twip_codegen/_generated)
+# The example scripts (examples/*.py), as package data: python -m pip show -f twip-codegen lists them.
+install(DIRECTORY examples/ DESTINATION twip_codegen/examples FILES_MATCHING PATTERN "*.py" PATTERN "*.rst")
 install(TARGETS twip _twip_fastcall
         LIBRARY DESTINATION twip_codegen/_prebuilt
         RUNTIME DESTINATION twip_codegen/_prebuilt

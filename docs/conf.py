@@ -19,8 +19,9 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 import tempfile  # noqa: E402
 
-import twip_codegen  # noqa: E402
 from gallery_scraper import figure_scraper  # noqa: E402
+
+import twip_codegen  # noqa: E402
 
 project = "twip-codegen"
 author = "the twip-codegen authors"

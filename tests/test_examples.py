@@ -1,4 +1,6 @@
-"""Every script in examples/ runs (python-control's style: main(), figures written to a temp folder)."""
+"""Every script in examples/ runs (python-control's style: main(), figures written to a temp folder),
+uses the recommended defaults (the robust surface) and ships in the wheel (CMakeLists.txt installs
+examples/ as ``twip_codegen/examples``; tests/test_install.py's wheel is checked for them)."""
 
 from __future__ import annotations
 
@@ -25,18 +27,31 @@ def test_every_example_is_tested():
     assert {p.stem for p in EXAMPLES.glob("*.py")} == tested
 
 
+def test_the_examples_use_the_recommended_controller():
+    # the robust surface (the commands' default), never the designed one alone
+    for name in ("simulate_and_plot", "compare_controllers", "export_firmware"):
+        assert "SlidingMode.robust(" in (EXAMPLES / f"{name}.py").read_text(), name
+
+
+def test_the_examples_ship_in_the_wheel():
+    cmake = (EXAMPLES.parent / "CMakeLists.txt").read_text()
+    assert "install(DIRECTORY examples/ DESTINATION twip_codegen/examples" in cmake
+
+
 def test_simulate_and_plot(tmp_path):
     out = load("simulate_and_plot").main(tmp_path)
     assert not out["result"].fell and math.isfinite(out["metrics"]["angle_settling_time"])
+    assert out["figure"].axes and out["metrics"]["max_voltage"] <= 8.0 + 1e-9      # the robot's limit
     assert all(f.stat().st_size > 1000 for f in out["files"])
 
 
 def test_compare_controllers(tmp_path):
     out = load("compare_controllers").main(tmp_path, samples=3, seed=1)
-    assert set(out["metrics"]) == {"smc-designed", "smc-paper", "lqr"}
+    assert set(out["metrics"]) == {"smc-robust", "smc-designed", "smc-paper", "lqr"}
     assert all(len(rows) == 4 for rows in out["metrics"].values())
     # LQR keeps every one of these robots up; the paper's printed surface is unstable on the nominal.
     assert not any(m["fell"] for m in out["metrics"]["lqr"])
+    assert not any(m["fell"] for m in out["metrics"]["smc-robust"])
     assert out["metrics"]["smc-paper"][0]["fell"]
     assert (tmp_path / "comparison.png").stat().st_size > 1000
 

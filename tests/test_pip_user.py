@@ -74,7 +74,9 @@ def test_template_loads_back_as_the_robot(preset, tmp_path):
     text = template_text(preset)
     path = tmp_path / "my.toml"
     path.write_text(text)
-    assert twip.load_robot(path) == twip.load_robot(preset)
+    mine, theirs = twip.load_robot(path), twip.load_robot(preset)
+    assert (mine.parameters, mine.voltage_limit) == (theirs.parameters, theirs.voltage_limit)
+    assert mine.name == "my" and preset in mine.source      # named after the file, not the preset
     # Every parameter key is in the file, commented where the preset leaves it to its rule.
     assert all(f"{s['key']} = " in text for s in parameter_specs())
     changed = tmp_path / "heavier.toml"
@@ -86,7 +88,8 @@ def test_template_from_the_command_line_is_the_default_robot(tmp_path):
     out = twip_cli("robots", "--template", cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     (tmp_path / "my.toml").write_text(out.stdout)
-    assert twip.load_robot(tmp_path / "my.toml") == twip.load_robot("nxtway-gs")
+    mine, preset = twip.load_robot(tmp_path / "my.toml"), twip.load_robot("nxtway-gs")
+    assert (mine.parameters, mine.voltage_limit, mine.name) == (preset.parameters, preset.voltage_limit, "my")
     sim = twip_cli("simulate", "--robot", "my.toml", "--t-end", "0.5", "--json", cwd=tmp_path)
     assert sim.returncode == 0, sim.stderr
 

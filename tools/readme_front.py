@@ -30,11 +30,13 @@ def render_recommend(d: dict) -> str:
             f"({and_list(certified) or 'none'})."]
     if robust:
         worst = {n: laws[n]["box"]["nominal_period"] for n in robust}
-        text.append(f"{and_list(robust)} also {'holds' if len(robust) == 1 else 'hold'} every robot of the +-{g(100 * spread)} % parameter box (largest "
+        verb = "holds" if len(robust) == 1 else "hold"
+        text.append(f"{and_list(robust)} also {verb} every robot of the +-{g(100 * spread)} % parameter box (largest "
                     f"spectral radius per call over the box {g(max(worst.values()), 4)}, below 1)")
     if fragile:
         worst = {n: laws[n]["box"]["nominal_period"] for n in fragile}
-        text.append(f"{and_list(fragile)} {'does' if len(fragile) == 1 else 'do'} not (up to {g(max(worst.values()), 3)} over the box): "
+        verb = "does" if len(fragile) == 1 else "do"
+        text.append(f"{and_list(fragile)} {verb} not (up to {g(max(worst.values()), 3)} over the box): "
                     "they balance the nominal robot only")
     text = [text[0], "; ".join(text[1:]) + "."] if len(text) > 1 else text
     smc = laws.get("smc")

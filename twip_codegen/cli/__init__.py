@@ -42,9 +42,9 @@ def first_build_notice(progress) -> None:
     """Say so before the runtime library is compiled (first use: 7-11 s, more under load)."""
     if not progress.enabled:
         return
-    from ..model.native import library_path
-    try:
-        missing = not library_path().exists()
+    from ..model.native import _prebuilt, library_path
+    try:                                           # a wheel's prebuilt library: nothing is compiled
+        missing = not library_path().exists() and _prebuilt("library") is None
     except Exception:                              # a broken tree: the command itself reports it
         return
     if missing:
@@ -85,8 +85,8 @@ def main(argv: list[str] | None = None) -> int:
                       "tables inside each other)", file=sys.stderr)
                 return 2
             if isinstance(err, MemoryError):     # the estimates should refuse first
-                print(f"twip {args.command}: error: out of memory; try a shorter --t-end, a longer "
-                      "--dt or fewer --samples", file=sys.stderr)
+                print(f"twip {args.command}: error: out of memory; try a shorter --t-end, a lower "
+                      "--rate or fewer --samples", file=sys.stderr)
                 return 2
             raise
 

@@ -3,7 +3,7 @@ run (:func:`twip_codegen.control.requests.run_simulate`), and the outcome as JSO
 
 from __future__ import annotations
 
-from .output import wrote
+from .output import quantity, value_lines, wrote
 
 __all__ = ["cmd_simulate", "simulate_request", "print_sensor_info"]
 
@@ -35,7 +35,7 @@ def print_simulation(out) -> None:
     """The outcome of a simulation as text: what happened, the metrics, the sensors, the tracking."""
     res, outcome, req = out.result, out.outcome, out.request
     print(f"robot {out.plant.robot.name}, plant {req.model}, controller {out.controller.name}, "
-          f"{req.t_end:g} s at dt = {out.dt:g} s")
+          f"{req.t_end:g} s at {1 / out.dt:.6g} Hz")
     if outcome["outcome"] == "diverged":
         print(f"the simulation diverged at t = {res.fall_time:.3f} s: a numeric blow-up, not a fall "
               f"(the state became non-finite, or RK4 with {res.substeps} substeps is unstable for this "
@@ -45,18 +45,19 @@ def print_simulation(out) -> None:
     if outcome["controller_status"]:
         print(f"the controller met a non-finite measurement and applied 0 V "
               f"(status {outcome['controller_status']})")
-    for key, value in out.metrics.items():
-        print(f"  {key:24s} {value}")
+    extra = out.lean_and_path()
+    metrics = {k: v for k, v in out.metrics.items() if k not in ("fell", "outcome")}
+    metrics["peak_lean"] = extra["peak_lean"]
+    if "path" in extra:
+        metrics["floor position"] = (f"x = {quantity(extra['path']['x'][-1], 'm')}, "
+                                     f"y = {quantity(extra['path']['y'][-1], 'm')}")
+    print(f"outcome: {out.metrics.get('outcome', outcome['outcome'])}")
+    print("\n".join(value_lines(metrics)))
     if out.sensors is not None:
         print_sensor_info(out.sensors)
-    extra = out.lean_and_path()
-    print(f"  {'peak_lean':24s} {extra['peak_lean']}")
-    if "path" in extra:
-        print(f"  {'floor position (m)':24s} x = {extra['path']['x'][-1]:.4g}, y = {extra['path']['y'][-1]:.4g}")
     if out.tracking is not None:
         print(f"tracking from {out.after:g} s on:")
-        for key, value in out.tracking.items():
-            print(f"  {key:24s} {value}")
+        print("\n".join(value_lines(out.tracking)))
 
 
 def print_sensor_info(info: dict) -> None:

@@ -73,7 +73,7 @@ def run_simulate(request: SimulateRequest) -> SimulateOutcome:
     commands = req.v_ref is not None or req.yaw_rate_ref is not None
     checks.memory(simulate_memory(n_steps, req.json_output, commands, req.model),
                   f"twip simulate of {n_steps} steps" + (" with --json" if req.json_output else ""),
-                  "shorten --t-end, lengthen --dt" + (", or write --csv instead of --json" if req.json_output else ""))
+                  "shorten --t-end, lower --rate" + (", or write --csv instead of --json" if req.json_output else ""))
     v_ref, w_ref, schedule = parse_commands(*(None if v is None else str(v)       # before the design
                                               for v in (req.v_ref, req.yaw_rate_ref)))
     after = checks.real(req.tracking_after, "--tracking-after", "s", minimum=0.0)
@@ -90,6 +90,9 @@ def run_simulate(request: SimulateRequest) -> SimulateOutcome:
                                                                 finite=False)
     if u_max is not None and not u_max > 0:
         raise InputError(f"--voltage-limit = {u_max:g} V must be > 0")
+    if req.controller != "none":                   # a robot no law can hold: say so, not "fell"
+        checks.motors_in_reach(plant.robot.name, plant.robot.parameters,
+                               plant.robot.voltage_limit if u_max is None else u_max)
     cert = None
     if sensors is None and req.estimator != "own":
         raise InputError(f"--estimator {req.estimator} acts at the sensor level: add --sensors nxt, robot or FILE")

@@ -21,7 +21,7 @@ if TYPE_CHECKING:                 # numpy is imported on use (robot files load w
 __all__ = ["is_real", "boolean", "BOOLEAN_WORDS", "real", "positive", "whole", "voltage_limit", "control_steps",
            "conjugate_poles", "memory", "sampled_keys", "array", "MEMORY_BUDGET", "MAX_STEPS", "MAX_SUBSTEPS",
            "DESIGN_VOLTAGE_RANGE", "CONTROL_PERIOD_RANGE", "MAX_SEED", "control_period", "control_rate",
-           "seed", "flag"]
+           "seed", "flag", "holding_tilt", "MIN_HOLDING_TILT", "motors_in_reach"]
 
 # The memory a command may plan to hold at once, bytes; above it the command is refused up front
 # with its estimate (more than that on a shared machine is a mistake far more often than a plan).
@@ -41,6 +41,11 @@ CONTROL_PERIOD_RANGE = (1e-6, 1.0)
 MAX_SEED = 2**63 - 1
 # RK4 substeps per control period (the C loop's int, and dt / substeps stays a meaningful step).
 MAX_SUBSTEPS = 10**6
+# The smallest chassis tilt, rad, the motors must be able to hold still at their voltage limit
+# (:func:`holding_tilt`): 1 degree, less than one count of a gyro's integrated drift in a second;
+# a robot whose motors cannot hold that much (600 kg on the NXT's motors: 0.06 degree) cannot be
+# balanced by any law, and a run of it would only say "fell".
+MIN_HOLDING_TILT = math.radians(1.0)
 
 
 def _is_bool(value) -> bool:
@@ -170,6 +175,8 @@ def control_steps(t_end, dt, t_name: str = "t_end", dt_name: str = "dt") -> int:
     """
     t_end = positive(t_end, t_name, "s")
     dt = positive(dt, dt_name, "s")
+    if dt_name == "--dt":             # the command line gives the rate: name the period it makes
+        dt_name = f"1/(--rate {1 / dt:.6g} Hz)"
     ratio = t_end / dt
     if not math.isfinite(ratio) or ratio > MAX_STEPS:
         raise InputError(f"{t_name} = {t_end:g} s at {dt_name} = {dt:g} s is {ratio:.3g} control "
@@ -270,3 +277,31 @@ def all_finite(arr) -> bool:
 def _short(value) -> str:
     text = repr(value)
     return text if len(text) <= 80 else text[:77] + "..."
+
+
+def holding_tilt(parameters: dict, voltage_limit: float) -> float:
+    """The largest chassis tilt, rad, both motors hold still at ``voltage_limit`` (V): at stall each
+    gives ``n Km u_max / R`` (N m, through the gear ``n``) against the chassis's gravity moment
+    ``Mp g l sin(theta_p)``; pi/2 when they hold any tilt, and for no limit (inf)."""
+    p = parameters
+    if not math.isfinite(voltage_limit):
+        return math.pi / 2
+    stall = 2 * p["gear_ratio"] * p["torque_constant"] * voltage_limit / p["armature_resistance"]
+    gravity = p["body_mass"] * p["gravity"] * p["com_distance"]
+    return math.pi / 2 if gravity <= 0 or stall >= gravity else math.asin(stall / gravity)
+
+
+def motors_in_reach(name: str, parameters: dict, voltage_limit: float) -> None:
+    """Refuse a robot whose motors cannot hold :data:`MIN_HOLDING_TILT` at their limit, naming it
+    and the numbers (the robot is out of range for its motors, whatever the law)."""
+    held = holding_tilt(parameters, voltage_limit)
+    if held >= MIN_HOLDING_TILT:
+        return
+    p = parameters
+    stall = 2 * p["gear_ratio"] * p["torque_constant"] * voltage_limit / p["armature_resistance"]
+    gravity = p["body_mass"] * p["gravity"] * p["com_distance"]
+    raise InputError(f"robot {name} is out of range for its motors: at the {voltage_limit:g} V limit they give "
+                     f"{stall:.3g} N m at stall against the chassis's {gravity:.3g} N m (body_mass "
+                     f"{p['body_mass']:g} kg x g x com_distance {p['com_distance']:g} m), so they hold it only up "
+                     f"to {math.degrees(held):.2g} degrees of tilt (at least {math.degrees(MIN_HOLDING_TILT):g} "
+                     "needed); lower body_mass or com_distance, or raise voltage_limit or torque_constant")

@@ -12,7 +12,39 @@ from .errors import InputError
 if TYPE_CHECKING:
     import numpy as np
 
-__all__ = ["parse_vector", "vector_text", "MAX_TOML_DEPTH", "toml_depth"]
+__all__ = ["parse_vector", "vector_text", "MAX_TOML_DEPTH", "toml_depth", "number_with_unit", "real_option"]
+
+# A number with a unit written after it (``0.3m/s``, ``10 s``, ``1e3Hz``, ``8V``): the unit goes in
+# the help text, not in the value.
+_WITH_UNIT = re.compile(r"\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([a-zA-Z%/^*][\w/^*%-]*)\s*")
+
+
+def number_with_unit(text: str) -> tuple[str, str] | None:
+    """``"0.3m/s"`` -> ``("0.3", "m/s")``: a number followed by a unit, or None."""
+    match = _WITH_UNIT.fullmatch(text) if isinstance(text, str) else None
+    return (match.group(1), match.group(2)) if match else None
+
+
+def real_option(unit: str = ""):
+    """An argparse ``type`` for a number option: ``float``, but ``10s`` is refused with the fix
+    (``write 10; the unit is s``) instead of argparse's "invalid float value"."""
+    import argparse
+
+    def convert(text: str) -> float:
+        try:
+            return float(text)
+        except ValueError:
+            pass
+        slip = number_with_unit(text)
+        if slip is not None:
+            if not unit:
+                raise argparse.ArgumentTypeError(f"{text!r}: write {slip[0]}; the value is a plain number (no unit)")
+            if slip[1].lower() == unit.lower():
+                raise argparse.ArgumentTypeError(f"{text!r}: write {slip[0]}; the unit is {unit}")
+            raise argparse.ArgumentTypeError(f"{text!r}: write the number alone, in {unit} (no unit after it)")
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number" + (f" (in {unit})" if unit else ""))
+    convert.__name__ = "number"
+    return convert
 
 
 def parse_vector(text: str, length: int, name: str) -> np.ndarray:

@@ -47,6 +47,8 @@ class ExportRequest:
         ``float`` or ``double`` (``nxtosek``: float only).
     rate : float or None
         Controller rate, Hz; None: 1000 Hz, or (``nxtosek``) 1/period of ``sensors``.
+    voltage_limit : float or None
+        Voltage limit the law is designed for, V (``firmware`` only); None: the robot's.
     api : str
         ``firmware`` or ``nxtosek``.
     sensors : str or None
@@ -73,6 +75,7 @@ class ExportRequest:
     surface: str = DEFAULT_SURFACE
     precision: str = "float"
     rate: float | None = None
+    voltage_limit: float | None = None
     api: str = "firmware"
     sensors: str | None = None
     x0: str | Sequence[float] = DEFAULT_X0
@@ -140,6 +143,11 @@ def run_export(request: ExportRequest, progress=NULL) -> ExportOutcome:
     x0 = parse_vector(vector_text(req.x0), 6, "--x0")
     if req.rate is not None:                       # a number, finite, in the designs' range
         checks.control_rate(req.rate, "--rate")
+    if req.voltage_limit is not None:
+        checks.voltage_limit(req.voltage_limit, "--voltage-limit")
+        if req.api == "nxtosek":
+            raise InputError("--voltage-limit is for --api firmware: the nxtOSEK drop-in's limit is the PWM's "
+                             "+-100 % at the battery's voltage; leave it out")
     files.output_folder(req.out, "--out")          # new or empty, checked before the work
     plant = Plant(req.robot, "physics-linear")
     if req.api == "nxtosek":
@@ -155,7 +163,8 @@ def run_export(request: ExportRequest, progress=NULL) -> ExportOutcome:
     if not (np.isfinite(rate) and rate > 0):
         raise InputError(f"--rate = {rate:g} Hz must be a multiple of 100 Hz between 100 and 100000")
     progress.stage(f"designing {req.controller} at {rate:g} Hz")
-    ctrl = build(req.controller, plant, DesignOptions(surface=req.surface, dt=1.0 / rate, u_max=None))
+    ctrl = build(req.controller, plant, DesignOptions(surface=req.surface, dt=1.0 / rate,
+                                                           u_max=req.voltage_limit))
     progress.stage("writing the bundle and the host's reference run")
     data = export(plant.robot, ctrl, Path(req.out), precision=req.precision, rate=rate,
                   x0=x0, t_end=req.t_end, surface=req.surface, model=req.model)

@@ -66,7 +66,8 @@ def _toml_value(value) -> str:
 
 
 def template_text(robot_name: str = DEFAULT_ROBOT) -> str:
-    """A commented robot file with the values of ``robot_name`` (a preset); loads back as it."""
+    """A commented robot file with the values of ``robot_name`` (a preset): it loads back with the
+    preset's parameters and voltage limit, named after the file it is saved as."""
     import math
 
     from .robot import load_robot
@@ -74,9 +75,13 @@ def template_text(robot_name: str = DEFAULT_ROBOT) -> str:
     lines = [f"# A robot file for twip-codegen: the {robot.name} preset, every key commented.",
              "# Edit the values, then: twip simulate --robot this-file.toml (twip robots --keys lists the keys).",
              "# SI units; each value must lie in the range shown.", ""]
-    meta = {"name": robot.name, "description": robot.description, "source": robot.source,
-            "voltage_limit": robot.voltage_limit}
+    # A robot of the user's own: its name is the file's (not the preset's), its source the preset.
+    meta = {"name": None, "description": f"a robot of my own, from the values of the {robot.name} preset",
+            "source": f"the {robot.name} preset of twip-codegen: {robot.source}", "voltage_limit": robot.voltage_limit}
     for key, value in meta.items():
+        if key == "name":
+            lines.append(f'# name = "my-robot"   # {META_DOCS[key][1]}')
+            continue
         if key == "voltage_limit" and not math.isfinite(value):
             lines.append(f"# voltage_limit = 8.0   # {META_DOCS[key][1]}")
             continue

@@ -189,6 +189,13 @@ def load_schedule(path) -> Schedule:
     numbers (not booleans, strings or nested arrays).  Errors name the file, the line and the
     field and are one line (:class:`~twip_codegen.core.errors.InputError`).
     """
+    from pathlib import Path
+
+    from ..core.parse import number_with_unit
+    slip = number_with_unit(str(path))
+    if slip is not None and not Path(path).exists():
+        raise InputError(f"{path!s}: write {slip[0]}; the unit is m/s for --v-ref, rad/s for --yaw-rate-ref "
+                         "(a value that is not a number is read as a schedule file)")
     text = read_text(path, "schedule file", kind_of_text="TOML or CSV")
     name = str(path)
     if name.lower().endswith(".toml"):

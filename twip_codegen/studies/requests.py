@@ -136,7 +136,7 @@ def run_report(request: ReportRequest, progress: Progress = NULL) -> ReportOutco
     x0 = parse_vector(vector_text(req.x0), 6, "--x0")
     n_steps = checks.control_steps(req.t_end, req.dt, "--t-end", "--dt")
     checks.memory(report_memory(n_steps), f"twip report with {n_steps} steps per run",
-                  "shorten --t-end or lengthen --dt")
+                  "shorten --t-end or lower --rate")
     robot = load_robot(req.robot)
     schedule = report_schedule(req.v_ref, req.yaw_rate_ref, req.t_end)
     files.output_folder(req.out, "--out", owned=report_files(), force=req.force, command="report")
