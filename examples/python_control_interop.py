@@ -22,7 +22,7 @@ import control
 import numpy as np
 
 import twip_codegen as twip
-from twip_codegen.sim.interop import controller_iosys, save_mat
+from twip_codegen.sim.interop import UNITS, controller_iosys, save_mat
 
 
 def main(out="example-output"):
@@ -46,8 +46,13 @@ def main(out="example-output"):
     loop_error = float(np.abs(theirs.outputs.T - ours.x).max() / np.abs(ours.x).max())
     print(f"closed loop, python-control (ZOH) against twip.simulate (RK4): {loop_error:.1e} (relative)")
 
-    response = ours.to_timeresponse(title="LQR on the linear model")
-    fig = response.plot(plot_inputs="overlay").figure     # python-control draws with pyplot
+    response = ours.to_timeresponse(title="LQR on the linear model", sysname="LQR loop")
+    fig = response.plot().figure                  # python-control draws with pyplot: states, then inputs
+    fig.set_size_inches(8, 10)
+    for ax in fig.axes:                           # the signal's name and its unit
+        name = ax.get_ylabel()
+        ax.set_ylabel(f"{name} ({UNITS[name]})", fontsize=8)
+    fig.align_ylabels()
     fig.savefig(out / "timeresponse.png", dpi=80)
     import matplotlib.pyplot as plt
     plt.close(fig)
