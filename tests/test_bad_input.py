@@ -28,7 +28,7 @@ from twip_codegen.sim.simulate import simulate
 from twip_codegen.studies import report, robustness
 
 ROOT = os.geteuid() == 0 if hasattr(os, "geteuid") else False
-FAST = ["--t-end", "0.1", "--dt", "0.01"]             # ten control periods
+FAST = ["--t-end", "0.1", "--rate", "100"]             # ten control periods
 STUDY = ["robustness", "--samples", "1", "--t-end", "0.1", "--rate", "100"]
 
 NOMINAL = Path(PRESET_DIR / "nxtway-gs.toml").read_text()
@@ -127,9 +127,9 @@ CASES = [
     ("robustness-out-missing-parent", [*STUDY, "--out", "{tmp}/no/such/study"], ["--out", "does not exist"]),
     ("robustness-out-user-folder", [*STUDY, "--out", "{tmp}/user"], ["--out", "notes.txt"]),
     # Part 4: no silent wrong answers.
-    ("t-end-below-dt", ["simulate", "--t-end", "0.5", "--dt", "0.8"], ["--t-end", "shorter than one control period"]),
-    ("t-end-not-multiple", ["simulate", "--t-end", "1.05", "--dt", "0.1"], ["--t-end", "whole number", "1 s or 1.1 s"]),
-    ("report-t-end-not-multiple", ["report", "--t-end", "1.05", "--dt", "0.1", "--out", "{tmp}/r"], ["whole number"]),
+    ("t-end-below-dt", ["simulate", "--t-end", "0.5", "--rate", "1.25"], ["--t-end", "shorter than one"]),
+    ("t-end-not-multiple", ["simulate", "--t-end", "1.05", "--rate", "10"], ["--t-end", "whole", "1 s or 1.1 s"]),
+    ("report-t-end-not-multiple", ["report", "--t-end", "1.05", "--rate", "10", "--out", "{tmp}/r"], ["whole number"]),
     ("export-t-end-not-multiple", ["export", "--t-end", "1.0005", "--out", "{tmp}/b"], ["--t-end", "whole number"]),
     ("robustness-t-end-not-multiple", ["robustness", "--samples", "1", "--t-end", "0.105", "--rate", "100"],
      ["t_end", "whole number"]),
@@ -139,12 +139,12 @@ CASES = [
     ("robot-mass-1e-300", ["linearize", "--json", "--robot", "{tmp}/light.toml"], ["body_mass", "kg", "allowed"]),
     ("surface-reaching-gain-true", ["simulate", *FAST, "--surface", "{tmp}/surface_bool.toml"], ["reaching_gain"]),
     # Part 5: bounded memory and time; overflowing numbers.
-    ("report-memory", ["report", "--t-end", "1000", "--dt", "1e-4", "--out", "{tmp}/r"], ["GB", "--t-end"]),
+    ("report-memory", ["report", "--t-end", "1000", "--rate", "10000", "--out", "{tmp}/r"], ["GB", "--t-end"]),
     ("robustness-t-end-1e9", ["robustness", "--t-end", "1e9"], ["t_end", "control periods"]),
     ("robustness-memory", ["robustness", "--t-end", "1e5"], ["GB"]),
     ("robustness-huge-samples", ["robustness", "--samples", "100000000000"], ["samples"]),
     ("robustness-many-samples", ["robustness", "--samples", "1000000000"], ["GB"]),
-    ("simulate-t-end-1e308", ["simulate", "--t-end", "1e308", "--dt", "1e-3"], ["--t-end", "control periods"]),
+    ("simulate-t-end-1e308", ["simulate", "--t-end", "1e308", "--rate", "1000"], ["--t-end", "control periods"]),
     ("robustness-rate-inf", ["robustness", "--rate", "inf"], ["rate", "finite"]),
     ("robustness-rate-huge", ["robustness", "--rate", "1e300"], ["rate", "allowed"]),
     ("robustness-seed-negative", [*STUDY, "--seed", "-1"], ["seed", "-1"]),

@@ -56,10 +56,10 @@ def test_help_texts_show_the_defaults_of_the_defaults_module():
     for name in ("simulate", "export", "report", "robustness", "margins"):
         text = commands[name].format_help()
         assert _shown_default(text, "--surface") == D.DEFAULT_SURFACE, name
-    for name in ("simulate", "report", "margins"):
-        assert float(_shown_default(commands[name].format_help(), "--dt")) == D.DEFAULT_DT
-    for name in ("export", "robustness", "design"):
-        assert float(_shown_default(commands[name].format_help(), "--rate")) == D.DEFAULT_RATE
+    # one vocabulary: the rate in Hz everywhere (--dt is a hidden alias, not in the help)
+    for name in ("simulate", "report", "margins", "export", "robustness", "design"):
+        assert float(_shown_default(commands[name].format_help(), "--rate")) == D.DEFAULT_RATE == 1 / D.DEFAULT_DT
+        assert "--dt" not in commands[name].format_help(), name
     assert float(_shown_default(commands["robustness"].format_help(), "--spread")) == D.DEFAULT_SPREAD
     assert f"default {D.DEFAULT_SPREAD:g}" in commands["design"].format_help()
 

@@ -36,7 +36,7 @@ def test_surface_file_keys_and_rate_are_checked(tmp_path):
     typo = tmp_path / "typo.toml"
     typo.write_text(good.read_text() + "reaching_gian = 3.0\n")
     assert_usage_error(["simulate", "--surface", str(typo)], ["reaching_gian", "unknown key"])
-    assert_usage_error(["simulate", "--surface", str(good), "--dt", "0.002"], ["1000 Hz", "500 Hz"])
+    assert_usage_error(["simulate", "--surface", str(good), "--rate", "500"], ["1000 Hz", "500 Hz"])
     no_rate = tmp_path / "norate.toml"
     no_rate.write_text("\n".join(line for line in good.read_text().splitlines()
                                  if not line.startswith("rate")) + "\n")

@@ -91,7 +91,7 @@ def _interrupt(args, cwd: Path, ready, signum) -> subprocess.CompletedProcess:
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_interrupted_csv_leaves_nothing(tmp_path, signum):
     # 2e6 rows: the CSV is written for several seconds, and the signal arrives meanwhile.
-    res = _interrupt(["simulate", "--t-end", "200", "--dt", "1e-4", "--csv", "o.csv"], tmp_path,
+    res = _interrupt(["simulate", "--t-end", "200", "--rate", "10000", "--csv", "o.csv"], tmp_path,
                      lambda: any(tmp_path.glob(".o.csv.*.tmp")), signum)
     assert res.returncode == 128 + signum, res.stderr
     assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr

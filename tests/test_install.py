@@ -77,7 +77,7 @@ def installed(tmp_path_factory):
     src.mkdir()
     for name in ("pyproject.toml", "README.md", "LICENSE", "constraints.txt", "CMakeLists.txt"):
         shutil.copy2(ROOT / name, src / name)
-    for name in ("twip_codegen", "generated", "derive", "tests", "_build"):
+    for name in ("twip_codegen", "generated", "derive", "tests", "_build", "examples"):
         shutil.copytree(ROOT / name, src / name, ignore=ignore)
     # PYTHONDONTWRITEBYTECODE dropped: the venv's Python writes the bytecode of what it imports,
     # as a user's does, since pip does not compile the venv's packages (``--no-compile`` below).
@@ -116,6 +116,8 @@ def test_wheel_has_package_data_and_no_derive(installed):
     assert {f"twip_codegen/_generated/{g}" for g in generated} <= set(names)
     assert {"manifest.json", "errata.json", "ERRATA.md", "MODEL.md", "c/twip_f32.c", "c/twip.h"} <= generated
     assert {f"twip_codegen/firmware/templates/firmware/{t}" for t in templates} <= set(names)
+    # The example scripts ship too (CMakeLists.txt; tests/test_examples.py runs them from the checkout).
+    assert {f"twip_codegen/examples/{p.name}" for p in (ROOT / "examples").glob("*.py")} <= set(names)
     # The compiled part: the runtime library and the extension for this Python, with their keys.
     ext = sysconfig.get_config_var("EXT_SUFFIX")
     prebuilt = json.loads(zipfile.ZipFile(wheel).read("twip_codegen/_prebuilt/prebuilt.json"))

@@ -17,7 +17,7 @@ from twip_codegen.core.errors import InputError
 from twip_codegen.model import robot as twip_robot
 
 NOMINAL = Path(twip_robot.PRESET_DIR / "nxtway-gs.toml").read_text()
-FAST = ["--t-end", "0.05", "--dt", "0.01"]
+FAST = ["--t-end", "0.05", "--rate", "100"]
 
 
 def _robot(text: str, **changes) -> str:

@@ -200,11 +200,11 @@ def test_export_refuses_a_rate_that_is_not_a_number(tmp_path, capsys, api):
     (["simulate", "--controller", "lqr", "--voltage-limit", "1e-8", "--t-end", "0.1"], ["1e-08 V", "0.001 to 1e+06 V"]),
     (["simulate", "--controller", "lqi", "--voltage-limit", "1e156", "--t-end", "0.1"], ["1e+156 V", "LQR and LQI"]),
     (["margins", "--controller", "lqr", "--voltage-limit", "1e-7"], ["1e-07 V"]),
-    (["simulate", "--controller", "lqr", "--dt", "10", "--t-end", "10"], ["--dt = 10 s", "1e-06 to 1 s"]),
+    (["simulate", "--controller", "lqr", "--rate", "0.1", "--t-end", "10"], ["--rate = 0.1 Hz", "1 to 1e+06 Hz"]),
     (["export", "--rate", "0.001", "--out", "{tmp}/x"], ["--rate = 0.001 Hz", "1 to 1e+06 Hz"]),
     (["robustness", "--rate", "0.001", "--samples", "1"], ["--rate = 0.001 Hz"]),
     (["design", "--rate", "0.001"], ["--rate = 0.001 Hz"]),
-    (["report", "--dt", "10", "--out", "{tmp}/r"], ["--dt = 10 s"]),
+    (["report", "--rate", "0.1", "--out", "{tmp}/r"], ["--rate = 0.1 Hz"]),
     (["simulate", "--sensors", "nxt", "--seed", "-1", "--t-end", "0.1"], ["--seed = -1", "allowed: 0 to"]),
     (["margins", "--sensors", "nxt", "--seed", "-1"], ["--seed = -1"]),
 ])

@@ -67,14 +67,14 @@ def test_surface_file(tmp_path):
 
 
 @pytest.mark.parametrize("args, words", [
-    (["simulate", "--dt", "0"], ["dt"]),
-    (["simulate", "--dt", "-0.001"], ["dt"]),
+    (["simulate", "--rate", "0"], ["--rate"]),
+    (["simulate", "--rate", "-1000"], ["--rate"]),
     (["simulate", "--t-end", "0"], ["--t-end"]),
     (["simulate", "--x0", "0,0,0"], ["--x0", "6"]),
     (["simulate", "--x0", "0,0,nan,0,0,0"], ["--x0", "finite"]),
     (["simulate", "--robot", "nope"], ["nope"]),
     (["simulate", "--surface", "missing.toml"], ["surface"]),
-    (["report", "--out", "x", "--dt", "0"], ["--dt"]),
+    (["report", "--out", "x", "--rate", "0"], ["--rate"]),
 ])
 def test_bad_input_exits_2(args, words):
     assert_usage_error(args, words)
@@ -154,7 +154,7 @@ def test_report_refuses_a_user_folder_but_replaces_an_earlier_report_and_forces(
     monkeypatch.chdir(tmp_path)
     (tmp_path / "user").mkdir()
     (tmp_path / "user" / "notes.txt").write_text("someone's own file\n")
-    fast = ["--t-end", "0.1", "--dt", "0.01"]
+    fast = ["--t-end", "0.1", "--rate", "100"]
     assert cli.main(["report", *fast, "--out", "new"]) == 0, capsys.readouterr()
     assert sorted(p.name for p in (tmp_path / "new").iterdir()) == sorted(made)
     (tmp_path / "new" / "report.md").write_text("stale\n")

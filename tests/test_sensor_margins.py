@@ -107,7 +107,7 @@ def test_cli_margins_sensors(capsys):
     assert data["sensors"]["gyro_noise"] == 1.0 and data["seed"] == 3 and data["rate_hz"] == pytest.approx(250)
     assert set(data["margins"]) == {"step_offset_V", "pulse_50ms_V", "pulse_100ms_V", "push_N", "tilt0_rad",
                                     "speed0_mps"}
-    assert main(["margins", "--controller", "lqr", "--sensors", "nxt", "--dt", "0.001"]) == 2
+    assert main(["margins", "--controller", "lqr", "--sensors", "nxt", "--rate", "1000"]) == 2
     assert "period" in capsys.readouterr().err
 
 

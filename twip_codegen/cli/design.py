@@ -72,7 +72,7 @@ def _loop(args) -> int:
           f"{1000 * env['period']:g} ms held over {1000 * env['period_min']:g}-{1000 * env['period_max']:g} ms with "
           f"{1000 * env['overrun_period']:g} ms every {env['overrun_every']}th call; commands +-100 % = "
           f"{first.command_range['speed_m_s']:.3g} m/s, {first.command_range['turn_rad_s']:.3g} rad/s")
-    print(f"{'law':11s} {'certified':9s} {'radius':>7s} {'box':>7s} {'box, envelope':>13s} {'rest PWM':>9s} "
+    print(f"{'law':11s} {'certified':9s} {'radius':>7s} {'box':>7s} {'box + timing':>13s} {'rest PWM':>9s} "
           f"{'rest tilt':>10s} {'held':>5s}  knob")
     for name, (_, c) in out.rows.items():
         knob = ", ".join(f"{k} {v:.3g}" for k, v in c.knob.items()) or "its own gains"
@@ -90,7 +90,7 @@ def _loop(args) -> int:
     print(f"radius: spectral radius per call of the sampled closed loop on the nominal robot, worst over the "
           f"timing envelope; box: worst of {first.box['robots']} robots of the design's parameter box at the "
           "nominal period "
-          "(< 1: the law holds them too, reported), box, envelope: the same over the envelope (reported); "
+          "(< 1: the law holds them too, reported), box + timing: the same over the timing envelope (reported); "
           "rest: 1 count of gyro noise, "
           "PWM rms <= 6 % and tilt <= 0.3 deg; held: timing cases at rest and +-100 % commands")
     return 0

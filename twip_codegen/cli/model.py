@@ -43,10 +43,11 @@ def cmd_robots(args) -> int:
     if out.text is not None:
         print(out.text, end="")
         return 0
+    width = max((len(name) for name, _, _ in out.presets), default=0)   # one column, however long the names
     for name, description, note in out.presets:
-        print(f"{name:12s} {description}")
+        print(f"{name:<{width}}  {description}")
         if note is not None:
-            print(f"{'':12s} {note}")
+            print(f"{'':<{width}}  {note}")
     return 0
 
 

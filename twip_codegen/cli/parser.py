@@ -89,6 +89,10 @@ def _vocabulary(func):
                 args.dt = checks.control_period(dt, "--dt")
             else:
                 args.dt = args.dt_default
+        needed = getattr(args, "nonlinear_plant", None)        # the same --model choices everywhere
+        if needed is not None and args.model not in needed:
+            raise InputError(f"--model {args.model}: twip {args.command} runs a nonlinear plant, one of "
+                             f"{', '.join(needed)} (its laws are designed on physics-linear)")
         controller = getattr(args, "controller", None)
         if controller is not None and controller not in controller_names() and controller != "all":
             from ..control import comparison_rows
@@ -168,11 +172,12 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
     p = sub.add_parser("linearize", help="print A and B of the linear model")
     p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
-    p.add_argument("--model", default="physics", choices=("physics", "paper"),
-                   help="physics (the free-body model linearised about upright) or paper (the paper's linear form)")
+    p.add_argument("--model", default="physics", choices=PLANT_MODELS,
+                   help="physics, physics-linear and physics-3d: the free-body model linearised about upright "
+                        "(the same A and B); paper: the paper's linear form (with --omega)")
     p.add_argument("--omega", type=real_option(), default=1.0, help="paper form: x_L = omega x_R")
     p.add_argument("--json", action="store_true", help=JSON_HELP)
-    p.set_defaults(func=cmd_linearize)
+    p.set_defaults(func=_vocabulary(cmd_linearize))
 
     p = sub.add_parser("rhs", help="evaluate the compiled nonlinear dynamics x_dot = f(x, u, d)")
     p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
@@ -235,10 +240,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
                         "the report's own files)")
     p.add_argument("--surface", default=DEFAULT_SURFACE,
                    help="the surface of row smc-robust: robust (designed now) or a surface file")
-    p.add_argument("--model", default="physics", choices=NONLINEAR_MODELS,
+    p.add_argument("--model", default="physics", choices=PLANT_MODELS,
                    help="the nonlinear plant of Table II and the figures (default: physics, the paper's planar "
                         "comparison); the other plant is physics-linear")
-    p.set_defaults(func=_vocabulary(cmd_report))
+    p.set_defaults(func=_vocabulary(cmd_report), nonlinear_plant=NONLINEAR_MODELS)
 
     p = sub.add_parser("export", help="a firmware bundle for the QEMU mps2-an386 board (Cortex-M4F)")
     p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
@@ -260,14 +265,14 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--x0", default=X0_TEXT, help="initial state of the built-in plant")
     p.add_argument("--t-end", type=real_option("s"), default=DEFAULT_T_END, help="duration of the built-in test, s")
     p.add_argument("--out", required=True, help="folder to write (new or empty)")
-    p.add_argument("--model", default="physics", choices=NONLINEAR_MODELS,
+    p.add_argument("--model", default="physics", choices=PLANT_MODELS,
                    help="the plant of the firmware's built-in closed loop (and of the host's reference run)")
     p.add_argument("--report", action="store_true",
                    help="measure code size, stack and instructions (needs the ARM toolchain and QEMU)")
     p.add_argument("--uncertified", action="store_true",
                    help="--api nxtosek: write the folder even when the law is not certified for the loop "
                         "that runs (twip design --sensors shows why)")
-    p.set_defaults(func=_vocabulary(cmd_export))
+    p.set_defaults(func=_vocabulary(cmd_export), nonlinear_plant=NONLINEAR_MODELS)
 
     p = sub.add_parser("robustness", help="Monte Carlo over parameters, disturbances, limits, rate, noise")
     p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
@@ -299,13 +304,13 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--surface", default=DEFAULT_SURFACE,
                    help="the surface of row smc-robust: robust (designed now over the study's box, rate "
                         "and voltage limit) or a surface file")
-    p.add_argument("--model", default="physics", choices=NONLINEAR_MODELS,
+    p.add_argument("--model", default="physics", choices=PLANT_MODELS,
                    help="the sampled robots' plant (controllers are designed on physics-linear)")
     p.add_argument("--json", action="store_true", help=JSON_HELP)
     p.add_argument("--out", help="folder for robustness.md, robustness.json and histograms")
     p.add_argument("--force", action="store_true",
                    help="write into a non-empty --out folder that is not an earlier study")
-    p.set_defaults(func=cmd_robustness)
+    p.set_defaults(func=_vocabulary(cmd_robustness), nonlinear_plant=NONLINEAR_MODELS)
 
     p = sub.add_parser("design", help="robust sliding-mode design for sampled control over a parameter box; "
                                       "with --sensors, every law designed and certified for the loop that runs")

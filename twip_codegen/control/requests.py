@@ -90,9 +90,12 @@ def run_simulate(request: SimulateRequest) -> SimulateOutcome:
                                                                 finite=False)
     if u_max is not None and not u_max > 0:
         raise InputError(f"--voltage-limit = {u_max:g} V must be > 0")
-    if req.controller != "none":                   # a robot no law can hold: say so, not "fell"
-        checks.motors_in_reach(plant.robot.name, plant.robot.parameters,
-                               plant.robot.voltage_limit if u_max is None else u_max)
+    def in_reach():                                # a robot no law can hold: say so, not "fell"
+        if req.controller != "none":
+            checks.motors_in_reach(plant.robot.name, plant.robot.parameters,
+                                   plant.robot.voltage_limit if u_max is None else u_max)
+    if u_max is None:                              # the robot's own limit: before the design
+        in_reach()
     cert = None
     if sensors is None and req.estimator != "own":
         raise InputError(f"--estimator {req.estimator} acts at the sensor level: add --sensors nxt, robot or FILE")
@@ -106,7 +109,7 @@ def run_simulate(request: SimulateRequest) -> SimulateOutcome:
         from . import DesignOptions
         from .realloop import certify, tune
         loop = sensors if abs(dt - sensors.period) <= 1e-12 * dt else checked_sensors(replace(sensors, period=dt),
-                                                                                         "--dt with --sensors")
+                                                                                         "--rate with --sensors")
         if req.tuning == "loop":
             ctrl, cert = tune(req.controller, design, loop, DesignOptions(surface=req.surface, dt=dt, u_max=u_max,
                                                                           estimator=req.estimator))
@@ -115,6 +118,8 @@ def run_simulate(request: SimulateRequest) -> SimulateOutcome:
             cert = None if req.controller == "none" else certify(req.controller, ctrl, design, loop, full=False)
     else:
         ctrl = _build_controller(req.controller, design, req.surface, dt, u_max)
+    if u_max is not None:                          # a limit given: after the design has checked it
+        in_reach()
     t = np.arange(n_steps + 1) * dt
     forces = disturbance_forces(push, wheel_force, t)
     offset = vector_text(req.input_offset)

@@ -268,8 +268,8 @@ def margins(robot: Robot | str, controller: str, surface: str = DEFAULT_SURFACE,
         if dt is None:
             dt = sensors.period
         elif abs(dt - sensors.period) > 1e-9 * sensors.period:
-            raise InputError(f"--dt = {dt:g} s differs from the sensors' period {sensors.period:g} s; leave "
-                             "out --dt or set period in [sensors]")
+            raise InputError(f"--rate {1 / dt:g} Hz differs from the sensors' rate {1 / sensors.period:g} Hz "
+                             f"(period {sensors.period:g} s); leave out --rate or set period in [sensors]")
     dt = DEFAULT_DT if dt is None else dt
     settings = {**MARGIN_SETTINGS, **(settings or {})}
     unknown = sorted(set(keys) - set(MARGINS))
