@@ -64,6 +64,7 @@ sphinx_gallery_conf = {
     "within_subsection_order": "FileNameSortKey",
     "plot_gallery": "True",
     "show_memory": False,
+    "write_computation_times": False,    # no timing page written into docs/ at each build
     "abort_on_example_error": True,
     "reset_modules": (),
     # python examples/NAME.py OUT: the scripts' files go to a temporary folder, not into examples/

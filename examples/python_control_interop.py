@@ -53,6 +53,8 @@ def main(out="example-output"):
         name = ax.get_ylabel()
         ax.set_ylabel(f"{name} ({UNITS[name]})", fontsize=8)
     fig.align_ylabels()
+    fig.text(0.5, 0.02, "python-control's plot of twip.simulate's LQR run on the linear model (RK4, 10 substeps per "
+             "1 ms period): the six states, then the two motor voltages.", ha="center", fontsize=8, wrap=True)
     fig.savefig(out / "timeresponse.png", dpi=80)
     import matplotlib.pyplot as plt
     plt.close(fig)

@@ -1,7 +1,7 @@
-"""The README's generated blocks, one renderer each (tools/readme_blocks.py lists them): each runs
-its block's command lines and writes the block from their output; every sentence that states a
-result is computed from the numbers (``render_*`` take the outputs, so tests/test_readme.py can
-swap them)."""
+"""The generated blocks of the docs pages, one renderer each (tools/readme_blocks.py lists them; the
+README's own are in tools/readme_front.py): each runs its block's command lines and writes the block
+from their output; every sentence that states a result is computed from the numbers
+(``render_*`` take the outputs, so tests/test_readme.py can swap them)."""
 
 from __future__ import annotations
 

@@ -240,9 +240,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
                         "the report's own files)")
     p.add_argument("--surface", default=DEFAULT_SURFACE,
                    help="the surface of row smc-robust: robust (designed now) or a surface file")
+    p.add_argument("--voltage-limit", type=real_option("V"), help=VOLTAGE_HELP)
     p.add_argument("--model", default="physics", choices=PLANT_MODELS,
-                   help="the nonlinear plant of Table II and the figures (default: physics, the paper's planar "
-                        "comparison); the other plant is physics-linear")
+                   help="the nonlinear plant of Table II and the figures, physics or physics-3d (default: physics, "
+                        "the paper's planar comparison); the other plant is physics-linear")
     p.set_defaults(func=_vocabulary(cmd_report), nonlinear_plant=NONLINEAR_MODELS)
 
     p = sub.add_parser("export", help="a firmware bundle for the QEMU mps2-an386 board (Cortex-M4F)")
@@ -266,7 +267,8 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--t-end", type=real_option("s"), default=DEFAULT_T_END, help="duration of the built-in test, s")
     p.add_argument("--out", required=True, help="folder to write (new or empty)")
     p.add_argument("--model", default="physics", choices=PLANT_MODELS,
-                   help="the plant of the firmware's built-in closed loop (and of the host's reference run)")
+                   help="the plant of the firmware's built-in closed loop (and of the host's reference run): "
+                        "physics or physics-3d")
     p.add_argument("--report", action="store_true",
                    help="measure code size, stack and instructions (needs the ARM toolchain and QEMU)")
     p.add_argument("--uncertified", action="store_true",
@@ -305,7 +307,8 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
                    help="the surface of row smc-robust: robust (designed now over the study's box, rate "
                         "and voltage limit) or a surface file")
     p.add_argument("--model", default="physics", choices=PLANT_MODELS,
-                   help="the sampled robots' plant (controllers are designed on physics-linear)")
+                   help="the sampled robots' plant, physics or physics-3d (controllers are designed on "
+                        "physics-linear)")
     p.add_argument("--json", action="store_true", help=JSON_HELP)
     p.add_argument("--out", help="folder for robustness.md, robustness.json and histograms")
     p.add_argument("--force", action="store_true",

@@ -15,7 +15,7 @@ def report_request(args):
     from ..studies.requests import ReportRequest
     return ReportRequest(out=args.out, robot=args.robot, x0=args.x0, t_end=args.t_end, dt=args.dt,
                          input_offset=args.input_offset, v_ref=args.v_ref, yaw_rate_ref=args.yaw_rate_ref,
-                         force=args.force, surface=args.surface, model=args.model)
+                         force=args.force, surface=args.surface, model=args.model, voltage_limit=args.voltage_limit)
 
 
 def cmd_report(args) -> int:

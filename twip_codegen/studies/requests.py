@@ -87,6 +87,9 @@ class ReportRequest:
         The surface of row smc-robust: ``robust`` (designed now) or a surface file.
     model : str
         The nonlinear plant of Table II and the figures (``physics`` or ``physics-3d``).
+    voltage_limit : float or None
+        The motors' voltage limit, V, every law of the report is designed and run with; None: the
+        robot's.
     """
 
     out: str
@@ -100,11 +103,14 @@ class ReportRequest:
     force: bool = False
     surface: str = DEFAULT_SURFACE
     model: str = "physics"
+    voltage_limit: float | None = None
 
     def __post_init__(self):
         checks.positive(self.t_end, "--t-end", "s")
         checks.control_period(self.dt, "--dt")
         checks.flag(self.force, "force")
+        if self.voltage_limit is not None:
+            checks.voltage_limit(self.voltage_limit, "--voltage-limit")
 
 
 @dataclass
@@ -138,6 +144,9 @@ def run_report(request: ReportRequest, progress: Progress = NULL) -> ReportOutco
     checks.memory(report_memory(n_steps), f"twip report with {n_steps} steps per run",
                   "shorten --t-end or lower --rate")
     robot = load_robot(req.robot)
+    if req.voltage_limit is not None:             # every law designed and run with this limit
+        from dataclasses import replace
+        robot = replace(robot, voltage_limit=float(req.voltage_limit))
     schedule = report_schedule(req.v_ref, req.yaw_rate_ref, req.t_end)
     files.output_folder(req.out, "--out", owned=report_files(), force=req.force, command="report")
     data = write_report(robot, Path(req.out), tuple(x0), req.t_end, req.dt,
