@@ -39,13 +39,27 @@ def planar_path(t, x) -> tuple[np.ndarray, np.ndarray]:
     return cumulative(speed * np.cos(heading)), cumulative(speed * np.sin(heading))
 
 
-def frame_indices(t, fell_index: int, fps: float, speed: float, max_frames: int) -> np.ndarray:
-    """Sample indices shown, one per frame: ``speed`` seconds of simulation per second of video,
-    at most ``max_frames`` (then faster), up to the last sample before a fall."""
+def frame_indices(t, fell_index: int, fps: float, speed: float, max_frames: int,
+                  motion_end: float | None = None) -> np.ndarray:
+    """Sample indices shown, one per frame, up to the last sample before a fall: ``speed`` seconds
+    of simulation per second of video, at most ``max_frames`` (then faster). With ``motion_end``
+    (s, before the end: :func:`twip_codegen.sim.plotting.motion_end`), the motion up to it plays at
+    ``speed`` and the still rest of the run 10 times faster, so that the whole run is shown and
+    the motion is not over in a few frames."""
     t = np.asarray(t, float)
-    end = t[fell_index]
-    n = int(min(max_frames, max(2, np.floor((end - t[0]) / speed * fps) + 1)))
-    return np.unique(np.searchsorted(t, np.linspace(t[0], end, n)).clip(0, fell_index))
+    start, end = t[0], t[fell_index]
+    n_all = int(np.floor((end - start) / speed * fps) + 1)
+    if motion_end is None or not start < motion_end < end or n_all <= max_frames:
+        times = np.linspace(start, end, int(min(max_frames, max(2, n_all))))
+    else:
+        n_move = int(np.floor((motion_end - start) / speed * fps) + 1)
+        n_rest = int(np.ceil((end - motion_end) / (10 * speed) * fps))
+        if n_move + n_rest > max_frames:                 # both parts faster, in proportion
+            n_move = max(2, int(round(n_move * max_frames / (n_move + n_rest))))
+            n_rest = max(1, max_frames - n_move)
+        times = np.concatenate([np.linspace(start, motion_end, n_move),
+                                np.linspace(motion_end, end, n_rest + 1)[1:]])
+    return np.unique(np.searchsorted(t, times).clip(0, fell_index))
 
 
 def animate(result, robot, path, fps: float = 15.0, speed: float = 1.0, max_frames: int = 150,
@@ -63,7 +77,10 @@ def animate(result, robot, path, fps: float = 15.0, speed: float = 1.0, max_fram
     fps : float
         Frames per second of the video.
     speed : float
-        Seconds of simulation per second of video (raised when ``max_frames`` would be exceeded).
+        Seconds of simulation per second of video (raised when ``max_frames`` would be exceeded),
+        while the robot moves; once it is still (the states within their 2 % bands,
+        :func:`twip_codegen.sim.plotting.motion_end`) the rest of the run plays 10 times faster, so
+        that the animation covers the whole run.
     max_frames : int
     dpi : int
     title : str, optional
@@ -97,7 +114,9 @@ def animate(result, robot, path, fps: float = 15.0, speed: float = 1.0, max_fram
     last = int(np.nonzero(finite)[0][-1])
     t = np.asarray(result.t, float)
     px, py = planar_path(t[: last + 1], x[: last + 1])
-    frames = frame_indices(t, last, fps, speed, max_frames)
+    from .plotting import motion_end
+    still = None if result.fell else motion_end(t[: last + 1], x[: last + 1, :5])
+    frames = frame_indices(t, last, fps, speed, max_frames, still)
 
     par = robot.parameters
     radius, com_distance, track = par["wheel_radius"], par["com_distance"], par["track_width"]
