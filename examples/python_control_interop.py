@@ -1,10 +1,16 @@
-"""The robot and its controllers in python-control, and a MATLAB file for Simulink.
+"""
+python-control and MATLAB
+=========================
+
+The robot and its controllers in python-control, and a MATLAB file for Simulink.
 
 - ``Plant.to_nlsys()``: the nonlinear model as a ``NonlinearIOSystem`` (linearised here by
   python-control and compared with the generated Jacobian);
 - ``controller_iosys``: the compiled LQR law as a sampled I/O system, closed around the exact ZOH
   discretisation of the linear plant, compared with the toolkit's own simulation;
 - ``Result.to_timeresponse()`` and ``Result.to_dict()``; ``save_mat`` for MATLAB.
+
+::
 
     python examples/python_control_interop.py [OUT]  # writes OUT/twip.mat and OUT/timeresponse.png
 """
@@ -16,7 +22,7 @@ import control
 import numpy as np
 
 import twip_codegen as twip
-from twip_codegen.sim.interop import controller_iosys, save_mat
+from twip_codegen.sim.interop import UNITS, controller_iosys, save_mat
 
 
 def main(out="example-output"):
@@ -40,8 +46,15 @@ def main(out="example-output"):
     loop_error = float(np.abs(theirs.outputs.T - ours.x).max() / np.abs(ours.x).max())
     print(f"closed loop, python-control (ZOH) against twip.simulate (RK4): {loop_error:.1e} (relative)")
 
-    response = ours.to_timeresponse(title="LQR on the linear model")
-    fig = response.plot(plot_inputs="overlay").figure     # python-control draws with pyplot
+    response = ours.to_timeresponse(title="LQR on the linear model", sysname="LQR loop")
+    fig = response.plot().figure                  # python-control draws with pyplot: states, then inputs
+    fig.set_size_inches(8, 10)
+    for ax in fig.axes:                           # the signal's name and its unit
+        name = ax.get_ylabel()
+        ax.set_ylabel(f"{name} ({UNITS[name]})", fontsize=8)
+    fig.align_ylabels()
+    fig.text(0.5, 0.02, "python-control's plot of twip.simulate's LQR run on the linear model (RK4, 10 substeps per "
+             "1 ms period): the six states, then the two motor voltages.", ha="center", fontsize=8, wrap=True)
     fig.savefig(out / "timeresponse.png", dpi=80)
     import matplotlib.pyplot as plt
     plt.close(fig)
@@ -49,9 +62,9 @@ def main(out="example-output"):
     print(f"signals: {', '.join(f'{k} [{u}]' for k, u in signals['units'].items())}")
     save_mat(out / "twip.mat", results={"lqr": ours}, plants={"linear": linear}, controllers={"lqr": lqr})
     print(f"wrote {out / 'twip.mat'} (MATLAB: load('twip.mat'); sys = ss(linear.A, linear.B, linear.C, linear.D))")
-    return {"jacobian_error": jacobian_error, "loop_error": loop_error, "response": response,
+    return {"jacobian_error": jacobian_error, "loop_error": loop_error, "response": response, "figure": fig,
             "files": [out / "twip.mat", out / "timeresponse.png"]}
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:])
+    outcome = main(*sys.argv[1:])
