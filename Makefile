@@ -67,9 +67,11 @@ bench: setup
 	$(PY) bench/run.py
 
 # Mutation score: each mutant of tests/mutation/mutants.toml alone on a copy of the committed
-# tree, against the tests that should catch it; writes mutation.json (about 10 minutes here).
+# tree, against the tests that should catch it; prints the score per module and writes
+# mutation.json. MODULE=path (a file, a dotted name or a folder; several separated by spaces)
+# runs the mutants of those modules only: make mutation MODULE=twip_codegen/sim/sensors.py
 mutation: setup tools
-	$(PY) tests/mutation/run.py --out mutation.json
+	$(PY) tests/mutation/run.py --out mutation.json $(if $(MODULE),--module $(MODULE))
 
 clean:
 	rm -rf $(VENV) out .pytest_cache build dist *.egg-info

@@ -1,9 +1,14 @@
 """Mutation testing: apply each curated mutant alone to a copy of the committed tree and run the
 tests that should catch it.
 
-Usage: ``python tests/mutation/run.py [--only NAME ...] [--jobs N] [--out mutation.json]``
-(``make mutation``).  The mutants are in ``tests/mutation/mutants.toml``; each names a file, an
-exact original text (found exactly once, or its first occurrence after the anchor ``after``), its replacement, whether
+Usage: ``python tests/mutation/run.py [--only NAME ...] [--module MODULE ...] [--list] [--jobs N]
+[--out mutation.json]`` (``make mutation``, ``make mutation MODULE=twip_codegen/sim/sensors.py``).
+``--module`` runs the mutants of the named modules only (a file, ``twip_codegen/sim/sensors.py``, its
+dotted name, ``twip_codegen.sim.sensors``, or a folder, ``twip_codegen/sim``), so that the run can be
+checked piecewise; ``--list`` prints how many mutants each module has and runs nothing.
+
+The mutants are in ``tests/mutation/mutants.toml``; each names a file, an exact original text
+(found exactly once, or its first occurrence after the anchor ``after``), its replacement, whether
 ``generated/`` must be regenerated (``python -m derive`` in the copy) and the tests to run.
 
 Each mutant gets a fresh copy of ``git archive HEAD`` (what is committed, not the working tree)
@@ -12,7 +17,8 @@ keyed by a hash of the C sources, so a mutant of C code builds its own).  An edi
 ``generated/`` also updates that file's hash in ``generated/manifest.json``, as a regeneration
 would.  A mutant is *caught* when its tests fail (or ``python -m derive`` refuses it); an
 original text that is not found, or a test selection that collects nothing, is an *error*.
-Writes ``{"mutants": N, "caught": K, "survived": [names], "errors": [names], ...}``.
+Writes ``{"mutants": N, "caught": K, "survived": [names], "errors": [names], "modules": {file:
+{"mutants", "caught", "survived", "errors", "score"}}, ...}`` and prints the score per module.
 """
 
 from __future__ import annotations
@@ -42,6 +48,59 @@ def load_mutants() -> list[dict]:
     if len(set(names)) != len(names):
         raise SystemExit(f"duplicate mutant names in {MUTANTS}")
     return mutants
+
+
+def module_of(mutant: dict) -> str:
+    """The module a mutant edits: its file, relative to the tree's root."""
+    return mutant["file"]
+
+
+def _module_path(spec: str) -> str:
+    """A ``--module`` argument as a path: ``a.b.c`` -> ``a/b/c.py``; a path stays as it is."""
+    spec = spec.strip().rstrip("/")
+    if "/" not in spec and not spec.endswith((".py", ".c", ".h", ".j2", ".toml")) and "." in spec:
+        dotted = spec.replace(".", "/")
+        return dotted if (ROOT / dotted).is_dir() else dotted + ".py"
+    return spec
+
+
+def select_modules(mutants: list[dict], specs: list[str]) -> list[dict]:
+    """The mutants whose file is one of ``specs`` or lies under one of them (a folder)."""
+    paths = [_module_path(s) for s in specs]
+    chosen = [m for m in mutants
+              if any(module_of(m) == p or module_of(m).startswith(p + "/") for p in paths)]
+    unknown = [s for s, p in zip(specs, paths)
+               if not any(module_of(m) == p or module_of(m).startswith(p + "/") for m in mutants)]
+    if unknown:
+        raise SystemExit(f"no mutants in module(s): {', '.join(unknown)}")
+    return chosen
+
+
+def per_module(results: list[dict]) -> dict:
+    """``{file: {"mutants", "caught", "survived", "errors", "score"}}``, files in sorted order."""
+    out: dict[str, dict] = {}
+    for r in results:
+        row = out.setdefault(r["file"], {"mutants": 0, "caught": 0, "survived": [], "errors": []})
+        row["mutants"] += 1
+        if r["status"] == "caught":
+            row["caught"] += 1
+        elif r["status"] == "survived":
+            row["survived"].append(r["name"])
+        else:
+            row["errors"].append(r["name"])
+    for row in out.values():
+        row["score"] = round(row["caught"] / row["mutants"], 4)
+    return dict(sorted(out.items()))
+
+
+def print_modules(rows: dict) -> None:
+    width = max((len(f) for f in rows), default=10)
+    print(f"  {'module':{width}s}  mutants  caught  score")
+    for f, row in rows.items():
+        extra = f"  survived {row['survived']}" if row.get("survived") else ""
+        extra += f"  errors {row['errors']}" if row.get("errors") else ""
+        score = f"{row['score']:6.0%}" if "score" in row else "     -"
+        print(f"  {f:{width}s}  {row['mutants']:7d}  {row.get('caught', '-'):>6}  {score}{extra}")
 
 
 def extract_head(dest: Path) -> None:
@@ -134,6 +193,9 @@ def _run_one(base: Path, seed_cache: Path, work: Path, mutant: dict) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="*", help="run only these mutants")
+    parser.add_argument("--module", nargs="*", help="run only the mutants of these modules (file, dotted name "
+                        "or folder)")
+    parser.add_argument("--list", action="store_true", help="print the mutants per module and run nothing")
     parser.add_argument("--jobs", type=int, default=2, help="mutants run at once (default 2)")
     parser.add_argument("--out", default=str(ROOT / "mutation.json"))
     args = parser.parse_args(argv)
@@ -143,6 +205,15 @@ def main(argv=None) -> int:
         if unknown:
             raise SystemExit(f"unknown mutants: {', '.join(sorted(unknown))}")
         mutants = [m for m in mutants if m["name"] in args.only]
+    if args.module:
+        mutants = select_modules(mutants, args.module)
+    if args.list:
+        counts: dict[str, dict] = {}
+        for m in mutants:
+            counts.setdefault(module_of(m), {"mutants": 0})["mutants"] += 1
+        print_modules(dict(sorted(counts.items())))
+        print(f"{len(mutants)} mutants in {len(counts)} modules")
+        return 0
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="twip-mutation-") as tmp:
         work = Path(tmp)
@@ -182,8 +253,9 @@ def main(argv=None) -> int:
     elapsed = time.perf_counter() - t0
     summary = {"mutants": len(results), "caught": len(caught), "survived": survived, "errors": errors,
                "score": round(len(caught) / len(results), 4) if results else None,
-               "seconds": round(elapsed, 1), "results": results}
+               "seconds": round(elapsed, 1), "modules": per_module(results), "results": results}
     Path(args.out).write_text(json.dumps(summary, indent=2) + "\n")
+    print_modules(summary["modules"])
     print(f"mutation: {len(caught)} of {len(results)} mutants caught ({summary['score']:.1%}), "
           f"{len(survived)} survived {survived}, {len(errors)} errors {errors}, in {elapsed:.0f} s; "
           f"written to {args.out}")
