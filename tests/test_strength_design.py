@@ -109,3 +109,26 @@ def test_lqi_gains_against_python_control(k, integral):
     np.testing.assert_allclose(lqi.K, Ka[:, :6], rtol=1e-7, atol=1e-9 * np.abs(Ka).max())
     np.testing.assert_allclose(lqi.Ki, Ka[:, 6:], rtol=1e-7, atol=1e-9 * np.abs(Ka).max())
     np.testing.assert_allclose(np.sort_complex(lqi.eigenvalues_z), np.sort_complex(z), rtol=1e-7, atol=1e-10)
+
+
+@pytest.mark.parametrize("k", range(3))
+def test_super_twisting_gains_follow_levants_rule(k):
+    """``L_i = sum_j |(CB)_ij| u_max lambda`` (lambda the slowest sliding pole's |Re|),
+    ``k1 = 1.5 sqrt(L / G_min)``, ``k2 = 1.1 L``; the designed surface has no box (G_min = 1)."""
+    plant = PLANTS[k]
+    sta = build("sta", plant, DesignOptions(dt=DT, surface="designed"))
+    smc = build("smc", plant, DesignOptions(dt=DT, surface="designed"))
+    np.testing.assert_array_equal(sta.C, smc.C)
+    A, B = plant.linearize()
+    lam = np.min(np.abs(np.real(np.linalg.eigvals(_restricted(smc.C, A - B @ smc.K)))))
+    L = np.abs(smc.C @ B).sum(axis=1) * plant.robot.voltage_limit * lam
+    np.testing.assert_allclose(sta.L, L, rtol=1e-6)
+    np.testing.assert_allclose(sta.root_gain, 1.5 * np.sqrt(L), rtol=1e-6)
+    np.testing.assert_allclose(sta.integral_gain, 1.1 * L, rtol=1e-6)
+
+
+def _restricted(C, Acl):
+    """The continuous loop on ``C x = 0`` (the sliding poles), from SciPy's null space."""
+    from scipy.linalg import null_space
+    N = null_space(C)
+    return N.T @ Acl @ N

@@ -173,3 +173,25 @@ def test_implicit_super_twisting_across_its_cases(design):
         np.testing.assert_allclose(u2, want2, rtol=1e-9, atol=1e-12 * np.max(np.abs(want2)) + 1e-15)
         cases += int(np.any(np.abs(sigma) <= edge)) + 2 * int(np.any(np.abs(sigma) > edge))
     assert cases > 300
+
+
+def test_nxtoseks_full_state_law_is_its_published_feedback_on_wheel_angle_and_pitch(design):
+    """nxtOSEK's volts ``K_F (ref - [theta, psi, theta_dot, psi_dot]) + K_I int(theta_ref - theta)``
+    with ``theta = Xr / r`` (the wheels' mean angle) over a run on the full state, its integral
+    our own sum; the turn gain from the linear model's yaw row (delta_dot = -B6 dV / A66 for
+    K_PHIDOT % differential of the NXT's 8 V full scale)."""
+    K_F, K_I, K_PHIDOT = np.array([-0.870303, -31.9978, -1.1566, -2.78873]), -0.44721, 25.0
+    ctrl = build("nxtosek", design, DesignOptions(dt=DT))
+    law = ctrl.law()
+    r = design.robot.parameters["wheel_radius"]
+    xs, _ = _run(7, 0.3)
+    state, integral = None, 0.0
+    for x in xs:
+        u, _, status, state = control_step(law, x, state)
+        theta = x[0] / r
+        want = -(K_F @ np.array([theta, x[2], x[1] / r, x[3]])) + K_I * -integral
+        np.testing.assert_allclose(u, np.clip([want, want], -law.u_max, law.u_max), rtol=1e-12, atol=1e-12)
+        integral += DT * theta
+    A, B = design.linearize()
+    dv = K_PHIDOT / 100 * (0.001089 * 8000 - 0.625)
+    assert ctrl.turn_gain == pytest.approx(abs((B[5, 0] - B[5, 1]) * dv / A[5, 5]), rel=1e-12)
