@@ -6,9 +6,10 @@ row every 10 ms.  Here it is compiled with the host's C compiler (a stub for the
 call), run, and its rows compared with :func:`twip_codegen.simulate` of the same controller
 object on the same robot, model, rate, initial state and duration, to ``TOLERANCE[precision]``
 of each signal's scale: every registered law (none, smc, lqr, lqi, smc-linear, ismc, sta,
-nxtosek), both precisions, both plants (``physics``, ``physics-3d``), the surfaces (designed,
-paper, robust), two rates and another robot.  The generated C of each precision is compiled once
-(it is the same in every bundle: checked by hash) and linked with each bundle's ``main.c``.
+nxtosek), both precisions, both plants (``physics``, ``physics-3d``), the designed and robust
+surfaces (the paper's falls from this state: the export refuses it), three rates and another
+robot.  The generated C of each precision is compiled once (it is the same in every bundle:
+checked by hash) and linked with each bundle's ``main.c``.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ CASES += [
     ("smc", "float", "physics", "designed", 1000.0, "nxtway-gs"),
     ("lqi", "float", "physics", "designed", 500.0, "nxtway-gs"),
     ("sta", "double", "physics-3d", "designed", 1000.0, "nxtway-gs"),
-    ("ismc", "double", "physics", "paper", 1000.0, "nxtway-gs"),
+    ("ismc", "float", "physics-3d", "robust", 1000.0, "nxtway-gs"),
     ("smc", "double", "physics", "robust", 1000.0, "nxtway-gs"),
     ("lqr", "double", "physics", "designed", 200.0, "nxtway-gs"),
     ("ismc", "double", "physics", "designed", 1000.0, "ev3way-et"),
@@ -80,14 +81,15 @@ def test_exported_c_on_the_host_runs_the_python_design(objects, tmp_path, name, 
     design = twip.Plant(robot, "physics-linear")
     ctrl = build(name, design, DesignOptions(dt=1 / rate, surface=surface))
     out = tmp_path / "fw"
-    export(design.robot, ctrl, out, precision=precision, rate=rate, x0=X0, t_end=T_END, surface=surface,
+    t_end = 0.3 if name == "none" else T_END          # uncontrolled, the robot falls at 0.42 s
+    export(design.robot, ctrl, out, precision=precision, rate=rate, x0=X0, t_end=t_end, surface=surface,
            model=model)
     proc = subprocess.run([str(_host_binary(objects, out, precision))], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout[-500:] + proc.stderr
     lines = [ln for ln in proc.stdout.strip().splitlines() if not ln.startswith("#")]
     assert lines[0] == "t,Xr,Xr_dot,theta_p,theta_p_dot,delta,delta_dot,V_L,V_R"
     rows = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
-    res = twip.simulate(twip.Plant(design.robot, model), ctrl, np.array(X0), t_end=T_END, dt=1 / rate, substeps=1)
+    res = twip.simulate(twip.Plant(design.robot, model), ctrl, np.array(X0), t_end=t_end, dt=1 / rate, substeps=1)
     every = int(round(rate / 100))
     host = np.column_stack([res.t, res.x, res.u])[::every]
     assert rows.shape == host.shape
@@ -96,3 +98,5 @@ def test_exported_c_on_the_host_runs_the_python_design(objects, tmp_path, name, 
     assert worst <= TOLERANCE[precision], f"worst exported-host error {worst:.2e} of the signal scale"
     if name != "none":
         assert np.abs(host[:, 7:]).max() > 1e-3        # the law acted
+    else:
+        assert abs(host[-1, 3]) > 10 * abs(X0[2])        # and without one the robot falls
