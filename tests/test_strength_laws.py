@@ -121,10 +121,10 @@ def _run(seed: int, scale: float):
     xs = np.cumsum(rng.normal(0, 1, (STEPS, 6)) * np.array([0.002, 0.01, 0.002, 0.02, 0.004, 0.02]), axis=0)
     xs += rng.normal(0, 1, (STEPS, 6)) * np.array([0.001, 0.01, 0.002, 0.05, 0.002, 0.05])
     refs = np.zeros((STEPS, 8))
-    refs[:, 0] = np.cumsum(np.full(STEPS, 0.2 * DT))
-    refs[:, 1] = 0.2
-    refs[:, 4] = np.cumsum(np.full(STEPS, -0.3 * DT))
-    refs[:, 5] = -0.3
+    refs[:, 0] = np.cumsum(np.full(STEPS, 0.02 * DT))
+    refs[:, 1] = 0.02
+    refs[:, 4] = np.cumsum(np.full(STEPS, -0.03 * DT))
+    refs[:, 5] = -0.03
     refs[:, 6:] = rng.uniform(-0.5, 0.5, 2)
     return xs * scale, refs
 
@@ -143,6 +143,8 @@ def test_compiled_law_equals_its_stated_equation_over_a_run(design, name, scale)
             np.testing.assert_allclose(sigma, want_sigma, rtol=1e-9, atol=TOL, err_msg=f"{name} sigma")
         if scale > 1:
             assert np.any(np.abs(u) == law.u_max), "the saturating run must reach the limit"
+        else:
+            assert np.mean(np.abs(u) < law.u_max) > 0.9, "the run inside the limit must stay mostly inside it"
 
 
 def test_implicit_super_twisting_across_its_cases(design):
