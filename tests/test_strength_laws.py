@@ -85,8 +85,9 @@ def _law(kind, p, e, z, dt, started):
     raise AssertionError(kind)
 
 
-def _ours(law, xs, refs):
-    """Our run of ``law`` over states ``xs`` (n, 6) with references ``refs`` (n, 8)."""
+def _ours(law, xs, refs, rule_with_feed_forward=True):
+    """Our run of ``law`` over states ``xs`` (n, 6) with references ``refs`` (n, 8) (False: the
+    anti-windup judges the law's voltage alone, a wrong rule the tests must tell apart)."""
     p, u_max, dt = law.constants, law.u_max, law.dt
     z, started, out, sigmas = np.zeros(2), False, [], []
     for x, r in zip(xs, refs):
@@ -97,7 +98,8 @@ def _ours(law, xs, refs):
         v = raw + r[6:]
         if z_next is not None:
             dv = G @ (z_next - (z if started or law.kind == "ismc" else np.zeros(2)))
-            held = np.any((np.abs(v) > u_max) & (v * dv > 0))
+            judged = v if rule_with_feed_forward else raw
+            held = np.any((np.abs(judged) > u_max) & (judged * dv > 0))
             z = z if held else z_next
         started = True
         out.append(np.clip(v, -u_max, u_max))
@@ -197,3 +199,26 @@ def test_nxtoseks_full_state_law_is_its_published_feedback_on_wheel_angle_and_pi
     A, B = design.linearize()
     dv = K_PHIDOT / 100 * (0.001089 * 8000 - 0.625)
     assert ctrl.turn_gain == pytest.approx(abs((B[5, 0] - B[5, 1]) * dv / A[5, 5]), rel=1e-12)
+
+
+@pytest.mark.parametrize("u_ff", [0.3, -0.3])
+def test_anti_windup_judges_the_voltage_with_the_feed_forward(u_ff):
+    """States that put the law's own voltage just inside the limit and the voltage asked of the
+    plant (with the feed-forward) just beyond it, or the reverse, then states well inside it
+    (where the integrals show in the voltage): the integrators are held exactly when
+    ``|u + u_ff| > u_max`` and the step pushes further (our run of the rule decides)."""
+    K = np.zeros((2, 6))
+    K[:, 0] = -100.0
+    Ki = np.array([[-50.0, 0.0], [-50.0, 0.0]])
+    law = twip.ControlLaw("lqi", {"K": K, "Ki": Ki}, 8.0, DT)
+    rng = np.random.default_rng(9)
+    xs = np.zeros((STEPS, 6))
+    xs[:, 0] = rng.uniform(0.077, 0.083, STEPS) * np.sign(u_ff)      # u = 100 Xr: 7.7 to 8.3 V
+    xs[STEPS // 2:, 0] = 0.01 * np.sign(u_ff)      # then inside the limit: the integrals show in u
+    refs = np.zeros((STEPS, 8))
+    refs[:, 6:] = u_ff
+    u, _ = _theirs(law, xs, refs)
+    want, _ = _ours(law, xs, refs)
+    np.testing.assert_allclose(u, want, rtol=1e-12, atol=1e-12)
+    wrong, _ = _ours(law, xs, refs, rule_with_feed_forward=False)
+    assert np.abs(want - wrong).max() > 0.1           # the run tells the two rules apart
