@@ -178,3 +178,33 @@ def test_sensor_level_batches_and_a_schedule_of_true_periods(model, lanes, desig
     assert sr.result.substeps == 2
     for i, plant in enumerate(plants):
         _check_periods(plant, sr.result.x[i:i + 1], applied[i:i + 1], d[i:i + 1], periods, 2)
+
+
+def test_the_default_substeps_are_the_stated_rule_and_keep_rk4_stable():
+    """``substeps = max(1, ceil(|lambda|max dt / 2.5))`` (|lambda|max of the linearisation about
+    upright, by numpy here), on the preset and random robots at several periods; with that step
+    every stable mode's RK4 gain ``|1 + z + z^2/2 + z^3/6 + z^4/24|`` is at most 1, and a run's
+    ``substeps`` is it."""
+    import math
+
+    from twip_codegen.model.stability import rk4_substeps, rk4_unstable
+
+    from .test_independent_physics import random_robot
+    rng = np.random.default_rng(12)
+    plants = [twip.Plant("nxtway-gs", "physics")] + [twip.Plant(random_robot(rng, f"r{i}"), "physics")
+                                                      for i in range(8)]
+    seen = set()
+    for plant in plants:
+        A, _ = plant.linearize()
+        lam = np.linalg.eigvals(A)
+        for dt in (0.001, 0.004, 0.01, 0.02):
+            want = max(1, math.ceil(np.max(np.abs(lam)) * dt / 2.5 * (1 - 1e-12)))
+            assert rk4_substeps(plant, dt) == want, (plant, dt)
+            z = lam[lam.real < 0] * dt / want
+            assert np.all(np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24) <= 1 + 1e-12)
+            assert not rk4_unstable(plant, dt / want)
+            seen.add(want > 1)
+    assert seen == {True, False}
+    res = twip.simulate(plants[1], twip.ControlLaw("none"), np.zeros(6), t_end=0.02, dt=0.02)
+    A, _ = plants[1].linearize()
+    assert res.substeps == max(1, math.ceil(np.max(np.abs(np.linalg.eigvals(A))) * 0.02 / 2.5 * (1 - 1e-12)))
