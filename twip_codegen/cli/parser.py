@@ -149,6 +149,8 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--tracking-after", type=float, default=TRACKING_AFTER,
                    help="s: the tracking errors of --json are measured from this time on")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--no-series", action="store_true",   # issue 38: the JSON summary without the series
+                   help="with --json: the summary alone, without the time series t, x, u, sigma")
     p.add_argument("--csv", help="write t, x, u, sigma as CSV to this file")
     p.add_argument("--mat", help="write the result, the design model (A, B, E) and the law to this MATLAB .mat file")
     p.set_defaults(func=cmd_simulate)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from .output import wrote
 
-__all__ = ["cmd_simulate", "simulate_request", "print_sensor_info"]
+__all__ = ["cmd_simulate", "simulate_request", "print_sensor_info", "series_notice"]
 
 #: options of ``simulate`` whose request field has another name
 _RENAMED = {"json_output": "json"}
@@ -25,10 +25,28 @@ def cmd_simulate(args) -> int:
     for path, what in out.written:
         wrote(args, f"{path}: {what}")
     if args.json:
-        print(out.to_json())
+        series = not getattr(args, "no_series", False)
+        if series:
+            series_notice(out)
+        print(out.to_json(series))
         return 0
     print_simulation(out)
     return 0
+
+
+#: a --json time series of more than this many bytes is announced on stderr before it is written
+SERIES_NOTICE_BYTES = 10e6
+
+
+def series_notice(out) -> None:
+    """One line on stderr before a large ``--json`` series is written: its size and how to leave
+    it out (``--no-series``) or write it as a file (``--csv``)."""
+    import sys
+    size = out.series_bytes()
+    if size > SERIES_NOTICE_BYTES:
+        print(f"twip simulate: the --json time series is about {size / 1e6:.0f} MB ({len(out.result.t)} "
+              "samples), after the summary; --no-series prints the summary alone, --csv FILE writes "
+              "the series to a file", file=sys.stderr, flush=True)
 
 
 def print_simulation(out) -> None:

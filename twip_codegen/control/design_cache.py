@@ -44,14 +44,53 @@ FORMAT = 1                 # the file layout; another value is another key
 @lru_cache(maxsize=None)
 def code_version() -> str:
     """SHA-256 of what the design's numbers depend on besides its inputs: the package's Python
-    sources, the compiled library's key and numpy's version."""
+    sources, the compiled library's key and numpy's version.
+
+    The sources' digest is computed once for each state of the files (each one's path, size,
+    modification time in ns and inode: any edit changes one of them) and kept in the cache folder
+    beside the designs (``designs/code-<stamp>.txt``), so that a command does not read the whole
+    package again to find a design (about 15 ms of the start-up of ``twip simulate``)."""
     from ..model import native
-    digest = hashlib.sha256(f"format {FORMAT}\0numpy {np.__version__}\0".encode())
-    digest.update(native.library_path().name.encode() + b"\0")
+    head = f"format {FORMAT}\0numpy {np.__version__}\0".encode() + native.library_path().name.encode() + b"\0"
     package = Path(__file__).resolve().parents[1]     # every module of twip_codegen
-    for src in sorted(package.rglob("*.py")):
+    sources = sorted(package.rglob("*.py"))
+    stamp = hashlib.sha256(head)
+    for src in sources:
+        st = src.stat()
+        stamp.update(f"{src.relative_to(package)}:{st.st_size}:{st.st_mtime_ns}:{st.st_ino}\0".encode())
+    memo = native.cache_dir() / "designs" / f"code-{stamp.hexdigest()[:32]}.txt"
+    try:
+        text = memo.read_text().strip()
+        if len(text) == 64 and all(c in "0123456789abcdef" for c in text):
+            return text
+    except OSError:
+        pass
+    digest = hashlib.sha256(head)
+    for src in sources:
         digest.update(str(src.relative_to(package)).encode() + b"=" + src.read_bytes() + b"\0")
-    return digest.hexdigest()
+    version = digest.hexdigest()
+    _write_atomic(memo, version + "\n")
+    return version
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    """``text`` into ``path`` through a temporary file renamed onto it; silently skipped if the
+    cache folder cannot be written."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "w") as fh:
+                fh.write(text)
+            os.replace(tmp, path)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+            raise
+    except OSError:
+        return
 
 
 def _canonical(value):
@@ -142,18 +181,6 @@ def store(inputs: dict, design) -> None:
         body = json.dumps({"inputs": json.loads(_dumps(inputs)), "code": code_version(),
                            "design": _encode(design)})          # in the design's own order (box)
         text = json.dumps({"sha256": hashlib.sha256(body.encode()).hexdigest(), "body": body}) + "\n"
-        path = _path(cache_key(inputs))
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "w") as fh:
-                fh.write(text)
-            os.replace(tmp, path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
+        _write_atomic(_path(cache_key(inputs)), text)
     except (OSError, TypeError, ValueError):
         return

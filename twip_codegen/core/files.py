@@ -26,10 +26,8 @@ from __future__ import annotations
 import atexit
 import contextlib
 import os
-import shutil
 import signal
 import stat
-import tempfile
 import threading
 from pathlib import Path
 
@@ -79,6 +77,7 @@ def kind(st_mode: int) -> str:
 
 def _remove(path: Path) -> None:
     if path.is_dir() and not path.is_symlink():
+        import shutil  # here, not at the top: `twip robots` starts without it
         shutil.rmtree(path, ignore_errors=True)
     else:
         with contextlib.suppress(OSError):
@@ -110,6 +109,7 @@ def _new_temporary(parent: Path, prefix: str, folder: bool, suffix: str = ".tmp"
     """A new file (:func:`tempfile.mkstemp`) or folder (:func:`tempfile.mkdtemp`) named
     ``parent/prefix<random>.tmp``, 0600 / 0700, listed in ``_PENDING`` as it is created (the
     signals that end a command are held meanwhile), so that no signal can leave it behind."""
+    import tempfile  # here, not at the top: `twip robots` starts without it
     with _signals_held():
         if folder:
             path = Path(tempfile.mkdtemp(prefix=prefix, suffix=suffix, dir=parent))

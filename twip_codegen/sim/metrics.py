@@ -105,12 +105,22 @@ def sign_changes_per_s(t: np.ndarray, u: np.ndarray, threshold: float = INCREMEN
     return float(reversals.sum(axis=0).max() / (t[-1] - t[0]))
 
 
+def _median_step(t: np.ndarray) -> float:
+    """``np.median(np.diff(t))`` (s) of finite times, the same number, without ``np.median``,
+    which imports numpy.ma (10 ms of a command's start-up; issue 38)."""
+    d = np.sort(np.diff(t))
+    m = len(d) // 2
+    if not len(d):
+        return float("nan")
+    return float(d[m]) if len(d) % 2 else float((d[m - 1] + d[m]) / 2)
+
+
 def rms_above_cutoff(t: np.ndarray, u: np.ndarray, cutoff: float = CHATTER_CUTOFF) -> float:
     """rms (V) of ``u`` above ``cutoff`` Hz (largest over the channels); see the module."""
     t, u = _finite_prefix(t, u)
     if len(t) < MIN_FILTER_SAMPLES:
         return 0.0
-    fs = 1.0 / float(np.median(np.diff(t)))
+    fs = 1.0 / _median_step(t)
     high = _filtfilt_prefixes(_highpass(cutoff, fs), u[None], np.array([len(t)]))[0]
     return float(np.sqrt(np.mean(high ** 2, axis=0)).max())
 
@@ -271,7 +281,7 @@ def rms_above_cutoff_batch(t: np.ndarray, u: np.ndarray, cutoff: float = CHATTER
     out = np.zeros(len(u))
     rates: dict[int, float] = {}
     for e in np.unique(ends[ends >= MIN_FILTER_SAMPLES]).tolist():
-        rates[e] = 1.0 / float(np.median(np.diff(t[:e])))
+        rates[e] = 1.0 / _median_step(t[:e])
     for fs in set(rates.values()):
         rows = np.nonzero([rates.get(e) == fs for e in ends.tolist()])[0]
         # one record at a time: the reduction of rms_above_cutoff, so a record's figure does not
@@ -333,7 +343,7 @@ def _prefix_rates(t: np.ndarray, ends: list[int]) -> dict[int, float]:
     known = _RATES.setdefault(key, {}) if len(_RATES) < 64 or key in _RATES else {}
     for e in ends:
         if e not in known:
-            known[e] = 1.0 / float(np.median(np.diff(t[:e])))
+            known[e] = 1.0 / _median_step(t[:e])
     return {e: known[e] for e in ends}
 
 

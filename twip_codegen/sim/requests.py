@@ -107,9 +107,12 @@ def sensor_model(spec: str | None, robot, overrides=None, dt: float | None = Non
     ``robot``, a preset name or TOML file) or a TOML file (:func:`.sensors.load_sensors`).  ``dt``
     (s): the control period given, or when None the sensor model's period (else 0.001 s).
     """
-    from ..model.robot import load_robot
-    from .sensors import load_sensors
-    model = load_sensors(spec, load_robot(robot) if spec == "robot" else None, overrides)
+    if spec in (None, "ideal") and not overrides:    # the full state: no sensor code to load
+        model = None
+    else:
+        from ..model.robot import load_robot
+        from .sensor_model import load_sensors
+        model = load_sensors(spec, load_robot(robot) if spec == "robot" else None, overrides)
     if dt is None:
         dt = model.period if model is not None else DEFAULT_DT
     checks.control_period(dt, "--dt" if model is None else "the sensors' period")
@@ -279,8 +282,11 @@ class SimulateOutcome:
             out["path"] = {"x": px, "y": py, "unit": "m"}
         return out
 
-    def to_dict(self) -> dict:
-        """What ``simulate --json`` prints, before :func:`twip_codegen.core.jsonio.json_safe`."""
+    def to_dict(self, series: bool = True) -> dict:
+        """What ``simulate --json`` prints, before :func:`twip_codegen.core.jsonio.json_safe`: the
+        summary first (outcome, metrics, final state, controller, tracking, sensors), then the time
+        series (``reference`` with ``x_ref`` and ``u_ff``, ``path``, then ``t``, ``x``, ``u``,
+        ``sigma``), which ``series=False`` leaves out (``--no-series``)."""
         from .metrics import boundary_layer_of, outside_layer_fraction
         res, ctrl, req = self.result, self.controller, self.request
         layer = boundary_layer_of(ctrl)
@@ -290,26 +296,43 @@ class SimulateOutcome:
                       "boundary_layer": summary.get("boundary_layer"), "K": summary.get("K"),
                       "A": summary.get("A"), "B": summary.get("B"),
                       "voltage_limit": summary.get("voltage_limit"), **summary}
-        return {
-            "t": res.t, "x": res.x, "u": res.u, "sigma": res.sigma, "fell": res.fell,
-            "fall_time": res.fall_time, "status": res.status, **self.outcome, "metrics": self.metrics,
+        extra = self.lean_and_path()
+        path = extra.pop("path", None)
+        out = {
+            "fell": res.fell, "fall_time": res.fall_time, "status": res.status, **self.outcome,
+            "metrics": self.metrics,
             "final": {"Xr": res.x[-1, 0], "theta_p": res.x[-1, 2], "delta": res.x[-1, 4]},
-            "model": req.model, **self.lean_and_path(),
+            "model": req.model, **extra,
             "controller": controller,
-            **({"reference": {"v_ref": req.v_ref, "yaw_rate_ref": req.yaw_rate_ref, "schedule": self.schedule,
-                              "x_ref": res.reference[:, :6], "u_ff": res.reference[:, 6:]},
-                "tracking": self.tracking} if self.tracking is not None else {}),
+            **({"tracking": self.tracking} if self.tracking is not None else {}),
             "sliding": {"eigenvalues": list(getattr(ctrl, "eigenvalues", [])),
                         "stable": bool(getattr(ctrl, "stable", False)),
                         "reaching": ctrl.reaching() if hasattr(ctrl, "reaching") else None,
                         "boundary_layer": layer,
                         "outside_layer_fraction": outside_layer_fraction(res.sigma, layer)},
-            **({"sensors": self.sensors} if self.sensors is not None else {})}
+            **({"sensors": self.sensors} if self.sensors is not None else {}),
+            "samples": len(res.t)}
+        if self.tracking is not None:
+            out["reference"] = {"v_ref": req.v_ref, "yaw_rate_ref": req.yaw_rate_ref, "schedule": self.schedule}
+            if series:
+                out["reference"].update(x_ref=res.reference[:, :6], u_ff=res.reference[:, 6:])
+        if series:
+            if path is not None:
+                out["path"] = path
+            out.update(t=res.t, x=res.x, u=res.u, sigma=res.sigma)
+        return out
 
-    def to_json(self) -> str:
-        """:meth:`to_dict` as strict JSON: inf and NaN are null (``fall_time`` of a run that stayed up)."""
-        from ..core.jsonio import dumps
-        return dumps(self.to_dict())
+    def series_bytes(self) -> int:
+        """About how many bytes the time series add to :meth:`to_json` (22 per number: what orjson
+        writes for the states of a 10 s run, 2.4 MB for its 10001 samples of 11 numbers)."""
+        per_sample = 11 + (8 if self.tracking is not None else 0) + (2 if self.request.model == "physics-3d" else 0)
+        return 22 * per_sample * len(self.result.t)
+
+    def to_json(self, series: bool = True) -> str:
+        """:meth:`to_dict` as strict JSON (:func:`twip_codegen.core.jsonio.encode`): inf and NaN are
+        null (``fall_time`` of a run that stayed up)."""
+        from ..core.jsonio import encode
+        return encode(self.to_dict(series)).decode()
 
     def write_csv(self, path: str) -> None:
         """t, x, u, sigma as CSV (a header row, then one row per sample), atomically."""
