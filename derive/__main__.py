@@ -103,6 +103,10 @@ def _lanes_c(functions) -> str:
             "#if defined(__GNUC__)\n#pragma GCC diagnostic ignored \"-Wunknown-pragmas\"\n#endif\n\n"
             + lane_kernel(rk4, "twip_rk4_step_lanes", ["x", "u", "d", "q", "dt"], "x_next",
                           ["q", "x", "u", "d", "dt"])
+            + "\n/* The same step with one dt per lane (dt[k]): the sensor-level lanes whose trajectories run\n"
+            " * different period schedules (csrc/runtime.c, simulate_sensor_lanes). */\n"
+            + lane_kernel(rk4, "twip_rk4_step_lanes_h", ["x", "u", "d", "q", "dt"], "x_next",
+                          ["q", "x", "u", "d", "dt"], lane_dt=True)
             + "\n/* ---- The control laws over lanes (twip_control_lanes, declared in twip.h). */\n\n"
             + "/* The controller rows this file's offsets assume: the constants, then u_max and dt. */\n"
             + f"typedef char twip_lane_rows_match[(TWIP_LANE_CONTROLLER_ROWS == {rows + 2}) ? 1 : -1];\n\n"
@@ -199,7 +203,8 @@ def generate(out: Path, log=print, parallel: bool = True) -> None:
         f"derive/templates/{SINCOS_HEADER} (copied as it is)", digest)
         + (HERE / "templates" / SINCOS_HEADER).read_text())
     (c_dir / "twip_lanes.c").write_text(_c_header(
-        "twip_lanes.c: twip_rk4_step_lanes and twip_control_lanes, the prepared RK4 step and the control laws over "
+        "twip_lanes.c: twip_rk4_step_lanes (and _h, one step per lane) and twip_control_lanes, the prepared RK4 "
+        "step and the control laws over "
         "lanes (structure of arrays), double.",
         "derive/codegen/lanes.py (lane_kernel around twip_cas_rk4_step_prepared, law_lane_kernel around the laws)",
         digest) + _lanes_c(functions["double"]))

@@ -44,7 +44,8 @@ def test_ctypes_mirrors_match_the_c_layout():
     assert S.layout(0) == [ctypes.sizeof(S.SensorModelStruct), S.SensorModelStruct.delay.offset,
                            S.SensorModelStruct.has_accel.offset]
     assert S.layout(1) == [ctypes.sizeof(S.SensorSimStruct), S.SensorSimStruct.gyro_bias.offset,
-                           S.SensorSimStruct.pwm_out.offset, S.SensorSimStruct.periods.offset]
+                           S.SensorSimStruct.pwm_out.offset, S.SensorSimStruct.periods.offset,
+                           S.SensorSimStruct.periods_stride.offset]
     assert S.layout(2) == [ctypes.sizeof(S.BalanceConfig), S.BalanceConfig.dt.offset,
                            S.BalanceConfig.ref_gain.offset, S.BalanceConfig.turn_gain.offset]
 

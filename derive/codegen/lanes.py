@@ -70,7 +70,7 @@ def _lane_statements(function: ca.Function, name: str, read, write) -> str:
 
 
 def lane_kernel(function: ca.Function, name: str, inputs: list[str], output: str,
-                signature: list[str]) -> str:
+                signature: list[str], lane_dt: bool = False) -> str:
     """A structure-of-arrays loop over ``n`` lanes around one scalar CasADi function.
 
     CasADi's C body of an SX function is a straight line of scalar assignments that reads
@@ -92,6 +92,10 @@ def lane_kernel(function: ca.Function, name: str, inputs: list[str], output: str
         C names of the inputs (in the function's order) and of the output.
     signature : list of str
         The inputs in the order of the C parameters (after ``n, ld``).
+    lane_dt : bool
+        ``dt`` is an array of one step per lane (``const double *dt``, read as ``dt[k]``), e.g.
+        the sensor-level lanes whose trajectories run different period schedules; each lane
+        then makes the scalar function's operations with its own step, bit for bit.
 
     Returns
     -------
@@ -100,11 +104,11 @@ def lane_kernel(function: ca.Function, name: str, inputs: list[str], output: str
     """
     def read(i, j):
         if function.numel_in(i) == 1 and inputs[i] == "dt":
-            return inputs[i]
+            return f"{inputs[i]}[k]" if lane_dt else inputs[i]
         return f"{inputs[i]}[{j} * ld + k]"
 
     body = _lane_statements(function, name, read, lambda i, j: f"{output}[{j} * ld + k]")
-    params = ", ".join(f"double {n}" if n == "dt" else f"const double *{n}" for n in signature)
+    params = ", ".join(f"double {n}" if n == "dt" and not lane_dt else f"const double *{n}" for n in signature)
     lines = [f"void {name}(int n, int ld, {params}, double *{output}) {{", "    int k;",
              "#pragma omp simd", "    for (k = 0; k < n; ++k) {"]
     lines += ["    " + line for line in body.splitlines()]

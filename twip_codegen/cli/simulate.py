@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from .output import wrote
 
-__all__ = ["cmd_simulate", "simulate_request", "print_sensor_info", "series_notice"]
+__all__ = ["cmd_simulate", "simulate_request", "print_sensor_info", "series_notice", "record_notice"]
 
 #: options of ``simulate`` whose request field has another name
 _RENAMED = {"json_output": "json"}
@@ -21,7 +21,9 @@ def simulate_request(args):
 
 def cmd_simulate(args) -> int:
     from ..control.requests import run_simulate
-    out = run_simulate(simulate_request(args))
+    request = simulate_request(args)
+    record_notice(request)
+    out = run_simulate(request)
     for path, what in out.written:
         wrote(args, f"{path}: {what}")
     if args.json:
@@ -32,6 +34,22 @@ def cmd_simulate(args) -> int:
         return 0
     print_simulation(out)
     return 0
+
+
+def record_notice(request) -> None:
+    """One line on stderr before a run whose record is large (:data:`twip_codegen.sim.record.NOTICE_BYTES`):
+    its size (:func:`twip_codegen.sim.record.estimate`) and how to hold less."""
+    import sys
+
+    from ..core.defaults import DEFAULT_DT
+    from ..core.errors import InputError
+    from ..sim.record import NOTICE_BYTES, estimate
+    try:
+        size = estimate(1, request.t_end, request.dt or DEFAULT_DT)
+    except InputError:                 # the run itself refuses it, with the reason
+        return
+    if size.bytes > NOTICE_BYTES:
+        print(f"twip simulate: the record holds {size}; a longer --dt holds less", file=sys.stderr, flush=True)
 
 
 #: a --json time series of more than this many bytes is announced on stderr before it is written

@@ -203,7 +203,7 @@ def lane_builds() -> list[list[str]]:
 
 
 # The functions of generated/c/twip_lanes.c and twip_lanes_3d.c, renamed in its AVX2 and AVX-512 builds.
-LANE_SYMBOLS = ("twip_rk4_step_lanes", "twip_rk4_step_3d_lanes", "twip_control_lanes")
+LANE_SYMBOLS = ("twip_rk4_step_lanes", "twip_rk4_step_lanes_h", "twip_rk4_step_3d_lanes", "twip_control_lanes")
 
 
 def chosen_lane_builds() -> list[list[str]]:

@@ -40,7 +40,7 @@ class SensorSimStruct(ctypes.Structure):
     _fields_ = [("model", ctypes.c_void_p), ("model_stride", ctypes.c_int),
                 ("config", ctypes.c_void_p), ("config_stride", ctypes.c_int),
                 ("gyro_bias", _D), ("accel_noise", _D), ("commands", _D), ("commands_stride", ctypes.c_int),
-                ("x_hat_out", _D), ("pwm_out", _I), ("periods", _D)]
+                ("x_hat_out", _D), ("pwm_out", _I), ("periods", _D), ("periods_stride", ctypes.c_int)]
 
 
 class Sensors(ctypes.Structure):

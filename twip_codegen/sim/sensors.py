@@ -135,11 +135,14 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
         RK4 steps per period of the plant (default: the toolkit's rule,
         :func:`~twip_codegen.sim.simulate.integration_substeps`, at the longest true period, as
         :func:`~twip_codegen.sim.simulate.simulate` uses).
-    periods : array (n_steps,), optional
+    periods : array (n_steps,) or (N, n_steps), optional
         The true time from each call to the next, s (a schedule of
         :func:`twip_codegen.sim.timing.schedule`: a late or early task, overruns), one for the
-        whole batch; the plant runs that long while the balancer assumes ``dt``.  The run is
-        ``t_end / dt`` calls and ``t`` is the true time of each call.  Default: ``dt`` every period.
+        whole batch or one per trajectory (several periods and overrun patterns in one batch, in
+        the lanes too: each lane integrates its own step); the plant runs that long while the
+        balancer assumes ``dt``.  The run is ``t_end / dt`` calls and ``t`` is the true time of
+        each call, shape (n+1,), or (N, n+1) with a schedule per trajectory.  Default: ``dt``
+        every period.
     seed : int or sequence of seeds
         Seed of the gyro's noise and random walk (and the accelerometer's noise); or one seed
         (anything ``numpy.random.default_rng`` takes) per trajectory, each its own stream.
@@ -168,11 +171,17 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
     models = list(sensors) if isinstance(sensors, (list, tuple)) else [sensors]
     dt = models[0].period if dt is None else float(dt)
     n_steps = checks.control_steps(t_end, dt)
+    x0 = np.asarray(x0, dtype=float)
+    n_rows = len(x0) if x0.ndim == 2 else 1
     if periods is not None:
-        periods = np.ascontiguousarray(np.asarray(periods, dtype=float).reshape(-1))
-        if periods.shape != (n_steps,) or not np.all(np.isfinite(periods)) or not np.all(periods > 0):
+        periods = np.asarray(periods, dtype=float)
+        periods = np.ascontiguousarray(periods if periods.ndim == 2 else periods.reshape(-1))
+        if periods.shape not in ((n_steps,), (n_rows, n_steps)) or not np.all(np.isfinite(periods)) \
+                or not np.all(periods > 0):
             raise InputError(f"periods must be {n_steps} finite true periods > 0 s (one per call of the "
-                             f"{t_end:g} s / {dt:g} s run), got shape {periods.shape}")
+                             f"{t_end:g} s / {dt:g} s run), or ({n_rows}, {n_steps}) of them (one schedule "
+                             f"per trajectory), got shape {periods.shape}")
+    own_periods = periods is not None and periods.ndim == 2
     threads = default_threads() if threads is None else checks.whole(threads, "threads", 1, 256)
     if lanes is not None and not isinstance(lanes, (bool, np.bool_)):
         raise InputError(f"lanes = {lanes!r} must be True, False or None (the lanes for a batch)")
@@ -185,7 +194,11 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
     lanes = n_traj > 1 if lanes is None else bool(lanes)
     if n_traj * (n_steps + 1) * 16 > 2e8:
         raise InputError(f"{n_traj} trajectories of {n_steps} steps are too many at once; simulate in smaller batches")
-    t = np.arange(n_steps + 1) * dt if periods is None else np.concatenate([[0.0], np.cumsum(periods)])
+    if periods is None:
+        t = np.arange(n_steps + 1) * dt
+    else:                                # the true time of each call; a row per trajectory with own_periods
+        t = np.concatenate([np.zeros(periods.shape[:-1] + (1,)), np.cumsum(periods, axis=-1)], axis=-1)
+    rows_t = t if own_periods else t[None]                      # trajectory i's times: rows_t[i or 0]
     plants = list(plant) if isinstance(plant, (list, tuple)) else [plant]
     if substeps is None:                 # the toolkit's one rule (simulate's), at the longest true period
         from .simulate import integration_substeps
@@ -228,16 +241,18 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
         rngs = [np.random.default_rng(s) for s in seed]
     rng = np.random.default_rng(seed if rngs is None else 0)
     if rngs is not None:
-        bias = np.ascontiguousarray(np.vstack([gyro_bias(pick(models, i), t, 1, rngs[i]) for i in range(n_traj)]))
+        bias = np.ascontiguousarray(np.vstack([gyro_bias(pick(models, i), pick(rows_t, i), 1, rngs[i])
+                                               for i in range(n_traj)]))
     elif same_noise:
         state = rng.bit_generator.state
         draws = []
         for i in range(n_traj):
             rng.bit_generator.state = state      # the same normals, scaled by each model
-            draws.append(gyro_bias(pick(models, i), t, 1, rng))
+            draws.append(gyro_bias(pick(models, i), pick(rows_t, i), 1, rng))
         bias = np.ascontiguousarray(np.vstack(draws))
     else:
-        bias = np.ascontiguousarray(np.vstack([gyro_bias(pick(models, i), t, 1, rng) for i in range(n_traj)]))
+        bias = np.ascontiguousarray(np.vstack([gyro_bias(pick(models, i), pick(rows_t, i), 1, rng)
+                                               for i in range(n_traj)]))
     accel = None
     if any(m.accelerometer for m in models):
         state = rng.bit_generator.state
@@ -245,14 +260,17 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
         for i in range(n_traj):
             if same_noise:
                 rng.bit_generator.state = state
-            rows.append((rng if rngs is None else rngs[i]).standard_normal((1, len(t))) * pick(models, i).accel_noise)
+            draw = (rng if rngs is None else rngs[i]).standard_normal((1, n_steps + 1))
+            rows.append(draw * pick(models, i).accel_noise)
         accel = np.ascontiguousarray(np.vstack(rows))
-    commands = None
+    commands, c_stride = None, 0
     if v_ref is not None or yaw_rate_ref is not None:
-        commands = np.ascontiguousarray(np.column_stack([command_samples(v_ref, t, "v_ref", "m/s"),
-                                                         command_samples(yaw_rate_ref, t, "yaw_rate_ref", "rad/s")]))
-    dist, d_stride = _disturbance(disturbance, t, n_traj)
-    offset, o_stride = _input_offset(input_offset, t, n_traj)
+        commands = np.ascontiguousarray([np.column_stack([command_samples(v_ref, ti, "v_ref", "m/s"),
+                                                          command_samples(yaw_rate_ref, ti, "yaw_rate_ref", "rad/s")])
+                                         for ti in rows_t])
+        c_stride = int(own_periods)
+    dist, d_stride = _sampled(_disturbance, disturbance, rows_t, n_traj)
+    offset, o_stride = _sampled(_input_offset, input_offset, rows_t, n_traj)
     x = np.empty((n_traj, n_steps + 1, 6))
     u = np.empty((n_traj, n_steps + 1, 2))
     sigma = np.empty((n_traj, n_steps + 1, 2))
@@ -274,19 +292,29 @@ def simulate_sensors(plant, controller, x0, sensors: SensorModel, t_end: float =
         model=ctypes.cast(mstructs, ctypes.c_void_p), model_stride=int(n_cfg > 1),
         config=ctypes.cast(cfgs, ctypes.c_void_p), config_stride=int(n_cfg > 1),
         gyro_bias=as_double_ptr(bias), accel_noise=as_double_ptr(accel), commands=as_double_ptr(commands),
-        commands_stride=0, x_hat_out=as_double_ptr(x_hat), pwm_out=pwm.ctypes.data_as(_I),
-        periods=as_double_ptr(periods))
+        commands_stride=c_stride, x_hat_out=as_double_ptr(x_hat), pwm_out=pwm.ctypes.data_as(_I),
+        periods=as_double_ptr(periods), periods_stride=int(own_periods))
     _lib().twip_rt_simulate_sensors(ctypes.byref(sim), ctypes.byref(ss))
     fell = fell_step >= 0
-    fall_time = np.where(fell, t[np.clip(fell_step, 0, n_steps)], np.nan)
+    at = np.clip(fell_step, 0, n_steps)
+    fall_time = np.where(fell, t[np.arange(n_traj), at] if own_periods else t[at], np.nan)
     h = dt if periods is None else float(periods.max())
     unstable = unstable_flags(plants, h / substeps, fell)      # a fall told from a divergence
     if single:
-        res = Result(t, x[0], u[0], sigma[0], bool(fell[0]),
+        res = Result(t[0] if own_periods else t, x[0], u[0], sigma[0], bool(fell[0]),
                      float(fall_time[0]) if fell[0] else None, int(status[0]), None, bool(unstable[0]), substeps)
         return SensorResult(res, x_hat[0], pwm[0], models[0])
     return SensorResult(Result(t, x, u, sigma, fell, fall_time, status, None, unstable, substeps),
                         x_hat, pwm, models)
+
+
+def _sampled(sample, value, rows_t, n_traj):
+    """A disturbance or input offset sampled at each trajectory's times: ``sample(value, t, n_traj)``
+    (:func:`~twip_codegen.sim.simulate._disturbance`, ``_input_offset``) once, or with a schedule
+    per trajectory and a function of t, once per trajectory (stride 1)."""
+    if len(rows_t) == 1 or not callable(value):
+        return sample(value, rows_t[0], n_traj)
+    return np.ascontiguousarray([sample(value, ti, 1)[0] for ti in rows_t]), 1
 
 
 def read_sensors(plant, sensors: SensorModel, x, bias: float, accel_noise: float = 0.0) -> dict:

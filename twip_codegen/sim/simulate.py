@@ -302,7 +302,7 @@ def integration_substeps(plants, dt: float, plant_dt: float | None = None) -> in
 def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DEFAULT_DT, substeps: int | None = None,
              disturbance=None, noise=None, input_offset=None, threads: int | None = None,
              lanes: bool | None = None, v_ref=None, yaw_rate_ref=None, reference=None, record: int = 1,
-             out=None) -> Result:
+             out=None, keep: str = "float64"):
     """Simulate the closed loop.
 
     Parameters
@@ -363,7 +363,22 @@ def simulate(plant, controller, x0, t_end: float = DEFAULT_T_END, dt: float = DE
         any more (no result, array or view of it alive; the last two records of at most
         :data:`SPARE_RECORD` doubles are kept for that): the same numbers, without the page
         faults of fresh memory.
+    keep : str
+        What the record holds (:mod:`twip_codegen.sim.record`; its size before a run:
+        :func:`twip_codegen.sim.record.estimate`): ``float64`` (default: this Result),
+        ``float32`` (a Result whose x, u, sigma are float32, relative error <= 2**-24, half the
+        memory) or ``metrics`` (no record: a :class:`twip_codegen.sim.record.BatchMetrics` of each
+        trajectory's metrics, final state and fall; a reused chunk of at most 32 MB).  The last two
+        run the batch in chunks through one reused double record, with the same trajectories bit
+        for bit.
     """
+    if keep != "float64":
+        from . import record as chunked
+        if out is not None:
+            raise InputError(f"out is the float64 record: it cannot be given with keep = {keep!r}")
+        return chunked.simulate(simulate, plant, controller, x0, t_end, dt, keep, dict(
+            substeps=substeps, disturbance=disturbance, noise=noise, input_offset=input_offset, threads=threads,
+            lanes=lanes, v_ref=v_ref, yaw_rate_ref=yaw_rate_ref, reference=reference, record=record))
     n_steps = checks.control_steps(t_end, dt)          # t_end a whole number of periods dt
     t_end, dt = float(t_end), float(dt)
     if substeps is not None:

@@ -591,6 +591,28 @@ static lanes_kernel pick_lanes_kernel(int plant) {
     return three_d ? twip_rk4_step_3d_lanes : twip_rk4_step_lanes;
 }
 
+/* The physics kernel with one step per lane (twip_rk4_step_lanes_h, generated/c/twip_lanes.c): the
+ * sensor-level lanes whose trajectories run different period schedules (sensor_sim.periods_stride). */
+typedef void (*lanes_kernel_h)(int, int, const double *, const double *, const double *, const double *,
+                               const double *, double *);
+void twip_rk4_step_lanes_h(int, int, const double *, const double *, const double *, const double *,
+                           const double *, double *);
+#if defined(TWIP_RT_LANE_VARIANTS)
+void twip_rk4_step_lanes_h_avx2(int, int, const double *, const double *, const double *, const double *,
+                                const double *, double *);
+void twip_rk4_step_lanes_h_avx512(int, int, const double *, const double *, const double *, const double *,
+                                  const double *, double *);
+#endif
+
+static lanes_kernel_h pick_lanes_kernel_h(void) {
+#if defined(TWIP_RT_LANE_VARIANTS) && defined(__GNUC__) && defined(__x86_64__)
+    __builtin_cpu_init();
+    if (__builtin_cpu_supports("avx512f")) return twip_rk4_step_lanes_h_avx512;
+    if (__builtin_cpu_supports("avx2")) return twip_rk4_step_lanes_h_avx2;
+#endif
+    return twip_rk4_step_lanes_h;
+}
+
 int twip_rt_lanes_kernel(void) {       /* which kernel runs: 0 baseline, 2 AVX2, 3 AVX-512 */
     lanes_kernel k = pick_lanes_kernel(TWIP_RT_PLANT_PHYSICS);
 #if defined(TWIP_RT_LANE_VARIANTS)
@@ -738,19 +760,47 @@ static void plant_lanes_init(plant_lanes *pl, const twip_rt_simulation *sim, int
  * kept) and checked for a fall (|theta_p| >= pi/2 or NaN): fell_step = k + 1, NaN in x after
  * the last row stored and in u, sigma (x_hat; pwm 0) from the first row of sample k + 1 on, and
  * the lane becomes upright with no input.  Lanes that are not alive are set upright. */
+static void plant_lanes_after(plant_lanes *pl, const twip_rt_simulation *sim, int k, int stored, size_t row);
+
 static void plant_lanes_period(plant_lanes *pl, const twip_rt_simulation *sim, lanes_kernel kernel, int k,
                                int stored, size_t row, double period) {
     enum { L = TWIP_RT_LANES };
-    const double half_pi = 1.57079632679489661923;
     const double h = period / sim->substeps;
     double (*x)[L] = pl->x;
-    int l, j, s;
+    int s;
     for (s = 0; s < sim->substeps; ++s) {
         double (*next)[L] = x == pl->buf[0] ? pl->buf[1] : pl->buf[0];
         kernel(L, L, &pl->q[0][0], &x[0][0], &pl->u[0][0], &pl->d[0][0], h, &next[0][0]);
         x = next;
     }
     pl->x = x;
+    plant_lanes_after(pl, sim, k, stored, row);
+}
+
+/* plant_lanes_period with one period per lane, s (each lane's step period[l] / substeps, the
+ * division the scalar path makes). */
+static void plant_lanes_period_h(plant_lanes *pl, const twip_rt_simulation *sim, lanes_kernel_h kernel, int k,
+                                 int stored, size_t row, const double period[TWIP_RT_LANES]) {
+    enum { L = TWIP_RT_LANES };
+    double (*x)[L] = pl->x, h[L];
+    int s, l;
+    for (l = 0; l < L; ++l) h[l] = period[l] / sim->substeps;
+    for (s = 0; s < sim->substeps; ++s) {
+        double (*next)[L] = x == pl->buf[0] ? pl->buf[1] : pl->buf[0];
+        kernel(L, L, &pl->q[0][0], &x[0][0], &pl->u[0][0], &pl->d[0][0], h, &next[0][0]);
+        x = next;
+    }
+    pl->x = x;
+    plant_lanes_after(pl, sim, k, stored, row);
+}
+
+/* After a period's steps: each live lane's new state stored and checked for a fall (see
+ * plant_lanes_period). */
+static void plant_lanes_after(plant_lanes *pl, const twip_rt_simulation *sim, int k, int stored, size_t row) {
+    enum { L = TWIP_RT_LANES };
+    const double half_pi = 1.57079632679489661923;
+    double (*x)[L] = pl->x;
+    int l, j;
     for (l = 0; l < L; ++l) {
         if (!pl->alive[l]) {              /* spare or fallen: upright, no input, stays finite */
             for (j = 0; j < 6; ++j) x[j][l] = 0.0;
@@ -972,10 +1022,16 @@ typedef struct {
     int commands_stride;
     double *x_hat_out;         /* (n_traj, n_steps + 1, 6) the estimate */
     int *pwm_out;              /* (n_traj, n_steps + 1, 2) [%] */
-    const double *periods;     /* (n_steps) [s] the true time from call k to call k + 1, one schedule
-                                  for the batch (the timing envelope: a late task, an overrun); NULL:
-                                  sim->dt every period.  The balancer still assumes its config's dt. */
+    const double *periods;     /* (n_traj or 1, n_steps) [s] the true time from call k to call k + 1
+                                  (the timing envelope: a late task, an overrun); NULL: sim->dt every
+                                  period.  The balancer still assumes its config's dt. */
+    int periods_stride;        /* 0: one schedule for the batch, 1: one per trajectory */
 } twip_rt_sensor_sim;
+
+/* Trajectory i's schedule (NULL: none). */
+static const double *sensor_periods(const twip_rt_sensor_sim *ss, int n_steps, int i) {
+    return ss->periods ? ss->periods + (size_t)n_steps * i * ss->periods_stride : NULL;
+}
 
 #define TWIP_RT_MAX_DELAY 16
 
@@ -1065,6 +1121,7 @@ static void simulate_trajectory_sensors(const twip_rt_simulation *sim, const twi
     double *si = sim->sigma_out + (size_t)2 * (n_steps + 1) * i;
     double *xh = ss->x_hat_out + (size_t)6 * (n_steps + 1) * i;
     int *pw = ss->pwm_out + (size_t)2 * (n_steps + 1) * i;
+    const double *periods = sensor_periods(ss, n_steps, i);
     double queue[TWIP_RT_MAX_DELAY + 1][2];   /* volts issued, waiting `delay` periods */
     const int delay = m->delay < 0 ? 0 : (m->delay > TWIP_RT_MAX_DELAY ? TWIP_RT_MAX_DELAY : m->delay);
     twip_balancer bal;
@@ -1100,7 +1157,7 @@ static void simulate_trajectory_sensors(const twip_rt_simulation *sim, const twi
             applied[j] = (k >= delay ? queue[(k - delay) % (delay + 1)][j] : 0.0) + (oi ? oi[2 * k + j] : 0.0);
         }
         plant_period(sim_plant(sim), sim->substeps, Ai, Bi, Ei, q, x, xi + 6 * (k + 1), scratch, applied,
-                     di + d_step * k, ss->periods ? ss->periods[k] / sim->substeps : h);
+                     di + d_step * k, periods ? periods[k] / sim->substeps : h);
         if (!(fabs(xi[6 * (k + 1) + 2]) < half_pi)) {  /* also catches NaN */
             sim->fell_step[i] = k + 1;
             for (j = 6 * (k + 2); j < 6 * (n_steps + 1); ++j) { xi[j] = NAN; }
@@ -1196,7 +1253,7 @@ static void balancer_step_lanes(balancer_lanes *bl, const int live[TWIP_RT_LANES
  * in the lane kernel (plant_lanes, as simulate_lanes), with the numbers of
  * simulate_trajectory_sensors bit for bit. */
 static void simulate_sensor_lanes(const twip_rt_simulation *sim, const twip_rt_sensor_sim *ss, int i0, int nl,
-                                  lanes_kernel kernel) {
+                                  lanes_kernel kernel, lanes_kernel_h kernel_h) {
     enum { L = TWIP_RT_LANES };
     const int n_steps = sim->n_steps;
     const size_t rows = (size_t)n_steps + 1;
@@ -1204,7 +1261,8 @@ static void simulate_sensor_lanes(const twip_rt_simulation *sim, const twip_rt_s
     plant_lanes pl;
     sensor_lanes sm;
     balancer_lanes bl;
-    const double *dl[L], *ol[L], *bl_bias[L], *anl[L], *cl[L];
+    const double *dl[L], *ol[L], *bl_bias[L], *anl[L], *cl[L], *pr[L];
+    const int own_periods = ss->periods && ss->periods_stride;   /* a schedule per lane: kernel_h */
     int delay[L], l, j, k;
     memset(queue, 0, sizeof queue);
     plant_lanes_init(&pl, sim, i0, nl, rows);
@@ -1223,6 +1281,7 @@ static void simulate_sensor_lanes(const twip_rt_simulation *sim, const twip_rt_s
         cl[l] = ss->commands ? ss->commands + 2 * rows * i * ss->commands_stride : NULL;
         pl.x_hat_out[l] = ss->x_hat_out + 6 * rows * i;
         pl.pwm_out[l] = ss->pwm_out + 2 * rows * i;
+        pr[l] = sensor_periods(ss, n_steps, i);                 /* unused lanes: lane 0's */
         if (l < nl) sim->status_out[i] = status;
     }
     for (k = 0; k <= n_steps && pl.n_alive > 0; ++k) {
@@ -1258,7 +1317,13 @@ static void simulate_sensor_lanes(const twip_rt_simulation *sim, const twip_rt_s
             for (j = 0; j < 3; ++j) pl.d[j][l] = dl[l][(sim->disturbance ? 3 * k : 0) + j];
         }
         if (k == n_steps) break;
-        plant_lanes_period(&pl, sim, kernel, k, 1, (size_t)k + 1, ss->periods ? ss->periods[k] : sim->dt);
+        if (own_periods) {
+            double period[L];
+            for (l = 0; l < L; ++l) period[l] = pr[l][k];
+            plant_lanes_period_h(&pl, sim, kernel_h, k, 1, (size_t)k + 1, period);
+        } else {
+            plant_lanes_period(&pl, sim, kernel, k, 1, (size_t)k + 1, ss->periods ? ss->periods[k] : sim->dt);
+        }
     }
 }
 
@@ -1267,6 +1332,7 @@ typedef struct {
     const twip_rt_sensor_sim *ss;
     int next;                          /* the next trajectory to take (atomic) */
     lanes_kernel kernel;               /* NULL: the scalar path */
+    lanes_kernel_h kernel_h;           /* one step per lane (periods_stride) */
 } sensor_queue;
 
 static void *simulate_sensor_worker(void *arg) {
@@ -1276,7 +1342,8 @@ static void *simulate_sensor_worker(void *arg) {
     if (q->kernel) {
         while ((i = __atomic_fetch_add(&q->next, TWIP_RT_LANES, __ATOMIC_RELAXED)) < q->sim->n_traj) {
             const int left = q->sim->n_traj - i;
-            simulate_sensor_lanes(q->sim, q->ss, i, left < TWIP_RT_LANES ? left : TWIP_RT_LANES, q->kernel);
+            simulate_sensor_lanes(q->sim, q->ss, i, left < TWIP_RT_LANES ? left : TWIP_RT_LANES, q->kernel,
+                                  q->kernel_h);
         }
     } else {
         while ((i = __atomic_fetch_add(&q->next, 1, __ATOMIC_RELAXED)) < q->sim->n_traj) {
@@ -1292,10 +1359,11 @@ static void *simulate_sensor_worker(void *arg) {
 int twip_rt_simulate_sensors(const twip_rt_simulation *sim, const twip_rt_sensor_sim *ss) {
     enum { MAX_THREADS = 256 };
     pthread_t threads[MAX_THREADS];
-    sensor_queue q = {sim, ss, 0, NULL};
+    sensor_queue q = {sim, ss, 0, NULL, NULL};
     int n = sim->n_threads < 1 ? 1 : sim->n_threads, started = 0, t, units = sim->n_traj;
     if (sim->lanes && sim->plant == TWIP_RT_PLANT_PHYSICS) {   /* the lane kernel is the physics model's */
         q.kernel = pick_lanes_kernel(TWIP_RT_PLANT_PHYSICS);
+        q.kernel_h = pick_lanes_kernel_h();
         units = (sim->n_traj + TWIP_RT_LANES - 1) / TWIP_RT_LANES;
     }
     if (n > units) n = units;
@@ -1321,6 +1389,7 @@ int twip_rt_sensor_layout(int which, long *out, int n) {
     } else if (which == 1) {
         PUT(sizeof(twip_rt_sensor_sim)); PUT(offsetof(twip_rt_sensor_sim, gyro_bias));
         PUT(offsetof(twip_rt_sensor_sim, pwm_out)); PUT(offsetof(twip_rt_sensor_sim, periods));
+        PUT(offsetof(twip_rt_sensor_sim, periods_stride));
     } else if (which == 2) {
         PUT(sizeof(twip_balance_config)); PUT(offsetof(twip_balance_config, dt));
         PUT(offsetof(twip_balance_config, ref_gain)); PUT(offsetof(twip_balance_config, turn_gain));
