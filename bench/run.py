@@ -17,6 +17,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from importlib import import_module
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 OUT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))            # derive/ (development time) is not installed
+sys.path.insert(0, str(OUT))             # bench/fresh.py (issue 38's part)
 T_END, DT = 10.0, 1e-3
 N_STEPS = int(T_END / DT)
 X0 = np.array([0, 0.1, 0, 0, 0, 0])
@@ -725,11 +727,17 @@ def update_readme(r: dict, md: str) -> bool:
     return True
 
 
+# The parts of the bench, in order: name -> function of ``quick`` returning a JSON-ready dict.  A
+# part is one function and one line here; a part whose dict has a ``markdown`` entry gets that
+# table in results.md (bench/fresh.py's part does).  --part NAME runs one alone.
 PARTS = {"derive": lambda q: bench_derive(1 if q else 3), "single": bench_single,
          "overhead": lambda q: bench_overhead(), "batch": lambda q: bench_batch(1000 if q else 10000, 500),
          "dask": lambda q: bench_dask(50 if q else 100), "firmware": lambda q: bench_firmware(),
          "startup": lambda q: bench_startup(3 if q else 10), "issue24": lambda q: bench_issue24(),
-         "sensors": bench_sensors, "realloop": bench_realloop}
+         "sensors": bench_sensors, "realloop": bench_realloop,
+         "issue38": lambda q: import_module("fresh").bench_issue38(q)}
+RESULT_KEYS = {"single": "single_trajectory"}      # a part's key in results.json, if not its name
+OPTIONAL = {"dask"}                                 # extras: a failure is reported, the bench goes on
 
 
 def main() -> int:
@@ -745,43 +753,33 @@ def main() -> int:
         print(startup_table(bench_startup(3 if quick else 10)))
         return 0
     if args.part:
-        print(json.dumps(PARTS[args.part](quick), indent=2))
+        out = PARTS[args.part](quick)
+        print(json.dumps({k: v for k, v in out.items() if k != "markdown"}, indent=2))
+        if "markdown" in out:
+            print(out["markdown"])
         return 0
     t_start = time.perf_counter()
     results = {"machine": {"cpus": os.cpu_count(), "affinity": len(os.sched_getaffinity(0)),
                            "python": platform.python_version(),
                            "processor": platform.processor() or platform.machine(),
                            "load_average_at_start": os.getloadavg()}}
-    print("derive ...", flush=True)
-    results["derive"] = bench_derive(1 if quick else 3)
-    print("single trajectory ...", flush=True)
-    results["single_trajectory"] = bench_single(quick)
-    print("per-call overhead ...", flush=True)
-    results["overhead"] = bench_overhead()
-    print("batch ...", flush=True)
-    results["batch"] = bench_batch(1000 if quick else 10000, 500)
-    print("robustness in process and on Dask ...", flush=True)
-    try:
-        results["dask"] = bench_dask(50 if quick else 100)
-    except Exception as err:             # Dask is an extra: report, do not fail the bench
-        results["dask_error"] = f"{type(err).__name__}: {err}"
-    print("firmware ...", flush=True)
-    results["firmware"] = bench_firmware()
-    print("start-up ...", flush=True)
-    results["startup"] = bench_startup(3 if quick else 10)
-    print("issue 24: batch with default options, robustness and demo end to end, 3-D firmware ...", flush=True)
-    results["issue24"] = bench_issue24()
-    print("the sensor-level loop, scalar and lanes ...", flush=True)
-    results["sensors"] = bench_sensors(quick)
-    print("the real-loop design ...", flush=True)
-    results["realloop"] = bench_realloop(quick)
+    for name, part in PARTS.items():
+        print(f"{name} ...", flush=True)
+        try:
+            results[RESULT_KEYS.get(name, name)] = part(quick)
+        except Exception as err:
+            if name not in OPTIONAL:
+                raise
+            results[f"{name}_error"] = f"{type(err).__name__}: {err}"
     results["machine"]["load_average_at_end"] = os.getloadavg()
     results["bench_wall_s"] = time.perf_counter() - t_start
     (OUT / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    extra = [r["markdown"] for r in results.values() if isinstance(r, dict) and "markdown" in r]
     md = ("# Benchmarks (`make bench`)\n\n" + table(results) + "\n\n" + table24(results) + "\n\n"
           + startup_table(results["startup"]) + "\n\n" + sensors_table(results["sensors"]) + "\n\n"
-          + realloop_table(results["realloop"]) + "\n\n"
-          f"{results['machine']['affinity']} cores; load average {results['machine']['load_average_at_start'][0]:.1f} "
+          + realloop_table(results["realloop"]) + "\n\n" + "".join(m + "\n\n" for m in extra)
+          + f"{results['machine']['affinity']} cores; load average "
+          f"{results['machine']['load_average_at_start'][0]:.1f} "
           f"at the start, {results['machine']['load_average_at_end'][0]:.1f} at the end; "
           f"the bench took {results['bench_wall_s']:.0f} s.\n")
     (OUT / "results.md").write_text(md)

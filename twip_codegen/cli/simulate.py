@@ -62,7 +62,7 @@ def series_notice(out) -> None:
     import sys
     size = out.series_bytes()
     if size > SERIES_NOTICE_BYTES:
-        print(f"twip simulate: the --json time series is about {size / 1e6:.0f} MB ({len(out.result.t)} "
+        print(f"twip simulate: the --json time series is about {size / 1e6:.2g} MB ({len(out.result.t)} "
               "samples), after the summary; --no-series prints the summary alone, --csv FILE writes "
               "the series to a file", file=sys.stderr, flush=True)
 

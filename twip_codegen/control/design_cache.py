@@ -48,17 +48,20 @@ def code_version() -> str:
 
     The sources' digest is computed once for each state of the files (each one's path, size,
     modification time in ns and inode: any edit changes one of them) and kept in the cache folder
-    beside the designs (``designs/code-<stamp>.txt``), so that a command does not read the whole
+    (``design-code/<stamp>.txt``), so that a command does not read the whole
     package again to find a design (about 15 ms of the start-up of ``twip simulate``)."""
     from ..model import native
+    from ..model.build import settled
     head = f"format {FORMAT}\0numpy {np.__version__}\0".encode() + native.library_path().name.encode() + b"\0"
     package = Path(__file__).resolve().parents[1]     # every module of twip_codegen
     sources = sorted(package.rglob("*.py"))
     stamp = hashlib.sha256(head)
+    mtimes = []
     for src in sources:
         st = src.stat()
+        mtimes.append(st.st_mtime_ns)
         stamp.update(f"{src.relative_to(package)}:{st.st_size}:{st.st_mtime_ns}:{st.st_ino}\0".encode())
-    memo = native.cache_dir() / "designs" / f"code-{stamp.hexdigest()[:32]}.txt"
+    memo = native.cache_dir() / "design-code" / f"{stamp.hexdigest()[:32]}.txt"
     try:
         text = memo.read_text().strip()
         if len(text) == 64 and all(c in "0123456789abcdef" for c in text):
@@ -69,7 +72,8 @@ def code_version() -> str:
     for src in sources:
         digest.update(str(src.relative_to(package)).encode() + b"=" + src.read_bytes() + b"\0")
     version = digest.hexdigest()
-    _write_atomic(memo, version + "\n")
+    if settled(mtimes):                                # not a source written in the last 2 s
+        _write_atomic(memo, version + "\n")
     return version
 
 

@@ -11,7 +11,8 @@ Two writers with the same values (``tests/test_jsonio.py``):
   Measured on this machine for a 10 s run at 1 kHz (10001 samples of t, x, u, sigma; best of 7):
   :func:`dumps` 121 ms, msgspec 0.22 (arrays through ``tolist``) 7.0 ms, orjson 3.13 2.3 ms;
   importing orjson costs 2 ms.  orjson's text is compact (no spaces) and its floats the shortest
-  that read back to the same double, as :func:`json.dumps`'s.
+  that read back to the same double, as :func:`json.dumps`'s (a float32 number: the shortest
+  that reads back to the same float32).
 """
 
 from __future__ import annotations

@@ -26,10 +26,8 @@ from __future__ import annotations
 
 import hashlib
 import os
-import platform
 import shlex
 import shutil
-import subprocess
 import sys
 import sysconfig
 import tempfile
@@ -49,6 +47,14 @@ _CSRC = Path(str(files(__package__) / "csrc"))
 # -ffp-contract=off: no FMA contraction, so that the scalar step and every lane build of the lane
 # kernel (lane_builds) execute the same IEEE operations and agree bit for bit.
 CFLAGS = ["-O2", "-std=c99", "-ffp-contract=off", "-fPIC", "-shared", "-pthread"]
+
+def _machine() -> str:
+    """``platform.machine()`` (``os.uname``'s where there is one: no import of platform at start-up)."""
+    if hasattr(os, "uname"):
+        return os.uname().machine
+    import platform
+    return platform.machine()
+
 
 def c_sources() -> list[Path]:
     """The C files compiled into the runtime library."""
@@ -74,10 +80,39 @@ def _listed_bytes(name: str, digest: str) -> bytes:
     return data
 
 
+_VERIFIED: set = set()     # the generated trees found intact, each as (root, (name, digest, stat)...)
+
+
 def verify_generated() -> None:
-    """Raise :class:`BuildError` if a generated file differs from its manifest hash."""
+    """Raise :class:`BuildError` if a generated file differs from its manifest hash.
+
+    Each file is hashed once per process for each state of it (path, size, modification time in
+    ns, inode: an edit changes one of them), not at every library load (the runtime library and
+    the extension each verify: about 10 ms of a command's start-up per verification)."""
+    root = generated_dir()
+    try:
+        state = (str(root), tuple((name, digest, _stat(root / name)) for name, digest in manifest()["files"].items()))
+    except OSError:
+        state = None                     # a file missing: _listed_bytes says which
+    if state is not None and state in _VERIFIED:
+        return
     for name, digest in manifest()["files"].items():
         _listed_bytes(name, digest)
+    if state is not None and settled(entry[2][1] for entry in state[1]):
+        _VERIFIED.add(state)
+
+
+def _stat(path: Path) -> tuple:
+    st = path.stat()
+    return st.st_size, st.st_mtime_ns, st.st_ino
+
+
+def settled(mtimes_ns) -> bool:
+    """No file was modified in the last 2 s: a file system's clock can be coarse (a few ms), so an
+    edit right after a write may keep the size and the time; such a state is not remembered (as
+    git does with its racily clean index entries)."""
+    import time
+    return max(mtimes_ns, default=0) < time.time_ns() - 2_000_000_000
 
 
 def _listed_c() -> dict[str, str]:
@@ -196,7 +231,7 @@ def lane_builds() -> list[list[str]]:
     CPU it runs on (``twip_rt_lanes_kernel``)."""
     base = ["-O3", "-fopenmp-simd", "-fno-trapping-math", "-fno-math-errno", "-fno-tree-pre", "-ffp-contract=off"]
     builds = [base]
-    if platform.machine().lower() in ("x86_64", "amd64"):
+    if _machine().lower() in ("x86_64", "amd64"):
         builds += [base + ["-mavx2", *(f"-D{name}={name}_avx2" for name in LANE_SYMBOLS)],
                    base + ["-mavx512f", *(f"-D{name}={name}_avx512" for name in LANE_SYMBOLS)]]
     return builds
@@ -225,6 +260,7 @@ def chosen_lane_builds() -> list[list[str]]:
 def _run_compiler(cc: list[str], cmd: list[str]) -> str:
     """Run one compile ``cmd``; the compiler's messages (stderr), or :class:`BuildError`."""
     try:
+        import subprocess
         proc = subprocess.run(cmd, capture_output=True, text=True)
     except OSError as err:
         raise BuildError(f"cannot run the C compiler {shlex.join(cc)} ({err.strerror}): "
@@ -332,6 +368,7 @@ def _self_test(path: Path, cc: list[str]) -> None:
             "    if st[0] != 1 or u[0] != 0 or u[1] != 0:\n"
             "        bad.append(f'theta_p = {value} gave status {st[0]} and u = [{u[0]}, {u[1]}]')\n"
             "print('; '.join(bad))\n")
+    import subprocess
     proc = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True)
     if proc.returncode != 0 or proc.stdout.strip():
         why = proc.stdout.strip() or (proc.stderr.strip().splitlines() or [f"exit {proc.returncode}"])[-1]

@@ -54,10 +54,15 @@ def generated_dir() -> Path:
             raise BuildError(f"TWIP_GENERATED={env} is not a folder: point it at a generated tree "
                              "(`make derive` writes one) or unset it")
         return Path(env)
+    return _packaged() or _CHECKOUT / "generated"
+
+
+@lru_cache(maxsize=None)
+def _packaged() -> Path | None:
+    """The wheel's generated tree, or None (looked up once: ``importlib.resources.files`` costs
+    0.3 ms a call, and a command asks for the tree dozens of times)."""
     packaged = files("twip_codegen") / "_generated"
-    if packaged.is_dir():
-        return Path(str(packaged))
-    return _CHECKOUT / "generated"
+    return Path(str(packaged)) if packaged.is_dir() else None
 
 
 # What the runtime reads of the manifest: key -> (type, type of each entry or None).
