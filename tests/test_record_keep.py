@@ -94,3 +94,17 @@ def test_an_unknown_record_is_refused(setup):
         twip.simulate(plant, ctrl, x0, T_END, DT, keep="float16")
     with pytest.raises(InputError, match="out is the float64 record"):
         twip.simulate(plant, ctrl, x0, T_END, DT, keep="metrics", out=(None, None, None))
+
+
+def test_a_large_record_in_a_plain_mapping_holds_the_same_numbers(setup, monkeypatch):
+    import mmap
+    plant, ctrl, x0, dist, full = setup
+    monkeypatch.setattr(R, "LARGE_RECORD", 1)          # every record a mapping of its own
+    mapped = twip.simulate(plant, ctrl, x0, T_END, DT, disturbance=dist)
+    base = mapped.x
+    while isinstance(base, np.ndarray) and base.base is not None:
+        base = base.base
+    assert isinstance(base.obj, mmap.mmap) and mapped.x.flags.writeable and mapped.x.flags.c_contiguous
+    for name in ("x", "u", "sigma"):
+        assert np.array_equal(getattr(mapped, name), getattr(full, name), equal_nan=True)
+    assert R.empty((0, 3)).shape == (0, 3)             # nothing to map: numpy's

@@ -24,6 +24,7 @@ _LAZY = {
     "CompiledLaw": "model.native",
     **dict.fromkeys(("Robot", "load_robot", "presets"), "model.robot"),
     **dict.fromkeys(("Result", "simulate"), "sim.simulate"),
+    **dict.fromkeys(("estimate_record", "RecordSize", "BatchMetrics"), "sim.record"),
     # the commands as requests (the Python API of `twip`): a request and its run_*
     **dict.fromkeys(("RobotsRequest", "run_robots", "LinearizeRequest", "run_linearize", "RhsRequest",
                      "run_rhs", "ErrataRequest", "run_errata", "ModelRequest", "run_model"), "model.requests"),
@@ -37,7 +38,8 @@ _LAZY = {
 __all__ = ["Plant", "Robot", "load_robot", "presets", "Controller", "ControlLaw", "CompiledLaw", "register",
            "SlidingMode",
            "IntegralSlidingMode", "SuperTwisting", "LQR", "LQI", "Uncontrolled",
-           "simulate", "Result", "TwipError", "RobotError", "InputError", "BuildError",
+           "simulate", "Result", "estimate_record", "RecordSize", "BatchMetrics",
+           "TwipError", "RobotError", "InputError", "BuildError",
            "MissingExtraError", "__version__",
            "RobotsRequest", "run_robots", "LinearizeRequest", "run_linearize", "RhsRequest", "run_rhs",
            "ErrataRequest", "run_errata", "ModelRequest", "run_model",

@@ -23,6 +23,7 @@ loop does not depend on the batch's split: ``twip_codegen.sim.simulate.simulate`
 
 from __future__ import annotations
 
+import mmap
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,7 +31,8 @@ import numpy as np
 from ..core import checks
 from ..core.errors import InputError
 
-__all__ = ["RecordSize", "estimate", "BatchMetrics", "simulate", "KEEP", "CHUNK_BYTES", "NOTICE_BYTES"]
+__all__ = ["RecordSize", "estimate", "estimate_record", "BatchMetrics", "simulate", "empty", "KEEP", "CHUNK_BYTES",
+           "NOTICE_BYTES", "LARGE_RECORD"]
 
 #: what a batch keeps: the double record, the float32 record, or the metrics only
 KEEP = ("float64", "float32", "metrics")
@@ -40,6 +42,28 @@ VALUES_PER_SAMPLE = 10
 CHUNK_BYTES = 32e6
 #: a record larger than this is announced before it runs (``twip simulate``'s one-line notice)
 NOTICE_BYTES = 100e6
+
+
+#: arrays of at least this many bytes are fresh anonymous memory mappings (see :func:`empty`)
+LARGE_RECORD = 64e6
+
+
+def empty(shape: tuple, dtype=np.float64) -> np.ndarray:
+    """``np.empty(shape, dtype)``; from :data:`LARGE_RECORD` bytes on, in an anonymous memory map
+    of its own (freed with the array) instead of numpy's allocation.
+
+    numpy asks the kernel for transparent huge pages on every large array
+    (``madvise(MADV_HUGEPAGE)``); where the kernel then compacts memory on the first touch (THP
+    ``defrag = madvise``, as on the machine of ``make bench``) the record's first touch costs
+    several times the system time of plain pages: a 1000 x 10 s record (800 MB) measured 1.2 to
+    1.6 s of system time with numpy's arrays against 0.35 to 0.43 s in a plain mapping (the first
+    call in a fresh process, the rest of the run the same).  The compiled loop writes every
+    element, so the mapping's zeros are never read."""
+    dtype = np.dtype(dtype)
+    n = int(np.prod(shape)) * dtype.itemsize
+    if n < LARGE_RECORD or not hasattr(mmap, "MAP_ANONYMOUS"):
+        return np.empty(shape, dtype)
+    return np.frombuffer(mmap.mmap(-1, n, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS), dtype).reshape(shape)
 
 
 @dataclass(frozen=True)
@@ -85,6 +109,9 @@ def estimate(n_traj: int, t_end: float, dt: float = 1e-3, record: int = 1, keep:
     item = {"float64": 8, "float32": 4, "metrics": 0}[keep]
     chunk = 0 if keep == "float64" else _chunk(n_traj, rows) * rows * VALUES_PER_SAMPLE * 8
     return RecordSize(n_traj, rows, keep, n_traj * rows * VALUES_PER_SAMPLE * item, chunk)
+
+
+estimate_record = estimate      # its name at the package's top: twip_codegen.estimate_record(1000, 10.0)
 
 
 def _chunk(n_traj: int, rows: int) -> int:
@@ -145,7 +172,7 @@ def simulate(run, plant, controller, x0, t_end: float, dt: float, keep: str, opt
     rows = estimate(n_traj, t_end, dt, record, keep).samples
     chunk = _chunk(n_traj, rows)
     buffers = tuple(np.empty((chunk, rows, k)) for k in (6, 2, 2))
-    kept = tuple(np.empty((n_traj, rows, k), np.float32) for k in (6, 2, 2)) if keep == "float32" else None
+    kept = tuple(empty((n_traj, rows, k), np.float32) for k in (6, 2, 2)) if keep == "float32" else None
     runs, metrics, final = [], [], []
     for start in range(0, n_traj, chunk):
         stop = min(start + chunk, n_traj)
@@ -166,13 +193,12 @@ def simulate(run, plant, controller, x0, t_end: float, dt: float, keep: str, opt
     if kept is None:
         joined = {k: np.concatenate([m[k] for m in metrics]) for k in metrics[0]}
         return BatchMetrics(float(t_end), fell, fall_time, status, np.concatenate(final), joined)
-    from .simulate import Result
     reference = last.reference
     if reference is not None and reference.strides[0] != 0:      # one per trajectory (else shared: a view)
         reference = np.concatenate([r.reference for r in runs])
     elif reference is not None:
         reference = np.broadcast_to(reference[0], (n_traj, *reference.shape[1:]))
-    return Result(last.t, *kept, fell, fall_time, status, reference, cat("integration_unstable"), last.substeps)
+    return type(last)(last.t, *kept, fell, fall_time, status, reference, cat("integration_unstable"), last.substeps)
 
 
 def _slice(value, n_traj: int, pick: slice):

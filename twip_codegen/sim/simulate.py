@@ -22,6 +22,7 @@ from ..core.errors import InputError
 from ..model.native import PLANT_KINDS, controller_types, library, simulation
 from ..model.plant import Plant
 from ..model.stability import rk4_substeps, unstable_flags
+from .record import empty
 
 __all__ = ["Result", "simulate", "default_threads", "integration_substeps"]
 
@@ -275,7 +276,7 @@ def _outputs(out, n_traj: int, rows: int) -> tuple:
     ``t``."""
     shapes = ((n_traj, rows, 6), (n_traj, rows, 2), (n_traj, rows, 2), (rows,))
     if out is None:
-        arrays = _spare_record(shapes) or tuple(np.empty(shape) for shape in shapes)
+        arrays = _spare_record(shapes) or tuple(empty(shape) for shape in shapes)   # large: a plain mapping
         if n_traj * rows * 10 <= SPARE_RECORD:
             with _spare_lock:
                 _spare[:] = [list(arrays), *_spare][:SPARE_RECORDS]
