@@ -15,7 +15,6 @@ from __future__ import annotations
 import json
 import os
 from functools import lru_cache
-from importlib.resources import files
 from pathlib import Path
 
 from ..core.errors import BuildError
@@ -59,8 +58,15 @@ def generated_dir() -> Path:
 
 @lru_cache(maxsize=None)
 def _packaged() -> Path | None:
-    """The wheel's generated tree, or None (looked up once: ``importlib.resources.files`` costs
-    0.3 ms a call, and a command asks for the tree dozens of times)."""
+    """The wheel's generated tree, or None; looked up once (``importlib.resources.files`` costs
+    0.3 ms a call, and a command asks for the tree dozens of times).  A package on disk (a
+    wheel's install, a checkout) is read beside this file: ``importlib.resources`` and what it
+    imports (tempfile, shutil, zipfile: 8 ms of ``twip robots``' start-up) are loaded only for a
+    package that is not on disk."""
+    here = Path(__file__).resolve().parents[1]
+    if Path(__file__).is_file():
+        return (here / "_generated") if (here / "_generated").is_dir() else None
+    from importlib.resources import files
     packaged = files("twip_codegen") / "_generated"
     return Path(str(packaged)) if packaged.is_dir() else None
 
