@@ -27,7 +27,7 @@ GOALS = {
     "batch_default": ("batch 1000 x 10 s, default options (float64 record), RK4 steps/s", 2e7, True),
     "batch_metrics": ("batch 1000 x 10 s, keep='metrics' (no record), RK4 steps/s", 2e7, True),
     "batch_float32": ("batch 1000 x 10 s, keep='float32', RK4 steps/s", 2e7, True),
-    "sensor_lanes": ("sensor-level lanes, 200 x 10 s, 4 period schedules, 2 threads, closed-loop steps/s",
+    "sensor_lanes": ("sensor-level lanes, 200 x 10 s, 4 period schedules, 2 threads, closed-loop (RK4) steps/s",
                      1e7, True),
     "loop_10s": ("one 10 s closed loop at 1 kHz from Python, s", None, False),
     "simulate_json": ("`twip simulate --t-end 10 --json`, x a bare interpreter", 12.0, False),
@@ -244,10 +244,13 @@ def table(r: dict) -> str:
                     f"{g(b['warm_best'])} ({g(b['warm_median'])}) | plain C loop x 2 cores: {g(anchor['first_best'])} "
                     f"/ {g(anchor['warm_best'])} | {_verdict(key, b['first_best'])} |")
     s, sc = r["sensor_lanes"], r["sensor_scalar"]
-    rows.append(f"| {GOALS['sensor_lanes'][0]} ({s['rk4_per_period']:.0f} RK4 steps each) | 1e+07 | "
-                f"{g(s['first_best'])} ({g(s['first_median'])}) | {g(s['warm_best'])} ({g(s['warm_median'])}) | "
-                f"the scalar path: {g(sc['first_best'])} / {g(sc['warm_best'])} | "
-                f"{_verdict('sensor_lanes', s['first_best'])} |")
+    k = s["rk4_per_period"]
+    rows.append(f"| {GOALS['sensor_lanes'][0]}: the plant's RK4 steps of 1 ms, {k:.0f} per control period "
+                f"(control periods/s in brackets after the median) | 1e+07 | {g(k * s['first_best'])} "
+                f"({g(k * s['first_median'])}; {g(s['first_best'])} periods/s) | {g(k * s['warm_best'])} "
+                f"({g(k * s['warm_median'])}; {g(s['warm_best'])} periods/s) | the scalar path: "
+                f"{g(k * sc['first_best'])} / {g(k * sc['warm_best'])} | "
+                f"{_verdict('sensor_lanes', k * s['first_best'])} |")
     lp, c, sp = r["loop_10s"], r["loop_anchor_c"], r["loop_anchor_scipy"]
     rows.append(f"| {GOALS['loop_10s'][0]} | - | {g(lp['first_best'])} ({g(lp['first_median'])}) | "
                 f"{g(lp['warm_best'])} ({g(lp['warm_median'])}) | plain C loop {g(c['first_best'])} / "

@@ -110,3 +110,23 @@ def test_a_large_series_is_announced_before_it_is_written(monkeypatch):
     assert len(err.strip().splitlines()) == 1 and "--no-series" in err
     status, _, err = _run(["simulate", "--t-end", "1", "--json", "--no-series"])
     assert status == 0 and err == ""
+
+
+def test_twip_robots_imports_no_shutil_nor_importlib_resources(tmp_path):
+    code = ("import contextlib, io, json, sys\nfrom twip_codegen.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n    assert main(['robots']) == 0\n"
+            "print(json.dumps(sorted(m for m in ('shutil', 'tempfile', 'importlib.resources', 'numpy') "
+            "if m in sys.modules)))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path)
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+
+
+def test_the_help_width_is_shutils(monkeypatch):
+    import shutil
+
+    from twip_codegen.cli.parser import _columns
+    for value in ("57", "203"):
+        monkeypatch.setenv("COLUMNS", value)
+        assert _columns() == shutil.get_terminal_size().columns == int(value)
+    monkeypatch.delenv("COLUMNS")
+    assert _columns() == shutil.get_terminal_size().columns

@@ -45,10 +45,31 @@ NOISE_HELP = "sensor noise: standard deviation of each measured state, 6 numbers
 class _Help(argparse.ArgumentDefaultsHelpFormatter):
     """``--help`` shows each option's default, except where there is none (None, False)."""
 
+    def __init__(self, prog, indent_increment=2, max_help_position=24, width=None):
+        # issue 38: argparse's own default imports shutil (and bz2, lzma) for the terminal's width
+        # on every parser built; the same width as shutil.get_terminal_size's, without them.
+        super().__init__(prog, indent_increment, max_help_position, _columns() - 2 if width is None else width)
+
     def _get_help_string(self, action):
         if action.default is None or action.default is False:
             return action.help
         return super()._get_help_string(action)
+
+
+def _columns() -> int:
+    """``shutil.get_terminal_size().columns``: ``$COLUMNS``, else the terminal of stdout, else 80."""
+    import os
+    import sys
+    try:
+        columns = int(os.environ["COLUMNS"])
+    except (KeyError, ValueError):
+        columns = 0
+    if columns <= 0:
+        try:
+            columns = os.get_terminal_size(sys.__stdout__.fileno()).columns
+        except (AttributeError, ValueError, OSError):
+            columns = 0
+    return columns if columns > 0 else 80
 
 
 class _Parser(argparse.ArgumentParser):
