@@ -740,6 +740,20 @@ RESULT_KEYS = {"single": "single_trajectory"}      # a part's key in results.jso
 OPTIONAL = {"dask"}                                 # extras: a failure is reported, the bench goes on
 
 
+def compose(results: dict) -> str:
+    """results.md: the tables of the parts, then each part's own ``markdown`` table."""
+    extra = [r["markdown"] for r in results.values() if isinstance(r, dict) and "markdown" in r]
+    return ("# Benchmarks (`make bench`)\n\n" + table(results) + "\n\n" + table24(results) + "\n\n"
+            + startup_table(results["startup"]) + "\n\n"
+            + (sensors_table(results["sensors"]) + "\n\n" if "sensors" in results else "")
+            + (realloop_table(results["realloop"]) + "\n\n" if "realloop" in results else "")
+            + "".join(m + "\n\n" for m in extra)
+            + f"{results['machine']['affinity']} cores; load average "
+            f"{results['machine']['load_average_at_start'][0]:.1f} "
+            f"at the start, {results['machine']['load_average_at_end'][0]:.1f} at the end; "
+            f"the bench took {results['bench_wall_s']:.0f} s.\n")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description="make bench: the speed figures against their goals; "
                                      "writes bench/results.json, bench/results.md and the README's section "
@@ -747,6 +761,9 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true", help="fewer repeats and smaller batches")
     parser.add_argument("--startup", action="store_true", help="the start-up part alone (= --part startup)")
     parser.add_argument("--part", choices=sorted(PARTS), help="run this part alone and print its JSON")
+    parser.add_argument("--merge", action="store_true",
+                        help="with --part: also put the part's figures into bench/results.json and results.md, "
+                             "the other parts' kept from the last full run")
     args = parser.parse_args()
     quick = args.quick
     if args.startup:                      # this part alone: printed, nothing written
@@ -757,6 +774,11 @@ def main() -> int:
         print(json.dumps({k: v for k, v in out.items() if k != "markdown"}, indent=2))
         if "markdown" in out:
             print(out["markdown"])
+        if args.merge:
+            results = json.loads((OUT / "results.json").read_text())
+            results[RESULT_KEYS.get(args.part, args.part)] = out
+            (OUT / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+            (OUT / "results.md").write_text(compose(results))
         return 0
     t_start = time.perf_counter()
     results = {"machine": {"cpus": os.cpu_count(), "affinity": len(os.sched_getaffinity(0)),
@@ -774,14 +796,7 @@ def main() -> int:
     results["machine"]["load_average_at_end"] = os.getloadavg()
     results["bench_wall_s"] = time.perf_counter() - t_start
     (OUT / "results.json").write_text(json.dumps(results, indent=2) + "\n")
-    extra = [r["markdown"] for r in results.values() if isinstance(r, dict) and "markdown" in r]
-    md = ("# Benchmarks (`make bench`)\n\n" + table(results) + "\n\n" + table24(results) + "\n\n"
-          + startup_table(results["startup"]) + "\n\n" + sensors_table(results["sensors"]) + "\n\n"
-          + realloop_table(results["realloop"]) + "\n\n" + "".join(m + "\n\n" for m in extra)
-          + f"{results['machine']['affinity']} cores; load average "
-          f"{results['machine']['load_average_at_start'][0]:.1f} "
-          f"at the start, {results['machine']['load_average_at_end'][0]:.1f} at the end; "
-          f"the bench took {results['bench_wall_s']:.0f} s.\n")
+    md = compose(results)
     (OUT / "results.md").write_text(md)
     print(md)
     if not quick and update_readme(results, md):
