@@ -165,18 +165,19 @@ def test_every_lane_loop_vectorises_in_every_lane_build(lane_objects):
     body, inlined into the dispatch) vectorised in the AVX2 and AVX-512 builds of
     native.lane_builds() (compiled as the runtime compiles them, once for this test and
     tests/test_codegen.py: tests/ccompile.py): the laws' selects must stay selects (-fno-tree-pre)
-    and sqrt free of errno (-fno-math-errno).  The baseline build (SSE2) vectorises the RK4 loop
-    only: SSE2 has no narrowing of a double comparison's mask to the int status (the laws run as
-    plain loops there, with the same results)."""
+    and sqrt free of errno (-fno-math-errno).  The baseline build (SSE2) vectorises the RK4 loops
+    only (the step with one dt, and with one dt per lane): SSE2 has no narrowing of a double
+    comparison's mask to the int status (the laws run as plain loops there, with the same
+    results)."""
     source = generated_dir() / "c" / "twip_lanes.c"
     lines = source.read_text().splitlines()
     # each loop's lines (1-based): from its pragma to the end of its function
     loops = [(i + 1, next(j for j in range(i, len(lines)) if lines[j] == "}") + 1)
              for i, line in enumerate(lines) if line.strip() == "#pragma omp simd"]
-    assert len(loops) == 1 + len(KINDS)
+    assert len(loops) == 2 + len(KINDS)     # the RK4 step (one dt, and one dt per lane), then the laws
     assert [list(flags) for flags, _, _ in lane_objects()] == native.lane_builds()
     for flags, _, report in lane_objects():
         done = {int(m) for m in re.findall(r"twip_lanes\.c:(\d+):\d+: optimized: loop vectorized", report)}
-        want = loops if any(f.startswith("-mavx") for f in flags) else loops[:1]
+        want = loops if any(f.startswith("-mavx") for f in flags) else loops[:2]
         missed = [(a, b) for a, b in want if not any(a < line < b for line in done)]
         assert not missed, (flags, missed)

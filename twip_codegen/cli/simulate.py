@@ -41,13 +41,17 @@ def record_notice(request) -> None:
     its size (:func:`twip_codegen.sim.record.estimate`) and how to hold less."""
     import sys
 
+    from ..core.checks import MEMORY_BUDGET
     from ..core.defaults import DEFAULT_DT
     from ..core.errors import InputError
+    from ..core.resources import simulate_memory
     from ..sim.record import NOTICE_BYTES, estimate
     try:
         size = estimate(1, request.t_end, request.dt or DEFAULT_DT)
     except InputError:                 # the run itself refuses it, with the reason
         return
+    if simulate_memory(size.samples - 1, request.json_output) > MEMORY_BUDGET:
+        return                         # refused by the run's memory estimate: that line alone
     if size.bytes > NOTICE_BYTES:
         print(f"twip simulate: the record holds {size}; a longer --dt holds less", file=sys.stderr, flush=True)
 
