@@ -79,11 +79,13 @@ periods = np.array([kinds[i % 4] for i in range(n)])
 x0 = np.tile([0, 0.1, 0, 0, 0, 0], (n, 1))
 simulate_sensors(plant, ctrl, x0[:8], model, t_end=0.1, substeps=substeps)    # library loaded
 out = {"calls": [], "periods": n * n_steps, "rk4_steps": n * n_steps * substeps}
+out["cpu"] = []
 for _ in range(3):
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     r = simulate_sensors(plant, ctrl, x0, model, t_end=t_end, substeps=substeps, periods=periods, lanes=lanes,
                          threads=2, seed=list(range(n)))
     out["calls"].append(time.perf_counter() - t0)
+    out["cpu"].append(time.process_time() - c0)
 out["fell"] = int(r.result.fell.sum())
 print(json.dumps(out))
 """
@@ -166,13 +168,17 @@ def _c_loop(n: int, reps: int) -> dict:
     return {"first_ns": min(first), "warm_ns": warm}
 
 
-def _wall(argv: list[str], env: dict, n: int) -> list[float]:
-    out = []
+def _wall(argv: list[str], env: dict, n: int) -> tuple[list[float], list[float]]:
+    """Wall times and CPU times (user + system, of the child) of ``n`` fresh runs, s."""
+    import resource
+    walls, cpus = [], []
     for _ in range(n):
-        t0 = time.perf_counter()
+        r0, t0 = resource.getrusage(resource.RUSAGE_CHILDREN), time.perf_counter()
         subprocess.run([sys.executable, *argv], capture_output=True, check=True, env=env, cwd=tempfile.gettempdir())
-        out.append(time.perf_counter() - t0)
-    return out
+        walls.append(time.perf_counter() - t0)
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpus.append(r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime)
+    return walls, cpus
 
 
 def bench_issue38(quick: bool) -> dict:
@@ -188,7 +194,8 @@ def bench_issue38(quick: bool) -> dict:
             first = [steps / r["calls"][0]["wall_s"] for r in runs]
             warm = [steps / c["wall_s"] for r in runs for c in r["calls"][1:]]
             key = {"float64": "batch_default", "metrics": "batch_metrics", "float32": "batch_float32"}[keep]
-            out[key] = {**_fresh_warm(first, warm, True),
+            cpu_first = [steps / (r["calls"][0]["user_s"] + r["calls"][0]["system_s"]) for r in runs]
+            out[key] = {**_fresh_warm(first, warm, True), "first_per_cpu_s_best": max(cpu_first),
                         "first_call_system_s": float(np.median([r["calls"][0]["system_s"] for r in runs])),
                         "first_call_user_s": float(np.median([r["calls"][0]["user_s"] for r in runs])),
                         "peak_rss_MB": float(np.median([r["peak_rss_MB"] for r in runs]))}
@@ -201,6 +208,7 @@ def bench_issue38(quick: bool) -> dict:
             n_periods = runs[0]["periods"]
             out[f"sensor_{mode}"] = {**_fresh_warm([n_periods / r["calls"][0] for r in runs],
                                                    [n_periods / t for r in runs for t in r["calls"][1:]], True),
+                                     "first_per_cpu_s_best": max(n_periods / r["cpu"][0] for r in runs),
                                      "rk4_per_period": runs[0]["rk4_steps"] / n_periods, "fell": runs[0]["fell"]}
         runs = [_child(LOOP, [], env) for _ in range(procs)]
         out["loop_10s"] = _fresh_warm([r["calls"][0] for r in runs], [t for r in runs for t in r["calls"][1:]], False)
@@ -210,13 +218,14 @@ def bench_issue38(quick: bool) -> dict:
         scale = 10.0 / t_scipy
         out["loop_anchor_scipy"] = _fresh_warm([r["calls"][0] * scale for r in runs],
                                                [r["calls"][1] * scale for r in runs], False)
-        bare = _wall(["-c", "pass"], env, 3 * procs)
-        out["python_s"] = {"best": min(bare), "median": float(np.median(bare))}
+        bare, bare_cpu = _wall(["-c", "pass"], env, 3 * procs)
+        out["python_s"] = {"best": min(bare), "median": float(np.median(bare)), "cpu_best": min(bare_cpu)}
         for key, argv in (("simulate_json", ["-m", "twip_codegen", "simulate", "--t-end", "10", "--json"]),
                           ("robots", ["-m", "twip_codegen", "robots"])):
-            times = _wall(argv, env, 2 * procs)
+            times, cpu = _wall(argv, env, 3 * procs)
             out[key] = {"best_s": min(times), "median_s": float(np.median(times)),
-                        "ratio_best": min(times) / min(bare), "ratio_median": float(np.median(times) / np.median(bare))}
+                        "ratio_best": min(times) / min(bare), "ratio_median": float(np.median(times) / np.median(bare)),
+                        "cpu_best_s": min(cpu), "cpu_ratio_best": min(cpu) / min(bare_cpu)}
     out["load_average_at_end"] = os.getloadavg()[0]
     out["markdown"] = table(out)
     return out
@@ -234,20 +243,23 @@ def table(r: dict) -> str:
     """The part's table: each figure's first call in a fresh process (best of the processes,
     their median) and warm, beside its anchor's."""
     g = lambda v: f"{v:.3g}"  # noqa: E731
-    rows = ["| issue 38 (2 cores, shared machine: best of several fresh processes, median in brackets) | goal | "
+    rows = ["| issue 38 (2 cores, shared machine: best of several fresh processes, median in brackets; the "
+            "CPU-time figures are what the load leaves least changed) | goal | "
             "first call, fresh process | warm | anchor: first call / warm | |", "|---|---|---|---|---|---|"]
     anchor = r["batch_anchor"]
     for key in ("batch_default", "batch_metrics", "batch_float32"):
         b = r[key]
         rows.append(f"| {GOALS[key][0]}; first call's system time {b['first_call_system_s']:.2f} s, peak memory "
-                    f"{b['peak_rss_MB']:.0f} MB | {g(GOALS[key][1])} | {g(b['first_best'])} ({g(b['first_median'])}) | "
+                    f"{b['peak_rss_MB']:.0f} MB | {g(GOALS[key][1])} | {g(b['first_best'])} ({g(b['first_median'])}; "
+                    f"per CPU-second x 2: {g(2 * b['first_per_cpu_s_best'])}) | "
                     f"{g(b['warm_best'])} ({g(b['warm_median'])}) | plain C loop x 2 cores: {g(anchor['first_best'])} "
                     f"/ {g(anchor['warm_best'])} | {_verdict(key, b['first_best'])} |")
     s, sc = r["sensor_lanes"], r["sensor_scalar"]
     k = s["rk4_per_period"]
     rows.append(f"| {GOALS['sensor_lanes'][0]}: the plant's RK4 steps of 1 ms, {k:.0f} per control period "
                 f"(control periods/s in brackets after the median) | 1e+07 | {g(k * s['first_best'])} "
-                f"({g(k * s['first_median'])}; {g(s['first_best'])} periods/s) | {g(k * s['warm_best'])} "
+                f"({g(k * s['first_median'])}; {g(s['first_best'])} periods/s; per CPU-second x 2: "
+                f"{g(2 * k * s['first_per_cpu_s_best'])}) | {g(k * s['warm_best'])} "
                 f"({g(k * s['warm_median'])}; {g(s['warm_best'])} periods/s) | the scalar path: "
                 f"{g(k * sc['first_best'])} / {g(k * sc['warm_best'])} | "
                 f"{_verdict('sensor_lanes', k * s['first_best'])} |")
@@ -258,7 +270,8 @@ def table(r: dict) -> str:
     for key in ("simulate_json", "robots"):
         v = r[key]
         rows.append(f"| {GOALS[key][0]} ({v['best_s'] * 1e3:.0f} ms) | {g(GOALS[key][1])} | {v['ratio_best']:.3g} "
-                    f"({v['ratio_median']:.3g}) | - | `python -c pass`: {r['python_s']['best'] * 1e3:.1f} ms | "
+                    f"({v['ratio_median']:.3g}; CPU time: {v['cpu_ratio_best']:.3g}) | - | `python -c pass`: "
+                    f"{r['python_s']['best'] * 1e3:.1f} ms | "
                     f"{_verdict(key, v['ratio_best'])} |")
     rows.append("")
     rows.append(f"Load average {r['load_average_at_start']:.1f} at the start of this part, "
