@@ -206,8 +206,16 @@ class PlantBlock:
         self.d_is_zero = True
         lib = fast_library()
         self._dynamics, self._jacobian = lib.twip_rt_block_dynamics, lib.twip_rt_block_jacobian
-        # the extension calls the physics model's prepared functions
-        self.extension = fast_extension() if kind == "physics" else None
+        self._physics = kind == "physics"     # the extension calls the physics model's prepared functions
+        self._extension = False               # not looked up yet (None: there is none)
+
+    @property
+    def extension(self):
+        """:func:`fast_extension` for the physics model (None otherwise, or without one), looked up
+        at the first one-state call: a command that only simulates batches does not load it."""
+        if self._extension is False:
+            self._extension = fast_extension() if self._physics else None
+        return self._extension
 
     def _load(self, x, u, d) -> None:
         np.copyto(self.x, x)
@@ -221,7 +229,9 @@ class PlantBlock:
 
     def rhs(self, x, u, d):
         """``x_dot`` (6,) of one state, or None if an array does not suit."""
-        ext = self.extension
+        ext = self._extension
+        if ext is False:
+            ext = self.extension
         if ext is not None:
             out = np.empty(6)
             try:
@@ -236,7 +246,9 @@ class PlantBlock:
 
     def jacobian(self, x, u, d):
         """``(df/dx (6, 6), df/du (6, 2))`` of one state, or None if an array does not suit."""
-        ext = self.extension
+        ext = self._extension
+        if ext is False:
+            ext = self.extension
         if ext is not None:
             dfdx, dfdu = np.empty((6, 6)), np.empty((6, 2))
             try:
