@@ -102,14 +102,33 @@ def test_simulate_json_summary_first_and_no_series_on_request():
     assert 0.8 < stated / (len(text) - len(short)) < 1.25
 
 
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def _run_at_a_terminal(argv):
+    out, err = io.StringIO(), _Terminal()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        status = main(argv)
+    return status, out.getvalue(), err.getvalue()
+
+
 def test_a_large_series_is_announced_before_it_is_written(monkeypatch):
     from twip_codegen.cli import simulate as cli_simulate
+    from twip_codegen.sim import record
     monkeypatch.setattr(cli_simulate, "SERIES_NOTICE_BYTES", 1e5)     # 1 s of series is about 0.24 MB
-    status, text, err = _run(["simulate", "--t-end", "1", "--json"])
+    status, text, err = _run_at_a_terminal(["simulate", "--t-end", "1", "--json"])
     assert status == 0 and "the --json time series is about 0.24 MB (1001 samples)" in err
     assert len(err.strip().splitlines()) == 1 and "--no-series" in err
-    status, _, err = _run(["simulate", "--t-end", "1", "--json", "--no-series"])
+    status, _, err = _run_at_a_terminal(["simulate", "--t-end", "1", "--json", "--no-series"])
     assert status == 0 and err == ""
+    status, _, err = _run(["simulate", "--t-end", "1", "--json"])      # not a terminal: the outcome alone
+    assert status == 0 and err == ""
+    monkeypatch.setattr(record, "NOTICE_BYTES", 1e4)                   # the record's notice, before the run
+    status, _, err = _run_at_a_terminal(["simulate", "--t-end", "1", "--no-series", "--json"])
+    assert status == 0 and err.strip() == ("twip simulate: the record holds 1 trajectory x 1001 samples of x, u, "
+                                           "sigma (float64): 0.0801 MB; a longer --dt holds less")
 
 
 def test_twip_robots_imports_no_shutil_nor_importlib_resources(tmp_path):

@@ -37,10 +37,13 @@ def cmd_simulate(args) -> int:
 
 
 def record_notice(request) -> None:
-    """One line on stderr before a run whose record is large (:data:`twip_codegen.sim.record.NOTICE_BYTES`):
-    its size (:func:`twip_codegen.sim.record.estimate`) and how to hold less."""
+    """One line on stderr (a terminal) before a run whose record is large
+    (:data:`twip_codegen.sim.record.NOTICE_BYTES`): its size (:func:`twip_codegen.sim.record.estimate`)
+    and how to hold less."""
     import sys
 
+    if not sys.stderr.isatty():        # a terminal's notice: a script or a log gets the outcome alone
+        return
     from ..core.checks import MEMORY_BUDGET
     from ..core.defaults import DEFAULT_DT
     from ..core.errors import InputError
@@ -61,11 +64,11 @@ SERIES_NOTICE_BYTES = 10e6
 
 
 def series_notice(out) -> None:
-    """One line on stderr before a large ``--json`` series is written: its size and how to leave
-    it out (``--no-series``) or write it as a file (``--csv``)."""
+    """One line on stderr (a terminal) before a large ``--json`` series is written: its size and
+    how to leave it out (``--no-series``) or write it as a file (``--csv``)."""
     import sys
     size = out.series_bytes()
-    if size > SERIES_NOTICE_BYTES:
+    if size > SERIES_NOTICE_BYTES and sys.stderr.isatty():
         print(f"twip simulate: the --json time series is about {size / 1e6:.2g} MB ({len(out.result.t)} "
               "samples), after the summary; --no-series prints the summary alone, --csv FILE writes "
               "the series to a file", file=sys.stderr, flush=True)

@@ -31,19 +31,18 @@ import shutil
 import sys
 import sysconfig
 import tempfile
-from importlib.resources import files
 from pathlib import Path
 
 from ..core.errors import BuildError
 from ..core.files import atomic_file
 from .cache import _cache_folder, _write_sidecar, cache_dir, clear_special
-from .generated import generated_dir, manifest, regenerate_hint
+from .generated import generated_dir, manifest, package_path, regenerate_hint
 from .runtime_types import controller_types
 
 __all__ = ["CFLAGS", "c_sources", "verify_generated", "library_path", "prebuilt_keys", "lane_sources",
            "lane_builds", "chosen_lane_builds", "fast_extension_path"]
 
-_CSRC = Path(str(files(__package__) / "csrc"))
+_CSRC = package_path("model", "csrc")
 # -ffp-contract=off: no FMA contraction, so that the scalar step and every lane build of the lane
 # kernel (lane_builds) execute the same IEEE operations and agree bit for bit.
 CFLAGS = ["-O2", "-std=c99", "-ffp-contract=off", "-fPIC", "-shared", "-pthread"]

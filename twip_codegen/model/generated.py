@@ -19,7 +19,7 @@ from pathlib import Path
 
 from ..core.errors import BuildError
 
-__all__ = ["generated_dir", "manifest", "parameter_specs", "regenerate_hint", "in_checkout",
+__all__ = ["generated_dir", "manifest", "parameter_specs", "regenerate_hint", "in_checkout", "package_path",
            "STATE_NAMES", "INPUT_NAMES"]
 
 STATE_NAMES = ("Xr", "Xr_dot", "theta_p", "theta_p_dot", "delta", "delta_dot")
@@ -56,6 +56,16 @@ def generated_dir() -> Path:
     return _packaged() or _CHECKOUT / "generated"
 
 
+def package_path(*parts: str) -> Path:
+    """A file or folder of the installed package, ``twip_codegen/<parts>``: beside this module for a
+    package on disk (a wheel's install, a checkout), else through ``importlib.resources``, which
+    (with tempfile, shutil and zipfile) a command on disk then does not import at start-up."""
+    if Path(__file__).is_file():
+        return Path(__file__).resolve().parents[1].joinpath(*parts)
+    from importlib.resources import files
+    return Path(str(files("twip_codegen").joinpath(*parts)))
+
+
 @lru_cache(maxsize=None)
 def _packaged() -> Path | None:
     """The wheel's generated tree, or None; looked up once (``importlib.resources.files`` costs
@@ -63,12 +73,8 @@ def _packaged() -> Path | None:
     wheel's install, a checkout) is read beside this file: ``importlib.resources`` and what it
     imports (tempfile, shutil, zipfile: 8 ms of ``twip robots``' start-up) are loaded only for a
     package that is not on disk."""
-    here = Path(__file__).resolve().parents[1]
-    if Path(__file__).is_file():
-        return (here / "_generated") if (here / "_generated").is_dir() else None
-    from importlib.resources import files
-    packaged = files("twip_codegen") / "_generated"
-    return Path(str(packaged)) if packaged.is_dir() else None
+    packaged = package_path("_generated")
+    return packaged if packaged.is_dir() else None
 
 
 # What the runtime reads of the manifest: key -> (type, type of each entry or None).

@@ -27,7 +27,6 @@ import shutil  # noqa: F401  (native.shutil: tests make the compiler lookup fail
 import sys
 import threading
 from functools import lru_cache
-from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
@@ -55,7 +54,7 @@ from .build import lane_sources as lane_sources
 from .cache import _cached, _damage
 from .cache import _sidecar as _sidecar
 from .cache import cache_dir as cache_dir
-from .generated import manifest
+from .generated import manifest, package_path
 from .runtime_types import _FAST_SIGNATURES, _I, _SIGNATURES, PLANT_KINDS, as_double_ptr, controller_types
 from .runtime_types import Simulation as Simulation
 from .runtime_types import simulation as simulation
@@ -63,6 +62,15 @@ from .runtime_types import simulation as simulation
 __all__ = ["library", "library_path", "cache_dir", "c_sources", "verify_generated", "as_double_ptr",
            "Simulation", "PLANT_KINDS", "controller_types", "layout", "control_step", "fast_library",
            "PlantBlock", "CompiledLaw"]
+
+
+def files(package: str):
+    """``importlib.resources.files(package)``; for this package on disk its folder
+    (:func:`~twip_codegen.model.generated.package_path`), without importing importlib.resources."""
+    if package == "twip_codegen" and Path(__file__).is_file():
+        return package_path()
+    from importlib.resources import files as resource_files
+    return resource_files(package)
 
 
 def _prebuilt(kind: str) -> Path | None:
