@@ -109,10 +109,31 @@ class _Help(argparse.ArgumentDefaultsHelpFormatter):
     """``--help`` shows each option's default, except where there is none (None, False) or where
     the help text states it already."""
 
+    def __init__(self, prog, indent_increment=2, max_help_position=24, width=None):
+        # argparse's own default imports shutil (and bz2, lzma) for the terminal's width
+        # on every parser built; the same width as shutil.get_terminal_size's, without them.
+        super().__init__(prog, indent_increment, max_help_position, _columns() - 2 if width is None else width)
+
     def _get_help_string(self, action):
         if action.default is None or action.default is False or "default" in (action.help or ""):
             return action.help
         return super()._get_help_string(action)
+
+
+def _columns() -> int:
+    """``shutil.get_terminal_size().columns``: ``$COLUMNS``, else the terminal of stdout, else 80."""
+    import os
+    import sys
+    try:
+        columns = int(os.environ["COLUMNS"])
+    except (KeyError, ValueError):
+        columns = 0
+    if columns <= 0:
+        try:
+            columns = os.get_terminal_size(sys.__stdout__.fileno()).columns
+        except (AttributeError, ValueError, OSError):
+            columns = 0
+    return columns if columns > 0 else 80
 
 
 class _Parser(argparse.ArgumentParser):
@@ -223,6 +244,8 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--tracking-after", type=real_option("s"), default=TRACKING_AFTER,
                    help="s: the tracking errors of --json are measured from this time on")
     p.add_argument("--json", action="store_true", help=JSON_HELP)
+    p.add_argument("--no-series", action="store_true",
+                   help="with --json: the summary alone, without the time series t, x, u, sigma")
     p.add_argument("--csv", help="write t, x, u, sigma as CSV to this file")
     p.add_argument("--mat", help="write the result, the design model (A, B, E) and the law to this MATLAB .mat file")
     p.add_argument("--log-out", help="with --sensors: write the balancer's log (one row per call: t, commands, gyro, "

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from .output import quantity, value_lines, wrote
 
-__all__ = ["cmd_simulate", "simulate_request", "print_sensor_info", "write_balancer_log"]
+__all__ = ["cmd_simulate", "simulate_request", "print_sensor_info", "write_balancer_log", "series_notice",
+           "record_notice"]
 
 #: options of ``simulate`` whose request field has another name
 _RENAMED = {"json_output": "json"}
@@ -28,14 +29,19 @@ def cmd_simulate(args) -> int:
         if args.sensors in (None, "ideal"):
             raise InputError("--log-out writes the balancer's readings: add --sensors nxt, robot or FILE")
         files.output_file(log_out, "--log-out")            # before the work, not after it
-    out = run_simulate(simulate_request(args))
+    request = simulate_request(args)
+    record_notice(request)
+    out = run_simulate(request)
     if log_out:
         write_balancer_log(out, log_out)
         out.written.append((log_out, "the balancer's log (twip identify --log)"))
     for path, what in out.written:
         wrote(args, f"{path}: {what}")
     if args.json:
-        print(out.to_json())
+        series = not getattr(args, "no_series", False)
+        if series:
+            series_notice(out)
+        print(out.to_json(series))
         return 0
     print_simulation(out)
     return 0
@@ -52,6 +58,44 @@ def write_balancer_log(out, path: str) -> None:
     data = log_from_run(out.sensor_run, out.plant, out.design, req.seed, command_samples(v_ref, t, "v_ref", "m/s"),
                         command_samples(w_ref, t, "yaw_rate_ref", "rad/s"))
     write_log(path, data, "--log-out")
+
+
+def record_notice(request) -> None:
+    """One line on stderr (a terminal) before a run whose record is large
+    (:data:`twip_codegen.sim.record.NOTICE_BYTES`): its size (:func:`twip_codegen.sim.record.estimate`)
+    and how to hold less."""
+    import sys
+
+    if not sys.stderr.isatty():        # a terminal's notice: a script or a log gets the outcome alone
+        return
+    from ..core.checks import MEMORY_BUDGET
+    from ..core.defaults import DEFAULT_DT
+    from ..core.errors import InputError
+    from ..core.resources import simulate_memory
+    from ..sim.record import NOTICE_BYTES, estimate
+    try:
+        size = estimate(1, request.t_end, request.dt or DEFAULT_DT)
+    except InputError:                 # the run itself refuses it, with the reason
+        return
+    if simulate_memory(size.samples - 1, request.json_output) > MEMORY_BUDGET:
+        return                         # refused by the run's memory estimate: that line alone
+    if size.bytes > NOTICE_BYTES:
+        print(f"twip simulate: the record holds {size}; a lower --rate holds less", file=sys.stderr, flush=True)
+
+
+#: a --json time series of more than this many bytes is announced on stderr before it is written
+SERIES_NOTICE_BYTES = 10e6
+
+
+def series_notice(out) -> None:
+    """One line on stderr (a terminal) before a large ``--json`` series is written: its size and
+    how to leave it out (``--no-series``) or write it as a file (``--csv``)."""
+    import sys
+    size = out.series_bytes()
+    if size > SERIES_NOTICE_BYTES and sys.stderr.isatty():
+        print(f"twip simulate: the --json time series is about {size / 1e6:.2g} MB ({len(out.result.t)} "
+              "samples), after the summary; --no-series prints the summary alone, --csv FILE writes "
+              "the series to a file", file=sys.stderr, flush=True)
 
 
 def print_simulation(out) -> None:

@@ -15,12 +15,11 @@ from __future__ import annotations
 import json
 import os
 from functools import lru_cache
-from importlib.resources import files
 from pathlib import Path
 
 from ..core.errors import BuildError
 
-__all__ = ["generated_dir", "manifest", "parameter_specs", "regenerate_hint", "in_checkout",
+__all__ = ["generated_dir", "manifest", "parameter_specs", "regenerate_hint", "in_checkout", "package_path",
            "STATE_NAMES", "INPUT_NAMES"]
 
 STATE_NAMES = ("Xr", "Xr_dot", "theta_p", "theta_p_dot", "delta", "delta_dot")
@@ -54,10 +53,28 @@ def generated_dir() -> Path:
             raise BuildError(f"TWIP_GENERATED={env} is not a folder: point it at a generated tree "
                              "(`make derive` writes one) or unset it")
         return Path(env)
-    packaged = files("twip_codegen") / "_generated"
-    if packaged.is_dir():
-        return Path(str(packaged))
-    return _CHECKOUT / "generated"
+    return _packaged() or _CHECKOUT / "generated"
+
+
+def package_path(*parts: str) -> Path:
+    """A file or folder of the installed package, ``twip_codegen/<parts>``: beside this module for a
+    package on disk (a wheel's install, a checkout), else through ``importlib.resources``, which
+    (with tempfile, shutil and zipfile) a command on disk then does not import at start-up."""
+    if Path(__file__).is_file():
+        return Path(__file__).resolve().parents[1].joinpath(*parts)
+    from importlib.resources import files
+    return Path(str(files("twip_codegen").joinpath(*parts)))
+
+
+@lru_cache(maxsize=None)
+def _packaged() -> Path | None:
+    """The wheel's generated tree, or None; looked up once (``importlib.resources.files`` costs
+    0.3 ms a call, and a command asks for the tree dozens of times).  A package on disk (a
+    wheel's install, a checkout) is read beside this file: ``importlib.resources`` and what it
+    imports (tempfile, shutil, zipfile: 8 ms of ``twip robots``' start-up) are loaded only for a
+    package that is not on disk."""
+    packaged = package_path("_generated")
+    return packaged if packaged.is_dir() else None
 
 
 # What the runtime reads of the manifest: key -> (type, type of each entry or None).

@@ -27,7 +27,6 @@ import shutil  # noqa: F401  (native.shutil: tests make the compiler lookup fail
 import sys
 import threading
 from functools import lru_cache
-from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
@@ -55,7 +54,7 @@ from .build import lane_sources as lane_sources
 from .cache import _cached, _damage
 from .cache import _sidecar as _sidecar
 from .cache import cache_dir as cache_dir
-from .generated import manifest
+from .generated import manifest, package_path
 from .runtime_types import _FAST_SIGNATURES, _I, _SIGNATURES, PLANT_KINDS, as_double_ptr, controller_types
 from .runtime_types import Simulation as Simulation
 from .runtime_types import simulation as simulation
@@ -63,6 +62,15 @@ from .runtime_types import simulation as simulation
 __all__ = ["library", "library_path", "cache_dir", "c_sources", "verify_generated", "as_double_ptr",
            "Simulation", "PLANT_KINDS", "controller_types", "layout", "control_step", "fast_library",
            "PlantBlock", "CompiledLaw"]
+
+
+def files(package: str):
+    """``importlib.resources.files(package)``; for this package on disk its folder
+    (:func:`~twip_codegen.model.generated.package_path`), without importing importlib.resources."""
+    if package == "twip_codegen" and Path(__file__).is_file():
+        return package_path()
+    from importlib.resources import files as resource_files
+    return resource_files(package)
 
 
 def _prebuilt(kind: str) -> Path | None:
@@ -206,8 +214,16 @@ class PlantBlock:
         self.d_is_zero = True
         lib = fast_library()
         self._dynamics, self._jacobian = lib.twip_rt_block_dynamics, lib.twip_rt_block_jacobian
-        # the extension calls the physics model's prepared functions
-        self.extension = fast_extension() if kind == "physics" else None
+        self._physics = kind == "physics"     # the extension calls the physics model's prepared functions
+        self._extension = False               # not looked up yet (None: there is none)
+
+    @property
+    def extension(self):
+        """:func:`fast_extension` for the physics model (None otherwise, or without one), looked up
+        at the first one-state call: a command that only simulates batches does not load it."""
+        if self._extension is False:
+            self._extension = fast_extension() if self._physics else None
+        return self._extension
 
     def _load(self, x, u, d) -> None:
         np.copyto(self.x, x)
@@ -221,7 +237,9 @@ class PlantBlock:
 
     def rhs(self, x, u, d):
         """``x_dot`` (6,) of one state, or None if an array does not suit."""
-        ext = self.extension
+        ext = self._extension
+        if ext is False:
+            ext = self.extension
         if ext is not None:
             out = np.empty(6)
             try:
@@ -236,7 +254,9 @@ class PlantBlock:
 
     def jacobian(self, x, u, d):
         """``(df/dx (6, 6), df/du (6, 2))`` of one state, or None if an array does not suit."""
-        ext = self.extension
+        ext = self._extension
+        if ext is False:
+            ext = self.extension
         if ext is not None:
             dfdx, dfdu = np.empty((6, 6)), np.empty((6, 2))
             try:
