@@ -25,7 +25,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 OUT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))            # derive/ (development time) is not installed
-sys.path.insert(0, str(OUT))             # bench/fresh.py (issue 38's part)
+sys.path.insert(0, str(OUT))             # bench/fresh.py (the fresh-process part)
 T_END, DT = 10.0, 1e-3
 N_STEPS = int(T_END / DT)
 X0 = np.array([0, 0.1, 0, 0, 0, 0])
@@ -72,7 +72,7 @@ def bench_startup(repeats: int) -> dict:
 
 
 def startup_table(st: dict) -> str:
-    out = ["| issue 23: start-up | goal | now: median [min, max] | |", "|---|---|---|---|"]
+    out = ["| start-up | goal | now: median [min, max] | |", "|---|---|---|---|"]
     for key, (name, goal, _) in STARTUP.items():
         value = st[key]["median"]
         out.append(f"| {name} | {_fmt(goal)} | {_span(st[key])} | {met(key, goal, value)} |")
@@ -452,7 +452,7 @@ def realloop_table(r: dict) -> str:
 
 def issue24(r: dict) -> dict:
     """Issue 24's figures of this run: {key: (text, value)}; value None: not measured."""
-    g, s, d = r.get("issue24", {}), r["single_trajectory"], r["derive"]
+    g, s, d = r.get("defaults", r.get("issue24", {})), r["single_trajectory"], r["derive"]
     loop = s["toolkit_simulate_s"]
     out = {"loop_ms": (_span(loop, 1e3), loop["median"] * 1e3),
            "derive_s": (_span(d["make_derive_end_to_end_s"]), d["make_derive_end_to_end_s"]["median"])}
@@ -472,7 +472,7 @@ def issue24(r: dict) -> dict:
 
 def table24(r: dict) -> str:
     now = issue24(r)
-    out = ["| issue 24 | goal | before | now | |", "|---|---|---|---|---|"]
+    out = ["| the defaults end to end | goal | before | now | |", "|---|---|---|---|---|"]
     for key, (name, goal, before, higher) in ISSUE24.items():
         text, value = now.get(key, ("not measured", None))
         if value is None:
@@ -578,7 +578,7 @@ def met(key: str, goal, now) -> str:
 def table(r: dict) -> str:
     s = r["single_trajectory"]
     now = issue14(r)
-    out = ["| issue 14 | goal | before | now: median [min, max] | |", "|---|---|---|---|---|"]
+    out = ["| speed against what users would write | goal | before | now: median [min, max] | |", "|---|---|---|---|---|"]
     for key, (name, goal, before) in ISSUE14.items():
         text, value = now[key]
         out.append(f"| {name} | {_fmt(goal)} | {_fmt(before)} | {text} | {met(key, goal, value)} |")
@@ -787,9 +787,9 @@ def bench_report(quick: bool) -> dict:
 PARTS = {"derive": lambda q: bench_derive(1 if q else 3), "single": bench_single,
          "overhead": lambda q: bench_overhead(), "batch": lambda q: bench_batch(1000 if q else 10000, 500),
          "dask": lambda q: bench_dask(50 if q else 100), "firmware": lambda q: bench_firmware(),
-         "startup": lambda q: bench_startup(3 if q else 10), "issue24": lambda q: bench_issue24(),
+         "startup": lambda q: bench_startup(3 if q else 10), "defaults": lambda q: bench_issue24(),
          "sensors": bench_sensors, "realloop": bench_realloop, "identify": bench_identify, "report": bench_report,
-         "issue38": lambda q: import_module("fresh").bench_issue38(q)}
+         "fresh": lambda q: import_module("fresh").bench_issue38(q)}
 RESULT_KEYS = {"single": "single_trajectory"}      # a part's key in results.json, if not its name
 OPTIONAL = {"dask"}                                 # extras: a failure is reported, the bench goes on
 

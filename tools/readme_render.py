@@ -152,7 +152,7 @@ def make_cost(block: Block, tmp: Path) -> str:
                              "load average before / after"], rows), "",
                       f"Measured by `make readme` on {machine()}, one command after the other; CPU time is "
                       "user + system of the command and its children. The figures against the goals, on a "
-                      "quiet machine, are `make bench`'s (`bench/run.py --part issue24`)."])
+                      "quiet machine, are `make bench`'s (`bench/run.py --part defaults`)."])
 
 
 def make_saturation(block: Block, tmp: Path) -> str:
