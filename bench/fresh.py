@@ -243,8 +243,8 @@ def table(r: dict) -> str:
     """The part's table: each figure's first call in a fresh process (best of the processes,
     their median) and warm, beside its anchor's."""
     g = lambda v: f"{v:.3g}"  # noqa: E731
-    rows = ["| fresh process and warm (2 cores, shared machine: best of several fresh processes, median in brackets; CPU "
-            "time: user + system of the process, all its threads) | goal | "
+    rows = ["| fresh process and warm (2 cores, shared machine: best of several fresh processes, median in "
+            "brackets; CPU time: user + system of the process, all its threads) | goal | "
             "first call, fresh process | warm | anchor: first call / warm | |", "|---|---|---|---|---|---|"]
     anchor = r["batch_anchor"]
     for key in ("batch_default", "batch_metrics", "batch_float32"):

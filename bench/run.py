@@ -578,7 +578,8 @@ def met(key: str, goal, now) -> str:
 def table(r: dict) -> str:
     s = r["single_trajectory"]
     now = issue14(r)
-    out = ["| speed against what users would write | goal | before | now: median [min, max] | |", "|---|---|---|---|---|"]
+    out = ["| speed against what users would write | goal | before | now: median [min, max] | |",
+           "|---|---|---|---|---|"]
     for key, (name, goal, before) in ISSUE14.items():
         text, value = now[key]
         out.append(f"| {name} | {_fmt(goal)} | {_fmt(before)} | {text} | {met(key, goal, value)} |")
