@@ -114,7 +114,8 @@ def test_wheel_has_package_data_and_no_derive(installed):
     template_dir = ROOT / "twip_codegen" / "firmware" / "templates" / "firmware"
     templates = {p.name for p in template_dir.iterdir() if p.is_file()}
     assert {f"twip_codegen/_generated/{g}" for g in generated} <= set(names)
-    assert {"manifest.json", "errata.json", "ERRATA.md", "MODEL.md", "c/twip_f32.c", "c/twip.h"} <= generated
+    assert {"manifest.json", "errata.json", "ERRATA.md", "MODEL.md", "c/twip_f32.c", "c/twip.h",
+            "casadi/twip_dynamics.casadi"} <= generated
     assert {f"twip_codegen/firmware/templates/firmware/{t}" for t in templates} <= set(names)
     # The example scripts ship too (CMakeLists.txt; tests/test_examples.py runs them from the checkout).
     assert {f"twip_codegen/examples/{p.name}" for p in (ROOT / "examples").glob("*.py")} <= set(names)

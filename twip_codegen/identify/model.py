@@ -1,13 +1,15 @@
 """The ``physics`` model as a CasADi expression with the robot parameters symbolic, for identification.
 
-``generated/`` ships the derived dynamics as compiled C (``twip_cas_dynamics``, parameters as an
-input) but no CasADi-loadable expression: ``casadi.external`` cannot differentiate that C with
-respect to the parameters (no ``jac_`` functions are generated for it, and finite differences in
-an NLP of thousands of shooting nodes are too slow and too inexact).  So the expression is built
-here from what ``generated/MODEL.md`` prints for the model ``physics`` (eq. 12 in the form
-``M(theta_p) q_ddot = b(x, u)``, zero disturbance), and ``tests/test_identify_model.py`` checks it
-against the compiled generated dynamics at random states, inputs and robots (one source of truth:
-the derivation; this is its transcription, tested).
+The expression is the derivation's own: ``make derive`` writes the SX function ``twip_cas_dynamics``
+of ``derive/codegen/functions.py`` (eq. 12, ``x_dot = f(x) + g(x) u + h(x) d``, parameters an
+input), the very function whose C is ``generated/c/twip_cas.c``, serialized with
+``casadi.Function.save`` as ``generated/casadi/twip_dynamics.casadi`` (its provenance and sha256 in
+``manifest.json``).  It is loaded here once (:func:`dynamics_function`), from the generated tree the
+runtime uses (:func:`twip_codegen.model.generated.generated_dir`) and checked against its manifest
+hash; nothing is transcribed.  CasADi differentiates it with respect to ``p`` as with respect to
+``x`` (``casadi.external`` on the compiled C could not: no ``jac_`` functions are generated for it).
+``tests/test_identify_model.py`` checks that the loaded function and the compiled generated C agree,
+values and parameter Jacobian.
 
 State ``x = [Xr (m), Xr_dot (m/s), theta_p (rad), theta_p_dot (rad/s), delta (rad), delta_dot
 (rad/s)]`` (eq. 13), input ``u = [V_L, V_R]`` (V), parameters ``p`` in the order of the manifest
@@ -16,11 +18,16 @@ State ``x = [Xr (m), Xr_dot (m/s), theta_p (rad), theta_p_dot (rad/s), delta (ra
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import casadi as ca
 
-from ..model.generated import parameter_specs
+from ..core.errors import BuildError
+from ..model.generated import generated_dir, manifest, parameter_specs, regenerate_hint
 
-__all__ = ["physics_rhs", "rk4_step", "encoder_angles", "parameter_index"]
+__all__ = ["physics_rhs", "rk4_step", "encoder_angles", "parameter_index", "dynamics_function"]
+
+_ROLE = "dynamics"            # the manifest's ``serialized`` entry (derive/__main__.py: SERIALIZED)
 
 
 def parameter_index() -> dict:
@@ -33,8 +40,47 @@ def _named(p) -> dict:
     return {key: p[i] for key, i in idx.items()}
 
 
+@lru_cache(maxsize=None)
+def dynamics_function() -> ca.Function:
+    """The generated ``twip_cas_dynamics(x (6), u (2), d (3), p (n_p)) -> xdot (6)``, an SX
+    :class:`casadi.Function` loaded once from the generated tree.
+
+    Raises
+    ------
+    BuildError
+        If the manifest lists no serialized dynamics (a tree written before it was generated), the
+        file is missing, differs from its manifest hash, cannot be loaded, or its inputs are not the
+        manifest's sizes; the message says how to regenerate.
+    """
+    from ..model.build import _listed_bytes
+    data = manifest()
+    entry = data.get("serialized", {}).get(_ROLE) if isinstance(data.get("serialized"), dict) else None
+    if not isinstance(entry, dict) or not isinstance(entry.get("file"), str):
+        raise BuildError(f"{generated_dir() / 'manifest.json'} lists no serialized CasADi dynamics "
+                         f"(written by `make derive` since the identification loads it): {regenerate_hint()}")
+    name = entry["file"]
+    digest = data["files"].get(name)
+    if digest is None:
+        raise BuildError(f"{generated_dir() / 'manifest.json'} has no hash of {name}: {regenerate_hint()}")
+    _listed_bytes(name, digest)                 # present and as generated, or a BuildError that says so
+    path = generated_dir() / name
+    try:
+        f = ca.Function.load(str(path))
+    except RuntimeError as err:
+        first = (str(err).strip().splitlines() or ["?"])[-1]
+        raise BuildError(f"{path} cannot be loaded by CasADi {ca.__version__} ({first}): "
+                         f"{regenerate_hint()}") from None
+    want = [6, 2, 3, len(parameter_specs())]
+    if f.n_in() != 4 or [f.numel_in(i) for i in range(4)] != want or f.n_out() != 1 or f.numel_out(0) != 6:
+        raise BuildError(f"{path}: {f} is not x (6), u (2), d (3), p ({want[3]}) -> xdot (6): "
+                         f"{regenerate_hint()}")
+    return f
+
+
 def physics_rhs(x, u, p):
-    """``x_dot`` of the ``physics`` model (eq. 12 with ``d = 0``), a CasADi expression.
+    """``x_dot`` of the ``physics`` model (eq. 12 with ``d = 0``), a CasADi expression: the
+    generated function (:func:`dynamics_function`) called on ``x``, ``u``, zero and ``p`` (inlined
+    into SX arguments, a call node of MX ones).
 
     Parameters
     ----------
@@ -46,32 +92,7 @@ def physics_rhs(x, u, p):
     -------
     casadi expression (6,)
     """
-    q = _named(p)
-    g, Mp, Jp, Jpd = q["gravity"], q["body_mass"], q["body_pitch_inertia"], q["body_yaw_inertia"]
-    l = q["com_distance"]  # noqa: E741 (the paper's symbol, as in derive/)
-    Mw, Jw, r, D = q["wheel_mass"], q["wheel_inertia"], q["wheel_radius"], q["track_width"]
-    Km, Ke, R, n = q["torque_constant"], q["back_emf_constant"], q["armature_resistance"], q["gear_ratio"]
-    Jm, fm, fw = q["rotor_inertia"], q["motor_friction"], q["floor_friction"]
-    xd, th, thd, dd = x[1], x[2], x[3], x[5]
-    VL, VR = u[0], u[1]
-    s, c = ca.sin(th), ca.cos(th)
-    Jmn = Jm * n**2
-    KK = Ke * Km * n**2
-    # M(theta_p) of eq. (12), the [Xr, theta_p] block and the yaw entry
-    m11 = (2 * Jmn + 2 * Jw + Mp * r**2 + 2 * Mw * r**2) / r**2
-    m12 = (-2 * Jmn + Mp * l * r * c) / r
-    m22 = 2 * Jmn + Jp + Mp * l**2
-    m33 = (D**2 * Jmn + D**2 * Jw + D**2 * Mw * r**2 + 2 * Jpd * r**2) / (2 * r**2)
-    b1 = (-2 * KK * xd + 2 * KK * r * thd + Km * (VL + VR) * n * r + Mp * R * l * r**2 * thd**2 * s
-          - 2 * R * xd * fm - 2 * R * xd * fw + 2 * R * fm * r * thd) / (R * r**2)
-    b2 = (2 * KK * xd - 2 * KK * r * thd - Km * (VL + VR) * n * r + Mp * R * g * l * r * s
-          + 2 * R * xd * fm - 2 * R * fm * r * thd) / (R * r)
-    b3 = -D * (D * KK * dd + D * R * dd * fm + D * R * dd * fw + Km * VL * n * r - Km * VR * n * r) / (2 * R * r**2)
-    det = m11 * m22 - m12**2
-    xdd = (m22 * b1 - m12 * b2) / det
-    thdd = (m11 * b2 - m12 * b1) / det
-    ddd = b3 / m33
-    return ca.vertcat(xd, xdd, thd, thdd, dd, ddd)
+    return dynamics_function()(x, u, ca.DM.zeros(3), p)
 
 
 def rk4_step(x, u, p, h, substeps: int = 1):
