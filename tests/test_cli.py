@@ -105,3 +105,18 @@ def test_errata_command_prints_every_row():
     assert len(body) == len(rows)
     for line, row in zip(body, rows):
         assert row["where"] in line and f"printed {row['printed']}" in line
+
+
+def test_simulate_plot_writes_the_runs_png_and_refuses_a_bad_name_before_the_run(tmp_path):
+    png = tmp_path / "s.png"
+    out = twip_cli("simulate", "--controller", "lqr", "--t-end", "2", "--plot", str(png))
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.splitlines()[0] == f"wrote {png}: the run's figure (Result.plot())"
+    data = png.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    width, height = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    assert (width, height) == (round(11 * 110), round(6.6 * 110))        # Result.plot()'s size at 110 dpi
+    assert [p.name for p in tmp_path.iterdir()] == ["s.png"]              # no temporary left
+    assert_usage_error(["simulate", "--plot", str(tmp_path / "s.pdf")], ["--plot", ".png"])
+    assert_usage_error(["simulate", "--plot", str(tmp_path / "no" / "s.png")], ["--plot", "does not exist"])
+    assert not (tmp_path / "s.pdf").exists()

@@ -40,7 +40,12 @@ def test_plot_result_shows_band_styles_legend_outside_and_caption(run):
     end = motion_end(res.t, res.x[:, :5])
     for ax in fig.axes:
         assert ax.get_xlim() == pytest.approx((0.0, end)) and ax.get_legend() is None
-    assert all(ax.patches for ax in fig.axes[:5])                  # the shaded band of each state
+    moved = [k for k in range(5) if np.max(np.abs(res.x[:, k])) > 1e-9]
+    assert moved == [0, 1, 2, 3]                                   # a straight run: the yaw is rounding
+    assert all(fig.axes[k].patches for k in moved)                 # the shaded band of each moving state
+    yaw = fig.axes[4]                                              # drawn as 0, and its title says so
+    assert not yaw.patches and not np.any(yaw.get_lines()[0].get_ydata()) and "< 1e-9 rad" in yaw.get_title()
+    assert yaw.get_ylim() == (-1.0, 1.0) and "rounding" in fig._supxlabel.get_text()
     voltages = fig.axes[5].get_lines()
     assert voltages[0].get_linestyle() != voltages[1].get_linestyle()   # V_L and V_R apart
     assert fig.legends and fig._supxlabel is not None and "band" in fig._supxlabel.get_text()

@@ -225,6 +225,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help=JSON_HELP)
     p.add_argument("--csv", help="write t, x, u, sigma as CSV to this file")
     p.add_argument("--mat", help="write the result, the design model (A, B, E) and the law to this MATLAB .mat file")
+    p.add_argument("--plot", metavar="FILE.png",
+                   help="write a PNG of the run (the state and the voltages against time, Result.plot(); "
+                        "needs matplotlib, the [plot] extra)")
     p.add_argument("--log-out", help="with --sensors: write the balancer's log (one row per call: t, commands, gyro, "
                                      "encoders, battery, PWM) as CSV, the format twip identify reads")
     p.set_defaults(func=_vocabulary(cmd_simulate))

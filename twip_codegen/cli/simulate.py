@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from .output import quantity, value_lines, wrote
 
-__all__ = ["cmd_simulate", "simulate_request", "print_sensor_info", "write_balancer_log"]
+__all__ = ["cmd_simulate", "simulate_request", "print_sensor_info", "write_balancer_log", "check_plot_file",
+           "write_plot"]
 
 #: options of ``simulate`` whose request field has another name
 _RENAMED = {"json_output": "json"}
@@ -28,7 +29,13 @@ def cmd_simulate(args) -> int:
         if args.sensors in (None, "ideal"):
             raise InputError("--log-out writes the balancer's readings: add --sensors nxt, robot or FILE")
         files.output_file(log_out, "--log-out")            # before the work, not after it
+    plot = getattr(args, "plot", None)
+    if plot:
+        check_plot_file(plot)
     out = run_simulate(simulate_request(args))
+    if plot:
+        write_plot(out, plot)
+        out.written.append((plot, "the run's figure (Result.plot())"))
     if log_out:
         write_balancer_log(out, log_out)
         out.written.append((log_out, "the balancer's log (twip identify --log)"))
@@ -39,6 +46,31 @@ def cmd_simulate(args) -> int:
         return 0
     print_simulation(out)
     return 0
+
+
+def check_plot_file(path: str) -> None:
+    """Refuse ``--plot FILE`` before the run: not a ``.png`` name, matplotlib missing, or a place
+    that cannot be written (one line each, exit status 2)."""
+    from pathlib import Path
+
+    from ..core import files
+    from ..core.errors import InputError
+    from ..core.extras import require
+    if Path(path).suffix.lower() != ".png":
+        raise InputError(f"--plot {path}: the figure is a PNG; give a file name ending in .png")
+    require("matplotlib.figure", "--plot")
+    files.output_file(path, "--plot")
+
+
+def write_plot(out, path: str) -> None:
+    """The run's :meth:`~twip_codegen.sim.simulate.Result.plot` (with the voltage limit) as a PNG,
+    written atomically (nothing is left half-written)."""
+    from ..core import files
+    res = out.result
+    fig = res.plot(u_max=out.controller.u_max,
+                   title=f"{out.plant.robot.name}, plant {out.request.model}, controller {out.controller.name}")
+    with files.atomic_file(path, "--plot", suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
 
 
 def write_balancer_log(out, path: str) -> None:

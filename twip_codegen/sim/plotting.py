@@ -20,7 +20,7 @@ from ..core.extras import require
 from ..model.generated import INPUT_NAMES
 from .interop import UNITS
 
-__all__ = ["plot_result", "motion_end", "caption", "BAND", "LINE_STYLES"]
+__all__ = ["plot_result", "motion_end", "caption", "BAND", "LINE_STYLES", "NEGLIGIBLE"]
 
 PANELS = (("Xr", 0, "position"), ("Xr_dot", 1, "speed"), ("theta_p", 2, "pitch"),
           ("theta_p_dot", 3, "pitch rate"), ("delta", 4, "yaw"))
@@ -28,6 +28,9 @@ PANELS = (("Xr", 0, "position"), ("Xr_dot", 1, "speed"), ("theta_p", 2, "pitch")
 BAND = 0.02
 #: line styles in order, so that traces drawn over each other stay apart
 LINE_STYLES = ("-", "--", ":", "-.", (0, (5, 2)), (0, (3, 1, 1, 1)))
+#: a signal whose largest excursion is below this (SI units) did not move: rounding, drawn as 0
+NEGLIGIBLE = 1e-9
+_NEG_TEXT = f"{NEGLIGIBLE:g}".replace("e-0", "e-")
 
 
 def motion_end(t: np.ndarray, signals: np.ndarray, band: float = BAND, margin: float = 1.5,
@@ -51,8 +54,8 @@ def motion_end(t: np.ndarray, signals: np.ndarray, band: float = BAND, margin: f
                 last = max(last, float(t[np.nonzero(ok)[0][-1]]))
                 continue
             peak = np.max(np.abs(trace), axis=0)
-            # a signal that never moved (its largest excursion below 1e-9 in SI units) sets no end
-            outside = np.any(np.abs(trace) > band * np.where(peak > 1e-9, peak, np.inf), axis=1)
+            # a signal that never moved (its largest excursion below NEGLIGIBLE, SI units) sets no end
+            outside = np.any(np.abs(trace) > band * np.where(peak > NEGLIGIBLE, peak, np.inf), axis=1)
             if outside.any():
                 last = max(last, float(t[np.nonzero(outside)[0][-1]]))
     return float(min(t[-1], max(at_least, margin * last)))
@@ -81,7 +84,9 @@ def plot_result(result, title: str | None = None, figsize=(11, 6.6), u_max: floa
     matplotlib.figure.Figure
         Six axes (2 x 3); ``fig.axes[k]`` in the order of :data:`PANELS`, then the voltages.  The
         time axis ends at :func:`motion_end` of the states; each state's panel shades its
-        :data:`BAND` (2 %) settling band; ``V_L`` is solid and ``V_R`` dashed (equal voltages
+        :data:`BAND` (2 %) settling band; a state whose largest excursion is below :data:`NEGLIGIBLE`
+        (rounding noise, e.g. the yaw of a straight run) is drawn as 0 and its title says so; ``V_L``
+        is solid and ``V_R`` dashed (equal voltages
         would hide one); the legend is outside the axes and a caption is under them.
     """
     Figure = require("matplotlib.figure", "plots").Figure
@@ -93,14 +98,20 @@ def plot_result(result, title: str | None = None, figsize=(11, 6.6), u_max: floa
     end = motion_end(t, xs[..., :5])
     fig = Figure(figsize=figsize, layout="constrained")
     axes = fig.subplots(2, 3, sharex=True).ravel()
+    flat = []
     for ax, (name, k, label) in zip(axes, PANELS):
-        ax.plot(t, xs[:, :, k].T, linewidth=width, color="C0")
         with np.errstate(invalid="ignore"):
             peak = float(np.nanmax(np.abs(xs[:, :, k]))) if np.isfinite(xs[:, :, k]).any() else 0.0
-        if peak > 0:
+        if peak < NEGLIGIBLE:           # rounding noise (e.g. the yaw of a straight run): drawn as 0
+            ax.plot(t, np.where(np.isfinite(xs[:, :, k]), 0.0, np.nan).T, linewidth=width, color="C0")
+            ax.set_ylim(-1, 1)
+            ax.set_title(f"{label} (0: |{name}| < {_NEG_TEXT} {UNITS[name]})")
+            flat.append(label)
+        else:
+            ax.plot(t, xs[:, :, k].T, linewidth=width, color="C0")
             ax.axhspan(-BAND * peak, BAND * peak, color="C2", alpha=0.3, linewidth=0)
+            ax.set_title(label)
         ax.set_ylabel(f"{name} ({UNITS[name]})")
-        ax.set_title(label)
     ax = axes[5]
     for j, name in enumerate(INPUT_NAMES):
         ax.plot(t, us[:, :, j].T, linewidth=width + (0.8 if j == 0 else 0), color=f"C{j + 1}",
@@ -129,5 +140,7 @@ def plot_result(result, title: str | None = None, figsize=(11, 6.6), u_max: floa
     caption(fig, f"The state and the motor voltages against time, {shown}"
                  + (f", {xs.shape[0]} trajectories" if batch else "")
                  + f". Shaded: each state's {BAND:.0%} settling band (of its largest excursion from the "
-                 "upright equilibrium, 0).")
+                 "upright equilibrium, 0)."
+                 + (f" {', '.join(flat).capitalize()}: below {_NEG_TEXT} in SI units throughout, rounding "
+                    "noise, drawn as 0." if flat else ""))
     return fig
