@@ -17,7 +17,7 @@ import pytest
 from twip_codegen import cli
 from twip_codegen.cli.output import quantity, value_lines
 from twip_codegen.core import checks
-from twip_codegen.model.plant import MODELS
+from twip_codegen.model.plant import MODELS, NONLINEAR
 from twip_codegen.model.robot_keys import template_text
 
 
@@ -57,11 +57,24 @@ def test_every_option_has_help_and_the_rate_is_in_hz_everywhere():
                 assert formatter._get_help_string(action) == action.help, (name, action.option_strings)
 
 
-def test_every_command_with_a_model_takes_the_same_choices():
+def test_every_command_with_a_model_lists_what_it_accepts_in_the_same_names():
+    seen = {}
     for name, command in _commands().items():
         for action in command._actions:
             if "--model" in action.option_strings:
-                assert tuple(action.choices) == MODELS, name
+                seen[name] = tuple(action.choices)
+    # the same names in the same order everywhere; a command that runs a nonlinear plant lists those alone
+    assert seen == {"linearize": MODELS, "simulate": MODELS, "report": NONLINEAR, "export": NONLINEAR,
+                    "robustness": NONLINEAR}
+    for name in ("report", "export", "robustness"):
+        status, _, err = _run([name, "--model", "paper", "--out", "nowhere"])
+        assert status == 2 and len(err.strip().splitlines()) == 1 and "'physics', 'physics-3d'" in err, err
+
+
+def test_an_option_a_command_does_not_take_names_that_commands_help():
+    status, _, err = _run(["design", "--model", "physics"])
+    assert status == 2 and err.strip() == ("twip design: error: unrecognized arguments: --model physics "
+                                           "(see twip design --help)"), err
 
 
 def test_dt_is_a_deprecated_alias_of_rate_with_a_one_line_notice():
@@ -74,6 +87,9 @@ def test_dt_is_a_deprecated_alias_of_rate_with_a_one_line_notice():
     assert len(notice) == 1 and "--dt is deprecated" in notice[0] and "--rate 500" in notice[0]
     status, _, err = _run(argv + ["--rate", "500", "--dt", "0.002"])
     assert status == 2 and "give --rate alone" in err
+    for other in (["--t-end", "1x"], ["--robot", "nosuch"]):        # another error: that line alone
+        status, _, err = _run(argv + ["--dt", "0.002"] + other)
+        assert status == 2 and len(err.strip().splitlines()) == 1 and "deprecated" not in err, err
 
 
 def test_a_row_name_is_its_controller_and_surface():
@@ -88,7 +104,7 @@ def test_a_row_name_is_its_controller_and_surface():
     (["simulate", "--t-end", "10s"], ["'10s': write 10; the unit is s"]),
     (["simulate", "--rate", "1kHz"], ["write the number alone, in Hz"]),
     (["simulate", "--v-ref", "0.3m/s", "--t-end", "1"], ["write 0.3; the unit is m/s"]),
-    (["report", "--model", "paper", "--out", "nowhere"], ["--model paper", "physics, physics-3d"]),
+    (["simulate", "--model", "paper", "--t-end", "1"], ["--surface designed", "--controller lqr"]),
 ])
 def test_errors_say_the_fix_in_one_line(argv, words):
     status, _, err = _run(argv)

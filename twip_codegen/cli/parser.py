@@ -51,11 +51,12 @@ VOLTAGE_HELP = "voltage limit, V (default: the robot's); every law is designed f
 
 
 class _DeprecatedPeriod(argparse.Action):
-    """``--dt`` (s), kept for one release as a hidden alias of ``--rate`` (Hz): a one-line notice."""
+    """``--dt`` (s), kept for one release as a hidden alias of ``--rate`` (Hz): a one-line notice,
+    printed once the command has run (an error instead is the only line)."""
 
     def __call__(self, parser, namespace, values, option_string=None):
-        print(f"{parser.prog}: note: --dt is deprecated and will be removed in the next release; "
-              f"use --rate {_rate_text(values)} (Hz)", file=sys.stderr)
+        namespace.dt_note = (f"{parser.prog}: note: --dt is deprecated and will be removed in the next release; "
+                             f"use --rate {_rate_text(values)} (Hz)")
         namespace.dt_deprecated = values
 
 
@@ -90,10 +91,6 @@ def _vocabulary(func):
                 args.dt = checks.control_period(dt, "--dt")
             else:
                 args.dt = args.dt_default
-        needed = getattr(args, "nonlinear_plant", None)        # the same --model choices everywhere
-        if needed is not None and args.model not in needed:
-            raise InputError(f"--model {args.model}: twip {args.command} runs a nonlinear plant, one of "
-                             f"{', '.join(needed)} (its laws are designed on physics-linear)")
         controller = getattr(args, "controller", None)
         if controller is not None and controller not in controller_names() and controller != "all":
             from ..control import comparison_rows
@@ -101,7 +98,10 @@ def _vocabulary(func):
             args.controller = name
             for key, value in overrides.items():
                 setattr(args, key, value)
-        return func(args)
+        status = func(args)
+        if getattr(args, "dt_note", None):
+            print(args.dt_note, file=sys.stderr)
+        return status
     return run
 
 
@@ -129,6 +129,17 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+    def parse_args(self, args=None, namespace=None):
+        """As argparse's, but an option the command does not take is refused by the command's parser,
+        so that the hint names its help (``twip design --help``), not the top level's."""
+        found, extra = self.parse_known_args(args, namespace)
+        if extra:
+            sub = next((a for a in self._actions if isinstance(a, argparse._SubParsersAction)), None)
+            command = getattr(found, "command", None)
+            (sub.choices[command] if sub is not None and command in sub.choices else self).error(
+                f"unrecognized arguments: {' '.join(extra)}")
+        return found
 
 
 def controller_names() -> tuple:
@@ -247,10 +258,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--surface", default=DEFAULT_SURFACE,
                    help="the surface of row smc-robust: robust (designed now) or a surface file")
     p.add_argument("--voltage-limit", type=real_option("V"), help=VOLTAGE_HELP)
-    p.add_argument("--model", default="physics", choices=PLANT_MODELS,
+    p.add_argument("--model", default="physics", choices=NONLINEAR_MODELS,
                    help="the nonlinear plant of Table II and the figures, physics or physics-3d (default: physics, "
-                        "the paper's planar comparison); the other plant is physics-linear")
-    p.set_defaults(func=_vocabulary(cmd_report), nonlinear_plant=NONLINEAR_MODELS)
+                        "the paper's planar comparison); the laws are designed on physics-linear")
+    p.set_defaults(func=_vocabulary(cmd_report))
 
     p = sub.add_parser("export", help="a firmware bundle for the QEMU mps2-an386 board (Cortex-M4F)")
     p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
@@ -272,15 +283,15 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--x0", default=X0_TEXT, help="initial state of the built-in plant")
     p.add_argument("--t-end", type=real_option("s"), default=DEFAULT_T_END, help="duration of the built-in test, s")
     p.add_argument("--out", required=True, help="folder to write (new or empty)")
-    p.add_argument("--model", default="physics", choices=PLANT_MODELS,
+    p.add_argument("--model", default="physics", choices=NONLINEAR_MODELS,
                    help="the plant of the firmware's built-in closed loop (and of the host's reference run): "
-                        "physics or physics-3d")
+                        "physics or physics-3d (the law is designed on physics-linear)")
     p.add_argument("--report", action="store_true",
                    help="measure code size, stack and instructions (needs the ARM toolchain and QEMU)")
     p.add_argument("--uncertified", action="store_true",
                    help="--api nxtosek: write the folder even when the law is not certified for the loop "
                         "that runs (twip design --sensors shows why)")
-    p.set_defaults(func=_vocabulary(cmd_export), nonlinear_plant=NONLINEAR_MODELS)
+    p.set_defaults(func=_vocabulary(cmd_export))
 
     p = sub.add_parser("robustness", help="Monte Carlo over parameters, disturbances, limits, rate, noise")
     p.add_argument("--robot", default="nxtway-gs", help="preset name or TOML file")
@@ -312,14 +323,14 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--surface", default=DEFAULT_SURFACE,
                    help="the surface of row smc-robust: robust (designed now over the study's box, rate "
                         "and voltage limit) or a surface file")
-    p.add_argument("--model", default="physics", choices=PLANT_MODELS,
+    p.add_argument("--model", default="physics", choices=NONLINEAR_MODELS,
                    help="the sampled robots' plant, physics or physics-3d (controllers are designed on "
                         "physics-linear)")
     p.add_argument("--json", action="store_true", help=JSON_HELP)
     p.add_argument("--out", help="folder for robustness.md, robustness.json and histograms")
     p.add_argument("--force", action="store_true",
                    help="write into a non-empty --out folder that is not an earlier study")
-    p.set_defaults(func=_vocabulary(cmd_robustness), nonlinear_plant=NONLINEAR_MODELS)
+    p.set_defaults(func=_vocabulary(cmd_robustness))
 
     p = sub.add_parser("design", help="robust sliding-mode design for sampled control over a parameter box; "
                                       "with --sensors, every law designed and certified for the loop that runs")

@@ -312,7 +312,9 @@ def _design(plant, spread, distributions, rate, voltage_limit, poles, yaw_pole, 
     Ab, Bb = _linear_models(params)
     Gb = zoh(Ab, Bb, dt)[1] if sampled else Bb
     if plant.model == "paper":
-        raise InputError("the robust design needs the physics model (its box is of physical parameters)")
+        raise InputError("the robust surface is designed on the physics model (its box is of physical parameters), "
+                         "not on the paper's linear form: with --model paper use --surface designed or paper, "
+                         "or another law (--controller lqr)")
     if poles is not None:
         poles = np.asarray(poles, dtype=complex)
         yaw = float(POLE_FAMILY[0] * abs(poles).min()) if yaw_pole is None else float(yaw_pole)
