@@ -5,6 +5,8 @@ real time."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -69,3 +71,30 @@ def test_the_animation_covers_the_whole_run_and_the_motion_at_real_time(run, tmp
     from PIL import Image
     with Image.open(animate(res, twip.load_robot("nxtway-gs"), tmp_path / "r.gif")) as im:
         assert im.n_frames == len(frames)
+
+
+def test_report_study_figures_have_worded_titles_and_legends_off_the_data(tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
+
+    from twip_codegen.studies.margins import MARGINS
+    from twip_codegen.studies.report_figures import _study_figures
+    saved = {}
+    real = Figure.savefig
+
+    def keep(fig, path, *args, **kwargs):
+        saved[Path(path).name] = fig
+        return real(fig, path, *args, **kwargs)
+    monkeypatch.setattr(Figure, "savefig", keep)
+    names, total = ["smc-robust", "smc-designed", "lqr"], 20
+    samples = [{"fell": False, "angle_settling_time": 0.5 + 0.01 * i} for i in range(total)]
+    extra = {"margins": {n: {"margins": {k: 1.0 + i for k in MARGINS}} for i, n in enumerate(names)},
+             "box": {"samples": total, "spread": 0.2,
+                     "controllers": {n: {"samples": samples, "settled": 1.0} for n in names}}}
+    assert _study_figures({"physics": {n: {} for n in names}}, extra, tmp_path) == ["margins.png", "robustness.png"]
+    titles = [ax.get_title() for ax in saved["margins.png"].axes]
+    assert len(titles) == len(MARGINS) and not any(key in t for t in titles for key in MARGINS), titles
+    fig = saved["robustness.png"]                   # full bars reach the top: the legend is off the axes
+    fig.canvas.draw()
+    assert fig.legends and not any(ax.get_legend() for ax in fig.axes)
+    box = fig.legends[0].get_window_extent()
+    assert not any(box.overlaps(ax.get_window_extent()) for ax in fig.axes)

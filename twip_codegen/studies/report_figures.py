@@ -189,6 +189,16 @@ def _comparison_figures(comparison: dict, out: Path, u_max: float) -> list[str]:
     return files
 
 
+def _margin_titles(settings: dict) -> dict:
+    """What each margin of :data:`~twip_codegen.studies.margins.MARGINS` is, in words (its JSON key
+    is for programs): the panel titles of margins.png."""
+    push = settings.get("push_duration")
+    return {"step_offset_V": "constant voltage offset", "pulse_50ms_V": "50 ms voltage pulse",
+            "pulse_100ms_V": "100 ms voltage pulse",
+            "push_N": "push on the chassis" + (f", {push:g} s" if push is not None else ""),
+            "tilt0_rad": "initial tilt theta_p(0)", "speed0_mps": "initial speed Xr_dot(0)"}
+
+
 def _study_figures(comparison: dict, extra: dict, out: Path) -> list[str]:
     """The disturbance margins (bars) and the box's up and settled counts and the settling-time
     spread (box plots over at least :data:`MIN_BOX_ROBOTS` robots)."""
@@ -197,7 +207,9 @@ def _study_figures(comparison: dict, extra: dict, out: Path) -> list[str]:
     files = []
     margins = extra.get("margins")
     if margins:
+        from ..core.defaults import MARGIN_SETTINGS
         from .margins import MARGINS, UNITS
+        titles = _margin_titles(MARGIN_SETTINGS)
         names = list(margins)
         fig = Figure(figsize=(11, 5), layout="constrained")
         axes = fig.subplots(2, 3).ravel()
@@ -205,7 +217,7 @@ def _study_figures(comparison: dict, extra: dict, out: Path) -> list[str]:
             values = [margins[n]["margins"][key] for n in names]
             ax.bar(np.arange(len(names)), values, color=[colors[n] for n in names])
             ax.set_xticks(np.arange(len(names)), names, rotation=45, fontsize=7, ha="right")
-            ax.set_title(f"{key} ({UNITS[key]})", fontsize=9)
+            ax.set_title(f"{titles.get(key, key)} ({UNITS[key]})", fontsize=9)
             ax.grid(True, axis="y", alpha=0.3)
         fig.suptitle("disturbance margins: the largest disturbance held (bisection to 1 %)")
         caption(fig, "Each bar: the largest disturbance of that kind the controller holds on the nominal robot "
@@ -226,7 +238,7 @@ def _study_figures(comparison: dict, extra: dict, out: Path) -> list[str]:
     left.set_ylim(0, 1.08 * total)
     left.set_ylabel(f"robots (of {total})")
     left.set_title(f"+-{extra['box']['spread']:.0%} box, {total} robots")
-    left.legend(fontsize=8)
+    fig.legend(*left.get_legend_handles_labels(), loc="outside upper left", ncols=2, fontsize=8)
     data = [[s["angle_settling_time"] for s in box[n]["samples"] if not s["fell"]
              and math.isfinite(s["angle_settling_time"])] for n in names]
     keep = [i for i, d in enumerate(data) if len(d) >= MIN_BOX_ROBOTS]
