@@ -17,6 +17,7 @@ import pytest
 from twip_codegen import cli
 from twip_codegen.cli.output import quantity, value_lines
 from twip_codegen.core import checks
+from twip_codegen.core.defaults import NEVER
 from twip_codegen.model.plant import MODELS, NONLINEAR
 from twip_codegen.model.robot_keys import template_text
 
@@ -142,7 +143,7 @@ def test_the_template_is_named_after_its_file(tmp_path):
 
 def test_terminal_values_are_rounded_with_units_and_aligned():
     assert quantity(0.018429823973887004, "m") == "0.01843 m"
-    assert quantity(float("inf"), "s") == "never (within the run)"
+    assert quantity(float("inf"), "s") == "never" == NEVER
     assert quantity(None) == "-" and quantity(True) == "True"
     lines = value_lines({"a": 1.0, "long_name": 2.5e-7, "c": 3}, {"a": "s", "long_name": "V"})
     assert [line.index(v) for line, v in zip(lines, ("1 s", "2.5e-07 V", "3"))] == [13, 13, 13]
@@ -151,3 +152,12 @@ def test_terminal_values_are_rounded_with_units_and_aligned():
     peak = next(line for line in out.splitlines() if "position_peak " in line)
     value = re.fullmatch(r"\s+position_peak\s+(\S+) m", peak).group(1)
     assert 0 < len(value.split("e")[0].replace("-", "").replace(".", "").lstrip("0")) <= 4, peak   # 4 digits
+
+
+def test_a_settling_time_that_never_came_is_one_word_everywhere():
+    from twip_codegen.studies.report_tables import _fmt_num
+    from twip_codegen.studies.table_ii import PAPER_TABLE_II, _fmt
+    inf = float("inf")
+    assert PAPER_TABLE_II["position"][0] == "Infinite"            # as printed; shown in our word
+    assert _fmt("Infinite") == _fmt(inf) == _fmt_num(inf) == quantity(inf, "s") == NEVER
+    assert _fmt(8.7) == "8.70" and _fmt_num(0.5) == "0.5"

@@ -7,6 +7,8 @@ from __future__ import annotations
 import math
 import sys
 
+from ..core.defaults import NEVER
+
 __all__ = ["wrote", "quantity", "value_lines", "METRIC_UNITS"]
 
 #: the unit of each metric of :func:`twip_codegen.sim.metrics.response_metrics` and of the
@@ -29,13 +31,13 @@ def wrote(args, text: str) -> None:
 
 def quantity(value, unit: str = "") -> str:
     """``0.018429823973887004, "m"`` -> ``0.01843 m``; booleans and text as they are; ``inf`` as
-    ``never`` for a time (a settling time that never came), ``-`` for None."""
+    :data:`~twip_codegen.core.defaults.NEVER` for a time (a settling time that never came), ``-`` for None."""
     if value is None:
         return "-"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return str(value)
     if math.isinf(value) and unit == "s":
-        return "never (within the run)"
+        return NEVER
     text = f"{value:.4g}"
     return f"{text} {unit}" if unit else text
 

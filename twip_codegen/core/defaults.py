@@ -18,7 +18,11 @@ __all__ = ["PAPER_SURFACE",  # noqa: F822 (made on first use by __getattr__)
            "DEFAULT_DT", "DEFAULT_RATE", "DEFAULT_SURFACE", "DEFAULT_SPREAD", "DEFAULT_T_END",
            "REPORT_T_END", "PLANT_DT", "SURFACES", "LQR_STATE_SCALE", "LQR_INTEGRAL_SCALE", "LQR_INTEGRAL_TIME",
            "SCENARIO_SETTINGS",
-           "BOX_SAMPLES", "BOX_SEED", "RATES", "NOISE", "MARGIN_SETTINGS"]
+           "BOX_SAMPLES", "BOX_SEED", "RATES", "NOISE", "MARGIN_SETTINGS", "NEVER"]
+
+#: how a settling time that never came (``inf`` in JSON) is written wherever a user reads it: the
+#: terminal (simulate, report), report.md's tables and the paper's "Infinite" of Table II
+NEVER = "never"
 
 # Section III of the paper, as printed: the sliding surface C = [Ca; Cb] and the reaching law's
 # constants with their printed (wrong) signs.

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 
+from ..core.defaults import NEVER
 from ..sim.driving import driving_table
 from .table_ii import QUANTITIES, _fmt, nonlinear_runs
 
@@ -19,7 +20,7 @@ def _cell(row: dict, key: str, fmt: str = "{:.3g}") -> str:
 
 def _fmt_num(value, fmt: str = "{:.3g}") -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "inf"
+        return NEVER
     return fmt.format(value)
 
 

@@ -15,6 +15,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..core.defaults import NEVER
 from ..sim.sensor_summary import pwm_reversals
 from .robot_sensors import NOISE_FLOOR_FACTOR, report_sensors
 
@@ -100,7 +101,7 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
             "margins_count": len(MARGINS), "holds_most": holds_most}
 
     def cell(v, fmt="{:.3g}"):
-        return "-" if v is None else ("inf" if v == float("inf") else fmt.format(v))
+        return "-" if v is None else (NEVER if v == float("inf") else fmt.format(v))
     md = ["## Sensor level (gyro counts, encoders, battery, PWM)\n",
           f"Sensors {base.name} (twip_codegen/sim/sensors.py), control period {dt:g} s, every controller "
           "designed for the loop that runs at that period (its certificate below; up: the run stayed up "

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from ..core.defaults import DEFAULT_DT, DEFAULT_SURFACE, DEFAULT_X0, REPORT_T_END
+from ..core.defaults import DEFAULT_DT, DEFAULT_SURFACE, DEFAULT_X0, NEVER, REPORT_T_END
 from ..core.errors import InputError
 from ..model.plant import NONLINEAR, Plant
 from ..model.robot import Robot
@@ -83,10 +83,12 @@ def nonlinear_runs(comparison: dict) -> dict:
 
 
 def _fmt(value) -> str:
+    if value == "Infinite":                  # the paper's word for a settling time that never came
+        return NEVER
     if isinstance(value, str):
         return value
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "inf"
+        return NEVER
     return f"{value:.2f}"
 
 
