@@ -40,3 +40,12 @@ def test_the_site_builds_without_warnings_and_runs_the_gallery(tmp_path):
 def test_every_page_of_docs_is_in_the_toctree():
     index = (DOCS / "index.md").read_text()
     assert ":glob:" in index and "\n*\n" in index        # pages added later appear without an edit here
+
+
+def test_the_command_line_page_lists_every_law_the_cli_takes():
+    from twip_codegen.cli.parser import controller_help
+    from twip_codegen.control import registered
+    page = (DOCS / "cli.md").read_text()
+    table = re.findall(r"^\| `([a-z-]+)` \| ", page, flags=re.M)
+    assert sorted(table) == sorted(registered()), table
+    assert all(name in controller_help() for name in registered())

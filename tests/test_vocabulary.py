@@ -161,3 +161,13 @@ def test_a_settling_time_that_never_came_is_one_word_everywhere():
     assert PAPER_TABLE_II["position"][0] == "Infinite"            # as printed; shown in our word
     assert _fmt("Infinite") == _fmt(inf) == _fmt_num(inf) == quantity(inf, "s") == NEVER
     assert _fmt(8.7) == "8.70" and _fmt_num(0.5) == "0.5"
+
+
+def test_design_sensors_says_which_row_its_smc_is():
+    for argv, row in ((["--controller", "smc-designed"], "smc-designed"), (["--controller", "smc"], "smc-robust")):
+        status, out, err = _run(["design", "--sensors", "nxt", *argv])
+        assert status == 0, err
+        line = next(x for x in out.splitlines() if x.startswith("smc: "))
+        assert f"the row {row} of simulate and report" in line and "ismc" not in line, line
+        simulated = _run(["simulate", "--sensors", "nxt", "--t-end", "0.02", *argv])[1]
+        assert f"controller {row}," in simulated.splitlines()[0]

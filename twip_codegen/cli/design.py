@@ -82,6 +82,11 @@ def _loop(args) -> int:
               f"{c.rest.get('pwm_rms_percent', float('nan')):7.1f} % "
               f"{c.rest.get('tilt_rms_deg', float('nan')):6.2f} deg "
               f"{held:2d}/{len(c.held):<2d}  {knob}")
+    if "smc" in out.rows:                 # the row name simulate and report print for it
+        row = f"smc-{args.surface}" if args.surface in ("robust", "designed", "paper") else None
+        also = " and ".join(n for n in ("ismc", "sta") if n in out.rows)
+        print(f"smc: sliding mode on the surface {args.surface}"
+              + (f", the row {row} of simulate and report" if row else "") + (f" ({also} on it too)" if also else ""))
     robust = [name for name, (_, c) in out.rows.items() if c.box["certified"]]
     print("holding every robot of the box at the period too: " + (", ".join(robust) or "none"))
     for name, (_, c) in out.rows.items():

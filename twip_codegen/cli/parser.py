@@ -148,10 +148,13 @@ def controller_names() -> tuple:
 
 
 def controller_help() -> str:
+    """``--controller``'s help: the names, short (each law's description is in the docs' Command
+    line page and in ``twip_codegen.control.registered()``)."""
     from ..control import comparison_rows, registered
-    rows = [row for row, (name, _) in comparison_rows().items() if row not in registered()]
-    return ("; ".join(f"{name}: {entry.help}" for name, entry in registered().items())
-            + f"; or a row of the report: {', '.join(rows)} (smc-robust is smc with --surface robust, ...)")
+    rows = [f"{row} ({name}" + "".join(f" --{k} {v}" for k, v in extra.items()) + ")"
+            for row, (name, extra) in comparison_rows().items() if row not in registered()]
+    return (f"the law: {', '.join(registered())} (smc: sliding mode on --surface; lqr, lqi: discrete LQR; "
+            f"nxtosek: nxtOSEK's balancer), or a row of the report: {', '.join(rows)}")
 
 
 def controller_choices() -> tuple:
