@@ -305,6 +305,7 @@ def test_the_recommendation_follows_the_design():
     d = {"robot": "r", "sensors": {"period": 0.004}, "laws": {"smc": law(True, True), "lqr": law(True, False)}}
     text = readme_front.render_recommend(d)
     assert "smc also holds" in text and "lqr does not" in text and "So `smc` is the default" in text
+    assert "`smc-robust`" in text and "this loop (4 ms" in text and "hold the box too" not in text
     d["laws"] = {"smc": law(True, False), "lqr": law(True, True)}
     text = readme_front.render_recommend(d)
     assert "lqr also holds" in text and "smc does not" in text and "So `smc`" not in text

@@ -171,3 +171,13 @@ def test_design_sensors_says_which_row_its_smc_is():
         assert f"the row {row} of simulate and report" in line and "ismc" not in line, line
         simulated = _run(["simulate", "--sensors", "nxt", "--t-end", "0.02", *argv])[1]
         assert f"controller {row}," in simulated.splitlines()[0]
+
+
+def test_who_takes_robot_rate_and_controller_is_what_the_readme_says():
+    takes = {opt: {name for name, c in _commands().items() if any(opt in a.option_strings for a in c._actions)}
+             for opt in ("--robot", "--rate", "--controller")}
+    loops = {"simulate", "design", "margins", "report", "robustness", "export"}
+    assert takes["--rate"] == loops and loops <= takes["--robot"]
+    assert takes["--controller"] == {"simulate", "design", "margins", "export", "identify"}
+    identify = next(a for a in _commands()["identify"]._actions if "--controller" in a.option_strings)
+    assert "smc-robust" not in identify.choices                       # a law's name only (README)

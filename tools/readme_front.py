@@ -36,12 +36,20 @@ def render_recommend(d: dict) -> str:
     if fragile:
         worst = {n: laws[n]["box"]["nominal_period"] for n in fragile}
         verb = "does" if len(fragile) == 1 else "do"
-        text.append(f"{and_list(fragile)} {verb} not (up to {g(max(worst.values()), 3)} over the box): "
-                    "they balance the nominal robot only")
+        text.append(f"{and_list(fragile)} {verb} not (up to {g(max(worst.values()), 3)} over the box): on this loop "
+                    "they are certified for the nominal robot only")
     text = [text[0], "; ".join(text[1:]) + "."] if len(text) > 1 else text
+    if fragile and period:
+        text.append(f"That is a claim about this loop ({g(period * 1000)} ms, sensor readings); the report's "
+                    "robustness study is another loop (the full state at the default rate) and counts its own "
+                    "robots, so a law can hold its box there and not here.")
     smc = laws.get("smc")
     if smc is not None and "smc" in robust:
-        text.append("So `smc` is the default: of the laws that hold the box, it is the paper's.")
+        others = [n for n in robust if n != "smc"]
+        text.append("So `smc` is the default, on the robust surface (the row `smc-robust` of `twip simulate` and "
+                    "`twip report`): it holds the box on this loop, and it is the law the paper compares"
+                    + (f"; {and_list(others)} hold the box too and are there to compare (the report measures "
+                       "how each fares)" if others else "") + ".")
     return " ".join(text)
 
 
