@@ -100,8 +100,8 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
             "margins_won_count": {r: len(v) for r, v in won.items()}, "margins_win_within": 0.01,
             "margins_count": len(MARGINS), "holds_most": holds_most}
 
-    def cell(v, fmt="{:.3g}"):
-        return "-" if v is None else (NEVER if v == float("inf") else fmt.format(v))
+    def cell(v, fmt="{:.3g}", infinite="inf"):
+        return "-" if v is None else (infinite if v == float("inf") else fmt.format(v))
     md = ["## Sensor level (gyro counts, encoders, battery, PWM)\n",
           f"Sensors {base.name} (twip_codegen/sim/sensors.py), control period {dt:g} s, every controller "
           "designed for the loop that runs at that period (its certificate below; up: the run stayed up "
@@ -115,7 +115,8 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
           "|---|---|---|---|---|---|---|---|---|"]
     for row, cases in rows.items():
         for case, r in cases.items():
-            md.append(f"| {row} | {case} | {'yes' if r['up'] else 'no'} | {cell(r['angle_settling_time'])} | "
+            settle = cell(r["angle_settling_time"], infinite=NEVER)
+            md.append(f"| {row} | {case} | {'yes' if r['up'] else 'no'} | {settle} | "
                       f"{cell(r['tilt_rms'])} | {cell(r['pitch_error_rms'])} | {cell(r['wheel_speed_error_rms'])} | "
                       f"{r['pwm_peak']} | {cell(r['pwm_reversals_per_s'])} |")
     env = base.envelope
