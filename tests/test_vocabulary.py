@@ -155,12 +155,14 @@ def test_terminal_values_are_rounded_with_units_and_aligned():
 
 
 def test_a_settling_time_that_never_came_is_one_word_everywhere():
-    from twip_codegen.studies.report_tables import _fmt_num
+    from twip_codegen.studies.report_tables import _cell
     from twip_codegen.studies.table_ii import PAPER_TABLE_II, _fmt
     inf = float("inf")
     assert PAPER_TABLE_II["position"][0] == "Infinite"            # as printed; shown in our word
-    assert _fmt("Infinite") == _fmt(inf) == _fmt_num(inf) == quantity(inf, "s") == NEVER
-    assert _fmt(8.7) == "8.70" and _fmt_num(0.5) == "0.5"
+    row = {"fell": False, "angle_settling_time": inf, "max_voltage": inf}
+    assert _fmt("Infinite") == _fmt(inf) == _cell(row, "angle_settling_time") == quantity(inf, "s") == NEVER
+    assert _cell(row, "max_voltage") == "inf" and quantity(inf, "V") == "inf V"   # not a time: not "never"
+    assert _fmt(8.7) == "8.70"
 
 
 def test_design_sensors_says_which_row_its_smc_is():

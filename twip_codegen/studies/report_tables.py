@@ -15,12 +15,14 @@ from .table_ii import QUANTITIES, _fmt, nonlinear_runs
 def _cell(row: dict, key: str, fmt: str = "{:.3g}") -> str:
     if row["fell"]:
         return "diverges" if row.get("diverged") else "falls"
+    if key.endswith("_settling_time") and row[key] == math.inf:     # a settling that never came
+        return NEVER
     return _fmt_num(row[key], fmt)
 
 
 def _fmt_num(value, fmt: str = "{:.3g}") -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return NEVER
+        return "inf"
     return fmt.format(value)
 
 
