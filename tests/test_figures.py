@@ -5,6 +5,8 @@ real time."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -40,7 +42,12 @@ def test_plot_result_shows_band_styles_legend_outside_and_caption(run):
     end = motion_end(res.t, res.x[:, :5])
     for ax in fig.axes:
         assert ax.get_xlim() == pytest.approx((0.0, end)) and ax.get_legend() is None
-    assert all(ax.patches for ax in fig.axes[:5])                  # the shaded band of each state
+    moved = [k for k in range(5) if np.max(np.abs(res.x[:, k])) > 1e-9]
+    assert moved == [0, 1, 2, 3]                                   # a straight run: the yaw is rounding
+    assert all(fig.axes[k].patches for k in moved)                 # the shaded band of each moving state
+    yaw = fig.axes[4]                                              # drawn as 0, and its title says so
+    assert not yaw.patches and not np.any(yaw.get_lines()[0].get_ydata()) and "< 1e-9 rad" in yaw.get_title()
+    assert yaw.get_ylim() == (-1.0, 1.0) and "rounding" in fig._supxlabel.get_text()
     voltages = fig.axes[5].get_lines()
     assert voltages[0].get_linestyle() != voltages[1].get_linestyle()   # V_L and V_R apart
     assert fig.legends and fig._supxlabel is not None and "band" in fig._supxlabel.get_text()
@@ -64,3 +71,30 @@ def test_the_animation_covers_the_whole_run_and_the_motion_at_real_time(run, tmp
     from PIL import Image
     with Image.open(animate(res, twip.load_robot("nxtway-gs"), tmp_path / "r.gif")) as im:
         assert im.n_frames == len(frames)
+
+
+def test_report_study_figures_have_worded_titles_and_legends_off_the_data(tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
+
+    from twip_codegen.studies.margins import MARGINS
+    from twip_codegen.studies.report_figures import _study_figures
+    saved = {}
+    real = Figure.savefig
+
+    def keep(fig, path, *args, **kwargs):
+        saved[Path(path).name] = fig
+        return real(fig, path, *args, **kwargs)
+    monkeypatch.setattr(Figure, "savefig", keep)
+    names, total = ["smc-robust", "smc-designed", "lqr"], 20
+    samples = [{"fell": False, "angle_settling_time": 0.5 + 0.01 * i} for i in range(total)]
+    extra = {"margins": {n: {"margins": {k: 1.0 + i for k in MARGINS}} for i, n in enumerate(names)},
+             "box": {"samples": total, "spread": 0.2,
+                     "controllers": {n: {"samples": samples, "settled": 1.0} for n in names}}}
+    assert _study_figures({"physics": {n: {} for n in names}}, extra, tmp_path) == ["margins.png", "robustness.png"]
+    titles = [ax.get_title() for ax in saved["margins.png"].axes]
+    assert len(titles) == len(MARGINS) and not any(key in t for t in titles for key in MARGINS), titles
+    fig = saved["robustness.png"]                   # full bars reach the top: the legend is off the axes
+    fig.canvas.draw()
+    assert fig.legends and not any(ax.get_legend() for ax in fig.axes)
+    box = fig.legends[0].get_window_extent()
+    assert not any(box.overlaps(ax.get_window_extent()) for ax in fig.axes)

@@ -17,7 +17,8 @@ import pytest
 from twip_codegen import cli
 from twip_codegen.cli.output import quantity, value_lines
 from twip_codegen.core import checks
-from twip_codegen.model.plant import MODELS
+from twip_codegen.core.defaults import NEVER
+from twip_codegen.model.plant import MODELS, NONLINEAR
 from twip_codegen.model.robot_keys import template_text
 
 
@@ -57,11 +58,24 @@ def test_every_option_has_help_and_the_rate_is_in_hz_everywhere():
                 assert formatter._get_help_string(action) == action.help, (name, action.option_strings)
 
 
-def test_every_command_with_a_model_takes_the_same_choices():
+def test_every_command_with_a_model_lists_what_it_accepts_in_the_same_names():
+    seen = {}
     for name, command in _commands().items():
         for action in command._actions:
             if "--model" in action.option_strings:
-                assert tuple(action.choices) == MODELS, name
+                seen[name] = tuple(action.choices)
+    # the same names in the same order everywhere; a command that runs a nonlinear plant lists those alone
+    assert seen == {"linearize": MODELS, "simulate": MODELS, "report": NONLINEAR, "export": NONLINEAR,
+                    "robustness": NONLINEAR}
+    for name in ("report", "export", "robustness"):
+        status, _, err = _run([name, "--model", "paper", "--out", "nowhere"])
+        assert status == 2 and len(err.strip().splitlines()) == 1 and "'physics', 'physics-3d'" in err, err
+
+
+def test_an_option_a_command_does_not_take_names_that_commands_help():
+    status, _, err = _run(["design", "--model", "physics"])
+    assert status == 2 and err.strip() == ("twip design: error: unrecognized arguments: --model physics "
+                                           "(see twip design --help)"), err
 
 
 def test_dt_is_a_deprecated_alias_of_rate_with_a_one_line_notice():
@@ -74,6 +88,9 @@ def test_dt_is_a_deprecated_alias_of_rate_with_a_one_line_notice():
     assert len(notice) == 1 and "--dt is deprecated" in notice[0] and "--rate 500" in notice[0]
     status, _, err = _run(argv + ["--rate", "500", "--dt", "0.002"])
     assert status == 2 and "give --rate alone" in err
+    for other in (["--t-end", "1x"], ["--robot", "nosuch"]):        # another error: that line alone
+        status, _, err = _run(argv + ["--dt", "0.002"] + other)
+        assert status == 2 and len(err.strip().splitlines()) == 1 and "deprecated" not in err, err
 
 
 def test_a_row_name_is_its_controller_and_surface():
@@ -88,7 +105,7 @@ def test_a_row_name_is_its_controller_and_surface():
     (["simulate", "--t-end", "10s"], ["'10s': write 10; the unit is s"]),
     (["simulate", "--rate", "1kHz"], ["write the number alone, in Hz"]),
     (["simulate", "--v-ref", "0.3m/s", "--t-end", "1"], ["write 0.3; the unit is m/s"]),
-    (["report", "--model", "paper", "--out", "nowhere"], ["--model paper", "physics, physics-3d"]),
+    (["simulate", "--model", "paper", "--t-end", "1"], ["--surface designed", "--controller lqr"]),
 ])
 def test_errors_say_the_fix_in_one_line(argv, words):
     status, _, err = _run(argv)
@@ -126,7 +143,7 @@ def test_the_template_is_named_after_its_file(tmp_path):
 
 def test_terminal_values_are_rounded_with_units_and_aligned():
     assert quantity(0.018429823973887004, "m") == "0.01843 m"
-    assert quantity(float("inf"), "s") == "never (within the run)"
+    assert quantity(float("inf"), "s") == "never" == NEVER
     assert quantity(None) == "-" and quantity(True) == "True"
     lines = value_lines({"a": 1.0, "long_name": 2.5e-7, "c": 3}, {"a": "s", "long_name": "V"})
     assert [line.index(v) for line, v in zip(lines, ("1 s", "2.5e-07 V", "3"))] == [13, 13, 13]
@@ -135,3 +152,34 @@ def test_terminal_values_are_rounded_with_units_and_aligned():
     peak = next(line for line in out.splitlines() if "position_peak " in line)
     value = re.fullmatch(r"\s+position_peak\s+(\S+) m", peak).group(1)
     assert 0 < len(value.split("e")[0].replace("-", "").replace(".", "").lstrip("0")) <= 4, peak   # 4 digits
+
+
+def test_a_settling_time_that_never_came_is_one_word_everywhere():
+    from twip_codegen.studies.report_tables import _cell
+    from twip_codegen.studies.table_ii import PAPER_TABLE_II, _fmt
+    inf = float("inf")
+    assert PAPER_TABLE_II["position"][0] == "Infinite"            # as printed; shown in our word
+    row = {"fell": False, "angle_settling_time": inf, "max_voltage": inf}
+    assert _fmt("Infinite") == _fmt(inf) == _cell(row, "angle_settling_time") == quantity(inf, "s") == NEVER
+    assert _cell(row, "max_voltage") == "inf" and quantity(inf, "V") == "inf V"   # not a time: not "never"
+    assert _fmt(8.7) == "8.70"
+
+
+def test_design_sensors_says_which_row_its_smc_is():
+    for argv, row in ((["--controller", "smc-designed"], "smc-designed"), (["--controller", "smc"], "smc-robust")):
+        status, out, err = _run(["design", "--sensors", "nxt", *argv])
+        assert status == 0, err
+        line = next(x for x in out.splitlines() if x.startswith("smc: "))
+        assert f"the row {row} of simulate and report" in line and "ismc" not in line, line
+        simulated = _run(["simulate", "--sensors", "nxt", "--t-end", "0.02", *argv])[1]
+        assert f"controller {row}," in simulated.splitlines()[0]
+
+
+def test_who_takes_robot_rate_and_controller_is_what_the_readme_says():
+    takes = {opt: {name for name, c in _commands().items() if any(opt in a.option_strings for a in c._actions)}
+             for opt in ("--robot", "--rate", "--controller")}
+    loops = {"simulate", "design", "margins", "report", "robustness", "export"}
+    assert takes["--rate"] == loops and loops <= takes["--robot"]
+    assert takes["--controller"] == {"simulate", "design", "margins", "export", "identify"}
+    identify = next(a for a in _commands()["identify"]._actions if "--controller" in a.option_strings)
+    assert "smc-robust" not in identify.choices                       # a law's name only (README)

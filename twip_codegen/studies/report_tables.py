@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 
+from ..core.defaults import NEVER
 from ..sim.driving import driving_table
 from .table_ii import QUANTITIES, _fmt, nonlinear_runs
 
@@ -14,6 +15,8 @@ from .table_ii import QUANTITIES, _fmt, nonlinear_runs
 def _cell(row: dict, key: str, fmt: str = "{:.3g}") -> str:
     if row["fell"]:
         return "diverges" if row.get("diverged") else "falls"
+    if key.endswith("_settling_time") and row[key] == math.inf:     # a settling that never came
+        return NEVER
     return _fmt_num(row[key], fmt)
 
 
