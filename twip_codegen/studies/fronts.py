@@ -30,13 +30,16 @@ box (wider than the robust design's +-20 % box, another seed) that stay up from 
 :data:`BOX_TIME` s; ``push_margin_N``: the largest 0.1 s push held, the smaller of both signs
 (:func:`~twip_codegen.studies.margins.margins_of`, both listed); at the sensor level (the robot's
 sensors, the law designed again at their period with the same knob): the certificate's linear
-step (spectral radius of the sampled loop over the timing envelope,
-:func:`twip_codegen.control.realloop.certify`) and its rest rule (PWM and tilt rms at rest with
+step (spectral radius of the sampled loop on the nominal robot, worst over the timing envelope,
+:func:`twip_codegen.control.realloop.certify`: the real loop's criterion, < 1; the radius at the
+nominal period is listed beside it) and its rest rule (PWM and tilt rms at rest with
 1 count of gyro noise, :data:`~twip_codegen.control.realloop.REST_PWM_MAX` % and
 :data:`~twip_codegen.control.realloop.REST_TILT_MAX` deg: above them a limit cycle), ``pwm_rms``
-(per cent) of that rest run.  ``certified``: stable, certified linear step and rest rule (the
-certificate's command runs, its step 4, are run for the rows' own tunings only, in the sensor level
-section); ``reason``: why not.  Every run of a kind is one batched simulation.
+(per cent) of that rest run.  ``certified``: stable, the envelope's radius < 1 and the rest rule
+(the certificate's steps 2 and 3; its command runs, step 4, are run for the rows' own tunings only,
+in the sensor level section; the parameter box's radius is, as there, a reported level, not a
+requirement); ``envelope_certified``: the same (kept for report.json's readers); ``reason``: why
+not (empty exactly when certified).  Every run of a kind is one batched simulation.
 """
 
 from __future__ import annotations
@@ -267,17 +270,16 @@ def _sensor_level(robot, rows_points, sensors):
         reasons = []
         if not p["stable"]:
             reasons.append(f"unstable at full state (eigenvalue radius {p['radius']:.4f} >= 1)")
-        if not p["spectral_radius_nominal"] < 1:
-            reasons.append(f"unstable at the sensor level (spectral radius {p['spectral_radius_nominal']:.4f} "
-                           ">= 1 at the nominal period)")
+        if not p["spectral_radius"] < 1:        # the real loop's criterion: the whole timing envelope
+            reasons.append(f"unstable at the sensor level (spectral radius {p['spectral_radius']:.4f} >= 1 over "
+                           f"the timing envelope; {p['spectral_radius_nominal']:.4f} at the nominal period)")
         if fell:
             reasons.append("falls at rest at the sensor level")
         elif p["pwm_rms"] > REST_PWM_MAX:
             reasons.append(f"PWM rms at rest {p['pwm_rms']:.1f} > {REST_PWM_MAX:g} (per cent; a limit cycle)")
         elif tilt > REST_TILT_MAX:
             reasons.append(f"tilt rms at rest {tilt:.3g} deg > {REST_TILT_MAX:g} deg (a limit cycle)")
-        p.update(certified=not reasons, envelope_certified=not reasons and not p["envelope_reason"],
-                 reason="; ".join(reasons) or p["envelope_reason"])
+        p.update(certified=not reasons, envelope_certified=not reasons, reason="; ".join(reasons))
 
 
 def fronts(robot: Robot, x0=DEFAULT_X0, dt: float = DEFAULT_DT, rows=None, sensor_level: bool = True) -> dict:
@@ -325,7 +327,7 @@ def fronts(robot: Robot, x0=DEFAULT_X0, dt: float = DEFAULT_DT, rows=None, senso
     out: dict = {row: [] for row in rows}
     for row, p in flat:
         if p["fell"] and p["certified"]:
-            p.update(certified=False, reason="falls from x0")
+            p.update(certified=False, envelope_certified=False, reason="falls from x0")
         p["value"] = p["knob_values"] if len(p["knob_values"]) > 1 else p["value"]
         out[row].append({k: p[k] for k in POINT_KEYS})
     return out

@@ -4,11 +4,11 @@ criteria grouped into families that count once each.
 
 Rules (every number from the run's fronts and rows):
 
-- **Gate.**  Only a certified point (:mod:`.fronts`: stable at full state, stable at the sensor
-  level at the nominal period, no limit cycle at rest) enters a front's verdict; a row's own
-  tuning wins a row criterion only when its full-state closed loop is stable (eigenvalues) and its
-  law is certified at the sensor level (the report's real-loop certificate).  The others are
-  drawn and listed, never winners.
+- **Gate.**  Only a certified point (:mod:`.fronts`: stable at full state, the sensor-level
+  loop's spectral radius < 1 over the whole timing envelope, no limit cycle at rest) enters a
+  front's verdict; a row's own tuning wins a row criterion only when its full-state closed loop
+  is stable (eigenvalues) and its law is certified at the sensor level (the report's real-loop
+  certificate).  The others are drawn and listed, never winners.
 - **A front at a common abscissa.**  :func:`pareto` keeps a front's certified points that no
   other certified point of it beats on both axes (abscissa ``max_voltage`` V or ``effort`` V^2 s,
   ordinate ``settling_time`` s); :func:`front_at` interpolates the ordinate linearly between them

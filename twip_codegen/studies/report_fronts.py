@@ -90,9 +90,11 @@ def fronts_md(fronts: dict, verdict: dict, settings: dict, sensors_name: str) ->
           f"(wider than the robust design's box; seed {settings['test_box_seed']}), up for {settings['box_time']:g} s. "
           f"Push margin: the smaller of both directions (bisection to {settings['push_tolerance']:.0%}), certified "
           f"points only. Sensor level (sensors {sensors_name}): each point designed again at the sensors' period; "
-          "certified = stable at full state, spectral radius < 1 at the nominal period and no limit cycle at rest "
-          "(PWM and tilt rms with 1 count of gyro noise); the timing envelope's radius is listed (the row "
-          "certificates below run it all).\n",
+          "certified = stable at full state, the sampled loop's spectral radius < 1 over the whole timing envelope "
+          "(the real-loop certificate's criterion; the radius at the nominal period is listed beside it) and no "
+          "limit cycle at rest (PWM and tilt rms with 1 count of gyro noise); a point with a reason is never "
+          "certified. The certificate's command runs are run for the rows' own tunings only (the sensor level's "
+          "certificates below).\n",
           f"![{FRONTS_FIGURE}]({FRONTS_FIGURE})\n",
           "| law | knob | value | peak u (V) | effort (V^2 s) | settling (s) | slowest pole (1/s) | box up "
           "| push margin (N) | PWM rms at rest (%) | radius nominal / envelope | certified | why not |",

@@ -122,9 +122,11 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
                f"the rules): the sampled closed loop's spectral radius per call on the nominal robot, worst over "
                f"the timing envelope ({1000 * env['period_min']:g}-{1000 * env['period_max']:g} ms, a period of "
                f"{1000 * env['overrun_period']:g} ms every {env['overrun_every']}th call), and on the "
-               "parameter box's robots at the nominal period (both must be < 1); PWM and tilt rms at rest with "
-               "1 count of gyro noise (a saturated limit cycle above 6 %); the runs held (every timing case "
-               "at rest, +-100 % forward and turn commands):\n",
+               "parameter box's robots at the nominal period. The certificate requires the first < 1 (with "
+               "the rest rule and the runs held); the box's radius is a reported level, not a requirement (a "
+               "row certified with a box radius >= 1 is certified for the nominal robot only). PWM and tilt "
+               "rms at rest with 1 count of gyro noise (a saturated limit cycle above 6 %); the runs held "
+               "(every timing case at rest, +-100 % forward and turn commands):\n",
            "| controller | certified | knob | spectral radius | box at the period | PWM rms at rest (%) "
            "| tilt rms at rest (deg) | runs held | why not |",
            "|---|---|---|---|---|---|---|---|---|"]
