@@ -14,7 +14,7 @@ import twip_codegen as twip
 from twip_codegen.control import DesignOptions, build
 from twip_codegen.core.defaults import DEFAULT_X0
 from twip_codegen.studies.fronts import closed_loop, fronts, horizon_for
-from twip_codegen.studies.fronts_verdict import dominance, family_tally, front_at, pareto, winners
+from twip_codegen.studies.fronts_verdict import contest, dominance, family_tally, front_at, pareto, winners
 
 from .test_independent_physics import random_robot
 
@@ -63,16 +63,34 @@ def test_dominance_needs_more_than_the_tolerance_at_every_shared_level(gap, domi
     assert dominance({"2": {"a": 1.0, "b": None}}, 0.05)["a"] == []          # no shared level: no verdict
 
 
-def test_a_family_counts_once_and_only_eligible_rows_win():
-    # Six margins won by "lqr", the settling by "smc": by criteria lqr would win 6 to 1; by family 1 to 1.
+def test_a_family_counts_once_only_eligible_rows_win_and_row_criteria_are_not_tallied():
+    # Six row margins won by "lqr", the row settling by "smc": row level, listed but not tallied;
+    # the front criteria: three settling levels won by "smc", one push margin by "lqr": 1 to 1.
     table = {"settling": {"smc": 1.0, "lqr": 2.0, "bad": 0.5},
              **{k: {"smc": 1.0, "lqr": 2.0, "bad": 9.0} for k in ("step_offset_V", "pulse_50ms_V", "pulse_100ms_V",
                                                                  "push_N", "tilt0_rad", "speed0_mps")}}
-    out = family_tally(table, {"smc", "lqr"}, None)
-    assert out["families"]["margins"]["winners"] == ["lqr"] and out["families"]["margins"]["counts"]["lqr"] == 6
-    assert out["families"]["speed"]["winners"] == ["smc"]               # "bad" settles faster but may not win
+    front = {"winners": {"front_settling@V2": ["smc"], "front_settling@V4": ["smc"], "front_settling@V6": ["smc"],
+                         "front_push_margin_N@V4": ["lqr"]}, "no_contest": {}}
+    out = family_tally(table, {"smc", "lqr"}, front)
+    rows = out["row_families"]
+    assert rows["margins (rows' own tunings)"]["winners"] == ["lqr"]
+    assert rows["margins (rows' own tunings)"]["counts"]["lqr"] == 6
+    assert rows["speed (rows' own tunings)"]["winners"] == ["smc"]     # "bad" settles faster but may not win
+    assert out["families"]["speed"]["counts"] == {"smc": 3} and out["families"]["margins"]["winners"] == ["lqr"]
     assert out["tally"] == {"smc": ["speed"], "lqr": ["margins"]}
     assert "bad" not in out["tally"]
+    assert family_tally(table, {"smc", "lqr"}, None)["tally"] == {}    # row criteria alone win no family
+
+
+@pytest.mark.parametrize("others, alone", [({}, True), ({"b": None}, True), ({"b": math.inf}, True),
+                                           ({"b": 9.0}, False)])
+def test_a_criterion_with_one_contender_is_no_contest(others, alone):
+    won, lone = contest({"a": 1.0, **others}, False, 0.05)
+    assert (won, lone) == (([], ["a"]) if alone else (["a"], []))
+    # a row criterion with one eligible contender: no win, listed as no contest
+    out = family_tally({"settling": {"a": 1.0, "x": 0.5, **others}}, {"a", "b"}, None)
+    assert out["won"]["settling"] == ([] if alone else ["a"])
+    assert ("settling" in out["no_contest"]) == alone
 
 
 # ---------------------------------------------------------------------------------------------
@@ -286,4 +304,4 @@ def test_the_verdict_says_so_when_no_row_may_win():
     from twip_codegen.studies.comparison import family_lines
     lines = family_lines({"settling": {"a": 1.0, "b": 2.0}}, set(), None)
     assert lines[0].startswith("Who may win (stable closed loop and certified at the sensor level): none; a and b")
-    assert lines[1].endswith("Families won: none.")
+    assert lines[-1].endswith("Families won: none.")

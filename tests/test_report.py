@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import re
 import struct
 from pathlib import Path
@@ -396,7 +397,10 @@ def test_report_json_has_each_laws_front_and_the_verdict_reads_it(report):
     for level, values in fv["at_voltage"].items():
         again = {r: front_at(pts, float(level)) for r, pts in c["fronts"].items()}
         assert again == pytest.approx(values)
-        assert fv["winners"][f"front_settling@V{level}"] == winners(again, False, tol)
+        contenders = [r for r, v in again.items() if v is not None and math.isfinite(v)]
+        want = winners(again, False, tol) if len(contenders) > 1 else []      # one contender: no contest
+        assert fv["winners"][f"front_settling@V{level}"] == want
+        assert (f"front_settling@V{level}" in fv["no_contest"]) == (len(contenders) == 1)
     md = (tmp_path / "report.md").read_text()
     assert "## Each law over its own tuning (fronts)" in md and "![fronts.png](fronts.png)" in md
     assert (tmp_path / "fronts.png").read_bytes()[:4] == b"\x89PNG"

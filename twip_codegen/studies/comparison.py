@@ -340,9 +340,15 @@ def verdict(nominal: dict, scenarios: dict, box: dict, rates: dict, margins: dic
     if up:
         slowest = {n: max(m[f"{q}_settling_time"] for q in ("position", "speed", "angle")) for n, m in up.items()}
         best = pick(slowest)
-        lines.append(f"Table II (nominal robot, the paper's initial state): {best} settles all three "
-                     f"quantities first (slowest of the three {slowest[best]:.2f} s); "
-                     + "; ".join(f"{n} {slowest[n]:.2f} s" for n in slowest if n != best)
+        from .fronts_verdict import TOLERANCES, winners
+        tol = TOLERANCES["settling"][0]
+        tied = [n for n in winners(_only(slowest, may), False, tol) if n != best]
+        first = (f"{_name_list([best, *tied])} settle all three quantities first, a tie within {tol:g} s "
+                 f"(slowest of the three: " + ", ".join(f"{n} {slowest[n]:.2f} s" for n in [best, *tied]) + ")"
+                 if tied else f"{best} settles all three quantities first (slowest of the three "
+                 f"{slowest[best]:.2f} s)")
+        lines.append("Table II (nominal robot, the paper's initial state; each row at its own tuning): " + first
+                     + "; " + "; ".join(f"{n} {slowest[n]:.2f} s" for n in slowest if n not in (best, *tied))
                      + (f"; {_name_list(fell)} fall." if fell else "."))
     for scenario, key, what in (("offset-step", "position_offset", "position offset left"),
                                 ("offset-sine", "position_rms_tail", "rms position"),
@@ -420,15 +426,24 @@ def family_lines(table: dict, eligible: set, front: dict | None) -> list[str]:
     lines = [f"Who may win (stable closed loop and certified at the sensor level): {_name_list(sorted(eligible))}"
              + (f"; {_name_list(barred)} may not (unstable, uncertified or in a limit cycle), so win nothing." if barred
                 else ".")]
-    parts = []
-    for family, f in result["families"].items():
-        if not f["criteria"]:
-            continue
-        win = (_name_list(f["winners"]) + f" ({max(f['counts'].values())} of {len(f['criteria'])} criteria)"
-               if f["winners"] else "nobody")
-        parts.append(f"{family}: {win}")
+    def parts(families):
+        out = []
+        for family, f in families.items():
+            if not f["criteria"]:
+                continue
+            win = (_name_list(f["winners"]) + f" ({max(f['counts'].values())} of {len(f['criteria'])} criteria)"
+                   if f["winners"] else "nobody")
+            out.append(f"{family}: {win}")
+        return "; ".join(out) or "none"
+    alone = result["no_contest"]
+    if alone:
+        lines.append(f"No contest (one contender only, so no win; {len(alone)} criteria): "
+                     + "; ".join(f"{k} ({_name_list(v)} alone)" for k, v in alone.items()) + ".")
+    lines.append("Row level (each row at its one own tuning; listed, not counted in the tally): "
+                 + parts(result["row_families"]) + ".")
     tally_text = "; ".join(f"{n} {len(v)} ({', '.join(v)})" for n, v in
                            sorted(result["tally"].items(), key=lambda kv: -len(kv[1])))
-    lines.append("By family (a family counts once; within it, the most criteria won; ties share): " + "; ".join(parts)
+    lines.append("By family of the fronts (each law over its tuning; a family counts once; within it, the most "
+                 "criteria won; ties share): " + parts(result["families"])
                  + ". Families won: " + (tally_text or "none") + ".")
     return lines

@@ -23,8 +23,14 @@ Rules (every number from the run's fronts and rows):
   point with at most that peak voltage (plus the voltage tolerance); the box, the push margin and
   the PWM rms are read there.
 - **Tolerances** (:data:`TOLERANCES`, absolute): a difference under one is a tie, and said so.
-- **Families** (:data:`FAMILIES`): a family is won by the laws that win the most of its criteria
-  (ties share); the tally counts families, so that one kind of criterion (six margins) counts once.
+- **No contest.**  A criterion with fewer than two contenders (gated points or rows with a finite
+  value) has no winner: a law alone at a level (the only one certified there) is listed, not
+  counted as a win.
+- **Families** (:data:`FAMILIES`): the tally counts families of *front* criteria (each law over its
+  tuning); a family is won by the laws that win the most of its criteria (ties share), so that one
+  kind of criterion counts once.  The row criteria (Table II's settling, the scenarios, the row
+  margins, the noise: each row at its one own tuning) are grouped the same way into
+  :data:`ROW_FAMILIES`, reported as row-level (single tunings) and left out of the tally.
 """
 
 from __future__ import annotations
@@ -33,8 +39,8 @@ import math
 
 import numpy as np
 
-__all__ = ["TOLERANCES", "FAMILIES", "VOLTAGE_FRACTIONS", "EFFORT_QUANTILES", "winners", "pareto", "front_at",
-           "operating_point", "dominance", "front_verdict", "family_tally"]
+__all__ = ["TOLERANCES", "FAMILIES", "ROW_FAMILIES", "VOLTAGE_FRACTIONS", "EFFORT_QUANTILES", "winners", "contest",
+           "pareto", "front_at", "operating_point", "dominance", "front_verdict", "family_tally"]
 
 #: criterion -> (absolute tolerance, unit, more is better)
 TOLERANCES = {
@@ -55,14 +61,20 @@ TOLERANCES = {
     "front_pwm_rms": (0.5, "%", False),
     "voltage": (0.05, "V", False),
 }
-#: family -> the criteria (row criteria by name, front criteria by prefix) that belong to it
+#: family -> the front criteria (by prefix) that belong to it: the tally counts these
 FAMILIES = {
-    "speed": ("settling", "front_settling@V"),
+    "speed": ("front_settling@V",),
     "effort": ("front_settling@E",),
     "robustness/box": ("front_box_up@V",),
-    "margins": ("offset-step", "offset-sine", "push", "step_offset_V", "pulse_50ms_V", "pulse_100ms_V", "push_N",
-                "tilt0_rad", "speed0_mps", "front_push_margin_N@V"),
-    "noise": ("noise", "front_pwm_rms@V"),
+    "margins": ("front_push_margin_N@V",),
+    "noise": ("front_pwm_rms@V",),
+}
+#: row-level family -> the row criteria (each row at its own single tuning): reported, not tallied
+ROW_FAMILIES = {
+    "speed (rows' own tunings)": ("settling",),
+    "margins (rows' own tunings)": ("offset-step", "offset-sine", "push", "step_offset_V", "pulse_50ms_V",
+                                    "pulse_100ms_V", "push_N", "tilt0_rad", "speed0_mps"),
+    "noise (rows' own tunings)": ("noise",),
 }
 VOLTAGE_FRACTIONS = (0.25, 0.5, 0.75)
 EFFORT_QUANTILES = (0.25, 0.5, 0.75)
@@ -81,6 +93,15 @@ def winners(values: dict, more_is_better: bool, tolerance: float) -> list[str]:
         return []
     best = max(ok.values()) if more_is_better else min(ok.values())
     return [n for n, v in ok.items() if abs(v - best) < tolerance]
+
+
+def contest(values: dict, more_is_better: bool, tolerance: float) -> tuple[list[str], list[str]]:
+    """``(winners, alone)``: :func:`winners` when two names or more have a finite value; else no
+    winner, and ``alone`` the one contender (a walkover is no win)."""
+    ok = [n for n, v in values.items() if _finite(v)]
+    if len(ok) < 2:
+        return [], ok
+    return winners(values, more_is_better, tolerance), []
 
 
 def pareto(points: list[dict], x_key: str = "max_voltage", y_key: str = "settling_time",
@@ -169,38 +190,25 @@ def front_verdict(fronts: dict, voltage_limit: float, smc_peak: float | None = N
         criteria[f"front_pwm_rms@V{v:g}"] = {r: None if p is None else p["pwm_rms"] for r, p in ops.items()}
     tolerances = {k: (v[0], v[1], v[2]) for k, v in TOLERANCES.items()}
     tolerances["front_box_up"] = (1.0 / max(1, box_robots), "fraction", True)
-    won = {}
+    won, alone = {}, {}
     for key, values in criteria.items():
         base = key.split("@")[0]
         tol, _, more = tolerances[base]
-        won[key] = winners(values, more, tol)
+        won[key], lone = contest(values, more, tol)
+        if lone:
+            alone[key] = lone
     certified = {r: sum(1 for p in pts if p.get("certified")) for r, pts in fronts.items()}
     return {"voltage_levels": volts, "effort_levels": efforts, "at_voltage": at_v, "at_effort": at_e,
             "at_voltage_full_state": full,
-            "winners": won, "criteria": criteria, "operating_points": operating,
+            "winners": won, "no_contest": alone, "criteria": criteria, "operating_points": operating,
             "dominance_at_voltage": dominance(at_v, tol_t), "dominance_at_effort": dominance(at_e, tol_t),
             "certified_points": certified, "points": {r: len(p) for r, p in fronts.items()},
             "tolerances": {k: {"tolerance": v[0], "unit": v[1], "more_is_better": v[2]} for k, v in tolerances.items()}}
 
 
-def family_tally(row_criteria: dict, eligible: set, front: dict | None) -> dict:
-    """The families' winners and the tally.
-
-    ``row_criteria``: criterion -> {row: value} (:func:`twip_codegen.studies.comparison.criteria`);
-    only rows in ``eligible`` (stable and certified) may win them.  ``front``: :func:`front_verdict`
-    (its winners are already gated).  Returns ``won`` (criterion -> winners, ties listed),
-    ``families`` (family -> {"criteria": [...], "winners": [...], "counts": {row: n}}) and
-    ``tally`` (row -> the families it wins)."""
-    won = {}
-    for key, values in row_criteria.items():
-        if key not in TOLERANCES:
-            continue
-        tol, _, more = TOLERANCES[key]
-        won[key] = winners({r: v for r, v in values.items() if r in eligible}, more, tol)
-    if front:
-        won.update(front["winners"])
+def _group(won: dict, groups: dict) -> tuple[dict, dict]:
     families, tally = {}, {}
-    for family, members in FAMILIES.items():
+    for family, members in groups.items():
         keys = [k for k in won if k in members or any(k.startswith(m) for m in members if m.endswith(("@V", "@E")))]
         counts: dict[str, int] = {}
         for k in keys:
@@ -211,4 +219,31 @@ def family_tally(row_criteria: dict, eligible: set, front: dict | None) -> dict:
         families[family] = {"criteria": keys, "winners": best, "counts": counts}
         for r in best:
             tally.setdefault(r, []).append(family)
-    return {"won": won, "families": families, "tally": tally}
+    return families, tally
+
+
+def family_tally(row_criteria: dict, eligible: set, front: dict | None) -> dict:
+    """The families' winners and the tally.
+
+    ``row_criteria``: criterion -> {row: value} (:func:`twip_codegen.studies.comparison.criteria`);
+    only rows in ``eligible`` (stable and certified) may win them, and only against another
+    eligible row (:func:`contest`).  ``front``: :func:`front_verdict` (its winners are already
+    gated and contested).  Returns ``won`` (criterion -> winners, ties listed), ``no_contest``
+    (criterion -> the lone contender), ``families`` (:data:`FAMILIES`, the front criteria: family
+    -> {"criteria": [...], "winners": [...], "counts": {row: n}}), ``row_families``
+    (:data:`ROW_FAMILIES`, the same for the rows' own tunings) and ``tally`` (row -> the front
+    families it wins; the row families are not counted)."""
+    won, alone = {}, {}
+    for key, values in row_criteria.items():
+        if key not in TOLERANCES:
+            continue
+        tol, _, more = TOLERANCES[key]
+        won[key], lone = contest({r: v for r, v in values.items() if r in eligible}, more, tol)
+        if lone:
+            alone[key] = lone
+    if front:
+        won.update(front["winners"])
+        alone.update(front.get("no_contest", {}))
+    families, tally = _group(won, FAMILIES)
+    row_families, _ = _group(won, ROW_FAMILIES)
+    return {"won": won, "no_contest": alone, "families": families, "row_families": row_families, "tally": tally}

@@ -119,13 +119,18 @@ def fronts_md(fronts: dict, verdict: dict, settings: dict, sensors_name: str) ->
                "|---|" + "---|" * (len(rows) + 1)]
         for level, values in levels.items():
             win = verdict["winners"][f"front_settling@{key}{level}"]
-            md.append(f"| {level} {unit} | " + " | ".join(_num(values[r]) for r in rows) + f" | {_names(win)}"
-                      + (" (tie)" if len(win) > 1 else "") + " |")
+            lone = verdict.get("no_contest", {}).get(f"front_settling@{key}{level}")
+            cell = f"no contest ({_names(lone)} alone)" if lone else _names(win) + (" (tie)" if len(win) > 1 else "")
+            md.append(f"| {level} {unit} | " + " | ".join(_num(values[r]) for r in rows) + f" | {cell} |")
         md.append("")
     lines = []
     for level, values in verdict["at_voltage"].items():
         win = verdict["winners"][f"front_settling@V{level}"]
-        if win:
+        lone = verdict.get("no_contest", {}).get(f"front_settling@V{level}")
+        if lone:
+            lines.append(f"At {level} V peak only {_names(lone)} has a certified point: no contest, no win "
+                         f"({lone[0]} {values[lone[0]]:.3g} s).")
+        elif win:
             lines.append(f"At {level} V peak, {_names(win)} {'settle' if len(win) > 1 else 'settles'} fastest "
                          f"({', '.join(f'{r} {values[r]:.3g} s' for r in win)}"
                          + (f"; a tie within {t_s:g} s" if len(win) > 1 else "") + ").")
