@@ -164,32 +164,47 @@ def _rk4_runs(plant, Ks, x0, u_max, t_end, dt=DT):
     return peak, np.array(settle)
 
 
-def test_at_the_robust_smcs_peak_the_lqr_front_settles_as_fast_as_a_plain_bryson_sweep():
-    # The independent check of issue 33: a plain Bryson dlqr sweep (SciPy's Riccati solution on a
-    # ZOH of the linearisation, a plain RK4 loop of the compiled plant) at the robust SMC's own
-    # peak voltage settles no faster than the report's LQR front (its stable points).
+def test_at_the_robust_smcs_peak_the_gated_lqr_front_settles_as_fast_as_a_wider_plain_bryson_sweep():
+    # The independent check of issue 33, on the front the report prints (gated at the sensor level):
+    # a plain Bryson dlqr sweep, wider than the front's grid and off it (position 1.5 cm to 1.2 m,
+    # wheel speed 0.15 to 12 m/s, pitch 0.5 to 50 rad; SciPy's Riccati solution on a ZOH of the
+    # linearisation, a plain RK4 loop of the compiled plant), its designs within the robust SMC's
+    # own peak voltage gated by the same certificate; the best certified one settles no faster than
+    # the report's front at that voltage.  A coarse or one-line front fails here.
     robot = twip.load_robot("nxtway-gs")
     x0 = np.array(DEFAULT_X0, float)
     design, plant = twip.Plant(robot, "physics-linear"), twip.Plant(robot, "physics")
     smc = build("smc", design, DesignOptions(dt=DT))
     peak_smc = float(np.nanmax(np.abs(twip.simulate(plant, smc, x0, t_end=20.0, dt=DT).u)))
+    front = fronts(robot, x0, DT, rows=["lqr"])["lqr"]          # sensor_level=True: the report's gate
+    assert all(p["reason"] == "" and p["spectral_radius"] < 1 for p in front if p["certified"])
+    assert all(p["reason"] for p in front if not p["certified"])
+    ours = front_at(front, peak_smc)
+    assert ours is not None
     A, B = design.linearize()
     Phi, Gamma = _zoh(A, B, DT)
     u_max = robot.voltage_limit
-    Ks = []
-    for pitch in ((0.1, 1.0), (1.0, 10.0), (0.5, 5.0)):         # tight, loose and between
-        for a in np.geomspace(0.25, 16, 9):
-            scales = np.array([0.1 / a, 0.5, pitch[0], pitch[1], 0.2, 1.0])
-            Q, R = np.diag(1 / scales ** 2), np.eye(2) / u_max ** 2
-            P = scipy.linalg.solve_discrete_are(Phi, Gamma, Q, R)
-            Ks.append(np.linalg.solve(R + Gamma.T @ P @ Gamma, Gamma.T @ P @ Phi))
-    peak, settle = _rk4_runs(plant, np.array(Ks), x0, u_max, 10.0)
-    ok = peak <= peak_smc
-    assert ok.any()
-    plain_best = settle[ok].min()
-    front = fronts(robot, x0, DT, rows=["lqr"], sensor_level=False)["lqr"]
-    ours = front_at(front, peak_smc)
-    assert ours is not None and ours <= plain_best + SETTLE_ATOL, (ours, plain_best)
+    scales, Ks = [], []
+    for xs in np.geomspace(0.015, 1.2, 10):
+        for vs in np.geomspace(0.15, 12.0, 4):
+            for ps in (0.5, 50.0):
+                Q = np.diag(1 / np.array([xs, vs, ps, 10 * ps, 0.2, 1.0]) ** 2)
+                R = np.eye(2) / u_max ** 2
+                P = scipy.linalg.solve_discrete_are(Phi, Gamma, Q, R)
+                Ks.append(np.linalg.solve(R + Gamma.T @ P @ Gamma, Gamma.T @ P @ Phi))
+                scales.append((xs, vs, ps))
+    peak, settle = _rk4_runs(plant, np.array(Ks), x0, u_max, 20.0)
+    within = [i for i in range(len(Ks)) if peak[i] <= peak_smc]
+    grid = [{"aggressiveness": 0.1 / scales[i][0], "speed_scale": scales[i][1], "pitch_scale": scales[i][2]}
+            for i in within]
+    gated = fronts(robot, x0, DT, rows=["lqr"], grid={"lqr": grid})["lqr"]
+    certified = [(i, p) for i, p in zip(within, gated) if p["certified"]]
+    assert certified
+    for i, p in certified:       # the same design, measured by the project and by the plain loop
+        assert p["max_voltage"] == pytest.approx(peak[i], abs=0.05)
+        assert p["settling_time"] == pytest.approx(settle[i], abs=SETTLE_ATOL)
+    plain_best = min(settle[i] for i, _ in certified)
+    assert ours <= plain_best + SETTLE_ATOL, (ours, plain_best)
 
 
 @pytest.mark.parametrize("seed", [3, 5])
@@ -199,14 +214,14 @@ def test_fronts_on_random_robots_agree_with_a_plain_loop(seed):
     out = fronts(robot, x0, DT, rows=["lqr", "nxtosek"], sensor_level=False)
     plant = twip.Plant(robot, "physics")
     lqr = out["lqr"]
-    assert len(lqr) == 17 and all(set(p) >= {"knob", "value", "max_voltage", "settling_time"} for p in lqr)
+    assert len(lqr) == 56 and all(set(p) >= {"knob", "value", "max_voltage", "settling_time"} for p in lqr)
     from twip_codegen.studies.fronts import build_point
     design = twip.Plant(robot, "physics-linear")
-    for p in lqr[::4]:
+    for p in lqr[::9]:
         if not p["stable"]:
             assert p["settling_time"] == math.inf and p["push_margin_N"] is None
             continue
-        K = build_point("lqr", {"aggressiveness": p["value"]}, design, DT).K
+        K = build_point("lqr", p["value"], design, DT).K
         peak, settle = _rk4_runs(plant, K[None], x0, robot.voltage_limit, p["horizon"])
         assert p["max_voltage"] == pytest.approx(peak[0], abs=0.05)
         if math.isfinite(settle[0]):

@@ -6,11 +6,12 @@ A law at one tuning point says little: a slower LQR needs less voltage, a faster
 measures every point the same way (state ``[Xr, Xr_dot, theta_p, theta_p_dot, delta, delta_dot]``,
 SI units, volts ``[V_L, V_R]``):
 
-- ``lqr`` / ``lqi``: one Bryson aggressiveness ``a`` on a log grid: the discrete LQR (LQI) on the
-  ZOH model with Bryson scales :func:`bryson_scales` (the position's scale ``0.1/a`` m, and for
-  LQI the position integral's ``LQR_INTEGRAL_SCALE[0]/a``; the pitch weighted only loosely, 1 rad
-  and 10 rad/s: the family in which a plain Bryson sweep finds the fastest settling per volt),
-  ``R = I / u_max^2``;
+- ``lqr`` / ``lqi``: a grid of Bryson scales :func:`bryson_scales`, the discrete LQR (LQI) on the
+  ZOH model, ``R = I / u_max^2``: the position's aggressiveness ``a`` (its scale ``0.1/a`` m, and for
+  LQI the position integral's ``LQR_INTEGRAL_SCALE[0]/a``), the wheel speed's scale
+  ``speed_scale`` (m/s) and the pitch's ``pitch_scale`` (rad; the pitch rate's ten times it, rad/s):
+  three knobs, so that the front is the best of a family of Bryson weightings, not of one line
+  through it;
 - ``smc-robust``, ``ismc``, ``sta``: the robust surface's sliding-pole ``speed`` (its poles times
   ``speed``, <= 1: faster poles leave the design's box) and the reaching gain's factor
   (``DesignOptions.layer``: the reaching gain and the boundary layer times it, by the design's
@@ -59,10 +60,13 @@ __all__ = ["KNOBS", "POINT_KEYS", "HORIZONS", "HORIZON_TIME_CONSTANTS", "TEST_BO
            "front_sensors"]
 
 SMC_SPEEDS = (0.35, 0.45, 0.55, 0.7, 0.85, 1.0)
+#: the Bryson family's grid: position aggressiveness, wheel-speed scale (m/s), pitch scale (rad)
+BRYSON_KNOBS = (("aggressiveness", tuple(float(v) for v in np.geomspace(0.125, 8.0, 7))),
+                ("speed_scale", (0.5, 2.0, 8.0, 32.0)), ("pitch_scale", (1.0, 100.0)))
 #: row -> ((knob name, values), ...): the grid of each law's tuning (a product of the knobs' values)
 KNOBS = {
-    "lqr": (("aggressiveness", tuple(float(v) for v in np.geomspace(0.125, 32.0, 17))),),
-    "lqi": (("aggressiveness", tuple(float(v) for v in np.geomspace(0.125, 32.0, 17))),),
+    "lqr": BRYSON_KNOBS,
+    "lqi": BRYSON_KNOBS,
     "smc-robust": (("speed", SMC_SPEEDS), ("reaching_gain", (1.0, 4.0))),
     "smc-linear": (("speed", SMC_SPEEDS),),
     "ismc": (("speed", SMC_SPEEDS), ("reaching_gain", (1.0, 4.0))),
@@ -74,8 +78,8 @@ KNOBS = {
 POINT_KEYS = ("knob", "value", "max_voltage", "effort", "settling_time", "stable", "radius", "slowest_pole", "horizon",
               "box_up", "push_margin_N", "push_margin_both_N", "pwm_rms", "tilt_rms_deg", "spectral_radius",
               "spectral_radius_nominal", "speed_filter_phase", "certified", "envelope_certified", "reason")
-#: loose pitch scales of the front's Bryson family (rad, rad/s), and the pitch's place in the state
-FRONT_PITCH_SCALES = (1.0, 10.0)
+REFINE_STEPS = 3                 # bisections of the Bryson rows' aggressiveness at each line's edge
+PITCH_RATE_PER_PITCH = 10.0      # the Bryson family's pitch-rate scale per pitch scale (rad/s per rad)
 HORIZON_TIME_CONSTANTS = 10.0     # the run lasts this many time constants of the slowest pole ...
 HORIZONS = (5.0, 10.0, 20.0, 40.0)   # ... rounded up to one of these, s (the last: at most)
 TEST_BOX_SPREAD, TEST_BOX_ROBOTS, TEST_BOX_SEED = 0.3, 24, 2 ** 32 + 77
@@ -85,14 +89,17 @@ PUSH_TOLERANCE = 0.02             # the push margin's bisection tolerance (the r
 NEUTRAL = 1e-6                    # eigenvalues this close to 1: neutral equilibria (the heading), no motion
 
 
-def bryson_scales(aggressiveness: float, integral: bool = False) -> np.ndarray:
+def bryson_scales(aggressiveness: float, integral: bool = False, speed_scale: float = LQR_STATE_SCALE[1],
+                  pitch_scale: float = 1.0) -> np.ndarray:
     """The front's Bryson scales (SI, state order; with ``integral`` the two integrals' after):
-    position ``0.1 / a`` m (and its integral ``LQR_INTEGRAL_SCALE[0] / a`` m s), speed, yaw and yaw
-    rate as ``LQR_STATE_SCALE``, pitch and pitch rate :data:`FRONT_PITCH_SCALES`."""
+    position ``0.1 / a`` m (and its integral ``LQR_INTEGRAL_SCALE[0] / a`` m s), wheel speed
+    ``speed_scale`` m/s, pitch ``pitch_scale`` rad and pitch rate :data:`PITCH_RATE_PER_PITCH` times
+    it (rad/s), yaw and yaw rate as ``LQR_STATE_SCALE``."""
     a = float(aggressiveness)
     s = np.array(LQR_STATE_SCALE, float)
     s[0] /= a
-    s[2], s[3] = FRONT_PITCH_SCALES
+    s[1] = float(speed_scale)
+    s[2], s[3] = float(pitch_scale), PITCH_RATE_PER_PITCH * float(pitch_scale)
     if integral:
         s = np.concatenate([s, [LQR_INTEGRAL_SCALE[0] / a, LQR_INTEGRAL_SCALE[1]]])
     return s
@@ -110,10 +117,10 @@ def build_point(row: str, knob: dict, design: Plant, dt: float):
     for period ``dt``; raises :class:`InputError` when the law's own rule refuses the knob."""
     from ..control import DesignOptions, build, build_row
     from ..control.lqr import LQI, LQR
-    if row == "lqr":
-        return LQR(design, dt, Q=np.diag(1.0 / bryson_scales(knob["aggressiveness"]) ** 2))
-    if row == "lqi":
-        return LQI(design, dt, Q=np.diag(1.0 / bryson_scales(knob["aggressiveness"], integral=True) ** 2))
+    if row in ("lqr", "lqi"):
+        scales = bryson_scales(knob["aggressiveness"], row == "lqi", knob.get("speed_scale", LQR_STATE_SCALE[1]),
+                               knob.get("pitch_scale", 1.0))
+        return (LQR if row == "lqr" else LQI)(design, dt, Q=np.diag(1.0 / scales ** 2))
     if row == "nxtosek":
         ctrl = build("nxtosek", design, DesignOptions(dt=dt))
         g = float(knob["gain_scale"])
@@ -282,38 +289,27 @@ def _sensor_level(robot, rows_points, sensors):
         p.update(certified=not reasons, envelope_certified=not reasons, reason="; ".join(reasons))
 
 
-def fronts(robot: Robot, x0=DEFAULT_X0, dt: float = DEFAULT_DT, rows=None, sensor_level: bool = True) -> dict:
-    """The fronts of the comparison rows ``rows`` (default: every row of :data:`KNOBS` that is
-    registered) on ``robot``: row -> list of points (:data:`POINT_KEYS`; see the module), in grid
-    order.  ``sensor_level=False`` leaves out the sensor-level certificate (``certified`` then
-    only says the full-state loop is stable)."""
-    from ..control import comparison_rows
-    known = comparison_rows()
-    rows = [r for r in KNOBS if r in known] if rows is None else list(rows)
-    design = Plant(robot, "physics-linear")
-    flat = []
-    for row in rows:
-        for knob in _grid(row):
-            key, value = next(iter(knob.items()))
-            p = {"knob": " x ".join(knob), "value": value, "knob_values": knob, "max_voltage": math.nan,
-                 "effort": math.nan, "settling_time": math.inf, "stable": False, "slowest_pole": math.nan,
-                 "horizon": HORIZONS[0], "box_up": 0.0, "push_margin_N": None, "push_margin_both_N": None,
-                 "pwm_rms": math.inf, "tilt_rms_deg": math.inf, "spectral_radius": math.nan,
-                 "spectral_radius_nominal": math.nan,
-                 "speed_filter_phase": None, "envelope_certified": False, "envelope_reason": "", "certified": False,
-                 "reason": "", "ctrl": None,
-                 "radius": math.nan, "fell": True}
-            try:
-                p["ctrl"] = build_point(row, knob, design, dt)
-            except InputError as err:
-                p["reason"] = f"no design: {err}"
-            if p["ctrl"] is not None:
-                p["own_rule"] = row in ("smc-designed", "smc-paper") or knob in ({"speed": 1.0, "reaching_gain": 1.0},
-                                                                                  {"speed": 1.0}, {"gain_scale": 1.0})
-                cl = closed_loop(design, p["ctrl"], dt)
-                p.update(stable=cl["stable"], radius=cl["radius"], slowest_pole=cl["slowest_pole"],
-                         horizon=horizon_for(cl["slowest_pole"]) if cl["stable"] else HORIZONS[0])
-            flat.append((row, p))
+def _new_point(row: str, knob: dict, design: Plant, dt: float) -> dict:
+    p = {"knob": " x ".join(knob), "value": next(iter(knob.values())), "knob_values": knob, "max_voltage": math.nan,
+         "effort": math.nan, "settling_time": math.inf, "stable": False, "slowest_pole": math.nan,
+         "horizon": HORIZONS[0], "box_up": 0.0, "push_margin_N": None, "push_margin_both_N": None,
+         "pwm_rms": math.inf, "tilt_rms_deg": math.inf, "spectral_radius": math.nan,
+         "spectral_radius_nominal": math.nan,
+         "speed_filter_phase": None, "envelope_certified": False, "envelope_reason": "", "certified": False,
+         "reason": "", "ctrl": None, "radius": math.nan, "fell": True}
+    try:
+        p["ctrl"] = build_point(row, knob, design, dt)
+    except InputError as err:
+        p["reason"] = f"no design: {err}"
+    if p["ctrl"] is not None:
+        cl = closed_loop(design, p["ctrl"], dt)
+        p.update(stable=cl["stable"], radius=cl["radius"], slowest_pole=cl["slowest_pole"],
+                 horizon=horizon_for(cl["slowest_pole"]) if cl["stable"] else HORIZONS[0])
+    return p
+
+
+def _measure(robot, flat, x0, dt, sensor_level):
+    """Every measurement of the points ``flat`` ((row, point) pairs), in batches."""
     points = [p for _, p in flat]
     _nominal_runs(robot, points, x0, dt)
     _box_runs(robot, points, x0, dt)
@@ -324,10 +320,56 @@ def fronts(robot: Robot, x0=DEFAULT_X0, dt: float = DEFAULT_DT, rows=None, senso
             p.update(certified=bool(p["stable"]),
                      reason=p["reason"] or ("" if p["stable"] else "unstable at full state"))
     _push_margins(robot, points, dt)
-    out: dict = {row: [] for row in rows}
-    for row, p in flat:
+    for _, p in flat:
         if p["fell"] and p["certified"]:
             p.update(certified=False, envelope_certified=False, reason="falls from x0")
+
+
+def _edges(row, points) -> list[dict]:
+    """The refinement's next knobs of a Bryson row: on each line of its grid (the knobs but the
+    aggressiveness fixed), the geometric midpoint between the most aggressive certified point and
+    the next more aggressive point measured (not certified); none where the line has no such pair."""
+    lines: dict = {}
+    for p in points:
+        k = p["knob_values"]
+        lines.setdefault(tuple((n, v) for n, v in k.items() if n != "aggressiveness"), []).append(p)
+    out = []
+    for key, line in lines.items():
+        line.sort(key=lambda p: p["knob_values"]["aggressiveness"])
+        good = [i for i, p in enumerate(line) if p["certified"]]
+        if not good or good[-1] + 1 >= len(line):
+            continue
+        lo, hi = (line[good[-1]]["knob_values"]["aggressiveness"], line[good[-1] + 1]["knob_values"]["aggressiveness"])
+        out.append({"aggressiveness": math.sqrt(lo * hi), **dict(key)})
+    return out
+
+
+def fronts(robot: Robot, x0=DEFAULT_X0, dt: float = DEFAULT_DT, rows=None, sensor_level: bool = True,
+           grid: dict | None = None) -> dict:
+    """The fronts of the comparison rows ``rows`` (default: every row of :data:`KNOBS` that is
+    registered) on ``robot``: row -> list of points (:data:`POINT_KEYS`; see the module), in grid
+    order, then the refinement's points: for the Bryson rows (``lqr``, ``lqi``),
+    :data:`REFINE_STEPS` rounds of bisection (geometric) of the aggressiveness at each grid line's
+    edge of certification (:func:`_edges`), where the fastest certified points of a line are.
+    ``sensor_level=False`` leaves out the sensor-level certificate (``certified`` then only says the
+    full-state loop is stable).  ``grid``: row -> a list of knob dicts measured instead of the
+    row's :data:`KNOBS` grid (other points of the same family, by the same rules; not refined)."""
+    from ..control import comparison_rows
+    known = comparison_rows()
+    rows = [r for r in KNOBS if r in known] if rows is None else list(rows)
+    design = Plant(robot, "physics-linear")
+    flat = [(row, _new_point(row, knob, design, dt)) for row in rows for knob in (grid or {}).get(row) or _grid(row)]
+    _measure(robot, flat, x0, dt, sensor_level)
+    refine = [r for r in rows if r in ("lqr", "lqi") and not (grid or {}).get(r)]
+    for _ in range(REFINE_STEPS if refine else 0):
+        new = [(row, _new_point(row, knob, design, dt)) for row in refine
+               for knob in _edges(row, [p for r, p in flat if r == row])]
+        if not new:
+            break
+        _measure(robot, new, x0, dt, sensor_level)
+        flat += new
+    out: dict = {row: [] for row in rows}
+    for row, p in flat:
         p["value"] = p["knob_values"] if len(p["knob_values"]) > 1 else p["value"]
         out[row].append({k: p[k] for k in POINT_KEYS})
     return out
@@ -336,7 +378,7 @@ def fronts(robot: Robot, x0=DEFAULT_X0, dt: float = DEFAULT_DT, rows=None, senso
 def settings() -> dict:
     """The fronts' rules as numbers (for report.json)."""
     return {"knobs": {row: [[k, list(v)] for k, v in knobs] for row, knobs in KNOBS.items()},
-            "front_pitch_scales": list(FRONT_PITCH_SCALES), "horizon_time_constants": HORIZON_TIME_CONSTANTS,
+            "pitch_rate_per_pitch": PITCH_RATE_PER_PITCH, "horizon_time_constants": HORIZON_TIME_CONSTANTS,
             "horizons": list(HORIZONS), "test_box_spread": TEST_BOX_SPREAD, "test_box_robots": TEST_BOX_ROBOTS,
             "test_box_seed": TEST_BOX_SEED, "box_time": BOX_TIME, "push_tolerance": PUSH_TOLERANCE,
-            "push_duration": MARGIN_SETTINGS["push_duration"]}
+            "push_duration": MARGIN_SETTINGS["push_duration"], "refine_steps": REFINE_STEPS}

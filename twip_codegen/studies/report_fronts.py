@@ -81,9 +81,9 @@ def fronts_md(fronts: dict, verdict: dict, settings: dict, sensors_name: str) ->
                       for row, ks in settings["knobs"].items())
     md = ["## Each law over its own tuning (fronts)\n",
           "A law at one tuning point compares gain choices, not laws. Each law's knob is swept (`pydoc "
-          f"twip_codegen.studies.fronts`): {knobs}. LQR and LQI: Bryson scales with the position's "
-          f"0.1/a m and the pitch weighted loosely ({settings['front_pitch_scales'][0]:g} rad, "
-          f"{settings['front_pitch_scales'][1]:g} rad/s). Each point's run from x0 lasts "
+          f"twip_codegen.studies.fronts`): {knobs}. LQR and LQI: Bryson scales, the position's "
+          f"0.1/a m, the wheel speed's speed_scale m/s, the pitch's pitch_scale rad and the pitch rate's "
+          f"{settings['pitch_rate_per_pitch']:g} times it (rad/s). Each point's run from x0 lasts "
           f"{settings['horizon_time_constants']:g} time constants of its slowest closed-loop pole (rounded up to "
           f"{', '.join(f'{h:g}' for h in settings['horizons'])} s); stability by the eigenvalues of the sampled "
           f"closed loop. Box: {settings['test_box_robots']} robots of a +-{settings['test_box_spread']:.0%} box "
