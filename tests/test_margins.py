@@ -114,3 +114,27 @@ def test_twip_margins_gives_the_smaller_of_both_directions_and_both():
     assert data["surface"] is None          # an LQR has no sliding surface
     text = twip_cli("margins", "--controller", "lqr").stdout
     assert "the smaller of both directions" in text and "backward" in text
+
+
+def test_margins_from_simulates_x0_explain_its_backward_push():
+    # Issue 33: `twip simulate --controller lqr --push=-4.5,1,0.1` fell although the push margin
+    # (from rest) was 4.64 N.  From rest the margins say so; from simulate's own x0 (moving
+    # forward) `twip margins --x0` gives the backward margin, and `twip simulate` from that x0
+    # (an independent run) holds a backward push at 0.97 of it and falls at 1.03.
+    text = twip_cli("margins", "--controller", "lqr").stdout
+    assert "every run starts from rest" in text
+    out = twip_cli("margins", "--controller", "lqr", "--x0=0,0.1,0,0,0,0", "--json")
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert data["x0"] == [0, 0.1, 0, 0, 0, 0]
+    back = data["margins_backward"]["push_N"]
+    assert back < data["margins_forward"]["push_N"]            # not symmetric away from rest
+    outcomes = {}
+    for factor in (0.97, 1.03):
+        proc = twip_cli("simulate", "--controller", "lqr", "--t-end", "6", "--json", "--x0=0,0.1,0,0,0,0",
+                        f"--push={-factor * back!r},1,0.1")
+        assert proc.returncode == 0, proc.stderr
+        outcomes[factor] = json.loads(proc.stdout)["outcome"]
+    assert outcomes == {0.97: "up", 1.03: "fell"}, (back, outcomes)
+    bad = twip_cli("margins", "--controller", "lqr", "--x0=0,0.1,0")
+    assert bad.returncode == 2 and "--x0" in bad.stderr and "Traceback" not in bad.stderr

@@ -357,6 +357,8 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--sensor", action="append", metavar="KEY=VALUE",
                    help="override one [sensors] key, e.g. gyro_offset_error=2 (repeatable)")
     p.add_argument("--seed", type=int, default=0, help="seed of the sensors' noise and drift")
+    p.add_argument("--x0", default=None, help="start every run from this state, 6 numbers, SI units (default: rest, "
+                                              "where both directions agree)")     # issue 33
     p.add_argument("--json", action="store_true", help=JSON_HELP)
     p.set_defaults(func=_vocabulary(cmd_margins))
 

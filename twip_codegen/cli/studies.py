@@ -32,7 +32,7 @@ def margins_request(args):
     from ..studies.requests import MarginsRequest
     return MarginsRequest(robot=args.robot, controller=args.controller, surface=args.surface, dt=args.dt,
                           voltage_limit=args.voltage_limit, sensors=args.sensors, sensor=args.sensor,
-                          seed=args.seed)
+                          seed=args.seed, x0=getattr(args, "x0", None))
 
 
 def cmd_margins(args) -> int:

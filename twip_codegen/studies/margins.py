@@ -65,16 +65,17 @@ def _start_and_cap(key: str, u_max: float) -> tuple[float, float]:
     return {"push_N": (1.0, 1e4), "tilt0_rad": (0.5, math.pi / 2), "speed0_mps": (1.0, 100.0)}[key]
 
 
-def _inputs(key: str, values: np.ndarray, t: np.ndarray, settings: dict):
-    """``(x0 (N, 6), disturbance (N, n, 3) or None, input offset (N, n, 2) or None)`` for a batch."""
+def _inputs(key: str, values: np.ndarray, t: np.ndarray, settings: dict, state=None):
+    """``(x0 (N, 6), disturbance (N, n, 3) or None, input offset (N, n, 2) or None)`` for a batch;
+    every run starts from ``state`` (default: rest, zeros), the initial tilt and speed added to it."""
     n_traj, tk = len(values), t[:-1]
-    x0 = np.zeros((n_traj, 6))
+    x0 = np.tile(np.zeros(6) if state is None else np.asarray(state, float), (n_traj, 1))
     start = settings["start"]
     if key == "tilt0_rad":
-        x0[:, 2] = values
+        x0[:, 2] += values
         return x0, None, None
     if key == "speed0_mps":
-        x0[:, 1] = values
+        x0[:, 1] += values
         return x0, None, None
     if key == "push_N":
         on = (tk >= start) & (tk < start + settings["push_duration"])
@@ -90,20 +91,21 @@ def _inputs(key: str, values: np.ndarray, t: np.ndarray, settings: dict):
 
 
 def held(plant: Plant, controller, key: str, values, dt: float = DEFAULT_DT,
-         settings: dict | None = None, sensors=None, seed: int = 0) -> np.ndarray:
+         settings: dict | None = None, sensors=None, seed: int = 0, state=None) -> np.ndarray:
     """Whether each of ``values`` (of margin ``key``, its unit) is held: one batched simulation
     (at the sensor level with ``sensors``, one draw of their noise by ``seed``).
 
     Returns
     -------
     ndarray of bool (N,)
-        True where the robot stays up (and the state finite) for ``settings["t_end"]`` s.
+        True where the robot stays up (and the state finite) for ``settings["t_end"]`` s; every
+        run from ``state`` (default: rest).
     """
     settings = {**MARGIN_SETTINGS, **(settings or {})}
     values = np.atleast_1d(np.asarray(values, float))
     n = int(round(settings["t_end"] / dt))
     t = np.arange(n + 1) * dt
-    x0, dist, offset = _inputs(key, values, t, settings)
+    x0, dist, offset = _inputs(key, values, t, settings, state)
     substeps = integration_substeps(plant, dt, PLANT_DT)      # the rule of every closed loop
     if sensors is not None:
         from ..sim.sensors import simulate_sensors
@@ -152,12 +154,12 @@ def _bisection(key, u_max, settings, progress=False):
     return {"value": lo, "bracket": [lo, hi], "runs": runs, "rounds": rounds, "capped": hi is None}
 
 
-def _search(plant, controller, key, u_max, dt, settings, progress, sensors=None, seed=0, sign=1):
+def _search(plant, controller, key, u_max, dt, settings, progress, sensors=None, seed=0, sign=1, state=None):
     search = _bisection(key, u_max, settings, progress)
     cand = next(search)
     while True:
         try:
-            cand = search.send(held(plant, controller, key, sign * cand, dt, settings, sensors, seed))
+            cand = search.send(held(plant, controller, key, sign * cand, dt, settings, sensors, seed, state))
         except StopIteration as done:
             return done.value
 
@@ -180,7 +182,7 @@ def _header(robot: Robot, controller: str, ctrl, surface: str, dt: float, settin
     return {"robot": robot.name, "controller": controller, "name": getattr(ctrl, "name", controller),
             "surface": surface, "rate_hz": 1.0 / dt, "voltage_limit": ctrl.law().u_max,
             "settings": {k: list(v) if isinstance(v, tuple) else v for k, v in settings.items()},
-            "units": dict(UNITS), "margins": {}, "brackets": {}, "runs": 0, "sign": 1}
+            "units": dict(UNITS), "margins": {}, "brackets": {}, "runs": 0, "sign": 1, "x0": [0.0] * 6}
 
 
 def _surface(ctrl, surface: str):
@@ -238,7 +240,7 @@ def margins_of(robot: Robot, ctrls: dict, dt: float = DEFAULT_DT, keys=MARGINS,
 
 def margins(robot: Robot | str, controller: str, surface: str = DEFAULT_SURFACE, dt: float | None = DEFAULT_DT,
             u_max: float | None = None, keys=MARGINS, progress: bool = False, settings: dict | None = None,
-            ctrl=None, sensors=None, seed: int = 0, sign: int = 1) -> dict:
+            ctrl=None, sensors=None, seed: int = 0, sign: int = 1, x0=None) -> dict:
     """The six disturbance margins of a registered controller (see the module).
 
     Parameters
@@ -264,13 +266,18 @@ def margins(robot: Robot | str, controller: str, surface: str = DEFAULT_SURFACE,
         (a negative offset, a push backwards, a tilt and a speed backwards).  The values found are
         magnitudes either way.  At the sensor level the two differ (the gyro rounds, the encoders
         floor, the estimator starts at rest), and with friction and commands also at full state.
+    x0 : sequence of 6 float, optional
+        The state every run starts from (SI, ``[Xr, Xr_dot, theta_p, theta_p_dot, delta,
+        delta_dot]``; the initial tilt and speed of ``tilt0_rad``, ``speed0_mps`` added to it).
+        None: from rest, where the planar model is symmetric and both directions agree; from a
+        moving or tilted state they differ (``twip simulate``'s default x0 moves forward).
 
     Returns
     -------
     dict
         ``margins`` (key -> value in its unit), ``brackets`` (key -> [held, fell]; fell None when
-        every value up to the cap held), ``units``, ``settings``, ``runs``; with ``sensors`` also
-        ``sensors`` (the model's summary) and ``seed``.
+        every value up to the cap held), ``units``, ``settings``, ``runs``, ``x0`` (the start
+        state; zeros: from rest); with ``sensors`` also ``sensors`` (the model's summary) and ``seed``.
     """
     robot = robot if isinstance(robot, Robot) else load_robot(robot)
     if sensors is not None:
@@ -295,8 +302,12 @@ def margins(robot: Robot | str, controller: str, surface: str = DEFAULT_SURFACE,
     if sensors is not None:
         out.update(sensors=sensors.summary(), seed=int(seed))
     out["sign"] = int(sign)
+    state = None if x0 is None else np.asarray(x0, float)
+    if state is not None and (state.shape != (6,) or not np.all(np.isfinite(state))):
+        raise InputError(f"x0 = {list(np.ravel(state))} must be 6 finite numbers (SI units, the state order)")
+    out["x0"] = [0.0] * 6 if state is None else [float(v) for v in state]
     for key in keys:
-        found = _search(plant, ctrl, key, limit, dt, settings, progress, sensors, seed, sign)
+        found = _search(plant, ctrl, key, limit, dt, settings, progress, sensors, seed, sign, state)
         out["margins"][key] = found["value"]
         out["brackets"][key] = found["bracket"]
         out["runs"] += found["runs"]
@@ -313,6 +324,13 @@ def margins_text(data: dict) -> str:
              f"{s['start']:g} s; bisection to {s['tolerance']:.0%} ({data['runs']} runs)"
              + (f"; at the sensor level, sensors {data['sensors']['name']} (seed {data['seed']})"
                 if "sensors" in data else "")]
+    x0 = data.get("x0") or [0.0] * 6
+    lines.append("  every run starts " + ("from rest (x = 0; tilt0 and speed0 are the initial state itself); from "
+                                          "rest the planar model is symmetric, so forward and backward agree; a run "
+                                          "from another state (twip simulate's default x0) can fall at less: "
+                                          "--x0 measures from it" if not any(x0) else
+                                          f"from x0 = [{', '.join(f'{v:g}' for v in x0)}] (SI; tilt0 and speed0 "
+                                          "added to it)"))
     both = "margins_forward" in data
     if both:
         lines.append("  each margin the smaller of both directions (forward / backward: a positive or negative "

@@ -228,7 +228,10 @@ def write_report(robot: Robot, out: Path, x0=DEFAULT_X0, t_end: float = REPORT_T
               f"{MARGIN_SETTINGS['candidates']} runs per round from a geometric first bracket: a matched step "
               f"offset on both motors from {MARGIN_SETTINGS['start']:g} s; a 50 ms and a 100 ms offset pulse; a "
               f"{MARGIN_SETTINGS['push_duration']:g} s push on the chassis; the initial tilt and the initial "
-              "speed from rest (the search: `pydoc twip_codegen.studies.margins`). Brackets in report.json.\n",
+              "speed from rest (the search: `pydoc twip_codegen.studies.margins`). Every run starts **from rest** "
+              "(x = 0), where the planar model is symmetric, so forward and backward agree; from Table II's x0 "
+              "(moving forward) a backward push or tilt can fail below the margin (`twip margins --x0 ...` measures "
+              "from any state). Brackets in report.json.\n",
               *_margins_table(extra["margins"]), "",
               *fronts_md(front_data, extra["front_verdict"], extra["front_settings"],
                          sensor_level["sensors"]["name"]),

@@ -178,6 +178,8 @@ class MarginsRequest:
         ``KEY=VALUE`` overrides of the ``[sensors]`` keys.
     seed : int
         Seed of the sensors' noise and drift.
+    x0 : str, sequence of float or None
+        The state every run starts from (``--x0``, 6 numbers, SI); None: from rest.
     """
 
     robot: str | Robot = "nxtway-gs"
@@ -188,6 +190,7 @@ class MarginsRequest:
     sensors: str = "ideal"
     sensor: Sequence[str] | None = None
     seed: int = 0
+    x0: str | Sequence[float] | None = None
 
     def __post_init__(self):
         if self.dt is not None:
@@ -195,6 +198,8 @@ class MarginsRequest:
         if self.voltage_limit is not None:
             checks.voltage_limit(self.voltage_limit, "--voltage-limit")
         checks.seed(self.seed, "--seed")
+        if self.x0 is not None:
+            self.x0 = tuple(parse_vector(vector_text(self.x0), 6, "--x0"))
 
 
 @dataclass
@@ -229,7 +234,8 @@ def run_margins(request: MarginsRequest, progress: Progress = NULL) -> MarginsOu
     checks.control_steps(1.0, dt, "1 s", "--dt")
     from .comparison import both_signs
     ahead, back = (margins(req.robot, req.controller, req.surface, req.dt if sensors is not None else dt,
-                           req.voltage_limit, progress=progress.enabled, sensors=sensors, seed=req.seed, sign=sign)
+                           req.voltage_limit, progress=progress.enabled, sensors=sensors, seed=req.seed, sign=sign,
+                           x0=req.x0)
                    for sign in (1, -1))
     return MarginsOutcome(request=req, data=both_signs(ahead, back))
 

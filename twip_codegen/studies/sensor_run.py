@@ -138,8 +138,8 @@ def sensor_level_report(robot, x0, t_end: float, surface: str = "robust", model:
                   f"{cell(c['rest_tilt_rms_deg'], '{:.2f}')} | {c['held']} of {c['runs']} | "
                   f"{'; '.join(c['reasons'][:2]) or '-'} |")
     md += ["", f"Disturbance margins at the sensor level, forward (sensors {base.name}, seed {seed}, nonlinear plant, "
-               "the balancer starting with the run: for tilt and speed it starts believing the robot upright "
-               "at rest; `pydoc twip_codegen.studies.margins` for the search):\n",
+               "every run from rest, the balancer starting with the run: for tilt and speed it starts believing "
+               "the robot upright at rest; `pydoc twip_codegen.studies.margins` for the search):\n",
            "| controller | " + " | ".join(f"{k} ({UNITS[k]})" for k in MARGINS) + " |",
            "|---|" + "---|" * len(MARGINS)]
     for row, m in held.items():
