@@ -16,7 +16,9 @@ Rules (every number from the run's fronts and rows):
   may still use it), below the first it does not reach the level (None).
 - **Levels.**  Peak voltage: :data:`VOLTAGE_FRACTIONS` of the voltage limit and the robust
   SMC's own peak (its Table II run); effort: :data:`EFFORT_QUANTILES` of the certified points'
-  efforts.  At each level the fastest law wins; laws within the tolerance of the fastest tie.
+  efforts at or above the second smallest of the laws' least certified efforts (so that two laws
+  at least reach every effort level; one law's many cheap points do not set them).  At each
+  level the fastest law wins; laws within the tolerance of the fastest tie.
 - **Dominance.**  Front A dominates front B at equal voltage (effort) when A is faster than B by
   more than the tolerance at every level both reach, and they share one at least.
 - **Operating point.**  At each voltage level a law's operating point is its fastest certified
@@ -161,7 +163,11 @@ def dominance(at_levels: dict, tolerance: float) -> dict:
 def _levels(fronts: dict, voltage_limit: float, smc_peak: float | None) -> tuple[list, list]:
     volts = sorted({round(f * voltage_limit, 6) for f in VOLTAGE_FRACTIONS}
                    | ({round(smc_peak, 6)} if smc_peak is not None and math.isfinite(smc_peak) else set()))
-    efforts = [p["effort"] for pts in fronts.values() for p in pts if p.get("certified") and _finite(p["effort"])]
+    per_law = {r: [p["effort"] for p in pts if p.get("certified") and _finite(p["effort"])]
+               for r, pts in fronts.items()}
+    lows = sorted(min(v) for v in per_law.values() if v)
+    floor = lows[1] if len(lows) > 1 else (lows[0] if lows else math.inf)   # two laws at least reach it
+    efforts = [e for v in per_law.values() for e in v if e >= floor]
     effort_levels = sorted({float(np.quantile(efforts, q)) for q in EFFORT_QUANTILES}) if efforts else []
     return volts, effort_levels
 

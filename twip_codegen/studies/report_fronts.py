@@ -1,5 +1,6 @@
-"""The report's fronts: the figure ``fronts.png`` (peak voltage against settling time, a marker
-style per law, uncertified points hollow and grey, the legend outside the data) and the section
+"""The report's fronts: the figure ``fronts.png`` (peak voltage against settling time, a colour and
+marker per law, each law's certified Pareto front as a line, its uncertified points hollow in its
+colour, the verdict's voltages and the limit labelled, the legend outside the data) and the section
 of ``report.md`` on them (:func:`fronts_md`; every number in it is one of report.json's
 ``comparison.fronts`` and ``comparison.front_verdict``)."""
 
@@ -17,33 +18,46 @@ _MARKERS = ("o", "s", "^", "v", "D", "P", "X", "*", "<", ">", "h")
 
 
 def draw_fronts(fronts: dict, verdict: dict, out: Path, voltage_limit: float) -> str:
-    """Draw ``fronts.png`` into ``out``; returns its name."""
+    """Draw ``fronts.png`` into ``out``; returns its name.  Per law (its colour and marker): the
+    certified points filled, the line through its certified Pareto front
+    (:func:`~twip_codegen.studies.fronts_verdict.pareto`, in voltage order), the points not
+    certified hollow in the same colour; the verdict's voltages and the limit as labelled lines."""
+    from .fronts_verdict import pareto
     Figure = require("matplotlib.figure", "the report's figures").Figure
-    fig = Figure(figsize=(10, 5.2), layout="constrained")
+    fig = Figure(figsize=(10, 5.4), layout="constrained")
     ax = fig.subplots()
     for i, (row, points) in enumerate(fronts.items()):
         marker, color = _MARKERS[i % len(_MARKERS)], f"C{i % 10}"
-        good = [p for p in points if p["certified"] and math.isfinite(p["settling_time"])]
-        bad = [p for p in points if not p["certified"] and math.isfinite(p["settling_time"])
-               and math.isfinite(p["max_voltage"])]
+        drawn = [p for p in points if math.isfinite(p["settling_time"]) and math.isfinite(p["max_voltage"])]
+        good = [p for p in drawn if p["certified"]]
+        bad = [p for p in drawn if not p["certified"]]
+        front = pareto(points)
+        if front:
+            ax.plot([p["max_voltage"] for p in front], [p["settling_time"] for p in front], color=color,
+                    linestyle="-", linewidth=1.2, label=f"{row}: certified Pareto front")
         if good:
-            good.sort(key=lambda p: p["max_voltage"])
             ax.plot([p["max_voltage"] for p in good], [p["settling_time"] for p in good], marker=marker,
-                    color=color, linestyle="-", linewidth=0.8, markersize=6, label=f"{row} (certified)")
+                    color=color, linestyle="none", markersize=5,
+                    label=f"{row}: certified" if not front else None)
         if bad:
             ax.plot([p["max_voltage"] for p in bad], [p["settling_time"] for p in bad], marker=marker,
-                    linestyle="none", markersize=6, markerfacecolor="none", markeredgecolor="0.6",
-                    label=f"{row} (not certified)")
-    for level in verdict["voltage_levels"]:
-        ax.axvline(level, color="0.8", linewidth=0.7, zorder=0)
-    ax.axvline(voltage_limit, color="k", linestyle=":", linewidth=0.8)
+                    linestyle="none", markersize=5, markerfacecolor="none", markeredgecolor=color, alpha=0.55,
+                    label=f"{row}: not certified" + ("" if good else " (no certified point)"))
+    for k, level in enumerate(verdict["voltage_levels"]):
+        ax.axvline(level, color="0.75", linewidth=0.7, zorder=0)
+        ax.annotate(f"{level:.3g} V", (level, 1.0), xycoords=("data", "axes fraction"), xytext=(2, -10 - 10 * (k % 2)),
+                    textcoords="offset points", fontsize=7, color="0.35")
+    ax.axvline(voltage_limit, color="k", linestyle=":", linewidth=0.9)
+    ax.annotate(f"limit {voltage_limit:g} V", (voltage_limit, 1.0), xycoords=("data", "axes fraction"),
+                xytext=(-2, -20), textcoords="offset points", fontsize=7, ha="right")
     ax.set_xlabel("peak |u| in the run from x0 (V)")
     ax.set_ylabel("settling time, slowest of position, speed, angle (s)")
     ax.set_yscale("log")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
-    fig.suptitle("each law over its own tuning: filled = certified (stable, stable at the sensor level, no limit "
-                 "cycle); hollow grey = not; vertical lines: the verdict's voltages", fontsize=9)
+    fig.suptitle("each law over its own tuning: filled = certified (stable; sensor-level spectral radius < 1 over "
+                 "the timing envelope; no limit cycle at rest), hollow = not\nlines: each law's certified Pareto "
+                 "front; grey lines: the verdict's voltages; dotted: the voltage limit", fontsize=8.5)
     fig.savefig(out / FRONTS_FIGURE, dpi=110)
     return FRONTS_FIGURE
 
