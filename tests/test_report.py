@@ -206,12 +206,20 @@ def test_the_verdict_is_computed_from_the_run(report):
     md = (tmp_path / "report.md").read_text()
     for line in data["comparison"]["verdict"]:
         assert f"- {line}" in md
-    # The Table II sentence names the controller whose slowest settling time is the smallest.
+    # The Table II sentence names the row (of those that may win) whose slowest settling time is
+    # the smallest, and every row within the stated 0.05 s of it as a tie (issue 33's review).
     phys = data["results"]["physics"]
+    may = set(data["comparison"]["eligible"])
     slowest = {n: max(r["metrics"][f"{q}_settling_time"] for q in ("position", "speed", "angle"))
-               for n, r in phys.items() if not r["metrics"]["fell"]}
+               for n, r in phys.items() if not r["metrics"]["fell"] and n in may}
     best = min(slowest, key=slowest.get)
-    assert data["comparison"]["verdict"][0].split(": ", 1)[1].startswith(f"{best} settles")
+    tied = [n for n in slowest if n != best and slowest[n] - slowest[best] < 0.05]
+    first = data["comparison"]["verdict"][0].split(": ", 1)[1]
+    if tied:
+        assert first.startswith(f"{best}, ") and "a tie within 0.05 s" in first.split(";")[0]
+        assert all(f"{n} {slowest[n]:.2f} s" in first.split(";")[0] for n in tied)
+    else:
+        assert first.startswith(f"{best} settles")
     assert f"{slowest[best]:.2f} s" in data["comparison"]["verdict"][0]
 
 
