@@ -430,16 +430,35 @@ def test_a_malformed_manifest_is_one_line(tree, text, words):
     _one_line_build_error(manifest, "manifest.json", *words)
 
 
-def test_a_cc_that_breaks_the_nan_guard_is_refused(tmp_path, monkeypatch):
-    # Before: CC="cc -ffast-math" removed the guard (u = [8, nan], status OK).
+def test_a_fast_math_cc_keeps_the_nan_guard(tmp_path, monkeypatch):
+    # Before: CC="cc -ffast-math" removed the guard (u = [8, nan], status OK), and the self-test
+    # refused that library.  The guard now tests the bits (twip_all_finite), which -ffast-math keeps:
+    # the library passes its NaN-guard self-test and enters the cache.
     from twip_codegen.model import native
     monkeypatch.setenv("TWIP_CACHE", str(tmp_path))
     monkeypatch.setenv("TWIP_LANE_BUILDS", "baseline")       # the guard is the scalar law's
     monkeypatch.setenv("CC", f"{native._compiler()[0]} -ffast-math")
-    text = _one_line_build_error(lambda: native._build(native.library_path()), "NaN-guard self-test",
-                                 "-ffast-math")
-    assert "nan" in text
-    assert os.listdir(tmp_path) == []                   # nothing entered the cache
+    native._build(native.library_path())
+    assert os.listdir(tmp_path) != []
+
+
+def test_a_library_whose_nan_guard_is_broken_is_refused(tmp_path):
+    # The self-test itself, on a stand-in library whose control call ignores a NaN state.
+    import subprocess
+
+    from twip_codegen.core.errors import BuildError
+    from twip_codegen.model import build
+    src = tmp_path / "broken.c"
+    src.write_text("void twip_rt_control(int n, const void *c, int cs, void *s, const double *x, double *u,\n"
+                   "                     double *sigma, int *status) {\n"
+                   "    (void)n; (void)c; (void)cs; (void)s; (void)x; (void)sigma;\n"
+                   "    u[0] = 8; u[1] = x[2]; status[0] = 0;\n}\n")
+    lib = tmp_path / "broken.so"
+    cc = build._compiler()
+    subprocess.run([*cc, "-shared", "-fPIC", str(src), "-o", str(lib)], check=True)
+    with pytest.raises(BuildError, match="NaN-guard self-test") as err:
+        build._self_test(lib, cc)
+    assert "nan" in str(err.value) and "\n" not in str(err.value)
 
 
 def test_a_robot_name_cannot_inject_c_into_the_firmware_bundle(tmp_path):

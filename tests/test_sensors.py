@@ -265,7 +265,8 @@ def dropin(tmp_path_factory, design):
 
 def test_dropin_holds_only_the_library(dropin):
     names = sorted(p.name for p in dropin.iterdir())
-    assert names == sorted(["balancer.c", "balancer.h", "balancer_param.c", "twip_f32.c", "twip_f32.h",
+    assert names == sorted(["balancer.c", "balancer.h", "balancer_param.c", "balancer_log.c", "balancer_log.h",
+                            "twip_f32.c", "twip_f32.h",
                             "twip_f32_cas.c", "twip_f32_cas.h", "twip_f32_balance.c", "twip_f32_balance.h",
                             "twip_f32_est_cas.c", "twip_f32_est_cas.h"])
     text = (dropin / "balancer.h").read_text()

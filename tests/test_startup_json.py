@@ -128,7 +128,7 @@ def test_a_large_series_is_announced_before_it_is_written(monkeypatch):
     monkeypatch.setattr(record, "NOTICE_BYTES", 1e4)                   # the record's notice, before the run
     status, _, err = _run_at_a_terminal(["simulate", "--t-end", "1", "--no-series", "--json"])
     assert status == 0 and err.strip() == ("twip simulate: the record holds 1 trajectory x 1001 samples of x, u, "
-                                           "sigma (float64): 0.0801 MB; a longer --dt holds less")
+                                           "sigma (float64): 0.0801 MB; a lower --rate holds less")
 
 
 def test_twip_robots_imports_no_shutil_nor_importlib_resources(tmp_path):
