@@ -216,7 +216,8 @@ int main(void) {
 """
 
 
-def _host_run(folder: Path, source: str, tmp_path: Path, defines: list[str], extra: list[str] = ()) -> str:
+def _host_build(folder: Path, source: str, tmp_path: Path, defines: list[str], extra: list[str] = ()) -> Path:
+    """source as main.c with the folder's C, for the host, under ASan and UBSan: the executable."""
     cc = require_tool("cc")
     (tmp_path / "main.c").write_text(source)
     exe = tmp_path / f"run{abs(hash(tuple(defines + list(extra)))) % 10**8}"
@@ -224,6 +225,11 @@ def _host_run(folder: Path, source: str, tmp_path: Path, defines: list[str], ext
     subprocess.run([cc, "-std=c99", "-O2", "-ffp-contract=off", "-fsanitize=address,undefined",
                     "-fno-sanitize-recover=all", "-I", str(folder), *defines, *sources, *extra, "-lm", "-o", str(exe)],
                    check=True)
+    return exe
+
+
+def _host_run(folder: Path, source: str, tmp_path: Path, defines: list[str], extra: list[str] = ()) -> str:
+    exe = _host_build(folder, source, tmp_path, defines, extra)
     return subprocess.run([str(exe)], capture_output=True, text=True, check=True, timeout=120).stdout
 
 
@@ -280,6 +286,7 @@ def test_a_command_beyond_cmd_max_is_taken_as_cmd_max(case, request, tmp_path):
 
 RESET = r"""
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 #include <math.h>
 #include "twip_f32_balance.h"
@@ -329,13 +336,7 @@ def test_a_reset_balancer_steps_as_a_fresh_one(algorithm, smc_nxt, tmp_path):
     """The generated _balancer_reset zeroes what the next step reads before it writes it (the
     commands' filter and integral in nxtOSEK's estimate mode too), without memset: after a run and a
     reset, and over a balancer of garbage, the outputs equal a fresh balancer's bit for bit."""
-    cc = require_tool("cc")
-    (tmp_path / "main.c").write_text(RESET.replace("#include <string.h>", "#include <string.h>\n#include <stdlib.h>"))
-    exe = tmp_path / "reset"
-    generated = [s for s in _sources(smc_nxt) if Path(s).name.startswith("twip_f32")]
-    subprocess.run([cc, "-std=c99", "-O2", "-ffp-contract=off", "-fsanitize=address,undefined",
-                    "-fno-sanitize-recover=all", "-I", str(smc_nxt), f"-DALGORITHM={algorithm}",
-                    str(tmp_path / "main.c"), *generated, "-lm", "-o", str(exe)], check=True)
+    exe = _host_build(smc_nxt, RESET, tmp_path, [f"-DALGORITHM={algorithm}"])
     out = {how: subprocess.run([str(exe), how], capture_output=True, text=True, check=True, timeout=60).stdout
            for how in ("fresh", "reset", "garbage")}
     rows = [line.split() for line in out["fresh"].splitlines()]

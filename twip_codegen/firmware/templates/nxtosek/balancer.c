@@ -70,7 +70,7 @@ static float clamp_command(float cmd) {
 static float encoder(int i, float count, int *flags) {
     float e = count + encoder_bias[i];
     float d = e - encoder_last[i];
-    if (!(e == e) || e - e != 0) return e;          /* NaN or infinite: the check below flags it */
+    if (!twip_f32_all_finite(&e, 1)) return e;      /* NaN or infinite: the check below flags it */
     if (encoder_started && (d > BALANCE_ENCODER_JUMP_COUNTS || d < -BALANCE_ENCODER_JUMP_COUNTS)) {
         encoder_bias[i] -= d;
         e = encoder_last[i];
